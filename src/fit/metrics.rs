@@ -1,0 +1,114 @@
+//! Reconstruction error metrics, accumulated frame by frame: RMS, max and 99th percentile of
+//! the per-vertex error length, the share of vertex samples under a threshold, and the
+//! Karni–Gotsman error `KG = 100·‖A − Ã‖_F / ‖A − E(A)‖_F` (E(A): each frame's centroid).
+
+/// Accumulates per-vertex errors over frames.
+#[derive(Debug, Clone, Default)]
+pub struct ErrorAccumulator {
+    errors: Vec<f32>,
+    sum_sq: f64,
+    max: f64,
+    centred_sq: f64,
+}
+
+/// Final error figures, in model units; divide by [`ErrorReport::diagonal`] for relative.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ErrorReport {
+    /// Number of vertex samples (vertices × frames).
+    pub samples: u64,
+    /// Root mean square of the per-vertex error length.
+    pub rms: f64,
+    /// Largest per-vertex error length.
+    pub max: f64,
+    /// 99th percentile of the per-vertex error length.
+    pub p99: f64,
+    /// Karni–Gotsman error, percent.
+    pub kg_percent: f64,
+    /// Bounding-box diagonal used for relative figures.
+    pub diagonal: f64,
+}
+
+impl ErrorAccumulator {
+    /// An empty accumulator.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Adds one frame: `original` and `decoded` positions, n × 3 row-major.
+    pub fn add_frame(&mut self, original: &[f64], decoded: &[f64]) {
+        let n = original.len() / 3;
+        let mut c = [0.0f64; 3];
+        for p in original.chunks_exact(3) {
+            for a in 0..3 {
+                c[a] += p[a];
+            }
+        }
+        for x in &mut c {
+            *x /= n.max(1) as f64;
+        }
+        for (p, q) in original.chunks_exact(3).zip(decoded.chunks_exact(3)) {
+            let e2 = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
+            let e = e2.sqrt();
+            self.errors.push(e as f32);
+            self.sum_sq += e2;
+            if e > self.max {
+                self.max = e;
+            }
+            self.centred_sq += (p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2);
+        }
+    }
+
+    /// Share of samples whose error is at most `threshold`.
+    pub fn share_below(&self, threshold: f64) -> f64 {
+        if self.errors.is_empty() {
+            return 1.0;
+        }
+        let k = self.errors.iter().filter(|&&e| (e as f64) <= threshold).count();
+        k as f64 / self.errors.len() as f64
+    }
+
+    /// Final figures; `diagonal` is the bounding-box diagonal for relative values.
+    pub fn finish(&self, diagonal: f64) -> ErrorReport {
+        let s = self.errors.len();
+        let mut sorted = self.errors.clone();
+        let p99 = if s == 0 {
+            0.0
+        } else {
+            let k = ((s as f64) * 0.99).ceil() as usize;
+            let k = k.clamp(1, s) - 1;
+            let (_, v, _) = sorted.select_nth_unstable_by(k, |a, b| a.total_cmp(b));
+            *v as f64
+        };
+        ErrorReport {
+            samples: s as u64,
+            rms: if s == 0 { 0.0 } else { (self.sum_sq / s as f64).sqrt() },
+            max: self.max,
+            p99,
+            kg_percent: if self.centred_sq > 0.0 {
+                100.0 * (self.sum_sq / self.centred_sq).sqrt()
+            } else {
+                0.0
+            },
+            diagonal,
+        }
+    }
+}
+
+impl ErrorReport {
+    /// RMS relative to the diagonal.
+    pub fn rms_rel(&self) -> f64 {
+        rel(self.rms, self.diagonal)
+    }
+    /// Max relative to the diagonal.
+    pub fn max_rel(&self) -> f64 {
+        rel(self.max, self.diagonal)
+    }
+    /// 99th percentile relative to the diagonal.
+    pub fn p99_rel(&self) -> f64 {
+        rel(self.p99, self.diagonal)
+    }
+}
+
+fn rel(x: f64, d: f64) -> f64 {
+    if d > 0.0 { x / d } else { 0.0 }
+}

@@ -1,0 +1,38 @@
+//! # fxz — facial and mesh animation codec
+//!
+//! fxz compresses morph-target and vertex-cache animation with the elastic surface model of
+//! Yano & Harada (2009): a few control points drive the surface through precomputed
+//! bi-Laplacian basis functions `B`, so each frame is `m` control-point displacements `P`
+//! (`D = B P`) plus an optional quantised residual.
+//!
+//! Stages (one module each, data flows forward only):
+//! [`mesh`] (welded surface, operators) → [`solve`] (constraints, basis) → [`fit`]
+//! (least squares, metrics) → [`quant`] → [`container`] (bytes) → [`decode`].
+//!
+//! ```
+//! use fxz::mesh::{Surface, WeldOptions};
+//! use fxz::mesh::operator::Energy;
+//! use fxz::solve::{Constraints, build_basis};
+//!
+//! // A unit square of two triangles; vertex 0 is the control point, vertex 2 is fixed.
+//! let rest = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]];
+//! let tris = [[0, 1, 2], [0, 2, 3]];
+//! let s = Surface::weld(&rest, &tris, &[], WeldOptions::default())?;
+//! let c = Constraints { handles: vec![0], fixed: vec![2] };
+//! let b = build_basis(&s, Energy::default(), &c)?;
+//! assert!((b.get(1, 0) - 0.5).abs() < 1e-12);
+//! # Ok::<(), fxz::Error>(())
+//! ```
+#![deny(missing_docs)]
+#![forbid(unsafe_code)]
+
+pub mod basis;
+pub mod error;
+#[cfg(feature = "encoder")]
+pub mod fit;
+#[cfg(feature = "solver")]
+pub mod mesh;
+#[cfg(feature = "solver")]
+pub mod solve;
+
+pub use error::{Error, Result};

@@ -1,0 +1,259 @@
+//! Discrete operators on a [`Surface`]: the cotangent Laplacian `L`, the lumped mass `M`
+//! (mixed Voronoi or barycentric) and the elastic energy `Q = ks·(−L) + kb·(L M⁻¹ L)`.
+//!
+//! Conventions are libigl's (`cotmatrix`, `massmatrix`): `L_ij = ½ Σ cot θ` over the
+//! triangles on edge ij, θ the angle opposite the edge, `L_ii = −Σ_j L_ij`, so L is negative
+//! semidefinite. The same formulas are normative for implicit-basis decoding (spec/FORMAT.md).
+
+use super::{Surface, cross, dot, norm, sub};
+
+/// A symmetric sparse matrix in compressed rows (both triangles stored, columns sorted).
+/// Because it is symmetric, the same arrays read as compressed columns.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SymSparse {
+    /// Order of the matrix.
+    pub n: usize,
+    /// Row offsets, `n + 1` entries.
+    pub ptr: Vec<usize>,
+    /// Column index of each stored entry.
+    pub idx: Vec<u32>,
+    /// Value of each stored entry.
+    pub val: Vec<f64>,
+}
+
+impl SymSparse {
+    /// Builds from (row, col, value) triplets, summing duplicates.
+    pub fn from_triplets(n: usize, mut t: Vec<(u32, u32, f64)>) -> SymSparse {
+        t.sort_unstable_by_key(|e| (e.0, e.1));
+        let mut ptr = vec![0usize; n + 1];
+        let mut idx = Vec::with_capacity(t.len());
+        let mut val: Vec<f64> = Vec::with_capacity(t.len());
+        let mut last: Option<(u32, u32)> = None;
+        for (r, c, v) in t {
+            if last == Some((r, c)) {
+                if let Some(x) = val.last_mut() {
+                    *x += v;
+                }
+            } else {
+                idx.push(c);
+                val.push(v);
+                ptr[r as usize + 1] += 1;
+                last = Some((r, c));
+            }
+        }
+        for i in 0..n {
+            ptr[i + 1] += ptr[i];
+        }
+        SymSparse { n, ptr, idx, val }
+    }
+
+    /// Entry (i, j), zero when not stored.
+    pub fn get(&self, i: usize, j: usize) -> f64 {
+        let row = &self.idx[self.ptr[i]..self.ptr[i + 1]];
+        match row.binary_search(&(j as u32)) {
+            Ok(k) => self.val[self.ptr[i] + k],
+            Err(_) => 0.0,
+        }
+    }
+
+    /// Row i as (columns, values).
+    pub fn row(&self, i: usize) -> (&[u32], &[f64]) {
+        let r = self.ptr[i]..self.ptr[i + 1];
+        (&self.idx[r.clone()], &self.val[r])
+    }
+
+    /// Number of stored entries.
+    pub fn nnz(&self) -> usize {
+        self.idx.len()
+    }
+
+    /// `self · diag(d) · self`, the product used for `L M⁻¹ L`.
+    pub fn sandwich(&self, d: &[f64]) -> SymSparse {
+        let n = self.n;
+        let mut ptr = vec![0usize; n + 1];
+        let mut idx = Vec::new();
+        let mut val = Vec::new();
+        let mut acc = vec![0.0f64; n];
+        let mut mark = vec![usize::MAX; n];
+        let mut cols: Vec<u32> = Vec::new();
+        for i in 0..n {
+            cols.clear();
+            let (ci, vi) = self.row(i);
+            for (&j, &lij) in ci.iter().zip(vi) {
+                let w = lij * d[j as usize];
+                let (cj, vj) = self.row(j as usize);
+                for (&k, &ljk) in cj.iter().zip(vj) {
+                    if mark[k as usize] != i {
+                        mark[k as usize] = i;
+                        acc[k as usize] = 0.0;
+                        cols.push(k);
+                    }
+                    acc[k as usize] += w * ljk;
+                }
+            }
+            cols.sort_unstable();
+            for &k in &cols {
+                idx.push(k);
+                val.push(acc[k as usize]);
+            }
+            ptr[i + 1] = idx.len();
+        }
+        SymSparse { n, ptr, idx, val }
+    }
+
+    /// `a·self + b·other` over the union of patterns.
+    pub fn add_scaled(&self, a: f64, other: &SymSparse, b: f64) -> SymSparse {
+        let mut t = Vec::with_capacity(self.nnz() + other.nnz());
+        for i in 0..self.n {
+            let (c, v) = self.row(i);
+            t.extend(c.iter().zip(v).map(|(&j, &x)| (i as u32, j, a * x)));
+            let (c, v) = other.row(i);
+            t.extend(c.iter().zip(v).map(|(&j, &x)| (i as u32, j, b * x)));
+        }
+        SymSparse::from_triplets(self.n, t)
+    }
+
+    /// `y = self · x` for one column.
+    pub fn mul_vec(&self, x: &[f64]) -> Vec<f64> {
+        (0..self.n)
+            .map(|i| {
+                let (c, v) = self.row(i);
+                c.iter().zip(v).map(|(&j, &a)| a * x[j as usize]).sum()
+            })
+            .collect()
+    }
+}
+
+/// Lumped mass matrix type.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MassKind {
+    /// Mixed Voronoi areas (Meyer et al. 2003; libigl `MASSMATRIX_TYPE_VORONOI`).
+    Voronoi,
+    /// One third of each incident triangle's area.
+    Barycentric,
+}
+
+impl MassKind {
+    /// The code stored in `.fxz` files.
+    pub fn code(self) -> u8 {
+        match self {
+            MassKind::Voronoi => 0,
+            MassKind::Barycentric => 1,
+        }
+    }
+    /// Inverse of [`MassKind::code`].
+    pub fn from_code(c: u8) -> Option<MassKind> {
+        match c {
+            0 => Some(MassKind::Voronoi),
+            1 => Some(MassKind::Barycentric),
+            _ => None,
+        }
+    }
+}
+
+/// Parameters of the elastic energy (paper eq. 1–3).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Energy {
+    /// Stretching weight (membrane, `−L`).
+    pub ks: f64,
+    /// Bending weight (thin plate, `L M⁻¹ L`).
+    pub kb: f64,
+    /// Mass matrix used in the bending term.
+    pub mass: MassKind,
+}
+
+impl Default for Energy {
+    /// Pure bending with Voronoi mass, as the paper uses for faces.
+    fn default() -> Self {
+        Energy {
+            ks: 0.0,
+            kb: 1.0,
+            mass: MassKind::Voronoi,
+        }
+    }
+}
+
+/// The cotangent Laplacian (libigl `cotmatrix` convention, negative semidefinite).
+pub fn cotangent_laplacian(s: &Surface) -> SymSparse {
+    let n = s.vertex_count();
+    let mut t = Vec::with_capacity(s.triangles.len() * 12);
+    for tri in &s.triangles {
+        for k in 0..3 {
+            let i = tri[k] as usize;
+            let j = tri[(k + 1) % 3] as usize;
+            let o = tri[(k + 2) % 3] as usize;
+            // Angle at o, opposite edge ij: cot = (u·v)/|u×v|.
+            let u = sub(s.positions[i], s.positions[o]);
+            let v = sub(s.positions[j], s.positions[o]);
+            let w = 0.5 * dot(u, v) / norm(cross(u, v));
+            t.push((i as u32, j as u32, w));
+            t.push((j as u32, i as u32, w));
+            t.push((i as u32, i as u32, -w));
+            t.push((j as u32, j as u32, -w));
+        }
+    }
+    SymSparse::from_triplets(n, t)
+}
+
+/// Diagonal of the lumped mass matrix.
+pub fn mass_diagonal(s: &Surface, kind: MassKind) -> Vec<f64> {
+    let mut m = vec![0.0; s.vertex_count()];
+    for tri in &s.triangles {
+        let p = [
+            s.positions[tri[0] as usize],
+            s.positions[tri[1] as usize],
+            s.positions[tri[2] as usize],
+        ];
+        // l[i]: length of the edge opposite corner i.
+        let l = [
+            norm(sub(p[1], p[2])),
+            norm(sub(p[2], p[0])),
+            norm(sub(p[0], p[1])),
+        ];
+        let area = 0.5 * norm(cross(sub(p[1], p[0]), sub(p[2], p[0])));
+        let add: [f64; 3] = match kind {
+            MassKind::Barycentric => [area / 3.0; 3],
+            MassKind::Voronoi => voronoi_corners(l, area),
+        };
+        for k in 0..3 {
+            m[tri[k] as usize] += add[k];
+        }
+    }
+    m
+}
+
+/// Mixed Voronoi area of each corner (libigl's formula, see the module docs).
+fn voronoi_corners(l: [f64; 3], area: f64) -> [f64; 3] {
+    let cos = [
+        (l[1] * l[1] + l[2] * l[2] - l[0] * l[0]) / (2.0 * l[1] * l[2]),
+        (l[2] * l[2] + l[0] * l[0] - l[1] * l[1]) / (2.0 * l[2] * l[0]),
+        (l[0] * l[0] + l[1] * l[1] - l[2] * l[2]) / (2.0 * l[0] * l[1]),
+    ];
+    for k in 0..3 {
+        if cos[k] < 0.0 {
+            let mut out = [area / 4.0; 3];
+            out[k] = area / 2.0;
+            return out;
+        }
+    }
+    let c = [cos[0] * l[0], cos[1] * l[1], cos[2] * l[2]];
+    let sum = c[0] + c[1] + c[2];
+    let p = [c[0] / sum * area, c[1] / sum * area, c[2] / sum * area];
+    [
+        (p[1] + p[2]) / 2.0,
+        (p[2] + p[0]) / 2.0,
+        (p[0] + p[1]) / 2.0,
+    ]
+}
+
+/// The energy matrix `Q = ks·(−L) + kb·(L M⁻¹ L)`.
+pub fn energy_matrix(s: &Surface, e: Energy) -> SymSparse {
+    let l = cotangent_laplacian(s);
+    let m = mass_diagonal(s, e.mass);
+    let minv: Vec<f64> = m
+        .iter()
+        .map(|&x| if x > 0.0 { 1.0 / x } else { 0.0 })
+        .collect();
+    let bend = l.sandwich(&minv);
+    l.add_scaled(-e.ks, &bend, e.kb)
+}

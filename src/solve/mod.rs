@@ -1,0 +1,218 @@
+//! Constraints and the precomputed basis (paper eq. 4–6): handles `H`, fixed `F`,
+//! `B[H,:] = I`, `B[F,:] = 0`, `B[U,:] = −Q_UU⁻¹ Q_UH`, from one sparse Cholesky
+//! factorisation.
+//!
+//! The factorised matrix is `K`: `Q` with the rows and columns of every constrained vertex
+//! replaced by the identity. `K` has the sparsity pattern of `Q` whatever `H` and `F` are, so
+//! the symbolic analysis (AMD ordering, supernodal structure) is done once per surface and
+//! reused for every handle set (greedy control-point refinement re-solves many).
+//! The solution of `K x = b` with `b[U] = −Q[U,h_k]`, `b[h_k] = 1` is exactly column k of B.
+
+#[cfg(feature = "encoder")]
+pub mod select;
+
+use crate::basis::Basis;
+use crate::error::{Error, Result};
+use crate::mesh::Surface;
+use crate::mesh::operator::{Energy, SymSparse, energy_matrix};
+use faer::linalg::solvers::Solve;
+use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
+use faer::{Mat, Side};
+
+/// Handles (control points, one column of B each, in this order) and fixed vertices, as
+/// welded vertex indices.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Constraints {
+    /// Control points; column k of B belongs to `handles[k]`.
+    pub handles: Vec<u32>,
+    /// Vertices held at zero displacement.
+    pub fixed: Vec<u32>,
+}
+
+/// Role of each vertex under a set of constraints.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Role {
+    Free,
+    Handle(u32),
+    Fixed,
+}
+
+impl Constraints {
+    /// Checks the constraints against a surface and returns each vertex's role.
+    ///
+    /// # Errors
+    /// [`Error::Constraint`] when there is no handle, an index is out of range, a handle is
+    /// repeated or fixed, or a connected component has free vertices but no constrained one
+    /// (its energy has a null space, so its displacement would be undetermined).
+    pub(crate) fn roles(&self, surface: &Surface) -> Result<Vec<Role>> {
+        let n = surface.vertex_count();
+        if self.handles.is_empty() {
+            return Err(Error::Constraint("at least one control point is needed".into()));
+        }
+        let mut role = vec![Role::Free; n];
+        for &f in &self.fixed {
+            let r = role.get_mut(f as usize).ok_or_else(|| {
+                Error::Constraint(format!("fixed vertex {f} is out of range ({n} vertices)"))
+            })?;
+            *r = Role::Fixed;
+        }
+        for (k, &h) in self.handles.iter().enumerate() {
+            let r = role.get_mut(h as usize).ok_or_else(|| {
+                Error::Constraint(format!("control point {k} (vertex {h}) is out of range ({n} vertices)"))
+            })?;
+            match *r {
+                Role::Fixed => {
+                    return Err(Error::Constraint(format!(
+                        "control point {k} (vertex {h}) is also a fixed vertex"
+                    )));
+                }
+                Role::Handle(j) => {
+                    return Err(Error::Constraint(format!(
+                        "control points {j} and {k} are the same vertex {h}"
+                    )));
+                }
+                Role::Free => *r = Role::Handle(k as u32),
+            }
+        }
+        let (comp, count) = surface.components();
+        let mut constrained = vec![false; count];
+        let mut free_example = vec![u32::MAX; count];
+        for v in 0..n {
+            let c = comp[v] as usize;
+            match role[v] {
+                Role::Free => {
+                    if free_example[c] == u32::MAX {
+                        free_example[c] = v as u32;
+                    }
+                }
+                _ => constrained[c] = true,
+            }
+        }
+        for c in 0..count {
+            if !constrained[c] && free_example[c] != u32::MAX {
+                return Err(Error::Constraint(format!(
+                    "connected component {c} (containing vertex {}) has no control point or fixed vertex",
+                    free_example[c]
+                )));
+            }
+        }
+        Ok(role)
+    }
+}
+
+/// The energy matrix of a surface with its symbolic Cholesky analysis, ready to produce
+/// bases for any constraint set.
+pub struct BasisSolver {
+    q: SymSparse,
+    col_ptr: Vec<usize>,
+    row_idx: Vec<usize>,
+    symbolic: SymbolicLlt<usize>,
+}
+
+/// Columns solved together; bounds the dense right-hand side to `n × 64` f64.
+const RHS_BLOCK: usize = 64;
+
+impl BasisSolver {
+    /// Assembles `Q` for `surface` and runs the symbolic analysis.
+    ///
+    /// # Errors
+    /// [`Error::Solver`] if the analysis fails (out of memory).
+    pub fn new(surface: &Surface, energy: Energy) -> Result<BasisSolver> {
+        let q = energy_matrix(surface, energy);
+        Self::from_matrix(q)
+    }
+
+    /// Uses an already assembled symmetric energy matrix.
+    ///
+    /// # Errors
+    /// [`Error::Solver`] if the analysis fails.
+    pub fn from_matrix(q: SymSparse) -> Result<BasisSolver> {
+        let col_ptr = q.ptr.clone();
+        let row_idx: Vec<usize> = q.idx.iter().map(|&i| i as usize).collect();
+        let sym = SymbolicSparseColMatRef::new_checked(q.n, q.n, &col_ptr, None, &row_idx);
+        let symbolic = SymbolicLlt::try_new(sym, Side::Lower)
+            .map_err(|e| Error::Solver(format!("symbolic analysis failed: {e:?}")))?;
+        Ok(BasisSolver {
+            q,
+            col_ptr,
+            row_idx,
+            symbolic,
+        })
+    }
+
+    /// The energy matrix `Q`.
+    pub fn energy(&self) -> &SymSparse {
+        &self.q
+    }
+
+    /// Builds `B` (n × m) for the given constraints.
+    ///
+    /// # Errors
+    /// [`Error::Constraint`] for invalid constraints (see [`Constraints`]),
+    /// [`Error::Solver`] if `Q_UU` is not positive definite.
+    pub fn basis(&self, surface: &Surface, c: &Constraints) -> Result<Basis> {
+        let role = c.roles(surface)?;
+        let n = self.q.n;
+        if role.len() != n {
+            return Err(Error::InvalidArgument(format!(
+                "surface has {} vertices, the solver was built for {n}",
+                role.len()
+            )));
+        }
+        let m = c.handles.len();
+        // K: Q on free×free, identity on constrained rows and columns (pattern unchanged).
+        let mut kval = self.q.val.clone();
+        for i in 0..n {
+            for p in self.q.ptr[i]..self.q.ptr[i + 1] {
+                let j = self.q.idx[p] as usize;
+                if role[i] != Role::Free || role[j] != Role::Free {
+                    kval[p] = if i == j { 1.0 } else { 0.0 };
+                }
+            }
+        }
+        let sym =
+            SymbolicSparseColMatRef::new_checked(n, n, &self.col_ptr, None, &self.row_idx);
+        let k = SparseColMatRef::new(sym, &kval);
+        let llt = Llt::try_new_with_symbolic(self.symbolic.clone(), k, Side::Lower)
+            .map_err(|e| Error::Solver(format!("Q_UU is not positive definite: {e:?}")))?;
+
+        let mut out = vec![0.0f64; n * m];
+        let mut start = 0;
+        while start < m {
+            let cols = RHS_BLOCK.min(m - start);
+            let mut rhs = Mat::<f64>::zeros(n, cols);
+            for jc in 0..cols {
+                let h = c.handles[start + jc] as usize;
+                let (ci, vi) = self.q.row(h);
+                for (&i, &v) in ci.iter().zip(vi) {
+                    if role[i as usize] == Role::Free {
+                        rhs[(i as usize, jc)] = -v;
+                    }
+                }
+                rhs[(h, jc)] = 1.0;
+            }
+            llt.solve_in_place(rhs.as_mut());
+            for i in 0..n {
+                let row = &mut out[i * m + start..i * m + start + cols];
+                for (jc, x) in row.iter_mut().enumerate() {
+                    *x = match role[i] {
+                        Role::Free => rhs[(i, jc)],
+                        Role::Handle(k) => f64::from(k as usize == start + jc),
+                        Role::Fixed => 0.0,
+                    };
+                }
+            }
+            start += cols;
+        }
+        Ok(Basis::from_row_major(n, m, out))
+    }
+}
+
+/// Convenience: assemble, analyse and solve once.
+///
+/// # Errors
+/// As [`BasisSolver::new`] and [`BasisSolver::basis`].
+pub fn build_basis(surface: &Surface, energy: Energy, c: &Constraints) -> Result<Basis> {
+    BasisSolver::new(surface, energy)?.basis(surface, c)
+}

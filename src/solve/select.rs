@@ -1,0 +1,1 @@
+//! Automatic control points and fixed regions (filled in below).

@@ -1,0 +1,35 @@
+//! Helpers shared by the integration tests.
+#![allow(dead_code)] // each test binary uses a different subset
+
+use std::path::PathBuf;
+
+/// `../shared` beside the repository, or `None` (with a printed reason) on a user's machine
+/// without it. Under CI (`CI=true`) a missing `../shared` is a failure, not a skip.
+pub fn shared() -> Option<PathBuf> {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared");
+    if p.join("reference").is_dir() {
+        return Some(p);
+    }
+    if std::env::var("CI").map(|v| v == "true").unwrap_or(false) {
+        panic!("../shared is missing but CI=true: the shared corpora are required under CI");
+    }
+    eprintln!("skipping: ../shared not found beside the repository");
+    None
+}
+
+pub fn read_json(p: &std::path::Path) -> serde_json::Value {
+    let s = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    serde_json::from_str(&s).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+pub fn mat(v: &serde_json::Value) -> Vec<Vec<f64>> {
+    v.as_array()
+        .expect("array")
+        .iter()
+        .map(|r| r.as_array().expect("row").iter().map(|x| x.as_f64().expect("number")).collect())
+        .collect()
+}
+
+pub fn ints(v: &serde_json::Value) -> Vec<u32> {
+    v.as_array().expect("array").iter().map(|x| x.as_u64().expect("int") as u32).collect()
+}
