@@ -26,12 +26,18 @@
 #![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
+#[cfg(feature = "cli")]
+pub mod analysis;
 pub mod basis;
 pub mod error;
 #[cfg(feature = "encoder")]
 pub mod fit;
+#[cfg(feature = "cli")]
+pub mod io;
 #[cfg(feature = "solver")]
 pub mod mesh;
+#[cfg(feature = "cli")]
+pub mod prepare;
 #[cfg(feature = "solver")]
 pub mod solve;
 

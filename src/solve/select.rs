@@ -1,1 +1,352 @@
-//! Automatic control points and fixed regions (filled in below).
+//! Automatic control points and fixed regions.
+//!
+//! Control points: farthest-point sampling over *surface* distance (Dijkstra on the edge
+//! graph; lips and eyelids are close in space but far along the surface), seeded with the
+//! most-moving vertex of every moving component, then greedy refinement: fit, find the
+//! vertices with the largest residual over all frames or targets, add a batch of them (spread
+//! apart), refit, until the count (or an error target) is met. The symbolic factorisation is
+//! reused across rounds ([`BasisSolver`]). Everything is deterministic.
+
+use super::{BasisSolver, Constraints};
+use crate::basis::Basis;
+use crate::error::{Error, Result};
+use crate::fit::Fitter;
+use crate::mesh::{Surface, bbox_diagonal, norm, sub};
+use faer::Mat;
+use std::cmp::Ordering;
+use std::collections::BinaryHeap;
+
+/// Per-vertex largest displacement length over all columns of `d` (n × 3k, xyz per frame).
+pub fn max_displacement(d: &Mat<f64>) -> Vec<f64> {
+    let n = d.nrows();
+    let mut out = vec![0.0f64; n];
+    for f in 0..d.ncols() / 3 {
+        for (i, o) in out.iter_mut().enumerate() {
+            let l = (d[(i, 3 * f)].powi(2) + d[(i, 3 * f + 1)].powi(2) + d[(i, 3 * f + 2)].powi(2)).sqrt();
+            if l > *o {
+                *o = l;
+            }
+        }
+    }
+    out
+}
+
+/// Default tolerance of the automatic fixed region, relative to the bounding-box diagonal:
+/// a vertex whose displacement never exceeds it is held fixed. 1e-5 is the corpora's own
+/// "static" threshold (PROVENANCE.md): on facecap it selects exactly the 754 vertices that are
+/// zero in every target, and it is 100× below the finest error budget users ask for (1e-3), so
+/// fixing never costs visible error.
+pub const DEFAULT_FIXED_TOLERANCE: f64 = 1e-5;
+
+/// Vertices whose displacement never exceeds `tolerance × diagonal`.
+pub fn fixed_static(surface: &Surface, d: &Mat<f64>, tolerance: f64) -> Vec<u32> {
+    let diag = bbox_diagonal(&surface.positions);
+    max_displacement(d)
+        .iter()
+        .enumerate()
+        .filter(|(_, m)| **m <= tolerance * diag)
+        .map(|(i, _)| i as u32)
+        .collect()
+}
+
+/// The paper's rule: vertices farther than `1.5 R` from the nose tip, `R` = nose tip to
+/// forehead centre.
+///
+/// # Errors
+/// [`Error::InvalidArgument`] for an out-of-range vertex or `R = 0`.
+pub fn fixed_paper(surface: &Surface, nose_tip: u32, forehead: u32) -> Result<Vec<u32>> {
+    let p = &surface.positions;
+    let (a, b) = (nose_tip as usize, forehead as usize);
+    if a >= p.len() || b >= p.len() {
+        return Err(Error::InvalidArgument(format!(
+            "nose tip {a} or forehead {b} is out of range ({} vertices)",
+            p.len()
+        )));
+    }
+    let r = norm(sub(p[a], p[b]));
+    if !(r > 0.0) {
+        return Err(Error::InvalidArgument("nose tip and forehead centre coincide".into()));
+    }
+    Ok((0..p.len())
+        .filter(|&i| norm(sub(p[i], p[a])) > 1.5 * r)
+        .map(|i| i as u32)
+        .collect())
+}
+
+#[derive(PartialEq)]
+struct Item(f64, u32);
+impl Eq for Item {}
+impl PartialOrd for Item {
+    fn partial_cmp(&self, o: &Self) -> Option<Ordering> {
+        Some(self.cmp(o))
+    }
+}
+impl Ord for Item {
+    // Min-heap on distance, ties on the lower vertex id (deterministic).
+    fn cmp(&self, o: &Self) -> Ordering {
+        o.0.total_cmp(&self.0).then_with(|| o.1.cmp(&self.1))
+    }
+}
+
+/// Surface (edge-graph) distance field, updated incrementally as sources are added.
+pub struct Geodesic {
+    ptr: Vec<usize>,
+    nb: Vec<u32>,
+    len: Vec<f64>,
+    /// Distance of each vertex to the nearest source so far.
+    pub dist: Vec<f64>,
+}
+
+impl Geodesic {
+    /// A field with no sources (all distances infinite).
+    pub fn new(surface: &Surface) -> Geodesic {
+        let (ptr, nb, len) = surface.adjacency();
+        let n = surface.vertex_count();
+        Geodesic {
+            ptr,
+            nb,
+            len,
+            dist: vec![f64::INFINITY; n],
+        }
+    }
+
+    /// Adds a source; only vertices that get closer are visited.
+    pub fn add_source(&mut self, s: u32) {
+        let mut heap = BinaryHeap::new();
+        self.dist[s as usize] = 0.0;
+        heap.push(Item(0.0, s));
+        while let Some(Item(d, v)) = heap.pop() {
+            if d > self.dist[v as usize] {
+                continue;
+            }
+            for p in self.ptr[v as usize]..self.ptr[v as usize + 1] {
+                let (w, nd) = (self.nb[p], d + self.len[p]);
+                if nd < self.dist[w as usize] {
+                    self.dist[w as usize] = nd;
+                    heap.push(Item(nd, w));
+                }
+            }
+        }
+    }
+
+    /// Vertices within `radius` of `s` (a bounded Dijkstra that leaves `dist` alone).
+    pub fn ball(&self, s: u32, radius: f64) -> Vec<u32> {
+        let mut seen = std::collections::HashMap::new();
+        let mut heap = BinaryHeap::new();
+        seen.insert(s, 0.0);
+        heap.push(Item(0.0, s));
+        let mut out = Vec::new();
+        while let Some(Item(d, v)) = heap.pop() {
+            if seen.get(&v).is_some_and(|&x| d > x) {
+                continue;
+            }
+            out.push(v);
+            for p in self.ptr[v as usize]..self.ptr[v as usize + 1] {
+                let (w, nd) = (self.nb[p], d + self.len[p]);
+                if nd <= radius && seen.get(&w).is_none_or(|&x| nd < x) {
+                    seen.insert(w, nd);
+                    heap.push(Item(nd, w));
+                }
+            }
+        }
+        out
+    }
+}
+
+/// One seed per component that has a free vertex: its most-moving free vertex (lowest id on
+/// ties; the lowest free id if nothing moves).
+pub fn component_seeds(surface: &Surface, motion: &[f64], fixed: &[u32]) -> Vec<u32> {
+    let (comp, count) = surface.components();
+    let mut is_fixed = vec![false; surface.vertex_count()];
+    for &f in fixed {
+        is_fixed[f as usize] = true;
+    }
+    let mut best: Vec<Option<(f64, u32)>> = vec![None; count];
+    for v in 0..surface.vertex_count() {
+        if is_fixed[v] {
+            continue;
+        }
+        let c = comp[v] as usize;
+        let m = motion.get(v).copied().unwrap_or(0.0);
+        if best[c].is_none_or(|(bm, _)| m > bm) {
+            best[c] = Some((m, v as u32));
+        }
+    }
+    best.into_iter().flatten().map(|(_, v)| v).collect()
+}
+
+/// Farthest-point sampling over surface distance: extends `chosen` to `m` points among the
+/// non-fixed vertices. Unreachable vertices (other components) count as infinitely far.
+pub fn farthest_points(surface: &Surface, fixed: &[u32], mut chosen: Vec<u32>, m: usize) -> Vec<u32> {
+    let n = surface.vertex_count();
+    let mut geo = Geodesic::new(surface);
+    let mut candidate = vec![true; n];
+    for &f in fixed {
+        candidate[f as usize] = false;
+    }
+    if chosen.is_empty() {
+        // Seed away from F: the candidate farthest from the fixed set (or vertex 0's
+        // farthest point when nothing is fixed).
+        let mut g = Geodesic::new(surface);
+        if fixed.is_empty() {
+            g.add_source(0);
+        } else {
+            for &f in fixed {
+                g.add_source(f);
+            }
+        }
+        if let Some(s) = argmax(&g.dist, &candidate) {
+            chosen.push(s);
+        }
+    }
+    for &c in &chosen {
+        geo.add_source(c);
+        candidate[c as usize] = false;
+    }
+    while chosen.len() < m {
+        let Some(s) = argmax(&geo.dist, &candidate) else { break };
+        chosen.push(s);
+        candidate[s as usize] = false;
+        geo.add_source(s);
+    }
+    chosen
+}
+
+fn argmax(d: &[f64], ok: &[bool]) -> Option<u32> {
+    let mut best: Option<(f64, u32)> = None;
+    for (i, &x) in d.iter().enumerate() {
+        if ok[i] && best.is_none_or(|(b, _)| x > b) {
+            best = Some((x, i as u32));
+        }
+    }
+    best.map(|b| b.1)
+}
+
+/// Settings of [`choose_control_points`].
+#[derive(Debug, Clone, Copy)]
+pub struct SelectOptions {
+    /// Number of control points wanted.
+    pub count: usize,
+    /// Share of `count` placed by farthest-point sampling before greedy refinement.
+    pub fps_share: f64,
+    /// Stop early once the RMS residual relative to the diagonal is at most this.
+    pub target_rms_rel: Option<f64>,
+    /// Fit weights for the residual (None: unweighted).
+    pub area_weighted: bool,
+}
+
+impl Default for SelectOptions {
+    fn default() -> Self {
+        SelectOptions {
+            count: 128,
+            fps_share: 0.5,
+            target_rms_rel: None,
+            area_weighted: false,
+        }
+    }
+}
+
+/// Result of [`choose_control_points`]: the constraints and the basis built for them.
+pub struct Selection {
+    /// The chosen handles and the fixed set.
+    pub constraints: Constraints,
+    /// The basis for those constraints.
+    pub basis: Basis,
+    /// Number of greedy rounds run.
+    pub rounds: usize,
+}
+
+/// Chooses control points for the displacement data `d` (n × 3k): component seeds, surface
+/// FPS, then greedy residual refinement in batches.
+///
+/// # Errors
+/// From the solver (see [`BasisSolver::basis`]) and the fit.
+pub fn choose_control_points(
+    surface: &Surface,
+    solver: &BasisSolver,
+    d: &Mat<f64>,
+    fixed: Vec<u32>,
+    opts: SelectOptions,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<Selection> {
+    let n = surface.vertex_count();
+    let motion = max_displacement(d);
+    let seeds = component_seeds(surface, &motion, &fixed);
+    let free = n - fixed.len();
+    let count = opts.count.max(seeds.len()).min(free);
+    let fps_count = ((count as f64 * opts.fps_share).round() as usize).clamp(seeds.len(), count);
+    let handles = farthest_points(surface, &fixed, seeds, fps_count.max(1));
+    let mut c = Constraints { handles, fixed };
+    let diag = bbox_diagonal(&surface.positions);
+    let weights = if opts.area_weighted {
+        Some(crate::mesh::operator::mass_diagonal(surface, crate::mesh::operator::MassKind::Voronoi))
+    } else {
+        None
+    };
+    let total_area: f64 = surface
+        .triangles
+        .iter()
+        .map(|t| 0.5 * crate::mesh::double_area(surface.positions[t[0] as usize], surface.positions[t[1] as usize], surface.positions[t[2] as usize]))
+        .sum();
+    let geo = Geodesic::new(surface);
+    let mut rounds = 0;
+    loop {
+        progress(c.handles.len(), count);
+        let basis = solver.basis(surface, &c)?;
+        let have = c.handles.len();
+        let done = have >= count;
+        if done && opts.target_rms_rel.is_none() {
+            return Ok(Selection { constraints: c, basis, rounds });
+        }
+        let fitter = Fitter::new(&basis, weights.as_deref())?;
+        let p = fitter.fit(d);
+        let bm = crate::fit::basis_mat(&basis);
+        let r = d - &bm * &p;
+        let mut res = vec![0.0f64; n];
+        let mut total = 0.0;
+        for j in 0..r.ncols() {
+            for (i, x) in res.iter_mut().enumerate() {
+                let e = r[(i, j)] * r[(i, j)];
+                *x += e;
+                total += e;
+            }
+        }
+        let frames = (d.ncols() / 3).max(1);
+        let rms_rel = (total / (n * frames) as f64).sqrt() / diag.max(f64::MIN_POSITIVE);
+        if done || opts.target_rms_rel.is_some_and(|t| rms_rel <= t) {
+            return Ok(Selection { constraints: c, basis, rounds });
+        }
+        rounds += 1;
+        // Batches grow with the set (a quarter of it, at least 4) so the number of
+        // refactorisations stays logarithmic in m.
+        let batch = (have / 4).max(4).min(count - have);
+        let mut blocked = vec![false; n];
+        for &h in &c.handles {
+            blocked[h as usize] = true;
+        }
+        for &f in &c.fixed {
+            blocked[f as usize] = true;
+        }
+        let mut order: Vec<u32> = (0..n as u32).filter(|&i| !blocked[i as usize] && res[i as usize] > 0.0).collect();
+        order.sort_by(|&a, &b| res[b as usize].total_cmp(&res[a as usize]).then(a.cmp(&b)));
+        // Keep new points apart: half the mean spacing of the final set.
+        let radius = 0.5 * (total_area / count as f64).sqrt();
+        let mut added = 0;
+        for v in order {
+            if added == batch {
+                break;
+            }
+            if blocked[v as usize] {
+                continue;
+            }
+            c.handles.push(v);
+            added += 1;
+            for w in geo.ball(v, radius) {
+                blocked[w as usize] = true;
+            }
+        }
+        if added == 0 {
+            return Ok(Selection { constraints: c, basis, rounds });
+        }
+    }
+}

@@ -1,0 +1,541 @@
+//! glTF 2.0 / GLB reader for morph-target animations, on `serde_json` with fxz's own
+//! bounds-checked accessor decoding (every component type, normalised integers, sparse
+//! accessors with and without a base view, strides). Several primitives of one mesh become
+//! one surface; the mesh node's world transform is applied (so `KHR_mesh_quantization`
+//! positions come out in model units); weight channels are evaluated exactly (STEP, LINEAR,
+//! CUBICSPLINE) at every key time.
+
+use super::{Animation, Content};
+use crate::error::{Error, Result};
+use base64::Engine;
+use serde_json::Value;
+use std::path::Path;
+
+/// Which mesh and animation to read.
+#[derive(Debug, Clone, Default)]
+pub struct Options {
+    /// Mesh name or index; default: the mesh with the most morph-target data.
+    pub mesh: Option<String>,
+    /// Animation name or index; default: every animation that drives the mesh, back to back.
+    pub animation: Option<String>,
+}
+
+struct Doc<'a> {
+    name: &'a str,
+    json: Value,
+    buffers: Vec<Vec<u8>>,
+}
+
+/// Reads a `.glb` or `.gltf` file.
+///
+/// # Errors
+/// [`Error::Input`] naming the file and the accessor, mesh or byte offset at fault.
+pub fn read(path: &Path, opts: &Options) -> Result<Animation> {
+    let name = path.display().to_string();
+    let bytes = std::fs::read(path).map_err(|e| Error::input(&name, e.to_string()))?;
+    parse(&bytes, path.parent(), &name, opts)
+}
+
+fn err(name: &str, msg: impl Into<String>) -> Error {
+    Error::input(name, msg)
+}
+
+/// Splits a GLB into its JSON and BIN chunks, checking every length against the bytes.
+fn split_glb<'b>(b: &'b [u8], name: &str) -> Result<(&'b [u8], Option<&'b [u8]>)> {
+    let rd = |o: usize| -> Option<u32> { b.get(o..o + 4).map(|s| u32::from_le_bytes([s[0], s[1], s[2], s[3]])) };
+    if b.len() < 20 {
+        return Err(err(name, format!("truncated GLB: {} bytes, the header needs 20", b.len())));
+    }
+    let version = rd(4).unwrap_or(0);
+    if version != 2 {
+        return Err(err(name, format!("GLB version {version}, only 2 is supported")));
+    }
+    let total = rd(8).unwrap_or(0) as usize;
+    if total > b.len() {
+        return Err(err(name, format!("truncated GLB: header says {total} bytes, file has {}", b.len())));
+    }
+    let b = &b[..total];
+    let mut off = 12;
+    let mut json = None;
+    let mut bin = None;
+    while off + 8 <= b.len() {
+        let len = rd(off).unwrap_or(0) as usize;
+        let kind = rd(off + 4).unwrap_or(0);
+        let start = off + 8;
+        let end = start
+            .checked_add(len)
+            .filter(|&e| e <= b.len())
+            .ok_or_else(|| err(name, format!("GLB chunk at byte {off} claims {len} bytes past the end of the file")))?;
+        match kind {
+            0x4E4F534A if json.is_none() => json = Some(&b[start..end]),
+            0x004E4942 if bin.is_none() => bin = Some(&b[start..end]),
+            _ => {}
+        }
+        off = end;
+    }
+    let json = json.ok_or_else(|| err(name, "GLB has no JSON chunk"))?;
+    Ok((json, bin))
+}
+
+/// Parses glTF/GLB bytes. `dir` resolves external buffer URIs.
+///
+/// # Errors
+/// As [`read`].
+pub fn parse(bytes: &[u8], dir: Option<&Path>, name: &str, opts: &Options) -> Result<Animation> {
+    let (json_bytes, bin) = if bytes.starts_with(b"glTF") {
+        split_glb(bytes, name)?
+    } else {
+        (bytes, None)
+    };
+    let json: Value = serde_json::from_slice(json_bytes).map_err(|e| err(name, format!("invalid JSON: {e}")))?;
+    for ext in json["extensionsRequired"].as_array().into_iter().flatten() {
+        let e = ext.as_str().unwrap_or("");
+        if e != "KHR_mesh_quantization" && !e.starts_with("KHR_texture") && !e.starts_with("KHR_materials") {
+            return Err(err(name, format!("required extension {e} is not supported")));
+        }
+    }
+    let mut buffers = Vec::new();
+    for (i, b) in json["buffers"].as_array().into_iter().flatten().enumerate() {
+        let len = b["byteLength"].as_u64().unwrap_or(0) as usize;
+        let data = match b["uri"].as_str() {
+            None => bin.map(|s| s.to_vec()).unwrap_or_default(),
+            Some(uri) if uri.starts_with("data:") => {
+                let comma = uri.find(',').ok_or_else(|| err(name, format!("buffer {i}: bad data URI")))?;
+                base64::engine::general_purpose::STANDARD
+                    .decode(&uri[comma + 1..])
+                    .map_err(|e| err(name, format!("buffer {i}: bad base64: {e}")))?
+            }
+            Some(uri) => {
+                let p = dir.unwrap_or(Path::new(".")).join(uri);
+                std::fs::read(&p).map_err(|e| err(name, format!("buffer {i} ({}): {e}", p.display())))?
+            }
+        };
+        if data.len() < len {
+            return Err(err(name, format!("buffer {i}: byteLength is {len} but only {} bytes are present", data.len())));
+        }
+        buffers.push(data);
+    }
+    let doc = Doc { name, json, buffers };
+    doc.animation(opts)
+}
+
+fn comp_size(ct: u64) -> Option<usize> {
+    match ct {
+        5120 | 5121 => Some(1),
+        5122 | 5123 => Some(2),
+        5125 | 5126 => Some(4),
+        _ => None,
+    }
+}
+
+fn type_width(t: &str) -> Option<usize> {
+    Some(match t {
+        "SCALAR" => 1,
+        "VEC2" => 2,
+        "VEC3" => 3,
+        "VEC4" => 4,
+        "MAT4" => 16,
+        _ => return None,
+    })
+}
+
+fn read_comp(b: &[u8], ct: u64, normalized: bool) -> f64 {
+    match ct {
+        5120 => {
+            let v = b[0] as i8 as f64;
+            if normalized { (v / 127.0).max(-1.0) } else { v }
+        }
+        5121 => {
+            let v = b[0] as f64;
+            if normalized { v / 255.0 } else { v }
+        }
+        5122 => {
+            let v = i16::from_le_bytes([b[0], b[1]]) as f64;
+            if normalized { (v / 32767.0).max(-1.0) } else { v }
+        }
+        5123 => {
+            let v = u16::from_le_bytes([b[0], b[1]]) as f64;
+            if normalized { v / 65535.0 } else { v }
+        }
+        5125 => u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64,
+        _ => f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64,
+    }
+}
+
+impl Doc<'_> {
+    fn e(&self, msg: impl Into<String>) -> Error {
+        err(self.name, msg)
+    }
+
+    /// Bytes of a buffer view and its stride.
+    fn view(&self, i: u64) -> Result<(&[u8], Option<usize>)> {
+        let v = &self.json["bufferViews"][i as usize];
+        if v.is_null() {
+            return Err(self.e(format!("bufferView {i} does not exist")));
+        }
+        if v["extensions"]["EXT_meshopt_compression"].is_object() || v["extensions"]["KHR_meshopt_compression"].is_object() {
+            return Err(self.e(format!("bufferView {i} is meshopt-compressed, which this reader does not decode yet")));
+        }
+        let b = v["buffer"].as_u64().unwrap_or(u64::MAX) as usize;
+        let buf = self.buffers.get(b).ok_or_else(|| self.e(format!("bufferView {i}: buffer {b} does not exist")))?;
+        let off = v["byteOffset"].as_u64().unwrap_or(0) as usize;
+        let len = v["byteLength"].as_u64().unwrap_or(0) as usize;
+        let slice = off
+            .checked_add(len)
+            .and_then(|end| buf.get(off..end))
+            .ok_or_else(|| {
+                self.e(format!(
+                    "bufferView {i}: bytes {off}..{} lie outside buffer {b} ({} bytes)",
+                    off.saturating_add(len),
+                    buf.len()
+                ))
+            })?;
+        Ok((slice, v["byteStride"].as_u64().map(|s| s as usize)))
+    }
+
+    /// Decodes an accessor to `count × width` f64 values (row-major).
+    fn accessor(&self, i: u64) -> Result<(Vec<f64>, usize)> {
+        let a = &self.json["accessors"][i as usize];
+        if a.is_null() {
+            return Err(self.e(format!("accessor {i} does not exist")));
+        }
+        let ct = a["componentType"].as_u64().unwrap_or(0);
+        let cs = comp_size(ct).ok_or_else(|| self.e(format!("accessor {i}: bad componentType {ct}")))?;
+        let width = type_width(a["type"].as_str().unwrap_or(""))
+            .ok_or_else(|| self.e(format!("accessor {i}: bad type {}", a["type"])))?;
+        let count = a["count"].as_u64().unwrap_or(0) as usize;
+        let normalized = a["normalized"].as_bool().unwrap_or(false);
+        let elem = cs * width;
+        let mut out = Vec::new();
+        match a["bufferView"].as_u64() {
+            Some(v) => {
+                let (bytes, stride) = self.view(v)?;
+                let stride = stride.unwrap_or(elem);
+                let off = a["byteOffset"].as_u64().unwrap_or(0) as usize;
+                if count > 0 {
+                    let need = (count - 1)
+                        .checked_mul(stride)
+                        .and_then(|x| x.checked_add(off))
+                        .and_then(|x| x.checked_add(elem));
+                    if need.is_none_or(|n| n > bytes.len()) {
+                        return Err(self.e(format!(
+                            "accessor {i}: {count} elements of {elem} bytes (stride {stride}, offset {off}) do not fit in bufferView {v} ({} bytes)",
+                            bytes.len()
+                        )));
+                    }
+                }
+                out.reserve_exact(count * width);
+                for k in 0..count {
+                    let base = off + k * stride;
+                    for c in 0..width {
+                        out.push(read_comp(&bytes[base + c * cs..], ct, normalized));
+                    }
+                }
+            }
+            None => {
+                // No base view: zeros. Bound by a sparse count or the file size, so a lying
+                // count cannot allocate without limit (a dense accessor of N elements needs
+                // N bytes at least somewhere, a sparse one is checked below).
+                let total: usize = self.buffers.iter().map(|b| b.len()).sum();
+                if a["sparse"].is_null() || count > total.saturating_mul(64).max(1 << 20) {
+                    return Err(self.e(format!("accessor {i}: no bufferView and no usable sparse data")));
+                }
+                out = vec![0.0; count * width];
+            }
+        }
+        let sp = &a["sparse"];
+        if sp.is_object() {
+            let sc = sp["count"].as_u64().unwrap_or(0) as usize;
+            let ict = sp["indices"]["componentType"].as_u64().unwrap_or(0);
+            let ics = comp_size(ict).ok_or_else(|| self.e(format!("accessor {i}: bad sparse index type")))?;
+            let (ib, _) = self.view(sp["indices"]["bufferView"].as_u64().unwrap_or(u64::MAX))?;
+            let io = sp["indices"]["byteOffset"].as_u64().unwrap_or(0) as usize;
+            let (vb, _) = self.view(sp["values"]["bufferView"].as_u64().unwrap_or(u64::MAX))?;
+            let vo = sp["values"]["byteOffset"].as_u64().unwrap_or(0) as usize;
+            if sc.checked_mul(ics).and_then(|x| x.checked_add(io)).is_none_or(|n| n > ib.len())
+                || sc.checked_mul(elem).and_then(|x| x.checked_add(vo)).is_none_or(|n| n > vb.len())
+            {
+                return Err(self.e(format!("accessor {i}: sparse data ({sc} entries) exceeds its buffer views")));
+            }
+            for s in 0..sc {
+                let idx = read_comp(&ib[io + s * ics..], ict, false) as usize;
+                if idx >= count {
+                    return Err(self.e(format!("accessor {i}: sparse index {idx} out of range ({count})")));
+                }
+                for c in 0..width {
+                    out[idx * width + c] = read_comp(&vb[vo + s * elem + c * cs..], ct, normalized);
+                }
+            }
+        }
+        Ok((out, width))
+    }
+
+    fn node_world(&self, target: usize) -> Option<[[f64; 4]; 4]> {
+        let nodes = self.json["nodes"].as_array()?;
+        let mut parent = vec![usize::MAX; nodes.len()];
+        for (i, n) in nodes.iter().enumerate() {
+            for c in n["children"].as_array().into_iter().flatten() {
+                if let Some(c) = c.as_u64() {
+                    if (c as usize) < nodes.len() {
+                        parent[c as usize] = i;
+                    }
+                }
+            }
+        }
+        let mut m = identity();
+        let mut cur = target;
+        let mut guard = 0;
+        while cur != usize::MAX && guard <= nodes.len() {
+            m = matmul(&local(&nodes[cur]), &m);
+            cur = parent[cur];
+            guard += 1;
+        }
+        Some(m)
+    }
+
+    fn animation(&self, opts: &Options) -> Result<Animation> {
+        let meshes = self.json["meshes"].as_array().cloned().unwrap_or_default();
+        let chosen = match &opts.mesh {
+            Some(sel) => meshes
+                .iter()
+                .enumerate()
+                .find(|(i, m)| m["name"].as_str() == Some(sel.as_str()) || sel.parse::<usize>().ok() == Some(*i))
+                .map(|(i, _)| i)
+                .ok_or_else(|| self.e(format!("no mesh named or numbered '{sel}'")))?,
+            None => {
+                let score = |m: &Value| -> usize {
+                    m["primitives"]
+                        .as_array()
+                        .into_iter()
+                        .flatten()
+                        .map(|p| p["targets"].as_array().map_or(0, |t| t.len()))
+                        .sum()
+                };
+                let best = meshes.iter().enumerate().max_by_key(|(i, m)| (score(m), usize::MAX - i));
+                match best {
+                    Some((i, m)) if score(m) > 0 => i,
+                    _ => return Err(self.e("no mesh has morph targets")),
+                }
+            }
+        };
+        let mesh = &meshes[chosen];
+        let node = self.json["nodes"]
+            .as_array()
+            .and_then(|ns| ns.iter().position(|n| n["mesh"].as_u64() == Some(chosen as u64)));
+        let world = node.and_then(|n| self.node_world(n)).unwrap_or_else(identity);
+
+        let mut rest = Vec::new();
+        let mut tris = Vec::new();
+        let mut deltas: Vec<Vec<[f32; 3]>> = Vec::new();
+        let prims = mesh["primitives"].as_array().cloned().unwrap_or_default();
+        let target_count = prims.first().and_then(|p| p["targets"].as_array()).map_or(0, |t| t.len());
+        if target_count == 0 {
+            return Err(self.e(format!("mesh {chosen} has no morph targets")));
+        }
+        deltas.resize(target_count, Vec::new());
+        for (pi, p) in prims.iter().enumerate() {
+            let mode = p["mode"].as_u64().unwrap_or(4);
+            if mode != 4 {
+                return Err(self.e(format!("mesh {chosen} primitive {pi}: mode {mode} is not triangles")));
+            }
+            let pos = p["attributes"]["POSITION"]
+                .as_u64()
+                .ok_or_else(|| self.e(format!("mesh {chosen} primitive {pi}: no POSITION")))?;
+            let (v, w) = self.accessor(pos)?;
+            if w != 3 {
+                return Err(self.e(format!("mesh {chosen} primitive {pi}: POSITION is not VEC3")));
+            }
+            let base = rest.len() as u32;
+            let nv = v.len() / 3;
+            for q in v.chunks_exact(3) {
+                rest.push(xform_point(&world, [q[0], q[1], q[2]]));
+            }
+            match p["indices"].as_u64() {
+                Some(ix) => {
+                    let (idx, _) = self.accessor(ix)?;
+                    for (t, tri) in idx.chunks_exact(3).enumerate() {
+                        let mut o = [0u32; 3];
+                        for k in 0..3 {
+                            let x = tri[k] as usize;
+                            if x >= nv {
+                                return Err(self.e(format!(
+                                    "mesh {chosen} primitive {pi}: triangle {t} uses vertex {x}, the primitive has {nv}"
+                                )));
+                            }
+                            o[k] = base + x as u32;
+                        }
+                        tris.push(o);
+                    }
+                }
+                None => {
+                    for t in 0..nv / 3 {
+                        tris.push([base + 3 * t as u32, base + 3 * t as u32 + 1, base + 3 * t as u32 + 2]);
+                    }
+                }
+            }
+            let targets = p["targets"].as_array().cloned().unwrap_or_default();
+            if targets.len() != target_count {
+                return Err(self.e(format!(
+                    "mesh {chosen} primitive {pi} has {} morph targets, primitive 0 has {target_count}",
+                    targets.len()
+                )));
+            }
+            for (k, t) in targets.iter().enumerate() {
+                match t["POSITION"].as_u64() {
+                    Some(a) => {
+                        let (d, _) = self.accessor(a)?;
+                        if d.len() != 3 * nv {
+                            return Err(self.e(format!(
+                                "mesh {chosen} primitive {pi} target {k}: POSITION has {} vertices, the primitive {nv}",
+                                d.len() / 3
+                            )));
+                        }
+                        for q in d.chunks_exact(3) {
+                            let x = xform_vec(&world, [q[0], q[1], q[2]]);
+                            deltas[k].push([x[0] as f32, x[1] as f32, x[2] as f32]);
+                        }
+                    }
+                    None => deltas[k].extend(std::iter::repeat_n([0.0f32; 3], nv)),
+                }
+            }
+        }
+        let names: Vec<String> = (0..target_count)
+            .map(|k| {
+                mesh["extras"]["targetNames"][k]
+                    .as_str()
+                    .map(str::to_string)
+                    .unwrap_or_else(|| format!("target_{k}"))
+            })
+            .collect();
+        let defaults: Vec<f32> = (0..target_count)
+            .map(|k| mesh["weights"][k].as_f64().unwrap_or(0.0) as f32)
+            .collect();
+        let (times, weights) = match node {
+            Some(n) => self.weight_tracks(n, target_count, &defaults, opts)?,
+            None => (Vec::new(), Vec::new()),
+        };
+        Ok(Animation {
+            source: self.name.to_string(),
+            rest,
+            triangles: tris,
+            content: Content::Targets {
+                names,
+                deltas,
+                times,
+                weights,
+            },
+        })
+    }
+
+    /// Weight channels of `node`: sampled at every key time, animations back to back.
+    fn weight_tracks(&self, node: usize, k: usize, defaults: &[f32], opts: &Options) -> Result<(Vec<f64>, Vec<Vec<f32>>)> {
+        let anims = self.json["animations"].as_array().cloned().unwrap_or_default();
+        let mut times = Vec::new();
+        let mut weights = Vec::new();
+        let mut offset = 0.0f64;
+        for (ai, a) in anims.iter().enumerate() {
+            if let Some(sel) = &opts.animation {
+                if a["name"].as_str() != Some(sel.as_str()) && sel.parse::<usize>().ok() != Some(ai) {
+                    continue;
+                }
+            }
+            for ch in a["channels"].as_array().into_iter().flatten() {
+                if ch["target"]["node"].as_u64() != Some(node as u64) || ch["target"]["path"].as_str() != Some("weights") {
+                    continue;
+                }
+                let s = &a["samplers"][ch["sampler"].as_u64().unwrap_or(u64::MAX) as usize];
+                if s.is_null() {
+                    return Err(self.e(format!("animation {ai}: channel refers to a missing sampler")));
+                }
+                let (t, _) = self.accessor(s["input"].as_u64().unwrap_or(u64::MAX))?;
+                let (v, _) = self.accessor(s["output"].as_u64().unwrap_or(u64::MAX))?;
+                let interp = s["interpolation"].as_str().unwrap_or("LINEAR");
+                let per = if interp == "CUBICSPLINE" { 3 * k } else { k };
+                if t.is_empty() || v.len() != t.len() * per {
+                    return Err(self.e(format!(
+                        "animation {ai}: sampler has {} keys but {} output values ({per} per key expected)",
+                        t.len(),
+                        v.len()
+                    )));
+                }
+                if t.windows(2).any(|w| !(w[1] > w[0])) {
+                    return Err(self.e(format!("animation {ai}: key times are not strictly increasing")));
+                }
+                let start = if times.is_empty() { 0.0 } else { offset - t[0] + 1.0 / 30.0 };
+                for (ki, &tk) in t.iter().enumerate() {
+                    let row: Vec<f32> = (0..k)
+                        .map(|j| {
+                            let x = if interp == "CUBICSPLINE" { v[ki * per + k + j] } else { v[ki * per + j] };
+                            x as f32
+                        })
+                        .collect();
+                    times.push(tk + start);
+                    weights.push(row);
+                }
+                offset = times.last().copied().unwrap_or(0.0);
+                break;
+            }
+        }
+        let _ = defaults;
+        Ok((times, weights))
+    }
+}
+
+fn identity() -> [[f64; 4]; 4] {
+    let mut m = [[0.0; 4]; 4];
+    for (i, r) in m.iter_mut().enumerate() {
+        r[i] = 1.0;
+    }
+    m
+}
+
+fn matmul(a: &[[f64; 4]; 4], b: &[[f64; 4]; 4]) -> [[f64; 4]; 4] {
+    let mut c = [[0.0; 4]; 4];
+    for i in 0..4 {
+        for j in 0..4 {
+            c[i][j] = (0..4).map(|k| a[i][k] * b[k][j]).sum();
+        }
+    }
+    c
+}
+
+/// A node's local matrix (row-major), from `matrix` or TRS.
+fn local(n: &Value) -> [[f64; 4]; 4] {
+    if let Some(m) = n["matrix"].as_array().filter(|m| m.len() == 16) {
+        let mut out = [[0.0; 4]; 4];
+        for c in 0..4 {
+            for r in 0..4 {
+                out[r][c] = m[c * 4 + r].as_f64().unwrap_or(0.0);
+            }
+        }
+        return out;
+    }
+    let g = |k: &str, i: usize, d: f64| n[k][i].as_f64().unwrap_or(d);
+    let (tx, ty, tz) = (g("translation", 0, 0.0), g("translation", 1, 0.0), g("translation", 2, 0.0));
+    let (x, y, z, w) = (g("rotation", 0, 0.0), g("rotation", 1, 0.0), g("rotation", 2, 0.0), g("rotation", 3, 1.0));
+    let (sx, sy, sz) = (g("scale", 0, 1.0), g("scale", 1, 1.0), g("scale", 2, 1.0));
+    let r = [
+        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)],
+        [2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)],
+        [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)],
+    ];
+    [
+        [r[0][0] * sx, r[0][1] * sy, r[0][2] * sz, tx],
+        [r[1][0] * sx, r[1][1] * sy, r[1][2] * sz, ty],
+        [r[2][0] * sx, r[2][1] * sy, r[2][2] * sz, tz],
+        [0.0, 0.0, 0.0, 1.0],
+    ]
+}
+
+fn xform_point(m: &[[f64; 4]; 4], p: [f64; 3]) -> [f64; 3] {
+    let v = xform_vec(m, p);
+    [v[0] + m[0][3], v[1] + m[1][3], v[2] + m[2][3]]
+}
+
+fn xform_vec(m: &[[f64; 4]; 4], p: [f64; 3]) -> [f64; 3] {
+    [
+        m[0][0] * p[0] + m[0][1] * p[1] + m[0][2] * p[2],
+        m[1][0] * p[0] + m[1][1] * p[1] + m[1][2] * p[2],
+        m[2][0] * p[0] + m[2][1] * p[1] + m[2][2] * p[2],
+    ]
+}

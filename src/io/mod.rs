@@ -1,0 +1,205 @@
+//! Readers and writers for the files users bring and take away: glTF/GLB morph-target
+//! animations, PC2 vertex caches with an OBJ rest mesh. Everything reads into one
+//! [`Animation`]; every reader checks sizes against the bytes present before allocating.
+
+pub mod gltf;
+pub mod obj;
+pub mod pc2;
+
+use crate::error::{Error, Result};
+use std::path::Path;
+
+/// What moves the mesh.
+#[derive(Debug, Clone)]
+pub enum Content {
+    /// Per-frame positions (vertex caches).
+    Frames {
+        /// Time of each frame, seconds.
+        times: Vec<f64>,
+        /// Positions per frame, one entry per file vertex.
+        frames: Vec<Vec<[f32; 3]>>,
+    },
+    /// Blendshapes and (optionally) weight tracks sampled at key times.
+    Targets {
+        /// Target names (may be generated).
+        names: Vec<String>,
+        /// Position deltas per target, one entry per file vertex.
+        deltas: Vec<Vec<[f32; 3]>>,
+        /// Key times, seconds (empty: no animation).
+        times: Vec<f64>,
+        /// Weights per key, one per target.
+        weights: Vec<Vec<f32>>,
+    },
+}
+
+/// A mesh with its animation, in file vertex order and model units.
+#[derive(Debug, Clone)]
+pub struct Animation {
+    /// Where it came from (for messages).
+    pub source: String,
+    /// Rest positions.
+    pub rest: Vec<[f64; 3]>,
+    /// Triangles.
+    pub triangles: Vec<[u32; 3]>,
+    /// The motion.
+    pub content: Content,
+}
+
+impl Animation {
+    /// Number of file vertices.
+    pub fn vertex_count(&self) -> usize {
+        self.rest.len()
+    }
+
+    /// Number of playable frames (key times for targets; targets themselves when there is
+    /// no weight track).
+    pub fn frame_count(&self) -> usize {
+        match &self.content {
+            Content::Frames { frames, .. } => frames.len(),
+            Content::Targets { times, deltas, .. } => {
+                if times.is_empty() {
+                    deltas.len()
+                } else {
+                    times.len()
+                }
+            }
+        }
+    }
+
+    /// Displacement of frame `f` from the rest pose, n × 3 row-major. For targets without a
+    /// weight track, frame f is target f at weight 1.
+    pub fn frame_displacement(&self, f: usize) -> Vec<f64> {
+        let n = self.vertex_count();
+        let mut out = vec![0.0f64; 3 * n];
+        match &self.content {
+            Content::Frames { frames, .. } => {
+                for (i, (p, r)) in frames[f].iter().zip(&self.rest).enumerate() {
+                    for a in 0..3 {
+                        out[3 * i + a] = p[a] as f64 - r[a];
+                    }
+                }
+            }
+            Content::Targets {
+                deltas,
+                times,
+                weights,
+                ..
+            } => {
+                if times.is_empty() {
+                    for (i, d) in deltas[f].iter().enumerate() {
+                        for a in 0..3 {
+                            out[3 * i + a] = d[a] as f64;
+                        }
+                    }
+                } else {
+                    for (k, d) in deltas.iter().enumerate() {
+                        let w = weights[f][k] as f64;
+                        if w == 0.0 {
+                            continue;
+                        }
+                        for (i, x) in d.iter().enumerate() {
+                            for a in 0..3 {
+                                out[3 * i + a] += w * x[a] as f64;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    /// Positions of frame `f`, n × 3 row-major.
+    pub fn frame_positions(&self, f: usize) -> Vec<f64> {
+        let mut d = self.frame_displacement(f);
+        for (i, r) in self.rest.iter().enumerate() {
+            for a in 0..3 {
+                d[3 * i + a] += r[a];
+            }
+        }
+        d
+    }
+
+    /// The arrays that welding must respect: every target delta, or every frame.
+    pub fn motion_arrays(&self) -> Vec<&[[f32; 3]]> {
+        match &self.content {
+            Content::Frames { frames, .. } => frames.iter().map(|f| &f[..]).collect(),
+            Content::Targets { deltas, .. } => deltas.iter().map(|f| &f[..]).collect(),
+        }
+    }
+
+    /// Bounding-box diagonal over the rest pose and every frame.
+    pub fn diagonal(&self) -> f64 {
+        let mut lo = [f64::INFINITY; 3];
+        let mut hi = [f64::NEG_INFINITY; 3];
+        let mut add = |p: &[f64]| {
+            for a in 0..3 {
+                lo[a] = lo[a].min(p[a]);
+                hi[a] = hi[a].max(p[a]);
+            }
+        };
+        for r in &self.rest {
+            add(r);
+        }
+        for f in 0..self.frame_count() {
+            for p in self.frame_positions(f).chunks_exact(3) {
+                add(p);
+            }
+        }
+        let d = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
+        (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+    }
+}
+
+/// Reads an animation, choosing the reader by extension: `.glb`/`.gltf`, or `.pc2` (rest
+/// mesh: `rest`, or the same path with `_ref.obj` / `_frame0.obj` / `.obj`).
+///
+/// # Errors
+/// [`Error::Input`] naming the file and the problem.
+pub fn read(path: &Path, rest: Option<&Path>) -> Result<Animation> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase())
+        .unwrap_or_default();
+    match ext.as_str() {
+        "glb" | "gltf" => gltf::read(path, &gltf::Options::default()),
+        "pc2" => {
+            let rest_path = match rest {
+                Some(r) => r.to_path_buf(),
+                None => pc2::find_rest(path).ok_or_else(|| {
+                    Error::input(
+                        path.display().to_string(),
+                        "no rest mesh given (--rest) and none found beside it (NAME_ref.obj, NAME_frame0.obj or NAME.obj)",
+                    )
+                })?,
+            };
+            let mesh = obj::read(&rest_path)?;
+            let cache = pc2::read(path)?;
+            if cache.vertex_count != mesh.positions.len() {
+                return Err(Error::input(
+                    path.display().to_string(),
+                    format!(
+                        "the cache has {} vertices but the rest mesh {} has {}",
+                        cache.vertex_count,
+                        rest_path.display(),
+                        mesh.positions.len()
+                    ),
+                ));
+            }
+            Ok(Animation {
+                source: path.display().to_string(),
+                rest: mesh.positions,
+                triangles: mesh.triangles,
+                content: Content::Frames {
+                    times: cache.times,
+                    frames: cache.frames,
+                },
+            })
+        }
+        _ => Err(Error::input(
+            path.display().to_string(),
+            "unknown input type (expected .glb, .gltf or .pc2)",
+        )),
+    }
+}

@@ -1,0 +1,115 @@
+//! PC2 point caches (Blender / 3ds Max "POINTCACHE2"): a 32-byte header (signature
+//! `POINTCACHE2\0`, version 1, point count, start frame, sample rate, sample count; all
+//! little-endian) followed by samples × points × 3 float32.
+
+use crate::error::{Error, Result};
+use byteorder::{LittleEndian, ReadBytesExt, WriteBytesExt};
+use std::io::Cursor;
+use std::path::{Path, PathBuf};
+
+/// A decoded PC2 cache.
+#[derive(Debug, Clone)]
+pub struct Pc2 {
+    /// Points per sample.
+    pub vertex_count: usize,
+    /// Time of each sample (start + k · rate, in the file's frame units).
+    pub times: Vec<f64>,
+    /// Positions per sample.
+    pub frames: Vec<Vec<[f32; 3]>>,
+}
+
+/// Reads a PC2 file.
+///
+/// # Errors
+/// [`Error::Input`] for a bad signature, a size that does not match the header, or NaN data.
+pub fn read(path: &Path) -> Result<Pc2> {
+    let name = path.display().to_string();
+    let bytes = std::fs::read(path).map_err(|e| Error::input(&name, e.to_string()))?;
+    parse(&bytes, &name)
+}
+
+/// Parses PC2 bytes; `name` is used in messages.
+///
+/// # Errors
+/// As [`read`].
+pub fn parse(bytes: &[u8], name: &str) -> Result<Pc2> {
+    if bytes.len() < 32 || &bytes[..12] != b"POINTCACHE2\0" {
+        return Err(Error::input(name, "not a PC2 file (missing POINTCACHE2 signature)"));
+    }
+    let mut c = Cursor::new(&bytes[12..32]);
+    let bad = |_| Error::input(name, "truncated PC2 header");
+    let _version = c.read_i32::<LittleEndian>().map_err(bad)?;
+    let points = c.read_i32::<LittleEndian>().map_err(bad)?;
+    let start = c.read_f32::<LittleEndian>().map_err(bad)?;
+    let rate = c.read_f32::<LittleEndian>().map_err(bad)?;
+    let samples = c.read_i32::<LittleEndian>().map_err(bad)?;
+    if points <= 0 || samples < 0 {
+        return Err(Error::input(name, format!("bad PC2 counts: {points} points, {samples} samples")));
+    }
+    let (p, s) = (points as usize, samples as usize);
+    let need = p
+        .checked_mul(s)
+        .and_then(|x| x.checked_mul(12))
+        .and_then(|x| x.checked_add(32))
+        .ok_or_else(|| Error::input(name, "PC2 size overflows"))?;
+    if need != bytes.len() {
+        return Err(Error::input(
+            name,
+            format!("PC2 header says {s} samples × {p} points = {need} bytes, file has {}", bytes.len()),
+        ));
+    }
+    let mut c = Cursor::new(&bytes[32..]);
+    let mut frames = Vec::with_capacity(s);
+    for f in 0..s {
+        let mut fr = Vec::with_capacity(p);
+        for v in 0..p {
+            let mut q = [0f32; 3];
+            for x in &mut q {
+                *x = c.read_f32::<LittleEndian>().map_err(|e| Error::input(name, e.to_string()))?;
+                if !x.is_finite() {
+                    return Err(Error::input(name, format!("sample {f}, vertex {v}: coordinate is not finite")));
+                }
+            }
+            fr.push(q);
+        }
+        frames.push(fr);
+    }
+    let step = if rate > 0.0 { rate as f64 } else { 1.0 };
+    Ok(Pc2 {
+        vertex_count: p,
+        times: (0..s).map(|k| start as f64 + k as f64 * step).collect(),
+        frames,
+    })
+}
+
+/// Serialises frames as PC2 (start frame 0, sample rate 1).
+pub fn write(frames: &[Vec<[f32; 3]>]) -> Vec<u8> {
+    let p = frames.first().map_or(0, |f| f.len());
+    let mut out = Vec::with_capacity(32 + frames.len() * p * 12);
+    out.extend_from_slice(b"POINTCACHE2\0");
+    // Writes into a Vec cannot fail.
+    let _ = out.write_i32::<LittleEndian>(1);
+    let _ = out.write_i32::<LittleEndian>(p as i32);
+    let _ = out.write_f32::<LittleEndian>(0.0);
+    let _ = out.write_f32::<LittleEndian>(1.0);
+    let _ = out.write_i32::<LittleEndian>(frames.len() as i32);
+    for f in frames {
+        for q in f {
+            for &x in q {
+                let _ = out.write_f32::<LittleEndian>(x);
+            }
+        }
+    }
+    out
+}
+
+/// The rest mesh conventionally stored beside a cache.
+pub fn find_rest(pc2: &Path) -> Option<PathBuf> {
+    let stem = pc2.file_stem()?.to_str()?;
+    let dir = pc2.parent()?;
+    let base = stem.strip_suffix("_frames").unwrap_or(stem);
+    [format!("{base}_ref.obj"), format!("{base}_frame0.obj"), format!("{base}.obj")]
+        .into_iter()
+        .map(|n| dir.join(n))
+        .find(|p| p.is_file())
+}
