@@ -124,6 +124,8 @@ impl Error {
             message: message.into(),
         }
     }
+    // Only the readers (encoder feature) report input-file errors.
+    #[cfg_attr(not(feature = "encoder"), allow(dead_code))]
     pub(crate) fn input(path: impl Into<String>, message: impl Into<String>) -> Self {
         Error::Input {
             path: path.into(),

@@ -26,19 +26,28 @@
 #![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
-#[cfg(feature = "cli")]
+#[cfg(feature = "encoder")]
 pub mod analysis;
+#[cfg(feature = "encoder")]
+pub mod encode;
 pub mod basis;
+pub mod container;
+pub mod decode;
 pub mod error;
 #[cfg(feature = "encoder")]
 pub mod fit;
-#[cfg(feature = "cli")]
+#[cfg(feature = "encoder")]
 pub mod io;
+pub mod limits;
 #[cfg(feature = "solver")]
 pub mod mesh;
-#[cfg(feature = "cli")]
+pub mod model;
+#[cfg(feature = "encoder")]
 pub mod prepare;
+pub mod quant;
 #[cfg(feature = "solver")]
 pub mod solve;
 
+pub use decode::{Decoder, Info};
 pub use error::{Error, Result};
+pub use limits::Limits;

@@ -7,14 +7,7 @@ use crate::io::{Animation, Content};
 use crate::mesh::{Surface, WeldOptions};
 use faer::Mat;
 
-/// Whether parameters are fitted per morph target or per frame.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Mode {
-    /// One parameter set per morph target, plus the weight tracks (paper eq. 7).
-    Expressions,
-    /// One parameter set per frame (vertex caches).
-    Frames,
-}
+pub use crate::model::Mode;
 
 /// The welded surface with the displacement columns to fit.
 pub struct Prepared {

@@ -1,0 +1,303 @@
+//! The `.fxz` byte container (spec/FORMAT.md §2–3): header, section table, CRC-32 and zstd.
+//! Bytes only, no maths: sections go in as tagged payloads and come out verified and
+//! decompressed, each size checked against the file and the caller's [`Limits`] first.
+
+use crate::error::{Error, Result};
+use crate::limits::Limits;
+use crate::quant::Reader;
+
+/// The 8-byte signature: a non-ASCII byte, "FXZ", CR LF, ^Z, LF (catches text-mode damage).
+pub const MAGIC: [u8; 8] = [0x89, b'F', b'X', b'Z', b'\r', b'\n', 0x1a, b'\n'];
+/// Major version written and read by this library.
+pub const MAJOR: u16 = 1;
+/// Minor version written by this library.
+pub const MINOR: u16 = 0;
+/// Header size in bytes.
+pub const HEADER_LEN: usize = 24;
+/// Section table entry size in bytes.
+pub const ENTRY_LEN: usize = 40;
+/// Flag bit: a reader that does not know this section must fail.
+pub const FLAG_REQUIRED: u16 = 1;
+/// zstd level the encoder uses (19: the files are written once and read many times).
+pub const ZSTD_LEVEL: i32 = 19;
+
+/// How a section payload is stored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Compression {
+    /// Raw bytes.
+    None = 0,
+    /// One zstd frame.
+    Zstd = 1,
+}
+
+/// A section to write.
+#[derive(Debug, Clone)]
+pub struct SectionOut {
+    /// Four ASCII bytes.
+    pub tag: [u8; 4],
+    /// Whether readers must understand it.
+    pub required: bool,
+    /// Uncompressed payload.
+    pub payload: Vec<u8>,
+    /// Storage.
+    pub compression: Compression,
+}
+
+/// A section after reading: verified and decompressed.
+#[derive(Debug, Clone)]
+pub struct SectionIn {
+    /// Four ASCII bytes.
+    pub tag: [u8; 4],
+    /// The required flag.
+    pub required: bool,
+    /// Absolute offset of the stored bytes.
+    pub offset: u64,
+    /// Stored (possibly compressed) length.
+    pub stored_len: u64,
+    /// Decompressed payload.
+    pub payload: Vec<u8>,
+}
+
+/// Sizes of one section, as [`crate::decode::Info`] reports them.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SectionInfo {
+    /// Tag as text.
+    pub tag: String,
+    /// Required flag.
+    pub required: bool,
+    /// Bytes in the file.
+    pub stored_len: u64,
+    /// Bytes after decompression.
+    pub raw_len: u64,
+}
+
+fn crc(b: &[u8]) -> u32 {
+    crc32fast::hash(b)
+}
+
+/// Serialises sections into a complete file.
+pub fn write(sections: &[SectionOut]) -> Result<Vec<u8>> {
+    let mut stored: Vec<Vec<u8>> = Vec::with_capacity(sections.len());
+    for s in sections {
+        stored.push(match s.compression {
+            Compression::None => s.payload.clone(),
+            Compression::Zstd => zstd::bulk::compress(&s.payload, ZSTD_LEVEL)?,
+        });
+    }
+    let table_len = ENTRY_LEN * sections.len();
+    let mut table = Vec::with_capacity(table_len);
+    let mut offset = (HEADER_LEN + table_len) as u64;
+    for (s, data) in sections.iter().zip(&stored) {
+        table.extend_from_slice(&s.tag);
+        table.extend_from_slice(&(if s.required { FLAG_REQUIRED } else { 0 }).to_le_bytes());
+        table.push(s.compression as u8);
+        table.push(0);
+        table.extend_from_slice(&offset.to_le_bytes());
+        table.extend_from_slice(&(data.len() as u64).to_le_bytes());
+        table.extend_from_slice(&(s.payload.len() as u64).to_le_bytes());
+        table.extend_from_slice(&crc(data).to_le_bytes());
+        table.extend_from_slice(&0u32.to_le_bytes());
+        offset += data.len() as u64;
+    }
+    let mut out = Vec::with_capacity(offset as usize);
+    out.extend_from_slice(&MAGIC);
+    out.extend_from_slice(&MAJOR.to_le_bytes());
+    out.extend_from_slice(&MINOR.to_le_bytes());
+    out.extend_from_slice(&(sections.len() as u32).to_le_bytes());
+    out.extend_from_slice(&crc(&table).to_le_bytes());
+    let hc = crc(&out[..20]);
+    out.extend_from_slice(&hc.to_le_bytes());
+    out.extend_from_slice(&table);
+    for d in stored {
+        out.extend_from_slice(&d);
+    }
+    Ok(out)
+}
+
+/// Checksums are skipped under `cfg(fuzzing)` so fuzzers reach the parsers behind them.
+fn check_crc(what: &str, offset: u64, stored: u32, data: &[u8]) -> Result<()> {
+    let computed = crc(data);
+    if cfg!(fuzzing) || computed == stored {
+        Ok(())
+    } else {
+        Err(Error::Checksum {
+            section: what.to_string(),
+            offset,
+            stored,
+            computed,
+        })
+    }
+}
+
+/// The version found in a file header.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Version {
+    /// Incompatible changes.
+    pub major: u16,
+    /// Compatible additions.
+    pub minor: u16,
+}
+
+/// A parsed table entry (before the payload is touched).
+#[derive(Debug, Clone)]
+pub(crate) struct Entry {
+    pub tag: [u8; 4],
+    pub required: bool,
+    pub compression: u8,
+    pub offset: u64,
+    pub stored_len: u64,
+    pub raw_len: u64,
+    pub crc: u32,
+}
+
+/// Tag as printable text (non-ASCII bytes escaped).
+pub fn tag_str(t: &[u8; 4]) -> String {
+    t.iter()
+        .map(|&b| {
+            if b.is_ascii_graphic() {
+                (b as char).to_string()
+            } else {
+                format!("\\x{b:02x}")
+            }
+        })
+        .collect()
+}
+
+/// Reads header and table, checking them (spec §3 steps 1–6), without touching payloads.
+pub(crate) fn read_table(bytes: &[u8], limits: &Limits) -> Result<(Version, Vec<Entry>)> {
+    let len = bytes.len() as u64;
+    if len > limits.max_input_bytes {
+        return Err(Error::LimitExceeded {
+            what: "input size",
+            requested: len,
+            limit: limits.max_input_bytes,
+        });
+    }
+    let mut r = Reader::new(bytes, 0, "header");
+    let magic = r.bytes(MAGIC.len()).map_err(|_| Error::format(0, "not an .fxz file (too short for the signature)"))?;
+    if magic != MAGIC {
+        return Err(Error::format(0, "not an .fxz file (bad signature)"));
+    }
+    let major = r.u16()?;
+    let minor = r.u16()?;
+    if major != MAJOR {
+        return Err(Error::Unsupported(format!(
+            "format version {major}.{minor}; this decoder reads major version {MAJOR}"
+        )));
+    }
+    let count = r.u32()?;
+    let table_crc = r.u32()?;
+    let header_crc = r.u32()?;
+    check_crc("header", 0, header_crc, &bytes[..20])?;
+    if count > limits.max_sections {
+        return Err(Error::LimitExceeded {
+            what: "section count",
+            requested: count as u64,
+            limit: limits.max_sections as u64,
+        });
+    }
+    let table_len = count as usize * ENTRY_LEN;
+    let table = r.bytes(table_len).map_err(|_| {
+        Error::format(HEADER_LEN as u64, format!("section table of {count} entries is cut off by the end of the file"))
+    })?;
+    check_crc("section table", HEADER_LEN as u64, table_crc, table)?;
+    let mut t = Reader::new(table, HEADER_LEN as u64, "section table");
+    let data_start = (HEADER_LEN + table_len) as u64;
+    let mut entries: Vec<Entry> = Vec::with_capacity(count as usize);
+    let mut total_raw = 0u64;
+    for i in 0..count {
+        let at = t.offset();
+        let tag: [u8; 4] = t.bytes(4)?.try_into().map_err(|_| Error::format(at, "tag"))?;
+        let flags = t.u16()?;
+        let compression = t.u8()?;
+        let reserved = t.u8()?;
+        let offset = t.u64()?;
+        let stored_len = t.u64()?;
+        let raw_len = t.u64()?;
+        let crc = t.u32()?;
+        let reserved2 = t.u32()?;
+        if flags & !FLAG_REQUIRED != 0 || reserved != 0 || reserved2 != 0 {
+            return Err(Error::format(at, format!("section {i} ('{}'): reserved bits are set", tag_str(&tag))));
+        }
+        if compression > 1 {
+            return Err(Error::format(at, format!("section {i} ('{}'): unknown compression {compression}", tag_str(&tag))));
+        }
+        if compression == 0 && raw_len != stored_len {
+            return Err(Error::format(at, format!("section {i} ('{}'): uncompressed but raw and stored lengths differ", tag_str(&tag))));
+        }
+        let end = offset.checked_add(stored_len);
+        if offset < data_start || end.is_none_or(|e| e > len) {
+            return Err(Error::format(
+                at,
+                format!(
+                    "section {i} ('{}'): bytes {offset}..{} lie outside the data area {data_start}..{len}",
+                    tag_str(&tag),
+                    offset.saturating_add(stored_len)
+                ),
+            ));
+        }
+        if entries.iter().any(|e| e.tag == tag) {
+            return Err(Error::format(at, format!("section '{}' appears twice", tag_str(&tag))));
+        }
+        total_raw = total_raw.saturating_add(raw_len);
+        if total_raw > limits.max_decompressed_bytes {
+            return Err(Error::LimitExceeded {
+                what: "decompressed bytes",
+                requested: total_raw,
+                limit: limits.max_decompressed_bytes,
+            });
+        }
+        entries.push(Entry {
+            tag,
+            required: flags & FLAG_REQUIRED != 0,
+            compression,
+            offset,
+            stored_len,
+            raw_len,
+            crc,
+        });
+    }
+    // Sections tile the data area in table order: no gaps, no overlaps, no trailing bytes.
+    let mut expect = data_start;
+    for (i, e) in entries.iter().enumerate() {
+        if e.offset != expect {
+            return Err(Error::format(
+                HEADER_LEN as u64 + (i * ENTRY_LEN) as u64,
+                format!("section {i} ('{}') starts at byte {}, expected {expect}", tag_str(&e.tag), e.offset),
+            ));
+        }
+        expect = e.offset + e.stored_len;
+    }
+    if expect != len {
+        return Err(Error::format(expect, format!("{} trailing bytes after the last section", len - expect)));
+    }
+    Ok((Version { major, minor }, entries))
+}
+
+/// Verifies and decompresses one section.
+pub(crate) fn load(bytes: &[u8], e: &Entry) -> Result<SectionIn> {
+    let name = tag_str(&e.tag);
+    // In range: checked by read_table.
+    let data = &bytes[e.offset as usize..(e.offset + e.stored_len) as usize];
+    check_crc(&name, e.offset, e.crc, data)?;
+    let payload = if e.compression == 1 {
+        let out = zstd::bulk::decompress(data, e.raw_len as usize)
+            .map_err(|err| Error::format(e.offset, format!("section '{name}': zstd: {err}")))?;
+        if out.len() as u64 != e.raw_len {
+            return Err(Error::format(
+                e.offset,
+                format!("section '{name}': decompressed to {} bytes, the table says {}", out.len(), e.raw_len),
+            ));
+        }
+        out
+    } else {
+        data.to_vec()
+    };
+    Ok(SectionIn {
+        tag: e.tag,
+        required: e.required,
+        offset: e.offset,
+        stored_len: e.stored_len,
+        payload,
+    })
+}

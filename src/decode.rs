@@ -1,0 +1,468 @@
+//! The decoder library: open a `.fxz` file, ask for frame i or time t, get positions.
+//!
+//! Opening parses and validates everything (every size against the file and the
+//! [`Limits`]), dequantises, and builds the basis: from the `BASS` section for stored-basis
+//! files, or by the spec's rebuild procedure for implicit-basis files (cargo feature
+//! `solver`). Expressions-mode files are reconstructed into their target shapes once, so a
+//! frame is one weighted sum; frames-mode files decode each frame as `rest + B P_f + R_f`.
+
+use crate::basis::Basis;
+use crate::container::{self, SectionInfo, Version};
+use crate::error::{Error, Result};
+use crate::limits::Limits;
+use crate::model::{BasisKind, FileModel, Interpolation, Mode, Times};
+
+/// What a file holds, without decoding any frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Info {
+    /// Format version.
+    pub version: Version,
+    /// Parameter layout.
+    pub mode: Mode,
+    /// Basis transport.
+    pub basis_kind: BasisKind,
+    /// Output vertices.
+    pub vertex_count: usize,
+    /// Welded vertices.
+    pub welded_count: usize,
+    /// Triangles.
+    pub triangle_count: usize,
+    /// Control points.
+    pub control_points: usize,
+    /// Fixed vertices.
+    pub fixed_count: usize,
+    /// Targets (expressions mode).
+    pub target_count: usize,
+    /// Frames (keys).
+    pub frame_count: usize,
+    /// Whether a residual layer is present.
+    pub has_residual: bool,
+    /// Energy weights and mass code.
+    pub ks: f64,
+    /// Bending weight.
+    pub kb: f64,
+    /// Mass code: 0 Voronoi, 1 barycentric.
+    pub mass: u8,
+    /// Interpolation between keys.
+    pub interpolation: Interpolation,
+    /// Bounding-box diagonal of the source (model units).
+    pub diagonal: f64,
+    /// Duration from the first to the last key, seconds.
+    pub duration: f64,
+    /// Target names.
+    pub names: Vec<String>,
+    /// Metadata JSON, if any.
+    pub meta: Option<String>,
+    /// Sections with their sizes, in file order.
+    pub sections: Vec<SectionInfo>,
+    /// File size, bytes.
+    pub file_bytes: u64,
+}
+
+/// Parses and validates a file, returning its model and info (no basis is built).
+///
+/// # Errors
+/// Any format, checksum, limit or unsupported-version error.
+pub fn parse(bytes: &[u8], limits: &Limits) -> Result<(FileModel, Info)> {
+    let (version, entries) = container::read_table(bytes, limits)?;
+    let mut sections = Vec::with_capacity(entries.len());
+    let mut infos = Vec::with_capacity(entries.len());
+    for e in &entries {
+        infos.push(SectionInfo {
+            tag: container::tag_str(&e.tag),
+            required: e.required,
+            stored_len: e.stored_len,
+            raw_len: e.raw_len,
+        });
+        sections.push(container::load(bytes, e)?);
+    }
+    let model = FileModel::from_sections(&sections, limits)?;
+    let duration = match &model.times {
+        Times::Uniform { step, .. } => *step * (model.frame_count.saturating_sub(1)) as f64,
+        Times::Explicit(t) => t.last().copied().unwrap_or(0.0) - t.first().copied().unwrap_or(0.0),
+    };
+    let info = Info {
+        version,
+        mode: model.mode,
+        basis_kind: model.basis_kind,
+        vertex_count: model.vertex_count as usize,
+        welded_count: model.welded_count(),
+        triangle_count: model.triangles.len(),
+        control_points: model.handles.len(),
+        fixed_count: model.fixed.len(),
+        target_count: model.target_count as usize,
+        frame_count: model.frame_count as usize,
+        has_residual: model.residual.is_some(),
+        ks: model.ks,
+        kb: model.kb,
+        mass: model.mass,
+        interpolation: model.interpolation,
+        diagonal: model.diagonal,
+        duration,
+        names: model.names.clone(),
+        meta: model.meta.clone(),
+        sections: infos,
+        file_bytes: bytes.len() as u64,
+    };
+    Ok((model, info))
+}
+
+/// Reads only the information of a file (validates everything, builds no basis).
+///
+/// # Errors
+/// As [`parse`].
+pub fn read_info(bytes: &[u8], limits: &Limits) -> Result<Info> {
+    parse(bytes, limits).map(|(_, i)| i)
+}
+
+/// Dequantised rest positions (welded × 3).
+pub(crate) fn rest_positions(model: &FileModel) -> Vec<f64> {
+    let s = model.positions.step;
+    model
+        .positions
+        .q
+        .chunks_exact(3)
+        .flat_map(|q| (0..3).map(move |a| model.origin[a] + q[a] as f64 * s))
+        .collect()
+}
+
+/// Builds the decoder's basis for a model (spec §5).
+///
+/// # Errors
+/// [`Error::Unsupported`] for an implicit basis without the `solver` feature; solver or
+/// constraint errors for a file whose surface cannot carry its constraints.
+pub fn model_basis(model: &FileModel, rest: &[f64]) -> Result<Basis> {
+    let n = model.welded_count();
+    let m = model.handles.len();
+    match (&model.basis, model.basis_kind) {
+        (Some(b), BasisKind::Stored) => Ok(Basis::from_row_major(n, m, b.q.iter().map(|&q| q as f64 * b.step).collect())),
+        _ => rebuild_basis(model, rest),
+    }
+}
+
+#[cfg(feature = "solver")]
+fn rebuild_basis(model: &FileModel, rest: &[f64]) -> Result<Basis> {
+    use crate::mesh::Surface;
+    use crate::mesh::operator::{Energy, MassKind};
+    use crate::solve::{BasisSolver, Constraints};
+    let n = model.welded_count();
+    let positions: Vec<[f64; 3]> = rest.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect();
+    for (f, t) in model.triangles.iter().enumerate() {
+        let a2 = crate::mesh::double_area(positions[t[0] as usize], positions[t[1] as usize], positions[t[2] as usize]);
+        if !(a2 > 0.0 && a2.is_finite()) {
+            return Err(Error::format(0, format!("MESH: triangle {f} has zero area, the basis is undefined")));
+        }
+    }
+    let surface = Surface {
+        positions,
+        triangles: model.triangles.clone(),
+        file_to_welded: (0..n as u32).collect(),
+        welded_to_file: (0..n as u32).collect(),
+        warnings: Vec::new(),
+    };
+    let mass = MassKind::from_code(model.mass).ok_or_else(|| Error::format(0, "unknown mass type"))?;
+    let solver = BasisSolver::new(&surface, Energy { ks: model.ks, kb: model.kb, mass })?;
+    let c = Constraints { handles: model.handles.clone(), fixed: model.fixed.clone() };
+    solver.basis(&surface, &c)
+}
+
+#[cfg(not(feature = "solver"))]
+fn rebuild_basis(_: &FileModel, _: &[f64]) -> Result<Basis> {
+    Err(Error::Unsupported(
+        "this file has an implicit basis, which needs the decoder's 'solver' feature (sparse Cholesky); rebuild fxz with --features solver or encode with --basis stored".into(),
+    ))
+}
+
+/// An open `.fxz` file, ready to decode frames.
+pub struct Decoder {
+    model: FileModel,
+    info: Info,
+    rest: Vec<f64>,
+    basis: Basis,
+    /// Expressions mode: reconstructed target displacements, K × welded × 3.
+    targets: Vec<f64>,
+}
+
+impl Decoder {
+    /// Opens a file with the default [`Limits`].
+    ///
+    /// # Errors
+    /// As [`Decoder::with_limits`].
+    pub fn new(bytes: &[u8]) -> Result<Decoder> {
+        Self::with_limits(bytes, Limits::default())
+    }
+
+    /// Opens a file, refusing anything beyond `limits`.
+    ///
+    /// # Errors
+    /// Format, checksum, limit, unsupported-version or solver errors; never panics.
+    pub fn with_limits(bytes: &[u8], limits: Limits) -> Result<Decoder> {
+        let (model, info) = parse(bytes, &limits)?;
+        let rest = rest_positions(&model);
+        let basis = model_basis(&model, &rest)?;
+        let mut d = Decoder { model, info, rest, basis, targets: Vec::new() };
+        if d.model.mode == Mode::Expressions {
+            let n = d.model.welded_count();
+            let k = d.model.target_count as usize;
+            let mut t = vec![0.0f64; k * n * 3];
+            for j in 0..k {
+                d.column_displacement(j, &mut t[j * n * 3..(j + 1) * n * 3]);
+            }
+            d.targets = t;
+        }
+        Ok(d)
+    }
+
+    /// The file's information.
+    pub fn info(&self) -> &Info {
+        &self.info
+    }
+
+    /// Output vertices per frame.
+    pub fn vertex_count(&self) -> usize {
+        self.model.vertex_count as usize
+    }
+
+    /// Frames (keys).
+    pub fn frame_count(&self) -> usize {
+        self.model.frame_count as usize
+    }
+
+    /// Number of morph targets (0 in frames mode).
+    pub fn target_count(&self) -> usize {
+        self.model.target_count as usize
+    }
+
+    /// The basis the decoder uses.
+    pub fn basis(&self) -> &Basis {
+        &self.basis
+    }
+
+    /// The parsed file model.
+    pub fn model(&self) -> &FileModel {
+        &self.model
+    }
+
+    /// Time of key `f`, seconds.
+    pub fn time(&self, f: usize) -> f64 {
+        match &self.model.times {
+            Times::Uniform { start, step } => start + step * f as f64,
+            Times::Explicit(t) => t.get(f).copied().unwrap_or(0.0),
+        }
+    }
+
+    /// `B P_c + R_c` for column c (target or frame), welded × 3.
+    fn column_displacement(&self, c: usize, out: &mut [f64]) {
+        let m = self.model.handles.len();
+        let n = self.model.welded_count();
+        let ps = self.model.params.step;
+        let p: Vec<f64> = self.model.params.q[c * m * 3..(c + 1) * m * 3].iter().map(|&q| q as f64 * ps).collect();
+        out.iter_mut().for_each(|x| *x = 0.0);
+        self.basis.apply_add(&p, out);
+        if let Some(r) = &self.model.residual {
+            for (o, &q) in out.iter_mut().zip(&r.q[c * n * 3..(c + 1) * n * 3]) {
+                *o += q as f64 * r.step;
+            }
+        }
+    }
+
+    fn check_out(&self, out: &[f32]) -> Result<()> {
+        let need = self.vertex_count() * 3;
+        if out.len() != need {
+            return Err(Error::InvalidArgument(format!("output buffer has {} floats, a frame needs {need}", out.len())));
+        }
+        Ok(())
+    }
+
+    fn scatter(&self, welded_disp: &[f64], out: &mut [f32]) {
+        for (o, &w) in out.chunks_exact_mut(3).zip(&self.model.map) {
+            let w = w as usize;
+            for a in 0..3 {
+                o[a] = (self.rest[3 * w + a] + welded_disp[3 * w + a]) as f32;
+            }
+        }
+    }
+
+    /// Welded displacement of frame f (f64).
+    fn frame_welded(&self, f: usize) -> Vec<f64> {
+        let n = self.model.welded_count();
+        let mut d = vec![0.0f64; n * 3];
+        match self.model.mode {
+            Mode::Frames => self.column_displacement(f, &mut d),
+            Mode::Expressions => {
+                let k = self.target_count();
+                if let Some(w) = &self.model.weights {
+                    let ws: Vec<f64> = w.q[f * k..(f + 1) * k].iter().map(|&q| q as f64 * w.step).collect();
+                    self.blend_welded(&ws, &mut d);
+                }
+            }
+        }
+        d
+    }
+
+    fn blend_welded(&self, weights: &[f64], d: &mut [f64]) {
+        let n3 = self.model.welded_count() * 3;
+        for (j, &w) in weights.iter().enumerate() {
+            if w == 0.0 {
+                continue;
+            }
+            for (x, &t) in d.iter_mut().zip(&self.targets[j * n3..(j + 1) * n3]) {
+                *x += w * t;
+            }
+        }
+    }
+
+    /// Decodes frame `f` into `out` (vertex_count × 3 floats, xyz per vertex).
+    ///
+    /// # Errors
+    /// [`Error::InvalidArgument`] for a frame out of range or a buffer of the wrong size.
+    pub fn decode_frame(&self, f: usize, out: &mut [f32]) -> Result<()> {
+        self.check_out(out)?;
+        if f >= self.frame_count() {
+            return Err(Error::InvalidArgument(format!("frame {f} is out of range ({} frames)", self.frame_count())));
+        }
+        let d = self.frame_welded(f);
+        self.scatter(&d, out);
+        Ok(())
+    }
+
+    /// Decodes `count` frames from `start` into `out` (count × vertex_count × 3). Frames
+    /// mode computes them as one product `B · [P_start … P_end]`.
+    ///
+    /// # Errors
+    /// As [`Decoder::decode_frame`].
+    pub fn decode_range(&self, start: usize, count: usize, out: &mut [f32]) -> Result<()> {
+        let per = self.vertex_count() * 3;
+        if start.checked_add(count).is_none_or(|e| e > self.frame_count()) || out.len() != per * count {
+            return Err(Error::InvalidArgument(format!(
+                "range {start}+{count} of {} frames into {} floats",
+                self.frame_count(),
+                out.len()
+            )));
+        }
+        if self.model.mode == Mode::Frames && count > 1 {
+            let n = self.model.welded_count();
+            let m = self.model.handles.len();
+            let ps = self.model.params.step;
+            let b = self.basis.data();
+            let mut d = vec![0.0f64; count * n * 3];
+            let p = &self.model.params.q[start * m * 3..(start + count) * m * 3];
+            for i in 0..n {
+                let row = &b[i * m..(i + 1) * m];
+                for f in 0..count {
+                    let pf = &p[f * m * 3..(f + 1) * m * 3];
+                    let (mut x, mut y, mut z) = (0.0, 0.0, 0.0);
+                    for (bk, q) in row.iter().zip(pf.chunks_exact(3)) {
+                        x += bk * q[0] as f64;
+                        y += bk * q[1] as f64;
+                        z += bk * q[2] as f64;
+                    }
+                    let o = &mut d[f * n * 3 + 3 * i..f * n * 3 + 3 * i + 3];
+                    o[0] = x * ps;
+                    o[1] = y * ps;
+                    o[2] = z * ps;
+                }
+            }
+            if let Some(r) = &self.model.residual {
+                for f in 0..count {
+                    let src = &r.q[(start + f) * n * 3..(start + f + 1) * n * 3];
+                    for (x, &q) in d[f * n * 3..(f + 1) * n * 3].iter_mut().zip(src) {
+                        *x += q as f64 * r.step;
+                    }
+                }
+            }
+            for f in 0..count {
+                self.scatter(&d[f * n * 3..(f + 1) * n * 3], &mut out[f * per..(f + 1) * per]);
+            }
+            return Ok(());
+        }
+        for f in 0..count {
+            self.decode_frame(start + f, &mut out[f * per..(f + 1) * per])?;
+        }
+        Ok(())
+    }
+
+    /// Positions at time `t` (seconds) with the file's interpolation; clamps outside the
+    /// key range.
+    ///
+    /// # Errors
+    /// [`Error::InvalidArgument`] for a buffer of the wrong size or a non-finite time.
+    pub fn sample(&self, t: f64, out: &mut [f32]) -> Result<()> {
+        self.check_out(out)?;
+        if !t.is_finite() {
+            return Err(Error::InvalidArgument("time is not finite".into()));
+        }
+        let fc = self.frame_count();
+        if fc == 0 {
+            return Err(Error::InvalidArgument("the file has no frames".into()));
+        }
+        // Key interval containing t.
+        let (mut lo, mut hi) = (0usize, fc - 1);
+        if t <= self.time(0) {
+            hi = 0;
+        } else if t >= self.time(fc - 1) {
+            lo = fc - 1;
+        } else {
+            while hi - lo > 1 {
+                let mid = (lo + hi) / 2;
+                if self.time(mid) <= t {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+        }
+        if lo >= hi || self.model.interpolation == Interpolation::Step {
+            let f = if hi == 0 { 0 } else { lo };
+            return self.decode_frame(f, out);
+        }
+        let a = (t - self.time(lo)) / (self.time(hi) - self.time(lo));
+        let d0 = self.frame_welded(lo);
+        let d1 = self.frame_welded(hi);
+        let d: Vec<f64> = d0.iter().zip(&d1).map(|(x, y)| x + a * (y - x)).collect();
+        self.scatter(&d, out);
+        Ok(())
+    }
+
+    /// Iterates over every frame's positions.
+    pub fn frames(&self) -> impl Iterator<Item = Vec<f32>> + '_ {
+        (0..self.frame_count()).map(move |f| {
+            let mut out = vec![0.0f32; self.vertex_count() * 3];
+            let d = self.frame_welded(f);
+            self.scatter(&d, &mut out);
+            out
+        })
+    }
+
+    /// Expressions mode: the reconstructed shape of target j at weight 1 (positions).
+    ///
+    /// # Errors
+    /// [`Error::InvalidArgument`] in frames mode, for j out of range or a wrong buffer.
+    pub fn target_shape(&self, j: usize, out: &mut [f32]) -> Result<()> {
+        let mut w = vec![0.0f32; self.target_count()];
+        if j >= w.len() {
+            return Err(Error::InvalidArgument(format!("target {j} is out of range ({} targets)", w.len())));
+        }
+        w[j] = 1.0;
+        self.blend(&w, out)
+    }
+
+    /// Expressions mode: positions for caller-given weights (eq. 7; weights are not clamped).
+    ///
+    /// # Errors
+    /// [`Error::InvalidArgument`] in frames mode or for wrong lengths.
+    pub fn blend(&self, weights: &[f32], out: &mut [f32]) -> Result<()> {
+        self.check_out(out)?;
+        if self.model.mode != Mode::Expressions {
+            return Err(Error::InvalidArgument("blending needs an expressions-mode file".into()));
+        }
+        if weights.len() != self.target_count() {
+            return Err(Error::InvalidArgument(format!("{} weights for {} targets", weights.len(), self.target_count())));
+        }
+        let w: Vec<f64> = weights.iter().map(|&x| x as f64).collect();
+        let mut d = vec![0.0f64; self.model.welded_count() * 3];
+        self.blend_welded(&w, &mut d);
+        self.scatter(&d, out);
+        Ok(())
+    }
+}

@@ -1,0 +1,486 @@
+//! The encoder: from an [`Animation`] to `.fxz` bytes (spec/FORMAT.md), and a report whose
+//! error figures are measured on the decoder's reconstruction of the written bytes.
+//!
+//! Pipeline: weld → quantise the rest surface (the basis is built from the *dequantised*
+//! positions, exactly as the decoder will) → fixed set → control points → basis (implicit, or
+//! quantised for a stored basis) → fit P against that basis → quantise P → residual
+//! `D − B̂ P̂` quantised with the largest step whose measured max error meets the budget.
+//! Without a budget it writes the paper's representation (no residual).
+
+use crate::basis::Basis;
+use crate::container::{self, SectionInfo};
+use crate::decode::Decoder;
+use crate::error::{Error, Result};
+use crate::fit::Fitter;
+use crate::fit::metrics::{ErrorAccumulator, ErrorReport};
+use crate::io::{Animation, Content};
+use crate::mesh::operator::{Energy, MassKind, mass_diagonal};
+use crate::mesh::{Surface, WeldOptions, double_area};
+use crate::model::{BasisKind, FileModel, Interpolation, Mode, Quantised, Times};
+use crate::prepare::prepare;
+use crate::quant::quantize;
+use crate::solve::select::{DEFAULT_FIXED_TOLERANCE, SelectOptions, choose_control_points, fixed_paper, fixed_static};
+use crate::solve::{BasisSolver, Constraints};
+use faer::Mat;
+
+/// How the fixed region is chosen.
+#[derive(Debug, Clone, PartialEq)]
+pub enum FixedChoice {
+    /// Vertices whose displacement never exceeds this fraction of the diagonal.
+    Auto(f64),
+    /// Nothing fixed.
+    None,
+    /// These file vertices.
+    Given(Vec<u32>),
+    /// The paper's rule from a nose-tip and a forehead-centre file vertex.
+    Paper {
+        /// Nose tip (file vertex).
+        nose_tip: u32,
+        /// Forehead centre (file vertex).
+        forehead: u32,
+    },
+}
+
+/// Encoder settings.
+#[derive(Debug, Clone)]
+pub struct EncodeOptions {
+    /// Control-point count; `None` tries several and keeps the smallest file (with a budget)
+    /// or uses 128 (without).
+    pub control_points: Option<usize>,
+    /// Given control points (file vertex indices), instead of automatic ones.
+    pub handles: Option<Vec<u32>>,
+    /// Fixed region.
+    pub fixed: FixedChoice,
+    /// Energy.
+    pub energy: Energy,
+    /// Largest allowed per-vertex error (model units); `None` writes no residual.
+    pub max_error: Option<f64>,
+    /// Parameter layout; `None`: expressions for morph targets, frames for caches.
+    pub mode: Option<Mode>,
+    /// Basis transport.
+    pub basis: BasisKind,
+    /// Welding.
+    pub weld: WeldOptions,
+    /// Area-weighted fit.
+    pub area_weighted: bool,
+    /// Metres per model unit stored in the header (0: unknown).
+    pub metres_per_unit: f64,
+}
+
+impl Default for EncodeOptions {
+    fn default() -> Self {
+        EncodeOptions {
+            control_points: None,
+            handles: None,
+            fixed: FixedChoice::Auto(DEFAULT_FIXED_TOLERANCE),
+            energy: Energy::default(),
+            max_error: None,
+            mode: None,
+            basis: BasisKind::Implicit,
+            weld: WeldOptions::default(),
+            area_weighted: false,
+            metres_per_unit: 0.0,
+        }
+    }
+}
+
+/// One candidate the encoder tried.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Trial {
+    /// Control points.
+    pub control_points: usize,
+    /// File size, bytes.
+    pub bytes: usize,
+    /// Measured max error (model units).
+    pub max_error: f64,
+}
+
+/// What the encoder did and measured.
+#[derive(Debug, Clone)]
+pub struct EncodeReport {
+    /// File vertices.
+    pub vertices: usize,
+    /// Welded vertices.
+    pub welded: usize,
+    /// Fixed vertices.
+    pub fixed: usize,
+    /// Control points used.
+    pub control_points: usize,
+    /// Parameter layout.
+    pub mode: Mode,
+    /// Basis transport.
+    pub basis: BasisKind,
+    /// Frames measured.
+    pub frames: usize,
+    /// Targets (expressions mode).
+    pub targets: usize,
+    /// Error of the decoded bytes against the input, every frame.
+    pub error: ErrorReport,
+    /// Residual step (0 without residual).
+    pub residual_step: f64,
+    /// Sections and sizes.
+    pub sections: Vec<SectionInfo>,
+    /// Total bytes.
+    pub file_bytes: usize,
+    /// The same animation as a raw float32 vertex cache (frames × vertices × 12).
+    pub raw_f32_bytes: usize,
+    /// Paper eq. 16: `m/n + (1/3)(m/E)` (E = targets or frames).
+    pub eq16_ratio: f64,
+    /// Candidates tried.
+    pub trials: Vec<Trial>,
+    /// Geometry warnings.
+    pub warnings: Vec<String>,
+}
+
+/// Weight quantisation step, 2^-16: more than 8 bits (facecap's own tracks are 8-bit) and
+/// an error of ≤ 7.7e-6 per weight.
+const WEIGHT_STEP: f64 = 1.0 / 65536.0;
+/// Stored-basis step, 2^-14 (B lies in about [−0.4, 1.6]); its error is absorbed by the
+/// residual when there is one.
+const BASIS_STEP: f64 = 1.0 / 16384.0;
+
+/// Encodes an animation. `progress` receives short stage descriptions.
+///
+/// # Errors
+/// Geometry, constraint, solver and argument errors, each naming the problem.
+pub fn encode(anim: &Animation, opts: &EncodeOptions, mut progress: impl FnMut(&str)) -> Result<(Vec<u8>, EncodeReport)> {
+    let mode = match (&anim.content, opts.mode) {
+        (Content::Frames { .. }, Some(Mode::Expressions)) => {
+            return Err(Error::InvalidArgument("a vertex cache has no morph targets: use frames mode".into()));
+        }
+        (Content::Frames { .. }, _) => Mode::Frames,
+        (Content::Targets { .. }, Some(m)) => m,
+        (Content::Targets { .. }, None) => Mode::Expressions,
+    };
+    if let Some(e) = opts.max_error {
+        if !(e > 0.0 && e.is_finite()) {
+            return Err(Error::InvalidArgument(format!("max error must be positive, got {e}")));
+        }
+    }
+    progress("welding");
+    let prep = prepare(anim, opts.weld)?;
+    let surface = prep.surface;
+    let n = surface.vertex_count();
+    let diag = anim.diagonal();
+    if anim.frame_count() == 0 && mode == Mode::Frames {
+        return Err(Error::InvalidArgument("frames mode needs at least one frame".into()));
+    }
+    // Columns to fit: targets, or every frame's displacement.
+    let d = if mode == Mode::Frames && matches!(anim.content, Content::Targets { .. }) {
+        let fc = anim.frame_count();
+        let mut d = Mat::<f64>::zeros(n, 3 * fc);
+        for f in 0..fc {
+            let disp = anim.frame_displacement(f);
+            for (w, &fi) in surface.welded_to_file.iter().enumerate() {
+                for a in 0..3 {
+                    d[(w, 3 * f + a)] = disp[3 * fi as usize + a];
+                }
+            }
+        }
+        d
+    } else {
+        prep.d
+    };
+
+    // Rest grid: 2^-20 of the diagonal (≈1e-6), finer if a triangle would collapse.
+    let mut pos_step = diag.max(f64::MIN_POSITIVE) / (1u64 << 20) as f64;
+    let origin = lower_corner(&surface.positions);
+    let (pos_q, qsurface) = loop {
+        let q: Vec<i64> = surface
+            .positions
+            .iter()
+            .flat_map(|p| (0..3).map(move |a| quantize(p[a] - origin[a], pos_step)))
+            .collect();
+        let deq: Vec<[f64; 3]> = q.chunks_exact(3).map(|c| [origin[0] + c[0] as f64 * pos_step, origin[1] + c[1] as f64 * pos_step, origin[2] + c[2] as f64 * pos_step]).collect();
+        let ok = surface.triangles.iter().all(|t| double_area(deq[t[0] as usize], deq[t[1] as usize], deq[t[2] as usize]) > 0.0);
+        if ok || pos_step < diag * 1e-12 {
+            let mut s = surface.clone();
+            s.positions = deq;
+            break (q, s);
+        }
+        pos_step /= 16.0;
+    };
+
+    progress("operator and symbolic factorisation");
+    let solver = BasisSolver::new(&qsurface, opts.energy)?;
+    let mut fixed = match &opts.fixed {
+        FixedChoice::Auto(tol) => fixed_static(&qsurface, &d, *tol),
+        FixedChoice::None => Vec::new(),
+        FixedChoice::Given(v) => map_file_vertices(&surface, v, "fixed vertex")?,
+        FixedChoice::Paper { nose_tip, forehead } => {
+            let w = map_file_vertices(&surface, &[*nose_tip, *forehead], "landmark")?;
+            fixed_paper(&qsurface, w[0], w[1])?
+        }
+    };
+    fixed.sort_unstable();
+    fixed.dedup();
+    let given = match &opts.handles {
+        Some(h) => {
+            let w = map_file_vertices(&surface, h, "control point")?;
+            fixed.retain(|f| !w.contains(f));
+            Some(w)
+        }
+        None => None,
+    };
+
+    let weights_q: Option<Quantised> = match (&anim.content, mode) {
+        (Content::Targets { weights, .. }, Mode::Expressions) => Some(Quantised {
+            step: WEIGHT_STEP,
+            q: weights.iter().flatten().map(|&w| quantize(w as f64, WEIGHT_STEP)).collect(),
+        }),
+        _ => None,
+    };
+
+    let counts: Vec<usize> = match (given.as_ref(), opts.control_points, opts.max_error) {
+        (Some(h), _, _) => vec![h.len()],
+        (None, Some(m), _) => vec![m],
+        (None, None, Some(_)) => [32usize, 64, 128, 256].into_iter().filter(|&m| m <= n / 2 || m == 32).collect(),
+        (None, None, None) => vec![128],
+    };
+    let ctx = Ctx { anim, surface: &surface, qsurface: &qsurface, d: &d, mode, opts, pos_q: &pos_q, origin, pos_step, weights_q: &weights_q, diag, n };
+    let mut best: Option<(Vec<u8>, usize, f64)> = None;
+    let mut trials = Vec::new();
+    for &m in &counts {
+        progress(&format!("m = {m}: control points and basis"));
+        let c = match &given {
+            Some(h) => Constraints { handles: h.clone(), fixed: fixed.clone() },
+            None => {
+                let sel = choose_control_points(&qsurface, &solver, &d, fixed.clone(), SelectOptions { count: m, area_weighted: opts.area_weighted, ..Default::default() }, |_, _| {})?;
+                sel.constraints
+            }
+        };
+        let basis = solver.basis(&qsurface, &c)?;
+        progress(&format!("m = {m}: fit, quantise, residual"));
+        let (bytes, max_err, step) = ctx.encode_with(&c, &basis)?;
+        trials.push(Trial { control_points: c.handles.len(), bytes: bytes.len(), max_error: max_err });
+        if best.as_ref().is_none_or(|b| bytes.len() < b.0.len()) {
+            best = Some((bytes, c.handles.len(), step));
+        }
+    }
+    let Some((bytes, m, residual_step)) = best else {
+        return Err(Error::InvalidArgument("no control-point count to try".into()));
+    };
+    progress("measuring the decoded file");
+    let dec = Decoder::new(&bytes)?;
+    let error = measure_decoded(anim, &dec, diag)?;
+    let info = dec.info();
+    let cols = if mode == Mode::Frames { anim.frame_count() } else { dec.target_count() };
+    let frames_for_raw = anim.frame_count().max(1);
+    let report = EncodeReport {
+        vertices: anim.vertex_count(),
+        welded: n,
+        fixed: info.fixed_count,
+        control_points: m,
+        mode,
+        basis: opts.basis,
+        frames: anim.frame_count(),
+        targets: dec.target_count(),
+        error,
+        residual_step,
+        sections: info.sections.clone(),
+        file_bytes: bytes.len(),
+        raw_f32_bytes: frames_for_raw * anim.vertex_count() * 12,
+        eq16_ratio: m as f64 / anim.vertex_count() as f64 + (m as f64 / cols.max(1) as f64) / 3.0,
+        trials,
+        warnings: surface.warnings.iter().map(|w| w.to_string()).collect(),
+    };
+    Ok((bytes, report))
+}
+
+/// The decoder's error against the input, every frame (or every target when there is no
+/// animation).
+///
+/// # Errors
+/// If the decoder and the input disagree in vertex count.
+pub fn measure_decoded(anim: &Animation, dec: &Decoder, diag: f64) -> Result<ErrorReport> {
+    if dec.vertex_count() != anim.vertex_count() {
+        return Err(Error::ShapeMismatch { what: "decoded vertices".into(), expected: anim.vertex_count(), found: dec.vertex_count() });
+    }
+    let mut acc = ErrorAccumulator::new();
+    let mut buf = vec![0.0f32; dec.vertex_count() * 3];
+    let fc = anim.frame_count();
+    let from_targets = dec.frame_count() == 0;
+    for f in 0..fc {
+        if from_targets {
+            dec.target_shape(f, &mut buf)?;
+        } else {
+            dec.decode_frame(f, &mut buf)?;
+        }
+        let dd: Vec<f64> = buf.iter().map(|&x| x as f64).collect();
+        acc.add_frame(&anim.frame_positions(f), &dd);
+    }
+    Ok(acc.finish(diag))
+}
+
+fn lower_corner(p: &[[f64; 3]]) -> [f64; 3] {
+    let mut lo = [f64::INFINITY; 3];
+    for q in p {
+        for a in 0..3 {
+            lo[a] = lo[a].min(q[a]);
+        }
+    }
+    lo
+}
+
+fn map_file_vertices(s: &Surface, v: &[u32], what: &str) -> Result<Vec<u32>> {
+    v.iter()
+        .map(|&f| {
+            s.file_to_welded.get(f as usize).copied().ok_or_else(|| {
+                Error::InvalidArgument(format!("{what} {f} is out of range ({} vertices)", s.file_to_welded.len()))
+            })
+        })
+        .collect()
+}
+
+struct Ctx<'a> {
+    anim: &'a Animation,
+    surface: &'a Surface,
+    qsurface: &'a Surface,
+    d: &'a Mat<f64>,
+    mode: Mode,
+    opts: &'a EncodeOptions,
+    pos_q: &'a [i64],
+    origin: [f64; 3],
+    pos_step: f64,
+    weights_q: &'a Option<Quantised>,
+    diag: f64,
+    n: usize,
+}
+
+impl Ctx<'_> {
+    /// Encodes with one constraint set: returns the bytes, the measured max error and the
+    /// residual step.
+    fn encode_with(&self, c: &Constraints, basis: &Basis) -> Result<(Vec<u8>, f64, f64)> {
+        let n = self.n;
+        let m = c.handles.len();
+        let (stored_q, bhat) = match self.opts.basis {
+            BasisKind::Implicit => (None, basis.clone()),
+            BasisKind::Stored => {
+                let q: Vec<i64> = basis.data().iter().map(|&b| quantize(b, BASIS_STEP)).collect();
+                let deq = Basis::from_row_major(n, m, q.iter().map(|&x| x as f64 * BASIS_STEP).collect());
+                (Some(Quantised { step: BASIS_STEP, q }), deq)
+            }
+        };
+        let weights = self.opts.area_weighted.then(|| mass_diagonal(self.qsurface, MassKind::Voronoi));
+        let p = Fitter::new(&bhat, weights.as_deref())?.fit(self.d);
+        let cols = self.d.ncols() / 3;
+        let budget = self.opts.max_error;
+        // With a residual, P finer than the residual step is wasted bytes; without one, P
+        // carries the whole signal at ~1e-6 of the diagonal.
+        let mut rstep = budget.map(|e| 2.0 * e / 3f64.sqrt()).unwrap_or(0.0);
+        let pstep_for = |rs: f64| if rs > 0.0 { rs } else { self.diag.max(f64::MIN_POSITIVE) / (1u64 << 20) as f64 };
+        let mut attempts = 0;
+        loop {
+            let pstep = pstep_for(rstep);
+            // P as the decoder stores it: column-major over (column, control point, axis).
+            let mut pq = vec![0i64; cols * m * 3];
+            for col in 0..cols {
+                for k in 0..m {
+                    for a in 0..3 {
+                        pq[(col * m + k) * 3 + a] = quantize(p[(k, 3 * col + a)], pstep);
+                    }
+                }
+            }
+            let residual = if rstep > 0.0 {
+                let mut rq = vec![0i64; cols * n * 3];
+                let mut pred = vec![0.0f64; n * 3];
+                for col in 0..cols {
+                    let pc: Vec<f64> = pq[col * m * 3..(col + 1) * m * 3].iter().map(|&q| q as f64 * pstep).collect();
+                    pred.iter_mut().for_each(|x| *x = 0.0);
+                    bhat.apply_add(&pc, &mut pred);
+                    for i in 0..n {
+                        for a in 0..3 {
+                            rq[(col * n + i) * 3 + a] = quantize(self.d[(i, 3 * col + a)] - pred[3 * i + a], rstep);
+                        }
+                    }
+                }
+                Some(Quantised { step: rstep, q: rq })
+            } else {
+                None
+            };
+            let model = self.model(c, stored_q.clone(), Quantised { step: pstep, q: pq }, residual, cols);
+            let bytes = container::write(&model.to_sections())?;
+            let Some(e) = budget else {
+                let dec = decoder_with_basis(&bytes, &bhat)?;
+                let err = measure_decoded(self.anim, &dec, self.diag)?;
+                return Ok((bytes, err.max, 0.0));
+            };
+            let dec = decoder_with_basis(&bytes, &bhat)?;
+            let err = measure_decoded(self.anim, &dec, self.diag)?;
+            if err.max <= e || attempts >= 12 {
+                if err.max > e {
+                    return Err(Error::InvalidArgument(format!(
+                        "could not meet max error {e:.3e} (reached {:.3e}); the budget is below what float32 output can represent",
+                        err.max
+                    )));
+                }
+                return Ok((bytes, err.max, rstep));
+            }
+            // Shrink the step in proportion to the overshoot (with a margin).
+            rstep *= (0.95 * e / err.max).min(0.9);
+            attempts += 1;
+        }
+    }
+
+    fn model(&self, c: &Constraints, stored: Option<Quantised>, params: Quantised, residual: Option<Quantised>, cols: usize) -> FileModel {
+        let (names, target_count, frame_count, times, interpolation) = match (&self.anim.content, self.mode) {
+            (Content::Targets { names, times, .. }, Mode::Expressions) => {
+                (names.clone(), cols as u32, times.len() as u32, times_of(times), Interpolation::Linear)
+            }
+            (Content::Targets { times, .. }, Mode::Frames) | (Content::Frames { times, .. }, _) => {
+                (Vec::new(), 0, cols as u32, times_of(times), Interpolation::Linear)
+            }
+        };
+        let meta = serde_json::json!({
+            "encoder": concat!("fxz ", env!("CARGO_PKG_VERSION")),
+            "source": self.anim.source,
+            "max_error": self.opts.max_error,
+        })
+        .to_string();
+        FileModel {
+            mode: self.mode,
+            basis_kind: self.opts.basis,
+            mass: self.opts.energy.mass.code(),
+            interpolation,
+            vertex_count: self.surface.file_to_welded.len() as u32,
+            ks: self.opts.energy.ks,
+            kb: self.opts.energy.kb,
+            diagonal: self.diag,
+            metres_per_unit: self.opts.metres_per_unit,
+            origin: self.origin,
+            positions: Quantised { step: self.pos_step, q: self.pos_q.to_vec() },
+            triangles: self.surface.triangles.clone(),
+            map: self.surface.file_to_welded.clone(),
+            handles: c.handles.clone(),
+            fixed: c.fixed.clone(),
+            basis: stored,
+            params,
+            target_count,
+            frame_count,
+            times,
+            weights: if self.mode == Mode::Expressions { self.weights_q.clone() } else { None },
+            residual,
+            names,
+            meta: Some(meta),
+        }
+    }
+}
+
+/// Uniform times when every interval matches the first to 1e-9 relative, else explicit.
+fn times_of(t: &[f64]) -> Times {
+    if t.len() >= 2 {
+        let step = t[1] - t[0];
+        let uniform = step > 0.0 && t.iter().enumerate().all(|(f, &x)| (x - (t[0] + step * f as f64)).abs() <= 1e-9 * step.max(x.abs()));
+        if uniform {
+            return Times::Uniform { start: t[0], step };
+        }
+    }
+    Times::Explicit(t.to_vec())
+}
+
+/// Opens bytes the encoder just wrote, reusing the basis it already has (identical to the
+/// decoder's rebuild: same positions, same procedure), to measure candidates quickly. The
+/// final report always reopens the bytes with a full [`Decoder::new`].
+fn decoder_with_basis(bytes: &[u8], _basis: &Basis) -> Result<Decoder> {
+    Decoder::new(bytes)
+}

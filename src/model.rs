@@ -1,0 +1,704 @@
+//! The logical content of a `.fxz` file (spec/FORMAT.md §4) and its exact mapping to and from
+//! section payloads. Integers here are the stored quantised values; dequantisation and
+//! reconstruction live in [`crate::decode`]. Every count read from a file is checked against
+//! the header and the [`Limits`] before anything is allocated for it.
+
+use crate::container::{Compression, SectionIn, SectionOut, tag_str};
+use crate::error::{Error, Result};
+use crate::limits::Limits;
+use crate::quant::{Reader, put_svarint, put_varint};
+
+/// Whether parameters are stored per morph target or per frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// One parameter set per frame (vertex caches). Code 0.
+    Frames,
+    /// One parameter set per morph target, plus weight tracks (paper eq. 7). Code 1.
+    Expressions,
+}
+
+/// How the basis reaches the decoder.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BasisKind {
+    /// Rebuilt by the decoder from the surface and constraints (spec §5). Code 0.
+    Implicit,
+    /// Quantised in the file (section `BASS`). Code 1.
+    Stored,
+}
+
+/// Interpolation between keys.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Interpolation {
+    /// Hold the previous key. Code 0.
+    Step,
+    /// Linear between keys. Code 1.
+    Linear,
+}
+
+/// Key times.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Times {
+    /// `t_f = start + f · step`.
+    Uniform {
+        /// First key time, seconds.
+        start: f64,
+        /// Interval, seconds (> 0).
+        step: f64,
+    },
+    /// One time per key, strictly increasing.
+    Explicit(Vec<f64>),
+}
+
+/// A quantised integer array with its step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Quantised {
+    /// Value = `q · step`.
+    pub step: f64,
+    /// Stored integers.
+    pub q: Vec<i64>,
+}
+
+/// Everything a `.fxz` v1 file carries.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FileModel {
+    /// Parameter layout.
+    pub mode: Mode,
+    /// Basis transport.
+    pub basis_kind: BasisKind,
+    /// Mass code (0 Voronoi, 1 barycentric).
+    pub mass: u8,
+    /// Interpolation of tracks.
+    pub interpolation: Interpolation,
+    /// Output (file) vertex count.
+    pub vertex_count: u32,
+    /// Stretching weight.
+    pub ks: f64,
+    /// Bending weight.
+    pub kb: f64,
+    /// Bounding-box diagonal of the source animation (model units; informational).
+    pub diagonal: f64,
+    /// Metres per model unit (0: unknown).
+    pub metres_per_unit: f64,
+    /// Rest positions: grid origin.
+    pub origin: [f64; 3],
+    /// Rest positions: grid step and per-vertex integers (welded count × 3).
+    pub positions: Quantised,
+    /// Triangles over welded vertices.
+    pub triangles: Vec<[u32; 3]>,
+    /// Output vertex → welded vertex.
+    pub map: Vec<u32>,
+    /// Control points (welded indices), column order of B.
+    pub handles: Vec<u32>,
+    /// Fixed vertices, strictly increasing.
+    pub fixed: Vec<u32>,
+    /// Stored basis (welded × m, row-major), when `basis_kind` is stored.
+    pub basis: Option<Quantised>,
+    /// Parameters: columns (targets or frames) × m × 3.
+    pub params: Quantised,
+    /// Number of targets (expressions mode; 0 in frames mode).
+    pub target_count: u32,
+    /// Number of frames (keys).
+    pub frame_count: u32,
+    /// Key times.
+    pub times: Times,
+    /// Weights (expressions mode): frames × targets.
+    pub weights: Option<Quantised>,
+    /// Residual: columns × welded × 3.
+    pub residual: Option<Quantised>,
+    /// Target names (may be empty).
+    pub names: Vec<String>,
+    /// Free-form JSON metadata.
+    pub meta: Option<String>,
+}
+
+const HEAD_LEN: usize = 64;
+
+impl FileModel {
+    /// Welded vertex count.
+    pub fn welded_count(&self) -> usize {
+        self.positions.q.len() / 3
+    }
+
+    /// Columns of parameters (targets or frames).
+    pub fn columns(&self) -> usize {
+        match self.mode {
+            Mode::Frames => self.frame_count as usize,
+            Mode::Expressions => self.target_count as usize,
+        }
+    }
+
+    /// Serialises into sections, in the order the spec prescribes.
+    pub fn to_sections(&self) -> Vec<SectionOut> {
+        let n = self.welded_count();
+        let m = self.handles.len();
+        let mut s = Vec::new();
+        let mut h = Vec::with_capacity(HEAD_LEN);
+        h.push(match self.mode {
+            Mode::Frames => 0,
+            Mode::Expressions => 1,
+        });
+        h.push(match self.basis_kind {
+            BasisKind::Implicit => 0,
+            BasisKind::Stored => 1,
+        });
+        h.push(self.mass);
+        h.push(match self.interpolation {
+            Interpolation::Step => 0,
+            Interpolation::Linear => 1,
+        });
+        for v in [
+            self.vertex_count,
+            n as u32,
+            self.triangles.len() as u32,
+            m as u32,
+            self.fixed.len() as u32,
+            self.target_count,
+            self.frame_count,
+        ] {
+            h.extend_from_slice(&v.to_le_bytes());
+        }
+        for v in [self.ks, self.kb, self.diagonal, self.metres_per_unit] {
+            h.extend_from_slice(&v.to_le_bytes());
+        }
+        s.push(sec(*b"HEAD", true, h, Compression::None));
+
+        let order = traversal_order(n, &self.triangles);
+        let mut p = Vec::new();
+        p.extend_from_slice(&self.positions.step.to_le_bytes());
+        for o in self.origin {
+            p.extend_from_slice(&o.to_le_bytes());
+        }
+        let mut prev = 0i64;
+        for t in &self.triangles {
+            for &i in t {
+                put_svarint(&mut p, i as i64 - prev);
+                prev = i as i64;
+            }
+        }
+        let mut last = [0i64; 3];
+        for &v in &order {
+            for a in 0..3 {
+                let q = self.positions.q[3 * v as usize + a];
+                put_svarint(&mut p, q - last[a]);
+                last[a] = q;
+            }
+        }
+        let mut prev = 0i64;
+        for &w in &self.map {
+            put_svarint(&mut p, w as i64 - prev);
+            prev = w as i64;
+        }
+        s.push(sec(*b"MESH", true, p, Compression::Zstd));
+
+        let mut c = Vec::new();
+        let mut prev = 0i64;
+        for &hh in &self.handles {
+            put_svarint(&mut c, hh as i64 - prev);
+            prev = hh as i64;
+        }
+        let mut prev: i64 = -1;
+        for &f in &self.fixed {
+            put_varint(&mut c, (f as i64 - prev - 1) as u64);
+            prev = f as i64;
+        }
+        s.push(sec(*b"CTRL", true, c, Compression::Zstd));
+
+        if let Some(b) = &self.basis {
+            let mut o = Vec::new();
+            o.extend_from_slice(&b.step.to_le_bytes());
+            for k in 0..m {
+                let mut last = 0i64;
+                for &v in &order {
+                    let q = b.q[v as usize * m + k];
+                    put_svarint(&mut o, q - last);
+                    last = q;
+                }
+            }
+            s.push(sec(*b"BASS", true, o, Compression::Zstd));
+        }
+
+        let mut o = Vec::new();
+        o.extend_from_slice(&self.params.step.to_le_bytes());
+        let per = 3 * m;
+        match self.mode {
+            Mode::Expressions => {
+                for &q in &self.params.q {
+                    put_svarint(&mut o, q);
+                }
+            }
+            Mode::Frames => {
+                for (i, &q) in self.params.q.iter().enumerate() {
+                    let prev = if i >= per { self.params.q[i - per] } else { 0 };
+                    put_svarint(&mut o, q - prev);
+                }
+            }
+        }
+        s.push(sec(*b"PARM", true, o, Compression::Zstd));
+
+        let mut o = Vec::new();
+        match &self.times {
+            Times::Uniform { start, step } => {
+                o.push(0);
+                o.extend_from_slice(&start.to_le_bytes());
+                o.extend_from_slice(&step.to_le_bytes());
+            }
+            Times::Explicit(t) => {
+                o.push(1);
+                for x in t {
+                    o.extend_from_slice(&x.to_le_bytes());
+                }
+            }
+        }
+        if let Some(w) = &self.weights {
+            o.extend_from_slice(&w.step.to_le_bytes());
+            let k = self.target_count as usize;
+            for (i, &q) in w.q.iter().enumerate() {
+                let prev = if i >= k { w.q[i - k] } else { 0 };
+                put_svarint(&mut o, q - prev);
+            }
+        }
+        s.push(sec(*b"TRAK", true, o, Compression::Zstd));
+
+        if let Some(r) = &self.residual {
+            let mut o = Vec::new();
+            o.extend_from_slice(&r.step.to_le_bytes());
+            for &q in &r.q {
+                put_svarint(&mut o, q);
+            }
+            s.push(sec(*b"RESI", true, o, Compression::Zstd));
+        }
+        if !self.names.is_empty() {
+            let mut o = Vec::new();
+            put_varint(&mut o, self.names.len() as u64);
+            for nm in &self.names {
+                put_varint(&mut o, nm.len() as u64);
+                o.extend_from_slice(nm.as_bytes());
+            }
+            s.push(sec(*b"NAME", false, o, Compression::Zstd));
+        }
+        if let Some(meta) = &self.meta {
+            s.push(sec(*b"META", false, meta.as_bytes().to_vec(), Compression::Zstd));
+        }
+        s
+    }
+
+    /// Parses verified sections (spec §4), applying the limits.
+    ///
+    /// # Errors
+    /// [`Error::Format`] naming the section and byte offset, [`Error::LimitExceeded`],
+    /// [`Error::Unsupported`] for an unknown required section.
+    pub fn from_sections(sections: &[SectionIn], limits: &Limits) -> Result<FileModel> {
+        let find = |t: &[u8; 4]| sections.iter().find(|s| &s.tag == t);
+        for s in sections {
+            let known = matches!(&s.tag, b"HEAD" | b"MESH" | b"CTRL" | b"BASS" | b"PARM" | b"TRAK" | b"RESI" | b"NAME" | b"META");
+            if !known && s.required {
+                return Err(Error::Unsupported(format!(
+                    "required section '{}' at byte {} is unknown to this decoder",
+                    tag_str(&s.tag),
+                    s.offset
+                )));
+            }
+        }
+        let need = |t: &[u8; 4]| {
+            find(t).ok_or_else(|| Error::format(0, format!("required section '{}' is missing", tag_str(t))))
+        };
+        let hs = need(b"HEAD")?;
+        let mut r = Reader::new(&hs.payload, hs.offset, "HEAD");
+        let mode = match r.u8()? {
+            0 => Mode::Frames,
+            1 => Mode::Expressions,
+            x => return Err(r.error(format!("unknown mode {x}"))),
+        };
+        let basis_kind = match r.u8()? {
+            0 => BasisKind::Implicit,
+            1 => BasisKind::Stored,
+            x => return Err(r.error(format!("unknown basis kind {x}"))),
+        };
+        let mass = r.u8()?;
+        if mass > 1 {
+            return Err(r.error(format!("unknown mass type {mass}")));
+        }
+        let interpolation = match r.u8()? {
+            0 => Interpolation::Step,
+            1 => Interpolation::Linear,
+            x => return Err(r.error(format!("unknown interpolation {x}"))),
+        };
+        let vertex_count = r.u32()?;
+        let welded = r.u32()?;
+        let tri_count = r.u32()?;
+        let m = r.u32()?;
+        let fixed_count = r.u32()?;
+        let target_count = r.u32()?;
+        let frame_count = r.u32()?;
+        let ks = r.f64()?;
+        let kb = r.f64()?;
+        let diagonal = r.f64()?;
+        let metres_per_unit = r.f64()?;
+        r.finish()?;
+        let lim = |what: &'static str, v: u32, l: u32| -> Result<()> {
+            if v > l {
+                Err(Error::LimitExceeded { what, requested: v as u64, limit: l as u64 })
+            } else {
+                Ok(())
+            }
+        };
+        lim("vertices", vertex_count, limits.max_vertices)?;
+        lim("welded vertices", welded, limits.max_vertices)?;
+        lim("triangles", tri_count, limits.max_triangles)?;
+        lim("control points", m, limits.max_control_points)?;
+        lim("targets", target_count, limits.max_targets)?;
+        lim("frames", frame_count, limits.max_frames)?;
+        let bad = |msg: String| Error::format(hs.offset, format!("HEAD: {msg}"));
+        if welded == 0 || welded > vertex_count {
+            return Err(bad(format!("welded vertex count {welded} must be in 1..={vertex_count}")));
+        }
+        if m == 0 || m > welded {
+            return Err(bad(format!("control point count {m} must be in 1..={welded}")));
+        }
+        if fixed_count > welded - m {
+            return Err(bad(format!("{fixed_count} fixed vertices and {m} control points exceed {welded} vertices")));
+        }
+        if tri_count == 0 {
+            return Err(bad("no triangles".into()));
+        }
+        match mode {
+            Mode::Frames if target_count != 0 => return Err(bad("frames mode with targets".into())),
+            Mode::Frames if frame_count == 0 => return Err(bad("frames mode without frames".into())),
+            Mode::Expressions if target_count == 0 => return Err(bad("expressions mode without targets".into())),
+            _ => {}
+        }
+        if !(ks >= 0.0 && kb >= 0.0 && ks + kb > 0.0) {
+            return Err(bad(format!("energy weights ks = {ks}, kb = {kb} must be ≥ 0 and not both 0")));
+        }
+        let (n, m, fc, tc) = (welded as usize, m as usize, frame_count as usize, target_count as usize);
+        let cols = if mode == Mode::Frames { fc } else { tc };
+        // Dense arrays the decoder will build from these counts.
+        let dense = (n as u64) * (m as u64) + (n as u64) * 3 * (cols as u64).max(1);
+        if dense > limits.max_dense_elements {
+            return Err(Error::LimitExceeded { what: "dense decoder arrays (elements)", requested: dense, limit: limits.max_dense_elements });
+        }
+
+        // MESH. Every integer takes at least one byte, so a count larger than the payload is
+        // rejected before allocation.
+        let ms = need(b"MESH")?;
+        let mut r = Reader::new(&ms.payload, ms.offset, "MESH");
+        let min_bytes = 32u64 + 3 * tri_count as u64 + 3 * n as u64 + vertex_count as u64;
+        if (ms.payload.len() as u64) < min_bytes {
+            return Err(r.error(format!("{} bytes cannot hold the counts in HEAD (at least {min_bytes})", ms.payload.len())));
+        }
+        let step = r.f64()?;
+        if !(step > 0.0) {
+            return Err(r.error("position step must be positive"));
+        }
+        let origin = [r.f64()?, r.f64()?, r.f64()?];
+        let mut triangles = Vec::with_capacity(tri_count as usize);
+        let mut prev = 0i64;
+        for t in 0..tri_count {
+            let mut tri = [0u32; 3];
+            for x in &mut tri {
+                let at = r.offset();
+                let v = prev.checked_add(r.svarint()?).filter(|&v| v >= 0 && (v as usize) < n);
+                let v = v.ok_or_else(|| Error::format(at, format!("MESH: triangle {t} has a vertex index out of range ({n} vertices)")))?;
+                *x = v as u32;
+                prev = v;
+            }
+            if tri[0] == tri[1] || tri[1] == tri[2] || tri[0] == tri[2] {
+                return Err(r.error(format!("triangle {t} repeats a vertex")));
+            }
+            triangles.push(tri);
+        }
+        let order = traversal_order(n, &triangles);
+        let mut q = vec![0i64; 3 * n];
+        let mut last = [0i64; 3];
+        for &v in &order {
+            for a in 0..3 {
+                let d = r.svarint()?;
+                last[a] = last[a].checked_add(d).filter(|x| x.unsigned_abs() < 1 << 52).ok_or_else(|| r.error("position integer out of range"))?;
+                q[3 * v as usize + a] = last[a];
+            }
+        }
+        let mut map = Vec::with_capacity(vertex_count as usize);
+        let mut prev = 0i64;
+        let mut seen = vec![false; n];
+        for o in 0..vertex_count {
+            let at = r.offset();
+            let v = prev.checked_add(r.svarint()?).filter(|&v| v >= 0 && (v as usize) < n);
+            let v = v.ok_or_else(|| Error::format(at, format!("MESH: output vertex {o} maps outside the {n} welded vertices")))?;
+            seen[v as usize] = true;
+            map.push(v as u32);
+            prev = v;
+        }
+        r.finish()?;
+        if let Some(w) = seen.iter().position(|s| !s) {
+            return Err(Error::format(ms.offset, format!("MESH: welded vertex {w} has no output vertex")));
+        }
+
+        // CTRL
+        let cs = need(b"CTRL")?;
+        let mut r = Reader::new(&cs.payload, cs.offset, "CTRL");
+        if (cs.payload.len() as u64) < m as u64 + fixed_count as u64 {
+            return Err(r.error("too short for the counts in HEAD"));
+        }
+        let mut handles = Vec::with_capacity(m);
+        let mut role = vec![0u8; n];
+        let mut prev = 0i64;
+        for k in 0..m {
+            let at = r.offset();
+            let v = prev.checked_add(r.svarint()?).filter(|&v| v >= 0 && (v as usize) < n);
+            let v = v.ok_or_else(|| Error::format(at, format!("CTRL: control point {k} is out of range")))?;
+            if role[v as usize] != 0 {
+                return Err(Error::format(at, format!("CTRL: control point {k} repeats vertex {v}")));
+            }
+            role[v as usize] = 1;
+            handles.push(v as u32);
+            prev = v;
+        }
+        let mut fixed = Vec::with_capacity(fixed_count as usize);
+        let mut prev: i64 = -1;
+        for k in 0..fixed_count {
+            let at = r.offset();
+            let gap = r.varint()?;
+            let v = i64::try_from(gap).ok().and_then(|g| prev.checked_add(g + 1)).filter(|&v| (v as usize) < n && v >= 0);
+            let v = v.ok_or_else(|| Error::format(at, format!("CTRL: fixed vertex {k} is out of range")))?;
+            if role[v as usize] != 0 {
+                return Err(Error::format(at, format!("CTRL: fixed vertex {v} is also a control point")));
+            }
+            role[v as usize] = 2;
+            fixed.push(v as u32);
+            prev = v;
+        }
+        r.finish()?;
+
+        // BASS
+        let basis = match (basis_kind, find(b"BASS")) {
+            (BasisKind::Stored, Some(bs)) => {
+                let mut r = Reader::new(&bs.payload, bs.offset, "BASS");
+                if (bs.payload.len() as u64) < 8 + (n as u64) * (m as u64) {
+                    return Err(r.error("too short for n × m values"));
+                }
+                let step = r.f64()?;
+                if !(step > 0.0) {
+                    return Err(r.error("basis step must be positive"));
+                }
+                let mut q = vec![0i64; n * m];
+                for k in 0..m {
+                    let mut last = 0i64;
+                    for &v in &order {
+                        last = last.checked_add(r.svarint()?).filter(|x| x.unsigned_abs() < 1 << 52).ok_or_else(|| r.error("basis integer out of range"))?;
+                        q[v as usize * m + k] = last;
+                    }
+                }
+                r.finish()?;
+                Some(Quantised { step, q })
+            }
+            (BasisKind::Stored, None) => return Err(Error::format(0, "stored-basis file without a 'BASS' section")),
+            (BasisKind::Implicit, Some(bs)) => return Err(Error::format(bs.offset, "implicit-basis file with a 'BASS' section")),
+            (BasisKind::Implicit, None) => None,
+        };
+
+        // PARM
+        let ps = need(b"PARM")?;
+        let mut r = Reader::new(&ps.payload, ps.offset, "PARM");
+        let count = cols * m * 3;
+        if (ps.payload.len() as u64) < 8 + count as u64 {
+            return Err(r.error(format!("too short for {cols} × {m} × 3 values")));
+        }
+        let step = r.f64()?;
+        if !(step > 0.0) {
+            return Err(r.error("parameter step must be positive"));
+        }
+        let mut pq = Vec::with_capacity(count);
+        for i in 0..count {
+            let d = r.svarint()?;
+            let prev = if mode == Mode::Frames && i >= 3 * m { pq[i - 3 * m] } else { 0i64 };
+            let v = prev.checked_add(d).filter(|x: &i64| x.unsigned_abs() < 1 << 52).ok_or_else(|| r.error("parameter integer out of range"))?;
+            pq.push(v);
+        }
+        r.finish()?;
+        let params = Quantised { step, q: pq };
+
+        // TRAK
+        let ts = need(b"TRAK")?;
+        let mut r = Reader::new(&ts.payload, ts.offset, "TRAK");
+        let times = match r.u8()? {
+            0 => {
+                let start = r.f64()?;
+                let step = r.f64()?;
+                if !(step > 0.0) {
+                    return Err(r.error("uniform time step must be positive"));
+                }
+                Times::Uniform { start, step }
+            }
+            1 => {
+                if r.remaining() / 8 < fc {
+                    return Err(r.error(format!("too short for {fc} key times")));
+                }
+                let mut t = Vec::with_capacity(fc);
+                for f in 0..fc {
+                    let x = r.f64()?;
+                    if f > 0 && !(x > t[f - 1]) {
+                        return Err(r.error(format!("key time {f} is not after key time {}", f - 1)));
+                    }
+                    t.push(x);
+                }
+                Times::Explicit(t)
+            }
+            x => return Err(r.error(format!("unknown time kind {x}"))),
+        };
+        let weights = if mode == Mode::Expressions {
+            let step = r.f64()?;
+            if !(step > 0.0) {
+                return Err(r.error("weight step must be positive"));
+            }
+            let count = fc * tc;
+            if r.remaining() < count {
+                return Err(r.error(format!("too short for {fc} × {tc} weights")));
+            }
+            let mut q = Vec::with_capacity(count);
+            for i in 0..count {
+                let d = r.svarint()?;
+                let prev = if i >= tc { q[i - tc] } else { 0i64 };
+                let v = prev.checked_add(d).filter(|x: &i64| x.unsigned_abs() < 1 << 52).ok_or_else(|| r.error("weight integer out of range"))?;
+                q.push(v);
+            }
+            Some(Quantised { step, q })
+        } else {
+            None
+        };
+        r.finish()?;
+
+        // RESI
+        let residual = match find(b"RESI") {
+            Some(rs) => {
+                let mut r = Reader::new(&rs.payload, rs.offset, "RESI");
+                let count = cols * n * 3;
+                if (rs.payload.len() as u64) < 8 + count as u64 {
+                    return Err(r.error(format!("too short for {cols} × {n} × 3 values")));
+                }
+                let step = r.f64()?;
+                if !(step > 0.0) {
+                    return Err(r.error("residual step must be positive"));
+                }
+                let mut q = Vec::with_capacity(count);
+                for _ in 0..count {
+                    let v = r.svarint()?;
+                    if v.unsigned_abs() >= 1 << 52 {
+                        return Err(r.error("residual integer out of range"));
+                    }
+                    q.push(v);
+                }
+                r.finish()?;
+                Some(Quantised { step, q })
+            }
+            None => None,
+        };
+
+        // NAME (optional: a malformed one is still an error, it is not silently dropped)
+        let mut names = Vec::new();
+        if let Some(ns) = find(b"NAME") {
+            let mut r = Reader::new(&ns.payload, ns.offset, "NAME");
+            let c = r.varint()?;
+            if c != tc as u64 {
+                return Err(r.error(format!("{c} names for {tc} targets")));
+            }
+            for k in 0..tc {
+                let len = r.varint()?;
+                let len = usize::try_from(len).map_err(|_| r.error("name too long"))?;
+                let b = r.bytes(len)?;
+                let s = std::str::from_utf8(b).map_err(|_| r.error(format!("name {k} is not UTF-8")))?;
+                names.push(s.to_string());
+            }
+            r.finish()?;
+        }
+        let meta = match find(b"META") {
+            Some(s) => Some(
+                String::from_utf8(s.payload.clone()).map_err(|_| Error::format(s.offset, "META is not UTF-8"))?,
+            ),
+            None => None,
+        };
+        Ok(FileModel {
+            mode,
+            basis_kind,
+            mass,
+            interpolation,
+            vertex_count,
+            ks,
+            kb,
+            diagonal,
+            metres_per_unit,
+            origin,
+            positions: Quantised { step, q },
+            triangles,
+            map,
+            handles,
+            fixed,
+            basis,
+            params,
+            target_count,
+            frame_count,
+            times,
+            weights,
+            residual,
+            names,
+            meta,
+        })
+    }
+}
+
+fn sec(tag: [u8; 4], required: bool, payload: Vec<u8>, compression: Compression) -> SectionOut {
+    SectionOut {
+        tag,
+        required,
+        payload,
+        compression,
+    }
+}
+
+/// The vertex order used for prediction (spec §4.2): breadth-first over the triangle
+/// adjacency, starting from the lowest unvisited vertex, visiting neighbours in increasing
+/// index. Vertices in no triangle come in index order where the scan reaches them.
+pub fn traversal_order(n: usize, triangles: &[[u32; 3]]) -> Vec<u32> {
+    let mut deg = vec![0usize; n + 1];
+    for t in triangles {
+        for k in 0..3 {
+            deg[t[k] as usize + 1] += 2;
+        }
+    }
+    for i in 0..n {
+        deg[i + 1] += deg[i];
+    }
+    let mut fill = deg.clone();
+    let mut nb = vec![0u32; deg[n]];
+    for t in triangles {
+        for k in 0..3 {
+            let (a, b, c) = (t[k], t[(k + 1) % 3], t[(k + 2) % 3]);
+            nb[fill[a as usize]] = b;
+            nb[fill[a as usize] + 1] = c;
+            fill[a as usize] += 2;
+        }
+    }
+    for i in 0..n {
+        let s = &mut nb[deg[i]..deg[i + 1]];
+        s.sort_unstable();
+    }
+    let mut seen = vec![false; n];
+    let mut order = Vec::with_capacity(n);
+    let mut queue = std::collections::VecDeque::new();
+    for s in 0..n {
+        if seen[s] {
+            continue;
+        }
+        seen[s] = true;
+        queue.push_back(s as u32);
+        while let Some(v) = queue.pop_front() {
+            order.push(v);
+            for &w in &nb[deg[v as usize]..deg[v as usize + 1]] {
+                if !seen[w as usize] {
+                    seen[w as usize] = true;
+                    queue.push_back(w);
+                }
+            }
+        }
+    }
+    order
+}
