@@ -9,7 +9,9 @@ use crate::mesh::WeldOptions;
 use crate::mesh::operator::Energy;
 use crate::prepare::{Mode, frames_from_columns, prepare};
 use crate::solve::BasisSolver;
-use crate::solve::select::{DEFAULT_FIXED_TOLERANCE, SelectOptions, choose_control_points, fixed_static};
+use crate::solve::select::{
+    DEFAULT_FIXED_TOLERANCE, SelectOptions, choose_control_points, fixed_static,
+};
 use std::time::Instant;
 
 /// Settings of [`analyze`].
@@ -89,13 +91,22 @@ pub struct Analysis {
 ///
 /// # Errors
 /// From welding, the solver or the fit.
-pub fn analyze(anim: &Animation, opts: &AnalyzeOptions, mut progress: impl FnMut(&str)) -> Result<Analysis> {
+pub fn analyze(
+    anim: &Animation,
+    opts: &AnalyzeOptions,
+    mut progress: impl FnMut(&str),
+) -> Result<Analysis> {
     let t = Instant::now();
     let prep = prepare(anim, opts.weld)?;
     let diagonal = anim.diagonal();
     let fixed = fixed_static(&prep.surface, &prep.d, opts.fixed_tolerance);
     let weld_seconds = t.elapsed().as_secs_f64();
-    progress(&format!("welded {} → {} vertices, {} fixed", anim.vertex_count(), prep.surface.vertex_count(), fixed.len()));
+    progress(&format!(
+        "welded {} → {} vertices, {} fixed",
+        anim.vertex_count(),
+        prep.surface.vertex_count(),
+        fixed.len()
+    ));
     let t = Instant::now();
     let solver = BasisSolver::new(&prep.surface, opts.energy)?;
     let operator_seconds = t.elapsed().as_secs_f64();
@@ -108,7 +119,11 @@ pub fn analyze(anim: &Animation, opts: &AnalyzeOptions, mut progress: impl FnMut
             &solver,
             &prep.d,
             fixed.clone(),
-            SelectOptions { count: m, area_weighted: opts.area_weighted, ..Default::default() },
+            SelectOptions {
+                count: m,
+                area_weighted: opts.area_weighted,
+                ..Default::default()
+            },
             |_, _| {},
         )?;
         let select_seconds = t.elapsed().as_secs_f64();
@@ -116,9 +131,12 @@ pub fn analyze(anim: &Animation, opts: &AnalyzeOptions, mut progress: impl FnMut
         let basis = solver.basis(&prep.surface, &sel.constraints)?;
         let basis_seconds = t.elapsed().as_secs_f64();
         let t = Instant::now();
-        let w = opts
-            .area_weighted
-            .then(|| crate::mesh::operator::mass_diagonal(&prep.surface, crate::mesh::operator::MassKind::Voronoi));
+        let w = opts.area_weighted.then(|| {
+            crate::mesh::operator::mass_diagonal(
+                &prep.surface,
+                crate::mesh::operator::MassKind::Voronoi,
+            )
+        });
         let p = Fitter::new(&basis, w.as_deref())?.fit(&prep.d);
         let fit_seconds = t.elapsed().as_secs_f64();
         let t = Instant::now();
@@ -149,6 +167,11 @@ pub fn analyze(anim: &Animation, opts: &AnalyzeOptions, mut progress: impl FnMut
         weld_seconds,
         operator_seconds,
         rows,
-        warnings: prep.surface.warnings.iter().map(|w| w.to_string()).collect(),
+        warnings: prep
+            .surface
+            .warnings
+            .iter()
+            .map(|w| w.to_string())
+            .collect(),
     })
 }

@@ -135,7 +135,11 @@ pub fn model_basis(model: &FileModel, rest: &[f64]) -> Result<Basis> {
     let n = model.welded_count();
     let m = model.handles.len();
     match (&model.basis, model.basis_kind) {
-        (Some(b), BasisKind::Stored) => Ok(Basis::from_row_major(n, m, b.q.iter().map(|&q| q as f64 * b.step).collect())),
+        (Some(b), BasisKind::Stored) => Ok(Basis::from_row_major(
+            n,
+            m,
+            b.q.iter().map(|&q| q as f64 * b.step).collect(),
+        )),
         _ => rebuild_basis(model, rest),
     }
 }
@@ -148,9 +152,16 @@ fn rebuild_basis(model: &FileModel, rest: &[f64]) -> Result<Basis> {
     let n = model.welded_count();
     let positions: Vec<[f64; 3]> = rest.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect();
     for (f, t) in model.triangles.iter().enumerate() {
-        let a2 = crate::mesh::double_area(positions[t[0] as usize], positions[t[1] as usize], positions[t[2] as usize]);
+        let a2 = crate::mesh::double_area(
+            positions[t[0] as usize],
+            positions[t[1] as usize],
+            positions[t[2] as usize],
+        );
         if !(a2 > 0.0 && a2.is_finite()) {
-            return Err(Error::format(0, format!("MESH: triangle {f} has zero area, the basis is undefined")));
+            return Err(Error::format(
+                0,
+                format!("MESH: triangle {f} has zero area, the basis is undefined"),
+            ));
         }
     }
     let surface = Surface {
@@ -160,9 +171,20 @@ fn rebuild_basis(model: &FileModel, rest: &[f64]) -> Result<Basis> {
         welded_to_file: (0..n as u32).collect(),
         warnings: Vec::new(),
     };
-    let mass = MassKind::from_code(model.mass).ok_or_else(|| Error::format(0, "unknown mass type"))?;
-    let solver = BasisSolver::new(&surface, Energy { ks: model.ks, kb: model.kb, mass })?;
-    let c = Constraints { handles: model.handles.clone(), fixed: model.fixed.clone() };
+    let mass =
+        MassKind::from_code(model.mass).ok_or_else(|| Error::format(0, "unknown mass type"))?;
+    let solver = BasisSolver::new(
+        &surface,
+        Energy {
+            ks: model.ks,
+            kb: model.kb,
+            mass,
+        },
+    )?;
+    let c = Constraints {
+        handles: model.handles.clone(),
+        fixed: model.fixed.clone(),
+    };
     solver.basis(&surface, &c)
 }
 
@@ -200,7 +222,13 @@ impl Decoder {
         let (model, info) = parse(bytes, &limits)?;
         let rest = rest_positions(&model);
         let basis = model_basis(&model, &rest)?;
-        let mut d = Decoder { model, info, rest, basis, targets: Vec::new() };
+        let mut d = Decoder {
+            model,
+            info,
+            rest,
+            basis,
+            targets: Vec::new(),
+        };
         if d.model.mode == Mode::Expressions {
             let n = d.model.welded_count();
             let k = d.model.target_count as usize;
@@ -256,7 +284,10 @@ impl Decoder {
         let m = self.model.handles.len();
         let n = self.model.welded_count();
         let ps = self.model.params.step;
-        let p: Vec<f64> = self.model.params.q[c * m * 3..(c + 1) * m * 3].iter().map(|&q| q as f64 * ps).collect();
+        let p: Vec<f64> = self.model.params.q[c * m * 3..(c + 1) * m * 3]
+            .iter()
+            .map(|&q| q as f64 * ps)
+            .collect();
         out.iter_mut().for_each(|x| *x = 0.0);
         self.basis.apply_add(&p, out);
         if let Some(r) = &self.model.residual {
@@ -269,7 +300,10 @@ impl Decoder {
     fn check_out(&self, out: &[f32]) -> Result<()> {
         let need = self.vertex_count() * 3;
         if out.len() != need {
-            return Err(Error::InvalidArgument(format!("output buffer has {} floats, a frame needs {need}", out.len())));
+            return Err(Error::InvalidArgument(format!(
+                "output buffer has {} floats, a frame needs {need}",
+                out.len()
+            )));
         }
         Ok(())
     }
@@ -283,6 +317,39 @@ impl Decoder {
         }
     }
 
+    /// Dequantised rest positions of the welded surface (welded × 3).
+    pub fn welded_rest(&self) -> &[f64] {
+        &self.rest
+    }
+
+    /// Expressions mode: reconstructed displacement of target j on the welded surface
+    /// (welded × 3), or `None` out of range / in frames mode.
+    pub fn welded_target(&self, j: usize) -> Option<&[f64]> {
+        let n3 = self.model.welded_count() * 3;
+        self.targets.get(j * n3..(j + 1) * n3)
+    }
+
+    /// Weights of key f (expressions mode), dequantised.
+    pub fn weights(&self, f: usize) -> Option<Vec<f64>> {
+        let k = self.target_count();
+        let w = self.model.weights.as_ref()?;
+        Some(
+            w.q.get(f * k..(f + 1) * k)?
+                .iter()
+                .map(|&q| q as f64 * w.step)
+                .collect(),
+        )
+    }
+
+    /// Displacement of frame f on the welded surface (welded × 3, f64); frames out of
+    /// range give zeros.
+    pub fn welded_frame(&self, f: usize) -> Vec<f64> {
+        if f >= self.frame_count() {
+            return vec![0.0; self.model.welded_count() * 3];
+        }
+        self.frame_welded(f)
+    }
+
     /// Welded displacement of frame f (f64).
     fn frame_welded(&self, f: usize) -> Vec<f64> {
         let n = self.model.welded_count();
@@ -292,7 +359,10 @@ impl Decoder {
             Mode::Expressions => {
                 let k = self.target_count();
                 if let Some(w) = &self.model.weights {
-                    let ws: Vec<f64> = w.q[f * k..(f + 1) * k].iter().map(|&q| q as f64 * w.step).collect();
+                    let ws: Vec<f64> = w.q[f * k..(f + 1) * k]
+                        .iter()
+                        .map(|&q| q as f64 * w.step)
+                        .collect();
                     self.blend_welded(&ws, &mut d);
                 }
             }
@@ -319,7 +389,10 @@ impl Decoder {
     pub fn decode_frame(&self, f: usize, out: &mut [f32]) -> Result<()> {
         self.check_out(out)?;
         if f >= self.frame_count() {
-            return Err(Error::InvalidArgument(format!("frame {f} is out of range ({} frames)", self.frame_count())));
+            return Err(Error::InvalidArgument(format!(
+                "frame {f} is out of range ({} frames)",
+                self.frame_count()
+            )));
         }
         let d = self.frame_welded(f);
         self.scatter(&d, out);
@@ -333,7 +406,11 @@ impl Decoder {
     /// As [`Decoder::decode_frame`].
     pub fn decode_range(&self, start: usize, count: usize, out: &mut [f32]) -> Result<()> {
         let per = self.vertex_count() * 3;
-        if start.checked_add(count).is_none_or(|e| e > self.frame_count()) || out.len() != per * count {
+        if start
+            .checked_add(count)
+            .is_none_or(|e| e > self.frame_count())
+            || out.len() != per * count
+        {
             return Err(Error::InvalidArgument(format!(
                 "range {start}+{count} of {} frames into {} floats",
                 self.frame_count(),
@@ -372,7 +449,10 @@ impl Decoder {
                 }
             }
             for f in 0..count {
-                self.scatter(&d[f * n * 3..(f + 1) * n * 3], &mut out[f * per..(f + 1) * per]);
+                self.scatter(
+                    &d[f * n * 3..(f + 1) * n * 3],
+                    &mut out[f * per..(f + 1) * per],
+                );
             }
             return Ok(());
         }
@@ -441,7 +521,10 @@ impl Decoder {
     pub fn target_shape(&self, j: usize, out: &mut [f32]) -> Result<()> {
         let mut w = vec![0.0f32; self.target_count()];
         if j >= w.len() {
-            return Err(Error::InvalidArgument(format!("target {j} is out of range ({} targets)", w.len())));
+            return Err(Error::InvalidArgument(format!(
+                "target {j} is out of range ({} targets)",
+                w.len()
+            )));
         }
         w[j] = 1.0;
         self.blend(&w, out)
@@ -454,10 +537,16 @@ impl Decoder {
     pub fn blend(&self, weights: &[f32], out: &mut [f32]) -> Result<()> {
         self.check_out(out)?;
         if self.model.mode != Mode::Expressions {
-            return Err(Error::InvalidArgument("blending needs an expressions-mode file".into()));
+            return Err(Error::InvalidArgument(
+                "blending needs an expressions-mode file".into(),
+            ));
         }
         if weights.len() != self.target_count() {
-            return Err(Error::InvalidArgument(format!("{} weights for {} targets", weights.len(), self.target_count())));
+            return Err(Error::InvalidArgument(format!(
+                "{} weights for {} targets",
+                weights.len(),
+                self.target_count()
+            )));
         }
         let w: Vec<f64> = weights.iter().map(|&x| x as f64).collect();
         let mut d = vec![0.0f64; self.model.welded_count() * 3];

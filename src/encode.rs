@@ -19,7 +19,9 @@ use crate::mesh::{Surface, WeldOptions, double_area};
 use crate::model::{BasisKind, FileModel, Interpolation, Mode, Quantised, Times};
 use crate::prepare::prepare;
 use crate::quant::quantize;
-use crate::solve::select::{DEFAULT_FIXED_TOLERANCE, SelectOptions, choose_control_points, fixed_paper, fixed_static};
+use crate::solve::select::{
+    DEFAULT_FIXED_TOLERANCE, SelectOptions, choose_control_points, fixed_paper, fixed_static,
+};
 use crate::solve::{BasisSolver, Constraints};
 use faer::Mat;
 
@@ -143,10 +145,16 @@ const BASIS_STEP: f64 = 1.0 / 16384.0;
 ///
 /// # Errors
 /// Geometry, constraint, solver and argument errors, each naming the problem.
-pub fn encode(anim: &Animation, opts: &EncodeOptions, mut progress: impl FnMut(&str)) -> Result<(Vec<u8>, EncodeReport)> {
+pub fn encode(
+    anim: &Animation,
+    opts: &EncodeOptions,
+    mut progress: impl FnMut(&str),
+) -> Result<(Vec<u8>, EncodeReport)> {
     let mode = match (&anim.content, opts.mode) {
         (Content::Frames { .. }, Some(Mode::Expressions)) => {
-            return Err(Error::InvalidArgument("a vertex cache has no morph targets: use frames mode".into()));
+            return Err(Error::InvalidArgument(
+                "a vertex cache has no morph targets: use frames mode".into(),
+            ));
         }
         (Content::Frames { .. }, _) => Mode::Frames,
         (Content::Targets { .. }, Some(m)) => m,
@@ -154,7 +162,9 @@ pub fn encode(anim: &Animation, opts: &EncodeOptions, mut progress: impl FnMut(&
     };
     if let Some(e) = opts.max_error {
         if !(e > 0.0 && e.is_finite()) {
-            return Err(Error::InvalidArgument(format!("max error must be positive, got {e}")));
+            return Err(Error::InvalidArgument(format!(
+                "max error must be positive, got {e}"
+            )));
         }
     }
     progress("welding");
@@ -163,7 +173,9 @@ pub fn encode(anim: &Animation, opts: &EncodeOptions, mut progress: impl FnMut(&
     let n = surface.vertex_count();
     let diag = anim.diagonal();
     if anim.frame_count() == 0 && mode == Mode::Frames {
-        return Err(Error::InvalidArgument("frames mode needs at least one frame".into()));
+        return Err(Error::InvalidArgument(
+            "frames mode needs at least one frame".into(),
+        ));
     }
     // Columns to fit: targets, or every frame's displacement.
     let d = if mode == Mode::Frames && matches!(anim.content, Content::Targets { .. }) {
@@ -191,8 +203,20 @@ pub fn encode(anim: &Animation, opts: &EncodeOptions, mut progress: impl FnMut(&
             .iter()
             .flat_map(|p| (0..3).map(move |a| quantize(p[a] - origin[a], pos_step)))
             .collect();
-        let deq: Vec<[f64; 3]> = q.chunks_exact(3).map(|c| [origin[0] + c[0] as f64 * pos_step, origin[1] + c[1] as f64 * pos_step, origin[2] + c[2] as f64 * pos_step]).collect();
-        let ok = surface.triangles.iter().all(|t| double_area(deq[t[0] as usize], deq[t[1] as usize], deq[t[2] as usize]) > 0.0);
+        let deq: Vec<[f64; 3]> = q
+            .chunks_exact(3)
+            .map(|c| {
+                [
+                    origin[0] + c[0] as f64 * pos_step,
+                    origin[1] + c[1] as f64 * pos_step,
+                    origin[2] + c[2] as f64 * pos_step,
+                ]
+            })
+            .collect();
+        let ok = surface
+            .triangles
+            .iter()
+            .all(|t| double_area(deq[t[0] as usize], deq[t[1] as usize], deq[t[2] as usize]) > 0.0);
         if ok || pos_step < diag * 1e-12 {
             let mut s = surface.clone();
             s.positions = deq;
@@ -226,7 +250,11 @@ pub fn encode(anim: &Animation, opts: &EncodeOptions, mut progress: impl FnMut(&
     let weights_q: Option<Quantised> = match (&anim.content, mode) {
         (Content::Targets { weights, .. }, Mode::Expressions) => Some(Quantised {
             step: WEIGHT_STEP,
-            q: weights.iter().flatten().map(|&w| quantize(w as f64, WEIGHT_STEP)).collect(),
+            q: weights
+                .iter()
+                .flatten()
+                .map(|&w| quantize(w as f64, WEIGHT_STEP))
+                .collect(),
         }),
         _ => None,
     };
@@ -234,37 +262,77 @@ pub fn encode(anim: &Animation, opts: &EncodeOptions, mut progress: impl FnMut(&
     let counts: Vec<usize> = match (given.as_ref(), opts.control_points, opts.max_error) {
         (Some(h), _, _) => vec![h.len()],
         (None, Some(m), _) => vec![m],
-        (None, None, Some(_)) => [32usize, 64, 128, 256].into_iter().filter(|&m| m <= n / 2 || m == 32).collect(),
+        (None, None, Some(_)) => [32usize, 64, 128, 256]
+            .into_iter()
+            .filter(|&m| m <= n / 2 || m == 32)
+            .collect(),
         (None, None, None) => vec![128],
     };
-    let ctx = Ctx { anim, surface: &surface, qsurface: &qsurface, d: &d, mode, opts, pos_q: &pos_q, origin, pos_step, weights_q: &weights_q, diag, n };
+    let ctx = Ctx {
+        anim,
+        surface: &surface,
+        qsurface: &qsurface,
+        d: &d,
+        mode,
+        opts,
+        pos_q: &pos_q,
+        origin,
+        pos_step,
+        weights_q: &weights_q,
+        diag,
+        n,
+    };
     let mut best: Option<(Vec<u8>, usize, f64)> = None;
     let mut trials = Vec::new();
     for &m in &counts {
         progress(&format!("m = {m}: control points and basis"));
         let c = match &given {
-            Some(h) => Constraints { handles: h.clone(), fixed: fixed.clone() },
+            Some(h) => Constraints {
+                handles: h.clone(),
+                fixed: fixed.clone(),
+            },
             None => {
-                let sel = choose_control_points(&qsurface, &solver, &d, fixed.clone(), SelectOptions { count: m, area_weighted: opts.area_weighted, ..Default::default() }, |_, _| {})?;
+                let sel = choose_control_points(
+                    &qsurface,
+                    &solver,
+                    &d,
+                    fixed.clone(),
+                    SelectOptions {
+                        count: m,
+                        area_weighted: opts.area_weighted,
+                        ..Default::default()
+                    },
+                    |_, _| {},
+                )?;
                 sel.constraints
             }
         };
         let basis = solver.basis(&qsurface, &c)?;
         progress(&format!("m = {m}: fit, quantise, residual"));
         let (bytes, max_err, step) = ctx.encode_with(&c, &basis)?;
-        trials.push(Trial { control_points: c.handles.len(), bytes: bytes.len(), max_error: max_err });
+        trials.push(Trial {
+            control_points: c.handles.len(),
+            bytes: bytes.len(),
+            max_error: max_err,
+        });
         if best.as_ref().is_none_or(|b| bytes.len() < b.0.len()) {
             best = Some((bytes, c.handles.len(), step));
         }
     }
     let Some((bytes, m, residual_step)) = best else {
-        return Err(Error::InvalidArgument("no control-point count to try".into()));
+        return Err(Error::InvalidArgument(
+            "no control-point count to try".into(),
+        ));
     };
     progress("measuring the decoded file");
     let dec = Decoder::new(&bytes)?;
     let error = measure_decoded(anim, &dec, diag)?;
     let info = dec.info();
-    let cols = if mode == Mode::Frames { anim.frame_count() } else { dec.target_count() };
+    let cols = if mode == Mode::Frames {
+        anim.frame_count()
+    } else {
+        dec.target_count()
+    };
     let frames_for_raw = anim.frame_count().max(1);
     let report = EncodeReport {
         vertices: anim.vertex_count(),
@@ -294,7 +362,11 @@ pub fn encode(anim: &Animation, opts: &EncodeOptions, mut progress: impl FnMut(&
 /// If the decoder and the input disagree in vertex count.
 pub fn measure_decoded(anim: &Animation, dec: &Decoder, diag: f64) -> Result<ErrorReport> {
     if dec.vertex_count() != anim.vertex_count() {
-        return Err(Error::ShapeMismatch { what: "decoded vertices".into(), expected: anim.vertex_count(), found: dec.vertex_count() });
+        return Err(Error::ShapeMismatch {
+            what: "decoded vertices".into(),
+            expected: anim.vertex_count(),
+            found: dec.vertex_count(),
+        });
     }
     let mut acc = ErrorAccumulator::new();
     let mut buf = vec![0.0f32; dec.vertex_count() * 3];
@@ -326,7 +398,10 @@ fn map_file_vertices(s: &Surface, v: &[u32], what: &str) -> Result<Vec<u32>> {
     v.iter()
         .map(|&f| {
             s.file_to_welded.get(f as usize).copied().ok_or_else(|| {
-                Error::InvalidArgument(format!("{what} {f} is out of range ({} vertices)", s.file_to_welded.len()))
+                Error::InvalidArgument(format!(
+                    "{what} {f} is out of range ({} vertices)",
+                    s.file_to_welded.len()
+                ))
             })
         })
         .collect()
@@ -356,19 +431,39 @@ impl Ctx<'_> {
         let (stored_q, bhat) = match self.opts.basis {
             BasisKind::Implicit => (None, basis.clone()),
             BasisKind::Stored => {
-                let q: Vec<i64> = basis.data().iter().map(|&b| quantize(b, BASIS_STEP)).collect();
-                let deq = Basis::from_row_major(n, m, q.iter().map(|&x| x as f64 * BASIS_STEP).collect());
-                (Some(Quantised { step: BASIS_STEP, q }), deq)
+                let q: Vec<i64> = basis
+                    .data()
+                    .iter()
+                    .map(|&b| quantize(b, BASIS_STEP))
+                    .collect();
+                let deq =
+                    Basis::from_row_major(n, m, q.iter().map(|&x| x as f64 * BASIS_STEP).collect());
+                (
+                    Some(Quantised {
+                        step: BASIS_STEP,
+                        q,
+                    }),
+                    deq,
+                )
             }
         };
-        let weights = self.opts.area_weighted.then(|| mass_diagonal(self.qsurface, MassKind::Voronoi));
+        let weights = self
+            .opts
+            .area_weighted
+            .then(|| mass_diagonal(self.qsurface, MassKind::Voronoi));
         let p = Fitter::new(&bhat, weights.as_deref())?.fit(self.d);
         let cols = self.d.ncols() / 3;
         let budget = self.opts.max_error;
         // With a residual, P finer than the residual step is wasted bytes; without one, P
         // carries the whole signal at ~1e-6 of the diagonal.
         let mut rstep = budget.map(|e| 2.0 * e / 3f64.sqrt()).unwrap_or(0.0);
-        let pstep_for = |rs: f64| if rs > 0.0 { rs } else { self.diag.max(f64::MIN_POSITIVE) / (1u64 << 20) as f64 };
+        let pstep_for = |rs: f64| {
+            if rs > 0.0 {
+                rs
+            } else {
+                self.diag.max(f64::MIN_POSITIVE) / (1u64 << 20) as f64
+            }
+        };
         let mut attempts = 0;
         loop {
             let pstep = pstep_for(rstep);
@@ -385,12 +480,16 @@ impl Ctx<'_> {
                 let mut rq = vec![0i64; cols * n * 3];
                 let mut pred = vec![0.0f64; n * 3];
                 for col in 0..cols {
-                    let pc: Vec<f64> = pq[col * m * 3..(col + 1) * m * 3].iter().map(|&q| q as f64 * pstep).collect();
+                    let pc: Vec<f64> = pq[col * m * 3..(col + 1) * m * 3]
+                        .iter()
+                        .map(|&q| q as f64 * pstep)
+                        .collect();
                     pred.iter_mut().for_each(|x| *x = 0.0);
                     bhat.apply_add(&pc, &mut pred);
                     for i in 0..n {
                         for a in 0..3 {
-                            rq[(col * n + i) * 3 + a] = quantize(self.d[(i, 3 * col + a)] - pred[3 * i + a], rstep);
+                            rq[(col * n + i) * 3 + a] =
+                                quantize(self.d[(i, 3 * col + a)] - pred[3 * i + a], rstep);
                         }
                     }
                 }
@@ -398,7 +497,13 @@ impl Ctx<'_> {
             } else {
                 None
             };
-            let model = self.model(c, stored_q.clone(), Quantised { step: pstep, q: pq }, residual, cols);
+            let model = self.model(
+                c,
+                stored_q.clone(),
+                Quantised { step: pstep, q: pq },
+                residual,
+                cols,
+            );
             let bytes = container::write(&model.to_sections())?;
             let Some(e) = budget else {
                 let dec = decoder_with_basis(&bytes, &bhat)?;
@@ -422,15 +527,32 @@ impl Ctx<'_> {
         }
     }
 
-    fn model(&self, c: &Constraints, stored: Option<Quantised>, params: Quantised, residual: Option<Quantised>, cols: usize) -> FileModel {
-        let (names, target_count, frame_count, times, interpolation) = match (&self.anim.content, self.mode) {
-            (Content::Targets { names, times, .. }, Mode::Expressions) => {
-                (names.clone(), cols as u32, times.len() as u32, times_of(times), Interpolation::Linear)
-            }
-            (Content::Targets { times, .. }, Mode::Frames) | (Content::Frames { times, .. }, _) => {
-                (Vec::new(), 0, cols as u32, times_of(times), Interpolation::Linear)
-            }
-        };
+    fn model(
+        &self,
+        c: &Constraints,
+        stored: Option<Quantised>,
+        params: Quantised,
+        residual: Option<Quantised>,
+        cols: usize,
+    ) -> FileModel {
+        let (names, target_count, frame_count, times, interpolation) =
+            match (&self.anim.content, self.mode) {
+                (Content::Targets { names, times, .. }, Mode::Expressions) => (
+                    names.clone(),
+                    cols as u32,
+                    times.len() as u32,
+                    times_of(times),
+                    Interpolation::Linear,
+                ),
+                (Content::Targets { times, .. }, Mode::Frames)
+                | (Content::Frames { times, .. }, _) => (
+                    Vec::new(),
+                    0,
+                    cols as u32,
+                    times_of(times),
+                    Interpolation::Linear,
+                ),
+            };
         let meta = serde_json::json!({
             "encoder": concat!("fxz ", env!("CARGO_PKG_VERSION")),
             "source": self.anim.source,
@@ -448,7 +570,10 @@ impl Ctx<'_> {
             diagonal: self.diag,
             metres_per_unit: self.opts.metres_per_unit,
             origin: self.origin,
-            positions: Quantised { step: self.pos_step, q: self.pos_q.to_vec() },
+            positions: Quantised {
+                step: self.pos_step,
+                q: self.pos_q.to_vec(),
+            },
             triangles: self.surface.triangles.clone(),
             map: self.surface.file_to_welded.clone(),
             handles: c.handles.clone(),
@@ -458,7 +583,11 @@ impl Ctx<'_> {
             target_count,
             frame_count,
             times,
-            weights: if self.mode == Mode::Expressions { self.weights_q.clone() } else { None },
+            weights: if self.mode == Mode::Expressions {
+                self.weights_q.clone()
+            } else {
+                None
+            },
             residual,
             names,
             meta: Some(meta),
@@ -470,7 +599,10 @@ impl Ctx<'_> {
 fn times_of(t: &[f64]) -> Times {
     if t.len() >= 2 {
         let step = t[1] - t[0];
-        let uniform = step > 0.0 && t.iter().enumerate().all(|(f, &x)| (x - (t[0] + step * f as f64)).abs() <= 1e-9 * step.max(x.abs()));
+        let uniform = step > 0.0
+            && t.iter()
+                .enumerate()
+                .all(|(f, &x)| (x - (t[0] + step * f as f64)).abs() <= 1e-9 * step.max(x.abs()));
         if uniform {
             return Times::Uniform { start: t[0], step };
         }

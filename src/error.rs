@@ -25,7 +25,9 @@ pub enum Error {
         value: f64,
     },
     /// A triangle refers to a vertex that does not exist.
-    #[error("triangle {face}: vertex index {index} is out of range (mesh has {vertex_count} vertices)")]
+    #[error(
+        "triangle {face}: vertex index {index} is out of range (mesh has {vertex_count} vertices)"
+    )]
     IndexOutOfRange {
         /// Index of the triangle.
         face: usize,
@@ -77,7 +79,9 @@ pub enum Error {
         message: String,
     },
     /// A checksum did not match.
-    #[error("section '{section}' at byte {offset}: CRC-32 mismatch (stored {stored:08x}, computed {computed:08x})")]
+    #[error(
+        "section '{section}' at byte {offset}: CRC-32 mismatch (stored {stored:08x}, computed {computed:08x})"
+    )]
     Checksum {
         /// The section tag.
         section: String,

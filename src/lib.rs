@@ -28,11 +28,11 @@
 
 #[cfg(feature = "encoder")]
 pub mod analysis;
-#[cfg(feature = "encoder")]
-pub mod encode;
 pub mod basis;
 pub mod container;
 pub mod decode;
+#[cfg(feature = "encoder")]
+pub mod encode;
 pub mod error;
 #[cfg(feature = "encoder")]
 pub mod fit;
@@ -47,6 +47,8 @@ pub mod prepare;
 pub mod quant;
 #[cfg(feature = "solver")]
 pub mod solve;
+#[cfg(feature = "encoder")]
+pub mod synth;
 
 pub use decode::{Decoder, Info};
 pub use error::{Error, Result};

@@ -277,7 +277,12 @@ impl FileModel {
             s.push(sec(*b"NAME", false, o, Compression::Zstd));
         }
         if let Some(meta) = &self.meta {
-            s.push(sec(*b"META", false, meta.as_bytes().to_vec(), Compression::Zstd));
+            s.push(sec(
+                *b"META",
+                false,
+                meta.as_bytes().to_vec(),
+                Compression::Zstd,
+            ));
         }
         s
     }
@@ -290,7 +295,18 @@ impl FileModel {
     pub fn from_sections(sections: &[SectionIn], limits: &Limits) -> Result<FileModel> {
         let find = |t: &[u8; 4]| sections.iter().find(|s| &s.tag == t);
         for s in sections {
-            let known = matches!(&s.tag, b"HEAD" | b"MESH" | b"CTRL" | b"BASS" | b"PARM" | b"TRAK" | b"RESI" | b"NAME" | b"META");
+            let known = matches!(
+                &s.tag,
+                b"HEAD"
+                    | b"MESH"
+                    | b"CTRL"
+                    | b"BASS"
+                    | b"PARM"
+                    | b"TRAK"
+                    | b"RESI"
+                    | b"NAME"
+                    | b"META"
+            );
             if !known && s.required {
                 return Err(Error::Unsupported(format!(
                     "required section '{}' at byte {} is unknown to this decoder",
@@ -300,7 +316,9 @@ impl FileModel {
             }
         }
         let need = |t: &[u8; 4]| {
-            find(t).ok_or_else(|| Error::format(0, format!("required section '{}' is missing", tag_str(t))))
+            find(t).ok_or_else(|| {
+                Error::format(0, format!("required section '{}' is missing", tag_str(t)))
+            })
         };
         let hs = need(b"HEAD")?;
         let mut r = Reader::new(&hs.payload, hs.offset, "HEAD");
@@ -337,7 +355,11 @@ impl FileModel {
         r.finish()?;
         let lim = |what: &'static str, v: u32, l: u32| -> Result<()> {
             if v > l {
-                Err(Error::LimitExceeded { what, requested: v as u64, limit: l as u64 })
+                Err(Error::LimitExceeded {
+                    what,
+                    requested: v as u64,
+                    limit: l as u64,
+                })
             } else {
                 Ok(())
             }
@@ -350,32 +372,55 @@ impl FileModel {
         lim("frames", frame_count, limits.max_frames)?;
         let bad = |msg: String| Error::format(hs.offset, format!("HEAD: {msg}"));
         if welded == 0 || welded > vertex_count {
-            return Err(bad(format!("welded vertex count {welded} must be in 1..={vertex_count}")));
+            return Err(bad(format!(
+                "welded vertex count {welded} must be in 1..={vertex_count}"
+            )));
         }
         if m == 0 || m > welded {
-            return Err(bad(format!("control point count {m} must be in 1..={welded}")));
+            return Err(bad(format!(
+                "control point count {m} must be in 1..={welded}"
+            )));
         }
         if fixed_count > welded - m {
-            return Err(bad(format!("{fixed_count} fixed vertices and {m} control points exceed {welded} vertices")));
+            return Err(bad(format!(
+                "{fixed_count} fixed vertices and {m} control points exceed {welded} vertices"
+            )));
         }
         if tri_count == 0 {
             return Err(bad("no triangles".into()));
         }
         match mode {
-            Mode::Frames if target_count != 0 => return Err(bad("frames mode with targets".into())),
-            Mode::Frames if frame_count == 0 => return Err(bad("frames mode without frames".into())),
-            Mode::Expressions if target_count == 0 => return Err(bad("expressions mode without targets".into())),
+            Mode::Frames if target_count != 0 => {
+                return Err(bad("frames mode with targets".into()));
+            }
+            Mode::Frames if frame_count == 0 => {
+                return Err(bad("frames mode without frames".into()));
+            }
+            Mode::Expressions if target_count == 0 => {
+                return Err(bad("expressions mode without targets".into()));
+            }
             _ => {}
         }
         if !(ks >= 0.0 && kb >= 0.0 && ks + kb > 0.0) {
-            return Err(bad(format!("energy weights ks = {ks}, kb = {kb} must be ≥ 0 and not both 0")));
+            return Err(bad(format!(
+                "energy weights ks = {ks}, kb = {kb} must be ≥ 0 and not both 0"
+            )));
         }
-        let (n, m, fc, tc) = (welded as usize, m as usize, frame_count as usize, target_count as usize);
+        let (n, m, fc, tc) = (
+            welded as usize,
+            m as usize,
+            frame_count as usize,
+            target_count as usize,
+        );
         let cols = if mode == Mode::Frames { fc } else { tc };
         // Dense arrays the decoder will build from these counts.
         let dense = (n as u64) * (m as u64) + (n as u64) * 3 * (cols as u64).max(1);
         if dense > limits.max_dense_elements {
-            return Err(Error::LimitExceeded { what: "dense decoder arrays (elements)", requested: dense, limit: limits.max_dense_elements });
+            return Err(Error::LimitExceeded {
+                what: "dense decoder arrays (elements)",
+                requested: dense,
+                limit: limits.max_dense_elements,
+            });
         }
 
         // MESH. Every integer takes at least one byte, so a count larger than the payload is
@@ -384,10 +429,13 @@ impl FileModel {
         let mut r = Reader::new(&ms.payload, ms.offset, "MESH");
         let min_bytes = 32u64 + 3 * tri_count as u64 + 3 * n as u64 + vertex_count as u64;
         if (ms.payload.len() as u64) < min_bytes {
-            return Err(r.error(format!("{} bytes cannot hold the counts in HEAD (at least {min_bytes})", ms.payload.len())));
+            return Err(r.error(format!(
+                "{} bytes cannot hold the counts in HEAD (at least {min_bytes})",
+                ms.payload.len()
+            )));
         }
-        let step = r.f64()?;
-        if !(step > 0.0) {
+        let pos_step = r.f64()?;
+        if !(pos_step > 0.0) {
             return Err(r.error("position step must be positive"));
         }
         let origin = [r.f64()?, r.f64()?, r.f64()?];
@@ -397,8 +445,17 @@ impl FileModel {
             let mut tri = [0u32; 3];
             for x in &mut tri {
                 let at = r.offset();
-                let v = prev.checked_add(r.svarint()?).filter(|&v| v >= 0 && (v as usize) < n);
-                let v = v.ok_or_else(|| Error::format(at, format!("MESH: triangle {t} has a vertex index out of range ({n} vertices)")))?;
+                let v = prev
+                    .checked_add(r.svarint()?)
+                    .filter(|&v| v >= 0 && (v as usize) < n);
+                let v = v.ok_or_else(|| {
+                    Error::format(
+                        at,
+                        format!(
+                            "MESH: triangle {t} has a vertex index out of range ({n} vertices)"
+                        ),
+                    )
+                })?;
                 *x = v as u32;
                 prev = v;
             }
@@ -413,7 +470,10 @@ impl FileModel {
         for &v in &order {
             for a in 0..3 {
                 let d = r.svarint()?;
-                last[a] = last[a].checked_add(d).filter(|x| x.unsigned_abs() < 1 << 52).ok_or_else(|| r.error("position integer out of range"))?;
+                last[a] = last[a]
+                    .checked_add(d)
+                    .filter(|x| x.unsigned_abs() < 1 << 52)
+                    .ok_or_else(|| r.error("position integer out of range"))?;
                 q[3 * v as usize + a] = last[a];
             }
         }
@@ -422,15 +482,25 @@ impl FileModel {
         let mut seen = vec![false; n];
         for o in 0..vertex_count {
             let at = r.offset();
-            let v = prev.checked_add(r.svarint()?).filter(|&v| v >= 0 && (v as usize) < n);
-            let v = v.ok_or_else(|| Error::format(at, format!("MESH: output vertex {o} maps outside the {n} welded vertices")))?;
+            let v = prev
+                .checked_add(r.svarint()?)
+                .filter(|&v| v >= 0 && (v as usize) < n);
+            let v = v.ok_or_else(|| {
+                Error::format(
+                    at,
+                    format!("MESH: output vertex {o} maps outside the {n} welded vertices"),
+                )
+            })?;
             seen[v as usize] = true;
             map.push(v as u32);
             prev = v;
         }
         r.finish()?;
         if let Some(w) = seen.iter().position(|s| !s) {
-            return Err(Error::format(ms.offset, format!("MESH: welded vertex {w} has no output vertex")));
+            return Err(Error::format(
+                ms.offset,
+                format!("MESH: welded vertex {w} has no output vertex"),
+            ));
         }
 
         // CTRL
@@ -444,10 +514,17 @@ impl FileModel {
         let mut prev = 0i64;
         for k in 0..m {
             let at = r.offset();
-            let v = prev.checked_add(r.svarint()?).filter(|&v| v >= 0 && (v as usize) < n);
-            let v = v.ok_or_else(|| Error::format(at, format!("CTRL: control point {k} is out of range")))?;
+            let v = prev
+                .checked_add(r.svarint()?)
+                .filter(|&v| v >= 0 && (v as usize) < n);
+            let v = v.ok_or_else(|| {
+                Error::format(at, format!("CTRL: control point {k} is out of range"))
+            })?;
             if role[v as usize] != 0 {
-                return Err(Error::format(at, format!("CTRL: control point {k} repeats vertex {v}")));
+                return Err(Error::format(
+                    at,
+                    format!("CTRL: control point {k} repeats vertex {v}"),
+                ));
             }
             role[v as usize] = 1;
             handles.push(v as u32);
@@ -458,10 +535,18 @@ impl FileModel {
         for k in 0..fixed_count {
             let at = r.offset();
             let gap = r.varint()?;
-            let v = i64::try_from(gap).ok().and_then(|g| prev.checked_add(g + 1)).filter(|&v| (v as usize) < n && v >= 0);
-            let v = v.ok_or_else(|| Error::format(at, format!("CTRL: fixed vertex {k} is out of range")))?;
+            let v = i64::try_from(gap)
+                .ok()
+                .and_then(|g| prev.checked_add(g + 1))
+                .filter(|&v| (v as usize) < n && v >= 0);
+            let v = v.ok_or_else(|| {
+                Error::format(at, format!("CTRL: fixed vertex {k} is out of range"))
+            })?;
             if role[v as usize] != 0 {
-                return Err(Error::format(at, format!("CTRL: fixed vertex {v} is also a control point")));
+                return Err(Error::format(
+                    at,
+                    format!("CTRL: fixed vertex {v} is also a control point"),
+                ));
             }
             role[v as usize] = 2;
             fixed.push(v as u32);
@@ -484,15 +569,28 @@ impl FileModel {
                 for k in 0..m {
                     let mut last = 0i64;
                     for &v in &order {
-                        last = last.checked_add(r.svarint()?).filter(|x| x.unsigned_abs() < 1 << 52).ok_or_else(|| r.error("basis integer out of range"))?;
+                        last = last
+                            .checked_add(r.svarint()?)
+                            .filter(|x| x.unsigned_abs() < 1 << 52)
+                            .ok_or_else(|| r.error("basis integer out of range"))?;
                         q[v as usize * m + k] = last;
                     }
                 }
                 r.finish()?;
                 Some(Quantised { step, q })
             }
-            (BasisKind::Stored, None) => return Err(Error::format(0, "stored-basis file without a 'BASS' section")),
-            (BasisKind::Implicit, Some(bs)) => return Err(Error::format(bs.offset, "implicit-basis file with a 'BASS' section")),
+            (BasisKind::Stored, None) => {
+                return Err(Error::format(
+                    0,
+                    "stored-basis file without a 'BASS' section",
+                ));
+            }
+            (BasisKind::Implicit, Some(bs)) => {
+                return Err(Error::format(
+                    bs.offset,
+                    "implicit-basis file with a 'BASS' section",
+                ));
+            }
             (BasisKind::Implicit, None) => None,
         };
 
@@ -510,8 +608,15 @@ impl FileModel {
         let mut pq = Vec::with_capacity(count);
         for i in 0..count {
             let d = r.svarint()?;
-            let prev = if mode == Mode::Frames && i >= 3 * m { pq[i - 3 * m] } else { 0i64 };
-            let v = prev.checked_add(d).filter(|x: &i64| x.unsigned_abs() < 1 << 52).ok_or_else(|| r.error("parameter integer out of range"))?;
+            let prev = if mode == Mode::Frames && i >= 3 * m {
+                pq[i - 3 * m]
+            } else {
+                0i64
+            };
+            let v = prev
+                .checked_add(d)
+                .filter(|x: &i64| x.unsigned_abs() < 1 << 52)
+                .ok_or_else(|| r.error("parameter integer out of range"))?;
             pq.push(v);
         }
         r.finish()?;
@@ -537,7 +642,9 @@ impl FileModel {
                 for f in 0..fc {
                     let x = r.f64()?;
                     if f > 0 && !(x > t[f - 1]) {
-                        return Err(r.error(format!("key time {f} is not after key time {}", f - 1)));
+                        return Err(
+                            r.error(format!("key time {f} is not after key time {}", f - 1))
+                        );
                     }
                     t.push(x);
                 }
@@ -558,7 +665,10 @@ impl FileModel {
             for i in 0..count {
                 let d = r.svarint()?;
                 let prev = if i >= tc { q[i - tc] } else { 0i64 };
-                let v = prev.checked_add(d).filter(|x: &i64| x.unsigned_abs() < 1 << 52).ok_or_else(|| r.error("weight integer out of range"))?;
+                let v = prev
+                    .checked_add(d)
+                    .filter(|x: &i64| x.unsigned_abs() < 1 << 52)
+                    .ok_or_else(|| r.error("weight integer out of range"))?;
                 q.push(v);
             }
             Some(Quantised { step, q })
@@ -605,14 +715,16 @@ impl FileModel {
                 let len = r.varint()?;
                 let len = usize::try_from(len).map_err(|_| r.error("name too long"))?;
                 let b = r.bytes(len)?;
-                let s = std::str::from_utf8(b).map_err(|_| r.error(format!("name {k} is not UTF-8")))?;
+                let s = std::str::from_utf8(b)
+                    .map_err(|_| r.error(format!("name {k} is not UTF-8")))?;
                 names.push(s.to_string());
             }
             r.finish()?;
         }
         let meta = match find(b"META") {
             Some(s) => Some(
-                String::from_utf8(s.payload.clone()).map_err(|_| Error::format(s.offset, "META is not UTF-8"))?,
+                String::from_utf8(s.payload.clone())
+                    .map_err(|_| Error::format(s.offset, "META is not UTF-8"))?,
             ),
             None => None,
         };
@@ -627,7 +739,7 @@ impl FileModel {
             diagonal,
             metres_per_unit,
             origin,
-            positions: Quantised { step, q },
+            positions: Quantised { step: pos_step, q },
             triangles,
             map,
             handles,

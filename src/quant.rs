@@ -113,7 +113,10 @@ impl<'a> Reader<'a> {
         let at = self.offset();
         let v = f64::from_bits(self.u64()?);
         if !v.is_finite() {
-            return Err(Error::format(at, format!("{}: value is not finite", self.what)));
+            return Err(Error::format(
+                at,
+                format!("{}: value is not finite", self.what),
+            ));
         }
         Ok(v)
     }

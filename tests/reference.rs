@@ -22,7 +22,10 @@ const CASES: &[&str] = &[
 fn load(case: &str) -> Option<(std::path::PathBuf, Surface)> {
     let dir = common::shared()?.join("reference").join(case);
     let mesh = common::read_json(&dir.join("mesh.json"));
-    let v: Vec<[f64; 3]> = common::mat(&mesh["vertices"]).iter().map(|r| [r[0], r[1], r[2]]).collect();
+    let v: Vec<[f64; 3]> = common::mat(&mesh["vertices"])
+        .iter()
+        .map(|r| [r[0], r[1], r[2]])
+        .collect();
     let t: Vec<[u32; 3]> = mesh["triangles"]
         .as_array()
         .unwrap()
@@ -33,8 +36,16 @@ fn load(case: &str) -> Option<(std::path::PathBuf, Surface)> {
         })
         .collect();
     // The reference meshes are already welded; weld disabled keeps their vertex order.
-    let s = Surface::weld(&v, &t, &[], WeldOptions { disabled: true, ..Default::default() })
-        .unwrap_or_else(|e| panic!("{case}: {e}"));
+    let s = Surface::weld(
+        &v,
+        &t,
+        &[],
+        WeldOptions {
+            disabled: true,
+            ..Default::default()
+        },
+    )
+    .unwrap_or_else(|e| panic!("{case}: {e}"));
     Some((dir, s))
 }
 
@@ -45,11 +56,18 @@ fn laplacian_matches_libigl() {
         let l = cotangent_laplacian(&s);
         let j = common::read_json(&dir.join("laplacian.json"));
         let trip = j["triplets_row_col_value"].as_array().unwrap();
-        let max_ref = trip.iter().map(|t| t[2].as_f64().unwrap().abs()).fold(0.0, f64::max);
+        let max_ref = trip
+            .iter()
+            .map(|t| t[2].as_f64().unwrap().abs())
+            .fold(0.0, f64::max);
         let mut worst = 0.0f64;
         let mut dense_ref = std::collections::HashMap::new();
         for t in trip {
-            let (i, k, v) = (t[0].as_u64().unwrap() as usize, t[1].as_u64().unwrap() as usize, t[2].as_f64().unwrap());
+            let (i, k, v) = (
+                t[0].as_u64().unwrap() as usize,
+                t[1].as_u64().unwrap() as usize,
+                t[2].as_f64().unwrap(),
+            );
             dense_ref.insert((i, k), v);
             worst = worst.max((l.get(i, k) - v).abs());
         }
@@ -62,7 +80,10 @@ fn laplacian_matches_libigl() {
                 }
             }
         }
-        assert!(worst <= 1e-9 * max_ref, "{case}: max |L - L_ref| = {worst:e} (max |L_ref| = {max_ref})");
+        assert!(
+            worst <= 1e-9 * max_ref,
+            "{case}: max |L - L_ref| = {worst:e} (max |L_ref| = {max_ref})"
+        );
     }
 }
 
@@ -70,13 +91,24 @@ fn laplacian_matches_libigl() {
 fn mass_matches_libigl() {
     for case in CASES {
         let Some((dir, s)) = load(case) else { return };
-        for (kind, file) in [(MassKind::Voronoi, "mass_voronoi.json"), (MassKind::Barycentric, "mass_barycentric.json")] {
+        for (kind, file) in [
+            (MassKind::Voronoi, "mass_voronoi.json"),
+            (MassKind::Barycentric, "mass_barycentric.json"),
+        ] {
             let m = mass_diagonal(&s, kind);
             let j = common::read_json(&dir.join(file));
-            let r: Vec<f64> = j["diagonal"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+            let r: Vec<f64> = j["diagonal"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap())
+                .collect();
             assert_eq!(m.len(), r.len());
             for (i, (a, b)) in m.iter().zip(&r).enumerate() {
-                assert!((a - b).abs() <= 1e-9 * b.abs(), "{case} {file}: vertex {i}: {a} vs {b}");
+                assert!(
+                    (a - b).abs() <= 1e-9 * b.abs(),
+                    "{case} {file}: vertex {i}: {a} vs {b}"
+                );
             }
         }
     }
@@ -100,21 +132,50 @@ fn basis_matches_libigl_every_energy_and_mass() {
     for case in CASES {
         let Some((dir, s)) = load(case) else { return };
         let k2 = common::read_json(&dir.join("basis_k2.json"));
-        let c = Constraints { handles: common::ints(&k2["H"]), fixed: common::ints(&k2["F"]) };
-        for (mass, key) in [(MassKind::Voronoi, "voronoi"), (MassKind::Barycentric, "barycentric")] {
-            let solver = BasisSolver::new(&s, Energy { ks: 0.0, kb: 1.0, mass }).unwrap();
+        let c = Constraints {
+            handles: common::ints(&k2["H"]),
+            fixed: common::ints(&k2["F"]),
+        };
+        for (mass, key) in [
+            (MassKind::Voronoi, "voronoi"),
+            (MassKind::Barycentric, "barycentric"),
+        ] {
+            let solver = BasisSolver::new(
+                &s,
+                Energy {
+                    ks: 0.0,
+                    kb: 1.0,
+                    mass,
+                },
+            )
+            .unwrap();
             let b = solver.basis(&s, &c).unwrap();
             check_basis(case, &b, &k2[key]["B"], &format!("k2 {key}"));
             let mixed = common::read_json(&dir.join("basis_mixed.json"));
-            let solver = BasisSolver::new(&s, Energy { ks: 1.0, kb: 1.0, mass }).unwrap();
+            let solver = BasisSolver::new(
+                &s,
+                Energy {
+                    ks: 1.0,
+                    kb: 1.0,
+                    mass,
+                },
+            )
+            .unwrap();
             let b = solver.basis(&s, &c).unwrap();
             check_basis(case, &b, &mixed[key]["B"], &format!("mixed {key}"));
         }
         let k1 = common::read_json(&dir.join("basis_k1.json"));
-        let b = BasisSolver::new(&s, Energy { ks: 1.0, kb: 0.0, mass: MassKind::Voronoi })
-            .unwrap()
-            .basis(&s, &c)
-            .unwrap();
+        let b = BasisSolver::new(
+            &s,
+            Energy {
+                ks: 1.0,
+                kb: 0.0,
+                mass: MassKind::Voronoi,
+            },
+        )
+        .unwrap()
+        .basis(&s, &c)
+        .unwrap();
         check_basis(case, &b, &k1["B"], "k1");
     }
 }
@@ -139,7 +200,12 @@ fn fit_matches_numpy_lstsq() {
             for k in 0..m {
                 for a in 0..3 {
                     let e = (p[(k, a)] - pref[k][a]).abs();
-                    assert!(e <= 1e-6 * scale, "{case} {key}: P[{k},{a}] = {} vs {}", p[(k, a)], pref[k][a]);
+                    assert!(
+                        e <= 1e-6 * scale,
+                        "{case} {key}: P[{k},{a}] = {} vs {}",
+                        p[(k, a)],
+                        pref[k][a]
+                    );
                 }
             }
         }

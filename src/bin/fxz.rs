@@ -1,45 +1,167 @@
 //! The `fxz` command-line tool. All printing happens here; the library never prints.
 
-use clap::{Parser, Subcommand};
+use clap::{Parser, Subcommand, ValueEnum};
 use fxz::analysis::{AnalyzeOptions, analyze};
+use fxz::encode::{EncodeOptions, EncodeReport, FixedChoice, encode};
+use fxz::fit::metrics::ErrorReport;
 use fxz::mesh::operator::{Energy, MassKind};
-use std::path::PathBuf;
+use fxz::model::{BasisKind, Mode};
+use fxz::{Decoder, Error};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::time::Duration;
 
-/// fxz: compress facial and mesh animation with the elastic surface model of Yano & Harada
-/// (2009). A few control points drive the surface through bi-Laplacian basis functions; each
-/// frame or morph target is stored as control-point displacements plus a quantised residual.
+/// fxz compresses facial and mesh animation with the elastic surface model of Yano & Harada
+/// (2009): a few control points drive the surface through bi-Laplacian basis functions; each
+/// morph target or frame is stored as control-point displacements, plus a quantised residual
+/// that brings the error down to what you ask for (--max-error).
+///
+/// Typical use:
+///   fxz encode face.glb face.fxz --max-error 0.05%     compress, report error and size
+///   fxz info face.fxz                                  what is inside
+///   fxz decode face.fxz face_decoded.glb               play it in any glTF viewer
+///   fxz verify face.fxz --against face.glb             measure the error again
+///   fxz analyze face.glb --control-points 16,47,128    how good is the basis alone?
 #[derive(Parser)]
-#[command(name = "fxz", version, about, long_about = None)]
+#[command(name = "fxz", version, about, verbatim_doc_comment)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
 }
 
+#[derive(Clone, Copy, ValueEnum)]
+enum ModeArg {
+    /// Morph targets → expressions mode; vertex caches → frames mode.
+    Auto,
+    /// One parameter set per frame.
+    Frames,
+    /// One parameter set per morph target plus the weight tracks.
+    Expressions,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum BasisArg {
+    /// The decoder rebuilds the basis (0 bytes; needs the decoder's solver feature).
+    Implicit,
+    /// The basis is quantised into the file (decoders need no sparse solver).
+    Stored,
+}
+
+#[derive(clap::Args)]
+struct InputArgs {
+    /// Input: .glb/.gltf with morph targets (and weight animation), or .pc2 (rest mesh
+    /// NAME_ref.obj / NAME_frame0.obj / NAME.obj beside it, or --rest).
+    input: PathBuf,
+    /// Rest mesh (OBJ, same vertex order) for a PC2 cache.
+    #[arg(long)]
+    rest: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
+struct EnergyArgs {
+    /// Stretching weight ks (membrane energy).
+    #[arg(long, default_value_t = 0.0)]
+    ks: f64,
+    /// Bending weight kb (thin-plate energy; the paper's choice for faces).
+    #[arg(long, default_value_t = 1.0)]
+    kb: f64,
+    /// Mass matrix of the bending term: voronoi (mixed Voronoi areas) or barycentric.
+    #[arg(long, default_value = "voronoi")]
+    mass: String,
+}
+
 #[derive(Subcommand)]
 enum Command {
+    /// Compress an animation into a .fxz file and report error and size.
+    ///
+    /// The error is measured on what a decoder reconstructs from the written bytes. With
+    /// --max-error the residual layer guarantees that bound on every vertex of every frame;
+    /// without it, fxz writes the paper's representation (basis + parameters only) and
+    /// reports what that costs. The output is written atomically.
+    ///
+    /// Example: fxz encode face.glb face.fxz --max-error 0.1%
+    Encode {
+        #[command(flatten)]
+        input: InputArgs,
+        /// Output .fxz file.
+        output: PathBuf,
+        /// Number of control points (default: with --max-error, the smallest file among
+        /// 32, 64, 128, 256; without, 128).
+        #[arg(long)]
+        control_points: Option<usize>,
+        /// Control points given as a JSON file: {"control_points": [vertex, ...]} or a bare
+        /// array of file vertex indices.
+        #[arg(long)]
+        landmarks: Option<PathBuf>,
+        /// Fixed region: auto (vertices that never move), none, or a JSON file of vertex
+        /// indices; `paper:NOSE,FOREHEAD` applies the paper's 1.5 R rule.
+        #[arg(long, default_value = "auto")]
+        fixed: String,
+        #[command(flatten)]
+        energy: EnergyArgs,
+        /// Largest per-vertex error: absolute model units (0.01) or percent of the
+        /// bounding-box diagonal (0.05%).
+        #[arg(long)]
+        max_error: Option<String>,
+        /// Parameter layout.
+        #[arg(long, value_enum, default_value = "auto")]
+        mode: ModeArg,
+        /// How the basis reaches the decoder.
+        #[arg(long, value_enum, default_value = "implicit")]
+        basis: BasisArg,
+        /// Print the report as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Decode a .fxz file to a glb (plays in glTF viewers) or a PC2 vertex cache.
+    ///
+    /// Expressions-mode files become the reconstructed morph targets plus the weight
+    /// animation; frames-mode files become one-hot frame targets (exact). The glb carries
+    /// the welded surface (one vertex per position and trajectory).
+    Decode {
+        /// Input .fxz.
+        input: PathBuf,
+        /// Output .glb or .pc2.
+        output: PathBuf,
+    },
+    /// Show what a .fxz file holds: header, sections and sizes, target names.
+    Info {
+        /// Input .fxz.
+        input: PathBuf,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Decode a .fxz file and measure its error against the original animation.
+    Verify {
+        /// Input .fxz.
+        input: PathBuf,
+        /// The original animation (.glb/.gltf/.pc2).
+        #[arg(long)]
+        against: PathBuf,
+        /// Rest mesh for a PC2 original.
+        #[arg(long)]
+        rest: Option<PathBuf>,
+        /// Fail (exit code 1) if the max error exceeds this (absolute or %).
+        #[arg(long)]
+        max_error: Option<String>,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Fit the paper's representation (basis + parameters, no residual) for several
     /// control-point counts and report the error of each, with stage timings.
     ///
     /// Example: fxz analyze face.glb --control-points 16,47,128,256 --json
     Analyze {
-        /// Input: .glb/.gltf with morph targets, or .pc2 (rest mesh beside it or --rest).
-        input: PathBuf,
+        #[command(flatten)]
+        input: InputArgs,
         /// Comma-separated control-point counts.
         #[arg(long, value_delimiter = ',', default_value = "16,47,128,256")]
         control_points: Vec<usize>,
-        /// Rest mesh (OBJ) for a PC2 cache.
-        #[arg(long)]
-        rest: Option<PathBuf>,
-        /// Stretching weight ks.
-        #[arg(long, default_value_t = 0.0)]
-        ks: f64,
-        /// Bending weight kb.
-        #[arg(long, default_value_t = 1.0)]
-        kb: f64,
-        /// Mass matrix: voronoi or barycentric.
-        #[arg(long, default_value = "voronoi")]
-        mass: String,
+        #[command(flatten)]
+        energy: EnergyArgs,
         /// Area-weighted fit instead of the paper's unweighted one.
         #[arg(long)]
         area_weighted: bool,
@@ -47,12 +169,17 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Write the built-in synthetic face animation (the embedded default in corpora/).
+    Synth {
+        /// Output .glb.
+        output: PathBuf,
+    },
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match run(cli) {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(code) => code,
         Err(e) => {
             eprintln!("fxz: error: {e}");
             ExitCode::FAILURE
@@ -60,25 +187,417 @@ fn main() -> ExitCode {
     }
 }
 
-fn parse_mass(s: &str) -> Result<MassKind, fxz::Error> {
-    match s {
-        "voronoi" => Ok(MassKind::Voronoi),
-        "barycentric" => Ok(MassKind::Barycentric),
-        _ => Err(fxz::Error::InvalidArgument(format!("--mass must be voronoi or barycentric, not '{s}'"))),
+fn energy(e: &EnergyArgs) -> Result<Energy, Error> {
+    let mass = match e.mass.as_str() {
+        "voronoi" => MassKind::Voronoi,
+        "barycentric" => MassKind::Barycentric,
+        s => {
+            return Err(Error::InvalidArgument(format!(
+                "--mass must be voronoi or barycentric, not '{s}'"
+            )));
+        }
+    };
+    if !(e.ks >= 0.0 && e.kb >= 0.0 && e.ks + e.kb > 0.0) {
+        return Err(Error::InvalidArgument(
+            "--ks and --kb must be ≥ 0 and not both 0".into(),
+        ));
+    }
+    Ok(Energy {
+        ks: e.ks,
+        kb: e.kb,
+        mass,
+    })
+}
+
+/// "0.01" (absolute) or "0.05%" (of the diagonal).
+fn parse_error(s: &str, diag: f64) -> Result<f64, Error> {
+    let bad = || {
+        Error::InvalidArgument(format!(
+            "--max-error '{s}': expected a number or a percentage like 0.05%"
+        ))
+    };
+    let v = if let Some(p) = s.strip_suffix('%') {
+        p.trim().parse::<f64>().map_err(|_| bad())? / 100.0 * diag
+    } else {
+        s.trim().parse::<f64>().map_err(|_| bad())?
+    };
+    if !(v > 0.0 && v.is_finite()) {
+        return Err(bad());
+    }
+    Ok(v)
+}
+
+fn read_indices(path: &Path, key: &str) -> Result<Vec<u32>, Error> {
+    let name = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|e| Error::Input {
+        path: name.clone(),
+        message: e.to_string(),
+    })?;
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::Input {
+        path: name.clone(),
+        message: format!("invalid JSON: {e}"),
+    })?;
+    let arr = if v.is_array() { &v } else { &v[key] };
+    let arr = arr.as_array().ok_or_else(|| Error::Input {
+        path: name.clone(),
+        message: format!("expected an array or an object with \"{key}\""),
+    })?;
+    arr.iter()
+        .enumerate()
+        .map(|(i, x)| {
+            let x = if x.is_object() { &x["vertex"] } else { x };
+            x.as_u64()
+                .filter(|&u| u <= u32::MAX as u64)
+                .map(|u| u as u32)
+                .ok_or_else(|| Error::Input {
+                    path: name.clone(),
+                    message: format!("entry {i} is not a vertex index"),
+                })
+        })
+        .collect()
+}
+
+fn spinner(msg: &str) -> ProgressBar {
+    let pb = ProgressBar::new_spinner();
+    pb.set_style(
+        ProgressStyle::with_template("{spinner} {elapsed:>4} {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_spinner()),
+    );
+    pb.enable_steady_tick(Duration::from_millis(120));
+    pb.set_message(msg.to_string());
+    pb
+}
+
+/// Writes `bytes` to `path` through a temporary file in the same directory and a rename, so
+/// a failure never leaves a partial file.
+fn write_atomic(path: &Path, bytes: &[u8], inputs: &[&Path]) -> Result<(), Error> {
+    for i in inputs {
+        if let (Ok(a), Ok(b)) = (std::fs::canonicalize(i), std::fs::canonicalize(path)) {
+            if a == b {
+                return Err(Error::InvalidArgument(format!(
+                    "refusing to overwrite the input {}",
+                    i.display()
+                )));
+            }
+        }
+    }
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("out");
+    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
+    let res = std::fs::write(&tmp, bytes).and_then(|_| std::fs::rename(&tmp, path));
+    if let Err(e) = res {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(Error::Input {
+            path: path.display().to_string(),
+            message: format!("cannot write: {e}"),
+        });
+    }
+    Ok(())
+}
+
+fn error_json(e: &ErrorReport) -> serde_json::Value {
+    serde_json::json!({
+        "rms": e.rms, "max": e.max, "p99": e.p99, "kg_percent": e.kg_percent,
+        "rms_rel": e.rms_rel(), "max_rel": e.max_rel(), "p99_rel": e.p99_rel(), "diagonal": e.diagonal,
+    })
+}
+
+fn print_error(e: &ErrorReport) {
+    println!(
+        "error      max {:.4e} ({:.4}% of diagonal), p99 {:.4e} ({:.4}%), rms {:.4e} ({:.4}%), KG {:.5}%",
+        e.max,
+        100.0 * e.max_rel(),
+        e.p99,
+        100.0 * e.p99_rel(),
+        e.rms,
+        100.0 * e.rms_rel(),
+        e.kg_percent
+    );
+}
+
+fn print_report(r: &EncodeReport, input_bytes: u64, out: &Path) {
+    println!("wrote      {} ({} bytes)", out.display(), r.file_bytes);
+    println!(
+        "mesh       {} vertices ({} welded), {} fixed, {} control points, {:?} mode, {:?} basis",
+        r.vertices, r.welded, r.fixed, r.control_points, r.mode, r.basis
+    );
+    println!("animation  {} frames, {} targets", r.frames, r.targets);
+    print_error(&r.error);
+    for s in &r.sections {
+        println!(
+            "section    {:<4} {:>10} bytes (raw {:>10}){}",
+            s.tag,
+            s.stored_len,
+            s.raw_len,
+            if s.required { "" } else { "  optional" }
+        );
+    }
+    println!(
+        "size       {} bytes: {:.2}× smaller than the input ({} bytes), {:.2}× smaller than a raw float32 cache ({} bytes)",
+        r.file_bytes,
+        input_bytes as f64 / r.file_bytes as f64,
+        input_bytes,
+        r.raw_f32_bytes as f64 / r.file_bytes as f64,
+        r.raw_f32_bytes
+    );
+    println!(
+        "paper      eq. 16 ratio m/n + m/(3E) = {:.5} (real ratio vs raw float32: {:.5})",
+        r.eq16_ratio,
+        r.file_bytes as f64 / r.raw_f32_bytes as f64
+    );
+    if r.trials.len() > 1 {
+        for t in &r.trials {
+            println!(
+                "tried      m = {:>4}: {:>9} bytes, max error {:.4e}",
+                t.control_points, t.bytes, t.max_error
+            );
+        }
     }
 }
 
-fn run(cli: Cli) -> Result<(), fxz::Error> {
+fn run(cli: Cli) -> Result<ExitCode, Error> {
     match cli.command {
-        Command::Analyze { input, control_points, rest, ks, kb, mass, area_weighted, json } => {
-            let anim = fxz::io::read(&input, rest.as_deref())?;
+        Command::Encode {
+            input,
+            output,
+            control_points,
+            landmarks,
+            fixed,
+            energy: en,
+            max_error,
+            mode,
+            basis,
+            json,
+        } => {
+            let pb = spinner(&format!("reading {}", input.input.display()));
+            let anim = fxz::io::read(&input.input, input.rest.as_deref())?;
+            let diag = anim.diagonal();
+            let fixed = match fixed.as_str() {
+                "auto" => FixedChoice::Auto(fxz::solve::select::DEFAULT_FIXED_TOLERANCE),
+                "none" => FixedChoice::None,
+                s if s.starts_with("paper:") => {
+                    let v: Vec<u32> = s[6..]
+                        .split(',')
+                        .filter_map(|x| x.trim().parse().ok())
+                        .collect();
+                    if v.len() != 2 {
+                        return Err(Error::InvalidArgument(
+                            "--fixed paper:NOSE,FOREHEAD needs two vertex indices".into(),
+                        ));
+                    }
+                    FixedChoice::Paper {
+                        nose_tip: v[0],
+                        forehead: v[1],
+                    }
+                }
+                s => FixedChoice::Given(read_indices(Path::new(s), "fixed")?),
+            };
+            let opts = EncodeOptions {
+                control_points,
+                handles: landmarks
+                    .as_deref()
+                    .map(|p| read_indices(p, "control_points"))
+                    .transpose()?,
+                fixed,
+                energy: energy(&en)?,
+                max_error: max_error
+                    .as_deref()
+                    .map(|s| parse_error(s, diag))
+                    .transpose()?,
+                mode: match mode {
+                    ModeArg::Auto => None,
+                    ModeArg::Frames => Some(Mode::Frames),
+                    ModeArg::Expressions => Some(Mode::Expressions),
+                },
+                basis: match basis {
+                    BasisArg::Implicit => BasisKind::Implicit,
+                    BasisArg::Stored => BasisKind::Stored,
+                },
+                ..Default::default()
+            };
+            let (bytes, report) = encode(&anim, &opts, |s| pb.set_message(s.to_string()))?;
+            pb.finish_and_clear();
+            write_atomic(&output, &bytes, &[&input.input])?;
+            let input_bytes = std::fs::metadata(&input.input)
+                .map(|m| m.len())
+                .unwrap_or(0);
+            for w in report.warnings.iter().take(5) {
+                eprintln!("fxz: warning: {w}");
+            }
+            if json {
+                let o = serde_json::json!({
+                    "output": output.display().to_string(),
+                    "vertices": report.vertices, "welded": report.welded, "fixed": report.fixed,
+                    "control_points": report.control_points, "frames": report.frames, "targets": report.targets,
+                    "mode": format!("{:?}", report.mode).to_lowercase(), "basis": format!("{:?}", report.basis).to_lowercase(),
+                    "error": error_json(&report.error),
+                    "max_error_requested": opts.max_error,
+                    "file_bytes": report.file_bytes, "input_bytes": input_bytes, "raw_f32_bytes": report.raw_f32_bytes,
+                    "eq16_ratio": report.eq16_ratio,
+                    "sections": report.sections.iter().map(|s| serde_json::json!({"tag": s.tag, "stored": s.stored_len, "raw": s.raw_len})).collect::<Vec<_>>(),
+                    "trials": report.trials.iter().map(|t| serde_json::json!({"control_points": t.control_points, "bytes": t.bytes, "max_error": t.max_error})).collect::<Vec<_>>(),
+                });
+                println!("{o}");
+            } else {
+                print_report(&report, input_bytes, &output);
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Decode { input, output } => {
+            let bytes = read_file(&input)?;
+            let pb = spinner("opening (rebuilding the basis if implicit)");
+            let dec = Decoder::new(&bytes).map_err(|e| in_file(&input, e))?;
+            pb.set_message("writing");
+            let ext = output
+                .extension()
+                .and_then(|e| e.to_str())
+                .unwrap_or("")
+                .to_ascii_lowercase();
+            let out = match ext.as_str() {
+                "glb" => decoded_glb(&dec),
+                "pc2" => {
+                    let frames: Vec<Vec<[f32; 3]>> = dec
+                        .frames()
+                        .map(|f| f.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect())
+                        .collect();
+                    fxz::io::pc2::write(&frames)
+                }
+                _ => {
+                    return Err(Error::InvalidArgument(format!(
+                        "{}: output must be .glb or .pc2",
+                        output.display()
+                    )));
+                }
+            };
+            pb.finish_and_clear();
+            write_atomic(&output, &out, &[&input])?;
+            println!(
+                "wrote {} ({} bytes, {} frames)",
+                output.display(),
+                out.len(),
+                dec.frame_count()
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Info { input, json } => {
+            let bytes = read_file(&input)?;
+            let info = fxz::decode::read_info(&bytes, &fxz::Limits::default())
+                .map_err(|e| in_file(&input, e))?;
+            if json {
+                let o = serde_json::json!({
+                    "version": format!("{}.{}", info.version.major, info.version.minor),
+                    "mode": format!("{:?}", info.mode).to_lowercase(), "basis": format!("{:?}", info.basis_kind).to_lowercase(),
+                    "vertices": info.vertex_count, "welded": info.welded_count, "triangles": info.triangle_count,
+                    "control_points": info.control_points, "fixed": info.fixed_count, "targets": info.target_count,
+                    "frames": info.frame_count, "residual": info.has_residual, "ks": info.ks, "kb": info.kb,
+                    "mass": if info.mass == 0 { "voronoi" } else { "barycentric" }, "duration": info.duration,
+                    "diagonal": info.diagonal, "file_bytes": info.file_bytes, "names": info.names,
+                    "sections": info.sections.iter().map(|s| serde_json::json!({"tag": s.tag, "required": s.required, "stored": s.stored_len, "raw": s.raw_len})).collect::<Vec<_>>(),
+                    "meta": info.meta.as_deref().and_then(|m| serde_json::from_str::<serde_json::Value>(m).ok()),
+                });
+                println!("{o}");
+            } else {
+                println!(
+                    "{}: fxz {}.{}, {} bytes",
+                    input.display(),
+                    info.version.major,
+                    info.version.minor,
+                    info.file_bytes
+                );
+                println!(
+                    "mode {:?}, basis {:?}, residual {}",
+                    info.mode,
+                    info.basis_kind,
+                    if info.has_residual { "yes" } else { "no" }
+                );
+                println!(
+                    "{} vertices ({} welded), {} triangles, {} control points, {} fixed",
+                    info.vertex_count,
+                    info.welded_count,
+                    info.triangle_count,
+                    info.control_points,
+                    info.fixed_count
+                );
+                println!(
+                    "{} frames over {:.3} s, {} targets; ks {}, kb {}, mass {}",
+                    info.frame_count,
+                    info.duration,
+                    info.target_count,
+                    info.ks,
+                    info.kb,
+                    if info.mass == 0 {
+                        "voronoi"
+                    } else {
+                        "barycentric"
+                    }
+                );
+                for s in &info.sections {
+                    println!(
+                        "  {:<4} {:>10} bytes stored, {:>10} raw{}",
+                        s.tag,
+                        s.stored_len,
+                        s.raw_len,
+                        if s.required { "" } else { " (optional)" }
+                    );
+                }
+                if !info.names.is_empty() {
+                    println!("targets: {}", info.names.join(", "));
+                }
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Verify {
+            input,
+            against,
+            rest,
+            max_error,
+            json,
+        } => {
+            let bytes = read_file(&input)?;
+            let dec = Decoder::new(&bytes).map_err(|e| in_file(&input, e))?;
+            let anim = fxz::io::read(&against, rest.as_deref())?;
+            let diag = anim.diagonal();
+            let err = fxz::encode::measure_decoded(&anim, &dec, diag)?;
+            let limit = max_error
+                .as_deref()
+                .map(|s| parse_error(s, diag))
+                .transpose()?;
+            if json {
+                println!(
+                    "{}",
+                    serde_json::json!({"error": error_json(&err), "max_error_requested": limit, "ok": limit.is_none_or(|l| err.max <= l)})
+                );
+            } else {
+                print_error(&err);
+            }
+            if let Some(l) = limit {
+                if err.max > l {
+                    eprintln!("fxz: error: max error {:.4e} exceeds {:.4e}", err.max, l);
+                    return Ok(ExitCode::FAILURE);
+                }
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Analyze {
+            input,
+            control_points,
+            energy: en,
+            area_weighted,
+            json,
+        } => {
+            let anim = fxz::io::read(&input.input, input.rest.as_deref())?;
             let opts = AnalyzeOptions {
                 counts: control_points,
-                energy: Energy { ks, kb, mass: parse_mass(&mass)? },
+                energy: energy(&en)?,
                 area_weighted,
                 ..Default::default()
             };
-            let a = analyze(&anim, &opts, |s| eprintln!("fxz: {s}"))?;
+            let pb = spinner("analysing");
+            let a = analyze(&anim, &opts, |s| pb.set_message(s.to_string()))?;
+            pb.finish_and_clear();
             for w in a.warnings.iter().take(10) {
                 eprintln!("fxz: warning: {w}");
             }
@@ -88,50 +607,49 @@ fn run(cli: Cli) -> Result<(), fxz::Error> {
             if json {
                 for r in &a.rows {
                     let o = serde_json::json!({
-                        "input": input.display().to_string(),
-                        "vertices": a.vertices,
-                        "welded_vertices": a.welded_vertices,
-                        "fixed": a.fixed,
-                        "frames": a.frames,
-                        "columns": a.columns,
-                        "mode": format!("{:?}", a.mode).to_lowercase(),
-                        "diagonal": a.diagonal,
-                        "control_points": r.control_points,
-                        "kg_percent": r.error.kg_percent,
-                        "rms": r.error.rms,
-                        "max": r.error.max,
-                        "p99": r.error.p99,
-                        "rms_rel": r.error.rms_rel(),
-                        "max_rel": r.error.max_rel(),
-                        "p99_rel": r.error.p99_rel(),
+                        "input": input.input.display().to_string(),
+                        "vertices": a.vertices, "welded_vertices": a.welded_vertices, "fixed": a.fixed,
+                        "frames": a.frames, "columns": a.columns, "mode": format!("{:?}", a.mode).to_lowercase(),
+                        "diagonal": a.diagonal, "control_points": r.control_points,
+                        "kg_percent": r.error.kg_percent, "rms": r.error.rms, "max": r.error.max, "p99": r.error.p99,
+                        "rms_rel": r.error.rms_rel(), "max_rel": r.error.max_rel(), "p99_rel": r.error.p99_rel(),
                         "greedy_rounds": r.rounds,
-                        "seconds": {
-                            "weld": a.weld_seconds,
-                            "operator": a.operator_seconds,
-                            "select": r.select_seconds,
-                            "basis": r.basis_seconds,
-                            "fit": r.fit_seconds,
-                            "measure": r.measure_seconds,
-                        }
+                        "seconds": {"weld": a.weld_seconds, "operator": a.operator_seconds, "select": r.select_seconds,
+                                    "basis": r.basis_seconds, "fit": r.fit_seconds, "measure": r.measure_seconds}
                     });
                     println!("{o}");
                 }
             } else {
                 println!(
                     "{}: {} vertices ({} welded, {} fixed), {} frames, {} {} fitted, diagonal {:.4}",
-                    input.display(),
+                    input.input.display(),
                     a.vertices,
                     a.welded_vertices,
                     a.fixed,
                     a.frames,
                     a.columns,
-                    if a.mode == fxz::prepare::Mode::Frames { "frames" } else { "targets" },
+                    if a.mode == Mode::Frames {
+                        "frames"
+                    } else {
+                        "targets"
+                    },
                     a.diagonal
                 );
-                println!("weld {:.3}s, operator+symbolic {:.3}s", a.weld_seconds, a.operator_seconds);
+                println!(
+                    "weld {:.3}s, operator+symbolic {:.3}s",
+                    a.weld_seconds, a.operator_seconds
+                );
                 println!(
                     "{:>6} {:>9} {:>10} {:>10} {:>10}   {:>8} {:>8} {:>8} {:>8}",
-                    "m", "KG %", "rms/diag", "p99/diag", "max/diag", "select s", "basis s", "fit s", "meas s"
+                    "m",
+                    "KG %",
+                    "rms/diag",
+                    "p99/diag",
+                    "max/diag",
+                    "select s",
+                    "basis s",
+                    "fit s",
+                    "meas s"
                 );
                 for r in &a.rows {
                     println!(
@@ -148,7 +666,134 @@ fn run(cli: Cli) -> Result<(), fxz::Error> {
                     );
                 }
             }
-            Ok(())
+            Ok(ExitCode::SUCCESS)
         }
+        Command::Synth { output } => {
+            let a = fxz::synth::face();
+            let bytes = animation_glb(&a);
+            write_atomic(&output, &bytes, &[])?;
+            println!(
+                "wrote {} ({} bytes, {} vertices, {} frames)",
+                output.display(),
+                bytes.len(),
+                a.vertex_count(),
+                a.frame_count()
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+fn read_file(p: &Path) -> Result<Vec<u8>, Error> {
+    std::fs::read(p).map_err(|e| Error::Input {
+        path: p.display().to_string(),
+        message: e.to_string(),
+    })
+}
+
+fn in_file(p: &Path, e: Error) -> Error {
+    Error::Input {
+        path: p.display().to_string(),
+        message: e.to_string(),
+    }
+}
+
+fn f3(v: &[f64]) -> Vec<[f32; 3]> {
+    v.chunks_exact(3)
+        .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32])
+        .collect()
+}
+
+/// A glb of an [`fxz::io::Animation`] with morph targets (used by `synth`).
+fn animation_glb(a: &fxz::io::Animation) -> Vec<u8> {
+    let rest: Vec<[f32; 3]> = a
+        .rest
+        .iter()
+        .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32])
+        .collect();
+    match &a.content {
+        fxz::io::Content::Targets {
+            names,
+            deltas,
+            times,
+            weights,
+        } => {
+            let t: Vec<f32> = times.iter().map(|&x| x as f32).collect();
+            fxz::io::glb::write(&fxz::io::glb::GlbAnimation {
+                positions: &rest,
+                triangles: &a.triangles,
+                names,
+                targets: deltas,
+                times: &t,
+                weights,
+                interpolation: "LINEAR",
+            })
+        }
+        fxz::io::Content::Frames { .. } => fxz::io::glb::write(&fxz::io::glb::GlbAnimation {
+            positions: &rest,
+            triangles: &a.triangles,
+            names: &[],
+            targets: &[],
+            times: &[],
+            weights: &[],
+            interpolation: "LINEAR",
+        }),
+    }
+}
+
+/// The decoded animation as a glb on the welded surface.
+fn decoded_glb(dec: &Decoder) -> Vec<u8> {
+    let rest = f3(dec.welded_rest());
+    let tris = dec.model().triangles.clone();
+    let fc = dec.frame_count();
+    let times: Vec<f32> = (0..fc).map(|f| dec.time(f) as f32).collect();
+    let interp = match dec.info().interpolation {
+        fxz::model::Interpolation::Step => "STEP",
+        fxz::model::Interpolation::Linear => "LINEAR",
+    };
+    if dec.info().mode == Mode::Expressions {
+        let k = dec.target_count();
+        let targets: Vec<Vec<[f32; 3]>> = (0..k)
+            .map(|j| f3(dec.welded_target(j).unwrap_or(&[])))
+            .collect();
+        let names: Vec<String> = if dec.info().names.len() == k {
+            dec.info().names.clone()
+        } else {
+            (0..k).map(|j| format!("target_{j}")).collect()
+        };
+        let weights: Vec<Vec<f32>> = (0..fc)
+            .map(|f| {
+                dec.weights(f)
+                    .unwrap_or_default()
+                    .iter()
+                    .map(|&w| w as f32)
+                    .collect()
+            })
+            .collect();
+        fxz::io::glb::write(&fxz::io::glb::GlbAnimation {
+            positions: &rest,
+            triangles: &tris,
+            names: &names,
+            targets: &targets,
+            times: &times,
+            weights: &weights,
+            interpolation: interp,
+        })
+    } else {
+        // One target per frame, one-hot weights: exact for any residual.
+        let targets: Vec<Vec<[f32; 3]>> = (0..fc).map(|f| f3(&dec.welded_frame(f))).collect();
+        let names: Vec<String> = (0..fc).map(|f| format!("frame_{f}")).collect();
+        let weights: Vec<Vec<f32>> = (0..fc)
+            .map(|f| (0..fc).map(|g| if f == g { 1.0 } else { 0.0 }).collect())
+            .collect();
+        fxz::io::glb::write(&fxz::io::glb::GlbAnimation {
+            positions: &rest,
+            triangles: &tris,
+            names: &names,
+            targets: &targets,
+            times: &times,
+            weights: &weights,
+            interpolation: "STEP",
+        })
     }
 }

@@ -174,7 +174,9 @@ pub(crate) fn read_table(bytes: &[u8], limits: &Limits) -> Result<(Version, Vec<
         });
     }
     let mut r = Reader::new(bytes, 0, "header");
-    let magic = r.bytes(MAGIC.len()).map_err(|_| Error::format(0, "not an .fxz file (too short for the signature)"))?;
+    let magic = r
+        .bytes(MAGIC.len())
+        .map_err(|_| Error::format(0, "not an .fxz file (too short for the signature)"))?;
     if magic != MAGIC {
         return Err(Error::format(0, "not an .fxz file (bad signature)"));
     }
@@ -198,7 +200,10 @@ pub(crate) fn read_table(bytes: &[u8], limits: &Limits) -> Result<(Version, Vec<
     }
     let table_len = count as usize * ENTRY_LEN;
     let table = r.bytes(table_len).map_err(|_| {
-        Error::format(HEADER_LEN as u64, format!("section table of {count} entries is cut off by the end of the file"))
+        Error::format(
+            HEADER_LEN as u64,
+            format!("section table of {count} entries is cut off by the end of the file"),
+        )
     })?;
     check_crc("section table", HEADER_LEN as u64, table_crc, table)?;
     let mut t = Reader::new(table, HEADER_LEN as u64, "section table");
@@ -207,7 +212,10 @@ pub(crate) fn read_table(bytes: &[u8], limits: &Limits) -> Result<(Version, Vec<
     let mut total_raw = 0u64;
     for i in 0..count {
         let at = t.offset();
-        let tag: [u8; 4] = t.bytes(4)?.try_into().map_err(|_| Error::format(at, "tag"))?;
+        let tag: [u8; 4] = t
+            .bytes(4)?
+            .try_into()
+            .map_err(|_| Error::format(at, "tag"))?;
         let flags = t.u16()?;
         let compression = t.u8()?;
         let reserved = t.u8()?;
@@ -217,13 +225,28 @@ pub(crate) fn read_table(bytes: &[u8], limits: &Limits) -> Result<(Version, Vec<
         let crc = t.u32()?;
         let reserved2 = t.u32()?;
         if flags & !FLAG_REQUIRED != 0 || reserved != 0 || reserved2 != 0 {
-            return Err(Error::format(at, format!("section {i} ('{}'): reserved bits are set", tag_str(&tag))));
+            return Err(Error::format(
+                at,
+                format!("section {i} ('{}'): reserved bits are set", tag_str(&tag)),
+            ));
         }
         if compression > 1 {
-            return Err(Error::format(at, format!("section {i} ('{}'): unknown compression {compression}", tag_str(&tag))));
+            return Err(Error::format(
+                at,
+                format!(
+                    "section {i} ('{}'): unknown compression {compression}",
+                    tag_str(&tag)
+                ),
+            ));
         }
         if compression == 0 && raw_len != stored_len {
-            return Err(Error::format(at, format!("section {i} ('{}'): uncompressed but raw and stored lengths differ", tag_str(&tag))));
+            return Err(Error::format(
+                at,
+                format!(
+                    "section {i} ('{}'): uncompressed but raw and stored lengths differ",
+                    tag_str(&tag)
+                ),
+            ));
         }
         let end = offset.checked_add(stored_len);
         if offset < data_start || end.is_none_or(|e| e > len) {
@@ -237,7 +260,10 @@ pub(crate) fn read_table(bytes: &[u8], limits: &Limits) -> Result<(Version, Vec<
             ));
         }
         if entries.iter().any(|e| e.tag == tag) {
-            return Err(Error::format(at, format!("section '{}' appears twice", tag_str(&tag))));
+            return Err(Error::format(
+                at,
+                format!("section '{}' appears twice", tag_str(&tag)),
+            ));
         }
         total_raw = total_raw.saturating_add(raw_len);
         if total_raw > limits.max_decompressed_bytes {
@@ -263,13 +289,20 @@ pub(crate) fn read_table(bytes: &[u8], limits: &Limits) -> Result<(Version, Vec<
         if e.offset != expect {
             return Err(Error::format(
                 HEADER_LEN as u64 + (i * ENTRY_LEN) as u64,
-                format!("section {i} ('{}') starts at byte {}, expected {expect}", tag_str(&e.tag), e.offset),
+                format!(
+                    "section {i} ('{}') starts at byte {}, expected {expect}",
+                    tag_str(&e.tag),
+                    e.offset
+                ),
             ));
         }
         expect = e.offset + e.stored_len;
     }
     if expect != len {
-        return Err(Error::format(expect, format!("{} trailing bytes after the last section", len - expect)));
+        return Err(Error::format(
+            expect,
+            format!("{} trailing bytes after the last section", len - expect),
+        ));
     }
     Ok((Version { major, minor }, entries))
 }
@@ -286,7 +319,11 @@ pub(crate) fn load(bytes: &[u8], e: &Entry) -> Result<SectionIn> {
         if out.len() as u64 != e.raw_len {
             return Err(Error::format(
                 e.offset,
-                format!("section '{name}': decompressed to {} bytes, the table says {}", out.len(), e.raw_len),
+                format!(
+                    "section '{name}': decompressed to {} bytes, the table says {}",
+                    out.len(),
+                    e.raw_len
+                ),
             ));
         }
         out

@@ -54,7 +54,8 @@ impl ErrorAccumulator {
             if e > self.max {
                 self.max = e;
             }
-            self.centred_sq += (p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2);
+            self.centred_sq +=
+                (p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2);
         }
     }
 
@@ -63,7 +64,11 @@ impl ErrorAccumulator {
         if self.errors.is_empty() {
             return 1.0;
         }
-        let k = self.errors.iter().filter(|&&e| (e as f64) <= threshold).count();
+        let k = self
+            .errors
+            .iter()
+            .filter(|&&e| (e as f64) <= threshold)
+            .count();
         k as f64 / self.errors.len() as f64
     }
 
@@ -81,7 +86,11 @@ impl ErrorAccumulator {
         };
         ErrorReport {
             samples: s as u64,
-            rms: if s == 0 { 0.0 } else { (self.sum_sq / s as f64).sqrt() },
+            rms: if s == 0 {
+                0.0
+            } else {
+                (self.sum_sq / s as f64).sqrt()
+            },
             max: self.max,
             p99,
             kg_percent: if self.centred_sq > 0.0 {

@@ -37,7 +37,8 @@ impl Fitter {
                 });
             }
         }
-        let sqrt_w: Option<Vec<f64>> = weights.map(|w| w.iter().map(|&a| a.max(0.0).sqrt()).collect());
+        let sqrt_w: Option<Vec<f64>> =
+            weights.map(|w| w.iter().map(|&a| a.max(0.0).sqrt()).collect());
         let a = Mat::from_fn(n, m, |i, k| {
             basis.get(i, k) * sqrt_w.as_ref().map_or(1.0, |s| s[i])
         });

@@ -42,17 +42,32 @@ fn err(name: &str, msg: impl Into<String>) -> Error {
 
 /// Splits a GLB into its JSON and BIN chunks, checking every length against the bytes.
 fn split_glb<'b>(b: &'b [u8], name: &str) -> Result<(&'b [u8], Option<&'b [u8]>)> {
-    let rd = |o: usize| -> Option<u32> { b.get(o..o + 4).map(|s| u32::from_le_bytes([s[0], s[1], s[2], s[3]])) };
+    let rd = |o: usize| -> Option<u32> {
+        b.get(o..o + 4)
+            .map(|s| u32::from_le_bytes([s[0], s[1], s[2], s[3]]))
+    };
     if b.len() < 20 {
-        return Err(err(name, format!("truncated GLB: {} bytes, the header needs 20", b.len())));
+        return Err(err(
+            name,
+            format!("truncated GLB: {} bytes, the header needs 20", b.len()),
+        ));
     }
     let version = rd(4).unwrap_or(0);
     if version != 2 {
-        return Err(err(name, format!("GLB version {version}, only 2 is supported")));
+        return Err(err(
+            name,
+            format!("GLB version {version}, only 2 is supported"),
+        ));
     }
     let total = rd(8).unwrap_or(0) as usize;
     if total > b.len() {
-        return Err(err(name, format!("truncated GLB: header says {total} bytes, file has {}", b.len())));
+        return Err(err(
+            name,
+            format!(
+                "truncated GLB: header says {total} bytes, file has {}",
+                b.len()
+            ),
+        ));
     }
     let b = &b[..total];
     let mut off = 12;
@@ -65,7 +80,12 @@ fn split_glb<'b>(b: &'b [u8], name: &str) -> Result<(&'b [u8], Option<&'b [u8]>)
         let end = start
             .checked_add(len)
             .filter(|&e| e <= b.len())
-            .ok_or_else(|| err(name, format!("GLB chunk at byte {off} claims {len} bytes past the end of the file")))?;
+            .ok_or_else(|| {
+                err(
+                    name,
+                    format!("GLB chunk at byte {off} claims {len} bytes past the end of the file"),
+                )
+            })?;
         match kind {
             0x4E4F534A if json.is_none() => json = Some(&b[start..end]),
             0x004E4942 if bin.is_none() => bin = Some(&b[start..end]),
@@ -87,11 +107,18 @@ pub fn parse(bytes: &[u8], dir: Option<&Path>, name: &str, opts: &Options) -> Re
     } else {
         (bytes, None)
     };
-    let json: Value = serde_json::from_slice(json_bytes).map_err(|e| err(name, format!("invalid JSON: {e}")))?;
+    let json: Value =
+        serde_json::from_slice(json_bytes).map_err(|e| err(name, format!("invalid JSON: {e}")))?;
     for ext in json["extensionsRequired"].as_array().into_iter().flatten() {
         let e = ext.as_str().unwrap_or("");
-        if e != "KHR_mesh_quantization" && !e.starts_with("KHR_texture") && !e.starts_with("KHR_materials") {
-            return Err(err(name, format!("required extension {e} is not supported")));
+        if e != "KHR_mesh_quantization"
+            && !e.starts_with("KHR_texture")
+            && !e.starts_with("KHR_materials")
+        {
+            return Err(err(
+                name,
+                format!("required extension {e} is not supported"),
+            ));
         }
     }
     let mut buffers = Vec::new();
@@ -100,22 +127,35 @@ pub fn parse(bytes: &[u8], dir: Option<&Path>, name: &str, opts: &Options) -> Re
         let data = match b["uri"].as_str() {
             None => bin.map(|s| s.to_vec()).unwrap_or_default(),
             Some(uri) if uri.starts_with("data:") => {
-                let comma = uri.find(',').ok_or_else(|| err(name, format!("buffer {i}: bad data URI")))?;
+                let comma = uri
+                    .find(',')
+                    .ok_or_else(|| err(name, format!("buffer {i}: bad data URI")))?;
                 base64::engine::general_purpose::STANDARD
                     .decode(&uri[comma + 1..])
                     .map_err(|e| err(name, format!("buffer {i}: bad base64: {e}")))?
             }
             Some(uri) => {
                 let p = dir.unwrap_or(Path::new(".")).join(uri);
-                std::fs::read(&p).map_err(|e| err(name, format!("buffer {i} ({}): {e}", p.display())))?
+                std::fs::read(&p)
+                    .map_err(|e| err(name, format!("buffer {i} ({}): {e}", p.display())))?
             }
         };
         if data.len() < len {
-            return Err(err(name, format!("buffer {i}: byteLength is {len} but only {} bytes are present", data.len())));
+            return Err(err(
+                name,
+                format!(
+                    "buffer {i}: byteLength is {len} but only {} bytes are present",
+                    data.len()
+                ),
+            ));
         }
         buffers.push(data);
     }
-    let doc = Doc { name, json, buffers };
+    let doc = Doc {
+        name,
+        json,
+        buffers,
+    };
     doc.animation(opts)
 }
 
@@ -151,7 +191,11 @@ fn read_comp(b: &[u8], ct: u64, normalized: bool) -> f64 {
         }
         5122 => {
             let v = i16::from_le_bytes([b[0], b[1]]) as f64;
-            if normalized { (v / 32767.0).max(-1.0) } else { v }
+            if normalized {
+                (v / 32767.0).max(-1.0)
+            } else {
+                v
+            }
         }
         5123 => {
             let v = u16::from_le_bytes([b[0], b[1]]) as f64;
@@ -173,11 +217,18 @@ impl Doc<'_> {
         if v.is_null() {
             return Err(self.e(format!("bufferView {i} does not exist")));
         }
-        if v["extensions"]["EXT_meshopt_compression"].is_object() || v["extensions"]["KHR_meshopt_compression"].is_object() {
-            return Err(self.e(format!("bufferView {i} is meshopt-compressed, which this reader does not decode yet")));
+        if v["extensions"]["EXT_meshopt_compression"].is_object()
+            || v["extensions"]["KHR_meshopt_compression"].is_object()
+        {
+            return Err(self.e(format!(
+                "bufferView {i} is meshopt-compressed, which this reader does not decode yet"
+            )));
         }
         let b = v["buffer"].as_u64().unwrap_or(u64::MAX) as usize;
-        let buf = self.buffers.get(b).ok_or_else(|| self.e(format!("bufferView {i}: buffer {b} does not exist")))?;
+        let buf = self
+            .buffers
+            .get(b)
+            .ok_or_else(|| self.e(format!("bufferView {i}: buffer {b} does not exist")))?;
         let off = v["byteOffset"].as_u64().unwrap_or(0) as usize;
         let len = v["byteLength"].as_u64().unwrap_or(0) as usize;
         let slice = off
@@ -200,7 +251,8 @@ impl Doc<'_> {
             return Err(self.e(format!("accessor {i} does not exist")));
         }
         let ct = a["componentType"].as_u64().unwrap_or(0);
-        let cs = comp_size(ct).ok_or_else(|| self.e(format!("accessor {i}: bad componentType {ct}")))?;
+        let cs =
+            comp_size(ct).ok_or_else(|| self.e(format!("accessor {i}: bad componentType {ct}")))?;
         let width = type_width(a["type"].as_str().unwrap_or(""))
             .ok_or_else(|| self.e(format!("accessor {i}: bad type {}", a["type"])))?;
         let count = a["count"].as_u64().unwrap_or(0) as usize;
@@ -238,7 +290,9 @@ impl Doc<'_> {
                 // N bytes at least somewhere, a sparse one is checked below).
                 let total: usize = self.buffers.iter().map(|b| b.len()).sum();
                 if a["sparse"].is_null() || count > total.saturating_mul(64).max(1 << 20) {
-                    return Err(self.e(format!("accessor {i}: no bufferView and no usable sparse data")));
+                    return Err(self.e(format!(
+                        "accessor {i}: no bufferView and no usable sparse data"
+                    )));
                 }
                 out = vec![0.0; count * width];
             }
@@ -247,20 +301,31 @@ impl Doc<'_> {
         if sp.is_object() {
             let sc = sp["count"].as_u64().unwrap_or(0) as usize;
             let ict = sp["indices"]["componentType"].as_u64().unwrap_or(0);
-            let ics = comp_size(ict).ok_or_else(|| self.e(format!("accessor {i}: bad sparse index type")))?;
+            let ics = comp_size(ict)
+                .ok_or_else(|| self.e(format!("accessor {i}: bad sparse index type")))?;
             let (ib, _) = self.view(sp["indices"]["bufferView"].as_u64().unwrap_or(u64::MAX))?;
             let io = sp["indices"]["byteOffset"].as_u64().unwrap_or(0) as usize;
             let (vb, _) = self.view(sp["values"]["bufferView"].as_u64().unwrap_or(u64::MAX))?;
             let vo = sp["values"]["byteOffset"].as_u64().unwrap_or(0) as usize;
-            if sc.checked_mul(ics).and_then(|x| x.checked_add(io)).is_none_or(|n| n > ib.len())
-                || sc.checked_mul(elem).and_then(|x| x.checked_add(vo)).is_none_or(|n| n > vb.len())
+            if sc
+                .checked_mul(ics)
+                .and_then(|x| x.checked_add(io))
+                .is_none_or(|n| n > ib.len())
+                || sc
+                    .checked_mul(elem)
+                    .and_then(|x| x.checked_add(vo))
+                    .is_none_or(|n| n > vb.len())
             {
-                return Err(self.e(format!("accessor {i}: sparse data ({sc} entries) exceeds its buffer views")));
+                return Err(self.e(format!(
+                    "accessor {i}: sparse data ({sc} entries) exceeds its buffer views"
+                )));
             }
             for s in 0..sc {
                 let idx = read_comp(&ib[io + s * ics..], ict, false) as usize;
                 if idx >= count {
-                    return Err(self.e(format!("accessor {i}: sparse index {idx} out of range ({count})")));
+                    return Err(self.e(format!(
+                        "accessor {i}: sparse index {idx} out of range ({count})"
+                    )));
                 }
                 for c in 0..width {
                     out[idx * width + c] = read_comp(&vb[vo + s * elem + c * cs..], ct, normalized);
@@ -299,7 +364,10 @@ impl Doc<'_> {
             Some(sel) => meshes
                 .iter()
                 .enumerate()
-                .find(|(i, m)| m["name"].as_str() == Some(sel.as_str()) || sel.parse::<usize>().ok() == Some(*i))
+                .find(|(i, m)| {
+                    m["name"].as_str() == Some(sel.as_str())
+                        || sel.parse::<usize>().ok() == Some(*i)
+                })
                 .map(|(i, _)| i)
                 .ok_or_else(|| self.e(format!("no mesh named or numbered '{sel}'")))?,
             None => {
@@ -311,7 +379,10 @@ impl Doc<'_> {
                         .map(|p| p["targets"].as_array().map_or(0, |t| t.len()))
                         .sum()
                 };
-                let best = meshes.iter().enumerate().max_by_key(|(i, m)| (score(m), usize::MAX - i));
+                let best = meshes
+                    .iter()
+                    .enumerate()
+                    .max_by_key(|(i, m)| (score(m), usize::MAX - i));
                 match best {
                     Some((i, m)) if score(m) > 0 => i,
                     _ => return Err(self.e("no mesh has morph targets")),
@@ -319,16 +390,22 @@ impl Doc<'_> {
             }
         };
         let mesh = &meshes[chosen];
-        let node = self.json["nodes"]
-            .as_array()
-            .and_then(|ns| ns.iter().position(|n| n["mesh"].as_u64() == Some(chosen as u64)));
-        let world = node.and_then(|n| self.node_world(n)).unwrap_or_else(identity);
+        let node = self.json["nodes"].as_array().and_then(|ns| {
+            ns.iter()
+                .position(|n| n["mesh"].as_u64() == Some(chosen as u64))
+        });
+        let world = node
+            .and_then(|n| self.node_world(n))
+            .unwrap_or_else(identity);
 
         let mut rest = Vec::new();
         let mut tris = Vec::new();
         let mut deltas: Vec<Vec<[f32; 3]>> = Vec::new();
         let prims = mesh["primitives"].as_array().cloned().unwrap_or_default();
-        let target_count = prims.first().and_then(|p| p["targets"].as_array()).map_or(0, |t| t.len());
+        let target_count = prims
+            .first()
+            .and_then(|p| p["targets"].as_array())
+            .map_or(0, |t| t.len());
         if target_count == 0 {
             return Err(self.e(format!("mesh {chosen} has no morph targets")));
         }
@@ -336,14 +413,18 @@ impl Doc<'_> {
         for (pi, p) in prims.iter().enumerate() {
             let mode = p["mode"].as_u64().unwrap_or(4);
             if mode != 4 {
-                return Err(self.e(format!("mesh {chosen} primitive {pi}: mode {mode} is not triangles")));
+                return Err(self.e(format!(
+                    "mesh {chosen} primitive {pi}: mode {mode} is not triangles"
+                )));
             }
             let pos = p["attributes"]["POSITION"]
                 .as_u64()
                 .ok_or_else(|| self.e(format!("mesh {chosen} primitive {pi}: no POSITION")))?;
             let (v, w) = self.accessor(pos)?;
             if w != 3 {
-                return Err(self.e(format!("mesh {chosen} primitive {pi}: POSITION is not VEC3")));
+                return Err(self.e(format!(
+                    "mesh {chosen} primitive {pi}: POSITION is not VEC3"
+                )));
             }
             let base = rest.len() as u32;
             let nv = v.len() / 3;
@@ -369,7 +450,11 @@ impl Doc<'_> {
                 }
                 None => {
                     for t in 0..nv / 3 {
-                        tris.push([base + 3 * t as u32, base + 3 * t as u32 + 1, base + 3 * t as u32 + 2]);
+                        tris.push([
+                            base + 3 * t as u32,
+                            base + 3 * t as u32 + 1,
+                            base + 3 * t as u32 + 2,
+                        ]);
                     }
                 }
             }
@@ -428,24 +513,38 @@ impl Doc<'_> {
     }
 
     /// Weight channels of `node`: sampled at every key time, animations back to back.
-    fn weight_tracks(&self, node: usize, k: usize, defaults: &[f32], opts: &Options) -> Result<(Vec<f64>, Vec<Vec<f32>>)> {
-        let anims = self.json["animations"].as_array().cloned().unwrap_or_default();
+    fn weight_tracks(
+        &self,
+        node: usize,
+        k: usize,
+        defaults: &[f32],
+        opts: &Options,
+    ) -> Result<(Vec<f64>, Vec<Vec<f32>>)> {
+        let anims = self.json["animations"]
+            .as_array()
+            .cloned()
+            .unwrap_or_default();
         let mut times = Vec::new();
         let mut weights = Vec::new();
         let mut offset = 0.0f64;
         for (ai, a) in anims.iter().enumerate() {
             if let Some(sel) = &opts.animation {
-                if a["name"].as_str() != Some(sel.as_str()) && sel.parse::<usize>().ok() != Some(ai) {
+                if a["name"].as_str() != Some(sel.as_str()) && sel.parse::<usize>().ok() != Some(ai)
+                {
                     continue;
                 }
             }
             for ch in a["channels"].as_array().into_iter().flatten() {
-                if ch["target"]["node"].as_u64() != Some(node as u64) || ch["target"]["path"].as_str() != Some("weights") {
+                if ch["target"]["node"].as_u64() != Some(node as u64)
+                    || ch["target"]["path"].as_str() != Some("weights")
+                {
                     continue;
                 }
                 let s = &a["samplers"][ch["sampler"].as_u64().unwrap_or(u64::MAX) as usize];
                 if s.is_null() {
-                    return Err(self.e(format!("animation {ai}: channel refers to a missing sampler")));
+                    return Err(self.e(format!(
+                        "animation {ai}: channel refers to a missing sampler"
+                    )));
                 }
                 let (t, _) = self.accessor(s["input"].as_u64().unwrap_or(u64::MAX))?;
                 let (v, _) = self.accessor(s["output"].as_u64().unwrap_or(u64::MAX))?;
@@ -459,13 +558,23 @@ impl Doc<'_> {
                     )));
                 }
                 if t.windows(2).any(|w| !(w[1] > w[0])) {
-                    return Err(self.e(format!("animation {ai}: key times are not strictly increasing")));
+                    return Err(self.e(format!(
+                        "animation {ai}: key times are not strictly increasing"
+                    )));
                 }
-                let start = if times.is_empty() { 0.0 } else { offset - t[0] + 1.0 / 30.0 };
+                let start = if times.is_empty() {
+                    0.0
+                } else {
+                    offset - t[0] + 1.0 / 30.0
+                };
                 for (ki, &tk) in t.iter().enumerate() {
                     let row: Vec<f32> = (0..k)
                         .map(|j| {
-                            let x = if interp == "CUBICSPLINE" { v[ki * per + k + j] } else { v[ki * per + j] };
+                            let x = if interp == "CUBICSPLINE" {
+                                v[ki * per + k + j]
+                            } else {
+                                v[ki * per + j]
+                            };
                             x as f32
                         })
                         .collect();
@@ -511,13 +620,34 @@ fn local(n: &Value) -> [[f64; 4]; 4] {
         return out;
     }
     let g = |k: &str, i: usize, d: f64| n[k][i].as_f64().unwrap_or(d);
-    let (tx, ty, tz) = (g("translation", 0, 0.0), g("translation", 1, 0.0), g("translation", 2, 0.0));
-    let (x, y, z, w) = (g("rotation", 0, 0.0), g("rotation", 1, 0.0), g("rotation", 2, 0.0), g("rotation", 3, 1.0));
+    let (tx, ty, tz) = (
+        g("translation", 0, 0.0),
+        g("translation", 1, 0.0),
+        g("translation", 2, 0.0),
+    );
+    let (x, y, z, w) = (
+        g("rotation", 0, 0.0),
+        g("rotation", 1, 0.0),
+        g("rotation", 2, 0.0),
+        g("rotation", 3, 1.0),
+    );
     let (sx, sy, sz) = (g("scale", 0, 1.0), g("scale", 1, 1.0), g("scale", 2, 1.0));
     let r = [
-        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)],
-        [2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)],
-        [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)],
+        [
+            1.0 - 2.0 * (y * y + z * z),
+            2.0 * (x * y - z * w),
+            2.0 * (x * z + y * w),
+        ],
+        [
+            2.0 * (x * y + z * w),
+            1.0 - 2.0 * (x * x + z * z),
+            2.0 * (y * z - x * w),
+        ],
+        [
+            2.0 * (x * z - y * w),
+            2.0 * (y * z + x * w),
+            1.0 - 2.0 * (x * x + y * y),
+        ],
     ];
     [
         [r[0][0] * sx, r[0][1] * sy, r[0][2] * sz, tx],

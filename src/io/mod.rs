@@ -2,6 +2,7 @@
 //! animations, PC2 vertex caches with an OBJ rest mesh. Everything reads into one
 //! [`Animation`]; every reader checks sizes against the bytes present before allocating.
 
+pub mod glb;
 pub mod gltf;
 pub mod obj;
 pub mod pc2;

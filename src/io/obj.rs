@@ -39,7 +39,9 @@ pub fn parse(text: &str, name: &str) -> Result<ObjMesh> {
                     *x = it
                         .next()
                         .and_then(|s| s.parse::<f64>().ok())
-                        .ok_or_else(|| Error::input(name, format!("line {}: bad vertex", ln + 1)))?;
+                        .ok_or_else(|| {
+                            Error::input(name, format!("line {}: bad vertex", ln + 1))
+                        })?;
                 }
                 positions.push(p);
             }
@@ -47,21 +49,27 @@ pub fn parse(text: &str, name: &str) -> Result<ObjMesh> {
                 let mut idx = Vec::new();
                 for tok in it {
                     let first = tok.split('/').next().unwrap_or("");
-                    let i: i64 = first
-                        .parse()
-                        .map_err(|_| Error::input(name, format!("line {}: bad face index '{tok}'", ln + 1)))?;
+                    let i: i64 = first.parse().map_err(|_| {
+                        Error::input(name, format!("line {}: bad face index '{tok}'", ln + 1))
+                    })?;
                     let n = positions.len() as i64;
                     let v = if i < 0 { n + i } else { i - 1 };
                     if v < 0 || v >= n {
                         return Err(Error::input(
                             name,
-                            format!("line {}: face index {i} out of range ({n} vertices so far)", ln + 1),
+                            format!(
+                                "line {}: face index {i} out of range ({n} vertices so far)",
+                                ln + 1
+                            ),
                         ));
                     }
                     idx.push(v as u32);
                 }
                 if idx.len() < 3 {
-                    return Err(Error::input(name, format!("line {}: face with fewer than 3 vertices", ln + 1)));
+                    return Err(Error::input(
+                        name,
+                        format!("line {}: face with fewer than 3 vertices", ln + 1),
+                    ));
                 }
                 for k in 1..idx.len() - 1 {
                     triangles.push([idx[0], idx[k], idx[k + 1]]);

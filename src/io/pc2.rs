@@ -34,7 +34,10 @@ pub fn read(path: &Path) -> Result<Pc2> {
 /// As [`read`].
 pub fn parse(bytes: &[u8], name: &str) -> Result<Pc2> {
     if bytes.len() < 32 || &bytes[..12] != b"POINTCACHE2\0" {
-        return Err(Error::input(name, "not a PC2 file (missing POINTCACHE2 signature)"));
+        return Err(Error::input(
+            name,
+            "not a PC2 file (missing POINTCACHE2 signature)",
+        ));
     }
     let mut c = Cursor::new(&bytes[12..32]);
     let bad = |_| Error::input(name, "truncated PC2 header");
@@ -44,7 +47,10 @@ pub fn parse(bytes: &[u8], name: &str) -> Result<Pc2> {
     let rate = c.read_f32::<LittleEndian>().map_err(bad)?;
     let samples = c.read_i32::<LittleEndian>().map_err(bad)?;
     if points <= 0 || samples < 0 {
-        return Err(Error::input(name, format!("bad PC2 counts: {points} points, {samples} samples")));
+        return Err(Error::input(
+            name,
+            format!("bad PC2 counts: {points} points, {samples} samples"),
+        ));
     }
     let (p, s) = (points as usize, samples as usize);
     let need = p
@@ -55,7 +61,10 @@ pub fn parse(bytes: &[u8], name: &str) -> Result<Pc2> {
     if need != bytes.len() {
         return Err(Error::input(
             name,
-            format!("PC2 header says {s} samples × {p} points = {need} bytes, file has {}", bytes.len()),
+            format!(
+                "PC2 header says {s} samples × {p} points = {need} bytes, file has {}",
+                bytes.len()
+            ),
         ));
     }
     let mut c = Cursor::new(&bytes[32..]);
@@ -65,9 +74,14 @@ pub fn parse(bytes: &[u8], name: &str) -> Result<Pc2> {
         for v in 0..p {
             let mut q = [0f32; 3];
             for x in &mut q {
-                *x = c.read_f32::<LittleEndian>().map_err(|e| Error::input(name, e.to_string()))?;
+                *x = c
+                    .read_f32::<LittleEndian>()
+                    .map_err(|e| Error::input(name, e.to_string()))?;
                 if !x.is_finite() {
-                    return Err(Error::input(name, format!("sample {f}, vertex {v}: coordinate is not finite")));
+                    return Err(Error::input(
+                        name,
+                        format!("sample {f}, vertex {v}: coordinate is not finite"),
+                    ));
                 }
             }
             fr.push(q);
@@ -108,8 +122,12 @@ pub fn find_rest(pc2: &Path) -> Option<PathBuf> {
     let stem = pc2.file_stem()?.to_str()?;
     let dir = pc2.parent()?;
     let base = stem.strip_suffix("_frames").unwrap_or(stem);
-    [format!("{base}_ref.obj"), format!("{base}_frame0.obj"), format!("{base}.obj")]
-        .into_iter()
-        .map(|n| dir.join(n))
-        .find(|p| p.is_file())
+    [
+        format!("{base}_ref.obj"),
+        format!("{base}_frame0.obj"),
+        format!("{base}.obj"),
+    ]
+    .into_iter()
+    .map(|n| dir.join(n))
+    .find(|p| p.is_file())
 }

@@ -60,7 +60,10 @@ impl std::fmt::Display for Warning {
             }
             Warning::ZeroArea { face } => write!(f, "triangle {face} has zero area; dropped"),
             Warning::NonManifoldEdge { a, b, faces } => {
-                write!(f, "edge ({a}, {b}) is shared by {faces} triangles (non-manifold)")
+                write!(
+                    f,
+                    "edge ({a}, {b}) is shared by {faces} triangles (non-manifold)"
+                )
             }
             Warning::UnreferencedVertex { vertex } => {
                 write!(f, "welded vertex {vertex} is used by no triangle")
@@ -180,7 +183,9 @@ impl Surface {
     ) -> Result<Surface> {
         let n = rest.len();
         if n == 0 {
-            return Err(Error::EmptyMesh { what: "no vertices" });
+            return Err(Error::EmptyMesh {
+                what: "no vertices",
+            });
         }
         if triangles.is_empty() {
             return Err(Error::EmptyMesh {
@@ -225,7 +230,11 @@ impl Surface {
         } else {
             weld_map(rest, motion, options.tolerance)
         };
-        let welded_count = file_to_welded.iter().map(|&w| w as usize + 1).max().unwrap_or(0);
+        let welded_count = file_to_welded
+            .iter()
+            .map(|&w| w as usize + 1)
+            .max()
+            .unwrap_or(0);
         let mut welded_to_file = vec![u32::MAX; welded_count];
         let mut positions = vec![[0.0; 3]; welded_count];
         for (f, &w) in file_to_welded.iter().enumerate() {
@@ -253,8 +262,9 @@ impl Surface {
                 positions[w[1] as usize],
                 positions[w[2] as usize],
             );
-            let scale = norm(sub(positions[w[1] as usize], positions[w[0] as usize]))
-                .max(norm(sub(positions[w[2] as usize], positions[w[0] as usize])));
+            let scale = norm(sub(positions[w[1] as usize], positions[w[0] as usize])).max(norm(
+                sub(positions[w[2] as usize], positions[w[0] as usize]),
+            ));
             // A triangle whose area is below f64 round-off of its edge lengths has no
             // meaningful angles; 1e-12 relative keeps slivers that are merely thin.
             if !(a2 > 1e-12 * scale * scale) {

@@ -48,7 +48,9 @@ impl Constraints {
     pub(crate) fn roles(&self, surface: &Surface) -> Result<Vec<Role>> {
         let n = surface.vertex_count();
         if self.handles.is_empty() {
-            return Err(Error::Constraint("at least one control point is needed".into()));
+            return Err(Error::Constraint(
+                "at least one control point is needed".into(),
+            ));
         }
         let mut role = vec![Role::Free; n];
         for &f in &self.fixed {
@@ -59,7 +61,9 @@ impl Constraints {
         }
         for (k, &h) in self.handles.iter().enumerate() {
             let r = role.get_mut(h as usize).ok_or_else(|| {
-                Error::Constraint(format!("control point {k} (vertex {h}) is out of range ({n} vertices)"))
+                Error::Constraint(format!(
+                    "control point {k} (vertex {h}) is out of range ({n} vertices)"
+                ))
             })?;
             match *r {
                 Role::Fixed => {
@@ -171,8 +175,7 @@ impl BasisSolver {
                 }
             }
         }
-        let sym =
-            SymbolicSparseColMatRef::new_checked(n, n, &self.col_ptr, None, &self.row_idx);
+        let sym = SymbolicSparseColMatRef::new_checked(n, n, &self.col_ptr, None, &self.row_idx);
         let k = SparseColMatRef::new(sym, &kval);
         let llt = Llt::try_new_with_symbolic(self.symbolic.clone(), k, Side::Lower)
             .map_err(|e| Error::Solver(format!("Q_UU is not positive definite: {e:?}")))?;

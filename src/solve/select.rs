@@ -22,7 +22,8 @@ pub fn max_displacement(d: &Mat<f64>) -> Vec<f64> {
     let mut out = vec![0.0f64; n];
     for f in 0..d.ncols() / 3 {
         for (i, o) in out.iter_mut().enumerate() {
-            let l = (d[(i, 3 * f)].powi(2) + d[(i, 3 * f + 1)].powi(2) + d[(i, 3 * f + 2)].powi(2)).sqrt();
+            let l = (d[(i, 3 * f)].powi(2) + d[(i, 3 * f + 1)].powi(2) + d[(i, 3 * f + 2)].powi(2))
+                .sqrt();
             if l > *o {
                 *o = l;
             }
@@ -65,7 +66,9 @@ pub fn fixed_paper(surface: &Surface, nose_tip: u32, forehead: u32) -> Result<Ve
     }
     let r = norm(sub(p[a], p[b]));
     if !(r > 0.0) {
-        return Err(Error::InvalidArgument("nose tip and forehead centre coincide".into()));
+        return Err(Error::InvalidArgument(
+            "nose tip and forehead centre coincide".into(),
+        ));
     }
     Ok((0..p.len())
         .filter(|&i| norm(sub(p[i], p[a])) > 1.5 * r)
@@ -177,7 +180,12 @@ pub fn component_seeds(surface: &Surface, motion: &[f64], fixed: &[u32]) -> Vec<
 
 /// Farthest-point sampling over surface distance: extends `chosen` to `m` points among the
 /// non-fixed vertices. Unreachable vertices (other components) count as infinitely far.
-pub fn farthest_points(surface: &Surface, fixed: &[u32], mut chosen: Vec<u32>, m: usize) -> Vec<u32> {
+pub fn farthest_points(
+    surface: &Surface,
+    fixed: &[u32],
+    mut chosen: Vec<u32>,
+    m: usize,
+) -> Vec<u32> {
     let n = surface.vertex_count();
     let mut geo = Geodesic::new(surface);
     let mut candidate = vec![true; n];
@@ -204,7 +212,9 @@ pub fn farthest_points(surface: &Surface, fixed: &[u32], mut chosen: Vec<u32>, m
         candidate[c as usize] = false;
     }
     while chosen.len() < m {
-        let Some(s) = argmax(&geo.dist, &candidate) else { break };
+        let Some(s) = argmax(&geo.dist, &candidate) else {
+            break;
+        };
         chosen.push(s);
         candidate[s as usize] = false;
         geo.add_source(s);
@@ -279,14 +289,23 @@ pub fn choose_control_points(
     let mut c = Constraints { handles, fixed };
     let diag = bbox_diagonal(&surface.positions);
     let weights = if opts.area_weighted {
-        Some(crate::mesh::operator::mass_diagonal(surface, crate::mesh::operator::MassKind::Voronoi))
+        Some(crate::mesh::operator::mass_diagonal(
+            surface,
+            crate::mesh::operator::MassKind::Voronoi,
+        ))
     } else {
         None
     };
     let total_area: f64 = surface
         .triangles
         .iter()
-        .map(|t| 0.5 * crate::mesh::double_area(surface.positions[t[0] as usize], surface.positions[t[1] as usize], surface.positions[t[2] as usize]))
+        .map(|t| {
+            0.5 * crate::mesh::double_area(
+                surface.positions[t[0] as usize],
+                surface.positions[t[1] as usize],
+                surface.positions[t[2] as usize],
+            )
+        })
         .sum();
     let geo = Geodesic::new(surface);
     let mut rounds = 0;
@@ -296,7 +315,11 @@ pub fn choose_control_points(
         let have = c.handles.len();
         let done = have >= count;
         if done && opts.target_rms_rel.is_none() {
-            return Ok(Selection { constraints: c, basis, rounds });
+            return Ok(Selection {
+                constraints: c,
+                basis,
+                rounds,
+            });
         }
         let fitter = Fitter::new(&basis, weights.as_deref())?;
         let p = fitter.fit(d);
@@ -314,7 +337,11 @@ pub fn choose_control_points(
         let frames = (d.ncols() / 3).max(1);
         let rms_rel = (total / (n * frames) as f64).sqrt() / diag.max(f64::MIN_POSITIVE);
         if done || opts.target_rms_rel.is_some_and(|t| rms_rel <= t) {
-            return Ok(Selection { constraints: c, basis, rounds });
+            return Ok(Selection {
+                constraints: c,
+                basis,
+                rounds,
+            });
         }
         rounds += 1;
         // Batches grow with the set (a quarter of it, at least 4) so the number of
@@ -327,7 +354,9 @@ pub fn choose_control_points(
         for &f in &c.fixed {
             blocked[f as usize] = true;
         }
-        let mut order: Vec<u32> = (0..n as u32).filter(|&i| !blocked[i as usize] && res[i as usize] > 0.0).collect();
+        let mut order: Vec<u32> = (0..n as u32)
+            .filter(|&i| !blocked[i as usize] && res[i as usize] > 0.0)
+            .collect();
         order.sort_by(|&a, &b| res[b as usize].total_cmp(&res[a as usize]).then(a.cmp(&b)));
         // Keep new points apart: half the mean spacing of the final set.
         let radius = 0.5 * (total_area / count as f64).sqrt();
@@ -346,7 +375,11 @@ pub fn choose_control_points(
             }
         }
         if added == 0 {
-            return Ok(Selection { constraints: c, basis, rounds });
+            return Ok(Selection {
+                constraints: c,
+                basis,
+                rounds,
+            });
         }
     }
 }

@@ -1,0 +1,153 @@
+//! A minimal, valid GLB writer for what fxz decodes: one mesh (positions, triangles, morph
+//! targets with names in `extras.targetNames`) on one node, plus an optional weights
+//! animation. Every accessor that glTF requires bounds for gets `min`/`max`.
+
+use serde_json::{Value, json};
+
+/// A morph-target animation to write.
+pub struct GlbAnimation<'a> {
+    /// Rest positions.
+    pub positions: &'a [[f32; 3]],
+    /// Triangles.
+    pub triangles: &'a [[u32; 3]],
+    /// Target names.
+    pub names: &'a [String],
+    /// Target position deltas, one array per target.
+    pub targets: &'a [Vec<[f32; 3]>],
+    /// Key times (seconds), empty for no animation.
+    pub times: &'a [f32],
+    /// Weights per key (one per target).
+    pub weights: &'a [Vec<f32>],
+    /// `"LINEAR"` or `"STEP"`.
+    pub interpolation: &'a str,
+}
+
+struct Builder {
+    bin: Vec<u8>,
+    views: Vec<Value>,
+    accessors: Vec<Value>,
+}
+
+impl Builder {
+    fn push(&mut self, bytes: &[u8], target: Option<u32>) -> usize {
+        while self.bin.len() % 4 != 0 {
+            self.bin.push(0);
+        }
+        let off = self.bin.len();
+        self.bin.extend_from_slice(bytes);
+        let mut v = json!({"buffer": 0, "byteOffset": off, "byteLength": bytes.len()});
+        if let Some(t) = target {
+            v["target"] = json!(t);
+        }
+        self.views.push(v);
+        self.views.len() - 1
+    }
+
+    fn vec3(&mut self, data: &[[f32; 3]]) -> usize {
+        let mut b = Vec::with_capacity(data.len() * 12);
+        let mut lo = [f32::INFINITY; 3];
+        let mut hi = [f32::NEG_INFINITY; 3];
+        for p in data {
+            for a in 0..3 {
+                b.extend_from_slice(&p[a].to_le_bytes());
+                lo[a] = lo[a].min(p[a]);
+                hi[a] = hi[a].max(p[a]);
+            }
+        }
+        if data.is_empty() {
+            lo = [0.0; 3];
+            hi = [0.0; 3];
+        }
+        let v = self.push(&b, Some(34962));
+        self.accessors.push(json!({"bufferView": v, "componentType": 5126, "count": data.len(), "type": "VEC3", "min": lo, "max": hi}));
+        self.accessors.len() - 1
+    }
+
+    fn scalars(&mut self, data: &[f32], bounds: bool) -> usize {
+        let b: Vec<u8> = data.iter().flat_map(|x| x.to_le_bytes()).collect();
+        let v = self.push(&b, None);
+        let mut a =
+            json!({"bufferView": v, "componentType": 5126, "count": data.len(), "type": "SCALAR"});
+        if bounds {
+            let lo = data.iter().copied().fold(f32::INFINITY, f32::min);
+            let hi = data.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            a["min"] = json!([lo]);
+            a["max"] = json!([hi]);
+        }
+        self.accessors.push(a);
+        self.accessors.len() - 1
+    }
+}
+
+/// Serialises to GLB bytes.
+pub fn write(a: &GlbAnimation<'_>) -> Vec<u8> {
+    let mut b = Builder {
+        bin: Vec::new(),
+        views: Vec::new(),
+        accessors: Vec::new(),
+    };
+    let pos = b.vec3(a.positions);
+    let idx: Vec<u8> = a
+        .triangles
+        .iter()
+        .flatten()
+        .flat_map(|i| i.to_le_bytes())
+        .collect();
+    let iv = b.push(&idx, Some(34963));
+    let max_index = a.triangles.iter().flatten().copied().max().unwrap_or(0);
+    b.accessors.push(json!({"bufferView": iv, "componentType": 5125, "count": a.triangles.len() * 3, "type": "SCALAR", "min": [0], "max": [max_index]}));
+    let ia = b.accessors.len() - 1;
+    let targets: Vec<Value> = a
+        .targets
+        .iter()
+        .map(|t| json!({"POSITION": b.vec3(t)}))
+        .collect();
+    let mut prim = json!({"attributes": {"POSITION": pos}, "indices": ia, "mode": 4});
+    if !targets.is_empty() {
+        prim["targets"] = json!(targets);
+    }
+    let mut mesh = json!({"name": "fxz", "primitives": [prim]});
+    if !a.targets.is_empty() {
+        mesh["weights"] = json!(vec![0.0; a.targets.len()]);
+        mesh["extras"] = json!({"targetNames": a.names});
+    }
+    let mut doc = json!({
+        "asset": {"version": "2.0", "generator": concat!("fxz ", env!("CARGO_PKG_VERSION"))},
+        "scene": 0,
+        "scenes": [{"nodes": [0]}],
+        "nodes": [{"mesh": 0, "name": "fxz"}],
+        "meshes": [mesh],
+    });
+    if !a.times.is_empty() && !a.targets.is_empty() {
+        let input = b.scalars(a.times, true);
+        let flat: Vec<f32> = a.weights.iter().flatten().copied().collect();
+        let output = b.scalars(&flat, false);
+        doc["animations"] = json!([{
+            "name": "fxz",
+            "samplers": [{"input": input, "output": output, "interpolation": a.interpolation}],
+            "channels": [{"sampler": 0, "target": {"node": 0, "path": "weights"}}]
+        }]);
+    }
+    while b.bin.len() % 4 != 0 {
+        b.bin.push(0);
+    }
+    doc["buffers"] = json!([{"byteLength": b.bin.len()}]);
+    doc["bufferViews"] = json!(b.views);
+    doc["accessors"] = json!(b.accessors);
+    let mut js = doc.to_string().into_bytes();
+    while js.len() % 4 != 0 {
+        js.push(b' ');
+    }
+    let total = 12 + 8 + js.len() + 8 + b.bin.len();
+    let mut out = Vec::with_capacity(total);
+    out.extend_from_slice(b"glTF");
+    out.extend_from_slice(&2u32.to_le_bytes());
+    out.extend_from_slice(&(total as u32).to_le_bytes());
+    out.extend_from_slice(&(js.len() as u32).to_le_bytes());
+    out.extend_from_slice(&0x4E4F534Au32.to_le_bytes());
+    out.extend_from_slice(&js);
+    out.extend_from_slice(&(b.bin.len() as u32).to_le_bytes());
+    out.extend_from_slice(&0x004E4942u32.to_le_bytes());
+    out.extend_from_slice(&b.bin);
+    out
+}

@@ -1,0 +1,156 @@
+//! The embedded default input: a small synthetic face with an animation, generated
+//! deterministically (no downloaded data). A curved grid with a nose, a mouth that is a cut
+//! (upper and lower lip vertices share rest positions and part when the jaw opens), a UV-style
+//! seam of duplicated vertices that move together (welding must merge them), and seven
+//! smooth targets driven by a 3-second, 30 fps weight animation.
+
+use crate::io::{Animation, Content};
+
+const ROWS: usize = 36;
+const COLS: usize = 33;
+const MOUTH_ROW: usize = 10;
+
+fn bump(u: f64, v: f64, cu: f64, cv: f64, r2: f64) -> f64 {
+    (-((u - cu).powi(2) + (v - cv).powi(2)) / r2).exp()
+}
+
+fn smoothstep(x: f64) -> f64 {
+    let t = x.clamp(0.0, 1.0);
+    t * t * (3.0 - 2.0 * t)
+}
+
+/// Builds the synthetic face.
+pub fn face() -> Animation {
+    let mut uv = Vec::new();
+    let mut lower = Vec::new();
+    let id = |r: usize, c: usize| r * COLS + c;
+    for r in 0..ROWS {
+        for c in 0..COLS {
+            uv.push((
+                2.0 * c as f64 / (COLS - 1) as f64 - 1.0,
+                2.0 * r as f64 / (ROWS - 1) as f64 - 1.0,
+            ));
+            lower.push(false);
+        }
+    }
+    let vm = uv[id(MOUTH_ROW, 0)].1;
+    // Lower-lip copies of the mouth row's inner vertices.
+    let slit_u: Vec<bool> = (0..COLS)
+        .map(|c| uv[id(MOUTH_ROW, c)].0.abs() < 0.36)
+        .collect();
+    let slit = |c: usize| slit_u[c];
+    let mut lip_copy = vec![usize::MAX; COLS];
+    for c in 1..COLS - 1 {
+        if slit(c) && slit(c - 1) && slit(c + 1) {
+            lip_copy[c] = uv.len();
+            uv.push(uv[id(MOUTH_ROW, c)]);
+            lower.push(true);
+        }
+    }
+    // Seam copies of the centre column (rows above the mouth), used by triangles to its right.
+    let centre = COLS / 2;
+    let mut seam_copy = vec![usize::MAX; ROWS];
+    for r in MOUTH_ROW + 1..ROWS {
+        seam_copy[r] = uv.len();
+        uv.push(uv[id(r, centre)]);
+        lower.push(false);
+    }
+    let mut tris: Vec<[u32; 3]> = Vec::new();
+    for r in 0..ROWS - 1 {
+        for c in 0..COLS - 1 {
+            let mut q = [id(r, c), id(r, c + 1), id(r + 1, c + 1), id(r + 1, c)];
+            // Quads below the mouth row use the lower-lip copies on their top edge.
+            if r + 1 == MOUTH_ROW {
+                for k in [2, 3] {
+                    let cc = if k == 2 { c + 1 } else { c };
+                    if lip_copy[cc] != usize::MAX {
+                        q[k] = lip_copy[cc];
+                    }
+                }
+            }
+            // Quads right of the centre column use the seam copies.
+            if c == centre && r > MOUTH_ROW {
+                q[0] = seam_copy[r];
+            }
+            if c == centre && r + 1 > MOUTH_ROW {
+                q[3] = seam_copy[r + 1];
+            }
+            let q: Vec<u32> = q.iter().map(|&x| x as u32).collect();
+            tris.push([q[0], q[1], q[2]]);
+            tris.push([q[0], q[2], q[3]]);
+        }
+    }
+    let rest: Vec<[f64; 3]> = uv
+        .iter()
+        .map(|&(u, v)| {
+            let z = (1.0 - 0.45 * u * u - 0.3 * v * v).max(0.05).sqrt()
+                + 0.22 * bump(u, v, 0.0, 0.05, 0.015);
+            [0.8 * u, v, z]
+        })
+        .collect();
+    let names: Vec<String> = [
+        "jawOpen",
+        "smile_L",
+        "smile_R",
+        "browUp",
+        "blink_L",
+        "blink_R",
+        "cheekPuff",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let mut deltas = vec![Vec::with_capacity(uv.len()); names.len()];
+    for (i, &(u, v)) in uv.iter().enumerate() {
+        let below = if lower[i] {
+            1.0
+        } else {
+            smoothstep((vm - v) / 0.2)
+        };
+        let g = (-u * u / 0.3).exp();
+        let jaw = [0.0, -0.18 * below * g, -0.05 * below * g];
+        let s_l = bump(u, v, 0.33, vm, 0.02);
+        let s_r = bump(u, v, -0.33, vm, 0.02);
+        let brow = (-(v - 0.6f64).powi(2) / 0.02).exp() * smoothstep((0.75 - u.abs()) / 0.2);
+        let b_l = bump(u, v, 0.35, 0.3, 0.008);
+        let b_r = bump(u, v, -0.35, 0.3, 0.008);
+        let puff = bump(u.abs(), v, 0.45, -0.2, 0.03);
+        let f = |x: [f64; 3]| [x[0] as f32, x[1] as f32, x[2] as f32];
+        deltas[0].push(f(jaw));
+        deltas[1].push(f([0.05 * s_l, 0.06 * s_l, -0.02 * s_l]));
+        deltas[2].push(f([-0.05 * s_r, 0.06 * s_r, -0.02 * s_r]));
+        deltas[3].push(f([0.0, 0.06 * brow, 0.01 * brow]));
+        deltas[4].push(f([0.0, -0.04 * b_l, -0.01 * b_l]));
+        deltas[5].push(f([0.0, -0.04 * b_r, -0.01 * b_r]));
+        deltas[6].push(f([0.03 * u.signum() * puff, 0.0, 0.06 * puff]));
+    }
+    let frames = 90;
+    let times: Vec<f64> = (0..frames).map(|f| f as f64 / 30.0).collect();
+    let weights: Vec<Vec<f32>> = (0..frames)
+        .map(|f| {
+            let t = f as f64 / 30.0;
+            let s =
+                |p: f64, ph: f64| (0.5 - 0.5 * (std::f64::consts::TAU * t / p + ph).cos()) as f32;
+            vec![
+                s(1.5, 0.0),
+                s(3.0, 0.5),
+                s(3.0, 0.9),
+                s(1.0, 0.3),
+                s(0.75, 0.0).powi(4),
+                s(0.75, 0.1).powi(4),
+                s(3.0, 2.0) * 0.7,
+            ]
+        })
+        .collect();
+    Animation {
+        source: "synthetic face".into(),
+        rest,
+        triangles: tris,
+        content: Content::Targets {
+            names,
+            deltas,
+            times,
+            weights,
+        },
+    }
+}
