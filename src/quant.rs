@@ -6,8 +6,10 @@ use crate::error::{Error, Result};
 
 /// Quantises `x` to the integer nearest `x / step` (ties away from zero).
 ///
-/// Bound: `|x − dequantize(quantize(x, s), s)| ≤ s/2` whenever `|x/s| < 2^52`; values beyond
-/// ±(2^63 − 1) saturate (the encoder chooses steps so this never happens).
+/// Bound: `|x − dequantize(quantize(x, s), s)| ≤ s/2 + 2ε|x|` (ε the f64 epsilon, the rounding
+/// of the product) whenever `|x/s| < 2^50`; readers reject stored integers of magnitude
+/// `≥ 2^52`, and values beyond ±(2^63 − 1) saturate (the encoder's steps keep `|x/s|` far
+/// below either).
 pub fn quantize(x: f64, step: f64) -> i64 {
     (x / step).round() as i64
 }

@@ -338,3 +338,12 @@ pub(crate) fn load(bytes: &[u8], e: &Entry) -> Result<SectionIn> {
         payload,
     })
 }
+
+/// Reads, verifies and decompresses every section (spec §3), in file order.
+///
+/// # Errors
+/// Format, checksum, limit and version errors.
+pub fn read_all(bytes: &[u8], limits: &Limits) -> Result<Vec<SectionIn>> {
+    let (_, entries) = read_table(bytes, limits)?;
+    entries.iter().map(|e| load(bytes, e)).collect()
+}

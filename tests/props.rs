@@ -1,0 +1,212 @@
+//! Property tests on random small meshes and handle sets: the basis identities, exact
+//! recovery of `P_true` from `B P_true`, weld/scatter identity, independence of vertex order,
+//! quantiser bounds, and container round trips.
+
+use fxz::basis::Basis;
+use fxz::fit::Fitter;
+use fxz::mesh::operator::{Energy, MassKind};
+use fxz::mesh::{Surface, WeldOptions};
+use fxz::quant::{Reader, dequantize, put_svarint, quantize};
+use fxz::solve::{BasisSolver, Constraints};
+use proptest::prelude::*;
+
+/// A jittered, curved (w × h) grid: always a valid, connected, non-degenerate mesh.
+fn grid(w: usize, h: usize, jitter: &[f64]) -> (Vec<[f64; 3]>, Vec<[u32; 3]>) {
+    let mut v = Vec::new();
+    for j in 0..h {
+        for i in 0..w {
+            let k = j * w + i;
+            let (dx, dy) = (
+                0.3 * jitter[(2 * k) % jitter.len()],
+                0.3 * jitter[(2 * k + 1) % jitter.len()],
+            );
+            let (x, y) = (i as f64 + dx, j as f64 + dy);
+            v.push([x, y, 0.1 * (x * 0.7).sin() * (y * 0.5).cos()]);
+        }
+    }
+    let mut t = Vec::new();
+    for j in 0..h - 1 {
+        for i in 0..w - 1 {
+            let a = (j * w + i) as u32;
+            let (b, c, d) = (a + 1, a + 1 + w as u32, a + w as u32);
+            t.push([a, b, c]);
+            t.push([a, c, d]);
+        }
+    }
+    (v, t)
+}
+
+fn case() -> impl Strategy<Value = (usize, usize, Vec<f64>, Vec<usize>, bool, u8)> {
+    (
+        3usize..8,
+        3usize..8,
+        prop::collection::vec(-1.0f64..1.0, 16),
+        prop::collection::vec(0usize..1000, 1..6),
+        any::<bool>(),
+        0u8..3,
+    )
+}
+
+fn handles_from(n: usize, picks: &[usize]) -> Vec<u32> {
+    let mut h: Vec<u32> = Vec::new();
+    for &p in picks {
+        let v = (p % n) as u32;
+        if !h.contains(&v) {
+            h.push(v);
+        }
+    }
+    h
+}
+
+fn energy(e: u8) -> Energy {
+    match e {
+        0 => Energy::default(),
+        1 => Energy {
+            ks: 1.0,
+            kb: 0.0,
+            mass: MassKind::Voronoi,
+        },
+        _ => Energy {
+            ks: 1.0,
+            kb: 1.0,
+            mass: MassKind::Barycentric,
+        },
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+
+    #[test]
+    fn basis_identities((w, h, jit, picks, with_fixed, e) in case()) {
+        let (v, t) = grid(w, h, &jit);
+        let s = Surface::weld(&v, &t, &[], WeldOptions::default()).unwrap();
+        let n = s.vertex_count();
+        let handles = handles_from(n, &picks);
+        let fixed: Vec<u32> = if with_fixed { (0..n as u32).filter(|x| x % 7 == 3 && !handles.contains(x)).collect() } else { vec![] };
+        let c = Constraints { handles: handles.clone(), fixed: fixed.clone() };
+        let b = BasisSolver::new(&s, energy(e)).unwrap().basis(&s, &c).unwrap();
+        for (k, &hv) in handles.iter().enumerate() {
+            for j in 0..b.cols() {
+                prop_assert_eq!(b.get(hv as usize, j), if j == k { 1.0 } else { 0.0 });
+            }
+        }
+        for &f in &fixed {
+            prop_assert!(b.row(f as usize).iter().all(|&x| x == 0.0));
+        }
+        if fixed.is_empty() {
+            for i in 0..n {
+                let sum: f64 = b.row(i).iter().sum();
+                prop_assert!((sum - 1.0).abs() < 1e-8, "row {} sums to {}", i, sum);
+            }
+        }
+    }
+
+    #[test]
+    fn fit_recovers_p_true((w, h, jit, picks, _f, e) in case(), p in prop::collection::vec(-2.0f64..2.0, 18)) {
+        let (v, t) = grid(w, h, &jit);
+        let s = Surface::weld(&v, &t, &[], WeldOptions::default()).unwrap();
+        let handles = handles_from(s.vertex_count(), &picks);
+        let m = handles.len();
+        let b = BasisSolver::new(&s, energy(e)).unwrap().basis(&s, &Constraints { handles, fixed: vec![] }).unwrap();
+        let p_true = faer::Mat::from_fn(m, 3, |k, a| p[(3 * k + a) % p.len()]);
+        let d = fxz::fit::basis_mat(&b) * &p_true;
+        let fitted = Fitter::new(&b, None).unwrap().fit(&d);
+        for k in 0..m {
+            for a in 0..3 {
+                prop_assert!((fitted[(k, a)] - p_true[(k, a)]).abs() < 1e-8);
+            }
+        }
+    }
+
+    #[test]
+    fn basis_does_not_depend_on_vertex_order((w, h, jit, picks, _f, e) in case(), seed in any::<u64>()) {
+        let (v, t) = grid(w, h, &jit);
+        let n = v.len();
+        // A permutation from the seed (Fisher–Yates with an LCG).
+        let mut perm: Vec<usize> = (0..n).collect();
+        let mut x = seed | 1;
+        for i in (1..n).rev() {
+            x = x.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            perm.swap(i, (x >> 33) as usize % (i + 1));
+        }
+        // perm[new] = old
+        let mut inv = vec![0usize; n];
+        for (new, &old) in perm.iter().enumerate() { inv[old] = new; }
+        let v2: Vec<[f64; 3]> = perm.iter().map(|&o| v[o]).collect();
+        let t2: Vec<[u32; 3]> = t.iter().map(|tr| [inv[tr[0] as usize] as u32, inv[tr[1] as usize] as u32, inv[tr[2] as usize] as u32]).collect();
+        let handles = handles_from(n, &picks);
+        let h2: Vec<u32> = handles.iter().map(|&hv| inv[hv as usize] as u32).collect();
+        let opts = WeldOptions { disabled: true, ..Default::default() };
+        let s1 = Surface::weld(&v, &t, &[], opts).unwrap();
+        let s2 = Surface::weld(&v2, &t2, &[], opts).unwrap();
+        let b1 = BasisSolver::new(&s1, energy(e)).unwrap().basis(&s1, &Constraints { handles, fixed: vec![] }).unwrap();
+        let b2 = BasisSolver::new(&s2, energy(e)).unwrap().basis(&s2, &Constraints { handles: h2, fixed: vec![] }).unwrap();
+        for old in 0..n {
+            for k in 0..b1.cols() {
+                prop_assert!((b1.get(old, k) - b2.get(inv[old], k)).abs() < 1e-9);
+            }
+        }
+    }
+
+    #[test]
+    fn weld_then_scatter_is_identity((w, h, jit, picks, _f, _e) in case()) {
+        let (mut v, mut t) = grid(w, h, &jit);
+        // Duplicate some vertices (seams) and re-point one triangle at each copy.
+        for (k, &p) in picks.iter().enumerate() {
+            let src = p % v.len();
+            v.push(v[src]);
+            let copy = (v.len() - 1) as u32;
+            let tri = k % t.len();
+            for x in &mut t[tri] { if *x as usize == src { *x = copy; } }
+        }
+        let s = Surface::weld(&v, &t, &[], WeldOptions::default()).unwrap();
+        prop_assert_eq!(s.scatter(&s.positions), v.clone());
+        prop_assert_eq!(s.gather(&v), s.positions.clone());
+    }
+
+    #[test]
+    fn quantiser_error_is_at_most_half_a_step(x in -1e6f64..1e6, e in -12i32..3) {
+        let step = 10f64.powi(e);
+        prop_assume!((x / step).abs() < (1u64 << 50) as f64);
+        let q = quantize(x, step);
+        // Documented bound: half a step, plus the rounding of the product q·step.
+        prop_assert!((dequantize(q, step) - x).abs() <= 0.5 * step + 2.0 * f64::EPSILON * x.abs());
+    }
+
+    #[test]
+    fn varints_round_trip(vals in prop::collection::vec(any::<i64>(), 0..64)) {
+        let mut buf = Vec::new();
+        for &v in &vals { put_svarint(&mut buf, v); }
+        let mut r = Reader::new(&buf, 0, "test");
+        for &v in &vals { prop_assert_eq!(r.svarint().unwrap(), v); }
+        prop_assert!(r.finish().is_ok());
+    }
+
+    #[test]
+    fn container_round_trips(payloads in prop::collection::vec(prop::collection::vec(any::<u8>(), 0..200), 1..6), z in any::<bool>()) {
+        use fxz::container::{Compression, SectionOut, write};
+        let secs: Vec<SectionOut> = payloads.iter().enumerate().map(|(i, p)| SectionOut {
+            tag: [b'T', b'S', b'T', b'0' + i as u8], required: i % 2 == 0, payload: p.clone(),
+            compression: if z { Compression::Zstd } else { Compression::None },
+        }).collect();
+        let bytes = write(&secs).unwrap();
+        // Unknown required sections make the model fail, but the container layer itself
+        // must hand back exactly what went in.
+        let back = fxz::container::read_all(&bytes, &fxz::Limits::default()).unwrap();
+        prop_assert_eq!(back.len(), secs.len());
+        for (a, b) in back.iter().zip(&secs) {
+            prop_assert_eq!(&a.payload, &b.payload);
+            prop_assert_eq!(a.tag, b.tag);
+            prop_assert_eq!(a.required, b.required);
+        }
+    }
+}
+
+#[test]
+fn basis_type_is_plain_data() {
+    let b = Basis::from_row_major(2, 1, vec![1.0, 0.5]);
+    let mut out = vec![0.0; 6];
+    b.apply_add(&[2.0, 4.0, 6.0], &mut out);
+    assert_eq!(out, vec![2.0, 4.0, 6.0, 1.0, 2.0, 3.0]);
+}
