@@ -154,3 +154,82 @@ pub fn face() -> Animation {
         },
     }
 }
+
+/// A tiny face-like patch for spec vectors and exhaustive corruption tests: a curved 6 × 5
+/// grid, 3 targets and 5 keys (or, with `frames`, the same motion as a 5-frame cache).
+pub fn mini(frames: bool) -> Animation {
+    let (w, h) = (6usize, 5usize);
+    let mut rest = Vec::new();
+    for j in 0..h {
+        for i in 0..w {
+            let (u, v) = (
+                i as f64 / (w - 1) as f64 - 0.5,
+                j as f64 / (h - 1) as f64 - 0.5,
+            );
+            rest.push([u, v, 0.3 - 0.4 * (u * u + v * v)]);
+        }
+    }
+    let mut tris = Vec::new();
+    for j in 0..h - 1 {
+        for i in 0..w - 1 {
+            let a = (j * w + i) as u32;
+            tris.push([a, a + 1, a + 1 + w as u32]);
+            tris.push([a, a + 1 + w as u32, a + w as u32]);
+        }
+    }
+    let deltas: Vec<Vec<[f32; 3]>> = (0..3)
+        .map(|k| {
+            rest.iter()
+                .map(|p| {
+                    let (u, v) = (p[0], p[1]);
+                    let x = match k {
+                        0 => [0.0, -0.1 * (0.5 - v) * (1.0 - 4.0 * u * u), 0.0],
+                        1 => [
+                            0.05 * bump(u, v, 0.3, -0.2, 0.05),
+                            0.05 * bump(u, v, 0.3, -0.2, 0.05),
+                            0.0,
+                        ],
+                        _ => [0.0, 0.0, 0.08 * bump(u, v, 0.0, 0.2, 0.04)],
+                    };
+                    [x[0] as f32, x[1] as f32, x[2] as f32]
+                })
+                .collect()
+        })
+        .collect();
+    let times: Vec<f64> = (0..5).map(|f| f as f64 * 0.25).collect();
+    let weights: Vec<Vec<f32>> = (0..5)
+        .map(|f| {
+            vec![
+                f as f32 / 4.0,
+                1.0 - f as f32 / 4.0,
+                if f % 2 == 0 { 0.5 } else { -0.25 },
+            ]
+        })
+        .collect();
+    let anim = Animation {
+        source: "mini".into(),
+        rest,
+        triangles: tris,
+        content: Content::Targets {
+            names: vec!["open".into(), "smile".into(), "puff".into()],
+            deltas,
+            times: times.clone(),
+            weights,
+        },
+    };
+    if !frames {
+        return anim;
+    }
+    let frames: Vec<Vec<[f32; 3]>> = (0..anim.frame_count())
+        .map(|f| {
+            anim.frame_positions(f)
+                .chunks_exact(3)
+                .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32])
+                .collect()
+        })
+        .collect();
+    Animation {
+        content: Content::Frames { times, frames },
+        ..anim
+    }
+}

@@ -173,6 +173,18 @@ pub(crate) fn read_table(bytes: &[u8], limits: &Limits) -> Result<(Version, Vec<
             limit: limits.max_input_bytes,
         });
     }
+    if bytes.len() >= MAGIC.len() && bytes[..MAGIC.len()] != MAGIC {
+        return Err(Error::format(0, "not an .fxz file (bad signature)"));
+    }
+    if bytes.len() < HEADER_LEN {
+        return Err(Error::format(
+            0,
+            format!(
+                "file is too short ({} bytes) for the {HEADER_LEN}-byte header",
+                bytes.len()
+            ),
+        ));
+    }
     let mut r = Reader::new(bytes, 0, "header");
     let magic = r
         .bytes(MAGIC.len())

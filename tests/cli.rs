@@ -1,0 +1,222 @@
+//! The `fxz` binary on bad input: one clear error line, a non-zero exit code, no panic, no
+//! output file. And the README's main command on the embedded default.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_fxz"))
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("fxz-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d.join(name)
+}
+
+fn synth_glb(nan: bool, targets: bool) -> Vec<u8> {
+    let a = fxz::synth::mini(false);
+    let mut rest: Vec<[f32; 3]> = a
+        .rest
+        .iter()
+        .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32])
+        .collect();
+    if nan {
+        rest[7][1] = f32::NAN;
+    }
+    let fxz::io::Content::Targets {
+        names,
+        deltas,
+        times,
+        weights,
+    } = &a.content
+    else {
+        unreachable!()
+    };
+    let t: Vec<f32> = times.iter().map(|&x| x as f32).collect();
+    let empty: Vec<Vec<[f32; 3]>> = Vec::new();
+    fxz::io::glb::write(&fxz::io::glb::GlbAnimation {
+        positions: &rest,
+        triangles: &a.triangles,
+        names,
+        targets: if targets { deltas } else { &empty },
+        times: &t,
+        weights,
+        interpolation: "LINEAR",
+    })
+}
+
+/// Runs `fxz encode IN OUT` and checks the failure contract.
+fn expect_failure(input: &Path, extra: &[&str], phrase: &str) {
+    let out = tmp("out.fxz");
+    let _ = std::fs::remove_file(&out);
+    let r = bin()
+        .arg("encode")
+        .arg(input)
+        .arg(&out)
+        .args(extra)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&r.stderr);
+    assert!(!r.status.success(), "{}: succeeded", input.display());
+    assert_eq!(
+        r.status.code(),
+        Some(1),
+        "{}: exit code {:?} (a panic gives 101)",
+        input.display(),
+        r.status.code()
+    );
+    let lines: Vec<&str> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
+    assert_eq!(lines.len(), 1, "expected one error line, got: {stderr}");
+    assert!(
+        lines[0].contains(phrase),
+        "'{}' does not mention '{phrase}'",
+        lines[0]
+    );
+    assert!(!out.exists(), "an output file was left behind");
+}
+
+#[test]
+fn truncated_glb() {
+    let p = tmp("truncated.glb");
+    std::fs::write(&p, &synth_glb(false, true)[..100]).unwrap();
+    expect_failure(&p, &[], "truncated GLB");
+    std::fs::write(&p, &synth_glb(false, true)[..15]).unwrap();
+    expect_failure(&p, &[], "truncated GLB");
+}
+
+#[test]
+fn glb_json_lies_about_buffer_sizes() {
+    let glb = synth_glb(false, true);
+    let jlen = u32::from_le_bytes([glb[12], glb[13], glb[14], glb[15]]) as usize;
+    let mut json: serde_json::Value = serde_json::from_slice(&glb[20..20 + jlen]).unwrap();
+    json["bufferViews"][0]["byteLength"] = serde_json::json!(1_000_000_000u64);
+    let mut js = json.to_string().into_bytes();
+    while js.len() % 4 != 0 {
+        js.push(b' ');
+    }
+    let bin_chunk = &glb[20 + jlen..];
+    let mut out = Vec::new();
+    out.extend_from_slice(b"glTF");
+    out.extend_from_slice(&2u32.to_le_bytes());
+    out.extend_from_slice(&((12 + 8 + js.len() + bin_chunk.len()) as u32).to_le_bytes());
+    out.extend_from_slice(&(js.len() as u32).to_le_bytes());
+    out.extend_from_slice(&0x4E4F534Au32.to_le_bytes());
+    out.extend_from_slice(&js);
+    out.extend_from_slice(bin_chunk);
+    let p = tmp("lying.glb");
+    std::fs::write(&p, &out).unwrap();
+    expect_failure(&p, &[], "bufferView 0");
+}
+
+#[test]
+fn nan_position() {
+    let p = tmp("nan.glb");
+    std::fs::write(&p, synth_glb(true, true)).unwrap();
+    expect_failure(&p, &[], "vertex 7");
+}
+
+#[test]
+fn mesh_without_morph_targets() {
+    let p = tmp("static.glb");
+    std::fs::write(&p, synth_glb(false, false)).unwrap();
+    expect_failure(&p, &[], "no mesh has morph targets");
+}
+
+#[test]
+fn pc2_vertex_count_differs_from_mesh() {
+    let a = fxz::synth::mini(true);
+    let obj = tmp("cache_ref.obj");
+    std::fs::write(
+        &obj,
+        fxz::io::obj::write(&a.rest[..a.rest.len() - 1], &a.triangles[..10]),
+    )
+    .unwrap();
+    let fxz::io::Content::Frames { frames, .. } = &a.content else {
+        unreachable!()
+    };
+    let pc2 = tmp("cache.pc2");
+    std::fs::write(&pc2, fxz::io::pc2::write(frames)).unwrap();
+    expect_failure(&pc2, &[], "vertices but the rest mesh");
+}
+
+#[test]
+fn bad_max_error_argument() {
+    let p = tmp("ok.glb");
+    std::fs::write(&p, synth_glb(false, true)).unwrap();
+    expect_failure(&p, &["--max-error", "lots"], "--max-error");
+}
+
+#[test]
+fn never_overwrites_the_input() {
+    let p = tmp("self.glb");
+    std::fs::write(&p, synth_glb(false, true)).unwrap();
+    let before = std::fs::read(&p).unwrap();
+    let r = bin().arg("encode").arg(&p).arg(&p).output().unwrap();
+    assert!(!r.status.success());
+    assert_eq!(std::fs::read(&p).unwrap(), before);
+}
+
+#[test]
+fn readme_main_command_on_the_embedded_default() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let input = root.join("corpora/synth_face.glb");
+    // The committed file is what `fxz synth` generates.
+    let regen = tmp("synth_face.glb");
+    let r = bin().arg("synth").arg(&regen).output().unwrap();
+    assert!(r.status.success());
+    assert_eq!(
+        std::fs::read(&regen).unwrap(),
+        std::fs::read(&input).unwrap(),
+        "corpora/synth_face.glb is stale: run `fxz synth corpora/synth_face.glb`"
+    );
+    let out = tmp("synth.fxz");
+    let r = bin()
+        .args(["encode"])
+        .arg(&input)
+        .arg(&out)
+        .args(["--max-error", "0.1%", "--json"])
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let rep: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    let max_rel = rep["error"]["max_rel"].as_f64().unwrap();
+    assert!(
+        max_rel <= 1e-3,
+        "max error {max_rel} of the diagonal exceeds 0.1 %"
+    );
+    // verify measures the same error independently of encode's report.
+    let r = bin()
+        .arg("verify")
+        .arg(&out)
+        .arg("--against")
+        .arg(&input)
+        .args(["--max-error", "0.1%", "--json"])
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    assert_eq!(v["error"]["max"], rep["error"]["max"]);
+    // decode writes a glb that fxz's own reader loads with the same frames.
+    let glb = tmp("decoded.glb");
+    let r = bin().arg("decode").arg(&out).arg(&glb).output().unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let back = fxz::io::read(&glb, None).unwrap();
+    let dec = fxz::Decoder::new(&std::fs::read(&out).unwrap()).unwrap();
+    assert_eq!(back.frame_count(), dec.frame_count());
+    for f in 0..dec.frame_count() {
+        let want: Vec<f64> = dec
+            .welded_frame(f)
+            .iter()
+            .zip(dec.welded_rest())
+            .map(|(d, r)| d + r)
+            .collect();
+        let got = back.frame_positions(f);
+        let worst = want
+            .iter()
+            .zip(&got)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 1e-5, "frame {f}: decoded glb differs by {worst}");
+    }
+}

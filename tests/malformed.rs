@@ -1,0 +1,211 @@
+//! Hostile input: every prefix and every single-bit flip of every valid spec vector and of an
+//! encoded synthetic face gives `Err` (or, for a flip no check can see, a valid decode), never
+//! a panic. Flips are also made *inside* decompressed payloads with checksums recomputed, so
+//! the parsers behind the CRCs are exercised too. A counting allocator checks that peak
+//! allocation stays within what the (tightened) `Limits` allow.
+
+use fxz::container::{Compression, SectionOut, read_all, write};
+use fxz::{Decoder, Limits};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+struct Counting;
+static CURRENT: AtomicUsize = AtomicUsize::new(0);
+static PEAK: AtomicUsize = AtomicUsize::new(0);
+
+// SAFETY: forwards to the system allocator unchanged; only counts bytes.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        let now = CURRENT.fetch_add(l.size(), Ordering::Relaxed) + l.size();
+        PEAK.fetch_max(now, Ordering::Relaxed);
+        // SAFETY: same layout contract as the caller's.
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        CURRENT.fetch_sub(l.size(), Ordering::Relaxed);
+        // SAFETY: p was allocated by System with layout l.
+        unsafe { System.dealloc(p, l) }
+    }
+}
+
+#[global_allocator]
+static A: Counting = Counting;
+
+/// Tests share the allocation counters, so they run one at a time.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+/// Tight limits: 4 MiB decompressed, 2^18 dense elements.
+fn limits() -> Limits {
+    Limits {
+        max_decompressed_bytes: 4 << 20,
+        max_dense_elements: 1 << 18,
+        ..Limits::default()
+    }
+}
+
+/// Allocation budget implied by `limits()` for inputs of at most 64 KiB: the input copy, the
+/// decompressed payloads, the integers parsed from them (8 bytes per payload byte at most),
+/// the dense arrays (f64), and solver work space proportional to the dense arrays.
+const PEAK_BUDGET: usize = 64 * 1024 + 9 * (4 << 20) + 8 * 8 * (1 << 18);
+
+fn try_decode(bytes: &[u8]) -> bool {
+    let before = CURRENT.load(Ordering::Relaxed);
+    PEAK.store(before, Ordering::Relaxed);
+    let ok = match Decoder::with_limits(bytes, limits()) {
+        Ok(d) => {
+            let mut out = vec![0.0f32; d.vertex_count() * 3];
+            for f in 0..d.frame_count() {
+                d.decode_frame(f, &mut out).unwrap();
+            }
+            let _ = d.sample(0.1, &mut out);
+            true
+        }
+        Err(e) => {
+            assert!(!e.to_string().is_empty());
+            false
+        }
+    };
+    let peak = PEAK.load(Ordering::Relaxed) - before;
+    assert!(
+        peak <= PEAK_BUDGET,
+        "peak allocation {peak} exceeds the budget {PEAK_BUDGET}"
+    );
+    ok
+}
+
+fn vectors() -> Vec<(String, Vec<u8>)> {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("spec/vectors");
+    let mut v = Vec::new();
+    for name in [
+        "expr_implicit_residual",
+        "expr_stored",
+        "frames_implicit",
+        "frames_stored_residual",
+    ] {
+        v.push((
+            name.to_string(),
+            std::fs::read(dir.join(format!("{name}.fxz"))).unwrap(),
+        ));
+    }
+    v
+}
+
+#[test]
+fn every_prefix_fails_cleanly() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    for (name, bytes) in vectors() {
+        assert!(try_decode(&bytes), "{name} must decode");
+        for len in 0..bytes.len() {
+            assert!(
+                !try_decode(&bytes[..len]),
+                "{name}: prefix of {len} bytes decoded"
+            );
+        }
+    }
+}
+
+#[test]
+fn every_bit_flip_is_caught_or_harmless() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut files = vectors();
+    #[cfg(feature = "encoder")]
+    {
+        let a = fxz::synth::face();
+        let opts = fxz::encode::EncodeOptions {
+            control_points: Some(32),
+            max_error: Some(0.005),
+            ..Default::default()
+        };
+        files.push((
+            "synthetic face".into(),
+            fxz::encode::encode(&a, &opts, |_| {}).unwrap().0,
+        ));
+    }
+    for (name, bytes) in files {
+        let mut caught = 0;
+        for i in 0..bytes.len() * 8 {
+            let mut b = bytes.clone();
+            b[i / 8] ^= 1 << (i % 8);
+            if !try_decode(&b) {
+                caught += 1;
+            }
+        }
+        // Every byte is under a CRC, so every flip must be caught.
+        assert_eq!(caught, bytes.len() * 8, "{name}: some bit flips decoded");
+    }
+}
+
+#[test]
+fn payload_bit_flips_behind_valid_checksums_never_panic() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    for (name, bytes) in vectors() {
+        let secs = read_all(&bytes, &Limits::default()).unwrap();
+        let mut decoded = 0;
+        let mut total = 0;
+        for s in 0..secs.len() {
+            for bit in 0..secs[s].payload.len() * 8 {
+                let out: Vec<SectionOut> = secs
+                    .iter()
+                    .enumerate()
+                    .map(|(k, x)| {
+                        let mut p = x.payload.clone();
+                        if k == s {
+                            p[bit / 8] ^= 1 << (bit % 8);
+                        }
+                        SectionOut {
+                            tag: x.tag,
+                            required: x.required,
+                            payload: p,
+                            compression: Compression::None,
+                        }
+                    })
+                    .collect();
+                let file = write(&out).unwrap();
+                total += 1;
+                if try_decode(&file) {
+                    decoded += 1;
+                }
+            }
+        }
+        eprintln!("{name}: {total} payload flips, {decoded} still decode (flips in values)");
+        assert!(decoded < total, "{name}: structural flips must be rejected");
+    }
+}
+
+#[test]
+fn hostile_counts_are_rejected_before_allocation() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (_, bytes) = vectors().remove(0);
+    let secs = read_all(&bytes, &Limits::default()).unwrap();
+    // HEAD offsets: vertex_count at 4, welded at 8, triangles at 12, m at 16, frames at 28.
+    for (offset, value) in [
+        (4usize, u32::MAX),
+        (8, 3_999_999),
+        (12, 7_999_999),
+        (16, 4096),
+        (28, 999_999),
+        (24, 4096),
+    ] {
+        let out: Vec<SectionOut> = secs
+            .iter()
+            .map(|x| {
+                let mut p = x.payload.clone();
+                if &x.tag == b"HEAD" {
+                    p[offset..offset + 4].copy_from_slice(&value.to_le_bytes());
+                }
+                SectionOut {
+                    tag: x.tag,
+                    required: x.required,
+                    payload: p,
+                    compression: Compression::Zstd,
+                }
+            })
+            .collect();
+        let file = write(&out).unwrap();
+        assert!(
+            !try_decode(&file),
+            "HEAD field at {offset} = {value} was accepted"
+        );
+    }
+}

@@ -1,0 +1,136 @@
+//! `spec/vectors/`: every valid vector decodes to its recorded info and frames (stored-basis
+//! files bit-exactly, by CRC-32; implicit-basis files within the spec's conformance tolerance);
+//! every invalid vector fails with its recorded error. Builds without the encoder, so it also
+//! runs as `cargo test --no-default-features --test spec_vectors` (a decoder with no solver,
+//! where implicit-basis vectors must fail with a clear "needs the solver" error).
+
+use fxz::{Decoder, Error};
+use std::path::PathBuf;
+
+fn dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("spec/vectors")
+}
+
+fn json(name: &str) -> serde_json::Value {
+    let p = dir().join(name);
+    serde_json::from_str(
+        &std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display())),
+    )
+    .unwrap()
+}
+
+fn crc32(f: &[f32]) -> String {
+    let b: Vec<u8> = f.iter().flat_map(|x| x.to_le_bytes()).collect();
+    format!("{:08x}", crc32fast::hash(&b))
+}
+
+#[test]
+fn valid_vectors_decode_as_recorded() {
+    let list = json("valid.json");
+    assert!(list.as_array().unwrap().len() >= 4);
+    for v in list.as_array().unwrap() {
+        let file = v["file"].as_str().unwrap();
+        let bytes = std::fs::read(dir().join(file)).unwrap();
+        assert_eq!(
+            format!("{:08x}", crc32fast::hash(&bytes)),
+            v["crc32"].as_str().unwrap(),
+            "{file}: file bytes changed"
+        );
+        let info = fxz::decode::read_info(&bytes, &fxz::Limits::default()).unwrap();
+        let want = &v["info"];
+        assert_eq!(
+            format!("{:?}", info.mode).to_lowercase(),
+            want["mode"].as_str().unwrap(),
+            "{file}"
+        );
+        assert_eq!(
+            info.vertex_count as u64,
+            want["vertices"].as_u64().unwrap(),
+            "{file}"
+        );
+        assert_eq!(
+            info.control_points as u64,
+            want["control_points"].as_u64().unwrap(),
+            "{file}"
+        );
+        assert_eq!(
+            info.frame_count as u64,
+            want["frames"].as_u64().unwrap(),
+            "{file}"
+        );
+        assert_eq!(
+            info.target_count as u64,
+            want["targets"].as_u64().unwrap(),
+            "{file}"
+        );
+        assert_eq!(
+            info.has_residual,
+            want["residual"].as_bool().unwrap(),
+            "{file}"
+        );
+        let stored = want["basis"] == "stored";
+        let dec = match Decoder::new(&bytes) {
+            Ok(d) => d,
+            Err(Error::Unsupported(msg)) if !stored && !cfg!(feature = "solver") => {
+                assert!(msg.contains("solver"), "{file}: {msg}");
+                continue;
+            }
+            Err(e) => panic!("{file}: {e}"),
+        };
+        let frames: Vec<Vec<f32>> = dec.frames().collect();
+        let expect = v["frames"].as_array().unwrap();
+        assert_eq!(frames.len(), expect.len(), "{file}");
+        for (f, (got, exp)) in frames.iter().zip(expect).enumerate() {
+            if stored {
+                assert_eq!(
+                    crc32(got),
+                    v["frame_crc32"][f].as_str().unwrap(),
+                    "{file}: frame {f} is not bit-exact"
+                );
+            }
+            // Conformance tolerance (spec §6): 1e-6 of the diagonal for implicit bases.
+            let tol = 1e-6 * info.diagonal.max(1.0);
+            for (i, (a, b)) in got.iter().zip(exp.as_array().unwrap()).enumerate() {
+                let b = b.as_f64().unwrap() as f32;
+                assert!(
+                    ((a - b).abs() as f64) <= tol,
+                    "{file}: frame {f} value {i}: {a} vs {b}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn invalid_vectors_fail_with_their_error() {
+    for v in json("invalid.json").as_array().unwrap() {
+        let file = v["file"].as_str().unwrap();
+        let bytes = std::fs::read(dir().join(file)).unwrap();
+        let want = v["error"].as_str().unwrap();
+        match Decoder::new(&bytes) {
+            Ok(_) => panic!("{file}: decoded, expected an error containing '{want}'"),
+            Err(e) => assert!(
+                e.to_string().contains(want),
+                "{file}: '{e}' does not contain '{want}'"
+            ),
+        }
+        assert!(
+            fxz::decode::read_info(&bytes, &fxz::Limits::default()).is_err(),
+            "{file}: info accepted it"
+        );
+    }
+}
+
+#[test]
+fn unknown_optional_section_is_skipped() {
+    let a = std::fs::read(dir().join("expr_implicit_residual.fxz")).unwrap();
+    let b = std::fs::read(dir().join("unknown_optional.fxz")).unwrap();
+    let ia = fxz::decode::read_info(&a, &fxz::Limits::default()).unwrap();
+    let ib = fxz::decode::read_info(&b, &fxz::Limits::default()).unwrap();
+    assert_eq!(ib.sections.len(), ia.sections.len() + 1);
+    if cfg!(feature = "solver") {
+        let fa: Vec<Vec<f32>> = Decoder::new(&a).unwrap().frames().collect();
+        let fb: Vec<Vec<f32>> = Decoder::new(&b).unwrap().frames().collect();
+        assert_eq!(fa, fb);
+    }
+}
