@@ -285,14 +285,11 @@ impl Doc<'_> {
                 }
             }
             None => {
-                // No base view: zeros. Bound by a sparse count or the file size, so a lying
-                // count cannot allocate without limit (a dense accessor of N elements needs
-                // N bytes at least somewhere, a sparse one is checked below).
-                let total: usize = self.buffers.iter().map(|b| b.len()).sum();
-                if a["sparse"].is_null() || count > total.saturating_mul(64).max(1 << 20) {
-                    return Err(self.e(format!(
-                        "accessor {i}: no bufferView and no usable sparse data"
-                    )));
+                // No bufferView: zeros (glTF 2.0 §3.6.2.3), optionally overwritten by sparse
+                // values. 2^26 elements (768 MiB of f64 for VEC3) bounds what a lying count
+                // can make us allocate; real meshes are far below it.
+                if count > 1 << 26 {
+                    return Err(self.e(format!("accessor {i}: {count} elements without a bufferView is beyond the reader's bound of 2^26")));
                 }
                 out = vec![0.0; count * width];
             }

@@ -1,0 +1,236 @@
+//! Encode → bytes → decode, in both modes and both basis kinds, with and without a budget:
+//! the error measured here, by code independent of the encoder's report, meets the budget
+//! and is never above what the encoder reported. Plus the decoder API's consistency
+//! (ranges, sampling, blending) and end-to-end runs on real corpus files.
+
+mod common;
+
+use fxz::Decoder;
+use fxz::encode::{EncodeOptions, encode};
+use fxz::io::Animation;
+use fxz::model::{BasisKind, Mode};
+
+/// Largest per-vertex distance between the input and the decoded frames, computed here.
+fn true_max_error(a: &Animation, d: &Decoder) -> f64 {
+    let mut worst = 0.0f64;
+    let mut buf = vec![0.0f32; d.vertex_count() * 3];
+    for f in 0..a.frame_count() {
+        d.decode_frame(f, &mut buf).unwrap();
+        let want = a.frame_positions(f);
+        for (p, q) in want.chunks_exact(3).zip(buf.chunks_exact(3)) {
+            let e = ((p[0] - q[0] as f64).powi(2)
+                + (p[1] - q[1] as f64).powi(2)
+                + (p[2] - q[2] as f64).powi(2))
+            .sqrt();
+            worst = worst.max(e);
+        }
+    }
+    worst
+}
+
+#[test]
+fn synthetic_face_every_mode_and_basis() {
+    let a = fxz::synth::face();
+    let diag = a.diagonal();
+    for mode in [Mode::Expressions, Mode::Frames] {
+        for basis in [BasisKind::Implicit, BasisKind::Stored] {
+            for budget in [None, Some(1e-3 * diag), Some(2e-4 * diag)] {
+                let opts = EncodeOptions {
+                    control_points: Some(64),
+                    mode: Some(mode),
+                    basis,
+                    max_error: budget,
+                    ..Default::default()
+                };
+                let (bytes, rep) = encode(&a, &opts, |_| {}).unwrap();
+                let d = Decoder::new(&bytes).unwrap();
+                let t = true_max_error(&a, &d);
+                let what = format!("{mode:?} {basis:?} {budget:?}");
+                if let Some(b) = budget {
+                    assert!(t <= b, "{what}: true max error {t} exceeds the budget {b}");
+                    assert!(d.info().has_residual, "{what}");
+                }
+                assert!(
+                    rep.error.max >= t * (1.0 - 1e-12),
+                    "{what}: reported {} is below the true {t}",
+                    rep.error.max
+                );
+                assert_eq!(rep.file_bytes, bytes.len());
+                assert_eq!(d.info().basis_kind, basis);
+            }
+        }
+    }
+}
+
+#[test]
+fn tighter_budget_costs_bytes_and_residual_beats_no_residual_error() {
+    let a = fxz::synth::face();
+    let diag = a.diagonal();
+    let size = |b: Option<f64>| {
+        let o = EncodeOptions {
+            control_points: Some(64),
+            max_error: b,
+            ..Default::default()
+        };
+        let (bytes, rep) = encode(&a, &o, |_| {}).unwrap();
+        (bytes.len(), rep.error.max)
+    };
+    let (s_none, e_none) = size(None);
+    let (s_coarse, e_coarse) = size(Some(1e-3 * diag));
+    let (s_fine, e_fine) = size(Some(1e-4 * diag));
+    assert!(e_fine <= 1e-4 * diag && e_coarse <= 1e-3 * diag);
+    assert!(
+        e_none > e_coarse,
+        "the basis alone is a low-fidelity representation"
+    );
+    assert!(
+        s_fine > s_coarse && s_coarse > s_none,
+        "sizes {s_none} {s_coarse} {s_fine}"
+    );
+}
+
+#[test]
+fn decoder_api_is_consistent() {
+    let a = fxz::synth::face();
+    for mode in [Mode::Expressions, Mode::Frames] {
+        let opts = EncodeOptions {
+            control_points: Some(32),
+            mode: Some(mode),
+            max_error: Some(0.002),
+            ..Default::default()
+        };
+        let (bytes, _) = encode(&a, &opts, |_| {}).unwrap();
+        let d = Decoder::new(&bytes).unwrap();
+        let per = d.vertex_count() * 3;
+        let mut range = vec![0.0f32; per * 5];
+        d.decode_range(3, 5, &mut range).unwrap();
+        let mut one = vec![0.0f32; per];
+        for f in 0..5 {
+            d.decode_frame(3 + f, &mut one).unwrap();
+            for (x, y) in range[f * per..(f + 1) * per].iter().zip(&one) {
+                assert!(
+                    (x - y).abs() <= 1e-5,
+                    "{mode:?}: decode_range differs from decode_frame"
+                );
+            }
+        }
+        // sample() at a key is that key; halfway is the mean of its neighbours (LINEAR).
+        let mut s = vec![0.0f32; per];
+        d.sample(d.time(4), &mut s).unwrap();
+        d.decode_frame(4, &mut one).unwrap();
+        assert!(s.iter().zip(&one).all(|(x, y)| (x - y).abs() <= 1e-5));
+        let mut f5 = vec![0.0f32; per];
+        d.decode_frame(5, &mut f5).unwrap();
+        d.sample(0.5 * (d.time(4) + d.time(5)), &mut s).unwrap();
+        for ((x, y), z) in s.iter().zip(&one).zip(&f5) {
+            assert!((x - 0.5 * (y + z)).abs() <= 1e-5);
+        }
+        assert!(d.decode_frame(d.frame_count(), &mut one).is_err());
+        assert!(d.decode_frame(0, &mut one[1..]).is_err());
+        assert_eq!(d.frames().count(), d.frame_count());
+    }
+}
+
+#[test]
+fn blending_is_linear_in_the_weights() {
+    let a = fxz::synth::face();
+    let (bytes, _) = encode(
+        &a,
+        &EncodeOptions {
+            control_points: Some(32),
+            ..Default::default()
+        },
+        |_| {},
+    )
+    .unwrap();
+    let d = Decoder::new(&bytes).unwrap();
+    let k = d.target_count();
+    let per = d.vertex_count() * 3;
+    let mut rest = vec![0.0f32; per];
+    d.blend(&vec![0.0; k], &mut rest).unwrap();
+    let w: Vec<f32> = (0..k)
+        .map(|j| 0.3 + 0.2 * j as f32 - 0.1 * (j * j) as f32)
+        .collect();
+    let mut blended = vec![0.0f32; per];
+    d.blend(&w, &mut blended).unwrap();
+    let mut sum: Vec<f64> = rest.iter().map(|&x| x as f64).collect();
+    let mut shape = vec![0.0f32; per];
+    for (j, &wj) in w.iter().enumerate() {
+        d.target_shape(j, &mut shape).unwrap();
+        for ((s, &t), &r) in sum.iter_mut().zip(&shape).zip(&rest) {
+            *s += wj as f64 * (t as f64 - r as f64);
+        }
+    }
+    for (x, y) in blended.iter().zip(&sum) {
+        assert!(
+            (*x as f64 - y).abs() < 1e-5,
+            "blend is not the weighted sum of targets"
+        );
+    }
+}
+
+fn corpus_roundtrip(rel: &str, m: usize, budget_rel: f64) {
+    let Some(shared) = common::shared() else {
+        return;
+    };
+    let a = fxz::io::read(&shared.join(rel), None).unwrap_or_else(|e| panic!("{rel}: {e}"));
+    let diag = a.diagonal();
+    let opts = EncodeOptions {
+        control_points: Some(m),
+        max_error: Some(budget_rel * diag),
+        ..Default::default()
+    };
+    let (bytes, rep) = encode(&a, &opts, |_| {}).unwrap_or_else(|e| panic!("{rel}: {e}"));
+    let d = Decoder::new(&bytes).unwrap();
+    let t = true_max_error(&a, &d);
+    eprintln!(
+        "{rel}: {} bytes, max error {:.3e} of the diagonal (KG {:.4} %)",
+        bytes.len(),
+        t / diag,
+        rep.error.kg_percent
+    );
+    assert!(t <= budget_rel * diag, "{rel}: {t} over budget");
+}
+
+#[test]
+fn corpus_facecap_plain() {
+    corpus_roundtrip("corpora/facecap/facecap_plain.glb", 64, 1e-3);
+}
+
+#[test]
+fn corpus_facecap_sparse_reads_like_plain() {
+    let Some(shared) = common::shared() else {
+        return;
+    };
+    let a = fxz::io::read(&shared.join("corpora/facecap/facecap_plain.glb"), None).unwrap();
+    let b = fxz::io::read(
+        &shared.join("corpora/facecap/facecap_plain_sparse.glb"),
+        None,
+    )
+    .unwrap();
+    assert_eq!(a.frame_count(), 335);
+    assert_eq!(a.vertex_count(), 2694);
+    for f in [0, 100, 334] {
+        assert_eq!(a.frame_positions(f), b.frame_positions(f), "frame {f}");
+    }
+}
+
+#[test]
+fn corpus_md2_caches() {
+    corpus_roundtrip("corpora/md2/sydney_frames.pc2", 32, 1e-3);
+    corpus_roundtrip("corpora/md2/faerie_frames.pc2", 32, 1e-3);
+}
+
+#[test]
+fn corpus_khronos_samples() {
+    corpus_roundtrip(
+        "corpora/khronos/AnimatedMorphCube/AnimatedMorphCube.gltf",
+        4,
+        1e-3,
+    );
+    corpus_roundtrip(
+        "corpora/khronos/MorphStressTest/MorphStressTest.gltf",
+        32,
+        1e-3,
+    );
+}
