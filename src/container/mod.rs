@@ -78,19 +78,30 @@ fn crc(b: &[u8]) -> u32 {
 /// Serialises sections into a complete file.
 pub fn write(sections: &[SectionOut]) -> Result<Vec<u8>> {
     let mut stored: Vec<Vec<u8>> = Vec::with_capacity(sections.len());
+    let mut modes: Vec<Compression> = Vec::with_capacity(sections.len());
     for s in sections {
-        stored.push(match s.compression {
-            Compression::None => s.payload.clone(),
-            Compression::Zstd => zstd::bulk::compress(&s.payload, ZSTD_LEVEL)?,
-        });
+        // zstd only where it pays: tiny payloads grow by the frame header.
+        let (data, mode) = match s.compression {
+            Compression::None => (s.payload.clone(), Compression::None),
+            Compression::Zstd => {
+                let z = zstd::bulk::compress(&s.payload, ZSTD_LEVEL)?;
+                if z.len() < s.payload.len() {
+                    (z, Compression::Zstd)
+                } else {
+                    (s.payload.clone(), Compression::None)
+                }
+            }
+        };
+        stored.push(data);
+        modes.push(mode);
     }
     let table_len = ENTRY_LEN * sections.len();
     let mut table = Vec::with_capacity(table_len);
     let mut offset = (HEADER_LEN + table_len) as u64;
-    for (s, data) in sections.iter().zip(&stored) {
+    for ((s, data), mode) in sections.iter().zip(&stored).zip(&modes) {
         table.extend_from_slice(&s.tag);
         table.extend_from_slice(&(if s.required { FLAG_REQUIRED } else { 0 }).to_le_bytes());
-        table.push(s.compression as u8);
+        table.push(*mode as u8);
         table.push(0);
         table.extend_from_slice(&offset.to_le_bytes());
         table.extend_from_slice(&(data.len() as u64).to_le_bytes());

@@ -15,10 +15,10 @@ use crate::basis::Basis;
 use crate::error::{Error, Result};
 use crate::mesh::Surface;
 use crate::mesh::operator::{Energy, SymSparse, energy_matrix};
-use faer::linalg::solvers::Solve;
-use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::sparse::linalg::cholesky::{SymbolicCholesky, factorize_symbolic_cholesky};
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
-use faer::{Mat, Side};
+use faer::{Conj, Mat, Par, Side};
 
 /// Handles (control points, one column of B each, in this order) and fixed vertices, as
 /// welded vertex indices.
@@ -111,11 +111,18 @@ pub struct BasisSolver {
     q: SymSparse,
     col_ptr: Vec<usize>,
     row_idx: Vec<usize>,
-    symbolic: SymbolicLlt<usize>,
+    symbolic: SymbolicCholesky<usize>,
+}
+
+/// Threads for the numeric factorisation and solves: below 50k vertices the work is too
+/// small for two threads to beat their synchronisation (measured: 5k vertices / 47 points took
+/// 36 ms on 2 threads, 19 ms on one).
+fn parallelism(n: usize) -> Par {
+    if n < 50_000 { Par::Seq } else { Par::rayon(0) }
 }
 
 /// Columns solved together; bounds the dense right-hand side to `n × 64` f64.
-const RHS_BLOCK: usize = 64;
+const RHS_BLOCK: usize = 256;
 
 impl BasisSolver {
     /// Assembles `Q` for `surface` and runs the symbolic analysis.
@@ -135,7 +142,7 @@ impl BasisSolver {
         let col_ptr = q.ptr.clone();
         let row_idx: Vec<usize> = q.idx.iter().map(|&i| i as usize).collect();
         let sym = SymbolicSparseColMatRef::new_checked(q.n, q.n, &col_ptr, None, &row_idx);
-        let symbolic = SymbolicLlt::try_new(sym, Side::Lower)
+        let symbolic = factorize_symbolic_cholesky(sym, Side::Lower, Default::default(), Default::default())
             .map_err(|e| Error::Solver(format!("symbolic analysis failed: {e:?}")))?;
         Ok(BasisSolver {
             q,
@@ -177,8 +184,16 @@ impl BasisSolver {
         }
         let sym = SymbolicSparseColMatRef::new_checked(n, n, &self.col_ptr, None, &self.row_idx);
         let k = SparseColMatRef::new(sym, &kval);
-        let llt = Llt::try_new_with_symbolic(self.symbolic.clone(), k, Side::Lower)
+        let par = parallelism(n);
+        let mut lval = vec![0.0f64; self.symbolic.len_val()];
+        let req = self.symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default());
+        let mut buf = MemBuffer::try_new(req).map_err(|_| Error::Solver("out of memory for the factorisation".into()))?;
+        let llt = self
+            .symbolic
+            .factorize_numeric_llt(&mut lval, k, Side::Lower, Default::default(), par, MemStack::new(&mut buf), Default::default())
             .map_err(|e| Error::Solver(format!("Q_UU is not positive definite: {e:?}")))?;
+        let sreq = self.symbolic.solve_in_place_scratch::<f64>(RHS_BLOCK.min(m), par);
+        let mut sbuf = MemBuffer::try_new(sreq).map_err(|_| Error::Solver("out of memory for the solves".into()))?;
 
         let mut out = vec![0.0f64; n * m];
         let mut start = 0;
@@ -195,7 +210,7 @@ impl BasisSolver {
                 }
                 rhs[(h, jc)] = 1.0;
             }
-            llt.solve_in_place(rhs.as_mut());
+            llt.solve_in_place_with_conj(Conj::No, rhs.as_mut(), par, MemStack::new(&mut sbuf));
             for i in 0..n {
                 let row = &mut out[i * m + start..i * m + start + cols];
                 for (jc, x) in row.iter_mut().enumerate() {
