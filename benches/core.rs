@@ -38,7 +38,16 @@ fn sphere(n: usize) -> Surface {
             t.push([id(r, c), id(r + 1, c + 1), id(r, c + 1)]);
         }
     }
-    Surface::weld(&v, &t, &[], WeldOptions { disabled: true, ..Default::default() }).expect("sphere")
+    Surface::weld(
+        &v,
+        &t,
+        &[],
+        WeldOptions {
+            disabled: true,
+            ..Default::default()
+        },
+    )
+    .expect("sphere")
 }
 
 fn handles(n: usize, m: usize) -> Vec<u32> {
@@ -54,23 +63,46 @@ fn sizes() -> Vec<usize> {
 
 fn stages(c: &mut Criterion) {
     let mut g = c.benchmark_group("stages");
-    g.sample_size(10).measurement_time(Duration::from_secs(3)).warm_up_time(Duration::from_millis(500));
+    g.sample_size(10)
+        .measurement_time(Duration::from_secs(3))
+        .warm_up_time(Duration::from_millis(500));
     for n in sizes() {
         let s = sphere(n);
-        g.bench_with_input(BenchmarkId::new("assemble_q", n), &s, |b, s| b.iter(|| black_box(energy_matrix(s, Energy::default()))));
+        g.bench_with_input(BenchmarkId::new("assemble_q", n), &s, |b, s| {
+            b.iter(|| black_box(energy_matrix(s, Energy::default())))
+        });
         let q = energy_matrix(&s, Energy::default());
-        g.bench_with_input(BenchmarkId::new("symbolic", n), &q, |b, q| b.iter(|| black_box(BasisSolver::from_matrix(q.clone()).unwrap())));
+        g.bench_with_input(BenchmarkId::new("symbolic", n), &q, |b, q| {
+            b.iter(|| black_box(BasisSolver::from_matrix(q.clone()).unwrap()))
+        });
         let solver = BasisSolver::from_matrix(q).unwrap();
         for m in [47usize, 256] {
-            let c = Constraints { handles: handles(s.vertex_count(), m), fixed: vec![] };
-            g.bench_with_input(BenchmarkId::new(format!("basis_m{m}"), n), &c, |b, c| b.iter(|| black_box(solver.basis(&s, c).unwrap())));
+            let c = Constraints {
+                handles: handles(s.vertex_count(), m),
+                fixed: vec![],
+            };
+            g.bench_with_input(BenchmarkId::new(format!("basis_m{m}"), n), &c, |b, c| {
+                b.iter(|| black_box(solver.basis(&s, c).unwrap()))
+            });
         }
         let m = 128;
-        let basis = solver.basis(&s, &Constraints { handles: handles(s.vertex_count(), m), fixed: vec![] }).unwrap();
-        g.bench_function(BenchmarkId::new("qr_m128", n), |b| b.iter(|| black_box(Fitter::new(&basis, None).unwrap())));
+        let basis = solver
+            .basis(
+                &s,
+                &Constraints {
+                    handles: handles(s.vertex_count(), m),
+                    fixed: vec![],
+                },
+            )
+            .unwrap();
+        g.bench_function(BenchmarkId::new("qr_m128", n), |b| {
+            b.iter(|| black_box(Fitter::new(&basis, None).unwrap()))
+        });
         let fitter = Fitter::new(&basis, None).unwrap();
         // 1,000 frames in chunks of 100 (memory does not grow with the frame count).
-        let d = Mat::from_fn(s.vertex_count(), 300, |i, j| ((i * 7 + j * 13) % 101) as f64 * 1e-3);
+        let d = Mat::from_fn(s.vertex_count(), 300, |i, j| {
+            ((i * 7 + j * 13) % 101) as f64 * 1e-3
+        });
         g.bench_function(BenchmarkId::new("fit_1000_frames_m128", n), |b| {
             b.iter(|| {
                 for _ in 0..10 {
@@ -95,19 +127,29 @@ fn corpus(c: &mut Criterion) {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/corpora");
     let files = ["facecap/facecap_plain.glb", "derived/ict_facecap_anim.glb"];
     let mut g = c.benchmark_group("corpus");
-    g.sample_size(10).measurement_time(Duration::from_secs(5)).warm_up_time(Duration::from_millis(500));
+    g.sample_size(10)
+        .measurement_time(Duration::from_secs(5))
+        .warm_up_time(Duration::from_millis(500));
     for f in files {
         let p = root.join(f);
         let Ok(anim) = fxz::io::read(&p, None) else {
             eprintln!("skipping {f}: ../shared/corpora not available");
             continue;
         };
-        let opts = fxz::encode::EncodeOptions { control_points: Some(128), max_error: Some(1e-3 * anim.diagonal()), ..Default::default() };
+        let opts = fxz::encode::EncodeOptions {
+            control_points: Some(128),
+            max_error: Some(1e-3 * anim.diagonal()),
+            ..Default::default()
+        };
         let (bytes, _) = fxz::encode::encode(&anim, &opts, |_| {}).unwrap();
-        g.bench_function(BenchmarkId::new("open_implicit", f), |b| b.iter(|| black_box(fxz::Decoder::new(&bytes).unwrap())));
+        g.bench_function(BenchmarkId::new("open_implicit", f), |b| {
+            b.iter(|| black_box(fxz::Decoder::new(&bytes).unwrap()))
+        });
         let dec = fxz::Decoder::new(&bytes).unwrap();
         let mut out = vec![0.0f32; dec.vertex_count() * 3];
-        g.bench_function(BenchmarkId::new("decode_one_frame", f), |b| b.iter(|| dec.decode_frame(black_box(100), &mut out).unwrap()));
+        g.bench_function(BenchmarkId::new("decode_one_frame", f), |b| {
+            b.iter(|| dec.decode_frame(black_box(100), &mut out).unwrap())
+        });
         g.bench_function(BenchmarkId::new("decode_clip", f), |b| {
             b.iter(|| {
                 for i in 0..dec.frame_count() {

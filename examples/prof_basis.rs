@@ -5,7 +5,10 @@ use fxz::solve::{BasisSolver, Constraints};
 use std::time::Instant;
 
 fn main() {
-    let n: usize = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(5000);
+    let n: usize = std::env::args()
+        .nth(1)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(5000);
     let w = (n as f64).sqrt() as usize;
     let mut v = Vec::new();
     for j in 0..w {
@@ -21,7 +24,16 @@ fn main() {
             t.push([a, a + 1 + w as u32, a + w as u32]);
         }
     }
-    let s = Surface::weld(&v, &t, &[], WeldOptions { disabled: true, ..Default::default() }).unwrap();
+    let s = Surface::weld(
+        &v,
+        &t,
+        &[],
+        WeldOptions {
+            disabled: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
     let t0 = Instant::now();
     let q = energy_matrix(&s, Energy::default());
     println!("assemble {:?} nnz {}", t0.elapsed(), q.nnz());
@@ -29,7 +41,10 @@ fn main() {
     let solver = BasisSolver::from_matrix(q).unwrap();
     println!("symbolic {:?}", t0.elapsed());
     let nn = s.vertex_count();
-    let c = Constraints { handles: (0..47).map(|k| (k * nn / 47) as u32).collect(), fixed: vec![] };
+    let c = Constraints {
+        handles: (0..47).map(|k| (k * nn / 47) as u32).collect(),
+        fixed: vec![],
+    };
     for _ in 0..3 {
         let t0 = Instant::now();
         let _b = solver.basis(&s, &c).unwrap();

@@ -234,3 +234,26 @@ fn corpus_khronos_samples() {
         1e-3,
     );
 }
+
+#[test]
+fn corpus_facecap_meshopt_reads_like_plain() {
+    // The original three.js facecap.glb: EXT_meshopt_compression, KHR_mesh_quantization,
+    // normalised-byte weights. It must read as the same animation as the plain copy.
+    let Some(shared) = common::shared() else {
+        return;
+    };
+    let a = fxz::io::read(&shared.join("corpora/facecap/facecap_plain.glb"), None).unwrap();
+    let b = fxz::io::read(&shared.join("corpora/facecap/facecap.glb"), None).unwrap();
+    assert_eq!(a.vertex_count(), b.vertex_count());
+    assert_eq!(a.frame_count(), b.frame_count());
+    assert_eq!(a.triangles, b.triangles);
+    for f in [0, 17, 200, 334] {
+        let (pa, pb) = (a.frame_positions(f), b.frame_positions(f));
+        let worst = pa
+            .iter()
+            .zip(&pb)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 1e-5, "frame {f}: meshopt read differs by {worst}");
+    }
+}

@@ -24,6 +24,8 @@ struct Doc<'a> {
     name: &'a str,
     json: Value,
     buffers: Vec<Vec<u8>>,
+    /// Decoded `EXT_meshopt_compression` / `KHR_meshopt_compression` buffer views.
+    meshopt: std::collections::HashMap<usize, Vec<u8>>,
 }
 
 /// Reads a `.glb` or `.gltf` file.
@@ -111,10 +113,12 @@ pub fn parse(bytes: &[u8], dir: Option<&Path>, name: &str, opts: &Options) -> Re
         serde_json::from_slice(json_bytes).map_err(|e| err(name, format!("invalid JSON: {e}")))?;
     for ext in json["extensionsRequired"].as_array().into_iter().flatten() {
         let e = ext.as_str().unwrap_or("");
-        if e != "KHR_mesh_quantization"
-            && !e.starts_with("KHR_texture")
-            && !e.starts_with("KHR_materials")
-        {
+        let known = [
+            "KHR_mesh_quantization",
+            "EXT_meshopt_compression",
+            "KHR_meshopt_compression",
+        ];
+        if !known.contains(&e) && !e.starts_with("KHR_texture") && !e.starts_with("KHR_materials") {
             return Err(err(
                 name,
                 format!("required extension {e} is not supported"),
@@ -124,8 +128,17 @@ pub fn parse(bytes: &[u8], dir: Option<&Path>, name: &str, opts: &Options) -> Re
     let mut buffers = Vec::new();
     for (i, b) in json["buffers"].as_array().into_iter().flatten().enumerate() {
         let len = b["byteLength"].as_u64().unwrap_or(0) as usize;
+        let fallback = b["extensions"]["EXT_meshopt_compression"]["fallback"].as_bool()
+            == Some(true)
+            || b["extensions"]["KHR_meshopt_compression"]["fallback"].as_bool() == Some(true);
+        if fallback {
+            // Placeholder for meshopt-decoded views: it holds no data by design.
+            buffers.push(Vec::new());
+            continue;
+        }
         let data = match b["uri"].as_str() {
-            None => bin.map(|s| s.to_vec()).unwrap_or_default(),
+            None if i == 0 => bin.map(|s| s.to_vec()).unwrap_or_default(),
+            None => Vec::new(),
             Some(uri) if uri.starts_with("data:") => {
                 let comma = uri
                     .find(',')
@@ -151,11 +164,13 @@ pub fn parse(bytes: &[u8], dir: Option<&Path>, name: &str, opts: &Options) -> Re
         }
         buffers.push(data);
     }
-    let doc = Doc {
+    let mut doc = Doc {
         name,
         json,
         buffers,
+        meshopt: Default::default(),
     };
+    doc.decode_meshopt()?;
     doc.animation(opts)
 }
 
@@ -217,12 +232,8 @@ impl Doc<'_> {
         if v.is_null() {
             return Err(self.e(format!("bufferView {i} does not exist")));
         }
-        if v["extensions"]["EXT_meshopt_compression"].is_object()
-            || v["extensions"]["KHR_meshopt_compression"].is_object()
-        {
-            return Err(self.e(format!(
-                "bufferView {i} is meshopt-compressed, which this reader does not decode yet"
-            )));
+        if let Some(d) = self.meshopt.get(&(i as usize)) {
+            return Ok((d, v["byteStride"].as_u64().map(|s| s as usize)));
         }
         let b = v["buffer"].as_u64().unwrap_or(u64::MAX) as usize;
         let buf = self
@@ -242,6 +253,87 @@ impl Doc<'_> {
                 ))
             })?;
         Ok((slice, v["byteStride"].as_u64().map(|s| s as usize)))
+    }
+
+    /// Decodes every meshopt-compressed buffer view (filters included) up front.
+    fn decode_meshopt(&mut self) -> Result<()> {
+        let views = self.json["bufferViews"]
+            .as_array()
+            .cloned()
+            .unwrap_or_default();
+        for (i, v) in views.iter().enumerate() {
+            let ext = if v["extensions"]["KHR_meshopt_compression"].is_object() {
+                &v["extensions"]["KHR_meshopt_compression"]
+            } else if v["extensions"]["EXT_meshopt_compression"].is_object() {
+                &v["extensions"]["EXT_meshopt_compression"]
+            } else {
+                continue;
+            };
+            let b = ext["buffer"].as_u64().unwrap_or(u64::MAX) as usize;
+            let buf = self.buffers.get(b).ok_or_else(|| {
+                self.e(format!("bufferView {i}: meshopt buffer {b} does not exist"))
+            })?;
+            let off = ext["byteOffset"].as_u64().unwrap_or(0) as usize;
+            let len = ext["byteLength"].as_u64().unwrap_or(0) as usize;
+            let src = off
+                .checked_add(len)
+                .and_then(|e| buf.get(off..e))
+                .ok_or_else(|| {
+                    self.e(format!(
+                        "bufferView {i}: meshopt bytes {off}+{len} lie outside buffer {b}"
+                    ))
+                })?;
+            let stride = ext["byteStride"].as_u64().unwrap_or(0) as usize;
+            let count = ext["count"].as_u64().unwrap_or(0) as usize;
+            // The decoded size is count × stride; bound it by the view's declared length.
+            let declared = v["byteLength"].as_u64().unwrap_or(0) as usize;
+            if stride == 0
+                || count
+                    .checked_mul(stride)
+                    .is_none_or(|t| t > declared.max(1) || t > 1 << 30)
+            {
+                return Err(self.e(format!("bufferView {i}: meshopt count {count} × stride {stride} does not match byteLength {declared}")));
+            }
+            let mode = ext["mode"].as_str().unwrap_or("");
+            let filter = ext["filter"].as_str().unwrap_or("NONE");
+            let fail = |what: String| {
+                self.e(format!(
+                    "bufferView {i}: meshopt {mode} decoding failed: {what}"
+                ))
+            };
+            let mut out = match mode {
+                "ATTRIBUTES" => decode_attributes(src, count, stride).map_err(fail)?,
+                "TRIANGLES" | "INDICES" => {
+                    let seq = mode == "INDICES";
+                    match stride {
+                        2 => {
+                            let r: Vec<u16> = if seq {
+                                meshopt::decode_index_sequence(src, count)
+                            } else {
+                                meshopt::decode_index_buffer(src, count)
+                            }
+                            .map_err(|e| fail(e.to_string()))?;
+                            r.iter().flat_map(|x| x.to_le_bytes()).collect()
+                        }
+                        4 => {
+                            let r: Vec<u32> = if seq {
+                                meshopt::decode_index_sequence(src, count)
+                            } else {
+                                meshopt::decode_index_buffer(src, count)
+                            }
+                            .map_err(|e| fail(e.to_string()))?;
+                            r.iter().flat_map(|x| x.to_le_bytes()).collect()
+                        }
+                        _ => return Err(fail(format!("index stride {stride}"))),
+                    }
+                }
+                _ => return Err(fail("unknown mode".into())),
+            };
+            apply_filter(&mut out, stride, filter).map_err(fail)?;
+            out.resize(declared.max(out.len()), 0);
+            self.meshopt.insert(i, out);
+        }
+        Ok(())
     }
 
     /// Decodes an accessor to `count × width` f64 values (row-major).
@@ -665,4 +757,79 @@ fn xform_vec(m: &[[f64; 4]; 4], p: [f64; 3]) -> [f64; 3] {
         m[1][0] * p[0] + m[1][1] * p[1] + m[1][2] * p[2],
         m[2][0] * p[0] + m[2][1] * p[1] + m[2][2] * p[2],
     ]
+}
+
+/// meshopt vertex decoding for any stride that is a multiple of 4 up to 128 bytes (the
+/// extension requires a multiple of 4 ≤ 256; glTF tools write ≤ 64).
+fn decode_attributes(
+    src: &[u8],
+    count: usize,
+    stride: usize,
+) -> std::result::Result<Vec<u8>, String> {
+    macro_rules! by_words {
+        ($($k:literal)*) => {
+            match stride / 4 {
+                $($k => {
+                    let v: Vec<[u32; $k]> = meshopt::decode_vertex_buffer(src, count).map_err(|e| e.to_string())?;
+                    Ok(v.iter().flatten().flat_map(|w| w.to_le_bytes()).collect())
+                })*
+                _ => Err(format!("vertex stride {stride} is not supported")),
+            }
+        };
+    }
+    if stride % 4 != 0 {
+        return Err(format!("vertex stride {stride} is not a multiple of 4"));
+    }
+    by_words!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17 18 19 20 21 22 23 24 25 26 27 28 29 30 31 32)
+}
+
+/// The extension's filters, in place on little-endian bytes.
+fn apply_filter(data: &mut [u8], stride: usize, filter: &str) -> std::result::Result<(), String> {
+    fn chunks4<T: Copy + Default>(d: &[u8], size: usize, conv: impl Fn(&[u8]) -> T) -> Vec<[T; 4]> {
+        d.chunks_exact(4 * size)
+            .map(|c| {
+                [
+                    conv(&c[..size]),
+                    conv(&c[size..2 * size]),
+                    conv(&c[2 * size..3 * size]),
+                    conv(&c[3 * size..]),
+                ]
+            })
+            .collect()
+    }
+    match (filter, stride) {
+        ("NONE", _) => Ok(()),
+        ("OCTAHEDRAL", 4) => {
+            let mut v = chunks4(data, 1, |b| b[0] as i8);
+            meshopt::decode_filter_oct(&mut v);
+            for (o, x) in data.iter_mut().zip(v.iter().flatten()) {
+                *o = *x as u8;
+            }
+            Ok(())
+        }
+        ("OCTAHEDRAL", 8) | ("QUATERNION", 8) => {
+            let mut v = chunks4(data, 2, |b| i16::from_le_bytes([b[0], b[1]]));
+            if filter == "OCTAHEDRAL" {
+                meshopt::decode_filter_oct(&mut v);
+            } else {
+                meshopt::decode_filter_quat(&mut v);
+            }
+            for (o, x) in data.chunks_exact_mut(2).zip(v.iter().flatten()) {
+                o.copy_from_slice(&x.to_le_bytes());
+            }
+            Ok(())
+        }
+        ("EXPONENTIAL", s) if s % 4 == 0 => {
+            let mut v: Vec<[u32; 1]> = data
+                .chunks_exact(4)
+                .map(|c| [u32::from_le_bytes([c[0], c[1], c[2], c[3]])])
+                .collect();
+            meshopt::decode_filter_exp(&mut v);
+            for (o, x) in data.chunks_exact_mut(4).zip(v.iter().flatten()) {
+                o.copy_from_slice(&x.to_le_bytes());
+            }
+            Ok(())
+        }
+        (f, s) => Err(format!("filter {f} with stride {s} is not supported")),
+    }
 }

@@ -142,8 +142,9 @@ impl BasisSolver {
         let col_ptr = q.ptr.clone();
         let row_idx: Vec<usize> = q.idx.iter().map(|&i| i as usize).collect();
         let sym = SymbolicSparseColMatRef::new_checked(q.n, q.n, &col_ptr, None, &row_idx);
-        let symbolic = factorize_symbolic_cholesky(sym, Side::Lower, Default::default(), Default::default())
-            .map_err(|e| Error::Solver(format!("symbolic analysis failed: {e:?}")))?;
+        let symbolic =
+            factorize_symbolic_cholesky(sym, Side::Lower, Default::default(), Default::default())
+                .map_err(|e| Error::Solver(format!("symbolic analysis failed: {e:?}")))?;
         Ok(BasisSolver {
             q,
             col_ptr,
@@ -186,14 +187,28 @@ impl BasisSolver {
         let k = SparseColMatRef::new(sym, &kval);
         let par = parallelism(n);
         let mut lval = vec![0.0f64; self.symbolic.len_val()];
-        let req = self.symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default());
-        let mut buf = MemBuffer::try_new(req).map_err(|_| Error::Solver("out of memory for the factorisation".into()))?;
+        let req = self
+            .symbolic
+            .factorize_numeric_llt_scratch::<f64>(par, Default::default());
+        let mut buf = MemBuffer::try_new(req)
+            .map_err(|_| Error::Solver("out of memory for the factorisation".into()))?;
         let llt = self
             .symbolic
-            .factorize_numeric_llt(&mut lval, k, Side::Lower, Default::default(), par, MemStack::new(&mut buf), Default::default())
+            .factorize_numeric_llt(
+                &mut lval,
+                k,
+                Side::Lower,
+                Default::default(),
+                par,
+                MemStack::new(&mut buf),
+                Default::default(),
+            )
             .map_err(|e| Error::Solver(format!("Q_UU is not positive definite: {e:?}")))?;
-        let sreq = self.symbolic.solve_in_place_scratch::<f64>(RHS_BLOCK.min(m), par);
-        let mut sbuf = MemBuffer::try_new(sreq).map_err(|_| Error::Solver("out of memory for the solves".into()))?;
+        let sreq = self
+            .symbolic
+            .solve_in_place_scratch::<f64>(RHS_BLOCK.min(m), par);
+        let mut sbuf = MemBuffer::try_new(sreq)
+            .map_err(|_| Error::Solver("out of memory for the solves".into()))?;
 
         let mut out = vec![0.0f64; n * m];
         let mut start = 0;
