@@ -194,8 +194,14 @@ pub fn encode(
         prep.d
     };
 
-    // Rest grid: 2^-20 of the diagonal (≈1e-6), finer if a triangle would collapse.
-    let mut pos_step = diag.max(f64::MIN_POSITIVE) / (1u64 << 20) as f64;
+    // Rest grid: 2^-20 of the diagonal (≈1e-6) without a budget. With one, the rest error
+    // (at most √3/2 of the step, added once to every frame) may take an eighth of the budget:
+    // step = E/(4√3). Finer wherever a triangle would collapse on the grid.
+    let fine = diag.max(f64::MIN_POSITIVE) / (1u64 << 20) as f64;
+    let mut pos_step = match opts.max_error {
+        Some(e) => (e / (4.0 * 3f64.sqrt())).max(fine),
+        None => fine,
+    };
     let origin = lower_corner(&surface.positions);
     let (pos_q, qsurface) = loop {
         let q: Vec<i64> = surface

@@ -162,7 +162,7 @@ impl FileModel {
         }
         s.push(sec(*b"HEAD", true, h, Compression::None));
 
-        let order = traversal_order(n, &self.triangles);
+        let (order, parent) = traversal_order(n, &self.triangles);
         let mut p = Vec::new();
         p.extend_from_slice(&self.positions.step.to_le_bytes());
         for o in self.origin {
@@ -170,17 +170,17 @@ impl FileModel {
         }
         let mut prev = 0i64;
         for t in &self.triangles {
-            for &i in t {
-                put_svarint(&mut p, i as i64 - prev);
-                prev = i as i64;
-            }
+            let a = t[0] as i64;
+            put_svarint(&mut p, a - prev);
+            put_svarint(&mut p, t[1] as i64 - a);
+            put_svarint(&mut p, t[2] as i64 - a);
+            prev = a;
         }
-        let mut last = [0i64; 3];
         for &v in &order {
             for a in 0..3 {
                 let q = self.positions.q[3 * v as usize + a];
-                put_svarint(&mut p, q - last[a]);
-                last[a] = q;
+                let pred = parent_value(&parent, v, |u| self.positions.q[3 * u + a]);
+                put_svarint(&mut p, q - pred);
             }
         }
         let mut prev = 0i64;
@@ -207,11 +207,9 @@ impl FileModel {
             let mut o = Vec::new();
             o.extend_from_slice(&b.step.to_le_bytes());
             for k in 0..m {
-                let mut last = 0i64;
                 for &v in &order {
                     let q = b.q[v as usize * m + k];
-                    put_svarint(&mut o, q - last);
-                    last = q;
+                    put_svarint(&mut o, q - parent_value(&parent, v, |u| b.q[u * m + k]));
                 }
             }
             s.push(sec(*b"BASS", true, o, Compression::Zstd));
@@ -443,7 +441,7 @@ impl FileModel {
         let mut prev = 0i64;
         for t in 0..tri_count {
             let mut tri = [0u32; 3];
-            for x in &mut tri {
+            for c in 0..3 {
                 let at = r.offset();
                 let v = prev
                     .checked_add(r.svarint()?)
@@ -456,25 +454,26 @@ impl FileModel {
                         ),
                     )
                 })?;
-                *x = v as u32;
-                prev = v;
+                tri[c] = v as u32;
+                // The first index is coded against the previous triangle's first, the other
+                // two against this triangle's first.
+                prev = tri[0] as i64;
             }
             if tri[0] == tri[1] || tri[1] == tri[2] || tri[0] == tri[2] {
                 return Err(r.error(format!("triangle {t} repeats a vertex")));
             }
             triangles.push(tri);
         }
-        let order = traversal_order(n, &triangles);
+        let (order, parent) = traversal_order(n, &triangles);
         let mut q = vec![0i64; 3 * n];
-        let mut last = [0i64; 3];
         for &v in &order {
             for a in 0..3 {
                 let d = r.svarint()?;
-                last[a] = last[a]
+                let pred = parent_value(&parent, v, |u| q[3 * u + a]);
+                q[3 * v as usize + a] = pred
                     .checked_add(d)
                     .filter(|x| x.unsigned_abs() < 1 << 52)
                     .ok_or_else(|| r.error("position integer out of range"))?;
-                q[3 * v as usize + a] = last[a];
             }
         }
         let mut map = Vec::with_capacity(vertex_count as usize);
@@ -567,13 +566,12 @@ impl FileModel {
                 }
                 let mut q = vec![0i64; n * m];
                 for k in 0..m {
-                    let mut last = 0i64;
                     for &v in &order {
-                        last = last
+                        let pred = parent_value(&parent, v, |u| q[u * m + k]);
+                        q[v as usize * m + k] = pred
                             .checked_add(r.svarint()?)
                             .filter(|x| x.unsigned_abs() < 1 << 52)
                             .ok_or_else(|| r.error("basis integer out of range"))?;
-                        q[v as usize * m + k] = last;
                     }
                 }
                 r.finish()?;
@@ -766,10 +764,20 @@ fn sec(tag: [u8; 4], required: bool, payload: Vec<u8>, compression: Compression)
     }
 }
 
-/// The vertex order used for prediction (spec §4.2): breadth-first over the triangle
-/// adjacency, starting from the lowest unvisited vertex, visiting neighbours in increasing
-/// index. Vertices in no triangle come in index order where the scan reaches them.
-pub fn traversal_order(n: usize, triangles: &[[u32; 3]]) -> Vec<u32> {
+/// The prediction of vertex `v`'s value: its traversal parent's, or 0 for a root.
+fn parent_value(parent: &[u32], v: u32, value: impl Fn(usize) -> i64) -> i64 {
+    match parent[v as usize] {
+        u32::MAX => 0,
+        p => value(p as usize),
+    }
+}
+
+/// The vertex order used for prediction (spec §4.2) and each vertex's parent in it:
+/// breadth-first over the triangle adjacency, starting from the lowest unvisited vertex,
+/// visiting neighbours in increasing index; the parent of a vertex is the vertex whose visit
+/// enqueued it (`u32::MAX` for the root of each search). Vertices in no triangle are roots
+/// where the scan reaches them.
+pub fn traversal_order(n: usize, triangles: &[[u32; 3]]) -> (Vec<u32>, Vec<u32>) {
     let mut deg = vec![0usize; n + 1];
     for t in triangles {
         for k in 0..3 {
@@ -790,10 +798,10 @@ pub fn traversal_order(n: usize, triangles: &[[u32; 3]]) -> Vec<u32> {
         }
     }
     for i in 0..n {
-        let s = &mut nb[deg[i]..deg[i + 1]];
-        s.sort_unstable();
+        nb[deg[i]..deg[i + 1]].sort_unstable();
     }
     let mut seen = vec![false; n];
+    let mut parent = vec![u32::MAX; n];
     let mut order = Vec::with_capacity(n);
     let mut queue = std::collections::VecDeque::new();
     for s in 0..n {
@@ -807,10 +815,11 @@ pub fn traversal_order(n: usize, triangles: &[[u32; 3]]) -> Vec<u32> {
             for &w in &nb[deg[v as usize]..deg[v as usize + 1]] {
                 if !seen[w as usize] {
                     seen[w as usize] = true;
+                    parent[w as usize] = v;
                     queue.push_back(w);
                 }
             }
         }
     }
-    order
+    (order, parent)
 }
