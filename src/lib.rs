@@ -29,6 +29,7 @@
 #[cfg(feature = "encoder")]
 pub mod analysis;
 pub mod basis;
+pub mod blend;
 pub mod container;
 pub mod decode;
 #[cfg(feature = "encoder")]

@@ -257,3 +257,45 @@ fn corpus_facecap_meshopt_reads_like_plain() {
         assert!(worst < 1e-5, "frame {f}: meshopt read differs by {worst}");
     }
 }
+
+#[test]
+fn blended_parameters_decode_to_blended_shapes_on_facecap() {
+    // Issue check: the weighted sum of parameters decodes to the weighted sum of the decoded
+    // target shapes (linearity), on facecap.
+    let Some(shared) = common::shared() else {
+        return;
+    };
+    let a = fxz::io::read(&shared.join("corpora/facecap/facecap_plain.glb"), None).unwrap();
+    let opts = EncodeOptions {
+        control_points: Some(64),
+        max_error: Some(1e-3 * a.diagonal()),
+        ..Default::default()
+    };
+    let (bytes, _) = encode(&a, &opts, |_| {}).unwrap();
+    let d = Decoder::new(&bytes).unwrap();
+    let k = d.target_count();
+    let w: Vec<f64> = (0..k)
+        .map(|j| ((j * 37) % 11) as f64 / 10.0 - 0.2)
+        .collect();
+    let from_params = fxz::blend::blend_parameters(&d, &w, None).unwrap();
+    let wf: Vec<f32> = w.iter().map(|&x| x as f32).collect();
+    let mut from_shapes = vec![0.0f32; d.vertex_count() * 3];
+    d.blend(&wf, &mut from_shapes).unwrap();
+    let worst = from_params
+        .iter()
+        .zip(&from_shapes)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0f32, f32::max);
+    assert!(
+        worst < 1e-5,
+        "parameter blend differs from shape blend by {worst}"
+    );
+    // An importance map of zeros removes the parametric part: only rest + residual remain.
+    let zeros = vec![0.0; d.info().control_points];
+    let flat = fxz::blend::blend_parameters(&d, &w, Some(&zeros)).unwrap();
+    assert!(
+        flat.iter()
+            .zip(&from_params)
+            .any(|(x, y)| (x - y).abs() > 1e-3)
+    );
+}

@@ -169,6 +169,25 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Blend an expressions-mode file's targets into one face (paper eq. 7) and write it as
+    /// a glb.
+    ///
+    /// Weights are given by target name (or index) and are not clamped. An importance map
+    /// (JSON array, one factor per control point) attenuates control points individually.
+    ///
+    /// Example: fxz blend face.fxz --weights jawOpen=0.6,smile_L=1 blended.glb
+    Blend {
+        /// Input .fxz (expressions mode).
+        input: PathBuf,
+        /// NAME=WEIGHT pairs, comma separated; unnamed targets get 0.
+        #[arg(long)]
+        weights: String,
+        /// JSON array of per-control-point factors.
+        #[arg(long)]
+        importance: Option<PathBuf>,
+        /// Output .glb (a static mesh of the blended face).
+        output: PathBuf,
+    },
     /// Write the built-in synthetic face animation (the embedded default in corpora/).
     Synth {
         /// Output .glb.
@@ -666,6 +685,70 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                     );
                 }
             }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Blend {
+            input,
+            weights,
+            importance,
+            output,
+        } => {
+            let bytes = read_file(&input)?;
+            let dec = Decoder::new(&bytes).map_err(|e| in_file(&input, e))?;
+            let names = &dec.info().names;
+            let mut w = vec![0.0f64; dec.target_count()];
+            for pair in weights.split(',').filter(|p| !p.trim().is_empty()) {
+                let (name, value) = pair.split_once('=').ok_or_else(|| {
+                    Error::InvalidArgument(format!("--weights: '{pair}' is not NAME=WEIGHT"))
+                })?;
+                let j = names
+                    .iter()
+                    .position(|n| n == name.trim())
+                    .or_else(|| name.trim().parse::<usize>().ok().filter(|&j| j < w.len()))
+                    .ok_or_else(|| {
+                        Error::InvalidArgument(format!(
+                            "--weights: no target '{}' (targets: {})",
+                            name.trim(),
+                            names.join(", ")
+                        ))
+                    })?;
+                w[j] = value.trim().parse().map_err(|_| {
+                    Error::InvalidArgument(format!("--weights: '{value}' is not a number"))
+                })?;
+            }
+            let imp = match &importance {
+                Some(p) => {
+                    let text = std::fs::read_to_string(p).map_err(|e| Error::Input {
+                        path: p.display().to_string(),
+                        message: e.to_string(),
+                    })?;
+                    let v: Vec<f64> = serde_json::from_str(&text).map_err(|e| Error::Input {
+                        path: p.display().to_string(),
+                        message: format!("expected a JSON array of numbers: {e}"),
+                    })?;
+                    Some(v)
+                }
+                None => None,
+            };
+            let pos = fxz::blend::blend_parameters(&dec, &w, imp.as_deref())?;
+            let welded: Vec<[f32; 3]> = dec.model().map.iter().enumerate().fold(
+                vec![[0.0f32; 3]; dec.info().welded_count],
+                |mut acc, (o, &wi)| {
+                    acc[wi as usize] = [pos[3 * o], pos[3 * o + 1], pos[3 * o + 2]];
+                    acc
+                },
+            );
+            let glb = fxz::io::glb::write(&fxz::io::glb::GlbAnimation {
+                positions: &welded,
+                triangles: &dec.model().triangles,
+                names: &[],
+                targets: &[],
+                times: &[],
+                weights: &[],
+                interpolation: "LINEAR",
+            });
+            write_atomic(&output, &glb, &[&input])?;
+            println!("wrote {} ({} bytes)", output.display(), glb.len());
             Ok(ExitCode::SUCCESS)
         }
         Command::Synth { output } => {

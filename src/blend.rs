@@ -1,0 +1,79 @@
+//! Expression blending (paper eq. 7): `P = Σ_k w_k P^k` on the control points, optionally
+//! attenuated per control point by an importance map, then one product with `B`. Works on an
+//! open expressions-mode [`Decoder`], so it needs no encoder.
+
+use crate::decode::Decoder;
+use crate::error::{Error, Result};
+use crate::model::Mode;
+
+/// Positions (output vertices × 3) of the blend of a file's targets.
+///
+/// `weights` has one entry per target (not clamped). `importance`, when given, has one factor
+/// per control point that scales its blended displacement (the paper's importance map); the
+/// residual layer, which belongs to no control point, is blended with the weights alone.
+/// Without an importance map the result equals [`Decoder::blend`].
+///
+/// # Errors
+/// [`Error::InvalidArgument`] for a frames-mode file or wrong lengths.
+pub fn blend_parameters(
+    dec: &Decoder,
+    weights: &[f64],
+    importance: Option<&[f64]>,
+) -> Result<Vec<f32>> {
+    let model = dec.model();
+    if model.mode != Mode::Expressions {
+        return Err(Error::InvalidArgument(
+            "blending needs an expressions-mode file".into(),
+        ));
+    }
+    let k = dec.target_count();
+    let m = model.handles.len();
+    let n = model.welded_count();
+    if weights.len() != k {
+        return Err(Error::InvalidArgument(format!(
+            "{} weights for {k} targets",
+            weights.len()
+        )));
+    }
+    if let Some(imp) = importance {
+        if imp.len() != m {
+            return Err(Error::InvalidArgument(format!(
+                "importance map has {} entries for {m} control points",
+                imp.len()
+            )));
+        }
+    }
+    let step = model.params.step;
+    let mut p = vec![0.0f64; m * 3];
+    for (j, &w) in weights.iter().enumerate() {
+        for (x, &q) in p
+            .iter_mut()
+            .zip(&model.params.q[j * m * 3..(j + 1) * m * 3])
+        {
+            *x += w * q as f64 * step;
+        }
+    }
+    if let Some(imp) = importance {
+        for (row, &s) in p.chunks_exact_mut(3).zip(imp) {
+            row.iter_mut().for_each(|x| *x *= s);
+        }
+    }
+    let mut d = vec![0.0f64; n * 3];
+    dec.basis().apply_add(&p, &mut d);
+    if let Some(r) = &model.residual {
+        for (j, &w) in weights.iter().enumerate() {
+            for (x, &q) in d.iter_mut().zip(&r.q[j * n * 3..(j + 1) * n * 3]) {
+                *x += w * q as f64 * r.step;
+            }
+        }
+    }
+    let rest = dec.welded_rest();
+    let mut out = Vec::with_capacity(model.map.len() * 3);
+    for &w in &model.map {
+        let w = w as usize;
+        for a in 0..3 {
+            out.push((rest[3 * w + a] + d[3 * w + a]) as f32);
+        }
+    }
+    Ok(out)
+}
