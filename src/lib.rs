@@ -44,6 +44,8 @@ pub mod limits;
 pub mod mesh;
 pub mod model;
 #[cfg(feature = "encoder")]
+pub mod muscle;
+#[cfg(feature = "encoder")]
 pub mod prepare;
 pub mod quant;
 #[cfg(feature = "solver")]

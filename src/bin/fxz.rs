@@ -188,6 +188,29 @@ enum Command {
         /// Output .glb (a static mesh of the blended face).
         output: PathBuf,
     },
+    /// Deform a face with a muscle rig (paper section 6) and write the result as a glb.
+    ///
+    /// The control points come from the landmarks file; contractions move them through the
+    /// rig; the basis carries the motion to the whole surface. Files: spec/LANDMARKS.md.
+    ///
+    /// Example: fxz muscle rig.json --mesh face.obj --landmarks face.json --contract zygomatic_major_l=0.8 smile.glb
+    Muscle {
+        /// Muscle rig (JSON).
+        rig: PathBuf,
+        /// Face mesh (.obj, or .glb/.gltf with morph targets: its rest pose).
+        #[arg(long)]
+        mesh: PathBuf,
+        /// Landmarks (JSON): control points, optional ES pair, nose tip and forehead.
+        #[arg(long)]
+        landmarks: PathBuf,
+        /// NAME=W pairs, W in [-1, 1]; muscles not named stay relaxed.
+        #[arg(long)]
+        contract: String,
+        #[command(flatten)]
+        energy: EnergyArgs,
+        /// Output .glb.
+        output: PathBuf,
+    },
     /// Write the built-in synthetic face animation (the embedded default in corpora/).
     Synth {
         /// Output .glb.
@@ -749,6 +772,164 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             });
             write_atomic(&output, &glb, &[&input])?;
             println!("wrote {} ({} bytes)", output.display(), glb.len());
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Muscle {
+            rig,
+            mesh,
+            landmarks,
+            contract,
+            energy: en,
+            output,
+        } => {
+            let (rest, tris) = if mesh
+                .extension()
+                .and_then(|e| e.to_str())
+                .is_some_and(|e| e.eq_ignore_ascii_case("obj"))
+            {
+                let m = fxz::io::obj::read(&mesh)?;
+                (m.positions, m.triangles)
+            } else {
+                let a = fxz::io::read(&mesh, None)?;
+                (a.rest, a.triangles)
+            };
+            let surface = fxz::mesh::Surface::weld(&rest, &tris, &[], Default::default())?;
+            let lm_text = std::fs::read_to_string(&landmarks).map_err(|e| Error::Input {
+                path: landmarks.display().to_string(),
+                message: e.to_string(),
+            })?;
+            let lm: serde_json::Value =
+                serde_json::from_str(&lm_text).map_err(|e| Error::Input {
+                    path: landmarks.display().to_string(),
+                    message: format!("invalid JSON: {e}"),
+                })?;
+            let cps_file = read_indices(&landmarks, "control_points")?;
+            let map = |v: u32, what: &str| -> Result<u32, Error> {
+                surface
+                    .file_to_welded
+                    .get(v as usize)
+                    .copied()
+                    .ok_or_else(|| Error::Input {
+                        path: landmarks.display().to_string(),
+                        message: format!("{what} {v} is out of range ({} vertices)", rest.len()),
+                    })
+            };
+            let handles: Vec<u32> = cps_file
+                .iter()
+                .map(|&v| map(v, "control point"))
+                .collect::<Result<_, _>>()?;
+            let diag = fxz::mesh::bbox_diagonal(&rest);
+            let fapu = match lm["es"].as_array() {
+                Some(es) if es.len() == 2 => {
+                    let a = map(
+                        es[0].as_u64().unwrap_or(u64::MAX).min(u32::MAX as u64) as u32,
+                        "es vertex",
+                    )? as usize;
+                    let b = map(
+                        es[1].as_u64().unwrap_or(u64::MAX).min(u32::MAX as u64) as u32,
+                        "es vertex",
+                    )? as usize;
+                    let (p, q) = (surface.positions[a], surface.positions[b]);
+                    ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
+                }
+                _ => {
+                    eprintln!(
+                        "fxz: note: no \"es\" pair in {}; FAPU = diagonal / 10",
+                        landmarks.display()
+                    );
+                    diag / 10.0
+                }
+            };
+            let fixed = match (lm["nose_tip"].as_u64(), lm["forehead"].as_u64()) {
+                (Some(n), Some(f)) => {
+                    let mut fx = fxz::solve::select::fixed_paper(
+                        &surface,
+                        map(n as u32, "nose_tip")?,
+                        map(f as u32, "forehead")?,
+                    )?;
+                    fx.retain(|v| !handles.contains(v));
+                    fx
+                }
+                _ => Vec::new(),
+            };
+            let rig_text = std::fs::read_to_string(&rig).map_err(|e| Error::Input {
+                path: rig.display().to_string(),
+                message: e.to_string(),
+            })?;
+            let rig_json: serde_json::Value =
+                serde_json::from_str(&rig_text).map_err(|e| Error::Input {
+                    path: rig.display().to_string(),
+                    message: format!("invalid JSON: {e}"),
+                })?;
+            let muscles = fxz::muscle::parse_rig(&rig_json, &rest).map_err(|e| Error::Input {
+                path: rig.display().to_string(),
+                message: e.to_string(),
+            })?;
+            let mut w = vec![0.0f64; muscles.len()];
+            for pair in contract.split(',').filter(|p| !p.trim().is_empty()) {
+                let (name, value) = pair.split_once('=').ok_or_else(|| {
+                    Error::InvalidArgument(format!("--contract: '{pair}' is not NAME=W"))
+                })?;
+                let j = muscles
+                    .iter()
+                    .position(|m| m.name() == name.trim())
+                    .ok_or_else(|| {
+                        Error::InvalidArgument(format!(
+                            "--contract: no muscle '{}' in {}",
+                            name.trim(),
+                            rig.display()
+                        ))
+                    })?;
+                w[j] = value.trim().parse().map_err(|_| {
+                    Error::InvalidArgument(format!("--contract: '{value}' is not a number"))
+                })?;
+            }
+            let cps: Vec<[f64; 3]> = handles
+                .iter()
+                .map(|&h| surface.positions[h as usize])
+                .collect();
+            let (dp, unregistered) = fxz::muscle::displacements(&muscles, &w, &cps, fapu)?;
+            if !unregistered.is_empty() {
+                eprintln!(
+                    "fxz: note: {} of {} control points are registered with no muscle and stay still",
+                    unregistered.len(),
+                    cps.len()
+                );
+            }
+            let basis = fxz::solve::build_basis(
+                &surface,
+                energy(&en)?,
+                &fxz::solve::Constraints { handles, fixed },
+            )?;
+            let mut d = vec![0.0f64; surface.vertex_count() * 3];
+            basis.apply_add(&dp, &mut d);
+            let pos: Vec<[f32; 3]> = surface
+                .positions
+                .iter()
+                .enumerate()
+                .map(|(i, p)| {
+                    [
+                        (p[0] + d[3 * i]) as f32,
+                        (p[1] + d[3 * i + 1]) as f32,
+                        (p[2] + d[3 * i + 2]) as f32,
+                    ]
+                })
+                .collect();
+            let glb = fxz::io::glb::write(&fxz::io::glb::GlbAnimation {
+                positions: &pos,
+                triangles: &surface.triangles,
+                names: &[],
+                targets: &[],
+                times: &[],
+                weights: &[],
+                interpolation: "LINEAR",
+            });
+            write_atomic(&output, &glb, &[&mesh, &rig, &landmarks])?;
+            println!(
+                "wrote {} ({} bytes; FAPU {fapu:.4})",
+                output.display(),
+                glb.len()
+            );
             Ok(ExitCode::SUCCESS)
         }
         Command::Synth { output } => {
