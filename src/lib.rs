@@ -30,6 +30,8 @@
 pub mod analysis;
 pub mod basis;
 pub mod blend;
+#[cfg(feature = "encoder")]
+pub mod clone;
 pub mod container;
 pub mod decode;
 #[cfg(feature = "encoder")]

@@ -211,6 +211,30 @@ enum Command {
         /// Output .glb.
         output: PathBuf,
     },
+    /// Clone a face's expressions onto another face mesh (paper section 5) as a new .fxz.
+    ///
+    /// The source must be an expressions-mode file encoded with --landmarks SRC.json; the
+    /// target landmarks list the corresponding vertices of the target mesh in the same order.
+    /// Parameters are normalised by FAPU (the "es" pairs) and aligned between the two faces.
+    ///
+    /// Example: fxz clone ict.fxz --target other.obj --landmarks ict.json --target-landmarks other.json other.fxz
+    Clone {
+        /// Source .fxz (expressions mode, encoded with --landmarks).
+        input: PathBuf,
+        /// Target face mesh (.obj, or .glb/.gltf: its rest pose).
+        #[arg(long)]
+        target: PathBuf,
+        /// Source landmarks (JSON, spec/LANDMARKS.md).
+        #[arg(long)]
+        landmarks: PathBuf,
+        /// Target landmarks (JSON), in correspondence with the source's.
+        #[arg(long)]
+        target_landmarks: PathBuf,
+        #[command(flatten)]
+        energy: EnergyArgs,
+        /// Output .fxz for the target mesh.
+        output: PathBuf,
+    },
     /// Write the built-in synthetic face animation (the embedded default in corpora/).
     Synth {
         /// Output .glb.
@@ -932,6 +956,116 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             );
             Ok(ExitCode::SUCCESS)
         }
+        Command::Clone {
+            input,
+            target,
+            landmarks,
+            target_landmarks,
+            energy: en,
+            output,
+        } => {
+            let bytes = read_file(&input)?;
+            let dec = Decoder::new(&bytes).map_err(|e| in_file(&input, e))?;
+            let (trest, ttris) = read_mesh(&target)?;
+            let tsurf = fxz::mesh::Surface::weld(&trest, &ttris, &[], Default::default())?;
+            let src_lm = read_indices(&landmarks, "control_points")?;
+            let tgt_lm = read_indices(&target_landmarks, "control_points")?;
+            let map = &dec.model().map;
+            let to_welded = |v: u32, path: &Path, table: &[u32]| -> Result<u32, Error> {
+                table.get(v as usize).copied().ok_or_else(|| Error::Input {
+                    path: path.display().to_string(),
+                    message: format!("vertex {v} is out of range ({} vertices)", table.len()),
+                })
+            };
+            let src_cp: Vec<u32> = src_lm
+                .iter()
+                .map(|&v| to_welded(v, &landmarks, map))
+                .collect::<Result<_, _>>()?;
+            let tgt_cp: Vec<u32> = tgt_lm
+                .iter()
+                .map(|&v| to_welded(v, &target_landmarks, &tsurf.file_to_welded))
+                .collect::<Result<_, _>>()?;
+            let rest = dec.welded_rest();
+            let src_pos: Vec<[f64; 3]> = rest.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect();
+            let src_surf = fxz::mesh::Surface::weld(
+                &src_pos,
+                &dec.model().triangles,
+                &[],
+                fxz::mesh::WeldOptions {
+                    disabled: true,
+                    ..Default::default()
+                },
+            )?;
+            let fapu = |path: &Path, pos: &[[f64; 3]], table: &[u32]| -> Result<f64, Error> {
+                let text = std::fs::read_to_string(path).map_err(|e| Error::Input {
+                    path: path.display().to_string(),
+                    message: e.to_string(),
+                })?;
+                let j: serde_json::Value =
+                    serde_json::from_str(&text).map_err(|e| Error::Input {
+                        path: path.display().to_string(),
+                        message: format!("invalid JSON: {e}"),
+                    })?;
+                match j["es"].as_array() {
+                    Some(es) if es.len() == 2 => {
+                        let a = to_welded(
+                            es[0].as_u64().unwrap_or(u64::MAX).min(u32::MAX as u64) as u32,
+                            path,
+                            table,
+                        )? as usize;
+                        let b = to_welded(
+                            es[1].as_u64().unwrap_or(u64::MAX).min(u32::MAX as u64) as u32,
+                            path,
+                            table,
+                        )? as usize;
+                        let (p, q) = (pos[a], pos[b]);
+                        Ok(
+                            ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2))
+                                .sqrt(),
+                        )
+                    }
+                    _ => Err(Error::Input {
+                        path: path.display().to_string(),
+                        message: "cloning needs an \"es\" pair (inner eye corners) for the FAPU"
+                            .into(),
+                    }),
+                }
+            };
+            let src = fxz::clone::Face {
+                surface: &src_surf,
+                control_points: &src_cp,
+                fapu: fapu(&landmarks, &src_pos, map)?,
+            };
+            let tgt = fxz::clone::Face {
+                surface: &tsurf,
+                control_points: &tgt_cp,
+                fapu: fapu(&target_landmarks, &tsurf.positions, &tsurf.file_to_welded)?,
+            };
+            let anim = fxz::clone::clone_expressions(&dec, &src, &tgt, energy(&en)?, &[])?;
+            let opts = EncodeOptions {
+                handles: Some(
+                    tgt_cp
+                        .iter()
+                        .map(|&w| tsurf.welded_to_file[w as usize])
+                        .collect(),
+                ),
+                fixed: FixedChoice::None,
+                energy: energy(&en)?,
+                max_error: Some(1e-4 * anim.diagonal()),
+                ..Default::default()
+            };
+            let (out, report) = encode(&anim, &opts, |_| {})?;
+            write_atomic(&output, &out, &[&input, &target])?;
+            println!(
+                "wrote {} ({} bytes, {} targets on {} vertices; FAPU ratio {:.4})",
+                output.display(),
+                out.len(),
+                report.targets,
+                report.vertices,
+                tgt.fapu / src.fapu
+            );
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Synth { output } => {
             let a = fxz::synth::face();
             let bytes = animation_glb(&a);
@@ -945,6 +1079,22 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             );
             Ok(ExitCode::SUCCESS)
         }
+    }
+}
+
+/// Rest positions and triangles of an OBJ, or of a glb/gltf's morph-target mesh.
+type Mesh = (Vec<[f64; 3]>, Vec<[u32; 3]>);
+
+fn read_mesh(p: &Path) -> Result<Mesh, Error> {
+    if p.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("obj"))
+    {
+        let m = fxz::io::obj::read(p)?;
+        Ok((m.positions, m.triangles))
+    } else {
+        let a = fxz::io::read(p, None)?;
+        Ok((a.rest, a.triangles))
     }
 }
 

@@ -1,0 +1,200 @@
+//! Expression cloning (paper section 5): a source face's expression parameters applied to a
+//! differently built target face. The target gets its own basis `B'` from its own mesh and
+//! control points (in one-to-one correspondence with the source's); the source parameters are
+//! normalised by FAPU (`P' = (FAPU_t / FAPU_s) · R · P`) and expressed in the target's frame
+//! by `R`, the rotation that best aligns the source landmarks to the target's (Kabsch, after
+//! removing each set's centroid and scale) — the same as aligning both models to a canonical
+//! frame, applying, and moving back. The result is an [`Animation`] of the target mesh with
+//! the cloned targets and the source's weight tracks, ready for the encoder.
+
+use crate::decode::Decoder;
+use crate::error::{Error, Result};
+use crate::io::{Animation, Content};
+use crate::mesh::Surface;
+use crate::mesh::operator::Energy;
+use crate::model::Mode;
+use crate::solve::{BasisSolver, Constraints};
+
+/// A face for cloning: its surface, its control points (welded indices, in correspondence
+/// order) and its FAPU (model units).
+pub struct Face<'a> {
+    /// The welded surface.
+    pub surface: &'a Surface,
+    /// Control points, welded indices.
+    pub control_points: &'a [u32],
+    /// FAPU (e.g. ES, the inner eye-corner distance).
+    pub fapu: f64,
+}
+
+/// Rotation (row-major 3 × 3) that best maps the centred, scale-normalised `src` points onto
+/// the `dst` points (Kabsch; reflections excluded).
+///
+/// # Errors
+/// [`Error::InvalidArgument`] for fewer than 3 points or a degenerate configuration.
+pub fn best_rotation(src: &[[f64; 3]], dst: &[[f64; 3]]) -> Result<[[f64; 3]; 3]> {
+    if src.len() != dst.len() || src.len() < 3 {
+        return Err(Error::InvalidArgument(
+            "alignment needs at least 3 corresponding points".into(),
+        ));
+    }
+    let centre = |p: &[[f64; 3]]| {
+        let k = p.len() as f64;
+        p.iter().fold([0.0; 3], |a, q| {
+            [a[0] + q[0] / k, a[1] + q[1] / k, a[2] + q[2] / k]
+        })
+    };
+    let (cs, cd) = (centre(src), centre(dst));
+    let mut h = faer::Mat::<f64>::zeros(3, 3);
+    for (s, d) in src.iter().zip(dst) {
+        for i in 0..3 {
+            for j in 0..3 {
+                h[(i, j)] += (s[i] - cs[i]) * (d[j] - cd[j]);
+            }
+        }
+    }
+    let svd = h
+        .svd()
+        .map_err(|_| Error::InvalidArgument("alignment SVD did not converge".into()))?;
+    let (u, v) = (svd.U(), svd.V());
+    // R = V · diag(1, 1, sign(det(V Uᵀ))) · Uᵀ.
+    let mut r = [[0.0f64; 3]; 3];
+    let mut det = 0.0;
+    {
+        let mut vu = [[0.0f64; 3]; 3];
+        for i in 0..3 {
+            for j in 0..3 {
+                vu[i][j] = (0..3).map(|k| v[(i, k)] * u[(j, k)]).sum();
+            }
+        }
+        det += vu[0][0] * (vu[1][1] * vu[2][2] - vu[1][2] * vu[2][1])
+            - vu[0][1] * (vu[1][0] * vu[2][2] - vu[1][2] * vu[2][0])
+            + vu[0][2] * (vu[1][0] * vu[2][1] - vu[1][1] * vu[2][0]);
+    }
+    let d = [1.0, 1.0, if det < 0.0 { -1.0 } else { 1.0 }];
+    for i in 0..3 {
+        for j in 0..3 {
+            r[i][j] = (0..3).map(|k| v[(i, k)] * d[k] * u[(j, k)]).sum();
+        }
+    }
+    if r.iter().flatten().any(|x| !x.is_finite()) {
+        return Err(Error::InvalidArgument(
+            "degenerate landmark configuration".into(),
+        ));
+    }
+    Ok(r)
+}
+
+/// Clones every target of an expressions-mode source file onto `target`.
+///
+/// `source.control_points` must be the file's own control points in order (the file was
+/// encoded with these landmarks). Returns the target animation (welded target vertices) with
+/// one cloned target per source target and the source's weight track.
+///
+/// # Errors
+/// [`Error::InvalidArgument`] for mismatched control-point sets or a frames-mode file, and
+/// solver errors for the target's basis.
+pub fn clone_expressions(
+    dec: &Decoder,
+    source: &Face<'_>,
+    target: &Face<'_>,
+    energy: Energy,
+    fixed: &[u32],
+) -> Result<Animation> {
+    let model = dec.model();
+    if model.mode != Mode::Expressions {
+        return Err(Error::InvalidArgument(
+            "cloning needs an expressions-mode source".into(),
+        ));
+    }
+    if model.handles.as_slice() != source.control_points {
+        return Err(Error::InvalidArgument(
+            "the source file's control points are not the source landmarks: encode it with --landmarks".into(),
+        ));
+    }
+    let m = source.control_points.len();
+    if target.control_points.len() != m {
+        return Err(Error::InvalidArgument(format!(
+            "{m} source control points but {} target control points",
+            target.control_points.len()
+        )));
+    }
+    if !(source.fapu > 0.0 && target.fapu > 0.0) {
+        return Err(Error::InvalidArgument(
+            "both FAPU values must be positive".into(),
+        ));
+    }
+    let rest = dec.welded_rest();
+    let src_pts: Vec<[f64; 3]> = source
+        .control_points
+        .iter()
+        .map(|&h| {
+            [
+                rest[3 * h as usize],
+                rest[3 * h as usize + 1],
+                rest[3 * h as usize + 2],
+            ]
+        })
+        .collect();
+    let dst_pts: Vec<[f64; 3]> = target
+        .control_points
+        .iter()
+        .map(|&h| target.surface.positions[h as usize])
+        .collect();
+    let r = best_rotation(&src_pts, &dst_pts)?;
+    let scale = target.fapu / source.fapu;
+    let solver = BasisSolver::new(target.surface, energy)?;
+    let basis = solver.basis(
+        target.surface,
+        &Constraints {
+            handles: target.control_points.to_vec(),
+            fixed: fixed.to_vec(),
+        },
+    )?;
+    let k = dec.target_count();
+    let n = target.surface.vertex_count();
+    let step = model.params.step;
+    let mut deltas = Vec::with_capacity(k);
+    for j in 0..k {
+        let mut p = vec![0.0f64; m * 3];
+        for c in 0..m {
+            let q = &model.params.q[(j * m + c) * 3..(j * m + c) * 3 + 3];
+            let v = [q[0] as f64 * step, q[1] as f64 * step, q[2] as f64 * step];
+            for a in 0..3 {
+                p[3 * c + a] = scale * (r[a][0] * v[0] + r[a][1] * v[1] + r[a][2] * v[2]);
+            }
+        }
+        let mut d = vec![0.0f64; n * 3];
+        basis.apply_add(&p, &mut d);
+        deltas.push(
+            d.chunks_exact(3)
+                .map(|x| [x[0] as f32, x[1] as f32, x[2] as f32])
+                .collect::<Vec<_>>(),
+        );
+    }
+    let names = if dec.info().names.len() == k {
+        dec.info().names.clone()
+    } else {
+        (0..k).map(|j| format!("target_{j}")).collect()
+    };
+    let times: Vec<f64> = (0..dec.frame_count()).map(|f| dec.time(f)).collect();
+    let weights: Vec<Vec<f32>> = (0..dec.frame_count())
+        .map(|f| {
+            dec.weights(f)
+                .unwrap_or_default()
+                .iter()
+                .map(|&w| w as f32)
+                .collect()
+        })
+        .collect();
+    Ok(Animation {
+        source: "clone".into(),
+        rest: target.surface.positions.clone(),
+        triangles: target.surface.triangles.clone(),
+        content: Content::Targets {
+            names,
+            deltas,
+            times,
+            weights,
+        },
+    })
+}
