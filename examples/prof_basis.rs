@@ -41,13 +41,14 @@ fn main() {
     let solver = BasisSolver::from_matrix(q).unwrap();
     println!("symbolic {:?}", t0.elapsed());
     let nn = s.vertex_count();
+    let m: usize = std::env::args().nth(2).and_then(|s| s.parse().ok()).unwrap_or(47);
     let c = Constraints {
-        handles: (0..47).map(|k| (k * nn / 47) as u32).collect(),
+        handles: (0..m).map(|k| (k * nn / m) as u32).collect(),
         fixed: vec![],
     };
     for _ in 0..3 {
         let t0 = Instant::now();
         let _b = solver.basis(&s, &c).unwrap();
-        println!("basis m47 {:?}", t0.elapsed());
+        println!("basis m{m} {:?}", t0.elapsed());
     }
 }
