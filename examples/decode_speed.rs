@@ -3,7 +3,9 @@
 use std::time::Instant;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let path = std::env::args().nth(1).ok_or("usage: decode_speed FILE.fxz")?;
+    let path = std::env::args()
+        .nth(1)
+        .ok_or("usage: decode_speed FILE.fxz")?;
     let bytes = std::fs::read(&path)?;
     let t = Instant::now();
     let d = fxz::Decoder::new(&bytes)?;
@@ -20,7 +22,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         d.decode_frame(f, &mut out)?;
     }
     let clip = t.elapsed().as_secs_f64();
-    let (n, m, k) = (d.info().welded_count as f64, d.info().control_points as f64, d.target_count() as f64);
+    let (n, m, k) = (
+        d.info().welded_count as f64,
+        d.info().control_points as f64,
+        d.target_count() as f64,
+    );
     // Flops per frame: expressions mode blends K targets (2·3·n·K); frames mode is B·P (2·3·n·m).
     let flops = if k > 0.0 { 6.0 * n * k } else { 6.0 * n * m };
     println!(

@@ -41,7 +41,10 @@ fn main() {
     let solver = BasisSolver::from_matrix(q).unwrap();
     println!("symbolic {:?}", t0.elapsed());
     let nn = s.vertex_count();
-    let m: usize = std::env::args().nth(2).and_then(|s| s.parse().ok()).unwrap_or(47);
+    let m: usize = std::env::args()
+        .nth(2)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(47);
     let c = Constraints {
         handles: (0..m).map(|k| (k * nn / m) as u32).collect(),
         fixed: vec![],

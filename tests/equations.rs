@@ -119,25 +119,7 @@ fn reference_meshes_identities() {
         "lee_perry_smith",
     ] {
         let dir = shared.join("reference").join(case);
-        let mesh = common::read_json(&dir.join("mesh.json"));
-        let v: Vec<[f64; 3]> = common::mat(&mesh["vertices"])
-            .iter()
-            .map(|r| [r[0], r[1], r[2]])
-            .collect();
-        let t: Vec<[u32; 3]> = common::mat(&mesh["triangles"])
-            .iter()
-            .map(|r| [r[0] as u32, r[1] as u32, r[2] as u32])
-            .collect();
-        let s = Surface::weld(
-            &v,
-            &t,
-            &[],
-            WeldOptions {
-                disabled: true,
-                ..Default::default()
-            },
-        )
-        .unwrap();
+        let s = common::reference_surface(&dir);
         let k2 = common::read_json(&dir.join("basis_k2.json"));
         let c = Constraints {
             handles: common::ints(&k2["H"]),

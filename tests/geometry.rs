@@ -120,25 +120,7 @@ fn sydney_non_manifold_edges_detected() {
     let Some(shared) = common::shared() else {
         return;
     };
-    let mesh = common::read_json(&shared.join("reference/sydney/mesh.json"));
-    let v: Vec<[f64; 3]> = common::mat(&mesh["vertices"])
-        .iter()
-        .map(|r| [r[0], r[1], r[2]])
-        .collect();
-    let t: Vec<[u32; 3]> = common::mat(&mesh["triangles"])
-        .iter()
-        .map(|r| [r[0] as u32, r[1] as u32, r[2] as u32])
-        .collect();
-    let s = Surface::weld(
-        &v,
-        &t,
-        &[],
-        WeldOptions {
-            disabled: true,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let s = common::reference_surface(&shared.join("reference/sydney"));
     assert_eq!(s.non_manifold_edges().len(), 10);
     assert_eq!(s.components().1, 2);
     assert_eq!(s.boundary_edges().len(), 7);

@@ -5,8 +5,8 @@ mod common;
 
 use fxz::basis::Basis;
 use fxz::fit::Fitter;
+use fxz::mesh::Surface;
 use fxz::mesh::operator::{Energy, MassKind, cotangent_laplacian, mass_diagonal};
-use fxz::mesh::{Surface, WeldOptions};
 use fxz::solve::{BasisSolver, Constraints};
 
 const CASES: &[&str] = &[
@@ -21,31 +21,7 @@ const CASES: &[&str] = &[
 
 fn load(case: &str) -> Option<(std::path::PathBuf, Surface)> {
     let dir = common::shared()?.join("reference").join(case);
-    let mesh = common::read_json(&dir.join("mesh.json"));
-    let v: Vec<[f64; 3]> = common::mat(&mesh["vertices"])
-        .iter()
-        .map(|r| [r[0], r[1], r[2]])
-        .collect();
-    let t: Vec<[u32; 3]> = mesh["triangles"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|r| {
-            let r = common::ints(r);
-            [r[0], r[1], r[2]]
-        })
-        .collect();
-    // The reference meshes are already welded; weld disabled keeps their vertex order.
-    let s = Surface::weld(
-        &v,
-        &t,
-        &[],
-        WeldOptions {
-            disabled: true,
-            ..Default::default()
-        },
-    )
-    .unwrap_or_else(|e| panic!("{case}: {e}"));
+    let s = common::reference_surface(&dir);
     Some((dir, s))
 }
 

@@ -293,16 +293,21 @@ fn parse_error(s: &str, diag: f64) -> Result<f64, Error> {
     Ok(v)
 }
 
-fn read_indices(path: &Path, key: &str) -> Result<Vec<u32>, Error> {
-    let name = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|e| Error::Input {
-        path: name.clone(),
+/// A JSON file, with errors naming it.
+fn read_json(p: &Path) -> Result<serde_json::Value, Error> {
+    let text = std::fs::read_to_string(p).map_err(|e| Error::Input {
+        path: p.display().to_string(),
         message: e.to_string(),
     })?;
-    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::Input {
-        path: name.clone(),
+    serde_json::from_str(&text).map_err(|e| Error::Input {
+        path: p.display().to_string(),
         message: format!("invalid JSON: {e}"),
-    })?;
+    })
+}
+
+fn read_indices(path: &Path, key: &str) -> Result<Vec<u32>, Error> {
+    let name = path.display().to_string();
+    let v = read_json(path)?;
     let arr = if v.is_array() { &v } else { &v[key] };
     let arr = arr.as_array().ok_or_else(|| Error::Input {
         path: name.clone(),
@@ -806,27 +811,9 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             energy: en,
             output,
         } => {
-            let (rest, tris) = if mesh
-                .extension()
-                .and_then(|e| e.to_str())
-                .is_some_and(|e| e.eq_ignore_ascii_case("obj"))
-            {
-                let m = fxz::io::obj::read(&mesh)?;
-                (m.positions, m.triangles)
-            } else {
-                let a = fxz::io::read(&mesh, None)?;
-                (a.rest, a.triangles)
-            };
+            let (rest, tris) = read_mesh(&mesh)?;
             let surface = fxz::mesh::Surface::weld(&rest, &tris, &[], Default::default())?;
-            let lm_text = std::fs::read_to_string(&landmarks).map_err(|e| Error::Input {
-                path: landmarks.display().to_string(),
-                message: e.to_string(),
-            })?;
-            let lm: serde_json::Value =
-                serde_json::from_str(&lm_text).map_err(|e| Error::Input {
-                    path: landmarks.display().to_string(),
-                    message: format!("invalid JSON: {e}"),
-                })?;
+            let lm = read_json(&landmarks)?;
             let cps_file = read_indices(&landmarks, "control_points")?;
             let map = |v: u32, what: &str| -> Result<u32, Error> {
                 surface
@@ -876,15 +863,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                 }
                 _ => Vec::new(),
             };
-            let rig_text = std::fs::read_to_string(&rig).map_err(|e| Error::Input {
-                path: rig.display().to_string(),
-                message: e.to_string(),
-            })?;
-            let rig_json: serde_json::Value =
-                serde_json::from_str(&rig_text).map_err(|e| Error::Input {
-                    path: rig.display().to_string(),
-                    message: format!("invalid JSON: {e}"),
-                })?;
+            let rig_json = read_json(&rig)?;
             let muscles = fxz::muscle::parse_rig(&rig_json, &rest).map_err(|e| Error::Input {
                 path: rig.display().to_string(),
                 message: e.to_string(),
@@ -997,15 +976,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                 },
             )?;
             let fapu = |path: &Path, pos: &[[f64; 3]], table: &[u32]| -> Result<f64, Error> {
-                let text = std::fs::read_to_string(path).map_err(|e| Error::Input {
-                    path: path.display().to_string(),
-                    message: e.to_string(),
-                })?;
-                let j: serde_json::Value =
-                    serde_json::from_str(&text).map_err(|e| Error::Input {
-                        path: path.display().to_string(),
-                        message: format!("invalid JSON: {e}"),
-                    })?;
+                let j = read_json(path)?;
                 match j["es"].as_array() {
                     Some(es) if es.len() == 2 => {
                         let a = to_welded(

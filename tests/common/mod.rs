@@ -43,3 +43,22 @@ pub fn ints(v: &serde_json::Value) -> Vec<u32> {
         .map(|x| x.as_u64().expect("int") as u32)
         .collect()
 }
+
+/// The welded surface stored in `reference/<case>/mesh.json`, in its own vertex order
+/// (welding disabled: the oracle's indices must stay valid).
+pub fn reference_surface(dir: &std::path::Path) -> fxz::mesh::Surface {
+    let mesh = read_json(&dir.join("mesh.json"));
+    let v: Vec<[f64; 3]> = mat(&mesh["vertices"])
+        .iter()
+        .map(|r| [r[0], r[1], r[2]])
+        .collect();
+    let t: Vec<[u32; 3]> = mat(&mesh["triangles"])
+        .iter()
+        .map(|r| [r[0] as u32, r[1] as u32, r[2] as u32])
+        .collect();
+    let opts = fxz::mesh::WeldOptions {
+        disabled: true,
+        ..Default::default()
+    };
+    fxz::mesh::Surface::weld(&v, &t, &[], opts).unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+}
