@@ -43,6 +43,7 @@ fn synth_glb(nan: bool, targets: bool) -> Vec<u8> {
         times: &t,
         weights,
         interpolation: "LINEAR",
+        normals: false,
     })
 }
 

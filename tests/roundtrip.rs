@@ -299,3 +299,56 @@ fn blended_parameters_decode_to_blended_shapes_on_facecap() {
             .any(|(x, y)| (x - y).abs() > 1e-3)
     );
 }
+
+#[test]
+fn vertex_cache_formats_read_the_same_frames() {
+    // PC2, MDD and an OBJ sequence of the same motion read as the same animation.
+    let a = fxz::synth::mini(true);
+    let fxz::io::Content::Frames { frames, .. } = &a.content else {
+        panic!()
+    };
+    let dir = std::env::temp_dir().join(format!("fxz-caches-{}", std::process::id()));
+    let seq = dir.join("seq");
+    std::fs::create_dir_all(&seq).unwrap();
+    std::fs::write(
+        dir.join("m_ref.obj"),
+        fxz::io::obj::write(&a.rest, &a.triangles),
+    )
+    .unwrap();
+    std::fs::write(dir.join("m.pc2"), fxz::io::pc2::write(frames)).unwrap();
+    std::fs::write(dir.join("m.mdd"), fxz::io::pc2::write_mdd(frames, 4.0)).unwrap();
+    for (f, fr) in frames.iter().enumerate() {
+        let p: Vec<[f64; 3]> = fr
+            .iter()
+            .map(|q| [q[0] as f64, q[1] as f64, q[2] as f64])
+            .collect();
+        // Names that sort differently as text and as numbers.
+        std::fs::write(
+            seq.join(format!("frame{}.obj", f * 5)),
+            fxz::io::obj::write(&p, &a.triangles),
+        )
+        .unwrap();
+    }
+    let pc2 = fxz::io::read(&dir.join("m.pc2"), None).unwrap();
+    let mdd = fxz::io::read(&dir.join("m.mdd"), None).unwrap();
+    let objs = fxz::io::read(&seq, Some(&dir.join("m_ref.obj"))).unwrap();
+    assert_eq!(pc2.frame_count(), frames.len());
+    for f in 0..frames.len() {
+        assert_eq!(
+            pc2.frame_positions(f),
+            mdd.frame_positions(f),
+            "mdd frame {f}"
+        );
+        let (x, y) = (pc2.frame_positions(f), objs.frame_positions(f));
+        assert!(
+            x.iter().zip(&y).all(|(p, q)| (p - q).abs() < 1e-6),
+            "obj sequence frame {f}"
+        );
+    }
+    let mut bad = fxz::io::pc2::write_mdd(frames, 4.0);
+    bad.truncate(bad.len() - 4);
+    std::fs::write(dir.join("bad.mdd"), bad).unwrap();
+    std::fs::copy(dir.join("m_ref.obj"), dir.join("bad_ref.obj")).unwrap();
+    let e = fxz::io::read(&dir.join("bad.mdd"), None).unwrap_err();
+    assert!(e.to_string().contains("MDD header says"), "{e}");
+}

@@ -50,12 +50,30 @@ enum BasisArg {
 
 #[derive(clap::Args)]
 struct InputArgs {
-    /// Input: .glb/.gltf with morph targets (and weight animation), or .pc2 (rest mesh
-    /// NAME_ref.obj / NAME_frame0.obj / NAME.obj beside it, or --rest).
+    /// Input: .glb/.gltf with morph targets (and weight animation), .pc2 or .mdd (rest mesh
+    /// NAME_ref.obj / NAME_frame0.obj / NAME.obj beside it, or --rest), or a folder of
+    /// same-topology .obj files.
     input: PathBuf,
-    /// Rest mesh (OBJ, same vertex order) for a PC2 cache.
+    /// Rest mesh (OBJ, same vertex order) for a PC2/MDD cache or an OBJ sequence.
     #[arg(long)]
     rest: Option<PathBuf>,
+    /// glTF: the mesh to read, by name or index (default: the one with the most morph data).
+    #[arg(long)]
+    mesh: Option<String>,
+    /// glTF: the animation to read, by name or index (default: every animation that drives
+    /// the mesh, back to back).
+    #[arg(long)]
+    animation: Option<String>,
+}
+
+impl InputArgs {
+    fn read(&self) -> Result<fxz::io::Animation, Error> {
+        let opts = fxz::io::gltf::Options {
+            mesh: self.mesh.clone(),
+            animation: self.animation.clone(),
+        };
+        fxz::io::read_with(&self.input, self.rest.as_deref(), &opts)
+    }
 }
 
 #[derive(clap::Args)]
@@ -114,7 +132,7 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Decode a .fxz file to a glb (plays in glTF viewers) or a PC2 vertex cache.
+    /// Decode a .fxz file to a glb (plays in glTF viewers) or a PC2/MDD vertex cache.
     ///
     /// Expressions-mode files become the reconstructed morph targets plus the weight
     /// animation; frames-mode files become one-hot frame targets (exact). The glb carries
@@ -122,7 +140,7 @@ enum Command {
     Decode {
         /// Input .fxz.
         input: PathBuf,
-        /// Output .glb or .pc2.
+        /// Output .glb, .pc2 or .mdd.
         output: PathBuf,
     },
     /// Show what a .fxz file holds: header, sections and sizes, target names.
@@ -444,7 +462,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             json,
         } => {
             let pb = spinner(&format!("reading {}", input.input.display()));
-            let anim = fxz::io::read(&input.input, input.rest.as_deref())?;
+            let anim = input.read()?;
             let diag = anim.diagonal();
             let fixed = match fixed.as_str() {
                 "auto" => FixedChoice::Auto(fxz::solve::select::DEFAULT_FIXED_TOLERANCE),
@@ -529,16 +547,25 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                 .to_ascii_lowercase();
             let out = match ext.as_str() {
                 "glb" => decoded_glb(&dec),
-                "pc2" => {
+                "pc2" | "mdd" => {
                     let frames: Vec<Vec<[f32; 3]>> = dec
                         .frames()
                         .map(|f| f.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect())
                         .collect();
-                    fxz::io::pc2::write(&frames)
+                    if ext == "pc2" {
+                        fxz::io::pc2::write(&frames)
+                    } else {
+                        let fps = if dec.frame_count() > 1 {
+                            1.0 / (dec.time(1) - dec.time(0)) as f32
+                        } else {
+                            30.0
+                        };
+                        fxz::io::pc2::write_mdd(&frames, fps)
+                    }
                 }
                 _ => {
                     return Err(Error::InvalidArgument(format!(
-                        "{}: output must be .glb or .pc2",
+                        "{}: output must be .glb, .pc2 or .mdd",
                         output.display()
                     )));
                 }
@@ -659,7 +686,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             area_weighted,
             json,
         } => {
-            let anim = fxz::io::read(&input.input, input.rest.as_deref())?;
+            let anim = input.read()?;
             let opts = AnalyzeOptions {
                 counts: control_points,
                 energy: energy(&en)?,
@@ -798,6 +825,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                 times: &[],
                 weights: &[],
                 interpolation: "LINEAR",
+                normals: false,
             });
             write_atomic(&output, &glb, &[&input])?;
             println!("wrote {} ({} bytes)", output.display(), glb.len());
@@ -926,6 +954,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                 times: &[],
                 weights: &[],
                 interpolation: "LINEAR",
+                normals: false,
             });
             write_atomic(&output, &glb, &[&mesh, &rig, &landmarks])?;
             println!(
@@ -1112,6 +1141,7 @@ fn animation_glb(a: &fxz::io::Animation) -> Vec<u8> {
                 times: &t,
                 weights,
                 interpolation: "LINEAR",
+                normals: false,
             })
         }
         fxz::io::Content::Frames { .. } => fxz::io::glb::write(&fxz::io::glb::GlbAnimation {
@@ -1122,6 +1152,7 @@ fn animation_glb(a: &fxz::io::Animation) -> Vec<u8> {
             times: &[],
             weights: &[],
             interpolation: "LINEAR",
+            normals: false,
         }),
     }
 }
@@ -1163,6 +1194,7 @@ fn decoded_glb(dec: &Decoder) -> Vec<u8> {
             times: &times,
             weights: &weights,
             interpolation: interp,
+            normals: true,
         })
     } else {
         // One target per frame, one-hot weights: exact for any residual.
@@ -1179,6 +1211,7 @@ fn decoded_glb(dec: &Decoder) -> Vec<u8> {
             times: &times,
             weights: &weights,
             interpolation: "STEP",
+            normals: true,
         })
     }
 }

@@ -20,6 +20,40 @@ pub struct GlbAnimation<'a> {
     pub weights: &'a [Vec<f32>],
     /// `"LINEAR"` or `"STEP"`.
     pub interpolation: &'a str,
+    /// Write vertex normals of the rest pose and normal deltas for every target.
+    pub normals: bool,
+}
+
+/// Area-weighted vertex normals (unit length; +z for a vertex in no triangle).
+pub fn vertex_normals(p: &[[f32; 3]], tris: &[[u32; 3]]) -> Vec<[f32; 3]> {
+    let mut n = vec![[0.0f64; 3]; p.len()];
+    for t in tris {
+        let [a, b, c] = t.map(|i| p[i as usize].map(f64::from));
+        let (u, v) = (
+            [b[0] - a[0], b[1] - a[1], b[2] - a[2]],
+            [c[0] - a[0], c[1] - a[1], c[2] - a[2]],
+        );
+        let f = [
+            u[1] * v[2] - u[2] * v[1],
+            u[2] * v[0] - u[0] * v[2],
+            u[0] * v[1] - u[1] * v[0],
+        ];
+        for &i in t {
+            for k in 0..3 {
+                n[i as usize][k] += f[k];
+            }
+        }
+    }
+    n.iter()
+        .map(|x| {
+            let l = (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt();
+            if l > 0.0 {
+                [(x[0] / l) as f32, (x[1] / l) as f32, (x[2] / l) as f32]
+            } else {
+                [0.0, 0.0, 1.0]
+            }
+        })
+        .collect()
 }
 
 struct Builder {
@@ -97,12 +131,30 @@ pub fn write(a: &GlbAnimation<'_>) -> Vec<u8> {
     let max_index = a.triangles.iter().flatten().copied().max().unwrap_or(0);
     b.accessors.push(json!({"bufferView": iv, "componentType": 5125, "count": a.triangles.len() * 3, "type": "SCALAR", "min": [0], "max": [max_index]}));
     let ia = b.accessors.len() - 1;
-    let targets: Vec<Value> = a
-        .targets
-        .iter()
-        .map(|t| json!({"POSITION": b.vec3(t)}))
-        .collect();
+    let rest_normals = a.normals.then(|| vertex_normals(a.positions, a.triangles));
+    let mut targets: Vec<Value> = Vec::with_capacity(a.targets.len());
+    for t in a.targets {
+        let mut o = json!({"POSITION": b.vec3(t)});
+        if let Some(rn) = &rest_normals {
+            let moved: Vec<[f32; 3]> = a
+                .positions
+                .iter()
+                .zip(t)
+                .map(|(p, d)| [p[0] + d[0], p[1] + d[1], p[2] + d[2]])
+                .collect();
+            let nd: Vec<[f32; 3]> = vertex_normals(&moved, a.triangles)
+                .iter()
+                .zip(rn)
+                .map(|(x, y)| [x[0] - y[0], x[1] - y[1], x[2] - y[2]])
+                .collect();
+            o["NORMAL"] = json!(b.vec3(&nd));
+        }
+        targets.push(o);
+    }
     let mut prim = json!({"attributes": {"POSITION": pos}, "indices": ia, "mode": 4});
+    if let Some(rn) = &rest_normals {
+        prim["attributes"]["NORMAL"] = json!(b.vec3(rn));
+    }
     if !targets.is_empty() {
         prim["targets"] = json!(targets);
     }

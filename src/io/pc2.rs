@@ -96,6 +96,87 @@ pub fn parse(bytes: &[u8], name: &str) -> Result<Pc2> {
     })
 }
 
+/// Reads an MDD point cache (big-endian: u32 frame count, u32 point count, frame times as
+/// f32, then frames × points × 3 f32).
+///
+/// # Errors
+/// [`Error::Input`] for a size that does not match the header or NaN data.
+pub fn read_mdd(path: &Path) -> Result<Pc2> {
+    let name = path.display().to_string();
+    let b = std::fs::read(path).map_err(|e| Error::input(&name, e.to_string()))?;
+    parse_mdd(&b, &name)
+}
+
+/// Parses MDD bytes; `name` is used in messages.
+///
+/// # Errors
+/// As [`read_mdd`].
+pub fn parse_mdd(b: &[u8], name: &str) -> Result<Pc2> {
+    if b.len() < 8 {
+        return Err(Error::input(name, "truncated MDD header"));
+    }
+    let be = |o: usize| u32::from_be_bytes([b[o], b[o + 1], b[o + 2], b[o + 3]]);
+    let (frames, points) = (be(0) as usize, be(4) as usize);
+    let need = points
+        .checked_mul(12)
+        .and_then(|x| x.checked_add(4))
+        .and_then(|x| x.checked_mul(frames))
+        .and_then(|x| x.checked_add(8))
+        .ok_or_else(|| Error::input(name, "MDD size overflows"))?;
+    if need != b.len() || points == 0 {
+        return Err(Error::input(
+            name,
+            format!(
+                "MDD header says {frames} frames × {points} points = {need} bytes, file has {}",
+                b.len()
+            ),
+        ));
+    }
+    let f32at = |o: usize| f32::from_be_bytes([b[o], b[o + 1], b[o + 2], b[o + 3]]);
+    let times: Vec<f64> = (0..frames).map(|f| f32at(8 + 4 * f) as f64).collect();
+    let mut out = Vec::with_capacity(frames);
+    let base = 8 + 4 * frames;
+    for f in 0..frames {
+        let mut fr = Vec::with_capacity(points);
+        for v in 0..points {
+            let o = base + (f * points + v) * 12;
+            let q = [f32at(o), f32at(o + 4), f32at(o + 8)];
+            if q.iter().any(|x| !x.is_finite()) {
+                return Err(Error::input(
+                    name,
+                    format!("frame {f}, vertex {v}: coordinate is not finite"),
+                ));
+            }
+            fr.push(q);
+        }
+        out.push(fr);
+    }
+    Ok(Pc2 {
+        vertex_count: points,
+        times,
+        frames: out,
+    })
+}
+
+/// Serialises frames as MDD (times in seconds at the given rate).
+pub fn write_mdd(frames: &[Vec<[f32; 3]>], fps: f32) -> Vec<u8> {
+    let p = frames.first().map_or(0, |f| f.len());
+    let mut out = Vec::new();
+    out.extend_from_slice(&(frames.len() as u32).to_be_bytes());
+    out.extend_from_slice(&(p as u32).to_be_bytes());
+    for f in 0..frames.len() {
+        out.extend_from_slice(&(f as f32 / fps).to_be_bytes());
+    }
+    for fr in frames {
+        for q in fr {
+            for x in q {
+                out.extend_from_slice(&x.to_be_bytes());
+            }
+        }
+    }
+    out
+}
+
 /// Serialises frames as PC2 (start frame 0, sample rate 1).
 pub fn write(frames: &[Vec<[f32; 3]>]) -> Vec<u8> {
     let p = frames.first().map_or(0, |f| f.len());
