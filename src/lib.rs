@@ -50,6 +50,7 @@ pub mod muscle;
 #[cfg(feature = "encoder")]
 pub mod prepare;
 pub mod quant;
+pub mod render;
 #[cfg(feature = "solver")]
 pub mod solve;
 #[cfg(feature = "encoder")]

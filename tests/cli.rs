@@ -221,3 +221,34 @@ fn readme_main_command_on_the_embedded_default() {
         assert!(worst < 1e-5, "frame {f}: decoded glb differs by {worst}");
     }
 }
+
+#[test]
+fn render_writes_a_png_of_the_expected_size() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let fxz_file = tmp("render.fxz");
+    let r = bin()
+        .arg("encode")
+        .arg(root.join("corpora/synth_face.glb"))
+        .arg(&fxz_file)
+        .args(["--max-error", "0.5%"])
+        .output()
+        .unwrap();
+    assert!(r.status.success());
+    let png_path = tmp("render.png");
+    let r = bin()
+        .arg("render")
+        .arg(&fxz_file)
+        .args(["--frame", "10", "--width", "64", "--heatmap", "--against"])
+        .arg(root.join("corpora/synth_face.glb"))
+        .arg(&png_path)
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let b = std::fs::read(&png_path).unwrap();
+    assert_eq!(&b[..8], b"\x89PNG\r\n\x1a\n");
+    assert_eq!(
+        u32::from_be_bytes([b[16], b[17], b[18], b[19]]),
+        64,
+        "IHDR width"
+    );
+}

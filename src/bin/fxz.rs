@@ -253,6 +253,34 @@ enum Command {
         /// Output .fxz for the target mesh.
         output: PathBuf,
     },
+    /// Render a frame of a .fxz file to a PNG (shaded, camera on +z looking at the face),
+    /// optionally coloured by the per-vertex error against the original.
+    ///
+    /// Example: fxz render face.fxz --frame 120 --heatmap --against face.glb err.png
+    Render {
+        /// Input .fxz.
+        input: PathBuf,
+        /// Frame to render (default 0).
+        #[arg(long)]
+        frame: Option<usize>,
+        /// Time to render, seconds (instead of --frame).
+        #[arg(long)]
+        time: Option<f64>,
+        /// Colour vertices by their error against --against (blue 0 → red at --scale).
+        #[arg(long)]
+        heatmap: bool,
+        /// The original animation, for --heatmap.
+        #[arg(long)]
+        against: Option<PathBuf>,
+        /// Error that maps to red (absolute or % of the diagonal; default: the frame's max).
+        #[arg(long)]
+        scale: Option<String>,
+        /// Image width in pixels.
+        #[arg(long, default_value_t = 512)]
+        width: usize,
+        /// Output .png.
+        output: PathBuf,
+    },
     /// Write the built-in synthetic face animation (the embedded default in corpora/).
     Synth {
         /// Output .glb.
@@ -1064,6 +1092,107 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                 report.vertices,
                 tgt.fapu / src.fapu
             );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Render {
+            input,
+            frame,
+            time,
+            heatmap,
+            against,
+            scale,
+            width,
+            output,
+        } => {
+            if !(16..=8192).contains(&width) {
+                return Err(Error::InvalidArgument(
+                    "--width must be in 16..=8192".into(),
+                ));
+            }
+            let bytes = read_file(&input)?;
+            let dec = Decoder::new(&bytes).map_err(|e| in_file(&input, e))?;
+            let mut pos = vec![0.0f32; dec.vertex_count() * 3];
+            let f = frame.unwrap_or(0);
+            match time {
+                Some(t) => dec.sample(t, &mut pos)?,
+                None => dec.decode_frame(f, &mut pos)?,
+            }
+            // Render the welded surface (the file's triangles are over welded vertices).
+            let welded = dec.info().welded_count;
+            let mut wpos = vec![0.0f64; welded * 3];
+            let mut first = vec![usize::MAX; welded];
+            for (o, &w) in dec.model().map.iter().enumerate() {
+                if first[w as usize] == usize::MAX {
+                    first[w as usize] = o;
+                    for a in 0..3 {
+                        wpos[3 * w as usize + a] = pos[3 * o + a] as f64;
+                    }
+                }
+            }
+            let values = if heatmap {
+                let orig = against.as_ref().ok_or_else(|| {
+                    Error::InvalidArgument("--heatmap needs --against ORIG".into())
+                })?;
+                let anim = fxz::io::read(orig, None)?;
+                if anim.vertex_count() != dec.vertex_count() || f >= anim.frame_count().max(1) {
+                    return Err(Error::InvalidArgument(format!(
+                        "{} does not match {} (vertex or frame count)",
+                        orig.display(),
+                        input.display()
+                    )));
+                }
+                let want = if anim.frame_count() > 0 {
+                    anim.frame_positions(f)
+                } else {
+                    anim.rest.iter().flatten().copied().collect()
+                };
+                let err: Vec<f64> = first
+                    .iter()
+                    .map(|&o| {
+                        ((0..3)
+                            .map(|a| (want[3 * o + a] - pos[3 * o + a] as f64).powi(2))
+                            .sum::<f64>())
+                        .sqrt()
+                    })
+                    .collect();
+                let s = match &scale {
+                    Some(s) => parse_error(s, anim.diagonal())?,
+                    None => err.iter().copied().fold(0.0, f64::max),
+                };
+                Some((err, s))
+            } else {
+                None
+            };
+            let rest = dec.welded_rest().to_vec();
+            let img = fxz::render::render(
+                &wpos,
+                &dec.model().triangles,
+                &rest,
+                width,
+                values.as_ref().map(|(v, s)| (&v[..], *s)),
+            );
+            let mut png_bytes = Vec::new();
+            {
+                let mut enc =
+                    png::Encoder::new(&mut png_bytes, img.width as u32, img.height as u32);
+                enc.set_color(png::ColorType::Rgb);
+                enc.set_depth(png::BitDepth::Eight);
+                let mut w = enc
+                    .write_header()
+                    .map_err(|e| Error::InvalidArgument(format!("png: {e}")))?;
+                w.write_image_data(&img.rgb)
+                    .map_err(|e| Error::InvalidArgument(format!("png: {e}")))?;
+            }
+            write_atomic(&output, &png_bytes, &[&input])?;
+            match values {
+                Some((_, s)) => println!(
+                    "wrote {} ({}×{}; red = error {s:.4e})",
+                    output.display(),
+                    img.width,
+                    img.height
+                ),
+                None => println!("wrote {} ({}×{})", output.display(), img.width, img.height),
+            }
             Ok(ExitCode::SUCCESS)
         }
         Command::Synth { output } => {

@@ -1,0 +1,171 @@
+//! A small software rasteriser for looking at faces: orthographic camera on the +z axis
+//! looking at the model (the canonical face frame: y up, face towards +z), z-buffered
+//! triangles, Lambert shading from area-weighted vertex normals, and optionally a per-vertex
+//! scalar (an error) as a colour map. Output: RGB8 pixels.
+
+/// An RGB image, row-major, top row first.
+pub struct Image {
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// `width × height × 3` bytes.
+    pub rgb: Vec<u8>,
+}
+
+/// The colour map for `t ∈ [0, 1]`: blue → cyan → green → yellow → red.
+pub fn colour_map(t: f64) -> [f64; 3] {
+    let t = t.clamp(0.0, 1.0) * 4.0;
+    let (i, f) = (t.floor().min(3.0) as usize, t - t.floor().min(3.0));
+    let stops = [
+        [0.0, 0.0, 1.0],
+        [0.0, 1.0, 1.0],
+        [0.0, 1.0, 0.0],
+        [1.0, 1.0, 0.0],
+        [1.0, 0.0, 0.0],
+    ];
+    let (a, b) = (stops[i], stops[i + 1]);
+    [
+        a[0] + f * (b[0] - a[0]),
+        a[1] + f * (b[1] - a[1]),
+        a[2] + f * (b[2] - a[2]),
+    ]
+}
+
+/// Renders `positions` (n × 3 row-major) with `triangles` into a `width`-pixel-wide image
+/// framed on the bounding box of `frame_positions` (so several renders share one camera).
+/// `values`, if given, colours each vertex by `value / scale` through [`colour_map`].
+pub fn render(
+    positions: &[f64],
+    triangles: &[[u32; 3]],
+    frame_positions: &[f64],
+    width: usize,
+    values: Option<(&[f64], f64)>,
+) -> Image {
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for p in frame_positions.chunks_exact(3) {
+        for a in 0..3 {
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    let span = [(hi[0] - lo[0]).max(1e-12), (hi[1] - lo[1]).max(1e-12)];
+    let margin = 0.05;
+    let scale = (width as f64) * (1.0 - 2.0 * margin) / span[0].max(span[1]);
+    let height = ((span[1] * scale) / (1.0 - 2.0 * margin)).ceil().max(1.0) as usize;
+    let (ox, oy) = (
+        width as f64 / 2.0 - scale * (lo[0] + hi[0]) / 2.0,
+        height as f64 / 2.0 + scale * (lo[1] + hi[1]) / 2.0,
+    );
+    let n = positions.len() / 3;
+    let mut normals = vec![[0.0f64; 3]; n];
+    let at = |i: u32| {
+        [
+            positions[3 * i as usize],
+            positions[3 * i as usize + 1],
+            positions[3 * i as usize + 2],
+        ]
+    };
+    for t in triangles {
+        let [a, b, c] = t.map(at);
+        let (u, v) = (
+            [b[0] - a[0], b[1] - a[1], b[2] - a[2]],
+            [c[0] - a[0], c[1] - a[1], c[2] - a[2]],
+        );
+        let f = [
+            u[1] * v[2] - u[2] * v[1],
+            u[2] * v[0] - u[0] * v[2],
+            u[0] * v[1] - u[1] * v[0],
+        ];
+        for &i in t {
+            for k in 0..3 {
+                normals[i as usize][k] += f[k];
+            }
+        }
+    }
+    let light = {
+        let l = [0.3f64, 0.4, 1.0];
+        let s = (l[0] * l[0] + l[1] * l[1] + l[2] * l[2]).sqrt();
+        [l[0] / s, l[1] / s, l[2] / s]
+    };
+    let shade: Vec<f64> = normals
+        .iter()
+        .map(|nr| {
+            let l = (nr[0] * nr[0] + nr[1] * nr[1] + nr[2] * nr[2]).sqrt();
+            if l > 0.0 {
+                0.15 + 0.85 * ((nr[0] * light[0] + nr[1] * light[1] + nr[2] * light[2]) / l).abs()
+            } else {
+                0.15
+            }
+        })
+        .collect();
+    let base: Vec<[f64; 3]> = (0..n)
+        .map(|i| match values {
+            Some((v, s)) => colour_map(v[i] / s.max(f64::MIN_POSITIVE)),
+            None => [0.85, 0.72, 0.62],
+        })
+        .collect();
+    let mut rgb = vec![255u8; width * height * 3];
+    let mut z = vec![f64::NEG_INFINITY; width * height];
+    for t in triangles {
+        let p = t.map(|i| {
+            let q = at(i);
+            [ox + scale * q[0], oy - scale * q[1], q[2]]
+        });
+        let area =
+            (p[1][0] - p[0][0]) * (p[2][1] - p[0][1]) - (p[2][0] - p[0][0]) * (p[1][1] - p[0][1]);
+        if area.abs() < 1e-12 {
+            continue;
+        }
+        let x0 = p
+            .iter()
+            .map(|q| q[0])
+            .fold(f64::INFINITY, f64::min)
+            .floor()
+            .max(0.0) as usize;
+        let x1 = (p
+            .iter()
+            .map(|q| q[0])
+            .fold(f64::NEG_INFINITY, f64::max)
+            .ceil() as usize)
+            .min(width.saturating_sub(1));
+        let y0 = p
+            .iter()
+            .map(|q| q[1])
+            .fold(f64::INFINITY, f64::min)
+            .floor()
+            .max(0.0) as usize;
+        let y1 = (p
+            .iter()
+            .map(|q| q[1])
+            .fold(f64::NEG_INFINITY, f64::max)
+            .ceil() as usize)
+            .min(height.saturating_sub(1));
+        for y in y0..=y1 {
+            for x in x0..=x1 {
+                let (px, py) = (x as f64 + 0.5, y as f64 + 0.5);
+                let w0 = ((p[1][0] - px) * (p[2][1] - py) - (p[2][0] - px) * (p[1][1] - py)) / area;
+                let w1 = ((p[2][0] - px) * (p[0][1] - py) - (p[0][0] - px) * (p[2][1] - py)) / area;
+                let w2 = 1.0 - w0 - w1;
+                if w0 < 0.0 || w1 < 0.0 || w2 < 0.0 {
+                    continue;
+                }
+                let depth = w0 * p[0][2] + w1 * p[1][2] + w2 * p[2][2];
+                let k = y * width + x;
+                if depth <= z[k] {
+                    continue;
+                }
+                z[k] = depth;
+                let w = [w0, w1, w2];
+                for c in 0..3 {
+                    let v: f64 = (0..3)
+                        .map(|j| w[j] * base[t[j] as usize][c] * shade[t[j] as usize])
+                        .sum();
+                    rgb[3 * k + c] = (v.clamp(0.0, 1.0) * 255.0).round() as u8;
+                }
+            }
+        }
+    }
+    Image { width, height, rgb }
+}
