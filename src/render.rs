@@ -32,6 +32,45 @@ pub fn colour_map(t: f64) -> [f64; 3] {
     ]
 }
 
+/// Area-weighted vertex normals of `positions` (n × 3 row-major), unit length; +z for a vertex
+/// in no triangle. Shared by the renderer and the glb writer.
+pub fn vertex_normals(positions: &[f64], triangles: &[[u32; 3]]) -> Vec<[f64; 3]> {
+    let mut n = vec![[0.0f64; 3]; positions.len() / 3];
+    let at = |i: u32| {
+        [
+            positions[3 * i as usize],
+            positions[3 * i as usize + 1],
+            positions[3 * i as usize + 2],
+        ]
+    };
+    for t in triangles {
+        let [a, b, c] = t.map(at);
+        let (u, v) = (
+            [b[0] - a[0], b[1] - a[1], b[2] - a[2]],
+            [c[0] - a[0], c[1] - a[1], c[2] - a[2]],
+        );
+        let f = [
+            u[1] * v[2] - u[2] * v[1],
+            u[2] * v[0] - u[0] * v[2],
+            u[0] * v[1] - u[1] * v[0],
+        ];
+        for &i in t {
+            for k in 0..3 {
+                n[i as usize][k] += f[k];
+            }
+        }
+    }
+    for x in &mut n {
+        let l = (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt();
+        *x = if l > 0.0 {
+            [x[0] / l, x[1] / l, x[2] / l]
+        } else {
+            [0.0, 0.0, 1.0]
+        };
+    }
+    n
+}
+
 /// Renders `positions` (n × 3 row-major) with `triangles` into a `width`-pixel-wide image
 /// framed on the bounding box of `frame_positions` (so several renders share one camera).
 /// `values`, if given, colours each vertex by `value / scale` through [`colour_map`].
@@ -59,7 +98,6 @@ pub fn render(
         height as f64 / 2.0 + scale * (lo[1] + hi[1]) / 2.0,
     );
     let n = positions.len() / 3;
-    let mut normals = vec![[0.0f64; 3]; n];
     let at = |i: u32| {
         [
             positions[3 * i as usize],
@@ -67,23 +105,7 @@ pub fn render(
             positions[3 * i as usize + 2],
         ]
     };
-    for t in triangles {
-        let [a, b, c] = t.map(at);
-        let (u, v) = (
-            [b[0] - a[0], b[1] - a[1], b[2] - a[2]],
-            [c[0] - a[0], c[1] - a[1], c[2] - a[2]],
-        );
-        let f = [
-            u[1] * v[2] - u[2] * v[1],
-            u[2] * v[0] - u[0] * v[2],
-            u[0] * v[1] - u[1] * v[0],
-        ];
-        for &i in t {
-            for k in 0..3 {
-                normals[i as usize][k] += f[k];
-            }
-        }
-    }
+    let normals = vertex_normals(positions, triangles);
     let light = {
         let l = [0.3f64, 0.4, 1.0];
         let s = (l[0] * l[0] + l[1] * l[1] + l[2] * l[2]).sqrt();

@@ -24,35 +24,12 @@ pub struct GlbAnimation<'a> {
     pub normals: bool,
 }
 
-/// Area-weighted vertex normals (unit length; +z for a vertex in no triangle).
+/// Area-weighted unit vertex normals of f32 positions (see [`crate::render::vertex_normals`]).
 pub fn vertex_normals(p: &[[f32; 3]], tris: &[[u32; 3]]) -> Vec<[f32; 3]> {
-    let mut n = vec![[0.0f64; 3]; p.len()];
-    for t in tris {
-        let [a, b, c] = t.map(|i| p[i as usize].map(f64::from));
-        let (u, v) = (
-            [b[0] - a[0], b[1] - a[1], b[2] - a[2]],
-            [c[0] - a[0], c[1] - a[1], c[2] - a[2]],
-        );
-        let f = [
-            u[1] * v[2] - u[2] * v[1],
-            u[2] * v[0] - u[0] * v[2],
-            u[0] * v[1] - u[1] * v[0],
-        ];
-        for &i in t {
-            for k in 0..3 {
-                n[i as usize][k] += f[k];
-            }
-        }
-    }
-    n.iter()
-        .map(|x| {
-            let l = (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt();
-            if l > 0.0 {
-                [(x[0] / l) as f32, (x[1] / l) as f32, (x[2] / l) as f32]
-            } else {
-                [0.0, 0.0, 1.0]
-            }
-        })
+    let flat: Vec<f64> = p.iter().flatten().map(|&x| f64::from(x)).collect();
+    crate::render::vertex_normals(&flat, tris)
+        .iter()
+        .map(|n| n.map(|x| x as f32))
         .collect()
 }
 
