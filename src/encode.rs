@@ -247,7 +247,19 @@ pub fn encode(
     let given = match &opts.handles {
         Some(h) => {
             let w = map_file_vertices(&surface, h, "control point")?;
-            fixed.retain(|f| !w.contains(f));
+            let is_handle: std::collections::HashSet<u32> = w.iter().copied().collect();
+            fixed.retain(|f| !is_handle.contains(f));
+            // Given control points (landmarks) usually sit on the face alone. A component with
+            // none of them (eyeballs, teeth) is held fixed as a whole: the basis cannot move it,
+            // and the residual layer, when there is one, carries its motion.
+            let (comp, count) = qsurface.components();
+            let mut has = vec![false; count];
+            for &v in &w {
+                has[comp[v as usize] as usize] = true;
+            }
+            fixed.extend((0..n as u32).filter(|&v| !has[comp[v as usize] as usize]));
+            fixed.sort_unstable();
+            fixed.dedup();
             Some(w)
         }
         None => None,
