@@ -184,3 +184,29 @@ fn weld_merges_seams_but_keeps_lips_apart() {
     // The mouth stays a cut: the motion-aware surface has more boundary edges.
     assert!(s.boundary_edges().len() > rest_only.boundary_edges().len());
 }
+
+#[test]
+fn unreferenced_vertex_gets_a_valid_basis() {
+    // Regression: a vertex in no triangle had no diagonal entry in Q, so its identity row was
+    // never written and the factorisation failed (seen on peer-dev/synth_face.glb).
+    let (mut v, t) = square();
+    v.push([3.0, 3.0, 0.0]);
+    let s = Surface::weld(&v, &t, &[], WeldOptions::default()).unwrap();
+    assert!(
+        s.warnings
+            .contains(&Warning::UnreferencedVertex { vertex: 4 })
+    );
+    for c in [
+        Constraints {
+            handles: vec![0, 4],
+            fixed: vec![],
+        },
+        Constraints {
+            handles: vec![0],
+            fixed: vec![4],
+        },
+    ] {
+        let b = build_basis(&s, Default::default(), &c).unwrap_or_else(|e| panic!("{c:?}: {e}"));
+        assert_eq!(b.rows(), 5);
+    }
+}

@@ -222,6 +222,16 @@ fn corpus_md2_caches() {
 }
 
 #[test]
+fn corpus_peer_dev_and_skinned_multi_primitive() {
+    // A sphere "face" with an unreferenced vertex (once a factorisation failure), its
+    // CUBICSPLINE and STEP + sparse variants, and a skinned mesh with 3 morphed primitives.
+    corpus_roundtrip("corpora/peer-dev/synth_face.glb", 32, 1e-3);
+    corpus_roundtrip("corpora/peer-dev/synth_face_cubic.glb", 32, 1e-3);
+    corpus_roundtrip("corpora/peer-dev/synth_face_step_sparse.glb", 32, 1e-3);
+    corpus_roundtrip("corpora/threejs/RobotExpressive.glb", 16, 1e-3);
+}
+
+#[test]
 fn corpus_khronos_samples() {
     corpus_roundtrip(
         "corpora/khronos/AnimatedMorphCube/AnimatedMorphCube.gltf",

@@ -176,7 +176,10 @@ impl Default for Energy {
 /// The cotangent Laplacian (libigl `cotmatrix` convention, negative semidefinite).
 pub fn cotangent_laplacian(s: &Surface) -> SymSparse {
     let n = s.vertex_count();
-    let mut t = Vec::with_capacity(s.triangles.len() * 12);
+    let mut t = Vec::with_capacity(s.triangles.len() * 12 + n);
+    // Every diagonal entry is stored, even for a vertex in no triangle: the basis solver
+    // writes the identity into constrained rows through this pattern.
+    t.extend((0..n as u32).map(|i| (i, i, 0.0)));
     for tri in &s.triangles {
         for k in 0..3 {
             let i = tri[k] as usize;
