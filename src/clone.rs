@@ -171,21 +171,8 @@ pub fn clone_expressions(
                 .collect::<Vec<_>>(),
         );
     }
-    let names = if dec.info().names.len() == k {
-        dec.info().names.clone()
-    } else {
-        (0..k).map(|j| format!("target_{j}")).collect()
-    };
-    let times: Vec<f64> = (0..dec.frame_count()).map(|f| dec.time(f)).collect();
-    let weights: Vec<Vec<f32>> = (0..dec.frame_count())
-        .map(|f| {
-            dec.weights(f)
-                .unwrap_or_default()
-                .iter()
-                .map(|&w| w as f32)
-                .collect()
-        })
-        .collect();
+    let names = dec.target_names();
+    let (times, weights) = dec.weight_track();
     Ok(Animation {
         source: "clone".into(),
         rest: target.surface.positions.clone(),

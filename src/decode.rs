@@ -144,11 +144,12 @@ pub fn model_basis(model: &FileModel, rest: &[f64]) -> Result<Basis> {
     }
 }
 
+/// The welded rest surface of a file (its own vertex order, maps the identity).
+///
+/// # Errors
+/// [`Error::Format`] for a zero-area triangle (the spec makes such a file invalid).
 #[cfg(feature = "solver")]
-fn rebuild_basis(model: &FileModel, rest: &[f64]) -> Result<Basis> {
-    use crate::mesh::Surface;
-    use crate::mesh::operator::{Energy, MassKind};
-    use crate::solve::{BasisSolver, Constraints};
+pub fn welded_surface(model: &FileModel, rest: &[f64]) -> Result<crate::mesh::Surface> {
     let n = model.welded_count();
     let positions: Vec<[f64; 3]> = rest.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect();
     for (f, t) in model.triangles.iter().enumerate() {
@@ -164,13 +165,20 @@ fn rebuild_basis(model: &FileModel, rest: &[f64]) -> Result<Basis> {
             ));
         }
     }
-    let surface = Surface {
+    Ok(crate::mesh::Surface {
         positions,
         triangles: model.triangles.clone(),
         file_to_welded: (0..n as u32).collect(),
         welded_to_file: (0..n as u32).collect(),
         warnings: Vec::new(),
-    };
+    })
+}
+
+#[cfg(feature = "solver")]
+fn rebuild_basis(model: &FileModel, rest: &[f64]) -> Result<Basis> {
+    use crate::mesh::operator::{Energy, MassKind};
+    use crate::solve::{BasisSolver, Constraints};
+    let surface = welded_surface(model, rest)?;
     let mass =
         MassKind::from_code(model.mass).ok_or_else(|| Error::format(0, "unknown mass type"))?;
     let solver = BasisSolver::new(
@@ -327,6 +335,43 @@ impl Decoder {
     pub fn welded_target(&self, j: usize) -> Option<&[f64]> {
         let n3 = self.model.welded_count() * 3;
         self.targets.get(j * n3..(j + 1) * n3)
+    }
+
+    /// The welded rest surface the basis lives on (dequantised positions, the file's
+    /// triangles).
+    ///
+    /// # Errors
+    /// As [`welded_surface`].
+    #[cfg(feature = "solver")]
+    pub fn surface(&self) -> Result<crate::mesh::Surface> {
+        welded_surface(&self.model, &self.rest)
+    }
+
+    /// Target names: the file's, or `target_j` when it stores none.
+    pub fn target_names(&self) -> Vec<String> {
+        let k = self.target_count();
+        if self.info.names.len() == k {
+            self.info.names.clone()
+        } else {
+            (0..k).map(|j| format!("target_{j}")).collect()
+        }
+    }
+
+    /// The whole weight track (expressions mode): key times and, per key, one f32 weight
+    /// per target (empty rows in frames mode).
+    pub fn weight_track(&self) -> (Vec<f64>, Vec<Vec<f32>>) {
+        let fc = self.frame_count();
+        let times = (0..fc).map(|f| self.time(f)).collect();
+        let weights = (0..fc)
+            .map(|f| {
+                self.weights(f)
+                    .unwrap_or_default()
+                    .iter()
+                    .map(|&w| w as f32)
+                    .collect()
+            })
+            .collect();
+        (times, weights)
     }
 
     /// Weights of key f (expressions mode), dequantised.

@@ -72,18 +72,8 @@ fn clone_onto_scaled_rotated_copy_scales_exactly() {
     let dec = fxz::Decoder::new(&bytes).unwrap();
     let handles = dec.model().handles.clone();
     // Source surface as the decoder sees it (dequantised rest).
-    let rest = dec.welded_rest();
-    let src_pos: Vec<[f64; 3]> = rest.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect();
-    let src_surface = Surface::weld(
-        &src_pos,
-        &dec.model().triangles,
-        &[],
-        WeldOptions {
-            disabled: true,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let src_surface = dec.surface().unwrap();
+    let src_pos = src_surface.positions.clone();
     let (scale, r) = (3.0, rot(0.9));
     let tgt_pos: Vec<[f64; 3]> = src_pos
         .iter()

@@ -40,18 +40,8 @@ fn ict_onto_mediapipe_keeps_the_fapu_scaling() {
         fxz::io::obj::read(&shared.join("corpora/mediapipe/canonical_face_model.obj")).unwrap();
     let tsurf =
         fxz::mesh::Surface::weld(&mp.positions, &mp.triangles, &[], Default::default()).unwrap();
-    let rest = dec.welded_rest();
-    let src_pos: Vec<[f64; 3]> = rest.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect();
-    let ssurf = fxz::mesh::Surface::weld(
-        &src_pos,
-        &dec.model().triangles,
-        &[],
-        fxz::mesh::WeldOptions {
-            disabled: true,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let ssurf = dec.surface().unwrap();
+    let src_pos = ssurf.positions.clone();
     let src_cp: Vec<u32> = indices(&src_lm)
         .iter()
         .map(|&v| dec.model().map[v as usize])

@@ -1021,17 +1021,8 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                 .iter()
                 .map(|&v| to_welded(v, &target_landmarks, &tsurf.file_to_welded))
                 .collect::<Result<_, _>>()?;
-            let rest = dec.welded_rest();
-            let src_pos: Vec<[f64; 3]> = rest.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect();
-            let src_surf = fxz::mesh::Surface::weld(
-                &src_pos,
-                &dec.model().triangles,
-                &[],
-                fxz::mesh::WeldOptions {
-                    disabled: true,
-                    ..Default::default()
-                },
-            )?;
+            let src_surf = dec.surface()?;
+            let src_pos = &src_surf.positions;
             let fapu = |path: &Path, pos: &[[f64; 3]], table: &[u32]| -> Result<f64, Error> {
                 let j = read_json(path)?;
                 match j["es"].as_array() {
@@ -1062,7 +1053,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             let src = fxz::clone::Face {
                 surface: &src_surf,
                 control_points: &src_cp,
-                fapu: fapu(&landmarks, &src_pos, map)?,
+                fapu: fapu(&landmarks, src_pos, map)?,
             };
             let tgt = fxz::clone::Face {
                 surface: &tsurf,
@@ -1301,20 +1292,8 @@ fn decoded_glb(dec: &Decoder) -> Vec<u8> {
         let targets: Vec<Vec<[f32; 3]>> = (0..k)
             .map(|j| f3(dec.welded_target(j).unwrap_or(&[])))
             .collect();
-        let names: Vec<String> = if dec.info().names.len() == k {
-            dec.info().names.clone()
-        } else {
-            (0..k).map(|j| format!("target_{j}")).collect()
-        };
-        let weights: Vec<Vec<f32>> = (0..fc)
-            .map(|f| {
-                dec.weights(f)
-                    .unwrap_or_default()
-                    .iter()
-                    .map(|&w| w as f32)
-                    .collect()
-            })
-            .collect();
+        let names = dec.target_names();
+        let (_, weights) = dec.weight_track();
         fxz::io::glb::write(&fxz::io::glb::GlbAnimation {
             positions: &rest,
             triangles: &tris,
