@@ -4,7 +4,8 @@
 
 use crate::decode::Decoder;
 use crate::error::{Error, Result};
-use crate::model::Mode;
+use crate::model::{FileModel, Mode, Quantised, Times};
+use crate::quant::quantize;
 
 /// Positions (output vertices × 3) of the blend of a file's targets.
 ///
@@ -76,4 +77,84 @@ pub fn blend_parameters(
         }
     }
     Ok(out)
+}
+
+/// The blend of a file's targets as a one-target expressions-mode file model, named `name`,
+/// keyed once at t = 0 with weight 1, over the same mesh, control points and basis.
+///
+/// The blended parameters are requantised on a grid 64 times finer than the source's, so
+/// they add at most 1/128 of its step; the blended residual goes on a grid 8 times finer
+/// than the source's residual grid, adding at most 1/16 of its step. The caller can
+/// measure the total against [`blend_parameters`] on the decoded bytes.
+///
+/// # Errors
+/// As [`blend_parameters`].
+pub fn blend_model(
+    dec: &Decoder,
+    weights: &[f64],
+    importance: Option<&[f64]>,
+    name: &str,
+) -> Result<FileModel> {
+    // Validates the arguments the same way.
+    let model = dec.model();
+    if model.mode != Mode::Expressions {
+        return Err(Error::InvalidArgument(
+            "blending needs an expressions-mode file".into(),
+        ));
+    }
+    let (m, n, k) = (
+        model.handles.len(),
+        model.welded_count(),
+        dec.target_count(),
+    );
+    if weights.len() != k || importance.is_some_and(|i| i.len() != m) {
+        return Err(Error::InvalidArgument(format!(
+            "{} weights for {k} targets, or an importance map not of {m} entries",
+            weights.len()
+        )));
+    }
+    let mut p = vec![0.0f64; m * 3];
+    for (j, &w) in weights.iter().enumerate() {
+        for (x, &q) in p
+            .iter_mut()
+            .zip(&model.params.q[j * m * 3..(j + 1) * m * 3])
+        {
+            *x += w * q as f64 * model.params.step;
+        }
+    }
+    if let Some(imp) = importance {
+        for (row, &s) in p.chunks_exact_mut(3).zip(imp) {
+            row.iter_mut().for_each(|x| *x *= s);
+        }
+    }
+    let pstep = model.params.step / 64.0;
+    let residual = model.residual.as_ref().map(|r| {
+        let mut d = vec![0.0f64; n * 3];
+        for (j, &w) in weights.iter().enumerate() {
+            for (x, &q) in d.iter_mut().zip(&r.q[j * n * 3..(j + 1) * n * 3]) {
+                *x += w * q as f64;
+            }
+        }
+        Quantised {
+            step: r.step / 8.0,
+            q: d.iter().map(|&x| (8.0 * x).round() as i64).collect(),
+        }
+    });
+    let weight_step = model.weights.as_ref().map_or(1.0 / 65536.0, |w| w.step);
+    Ok(FileModel {
+        params: Quantised {
+            step: pstep,
+            q: p.iter().map(|&x| quantize(x, pstep)).collect(),
+        },
+        target_count: 1,
+        frame_count: 1,
+        times: Times::Explicit(vec![0.0]),
+        weights: Some(Quantised {
+            step: weight_step,
+            q: vec![quantize(1.0, weight_step)],
+        }),
+        residual,
+        names: vec![name.to_string()],
+        ..model.clone()
+    })
 }

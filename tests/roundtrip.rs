@@ -308,6 +308,46 @@ fn blended_parameters_decode_to_blended_shapes_on_facecap() {
             .zip(&from_params)
             .any(|(x, y)| (x - y).abs() > 1e-3)
     );
+    // The blend written as a one-target .fxz decodes to the exact blend within the bound
+    // its requantisation allows: 1/16 of a residual step plus 1/128 of a parameter step
+    // times the largest absolute row sum of B.
+    let model = fxz::blend::blend_model(&d, &w, None, "mix").unwrap();
+    let bytes2 = fxz::container::write(&model.to_sections()).unwrap();
+    let d2 = Decoder::new(&bytes2).unwrap();
+    assert_eq!(d2.target_count(), 1);
+    assert_eq!(d2.target_names(), ["mix".to_string()]);
+    let mut got = vec![0.0f32; d2.vertex_count() * 3];
+    d2.target_shape(0, &mut got).unwrap();
+    let rstep = d.model().residual.as_ref().map_or(0.0, |r| r.step);
+    let bound = rstep / 16.0 + d.model().params.step / 128.0 * row_bound(&d) + 1e-5;
+    let worst = got
+        .iter()
+        .zip(&from_params)
+        .map(|(x, y)| (x - y).abs() as f64)
+        .fold(0.0, f64::max);
+    assert!(
+        worst <= bound,
+        "one-target blend file is off by {worst} (bound {bound})"
+    );
+}
+
+/// Largest absolute row sum of B over its columns (per axis, the three axes are alike).
+fn row_bound(d: &Decoder) -> f64 {
+    let n = d.model().welded_count();
+    let m = d.info().control_points;
+    let mut sums = vec![0.0f64; n];
+    let mut e = vec![0.0; m * 3];
+    let mut out = vec![0.0; n * 3];
+    for c in 0..m {
+        e.iter_mut().for_each(|x| *x = 0.0);
+        out.iter_mut().for_each(|x| *x = 0.0);
+        e[3 * c] = 1.0;
+        d.basis().apply_add(&e, &mut out);
+        for (s, o) in sums.iter_mut().zip(out.chunks_exact(3)) {
+            *s += o[0].abs();
+        }
+    }
+    sums.into_iter().fold(0.0, f64::max)
 }
 
 #[test]

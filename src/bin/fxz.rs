@@ -188,7 +188,8 @@ enum Command {
         json: bool,
     },
     /// Blend an expressions-mode file's targets into one face (paper eq. 7) and write it as
-    /// a glb.
+    /// a glb (a static mesh) or a .fxz (one target named "blend" over the same mesh and
+    /// control points, so decode, render and clone work on it).
     ///
     /// Weights are given by target name (or index) and are not clamped. An importance map
     /// (JSON array, one factor per control point) attenuates control points individually.
@@ -203,7 +204,7 @@ enum Command {
         /// JSON array of per-control-point factors.
         #[arg(long)]
         importance: Option<PathBuf>,
-        /// Output .glb (a static mesh of the blended face).
+        /// Output .glb (a static mesh of the blended face) or .fxz (a one-target file).
         output: PathBuf,
     },
     /// Deform a face with a muscle rig (paper section 6) and write the result as a glb.
@@ -838,6 +839,28 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                 None => None,
             };
             let pos = fxz::blend::blend_parameters(&dec, &w, imp.as_deref())?;
+            if has_ext(&output, "fxz") {
+                let model = fxz::blend::blend_model(&dec, &w, imp.as_deref(), "blend")?;
+                let out = fxz::container::write(&model.to_sections())?;
+                // Measured on the bytes as written, so the figure printed is the truth.
+                let back = Decoder::new(&out)?;
+                let mut got = vec![0.0f32; back.vertex_count() * 3];
+                back.target_shape(0, &mut got)?;
+                let worst = got
+                    .iter()
+                    .zip(&pos)
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0f32, f32::max);
+                write_atomic(&output, &out, &[&input])?;
+                println!(
+                    "wrote {} ({} bytes; max deviation from the exact blend {:.3e}, {:.5}% of the diagonal)",
+                    output.display(),
+                    out.len(),
+                    worst,
+                    100.0 * worst as f64 / dec.model().diagonal.max(f64::MIN_POSITIVE)
+                );
+                return Ok(ExitCode::SUCCESS);
+            }
             let welded: Vec<[f32; 3]> = dec.model().map.iter().enumerate().fold(
                 vec![[0.0f32; 3]; dec.info().welded_count],
                 |mut acc, (o, &wi)| {
@@ -1205,11 +1228,14 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
 /// Rest positions and triangles of an OBJ, or of a glb/gltf's morph-target mesh.
 type Mesh = (Vec<[f64; 3]>, Vec<[u32; 3]>);
 
-fn read_mesh(p: &Path) -> Result<Mesh, Error> {
-    if p.extension()
+fn has_ext(p: &Path, ext: &str) -> bool {
+    p.extension()
         .and_then(|e| e.to_str())
-        .is_some_and(|e| e.eq_ignore_ascii_case("obj"))
-    {
+        .is_some_and(|e| e.eq_ignore_ascii_case(ext))
+}
+
+fn read_mesh(p: &Path) -> Result<Mesh, Error> {
+    if has_ext(p, "obj") {
         let m = fxz::io::obj::read(p)?;
         Ok((m.positions, m.triangles))
     } else {
