@@ -13,6 +13,7 @@ use crate::io::{Animation, Content};
 use crate::mesh::Surface;
 use crate::mesh::operator::Energy;
 use crate::model::Mode;
+use crate::solve::select::unconstrained_components;
 use crate::solve::{BasisSolver, Constraints};
 
 /// A face for cloning: its surface, its control points (welded indices, in correspondence
@@ -87,7 +88,8 @@ pub fn best_rotation(src: &[[f64; 3]], dst: &[[f64; 3]]) -> Result<[[f64; 3]; 3]
 /// Clones every target of an expressions-mode source file onto `target`.
 ///
 /// `source.control_points` must be the file's own control points in order (the file was
-/// encoded with these landmarks). Returns the target animation (welded target vertices) with
+/// encoded with these landmarks). Target components with no control point are held fixed
+/// (added to `fixed`). Returns the target animation (welded target vertices) with
 /// one cloned target per source target and the source's weight track.
 ///
 /// # Errors
@@ -143,11 +145,18 @@ pub fn clone_expressions(
     let r = best_rotation(&src_pts, &dst_pts)?;
     let scale = target.fapu / source.fapu;
     let solver = BasisSolver::new(target.surface, energy)?;
+    let mut fixed = fixed.to_vec();
+    fixed.extend(unconstrained_components(
+        target.surface,
+        target.control_points,
+    ));
+    fixed.sort_unstable();
+    fixed.dedup();
     let basis = solver.basis(
         target.surface,
         &Constraints {
             handles: target.control_points.to_vec(),
-            fixed: fixed.to_vec(),
+            fixed,
         },
     )?;
     let k = dec.target_count();

@@ -252,12 +252,9 @@ pub fn encode(
             // Given control points (landmarks) usually sit on the face alone. A component with
             // none of them (eyeballs, teeth) is held fixed as a whole: the basis cannot move it,
             // and the residual layer, when there is one, carries its motion.
-            let (comp, count) = qsurface.components();
-            let mut has = vec![false; count];
-            for &v in &w {
-                has[comp[v as usize] as usize] = true;
-            }
-            fixed.extend((0..n as u32).filter(|&v| !has[comp[v as usize] as usize]));
+            fixed.extend(crate::solve::select::unconstrained_components(
+                &qsurface, &w,
+            ));
             fixed.sort_unstable();
             fixed.dedup();
             Some(w)

@@ -383,3 +383,19 @@ pub fn choose_control_points(
         }
     }
 }
+
+/// Every vertex of a component that holds none of `handles`. Such a component (eyeballs,
+/// teeth, when the control points sit on the skin) has nothing to drive it, so it is held
+/// fixed as a whole rather than left singular.
+pub fn unconstrained_components(surface: &Surface, handles: &[u32]) -> Vec<u32> {
+    let (comp, count) = surface.components();
+    let mut has = vec![false; count];
+    for &v in handles {
+        if let Some(&c) = comp.get(v as usize) {
+            has[c as usize] = true;
+        }
+    }
+    (0..comp.len() as u32)
+        .filter(|&v| !has[comp[v as usize] as usize])
+        .collect()
+}
