@@ -48,6 +48,9 @@ pub struct LinearMuscle {
     pub rf: f64,
     /// Half-angle of the zone around the muscle direction, radians.
     pub omega: f64,
+    /// Factor on the skin attachment's displacement (1: the paper's eq. 12, `FAPU/10` at
+    /// full contraction); an fxz extension so that a rig can reach visible amplitudes.
+    pub strength: f64,
 }
 
 /// A muscle of a rig: linear, or a sphincter (a ring of radial linear muscles).
@@ -143,14 +146,26 @@ pub fn ellipse_centre(ring: &[[f64; 3]]) -> Result<[f64; 3]> {
         ));
     }
     let nz = [nrm[0] / ln, nrm[1] / ln, nrm[2] / ln];
-    let u = [far[0] / lf, far[1] / lf, far[2] / lf];
+    // The in-plane axis is the farthest direction projected into the plane: a ring that is
+    // not flat would otherwise get skewed axes and a centre off its symmetry plane.
+    let h = dot(far, nz);
+    let inplane = [far[0] - h * nz[0], far[1] - h * nz[1], far[2] - h * nz[2]];
+    let li = norm(inplane);
+    if !(li > 0.0) {
+        return Err(Error::InvalidArgument(
+            "the sphincter ring is degenerate".into(),
+        ));
+    }
+    let u = [inplane[0] / li, inplane[1] / li, inplane[2] / li];
     let v = [
         nz[1] * u[2] - nz[2] * u[1],
         nz[2] * u[0] - nz[0] * u[2],
         nz[0] * u[1] - nz[1] * u[0],
     ];
-    // Conic x² + B xy + C y² + D x + E y + F = 0: least squares for (B, C, D, E, F), scaled
-    // by the ring size for conditioning.
+    // Conic A x² + B xy + C y² + D x + E y + F = 0 with A + C = 1: least squares for
+    // (B, C, D, E, F), scaled by the ring size for conditioning. The trace normalisation is
+    // invariant under rotations and reflections of the in-plane axes, so a mirrored ring
+    // gives the mirrored centre (normalising A = 1 would depend on the axis choice).
     let pts: Vec<(f64, f64)> = ring
         .iter()
         .map(|&p| (dot(sub(p, c), u) / lf, dot(sub(p, c), v) / lf))
@@ -158,7 +173,7 @@ pub fn ellipse_centre(ring: &[[f64; 3]]) -> Result<[f64; 3]> {
     let mut ata = [[0.0f64; 5]; 5];
     let mut atb = [0.0f64; 5];
     for &(x, y) in &pts {
-        let row = [x * y, y * y, x, y, 1.0];
+        let row = [x * y, y * y - x * x, x, y, 1.0];
         for i in 0..5 {
             for j in 0..5 {
                 ata[i][j] += row[i] * row[j];
@@ -170,15 +185,16 @@ pub fn ellipse_centre(ring: &[[f64; 3]]) -> Result<[f64; 3]> {
         Error::InvalidArgument("the sphincter ring does not determine an ellipse".into())
     })?;
     let (b, cc, d, e) = (sol[0], sol[1], sol[2], sol[3]);
-    // Centre: gradient zero: [2 B; B 2C] [x y]ᵀ = −[D E]ᵀ.
-    let det = 4.0 * cc - b * b;
+    let a = 1.0 - cc;
+    // Centre: gradient zero: [2A B; B 2C] [x y]ᵀ = −[D E]ᵀ.
+    let det = 4.0 * a * cc - b * b;
     if !(det > 0.0) {
         return Err(Error::InvalidArgument(
             "the sphincter ring is not elliptical".into(),
         ));
     }
     let x0 = (-2.0 * cc * d + b * e) / det;
-    let y0 = (b * d - 2.0 * e) / det;
+    let y0 = (b * d - 2.0 * a * e) / det;
     Ok([
         c[0] + lf * (x0 * u[0] + y0 * v[0]),
         c[1] + lf * (x0 * u[1] + y0 * v[1]),
@@ -248,11 +264,8 @@ pub fn displacements(
             if !(len > 0.0) {
                 continue;
             }
-            let dv = [
-                w * fapu / 10.0 * dir[0] / len,
-                w * fapu / 10.0 * dir[1] / len,
-                w * fapu / 10.0 * dir[2] / len,
-            ];
+            let g = w * l.strength * fapu / 10.0 / len;
+            let dv = [g * dir[0], g * dir[1], g * dir[2]];
             for (i, &p) in control_points.iter().enumerate() {
                 if let Some((ri, ai)) = register(l, p) {
                     registered[i] = true;
@@ -270,24 +283,157 @@ pub fn displacements(
     Ok((out, unregistered))
 }
 
-/// Reads a rig (JSON, see spec/LANDMARKS.md) against vertex positions.
+/// The built-in rig (`builtin:six` on the command line): linear muscles of brows, cheeks,
+/// lips and jaw and the orbicularis oris, placed by MPEG-4 feature-point names in FAPU units,
+/// with the six canonical expressions. Documented in spec/LANDMARKS.md.
+pub const PRESET_SIX: &str = include_str!("../corpora/rigs/mpeg4_six.json");
+
+/// What a rig's point references resolve against.
+pub struct RigFrame<'a> {
+    /// Vertex positions (file vertex order).
+    pub positions: &'a [[f64; 3]],
+    /// Landmark names (e.g. MPEG-4 labels) → file vertex.
+    pub names: &'a std::collections::HashMap<String, u32>,
+    /// FAPU in model units (scales lengths of a rig with `"units": "fapu"`).
+    pub fapu: f64,
+}
+
+/// A parsed rig: its muscles and its named expressions (contraction sets).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rig {
+    /// Muscles, in file order.
+    pub muscles: Vec<Muscle>,
+    /// Named expressions: (name, [(muscle, contraction)]), sorted by name.
+    pub expressions: Vec<(String, Vec<(String, f64)>)>,
+}
+
+impl Rig {
+    /// Sets the contraction of the muscle called `name` in `w` (one entry per muscle).
+    ///
+    /// # Errors
+    /// [`Error::InvalidArgument`] for an unknown muscle or a value outside [−1, 1].
+    pub fn set(&self, w: &mut [f64], name: &str, value: f64) -> Result<()> {
+        let j = self
+            .muscles
+            .iter()
+            .position(|m| m.name() == name)
+            .ok_or_else(|| {
+                let all: Vec<&str> = self.muscles.iter().map(Muscle::name).collect();
+                Error::InvalidArgument(format!(
+                    "no muscle '{name}' in the rig (muscles: {})",
+                    all.join(", ")
+                ))
+            })?;
+        if !(-1.0..=1.0).contains(&value) {
+            return Err(Error::InvalidArgument(format!(
+                "muscle '{name}': contraction {value} is outside [-1, 1]"
+            )));
+        }
+        w[j] = value;
+        Ok(())
+    }
+
+    /// The contractions (one per muscle) of the expression called `name`.
+    ///
+    /// # Errors
+    /// [`Error::InvalidArgument`] for an unknown expression.
+    pub fn expression(&self, name: &str) -> Result<Vec<f64>> {
+        let (_, list) = self
+            .expressions
+            .iter()
+            .find(|(n, _)| n == name)
+            .ok_or_else(|| {
+                let all: Vec<&str> = self.expressions.iter().map(|(n, _)| n.as_str()).collect();
+                Error::InvalidArgument(format!(
+                    "no expression '{name}' in the rig (expressions: {})",
+                    all.join(", ")
+                ))
+            })?;
+        let mut w = vec![0.0; self.muscles.len()];
+        for (m, v) in list {
+            self.set(&mut w, m, *v)?;
+        }
+        Ok(w)
+    }
+}
+
+/// Deepest nesting of `lerp`/`plus` point expressions; hostile files cannot recurse further.
+const MAX_POINT_DEPTH: usize = 8;
+
+/// Resolves a point reference: a vertex index, a landmark name, `{"lerp": [A, B, t]}`
+/// (`A + t (B − A)`) or `{"plus": [A, B, C, s]}` (`A + s (B − C)`).
+fn point(
+    frame: &RigFrame<'_>,
+    v: &serde_json::Value,
+    depth: usize,
+) -> std::result::Result<[f64; 3], String> {
+    if depth > MAX_POINT_DEPTH {
+        return Err(format!(
+            "point expressions nest deeper than {MAX_POINT_DEPTH}"
+        ));
+    }
+    let vertex = |i: u64| {
+        frame.positions.get(i as usize).copied().ok_or_else(|| {
+            format!(
+                "vertex {i} is out of range ({} vertices)",
+                frame.positions.len()
+            )
+        })
+    };
+    if let Some(i) = v.as_u64() {
+        return vertex(i);
+    }
+    if let Some(name) = v.as_str() {
+        let i = frame
+            .names
+            .get(name)
+            .ok_or_else(|| format!("no landmark named '{name}' in the landmarks file"))?;
+        return vertex(*i as u64);
+    }
+    let num = |x: &serde_json::Value| x.as_f64().ok_or_else(|| format!("'{x}' is not a number"));
+    if let Some(a) = v["lerp"].as_array().filter(|a| a.len() == 3) {
+        let (p, q, t) = (
+            point(frame, &a[0], depth + 1)?,
+            point(frame, &a[1], depth + 1)?,
+            num(&a[2])?,
+        );
+        return Ok([0, 1, 2].map(|k| p[k] + t * (q[k] - p[k])));
+    }
+    if let Some(a) = v["plus"].as_array().filter(|a| a.len() == 4) {
+        let (p, q, r) = (
+            point(frame, &a[0], depth + 1)?,
+            point(frame, &a[1], depth + 1)?,
+            point(frame, &a[2], depth + 1)?,
+        );
+        let t = num(&a[3])?;
+        return Ok([0, 1, 2].map(|k| p[k] + t * (q[k] - r[k])));
+    }
+    Err(format!(
+        "'{v}' is not a point (a vertex index, a landmark name, {{\"lerp\": [A, B, t]}} or {{\"plus\": [A, B, C, s]}})"
+    ))
+}
+
+/// Reads a rig (JSON, see spec/LANDMARKS.md) against a face.
 ///
 /// # Errors
-/// [`Error::InvalidArgument`] naming the bad muscle entry.
-pub fn parse_rig(json: &serde_json::Value, positions: &[[f64; 3]]) -> Result<Vec<Muscle>> {
+/// [`Error::InvalidArgument`] naming the bad muscle or expression entry.
+pub fn parse_rig(json: &serde_json::Value, frame: &RigFrame<'_>) -> Result<Rig> {
     let list = json["muscles"]
         .as_array()
         .ok_or_else(|| Error::InvalidArgument("rig: no \"muscles\" array".into()))?;
-    let vert = |i: usize, k: &str, e: &serde_json::Value| -> Result<[f64; 3]> {
-        let v = e.as_u64().ok_or_else(|| {
-            Error::InvalidArgument(format!("rig muscle {i}: \"{k}\" is not a vertex index"))
-        })?;
-        positions.get(v as usize).copied().ok_or_else(|| {
-            Error::InvalidArgument(format!(
-                "rig muscle {i}: \"{k}\" vertex {v} is out of range ({} vertices)",
-                positions.len()
-            ))
-        })
+    let unit = match json["units"].as_str().unwrap_or("model") {
+        "model" => 1.0,
+        "fapu" if frame.fapu > 0.0 && frame.fapu.is_finite() => frame.fapu,
+        "fapu" => {
+            return Err(Error::InvalidArgument(
+                "rig in FAPU units but the FAPU is not positive".into(),
+            ));
+        }
+        u => {
+            return Err(Error::InvalidArgument(format!(
+                "rig: unknown \"units\" '{u}' (model or fapu)"
+            )));
+        }
     };
     let mut out = Vec::new();
     for (i, m) in list.iter().enumerate() {
@@ -295,59 +441,110 @@ pub fn parse_rig(json: &serde_json::Value, positions: &[[f64; 3]]) -> Result<Vec
             .as_str()
             .map(str::to_string)
             .unwrap_or_else(|| format!("muscle_{i}"));
+        let bad = |msg: String| Error::InvalidArgument(format!("rig muscle {i} ('{name}'): {msg}"));
         let num = |k: &str| -> Result<f64> {
-            m[k].as_f64().ok_or_else(|| {
-                Error::InvalidArgument(format!(
-                    "rig muscle {i} ('{name}'): \"{k}\" is missing or not a number"
-                ))
-            })
+            m[k].as_f64()
+                .ok_or_else(|| bad(format!("\"{k}\" is missing or not a number")))
         };
-        let (rs, rf, omega) = (num("rs")?, num("rf")?, num("omega_degrees")?.to_radians());
-        if !(rs > 0.0 && rf > rs && omega > 0.0) {
-            return Err(Error::InvalidArgument(format!(
-                "rig muscle {i} ('{name}'): need 0 < rs < rf and omega > 0"
-            )));
-        }
+        let omega = num("omega_degrees")?.to_radians();
+        let strength = match m.get("strength") {
+            None => 1.0,
+            Some(v) => v
+                .as_f64()
+                .filter(|x| x.is_finite() && *x > 0.0)
+                .ok_or_else(|| bad("\"strength\" must be a positive number".into()))?,
+        };
+        // rs: a length, or "length" (the muscle's own length, so that the skin attachment
+        // gets full influence); rf: a length, or rf_extra beyond rs.
+        let zone = |bony: [f64; 3], skin: [f64; 3]| -> Result<(f64, f64)> {
+            let rs = if m["rs"].as_str() == Some("length") {
+                norm(sub(skin, bony))
+            } else {
+                num("rs")? * unit
+            };
+            let rf = match (m["rf"].as_f64(), m["rf_extra"].as_f64()) {
+                (Some(rf), None) => rf * unit,
+                (None, Some(x)) => rs + x * unit,
+                _ => return Err(bad("give exactly one of \"rf\" and \"rf_extra\"".into())),
+            };
+            if !(rs > 0.0 && rf > rs && omega > 0.0) {
+                return Err(bad(format!(
+                    "need 0 < rs < rf and omega > 0 (rs {rs}, rf {rf})"
+                )));
+            }
+            Ok((rs, rf))
+        };
+        let at = |k: &str, v: &serde_json::Value| -> Result<[f64; 3]> {
+            point(frame, v, 0).map_err(|e| bad(format!("\"{k}\": {e}")))
+        };
         match m["type"].as_str().unwrap_or("linear") {
-            "linear" => out.push(Muscle::Linear(LinearMuscle {
-                name,
-                bony: vert(i, "bony", &m["bony"])?,
-                skin: vert(i, "skin", &m["skin"])?,
-                rs,
-                rf,
-                omega,
-            })),
+            "linear" => {
+                let (bony, skin) = (at("bony", &m["bony"])?, at("skin", &m["skin"])?);
+                let (rs, rf) = zone(bony, skin)?;
+                out.push(Muscle::Linear(LinearMuscle {
+                    name,
+                    bony,
+                    skin,
+                    rs,
+                    rf,
+                    omega,
+                    strength,
+                }));
+            }
             "sphincter" => {
                 let ring: Vec<[f64; 3]> = m["ring"]
                     .as_array()
-                    .ok_or_else(|| {
-                        Error::InvalidArgument(format!(
-                            "rig muscle {i} ('{name}'): \"ring\" is not an array"
-                        ))
-                    })?
+                    .ok_or_else(|| bad("\"ring\" is not an array".into()))?
                     .iter()
-                    .map(|e| vert(i, "ring", e))
+                    .map(|e| at("ring", e))
                     .collect::<Result<_>>()?;
-                let c = ellipse_centre(&ring)?;
-                let radial = ring
-                    .iter()
-                    .map(|&s| LinearMuscle {
+                let c = ellipse_centre(&ring).map_err(|e| bad(e.to_string()))?;
+                let mut radial = Vec::with_capacity(ring.len());
+                for &s in &ring {
+                    let (rs, rf) = zone(c, s)?;
+                    radial.push(LinearMuscle {
                         name: name.clone(),
                         bony: c,
                         skin: s,
                         rs,
                         rf,
                         omega,
-                    })
-                    .collect();
+                        strength,
+                    });
+                }
                 out.push(Muscle::Sphincter { name, radial });
             }
-            t => {
-                return Err(Error::InvalidArgument(format!(
-                    "rig muscle {i} ('{name}'): unknown type '{t}'"
-                )));
-            }
+            t => return Err(bad(format!("unknown type '{t}'"))),
         }
     }
-    Ok(out)
+    let mut rig = Rig {
+        muscles: out,
+        expressions: Vec::new(),
+    };
+    if let Some(ex) = json.get("expressions") {
+        let ex = ex.as_object().ok_or_else(|| {
+            Error::InvalidArgument("rig: \"expressions\" is not an object".into())
+        })?;
+        for (name, set) in ex {
+            let set = set.as_object().ok_or_else(|| {
+                Error::InvalidArgument(format!(
+                    "rig expression '{name}': not an object of muscle contractions"
+                ))
+            })?;
+            let mut list = Vec::with_capacity(set.len());
+            let mut w = vec![0.0; rig.muscles.len()];
+            for (muscle, v) in set {
+                let v = v.as_f64().ok_or_else(|| {
+                    Error::InvalidArgument(format!(
+                        "rig expression '{name}': '{muscle}' is not a number"
+                    ))
+                })?;
+                rig.set(&mut w, muscle, v)
+                    .map_err(|e| Error::InvalidArgument(format!("rig expression '{name}': {e}")))?;
+                list.push((muscle.clone(), v));
+            }
+            rig.expressions.push((name.clone(), list));
+        }
+    }
+    Ok(rig)
 }

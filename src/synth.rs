@@ -155,6 +155,64 @@ pub fn face() -> Animation {
     }
 }
 
+/// MPEG-4 feature points of [`face`] (file vertex indices), for the built-in muscle rig:
+/// eye corners (3.7, 3.8, 3.11, 3.12), brows (4.1–4.6), outer lip contour (8.1–8.8), chin
+/// (2.1), nose tip (9.3) and bridge (9.15). The face's left (MPEG-4 "left") is +x. Lower-lip
+/// points are the lower lip's own vertices (the mouth is a cut), so the jaw can part them.
+pub fn face_landmarks() -> Vec<(&'static str, u32)> {
+    let grid = |u: f64, v: f64| -> u32 {
+        let c = ((u + 1.0) * (COLS - 1) as f64 / 2.0).round() as usize;
+        let r = ((v + 1.0) * (ROWS - 1) as f64 / 2.0).round() as usize;
+        (r.min(ROWS - 1) * COLS + c.min(COLS - 1)) as u32
+    };
+    let vm = 2.0 * MOUTH_ROW as f64 / (ROWS - 1) as f64 - 1.0;
+    let row = 2.0 / (ROWS - 1) as f64;
+    vec![
+        ("3.11", grid(0.22, 0.3)),
+        ("3.12", grid(-0.22, 0.3)),
+        ("3.7", grid(0.5, 0.3)),
+        ("3.8", grid(-0.5, 0.3)),
+        ("4.1", grid(0.16, 0.6)),
+        ("4.2", grid(-0.16, 0.6)),
+        ("4.3", grid(0.35, 0.62)),
+        ("4.4", grid(-0.35, 0.62)),
+        ("4.5", grid(0.55, 0.6)),
+        ("4.6", grid(-0.55, 0.6)),
+        ("8.1", grid(0.0, vm + row)),
+        ("8.2", grid(0.0, vm - row)),
+        ("8.3", grid(0.38, vm)),
+        ("8.4", grid(-0.38, vm)),
+        ("8.5", grid(0.19, vm + row)),
+        ("8.6", grid(-0.19, vm + row)),
+        ("8.7", grid(0.19, vm - row)),
+        ("8.8", grid(-0.19, vm - row)),
+        ("2.1", grid(0.0, -0.88)),
+        ("9.3", grid(0.0, 0.05)),
+        ("9.15", grid(0.0, 0.37)),
+    ]
+}
+
+/// [`face_landmarks`] as a landmarks file (spec/LANDMARKS.md), with the ES pair, nose tip and
+/// forehead centre.
+pub fn face_landmarks_json() -> String {
+    let lm = face_landmarks();
+    let find = |n: &str| lm.iter().find(|(k, _)| *k == n).map_or(0, |&(_, v)| v);
+    let entries: Vec<String> = lm
+        .iter()
+        .map(|(n, v)| format!("    {{\"vertex\": {v}, \"name\": \"{n}\"}}"))
+        .collect();
+    let forehead =
+        (((0.85 + 1.0) * (ROWS - 1) as f64 / 2.0).round() as usize * COLS + COLS / 2) as u32;
+    format!(
+        "{{\n  \"control_points\": [\n{}\n  ],\n  \"es\": [{}, {}],\n  \"nose_tip\": {},\n  \"forehead\": {}\n}}\n",
+        entries.join(",\n"),
+        find("3.12"),
+        find("3.11"),
+        find("9.3"),
+        forehead
+    )
+}
+
 /// A tiny face-like patch for spec vectors and exhaustive corruption tests: a curved 6 × 5
 /// grid, 3 targets and 5 keys (or, with `frames`, the same motion as a 5-frame cache).
 pub fn mini(frames: bool) -> Animation {

@@ -252,3 +252,70 @@ fn render_writes_a_png_of_the_expected_size() {
         "IHDR width"
     );
 }
+
+#[test]
+fn muscle_preset_writes_six_expressions_and_blend_writes_a_one_target_fxz() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let glb = tmp("six.glb");
+    let r = bin()
+        .args(["muscle", "builtin:six", "--mesh"])
+        .arg(root.join("corpora/synth_face.glb"))
+        .arg("--landmarks")
+        .arg(root.join("corpora/landmarks/synth_face_mpeg4.json"))
+        .args(["--expression", "all"])
+        .arg(&glb)
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let a = fxz::io::read(&glb, None).unwrap();
+    let fxz::io::Content::Targets { names, deltas, .. } = &a.content else {
+        panic!("targets expected")
+    };
+    assert_eq!(
+        names,
+        &[
+            "anger",
+            "disgust",
+            "fear",
+            "happiness",
+            "sadness",
+            "surprise"
+        ]
+    );
+    assert!(deltas.iter().all(|d| d.iter().any(|v| v[1].abs() > 1e-3)));
+    // An unknown expression: one error line naming the choices, no output.
+    let bad = tmp("bad.glb");
+    let r = bin()
+        .args(["muscle", "builtin:six", "--mesh"])
+        .arg(root.join("corpora/synth_face.glb"))
+        .arg("--landmarks")
+        .arg(root.join("corpora/landmarks/synth_face_mpeg4.json"))
+        .args(["--expression", "joy"])
+        .arg(&bad)
+        .output()
+        .unwrap();
+    assert!(!r.status.success() && !bad.exists());
+    assert!(String::from_utf8_lossy(&r.stderr).contains("happiness"));
+
+    // blend OUT.fxz: a one-target file that decodes.
+    let src = tmp("blend_src.fxz");
+    let r = bin()
+        .arg("encode")
+        .arg(root.join("corpora/synth_face.glb"))
+        .arg(&src)
+        .args(["--max-error", "0.1%"])
+        .output()
+        .unwrap();
+    assert!(r.status.success());
+    let out = tmp("blend.fxz");
+    let r = bin()
+        .arg("blend")
+        .arg(&src)
+        .args(["--weights", "jawOpen=0.5,smile_L=1"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let d = fxz::Decoder::new(&std::fs::read(&out).unwrap()).unwrap();
+    assert_eq!(d.target_count(), 1);
+}

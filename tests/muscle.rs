@@ -35,6 +35,7 @@ fn muscle(bony: [f64; 3], skin: [f64; 3]) -> LinearMuscle {
         rs: 1.0,
         rf: 3.0,
         omega: 60f64.to_radians(),
+        strength: 1.0,
     }
 }
 
@@ -178,4 +179,156 @@ fn zero_contraction_gives_the_rest_face_and_mirrored_rigs_mirror() {
             "control point {i} not mirrored"
         );
     }
+}
+
+/// The built-in rig on the synthetic face, with its MPEG-4 landmarks.
+fn preset_on_synth() -> (
+    fxz::muscle::Rig,
+    Vec<[f64; 3]>,
+    std::collections::HashMap<String, u32>,
+    f64,
+) {
+    let a = fxz::synth::face();
+    let names: std::collections::HashMap<String, u32> = fxz::synth::face_landmarks()
+        .into_iter()
+        .map(|(n, v)| (n.to_string(), v))
+        .collect();
+    let p = |n: &str| a.rest[names[n] as usize];
+    let (l, r) = (p("3.11"), p("3.12"));
+    let fapu = ((l[0] - r[0]).powi(2) + (l[1] - r[1]).powi(2) + (l[2] - r[2]).powi(2)).sqrt();
+    let json: serde_json::Value = serde_json::from_str(fxz::muscle::PRESET_SIX).unwrap();
+    let frame = fxz::muscle::RigFrame {
+        positions: &a.rest,
+        names: &names,
+        fapu,
+    };
+    let rig = fxz::muscle::parse_rig(&json, &frame).unwrap();
+    (rig, a.rest, names, fapu)
+}
+
+#[test]
+fn committed_synth_landmarks_are_the_generated_ones() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("corpora/landmarks/synth_face_mpeg4.json");
+    assert_eq!(
+        std::fs::read_to_string(path).unwrap(),
+        fxz::synth::face_landmarks_json(),
+        "regenerate with: fxz synth corpora/synth_face.glb --landmarks corpora/landmarks/synth_face_mpeg4.json"
+    );
+}
+
+#[test]
+fn preset_six_expressions_move_the_features_the_right_way() {
+    let (rig, rest, names, fapu) = preset_on_synth();
+    let expected = [
+        "anger",
+        "disgust",
+        "fear",
+        "happiness",
+        "sadness",
+        "surprise",
+    ];
+    let got: Vec<&str> = rig.expressions.iter().map(|(n, _)| n.as_str()).collect();
+    assert_eq!(got, expected);
+    // Control points: every landmark, in the landmarks order.
+    let order: Vec<&str> = fxz::synth::face_landmarks()
+        .iter()
+        .map(|(n, _)| *n)
+        .collect();
+    let cps: Vec<[f64; 3]> = order.iter().map(|n| rest[names[*n] as usize]).collect();
+    let moved = |expr: &str| -> std::collections::HashMap<&str, [f64; 3]> {
+        let w = rig.expression(expr).unwrap();
+        let (d, _) = displacements(&rig.muscles, &w, &cps, fapu).unwrap();
+        order
+            .iter()
+            .enumerate()
+            .map(|(i, n)| (*n, [d[3 * i], d[3 * i + 1], d[3 * i + 2]]))
+            .collect()
+    };
+    let small = 0.01 * fapu;
+    // Happiness: mouth corners up and outwards (the face's left is +x).
+    let h = moved("happiness");
+    assert!(h["8.3"][1] > small && h["8.3"][0] > small, "{:?}", h["8.3"]);
+    assert!(
+        h["8.4"][1] > small && h["8.4"][0] < -small,
+        "{:?}",
+        h["8.4"]
+    );
+    // Sadness: corners down, inner brows up.
+    let s = moved("sadness");
+    assert!(s["8.3"][1] < -small && s["8.4"][1] < -small);
+    assert!(s["4.1"][1] > small && s["4.2"][1] > small);
+    // Surprise: every brow point up, lower lip down.
+    let u = moved("surprise");
+    for b in ["4.1", "4.2", "4.5", "4.6"] {
+        assert!(u[b][1] > small, "surprise: brow {b} moved {:?}", u[b]);
+    }
+    assert!(u["8.2"][1] < -small);
+    // Anger: inner brows down and together.
+    let a = moved("anger");
+    assert!(
+        a["4.1"][1] < -small && a["4.1"][0] < -small,
+        "{:?}",
+        a["4.1"]
+    );
+    assert!(
+        a["4.2"][1] < -small && a["4.2"][0] > small,
+        "{:?}",
+        a["4.2"]
+    );
+    // Disgust: upper lip up. Fear: inner brows up, jaw down.
+    let g = moved("disgust");
+    assert!(g["8.5"][1] > small && g["8.6"][1] > small);
+    let f = moved("fear");
+    assert!(f["4.1"][1] > small && f["8.2"][1] < -small);
+    // The face is mirror-symmetric and so is the rig: left and right mirror each other.
+    for e in expected {
+        let d = moved(e);
+        for (l, r) in [
+            ("8.3", "8.4"),
+            ("4.1", "4.2"),
+            ("4.5", "4.6"),
+            ("8.5", "8.6"),
+        ] {
+            let (a, b) = (d[l], d[r]);
+            assert!(
+                (a[0] + b[0]).abs() < 1e-9
+                    && (a[1] - b[1]).abs() < 1e-9
+                    && (a[2] - b[2]).abs() < 1e-9,
+                "{e}: {l} {a:?} does not mirror {r} {b:?}"
+            );
+        }
+    }
+    // The nose does not move in any expression: no muscle reaches it.
+    for e in expected {
+        assert_eq!(moved(e)["9.3"], [0.0; 3], "{e} moved the nose tip");
+    }
+}
+
+#[test]
+fn rig_errors_name_the_entry() {
+    let (rig, rest, names, fapu) = preset_on_synth();
+    let e = rig.expression("joy").unwrap_err().to_string();
+    assert!(e.contains("joy") && e.contains("happiness"), "{e}");
+    let json: serde_json::Value = serde_json::from_str(
+        r#"{"muscles": [{"name": "m", "bony": "99.9", "skin": 0, "rs": 1, "rf": 2, "omega_degrees": 30}]}"#,
+    )
+    .unwrap();
+    let frame = fxz::muscle::RigFrame {
+        positions: &rest,
+        names: &names,
+        fapu,
+    };
+    let e = fxz::muscle::parse_rig(&json, &frame)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("muscle 0 ('m')") && e.contains("99.9"), "{e}");
+    let json: serde_json::Value = serde_json::from_str(
+        r#"{"muscles": [{"name": "m", "bony": 1, "skin": 0, "rs": 1, "rf": 2, "omega_degrees": 30}], "expressions": {"x": {"n": 0.5}}}"#,
+    )
+    .unwrap();
+    let e = fxz::muscle::parse_rig(&json, &frame)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("expression 'x'") && e.contains("'n'"), "{e}");
 }

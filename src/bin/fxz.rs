@@ -210,20 +210,29 @@ enum Command {
     /// Deform a face with a muscle rig (paper section 6) and write the result as a glb.
     ///
     /// The control points come from the landmarks file; contractions move them through the
-    /// rig; the basis carries the motion to the whole surface. Files: spec/LANDMARKS.md.
+    /// rig; the basis carries the motion to the whole surface. RIG is a rig file or
+    /// `builtin:six`, the built-in rig placed by MPEG-4 feature-point names with the six
+    /// canonical expressions (surprise, fear, disgust, anger, happiness, sadness). With
+    /// `--expression all` the glb holds every expression of the rig as a morph target and
+    /// an animation that shows each in turn. Files: spec/LANDMARKS.md.
     ///
-    /// Example: fxz muscle rig.json --mesh face.obj --landmarks face.json --contract zygomatic_major_l=0.8 smile.glb
+    /// Example: fxz muscle builtin:six --mesh corpora/synth_face.glb --landmarks corpora/landmarks/synth_face_mpeg4.json --expression happiness smile.glb
     Muscle {
-        /// Muscle rig (JSON).
-        rig: PathBuf,
+        /// Muscle rig (JSON), or builtin:six.
+        rig: String,
         /// Face mesh (.obj, or .glb/.gltf with morph targets: its rest pose).
         #[arg(long)]
         mesh: PathBuf,
-        /// Landmarks (JSON): control points, optional ES pair, nose tip and forehead.
+        /// Landmarks (JSON): control points (named for rigs that use names), optional ES
+        /// pair, nose tip and forehead.
         #[arg(long)]
         landmarks: PathBuf,
-        /// NAME=W pairs, W in [-1, 1]; muscles not named stay relaxed.
+        /// A named expression of the rig, or `all`.
         #[arg(long)]
+        expression: Option<String>,
+        /// NAME=W pairs, W in [-1, 1], applied after --expression; muscles not named stay
+        /// as the expression set them (relaxed without one).
+        #[arg(long, default_value = "")]
         contract: String,
         #[command(flatten)]
         energy: EnergyArgs,
@@ -284,6 +293,9 @@ enum Command {
     },
     /// Write the built-in synthetic face animation (the embedded default in corpora/).
     Synth {
+        /// Also write its MPEG-4 landmarks (for `fxz muscle builtin:six`) to this JSON file.
+        #[arg(long)]
+        landmarks: Option<PathBuf>,
         /// Output .glb.
         output: PathBuf,
     },
@@ -373,6 +385,32 @@ fn read_indices(path: &Path, key: &str) -> Result<Vec<u32>, Error> {
                 })
         })
         .collect()
+}
+
+/// Landmark names (`{"vertex": V, "name": N}` entries of "control_points") → file vertex.
+fn read_landmark_names(path: &Path) -> Result<std::collections::HashMap<String, u32>, Error> {
+    let v = read_json(path)?;
+    let mut out = std::collections::HashMap::new();
+    if let Some(arr) = v["control_points"].as_array() {
+        for (i, e) in arr.iter().enumerate() {
+            if let Some(name) = e["name"].as_str() {
+                let vert = e["vertex"]
+                    .as_u64()
+                    .filter(|&u| u <= u32::MAX as u64)
+                    .ok_or_else(|| Error::Input {
+                        path: path.display().to_string(),
+                        message: format!("entry {i} ('{name}') has no vertex index"),
+                    })?;
+                if out.insert(name.to_string(), vert as u32).is_some() {
+                    return Err(Error::Input {
+                        path: path.display().to_string(),
+                        message: format!("entry {i}: the name '{name}' is used twice"),
+                    });
+                }
+            }
+        }
+    }
+    Ok(out)
 }
 
 fn spinner(msg: &str) -> ProgressBar {
@@ -886,6 +924,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             rig,
             mesh,
             landmarks,
+            expression,
             contract,
             energy: en,
             output,
@@ -894,6 +933,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             let surface = fxz::mesh::Surface::weld(&rest, &tris, &[], Default::default())?;
             let lm = read_json(&landmarks)?;
             let cps_file = read_indices(&landmarks, "control_points")?;
+            let names = read_landmark_names(&landmarks)?;
             let map = |v: u32, what: &str| -> Result<u32, Error> {
                 surface
                     .file_to_welded
@@ -942,76 +982,137 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                 }
                 _ => Vec::new(),
             };
-            let rig_json = read_json(&rig)?;
-            let muscles = fxz::muscle::parse_rig(&rig_json, &rest).map_err(|e| Error::Input {
-                path: rig.display().to_string(),
+            let mut fixed = fixed;
+            fixed.extend(fxz::solve::select::unconstrained_components(
+                &surface, &handles,
+            ));
+            fixed.sort_unstable();
+            fixed.dedup();
+            let (rig_json, rig_name) = if rig == "builtin:six" {
+                let v: serde_json::Value = serde_json::from_str(fxz::muscle::PRESET_SIX)
+                    .map_err(|e| Error::InvalidArgument(format!("built-in rig: {e}")))?;
+                (v, rig.clone())
+            } else {
+                (read_json(Path::new(&rig))?, rig.clone())
+            };
+            let frame = fxz::muscle::RigFrame {
+                positions: &rest,
+                names: &names,
+                fapu,
+            };
+            let rig = fxz::muscle::parse_rig(&rig_json, &frame).map_err(|e| Error::Input {
+                path: rig_name.clone(),
                 message: e.to_string(),
             })?;
-            let mut w = vec![0.0f64; muscles.len()];
-            for pair in contract.split(',').filter(|p| !p.trim().is_empty()) {
-                let (name, value) = pair.split_once('=').ok_or_else(|| {
-                    Error::InvalidArgument(format!("--contract: '{pair}' is not NAME=W"))
-                })?;
-                let j = muscles
-                    .iter()
-                    .position(|m| m.name() == name.trim())
-                    .ok_or_else(|| {
-                        Error::InvalidArgument(format!(
-                            "--contract: no muscle '{}' in {}",
-                            name.trim(),
-                            rig.display()
-                        ))
+            let exprs: Vec<String> = match expression.as_deref() {
+                Some("all") => rig.expressions.iter().map(|(n, _)| n.clone()).collect(),
+                Some(e) => vec![e.to_string()],
+                None => Vec::new(),
+            };
+            if exprs.is_empty() && contract.trim().is_empty() {
+                return Err(Error::InvalidArgument(
+                    "give --expression NAME (or all) or --contract NAME=W".into(),
+                ));
+            }
+            let mut sets = Vec::new();
+            for e in exprs
+                .iter()
+                .map(Some)
+                .chain(exprs.is_empty().then_some(None))
+            {
+                let mut w = match e {
+                    Some(e) => rig.expression(e)?,
+                    None => vec![0.0f64; rig.muscles.len()],
+                };
+                for pair in contract.split(',').filter(|p| !p.trim().is_empty()) {
+                    let (name, value) = pair.split_once('=').ok_or_else(|| {
+                        Error::InvalidArgument(format!("--contract: '{pair}' is not NAME=W"))
                     })?;
-                w[j] = value.trim().parse().map_err(|_| {
-                    Error::InvalidArgument(format!("--contract: '{value}' is not a number"))
-                })?;
+                    let v: f64 = value.trim().parse().map_err(|_| {
+                        Error::InvalidArgument(format!("--contract: '{value}' is not a number"))
+                    })?;
+                    rig.set(&mut w, name.trim(), v)?;
+                }
+                sets.push((e.cloned().unwrap_or_else(|| "contraction".into()), w));
             }
             let cps: Vec<[f64; 3]> = handles
                 .iter()
                 .map(|&h| surface.positions[h as usize])
                 .collect();
-            let (dp, unregistered) = fxz::muscle::displacements(&muscles, &w, &cps, fapu)?;
-            if !unregistered.is_empty() {
-                eprintln!(
-                    "fxz: note: {} of {} control points are registered with no muscle and stay still",
-                    unregistered.len(),
-                    cps.len()
-                );
-            }
             let basis = fxz::solve::build_basis(
                 &surface,
                 energy(&en)?,
                 &fxz::solve::Constraints { handles, fixed },
             )?;
-            let mut d = vec![0.0f64; surface.vertex_count() * 3];
-            basis.apply_add(&dp, &mut d);
-            let pos: Vec<[f32; 3]> = surface
-                .positions
-                .iter()
-                .enumerate()
-                .map(|(i, p)| {
-                    [
-                        (p[0] + d[3 * i]) as f32,
-                        (p[1] + d[3 * i + 1]) as f32,
-                        (p[2] + d[3 * i + 2]) as f32,
-                    ]
+            let n = surface.vertex_count();
+            let mut deltas = Vec::with_capacity(sets.len());
+            let mut still = std::collections::BTreeSet::new();
+            for (_, w) in &sets {
+                let (dp, unregistered) = fxz::muscle::displacements(&rig.muscles, w, &cps, fapu)?;
+                still.extend(unregistered);
+                let mut d = vec![0.0f64; n * 3];
+                basis.apply_add(&dp, &mut d);
+                deltas.push(
+                    d.chunks_exact(3)
+                        .map(|x| [x[0] as f32, x[1] as f32, x[2] as f32])
+                        .collect::<Vec<_>>(),
+                );
+            }
+            if !still.is_empty() {
+                eprintln!(
+                    "fxz: note: {} of {} control points are registered with no muscle and stay still",
+                    still.len(),
+                    cps.len()
+                );
+            }
+            let to32 = |p: &[f64; 3]| [p[0] as f32, p[1] as f32, p[2] as f32];
+            let glb = if sets.len() == 1 {
+                let pos: Vec<[f32; 3]> = surface
+                    .positions
+                    .iter()
+                    .zip(&deltas[0])
+                    .map(|(p, d)| [0, 1, 2].map(|a| p[a] as f32 + d[a]))
+                    .collect();
+                fxz::io::glb::write(&fxz::io::glb::GlbAnimation {
+                    positions: &pos,
+                    triangles: &surface.triangles,
+                    names: &[],
+                    targets: &[],
+                    times: &[],
+                    weights: &[],
+                    interpolation: "LINEAR",
+                    normals: false,
                 })
-                .collect();
-            let glb = fxz::io::glb::write(&fxz::io::glb::GlbAnimation {
-                positions: &pos,
-                triangles: &surface.triangles,
-                names: &[],
-                targets: &[],
-                times: &[],
-                weights: &[],
-                interpolation: "LINEAR",
-                normals: false,
-            });
-            write_atomic(&output, &glb, &[&mesh, &rig, &landmarks])?;
+            } else {
+                // Each expression rises and falls in its own second.
+                let k = sets.len();
+                let times: Vec<f32> = (0..=2 * k).map(|t| t as f32 * 0.5).collect();
+                let weights: Vec<Vec<f32>> = (0..=2 * k)
+                    .map(|t| {
+                        (0..k)
+                            .map(|j| if t == 2 * j + 1 { 1.0 } else { 0.0 })
+                            .collect()
+                    })
+                    .collect();
+                let names: Vec<String> = sets.iter().map(|(n, _)| n.clone()).collect();
+                let pos: Vec<[f32; 3]> = surface.positions.iter().map(to32).collect();
+                fxz::io::glb::write(&fxz::io::glb::GlbAnimation {
+                    positions: &pos,
+                    triangles: &surface.triangles,
+                    names: &names,
+                    targets: &deltas,
+                    times: &times,
+                    weights: &weights,
+                    interpolation: "LINEAR",
+                    normals: true,
+                })
+            };
+            write_atomic(&output, &glb, &[&mesh, Path::new(&rig_name), &landmarks])?;
             println!(
-                "wrote {} ({} bytes; FAPU {fapu:.4})",
+                "wrote {} ({} bytes; {} expression(s); FAPU {fapu:.4})",
                 output.display(),
-                glb.len()
+                glb.len(),
+                sets.len()
             );
             Ok(ExitCode::SUCCESS)
         }
@@ -1209,10 +1310,14 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Synth { output } => {
+        Command::Synth { landmarks, output } => {
             let a = fxz::synth::face();
             let bytes = animation_glb(&a);
             write_atomic(&output, &bytes, &[])?;
+            if let Some(l) = landmarks {
+                write_atomic(&l, fxz::synth::face_landmarks_json().as_bytes(), &[])?;
+                println!("wrote {}", l.display());
+            }
             println!(
                 "wrote {} ({} bytes, {} vertices, {} frames)",
                 output.display(),
