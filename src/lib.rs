@@ -32,6 +32,8 @@ pub mod basis;
 pub mod blend;
 #[cfg(feature = "encoder")]
 pub mod clone;
+#[cfg(feature = "encoder")]
+pub mod compare;
 pub mod container;
 pub mod decode;
 #[cfg(feature = "encoder")]

@@ -1,6 +1,8 @@
 //! The `fxz` binary on bad input: one clear error line, a non-zero exit code, no panic, no
 //! output file. And the README's main command on the embedded default.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -318,4 +320,160 @@ fn muscle_preset_writes_six_expressions_and_blend_writes_a_one_target_fxz() {
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let d = fxz::Decoder::new(&std::fs::read(&out).unwrap()).unwrap();
     assert_eq!(d.target_count(), 1);
+}
+
+fn glb_json(b: &[u8]) -> serde_json::Value {
+    let l = u32::from_le_bytes([b[12], b[13], b[14], b[15]]) as usize;
+    serde_json::from_slice(&b[20..20 + l]).unwrap()
+}
+
+#[test]
+fn decode_with_template_keeps_the_asset_and_carries_the_decoded_targets() {
+    // facecap.glb: meshopt-compressed, quantised positions scaled by the node transform,
+    // four meshes, four animations. The decoded targets must go back into that asset.
+    let Some(shared) = common::shared() else {
+        return;
+    };
+    let orig = shared.join("corpora/facecap/facecap.glb");
+    let fxz_file = tmp("template.fxz");
+    let r = bin()
+        .arg("encode")
+        .arg(&orig)
+        .arg(&fxz_file)
+        .args(["--max-error", "0.1%", "--control-points", "64"])
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let out = tmp("template.glb");
+    let r = bin()
+        .arg("decode")
+        .arg(&fxz_file)
+        .arg(&out)
+        .arg("--template")
+        .arg(&orig)
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let (a, b) = (
+        glb_json(&std::fs::read(&orig).unwrap()),
+        glb_json(&std::fs::read(&out).unwrap()),
+    );
+    for key in [
+        "meshes",
+        "nodes",
+        "materials",
+        "textures",
+        "images",
+        "skins",
+        "animations",
+        "scenes",
+        "extensionsRequired",
+        "extensionsUsed",
+    ] {
+        assert_eq!(
+            a[key].as_array().map(Vec::len),
+            b[key].as_array().map(Vec::len),
+            "{key} changed"
+        );
+    }
+    assert_eq!(a["animations"], b["animations"], "animations must be kept");
+    // Read back: the template's rest pose, and the decoder's targets.
+    let back = fxz::io::read(&out, None).unwrap();
+    let src = fxz::io::read(&orig, None).unwrap();
+    assert_eq!(
+        back.rest, src.rest,
+        "rest positions must stay the template's"
+    );
+    let dec = fxz::Decoder::new(&std::fs::read(&fxz_file).unwrap()).unwrap();
+    let fxz::io::Content::Targets { deltas, .. } = &back.content else {
+        panic!("targets expected")
+    };
+    let rest_w = dec.welded_rest();
+    let mut shape = vec![0.0f32; dec.vertex_count() * 3];
+    let diag = src.diagonal();
+    let mut worst = 0.0f64;
+    for (j, d) in deltas.iter().enumerate() {
+        dec.target_shape(j, &mut shape).unwrap();
+        for (i, got) in d.iter().enumerate() {
+            let w = dec.model().map[i] as usize;
+            for k in 0..3 {
+                let want = f64::from(shape[3 * i + k]) - rest_w[3 * w + k];
+                worst = worst.max((f64::from(got[k]) - want).abs());
+            }
+        }
+    }
+    assert!(
+        worst < 1e-6 * diag,
+        "template targets differ from the decoder's by {worst}"
+    );
+    // And the whole animation against the original, through `fxz compare`.
+    let r = bin()
+        .arg("compare")
+        .arg(&orig)
+        .arg(&out)
+        .arg("--json")
+        .output()
+        .unwrap();
+    assert!(r.status.success());
+    let j: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    let max_rel = j["error"]["max_rel"].as_f64().unwrap();
+    assert!(
+        max_rel > 0.0 && max_rel <= 1.2e-3,
+        "template glb max error {max_rel} of the diagonal"
+    );
+    assert_eq!(j["unmatched_within_radius"], 0);
+    // A template that is another asset is refused with one line and no output.
+    let wrong = tmp("wrong.glb");
+    let r = bin()
+        .arg("decode")
+        .arg(&fxz_file)
+        .arg(&wrong)
+        .arg("--template")
+        .arg(shared.join("corpora/threejs/Horse.glb"))
+        .output()
+        .unwrap();
+    assert!(!r.status.success() && !wrong.exists());
+    assert!(String::from_utf8_lossy(&r.stderr).contains("vertices"));
+}
+
+#[test]
+fn frames_without_residual_decode_to_basis_targets_driven_by_the_parameters() {
+    let Some(shared) = common::shared() else {
+        return;
+    };
+    let pc2 = shared.join("corpora/md2/sydney_frames.pc2");
+    let f = tmp("basis_targets.fxz");
+    let r = bin()
+        .arg("encode")
+        .arg(&pc2)
+        .arg(&f)
+        .args(["--control-points", "32"])
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let glb = tmp("basis_targets.glb");
+    let r = bin().arg("decode").arg(&f).arg(&glb).output().unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let dec = fxz::Decoder::new(&std::fs::read(&f).unwrap()).unwrap();
+    assert!(dec.model().residual.is_none());
+    let back = fxz::io::read(&glb, None).unwrap();
+    let fxz::io::Content::Targets { deltas, times, .. } = &back.content else {
+        panic!("targets expected")
+    };
+    assert_eq!(deltas.len(), 3 * 32, "3·m basis targets");
+    assert_eq!(times.len(), dec.frame_count());
+    // Every frame of the glb is the decoder's frame (welded vertices, glb order).
+    let diag = dec.model().diagonal;
+    let mut pos = vec![0.0f32; dec.vertex_count() * 3];
+    let mut worst = 0.0f64;
+    for fr in 0..dec.frame_count() {
+        dec.decode_frame(fr, &mut pos).unwrap();
+        let got = back.frame_positions(fr);
+        for (o, &w) in dec.model().map.iter().enumerate() {
+            for a in 0..3 {
+                worst = worst.max((got[3 * w as usize + a] - f64::from(pos[3 * o + a])).abs());
+            }
+        }
+    }
+    assert!(worst < 1e-5 * diag, "glb frames differ by {worst}");
 }

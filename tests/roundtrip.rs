@@ -402,3 +402,56 @@ fn vertex_cache_formats_read_the_same_frames() {
     let e = fxz::io::read(&dir.join("bad.mdd"), None).unwrap_err();
     assert!(e.to_string().contains("MDD header says"), "{e}");
 }
+
+#[test]
+fn retime_resamples_weight_tracks_and_retimes_caches() {
+    let a = fxz::synth::face();
+    let mut b = a.clone();
+    b.retime(10.0, 10_000).unwrap();
+    let (
+        fxz::io::Content::Targets {
+            times: t0,
+            weights: w0,
+            ..
+        },
+        fxz::io::Content::Targets {
+            times: t1,
+            weights: w1,
+            ..
+        },
+    ) = (&a.content, &b.content)
+    else {
+        panic!("targets expected")
+    };
+    // 30 fps keys over 2.967 s resampled at 10 fps: 30 keys, every third original key.
+    assert_eq!(t1.len(), 30);
+    for (f, (t, w)) in t1.iter().zip(w1).enumerate() {
+        assert!((t - f as f64 / 10.0).abs() < 1e-12);
+        let k = 3 * f;
+        assert!((t0[k] - t).abs() < 1e-9);
+        for (x, y) in w.iter().zip(&w0[k]) {
+            assert!((x - y).abs() < 1e-6, "key {f}: {x} vs {y}");
+        }
+    }
+    // Halfway between two keys: the mean of their weights.
+    let mut c = a.clone();
+    c.retime(60.0, 10_000).unwrap();
+    let fxz::io::Content::Targets { weights: w2, .. } = &c.content else {
+        unreachable!()
+    };
+    for (x, (p, q)) in w2[1].iter().zip(w0[0].iter().zip(&w0[1])) {
+        assert!((x - 0.5 * (p + q)).abs() < 1e-6);
+    }
+    // Too many keys, or a bad rate, is an error, not an allocation.
+    assert!(a.clone().retime(1e9, 10_000).is_err());
+    assert!(a.clone().retime(0.0, 10_000).is_err());
+    // A cache: frame f at f / fps.
+    let mut m = fxz::synth::mini(true);
+    m.retime(24.0, 10_000).unwrap();
+    let fxz::io::Content::Frames { times, .. } = &m.content else {
+        panic!("frames expected")
+    };
+    for (f, t) in times.iter().enumerate() {
+        assert!((t - f as f64 / 24.0).abs() < 1e-12);
+    }
+}

@@ -64,6 +64,10 @@ struct InputArgs {
     /// the mesh, back to back).
     #[arg(long)]
     animation: Option<String>,
+    /// Frame rate: times of a vertex cache's or OBJ sequence's frames (replacing the file's
+    /// own), or the rate at which a glTF weight track is resampled (linear between keys).
+    #[arg(long)]
+    fps: Option<f64>,
 }
 
 impl InputArgs {
@@ -72,7 +76,11 @@ impl InputArgs {
             mesh: self.mesh.clone(),
             animation: self.animation.clone(),
         };
-        fxz::io::read_with(&self.input, self.rest.as_deref(), &opts)
+        let mut a = fxz::io::read_with(&self.input, self.rest.as_deref(), &opts)?;
+        if let Some(fps) = self.fps {
+            a.retime(fps, fxz::Limits::default().max_frames as usize)?;
+        }
+        Ok(a)
     }
 }
 
@@ -135,13 +143,27 @@ enum Command {
     /// Decode a .fxz file to a glb (plays in glTF viewers) or a PC2/MDD vertex cache.
     ///
     /// Expressions-mode files become the reconstructed morph targets plus the weight
-    /// animation; frames-mode files become one-hot frame targets (exact). The glb carries
-    /// the welded surface (one vertex per position and trajectory).
+    /// animation. Frames-mode files become 3·m morph targets (the basis times each axis)
+    /// driven by the parameter tracks when the file has no residual and 3·m is below the
+    /// frame count, else one target per frame with one-hot weights; both are exact. The glb
+    /// carries the welded surface (one vertex per position and trajectory).
+    ///
+    /// With --template ORIG.glb (expressions mode), the decoded morph targets go back into
+    /// the original asset instead: its vertices, materials, textures, skin, other meshes
+    /// and animations are kept.
+    ///
+    /// Example: fxz decode face.fxz face.glb --template original.glb
     Decode {
         /// Input .fxz.
         input: PathBuf,
         /// Output .glb, .pc2 or .mdd.
         output: PathBuf,
+        /// The glb the .fxz was encoded from: write its asset with the decoded targets.
+        #[arg(long)]
+        template: Option<PathBuf>,
+        /// With --template: the mesh that was encoded (name or index), as given to encode.
+        #[arg(long)]
+        mesh: Option<String>,
     },
     /// Show what a .fxz file holds: header, sections and sizes, target names.
     Info {
@@ -164,6 +186,27 @@ enum Command {
         /// Fail (exit code 1) if the max error exceeds this (absolute or %).
         #[arg(long)]
         max_error: Option<String>,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Measure one animation against another whose vertices may be numbered differently
+    /// (another tool's output, e.g. `gltfpack -cc`, or a decoded glb), in the same metrics
+    /// as `fxz verify`.
+    ///
+    /// Each reference vertex is matched to the candidate vertex within --radius of its rest
+    /// position whose motion is closest; the candidate is sampled at the reference's key
+    /// times.
+    ///
+    /// Example: fxz compare facecap_plain.glb facecap_gltfpack.glb
+    Compare {
+        /// The reference animation (.glb/.gltf/.pc2, or an OBJ-sequence folder).
+        reference: PathBuf,
+        /// The animation to measure.
+        candidate: PathBuf,
+        /// Search radius for the correspondence (absolute, or % of the diagonal).
+        #[arg(long, default_value = "0.1%")]
+        radius: String,
         /// Print JSON.
         #[arg(long)]
         json: bool,
@@ -302,6 +345,21 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    // `fxz info x.fxz | head` closes stdout early; `println!` then panics. Exit quietly, as
+    // Unix tools do on SIGPIPE, and keep the default report for every other panic.
+    let default_hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let msg = info
+            .payload()
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| info.payload().downcast_ref::<&str>().copied())
+            .unwrap_or("");
+        if msg.starts_with("failed printing to stdout") {
+            std::process::exit(141);
+        }
+        default_hook(info);
+    }));
     let cli = Cli::parse();
     match run(cli) {
         Ok(code) => code,
@@ -602,7 +660,12 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Decode { input, output } => {
+        Command::Decode {
+            input,
+            output,
+            template,
+            mesh,
+        } => {
             let bytes = read_file(&input)?;
             let pb = spinner("opening (rebuilding the basis if implicit)");
             let dec = Decoder::new(&bytes).map_err(|e| in_file(&input, e))?;
@@ -612,9 +675,27 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                 .and_then(|e| e.to_str())
                 .unwrap_or("")
                 .to_ascii_lowercase();
-            let out = match ext.as_str() {
-                "glb" => decoded_glb(&dec),
-                "pc2" | "mdd" => {
+            let out = match (ext.as_str(), &template) {
+                ("glb", Some(t)) => {
+                    let out = templated_glb(&dec, t, mesh)?;
+                    pb.finish_and_clear();
+                    write_atomic(&output, &out, &[&input, t])?;
+                    println!(
+                        "wrote {} ({} bytes: {} with {} decoded targets)",
+                        output.display(),
+                        out.len(),
+                        t.display(),
+                        dec.target_count()
+                    );
+                    return Ok(ExitCode::SUCCESS);
+                }
+                (_, Some(_)) => {
+                    return Err(Error::InvalidArgument(
+                        "--template needs a .glb output".into(),
+                    ));
+                }
+                ("glb", None) => decoded_glb(&dec),
+                ("pc2" | "mdd", None) => {
                     let frames: Vec<Vec<[f32; 3]>> = dec
                         .frames()
                         .map(|f| f.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect())
@@ -743,6 +824,51 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                     eprintln!("fxz: error: max error {:.4e} exceeds {:.4e}", err.max, l);
                     return Ok(ExitCode::FAILURE);
                 }
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Compare {
+            reference,
+            candidate,
+            radius,
+            json,
+        } => {
+            let a = fxz::io::read(&reference, None)?;
+            let b = fxz::io::read(&candidate, None)?;
+            let diag = a.diagonal();
+            let radius = parse_error(&radius, diag)?;
+            let pb = spinner("matching vertices");
+            let corr = fxz::compare::correspond(&a, &b, radius)?;
+            pb.set_message("measuring");
+            let err = fxz::compare::compare(&a, &b, &corr)?;
+            pb.finish_and_clear();
+            let size = |p: &Path| std::fs::metadata(p).map(|m| m.len()).unwrap_or(0);
+            let (sa, sb) = (size(&reference), size(&candidate));
+            if json {
+                println!(
+                    "{}",
+                    serde_json::json!({
+                        "reference": reference.display().to_string(),
+                        "candidate": candidate.display().to_string(),
+                        "reference_bytes": sa, "candidate_bytes": sb,
+                        "reference_vertices": a.vertex_count(), "candidate_vertices": b.vertex_count(),
+                        "unmatched_within_radius": corr.far, "max_rest_distance": corr.max_rest_distance,
+                        "error": error_json(&err),
+                    })
+                );
+            } else {
+                println!(
+                    "{} vertices matched to {} candidate vertices ({} beyond the radius; largest rest distance {:.3e})",
+                    a.vertex_count(),
+                    b.vertex_count(),
+                    corr.far,
+                    corr.max_rest_distance
+                );
+                println!(
+                    "size: {sb} bytes vs {sa} (reference / candidate = {:.2})",
+                    sa as f64 / sb.max(1) as f64
+                );
+                print_error(&err);
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -1409,6 +1535,68 @@ fn animation_glb(a: &fxz::io::Animation) -> Vec<u8> {
 }
 
 /// The decoded animation as a glb on the welded surface.
+/// The template glb with the decoded targets: checks that the template is the encoded
+/// asset (same vertex count, rest positions within 1 % of the diagonal).
+fn templated_glb(dec: &Decoder, t: &Path, mesh: Option<String>) -> Result<Vec<u8>, Error> {
+    let name = t.display().to_string();
+    if dec.info().mode != Mode::Expressions {
+        return Err(Error::InvalidArgument(
+            "--template needs an expressions-mode .fxz (morph targets)".into(),
+        ));
+    }
+    let opts = fxz::io::gltf::Options {
+        mesh,
+        animation: None,
+    };
+    let orig = fxz::io::gltf::read(t, &opts)?;
+    let n = dec.vertex_count();
+    if orig.vertex_count() != n {
+        return Err(Error::Input {
+            path: name,
+            message: format!(
+                "the template mesh has {} vertices, the .fxz {n}: not the encoded asset (or give --mesh)",
+                orig.vertex_count()
+            ),
+        });
+    }
+    let rest_w = dec.welded_rest();
+    let map = &dec.model().map;
+    let rest: Vec<[f64; 3]> = map
+        .iter()
+        .map(|&w| {
+            let w = w as usize;
+            [rest_w[3 * w], rest_w[3 * w + 1], rest_w[3 * w + 2]]
+        })
+        .collect();
+    let tol = 1e-2 * dec.model().diagonal.max(f64::MIN_POSITIVE);
+    if let Some((v, d)) = rest
+        .iter()
+        .zip(&orig.rest)
+        .map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>().sqrt())
+        .enumerate()
+        .find(|&(_, d)| d > tol)
+    {
+        return Err(Error::Input {
+            path: name,
+            message: format!(
+                "vertex {v} of the template is {d:.4e} away from the .fxz's: not the encoded asset"
+            ),
+        });
+    }
+    let mut shape = vec![0.0f32; n * 3];
+    let mut deltas = Vec::with_capacity(dec.target_count());
+    for j in 0..dec.target_count() {
+        dec.target_shape(j, &mut shape)?;
+        deltas.push(
+            (0..n)
+                .map(|i| [0, 1, 2].map(|a| (f64::from(shape[3 * i + a]) - rest[i][a]) as f32))
+                .collect::<Vec<_>>(),
+        );
+    }
+    let bytes = read_file(t)?;
+    fxz::io::gltf::replace_targets(&bytes, &name, &opts, &deltas)
+}
+
 fn decoded_glb(dec: &Decoder) -> Vec<u8> {
     let rest = f3(dec.welded_rest());
     let tris = dec.model().triangles.clone();
@@ -1425,6 +1613,46 @@ fn decoded_glb(dec: &Decoder) -> Vec<u8> {
             .collect();
         let names = dec.target_names();
         let (_, weights) = dec.weight_track();
+        fxz::io::glb::write(&fxz::io::glb::GlbAnimation {
+            positions: &rest,
+            triangles: &tris,
+            names: &names,
+            targets: &targets,
+            times: &times,
+            weights: &weights,
+            interpolation: interp,
+            normals: true,
+        })
+    } else if dec.model().residual.is_none() && 3 * dec.info().control_points < fc {
+        // The paper's own representation: 3·m targets (column c of B along axis a) whose
+        // weights are the parameter tracks P_f. Exact, since positions are linear in P, and
+        // smaller than one target per frame when 3·m < frames.
+        let basis = dec.basis();
+        let m = basis.cols();
+        let mut targets = Vec::with_capacity(3 * m);
+        let mut names = Vec::with_capacity(3 * m);
+        for c in 0..m {
+            for a in 0..3 {
+                targets.push(
+                    (0..basis.rows())
+                        .map(|i| {
+                            let mut v = [0.0f32; 3];
+                            v[a] = basis.get(i, c) as f32;
+                            v
+                        })
+                        .collect::<Vec<_>>(),
+                );
+                names.push(format!("cp{c}_{}", ["x", "y", "z"][a]));
+            }
+        }
+        let step = dec.model().params.step;
+        let weights: Vec<Vec<f32>> = dec
+            .model()
+            .params
+            .q
+            .chunks_exact(3 * m)
+            .map(|p| p.iter().map(|&q| (q as f64 * step) as f32).collect())
+            .collect();
         fxz::io::glb::write(&fxz::io::glb::GlbAnimation {
             positions: &rest,
             triangles: &tris,

@@ -447,9 +447,11 @@ impl Doc<'_> {
         Some(m)
     }
 
-    fn animation(&self, opts: &Options) -> Result<Animation> {
+    /// The mesh [`read`] decodes: the one `opts` names, or the one with the most morph
+    /// targets.
+    fn chosen_mesh(&self, opts: &Options) -> Result<usize> {
         let meshes = self.json["meshes"].as_array().cloned().unwrap_or_default();
-        let chosen = match &opts.mesh {
+        Ok(match &opts.mesh {
             Some(sel) => meshes
                 .iter()
                 .enumerate()
@@ -477,7 +479,12 @@ impl Doc<'_> {
                     _ => return Err(self.e("no mesh has morph targets")),
                 }
             }
-        };
+        })
+    }
+
+    fn animation(&self, opts: &Options) -> Result<Animation> {
+        let meshes = self.json["meshes"].as_array().cloned().unwrap_or_default();
+        let chosen = self.chosen_mesh(opts)?;
         let mesh = &meshes[chosen];
         let node = self.json["nodes"].as_array().and_then(|ns| {
             ns.iter()
@@ -677,6 +684,181 @@ impl Doc<'_> {
         let _ = defaults;
         Ok((times, weights))
     }
+}
+
+/// Puts new morph-target position deltas (model units, the vertex order [`read`] gives:
+/// primitives back to back) into a GLB template for the mesh [`read`] would pick, and
+/// returns the new GLB. Everything else in the template (materials, textures, skins, other
+/// meshes, node and weight animations, extensions) is kept: the new deltas go into new
+/// float accessors appended to the binary chunk, in the mesh's own space (the mesh node's
+/// world transform undone, so a `KHR_mesh_quantization` node scale still applies), and the
+/// old target accessors are left unreferenced. Normal and tangent deltas stay the
+/// template's own.
+///
+/// # Errors
+/// [`Error::Input`] for a template that is not a GLB, whose mesh has another vertex or
+/// target count, whose buffer 0 is not the binary chunk, or whose mesh transform is singular.
+pub fn replace_targets(
+    bytes: &[u8],
+    name: &str,
+    opts: &Options,
+    deltas: &[Vec<[f32; 3]>],
+) -> Result<Vec<u8>> {
+    if !bytes.starts_with(b"glTF") {
+        return Err(err(name, "a template must be a .glb (binary glTF)"));
+    }
+    let (json_bytes, bin) = split_glb(bytes, name)?;
+    let json: Value =
+        serde_json::from_slice(json_bytes).map_err(|e| err(name, format!("invalid JSON: {e}")))?;
+    let doc = Doc {
+        name,
+        json,
+        buffers: Vec::new(),
+        meshopt: Default::default(),
+    };
+    let chosen = doc.chosen_mesh(opts)?;
+    let node = doc.json["nodes"].as_array().and_then(|ns| {
+        ns.iter()
+            .position(|n| n["mesh"].as_u64() == Some(chosen as u64))
+    });
+    let world = node
+        .and_then(|n| doc.node_world(n))
+        .unwrap_or_else(identity);
+    let inv = invert3(&world).ok_or_else(|| {
+        err(
+            name,
+            format!("mesh {chosen}: the node transform is singular"),
+        )
+    })?;
+    let mut json = doc.json;
+    if json["buffers"][0]["uri"].is_string() {
+        return Err(err(
+            name,
+            "buffer 0 has a URI: fxz appends to the GLB binary chunk",
+        ));
+    }
+    let prims = json["meshes"][chosen]["primitives"]
+        .as_array()
+        .cloned()
+        .unwrap_or_default();
+    let mut counts = Vec::with_capacity(prims.len());
+    for (pi, p) in prims.iter().enumerate() {
+        let t = p["targets"].as_array().map_or(0, |t| t.len());
+        if t != deltas.len() {
+            return Err(err(
+                name,
+                format!(
+                    "mesh {chosen} primitive {pi} has {t} morph targets, the .fxz {}",
+                    deltas.len()
+                ),
+            ));
+        }
+        let count = p["attributes"]["POSITION"]
+            .as_u64()
+            .and_then(|a| json["accessors"][a as usize]["count"].as_u64())
+            .ok_or_else(|| {
+                err(
+                    name,
+                    format!("mesh {chosen} primitive {pi}: no POSITION count"),
+                )
+            })?;
+        counts.push(count as usize);
+    }
+    let total: usize = counts.iter().sum();
+    if let Some(d) = deltas.iter().find(|d| d.len() != total) {
+        return Err(err(
+            name,
+            format!("mesh {chosen} has {total} vertices, the .fxz {}", d.len()),
+        ));
+    }
+    let mut bin = bin.map(<[u8]>::to_vec).unwrap_or_default();
+    let mut views = json["bufferViews"].as_array().cloned().unwrap_or_default();
+    let mut accessors = json["accessors"].as_array().cloned().unwrap_or_default();
+    let mut base = 0usize;
+    for (pi, &count) in counts.iter().enumerate() {
+        for (k, d) in deltas.iter().enumerate() {
+            while bin.len() % 4 != 0 {
+                bin.push(0);
+            }
+            let off = bin.len();
+            let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+            for v in &d[base..base + count] {
+                let l = xform_vec(&inv, [f64::from(v[0]), f64::from(v[1]), f64::from(v[2])]);
+                for a in 0..3 {
+                    let x = l[a] as f32;
+                    bin.extend_from_slice(&x.to_le_bytes());
+                    lo[a] = lo[a].min(x);
+                    hi[a] = hi[a].max(x);
+                }
+            }
+            if count == 0 {
+                (lo, hi) = ([0.0; 3], [0.0; 3]);
+            }
+            views.push(serde_json::json!({"buffer": 0, "byteOffset": off, "byteLength": count * 12, "target": 34962}));
+            accessors.push(serde_json::json!({"bufferView": views.len() - 1, "componentType": 5126, "count": count, "type": "VEC3", "min": lo, "max": hi}));
+            json["meshes"][chosen]["primitives"][pi]["targets"][k]["POSITION"] =
+                serde_json::json!(accessors.len() - 1);
+        }
+        base += count;
+    }
+    while bin.len() % 4 != 0 {
+        bin.push(0);
+    }
+    json["bufferViews"] = Value::Array(views);
+    json["accessors"] = Value::Array(accessors);
+    match json["buffers"].as_array_mut() {
+        Some(b) if !b.is_empty() => b[0]["byteLength"] = serde_json::json!(bin.len()),
+        _ => json["buffers"] = serde_json::json!([{"byteLength": bin.len()}]),
+    }
+    let mut js = json.to_string().into_bytes();
+    while js.len() % 4 != 0 {
+        js.push(b' ');
+    }
+    let total = 12 + 8 + js.len() + 8 + bin.len();
+    let mut out = Vec::with_capacity(total);
+    out.extend_from_slice(b"glTF");
+    out.extend_from_slice(&2u32.to_le_bytes());
+    out.extend_from_slice(&(total as u32).to_le_bytes());
+    out.extend_from_slice(&(js.len() as u32).to_le_bytes());
+    out.extend_from_slice(&0x4E4F534Au32.to_le_bytes());
+    out.extend_from_slice(&js);
+    out.extend_from_slice(&(bin.len() as u32).to_le_bytes());
+    out.extend_from_slice(&0x004E4942u32.to_le_bytes());
+    out.extend_from_slice(&bin);
+    Ok(out)
+}
+
+/// Inverse of the linear (upper-left 3 × 3) part of `m`, as a 4 × 4 with no translation.
+fn invert3(m: &[[f64; 4]; 4]) -> Option<[[f64; 4]; 4]> {
+    let a = |i: usize, j: usize| m[i][j];
+    let det = a(0, 0) * (a(1, 1) * a(2, 2) - a(1, 2) * a(2, 1))
+        - a(0, 1) * (a(1, 0) * a(2, 2) - a(1, 2) * a(2, 0))
+        + a(0, 2) * (a(1, 0) * a(2, 1) - a(1, 1) * a(2, 0));
+    if !(det.abs() > 1e-300) || !det.is_finite() {
+        return None;
+    }
+    let mut r = identity();
+    for i in 0..3 {
+        for j in 0..3 {
+            // Cofactor of (j, i) over the determinant.
+            let (r0, r1) = (
+                [0, 1, 2]
+                    .iter()
+                    .filter(|&&x| x != j)
+                    .copied()
+                    .collect::<Vec<_>>(),
+                [0, 1, 2]
+                    .iter()
+                    .filter(|&&x| x != i)
+                    .copied()
+                    .collect::<Vec<_>>(),
+            );
+            let minor = a(r0[0], r1[0]) * a(r0[1], r1[1]) - a(r0[0], r1[1]) * a(r0[1], r1[0]);
+            let sign = if (i + j) % 2 == 0 { 1.0 } else { -1.0 };
+            r[i][j] = sign * minor / det;
+        }
+    }
+    Some(r)
 }
 
 fn identity() -> [[f64; 4]; 4] {

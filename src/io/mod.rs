@@ -121,6 +121,69 @@ impl Animation {
         d
     }
 
+    /// Sets the frame rate: a vertex cache's frames get times `f / fps` (replacing the
+    /// file's own timing); a weight track is resampled at `fps` from its first to its last
+    /// key, weights linear between keys (what glTF players do for LINEAR tracks).
+    ///
+    /// # Errors
+    /// [`Error::InvalidArgument`] for a rate that is not positive and finite, or a resampled
+    /// track of more than `max_keys` keys.
+    pub fn retime(&mut self, fps: f64, max_keys: usize) -> Result<()> {
+        if !(fps > 0.0 && fps.is_finite()) {
+            return Err(Error::InvalidArgument(format!(
+                "--fps must be a positive number, got {fps}"
+            )));
+        }
+        match &mut self.content {
+            Content::Frames { times, .. } => {
+                for (f, t) in times.iter_mut().enumerate() {
+                    *t = f as f64 / fps;
+                }
+            }
+            Content::Targets { times, weights, .. } => {
+                let (Some(&t0), Some(&t1)) = (times.first(), times.last()) else {
+                    return Ok(());
+                };
+                let count = ((t1 - t0) * fps).floor() + 1.0;
+                if !(count <= max_keys as f64) {
+                    return Err(Error::InvalidArgument(format!(
+                        "--fps {fps} over {:.3} s gives {count} keys, more than {max_keys}",
+                        t1 - t0
+                    )));
+                }
+                let count = count as usize;
+                let mut nt = Vec::with_capacity(count);
+                let mut nw = Vec::with_capacity(count);
+                for f in 0..count {
+                    let t = t0 + f as f64 / fps;
+                    let k = times.partition_point(|&x| x <= t);
+                    let w = if k == 0 {
+                        weights[0].clone()
+                    } else if k >= times.len() {
+                        weights[times.len() - 1].clone()
+                    } else {
+                        let (a, b) = (times[k - 1], times[k]);
+                        let s = if b > a {
+                            ((t - a) / (b - a)) as f32
+                        } else {
+                            0.0
+                        };
+                        weights[k - 1]
+                            .iter()
+                            .zip(&weights[k])
+                            .map(|(&x, &y)| x + s * (y - x))
+                            .collect()
+                    };
+                    nt.push(t);
+                    nw.push(w);
+                }
+                *times = nt;
+                *weights = nw;
+            }
+        }
+        Ok(())
+    }
+
     /// The arrays that welding must respect: every target delta, or every frame.
     pub fn motion_arrays(&self) -> Vec<&[[f32; 3]]> {
         match &self.content {
