@@ -20,7 +20,9 @@ pub struct Correspondence {
     pub max_rest_distance: f64,
 }
 
-/// Matches every reference vertex to a candidate vertex: the nearest candidate vertex in
+/// Matches every reference vertex to a candidate vertex. A candidate with the reference's
+/// vertex count whose every vertex lies within `radius` of its namesake keeps the identity.
+/// Otherwise: the nearest candidate vertex in
 /// the rest pose within `radius`; among candidates as near as that (within 1 % of
 /// `radius`), the one whose motion (its displacement at up to 64 evenly spread reference
 /// frames) is closest, so that coincident vertices (the two lips of a closed mouth, seam
@@ -46,6 +48,28 @@ pub fn correspond(
     };
     // Motion signatures at the reference's sampled frame times (the candidate's sampled at
     // the same times when it has a weight track).
+    let d2 = |a: &[f64; 3], b: &[f64; 3]| (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>();
+    // A candidate that keeps the reference's vertex order (same count, every vertex within
+    // the radius of its namesake) needs no search: the identity is the correspondence.
+    if candidate.rest.len() == reference.rest.len()
+        && reference
+            .rest
+            .iter()
+            .zip(&candidate.rest)
+            .all(|(a, b)| d2(a, b) <= radius * radius)
+    {
+        let max_rest = reference
+            .rest
+            .iter()
+            .zip(&candidate.rest)
+            .map(|(a, b)| d2(a, b).sqrt())
+            .fold(0.0, f64::max);
+        return Ok(Correspondence {
+            map: (0..reference.rest.len() as u32).collect(),
+            far: 0,
+            max_rest_distance: max_rest,
+        });
+    }
     let how = sampling(reference, candidate);
     let ref_frames = sig_frames(reference);
     let ref_times: Vec<f64> = ref_frames
@@ -72,7 +96,6 @@ pub fn correspond(
     for (i, p) in candidate.rest.iter().enumerate() {
         grid.entry(key(p)).or_default().push(i as u32);
     }
-    let d2 = |a: &[f64; 3], b: &[f64; 3]| (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>();
     let motion = |r: usize, c: usize| -> f64 {
         rsig.iter()
             .zip(&csig)

@@ -46,6 +46,7 @@ fn synth_glb(nan: bool, targets: bool) -> Vec<u8> {
         weights,
         interpolation: "LINEAR",
         normals: false,
+        normal_of: &[],
     })
 }
 
@@ -462,17 +463,16 @@ fn frames_without_residual_decode_to_basis_targets_driven_by_the_parameters() {
     };
     assert_eq!(deltas.len(), 3 * 32, "3·m basis targets");
     assert_eq!(times.len(), dec.frame_count());
-    // Every frame of the glb is the decoder's frame (welded vertices, glb order).
+    // Every frame of the glb is the decoder's frame.
     let diag = dec.model().diagonal;
     let mut pos = vec![0.0f32; dec.vertex_count() * 3];
     let mut worst = 0.0f64;
     for fr in 0..dec.frame_count() {
         dec.decode_frame(fr, &mut pos).unwrap();
         let got = back.frame_positions(fr);
-        for (o, &w) in dec.model().map.iter().enumerate() {
-            for a in 0..3 {
-                worst = worst.max((got[3 * w as usize + a] - f64::from(pos[3 * o + a])).abs());
-            }
+        // The glb keeps the file's vertex order.
+        for (g, p) in got.iter().zip(&pos) {
+            worst = worst.max((g - f64::from(*p)).abs());
         }
     }
     assert!(worst < 1e-5 * diag, "glb frames differ by {worst}");

@@ -146,7 +146,7 @@ enum Command {
     /// animation. Frames-mode files become 3·m morph targets (the basis times each axis)
     /// driven by the parameter tracks when the file has no residual and 3·m is below the
     /// frame count, else one target per frame with one-hot weights; both are exact. The glb
-    /// carries the welded surface (one vertex per position and trajectory).
+    /// keeps the original's vertex count and order (seam copies included).
     ///
     /// With --template ORIG.glb (expressions mode), the decoded morph targets go back into
     /// the original asset instead: its vertices, materials, textures, skin, other meshes
@@ -1041,6 +1041,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                 weights: &[],
                 interpolation: "LINEAR",
                 normals: false,
+                normal_of: &[],
             });
             write_atomic(&output, &glb, &[&input])?;
             println!("wrote {} ({} bytes)", output.display(), glb.len());
@@ -1208,6 +1209,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                     weights: &[],
                     interpolation: "LINEAR",
                     normals: false,
+                    normal_of: &[],
                 })
             } else {
                 // Each expression rises and falls in its own second.
@@ -1231,6 +1233,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                     weights: &weights,
                     interpolation: "LINEAR",
                     normals: true,
+                    normal_of: &[],
                 })
             };
             write_atomic(&output, &glb, &[&mesh, Path::new(&rig_name), &landmarks])?;
@@ -1489,12 +1492,6 @@ fn in_file(p: &Path, e: Error) -> Error {
     }
 }
 
-fn f3(v: &[f64]) -> Vec<[f32; 3]> {
-    v.chunks_exact(3)
-        .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32])
-        .collect()
-}
-
 /// A glb of an [`fxz::io::Animation`] with morph targets (used by `synth`).
 fn animation_glb(a: &fxz::io::Animation) -> Vec<u8> {
     let rest: Vec<[f32; 3]> = a
@@ -1519,6 +1516,7 @@ fn animation_glb(a: &fxz::io::Animation) -> Vec<u8> {
                 weights,
                 interpolation: "LINEAR",
                 normals: false,
+                normal_of: &[],
             })
         }
         fxz::io::Content::Frames { .. } => fxz::io::glb::write(&fxz::io::glb::GlbAnimation {
@@ -1530,6 +1528,7 @@ fn animation_glb(a: &fxz::io::Animation) -> Vec<u8> {
             weights: &[],
             interpolation: "LINEAR",
             normals: false,
+            normal_of: &[],
         }),
     }
 }
@@ -1598,8 +1597,32 @@ fn templated_glb(dec: &Decoder, t: &Path, mesh: Option<String>) -> Result<Vec<u8
 }
 
 fn decoded_glb(dec: &Decoder) -> Vec<u8> {
-    let rest = f3(dec.welded_rest());
-    let tris = dec.model().triangles.clone();
+    // The file's own vertices, in its order (a drop-in for the original's indices): welded
+    // values scattered through the output map, triangles on each welded vertex's first file
+    // vertex, and the other copies (seams) borrowing that vertex's normal.
+    let map = &dec.model().map;
+    let mut first = vec![u32::MAX; dec.info().welded_count];
+    for (o, &w) in map.iter().enumerate() {
+        if first[w as usize] == u32::MAX {
+            first[w as usize] = o as u32;
+        }
+    }
+    let normal_of: Vec<u32> = map.iter().map(|&w| first[w as usize]).collect();
+    let scatter = |v: &[f64]| -> Vec<[f32; 3]> {
+        map.iter()
+            .map(|&w| {
+                let w = 3 * w as usize;
+                [v[w] as f32, v[w + 1] as f32, v[w + 2] as f32]
+            })
+            .collect()
+    };
+    let rest = scatter(dec.welded_rest());
+    let tris: Vec<[u32; 3]> = dec
+        .model()
+        .triangles
+        .iter()
+        .map(|t| t.map(|w| first[w as usize]))
+        .collect();
     let fc = dec.frame_count();
     let times: Vec<f32> = (0..fc).map(|f| dec.time(f) as f32).collect();
     let interp = match dec.info().interpolation {
@@ -1609,7 +1632,7 @@ fn decoded_glb(dec: &Decoder) -> Vec<u8> {
     if dec.info().mode == Mode::Expressions {
         let k = dec.target_count();
         let targets: Vec<Vec<[f32; 3]>> = (0..k)
-            .map(|j| f3(dec.welded_target(j).unwrap_or(&[])))
+            .map(|j| scatter(dec.welded_target(j).unwrap_or(&[])))
             .collect();
         let names = dec.target_names();
         let (_, weights) = dec.weight_track();
@@ -1622,6 +1645,7 @@ fn decoded_glb(dec: &Decoder) -> Vec<u8> {
             weights: &weights,
             interpolation: interp,
             normals: true,
+            normal_of: &normal_of,
         })
     } else if dec.model().residual.is_none() && 3 * dec.info().control_points < fc {
         // The paper's own representation: 3·m targets (column c of B along axis a) whose
@@ -1634,10 +1658,10 @@ fn decoded_glb(dec: &Decoder) -> Vec<u8> {
         for c in 0..m {
             for a in 0..3 {
                 targets.push(
-                    (0..basis.rows())
-                        .map(|i| {
+                    map.iter()
+                        .map(|&w| {
                             let mut v = [0.0f32; 3];
-                            v[a] = basis.get(i, c) as f32;
+                            v[a] = basis.get(w as usize, c) as f32;
                             v
                         })
                         .collect::<Vec<_>>(),
@@ -1662,10 +1686,11 @@ fn decoded_glb(dec: &Decoder) -> Vec<u8> {
             weights: &weights,
             interpolation: interp,
             normals: true,
+            normal_of: &normal_of,
         })
     } else {
         // One target per frame, one-hot weights: exact for any residual.
-        let targets: Vec<Vec<[f32; 3]>> = (0..fc).map(|f| f3(&dec.welded_frame(f))).collect();
+        let targets: Vec<Vec<[f32; 3]>> = (0..fc).map(|f| scatter(&dec.welded_frame(f))).collect();
         let names: Vec<String> = (0..fc).map(|f| format!("frame_{f}")).collect();
         let weights: Vec<Vec<f32>> = (0..fc)
             .map(|f| (0..fc).map(|g| if f == g { 1.0 } else { 0.0 }).collect())
@@ -1679,6 +1704,7 @@ fn decoded_glb(dec: &Decoder) -> Vec<u8> {
             weights: &weights,
             interpolation: "STEP",
             normals: true,
+            normal_of: &normal_of,
         })
     }
 }

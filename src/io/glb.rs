@@ -22,6 +22,10 @@ pub struct GlbAnimation<'a> {
     pub interpolation: &'a str,
     /// Write vertex normals of the rest pose and normal deltas for every target.
     pub normals: bool,
+    /// For each vertex, the vertex whose normal it takes (empty: its own). Duplicates that
+    /// no triangle uses (seam copies kept to preserve a file's vertex order) borrow their
+    /// twin's normal, so every normal is a unit vector.
+    pub normal_of: &'a [u32],
 }
 
 /// Area-weighted unit vertex normals of f32 positions (see [`crate::render::vertex_normals`]).
@@ -30,6 +34,18 @@ pub fn vertex_normals(p: &[[f32; 3]], tris: &[[u32; 3]]) -> Vec<[f32; 3]> {
     crate::render::vertex_normals(&flat, tris)
         .iter()
         .map(|n| n.map(|x| x as f32))
+        .collect()
+}
+
+/// [`vertex_normals`], each vertex then taking the normal of `normal_of[v]` when given.
+fn normals_for(p: &[[f32; 3]], tris: &[[u32; 3]], normal_of: &[u32]) -> Vec<[f32; 3]> {
+    let n = vertex_normals(p, tris);
+    if normal_of.len() != n.len() {
+        return n;
+    }
+    normal_of
+        .iter()
+        .map(|&o| n.get(o as usize).copied().unwrap_or([0.0, 0.0, 1.0]))
         .collect()
 }
 
@@ -108,7 +124,9 @@ pub fn write(a: &GlbAnimation<'_>) -> Vec<u8> {
     let max_index = a.triangles.iter().flatten().copied().max().unwrap_or(0);
     b.accessors.push(json!({"bufferView": iv, "componentType": 5125, "count": a.triangles.len() * 3, "type": "SCALAR", "min": [0], "max": [max_index]}));
     let ia = b.accessors.len() - 1;
-    let rest_normals = a.normals.then(|| vertex_normals(a.positions, a.triangles));
+    let rest_normals = a
+        .normals
+        .then(|| normals_for(a.positions, a.triangles, a.normal_of));
     let mut targets: Vec<Value> = Vec::with_capacity(a.targets.len());
     for t in a.targets {
         let mut o = json!({"POSITION": b.vec3(t)});
@@ -119,7 +137,7 @@ pub fn write(a: &GlbAnimation<'_>) -> Vec<u8> {
                 .zip(t)
                 .map(|(p, d)| [p[0] + d[0], p[1] + d[1], p[2] + d[2]])
                 .collect();
-            let nd: Vec<[f32; 3]> = vertex_normals(&moved, a.triangles)
+            let nd: Vec<[f32; 3]> = normals_for(&moved, a.triangles, a.normal_of)
                 .iter()
                 .zip(rn)
                 .map(|(x, y)| [x[0] - y[0], x[1] - y[1], x[2] - y[2]])
