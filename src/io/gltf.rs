@@ -764,7 +764,11 @@ pub fn replace_targets(
             })?;
         counts.push(count as usize);
     }
-    let total: usize = counts.iter().sum();
+    // Checked: the counts come from the template, which may lie.
+    let total = counts
+        .iter()
+        .try_fold(0usize, |a, &c| a.checked_add(c))
+        .unwrap_or(usize::MAX);
     if let Some(d) = deltas.iter().find(|d| d.len() != total) {
         return Err(err(
             name,
