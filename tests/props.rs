@@ -210,3 +210,81 @@ fn basis_type_is_plain_data() {
     b.apply_add(&[2.0, 4.0, 6.0], &mut out);
     assert_eq!(out, vec![2.0, 4.0, 6.0, 1.0, 2.0, 3.0]);
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(16))]
+
+    /// The encoder's promise on random meshes and motions: the max error that an independent
+    /// measurement (this test's own loop over the decoded frames) finds is within the budget,
+    /// and the report never claims less than it.
+    #[test]
+    fn encoded_error_meets_the_budget_and_the_report_is_honest(
+        (w, h, jit, picks, _f, e) in case(),
+        amp in prop::collection::vec(-1.0f64..1.0, 12),
+        budget_exp in -4.0f64..-1.5,
+        frames_mode in any::<bool>(),
+        stored in any::<bool>(),
+    ) {
+        use fxz::encode::{EncodeOptions, encode};
+        use fxz::io::{Animation, Content};
+        let (v, t) = grid(w, h, &jit);
+        let n = v.len();
+        // Three smooth motions plus a little per-vertex noise (which only the residual can
+        // carry), as targets or as a 6-frame cache.
+        let motion = |k: usize, i: usize| -> [f32; 3] {
+            let p = v[i];
+            let s = (p[0] * (0.5 + k as f64) + p[1] * amp[k]).sin();
+            let noise = 0.01 * amp[(i + k) % amp.len()] * ((i * 31 + k * 7) % 13) as f64 / 13.0;
+            [(amp[3 + k] * s + noise) as f32, (amp[6 + k] * s) as f32, (amp[9 + k] * s - noise) as f32]
+        };
+        let deltas: Vec<Vec<[f32; 3]>> = (0..3).map(|k| (0..n).map(|i| motion(k, i)).collect()).collect();
+        let content = if frames_mode {
+            Content::Frames {
+                times: (0..6).map(|f| f as f64 / 30.0).collect(),
+                frames: (0..6)
+                    .map(|f| {
+                        (0..n)
+                            .map(|i| {
+                                let d = deltas[f % 3][i];
+                                let s = 0.5 + 0.1 * f as f32;
+                                [v[i][0] as f32 + s * d[0], v[i][1] as f32 + s * d[1], v[i][2] as f32 + s * d[2]]
+                            })
+                            .collect()
+                    })
+                    .collect(),
+            }
+        } else {
+            Content::Targets {
+                names: vec!["a".into(), "b".into(), "c".into()],
+                deltas,
+                times: vec![0.0, 0.5, 1.0],
+                weights: vec![vec![0.0, 0.5, 1.0], vec![1.0, 0.2, 0.0], vec![0.3, 0.3, 0.3]],
+            }
+        };
+        let a = Animation { source: "prop".into(), rest: v.clone(), triangles: t, content };
+        let diag = a.diagonal();
+        let budget = 10f64.powf(budget_exp) * diag;
+        let opts = EncodeOptions {
+            handles: Some(handles_from(n, &picks)),
+            fixed: fxz::encode::FixedChoice::None,
+            energy: energy(e),
+            max_error: Some(budget),
+            basis: if stored { fxz::model::BasisKind::Stored } else { fxz::model::BasisKind::Implicit },
+            ..Default::default()
+        };
+        let (bytes, report) = encode(&a, &opts, |_| {}).unwrap();
+        let d = fxz::Decoder::new(&bytes).unwrap();
+        let mut worst = 0.0f64;
+        let mut buf = vec![0.0f32; d.vertex_count() * 3];
+        for f in 0..a.frame_count() {
+            d.decode_frame(f, &mut buf).unwrap();
+            let want = a.frame_positions(f);
+            for (p, q) in want.chunks_exact(3).zip(buf.chunks_exact(3)) {
+                let e2: f64 = (0..3).map(|k| (p[k] - f64::from(q[k])).powi(2)).sum();
+                worst = worst.max(e2.sqrt());
+            }
+        }
+        prop_assert!(worst <= budget, "true max {worst} over the budget {budget}");
+        prop_assert!(report.error.max >= worst * (1.0 - 1e-9), "reported {} < true {worst}", report.error.max);
+    }
+}
