@@ -230,6 +230,25 @@ impl Decoder {
         let (model, info) = parse(bytes, &limits)?;
         let rest = rest_positions(&model);
         let basis = model_basis(&model, &rest)?;
+        Self::assemble(model, info, rest, basis)
+    }
+
+    /// Opens bytes the encoder has just written with the basis it built for them, skipping
+    /// the rebuild: the encoder's candidates are measured this way, and its final report
+    /// always reopens the chosen bytes with [`Decoder::new`].
+    #[cfg(feature = "encoder")]
+    pub(crate) fn with_known_basis(bytes: &[u8], basis: Basis) -> Result<Decoder> {
+        let (model, info) = parse(bytes, &Limits::default())?;
+        if basis.rows() != model.welded_count() || basis.cols() != model.handles.len() {
+            return Err(Error::InvalidArgument(
+                "the given basis does not fit the file".into(),
+            ));
+        }
+        let rest = rest_positions(&model);
+        Self::assemble(model, info, rest, basis)
+    }
+
+    fn assemble(model: FileModel, info: Info, rest: Vec<f64>, basis: Basis) -> Result<Decoder> {
         let mut d = Decoder {
             model,
             info,

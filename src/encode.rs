@@ -46,8 +46,8 @@ pub enum FixedChoice {
 /// Encoder settings.
 #[derive(Debug, Clone)]
 pub struct EncodeOptions {
-    /// Control-point count; `None` tries several and keeps the smallest file (with a budget)
-    /// or uses 128 (without).
+    /// Control-point count; `None` tries 256, 128, 64, 32 until the file grows and keeps the
+    /// smallest (with a budget), or uses 128 (without).
     pub control_points: Option<usize>,
     /// Given control points (file vertex indices), instead of automatic ones.
     pub handles: Option<Vec<u32>>,
@@ -277,7 +277,11 @@ pub fn encode(
     let counts: Vec<usize> = match (given.as_ref(), opts.control_points, opts.max_error) {
         (Some(h), _, _) => vec![h.len()],
         (None, Some(m), _) => vec![m],
-        (None, None, Some(_)) => [32usize, 64, 128, 256]
+        // Largest first: the file size is, in every corpus file measured, unimodal in m
+        // with its minimum at or near the top, so the search stops at the first count whose
+        // file is larger than the previous one (two encodes instead of four on facecap and
+        // ICT-FaceKit).
+        (None, None, Some(_)) => [256usize, 128, 64, 32]
             .into_iter()
             .filter(|&m| m <= n / 2 || m == 32)
             .collect(),
@@ -330,8 +334,11 @@ pub fn encode(
             bytes: bytes.len(),
             max_error: max_err,
         });
-        if best.as_ref().is_none_or(|b| bytes.len() < b.0.len()) {
+        let larger = best.as_ref().is_some_and(|b| bytes.len() >= b.0.len());
+        if !larger {
             best = Some((bytes, c.handles.len(), step));
+        } else if counts.len() > 1 {
+            break;
         }
     }
     let Some((bytes, m, residual_step)) = best else {
@@ -342,6 +349,14 @@ pub fn encode(
     progress("measuring the decoded file");
     let dec = Decoder::new(&bytes)?;
     let error = measure_decoded(anim, &dec, diag)?;
+    if let Some(e) = opts.max_error {
+        if error.max > e {
+            return Err(Error::Solver(format!(
+                "the decoder's own basis gives max error {:.4e}, over the budget {e:.4e}, though the encoder's met it: please report this file",
+                error.max
+            )));
+        }
+    }
     let info = dec.info();
     let cols = if mode == Mode::Frames {
         anim.frame_count()
@@ -383,18 +398,47 @@ pub fn measure_decoded(anim: &Animation, dec: &Decoder, diag: f64) -> Result<Err
             found: dec.vertex_count(),
         });
     }
-    let mut acc = ErrorAccumulator::new();
-    let mut buf = vec![0.0f32; dec.vertex_count() * 3];
     let fc = anim.frame_count();
     let from_targets = dec.frame_count() == 0;
-    for f in 0..fc {
-        if from_targets {
-            dec.target_shape(f, &mut buf)?;
-        } else {
-            dec.decode_frame(f, &mut buf)?;
+    let range = |frames: std::ops::Range<usize>| -> Result<ErrorAccumulator> {
+        let mut acc = ErrorAccumulator::new();
+        let mut buf = vec![0.0f32; dec.vertex_count() * 3];
+        for f in frames {
+            if from_targets {
+                dec.target_shape(f, &mut buf)?;
+            } else {
+                dec.decode_frame(f, &mut buf)?;
+            }
+            let dd: Vec<f64> = buf.iter().map(|&x| x as f64).collect();
+            acc.add_frame(&anim.frame_positions(f), &dd);
         }
-        let dd: Vec<f64> = buf.iter().map(|&x| x as f64).collect();
-        acc.add_frame(&anim.frame_positions(f), &dd);
+        Ok(acc)
+    };
+    // Frames are independent: measure them on every core in fixed contiguous blocks (the
+    // result does not depend on the thread count beyond float summation order).
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |t| t.get())
+        .clamp(1, 8)
+        .min(fc.max(1));
+    let per = fc.div_ceil(threads.max(1)).max(1);
+    let parts: Vec<Result<ErrorAccumulator>> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..threads)
+            .map(|t| {
+                let r = (t * per).min(fc)..((t + 1) * per).min(fc);
+                s.spawn(move || range(r))
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err(Error::Solver("a measuring thread panicked".into())))
+            })
+            .collect()
+    });
+    let mut acc = ErrorAccumulator::new();
+    for p in parts {
+        acc.merge(p?);
     }
     Ok(acc.finish(diag))
 }
@@ -519,13 +563,24 @@ impl Ctx<'_> {
                 residual,
                 cols,
             );
-            let bytes = container::write(&model.to_sections())?;
+            let sections = model.to_sections();
             let Some(e) = budget else {
+                let bytes = container::write(&sections)?;
                 let dec = decoder_with_basis(&bytes, &bhat)?;
                 let err = measure_decoded(self.anim, &dec, self.diag)?;
                 return Ok((bytes, err.max, 0.0));
             };
-            let dec = decoder_with_basis(&bytes, &bhat)?;
+            // A candidate step is measured on uncompressed bytes (the same values; zstd is
+            // lossless) and compressed only once it is accepted.
+            let raw: Vec<container::SectionOut> = sections
+                .iter()
+                .map(|s| container::SectionOut {
+                    compression: container::Compression::None,
+                    ..s.clone()
+                })
+                .collect();
+            let trial = container::write(&raw)?;
+            let dec = decoder_with_basis(&trial, &bhat)?;
             let err = measure_decoded(self.anim, &dec, self.diag)?;
             if err.max <= e || attempts >= 12 {
                 if err.max > e {
@@ -534,7 +589,7 @@ impl Ctx<'_> {
                         err.max
                     )));
                 }
-                return Ok((bytes, err.max, rstep));
+                return Ok((container::write(&sections)?, err.max, rstep));
             }
             // Shrink the step in proportion to the overshoot (with a margin).
             rstep *= (0.95 * e / err.max).min(0.9);
@@ -626,8 +681,10 @@ fn times_of(t: &[f64]) -> Times {
 }
 
 /// Opens bytes the encoder just wrote, reusing the basis it already has (identical to the
-/// decoder's rebuild: same positions, same procedure), to measure candidates quickly. The
-/// final report always reopens the bytes with a full [`Decoder::new`].
-fn decoder_with_basis(bytes: &[u8], _basis: &Basis) -> Result<Decoder> {
-    Decoder::new(bytes)
+/// decoder's rebuild: the same dequantised positions through the same procedure; for a
+/// stored basis, the dequantised one), to measure candidates without a factorisation each.
+/// The final report always reopens the chosen bytes with a full [`Decoder::new`], and
+/// `encode` fails if that measurement disagrees with the budget.
+fn decoder_with_basis(bytes: &[u8], basis: &Basis) -> Result<Decoder> {
+    Decoder::with_known_basis(bytes, basis.clone())
 }

@@ -112,8 +112,8 @@ enum Command {
         input: InputArgs,
         /// Output .fxz file.
         output: PathBuf,
-        /// Number of control points (default: with --max-error, the smallest file among
-        /// 32, 64, 128, 256; without, 128).
+        /// Number of control points (default: with --max-error, the smallest file found by
+        /// trying 256, 128, 64, 32 in turn until the file grows; without, 128).
         #[arg(long)]
         control_points: Option<usize>,
         /// Control points given as a JSON file: {"control_points": [vertex, ...]} or a bare

@@ -59,6 +59,14 @@ impl ErrorAccumulator {
         }
     }
 
+    /// Adds another accumulator's samples (for frames measured in parallel).
+    pub fn merge(&mut self, other: ErrorAccumulator) {
+        self.errors.extend(other.errors);
+        self.sum_sq += other.sum_sq;
+        self.max = self.max.max(other.max);
+        self.centred_sq += other.centred_sq;
+    }
+
     /// Share of samples whose error is at most `threshold`.
     pub fn share_below(&self, threshold: f64) -> f64 {
         if self.errors.is_empty() {
