@@ -194,3 +194,82 @@ pub fn clone_expressions(
         },
     })
 }
+
+/// An MPEG-4 face animation parameter unit, measured between named landmarks (labels as in
+/// spec/LANDMARKS.md).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FapuUnit {
+    /// Eye separation: the inner eye corners, `3.11`–`3.12` (fxz's default).
+    Es,
+    /// Eye–nose separation: the inner eye corners' midpoint to the nose tip `9.3`.
+    Ens,
+    /// Mouth–nose separation: the nose tip `9.3` to the midpoint of `8.1` and `8.2`.
+    Mns,
+    /// Mouth width: the mouth corners, `8.3`–`8.4`.
+    Mw,
+    /// Iris diameter: the left eye's upper and lower eyelid, `3.1`–`3.3`.
+    Irisd,
+}
+
+impl FapuUnit {
+    /// The MPEG-4 abbreviation.
+    pub fn name(self) -> &'static str {
+        match self {
+            FapuUnit::Es => "ES",
+            FapuUnit::Ens => "ENS",
+            FapuUnit::Mns => "MNS",
+            FapuUnit::Mw => "MW",
+            FapuUnit::Irisd => "IRISD",
+        }
+    }
+}
+
+impl std::str::FromStr for FapuUnit {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<FapuUnit> {
+        Ok(match s.to_ascii_uppercase().as_str() {
+            "ES" => FapuUnit::Es,
+            "ENS" => FapuUnit::Ens,
+            "MNS" => FapuUnit::Mns,
+            "MW" => FapuUnit::Mw,
+            "IRISD" => FapuUnit::Irisd,
+            _ => {
+                return Err(Error::InvalidArgument(format!(
+                    "unknown FAPU '{s}' (ES, ENS, MNS, MW or IRISD)"
+                )));
+            }
+        })
+    }
+}
+
+/// The length of `unit` on a face whose named landmarks `point` resolves.
+///
+/// # Errors
+/// [`Error::InvalidArgument`] naming the landmark the unit needs and the face lacks, or for
+/// a zero length.
+pub fn fapu(unit: FapuUnit, point: impl Fn(&str) -> Option<[f64; 3]>) -> Result<f64> {
+    let get = |n: &str| {
+        point(n).ok_or_else(|| {
+            Error::InvalidArgument(format!(
+                "FAPU {} needs the landmark '{n}', which the landmarks file does not name",
+                unit.name()
+            ))
+        })
+    };
+    let mid = |a: [f64; 3], b: [f64; 3]| [0, 1, 2].map(|k| 0.5 * (a[k] + b[k]));
+    let (p, q) = match unit {
+        FapuUnit::Es => (get("3.11")?, get("3.12")?),
+        FapuUnit::Ens => (mid(get("3.11")?, get("3.12")?), get("9.3")?),
+        FapuUnit::Mns => (get("9.3")?, mid(get("8.1")?, get("8.2")?)),
+        FapuUnit::Mw => (get("8.3")?, get("8.4")?),
+        FapuUnit::Irisd => (get("3.1")?, get("3.3")?),
+    };
+    let d = (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f64>().sqrt();
+    if !(d > 0.0 && d.is_finite()) {
+        return Err(Error::InvalidArgument(format!(
+            "FAPU {} has zero length on this face",
+            unit.name()
+        )));
+    }
+    Ok(d)
+}

@@ -139,3 +139,31 @@ fn clone_onto_scaled_rotated_copy_scales_exactly() {
     };
     assert!(clone_expressions(&dec, &wrong, &tgt, Default::default(), &[]).is_err());
 }
+
+#[test]
+fn fapu_units_by_hand() {
+    use fxz::clone::{FapuUnit, fapu};
+    let pts = |n: &str| -> Option<[f64; 3]> {
+        Some(match n {
+            "3.11" => [1.5, 3.0, 0.0],
+            "3.12" => [-1.5, 3.0, 0.0],
+            "9.3" => [0.0, 0.0, 4.0],
+            "8.1" => [0.0, -2.0, 3.0],
+            "8.2" => [0.0, -4.0, 3.0],
+            "8.3" => [2.5, -3.0, 2.0],
+            "8.4" => [-2.5, -3.0, 2.0],
+            _ => return None,
+        })
+    };
+    let close = |a: f64, b: f64| (a - b).abs() < 1e-12;
+    assert!(close(fapu(FapuUnit::Es, pts).unwrap(), 3.0));
+    // Eye midpoint (0, 3, 0) to the nose tip (0, 0, 4): 5.
+    assert!(close(fapu(FapuUnit::Ens, pts).unwrap(), 5.0));
+    // Nose tip (0, 0, 4) to the mouth centre (0, −3, 3): √10.
+    assert!(close(fapu(FapuUnit::Mns, pts).unwrap(), 10f64.sqrt()));
+    assert!(close(fapu(FapuUnit::Mw, pts).unwrap(), 5.0));
+    let e = fapu(FapuUnit::Irisd, pts).unwrap_err().to_string();
+    assert!(e.contains("IRISD") && e.contains("3.1"), "{e}");
+    assert_eq!("mw".parse::<FapuUnit>().unwrap(), FapuUnit::Mw);
+    assert!("XY".parse::<FapuUnit>().is_err());
+}

@@ -445,6 +445,48 @@ fn read_indices(path: &Path, key: &str) -> Result<Vec<u32>, Error> {
         .collect()
 }
 
+/// A face's FAPU from its landmarks file (spec/LANDMARKS.md): the unit named by "fapu"
+/// (default ES), ES on the "es" pair when one is given, otherwise measured between the named
+/// landmarks the unit needs. `None` when the file gives neither (and names no unit).
+fn landmark_fapu(path: &Path, positions: &[[f64; 3]]) -> Result<Option<f64>, Error> {
+    let j = read_json(path)?;
+    let bad = |message: String| Error::Input {
+        path: path.display().to_string(),
+        message,
+    };
+    let named_unit = j["fapu"].as_str();
+    let unit: fxz::clone::FapuUnit = named_unit
+        .unwrap_or("ES")
+        .parse()
+        .map_err(|e: Error| bad(e.to_string()))?;
+    let vert = |v: &serde_json::Value| -> Result<[f64; 3], Error> {
+        v.as_u64()
+            .and_then(|i| positions.get(i as usize).copied())
+            .ok_or_else(|| bad(format!("\"es\" entry {v} is not a vertex of the mesh")))
+    };
+    if unit == fxz::clone::FapuUnit::Es {
+        if let Some(es) = j["es"].as_array() {
+            if es.len() != 2 {
+                return Err(bad("\"es\" must list two vertices".into()));
+            }
+            let (p, q) = (vert(&es[0])?, vert(&es[1])?);
+            let d = (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f64>().sqrt();
+            return Ok(Some(d));
+        }
+    }
+    let names = read_landmark_names(path)?;
+    let point = |n: &str| {
+        names
+            .get(n)
+            .and_then(|&v| positions.get(v as usize).copied())
+    };
+    match fxz::clone::fapu(unit, point) {
+        Ok(d) => Ok(Some(d)),
+        Err(e) if named_unit.is_some() => Err(bad(e.to_string())),
+        Err(_) => Ok(None),
+    }
+}
+
 /// Landmark names (`{"vertex": V, "name": N}` entries of "control_points") → file vertex.
 fn read_landmark_names(path: &Path) -> Result<std::collections::HashMap<String, u32>, Error> {
     let v = read_json(path)?;
@@ -1076,22 +1118,11 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                 .map(|&v| map(v, "control point"))
                 .collect::<Result<_, _>>()?;
             let diag = fxz::mesh::bbox_diagonal(&rest);
-            let fapu = match lm["es"].as_array() {
-                Some(es) if es.len() == 2 => {
-                    let a = map(
-                        es[0].as_u64().unwrap_or(u64::MAX).min(u32::MAX as u64) as u32,
-                        "es vertex",
-                    )? as usize;
-                    let b = map(
-                        es[1].as_u64().unwrap_or(u64::MAX).min(u32::MAX as u64) as u32,
-                        "es vertex",
-                    )? as usize;
-                    let (p, q) = (surface.positions[a], surface.positions[b]);
-                    ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
-                }
-                _ => {
+            let fapu = match landmark_fapu(&landmarks, &rest)? {
+                Some(f) => f,
+                None => {
                     eprintln!(
-                        "fxz: note: no \"es\" pair in {}; FAPU = diagonal / 10",
+                        "fxz: note: no \"es\" pair or named eye corners in {}; FAPU = diagonal / 10",
                         landmarks.display()
                     );
                     diag / 10.0
@@ -1276,42 +1307,22 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                 .collect::<Result<_, _>>()?;
             let src_surf = dec.surface()?;
             let src_pos = &src_surf.positions;
-            let fapu = |path: &Path, pos: &[[f64; 3]], table: &[u32]| -> Result<f64, Error> {
-                let j = read_json(path)?;
-                match j["es"].as_array() {
-                    Some(es) if es.len() == 2 => {
-                        let a = to_welded(
-                            es[0].as_u64().unwrap_or(u64::MAX).min(u32::MAX as u64) as u32,
-                            path,
-                            table,
-                        )? as usize;
-                        let b = to_welded(
-                            es[1].as_u64().unwrap_or(u64::MAX).min(u32::MAX as u64) as u32,
-                            path,
-                            table,
-                        )? as usize;
-                        let (p, q) = (pos[a], pos[b]);
-                        Ok(
-                            ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2))
-                                .sqrt(),
-                        )
-                    }
-                    _ => Err(Error::Input {
-                        path: path.display().to_string(),
-                        message: "cloning needs an \"es\" pair (inner eye corners) for the FAPU"
-                            .into(),
-                    }),
-                }
+            let fapu = |path: &Path, pos: &[[f64; 3]]| -> Result<f64, Error> {
+                landmark_fapu(path, pos)?.ok_or_else(|| Error::Input {
+                    path: path.display().to_string(),
+                    message: "cloning needs a FAPU: an \"es\" pair (inner eye corners) or named landmarks".into(),
+                })
             };
+            let src_file_pos: Vec<[f64; 3]> = map.iter().map(|&w| src_pos[w as usize]).collect();
             let src = fxz::clone::Face {
                 surface: &src_surf,
                 control_points: &src_cp,
-                fapu: fapu(&landmarks, src_pos, map)?,
+                fapu: fapu(&landmarks, &src_file_pos)?,
             };
             let tgt = fxz::clone::Face {
                 surface: &tsurf,
                 control_points: &tgt_cp,
-                fapu: fapu(&target_landmarks, &tsurf.positions, &tsurf.file_to_welded)?,
+                fapu: fapu(&target_landmarks, &trest)?,
             };
             let anim = fxz::clone::clone_expressions(&dec, &src, &tgt, energy(&en)?, &[])?;
             let opts = EncodeOptions {
