@@ -487,6 +487,34 @@ fn landmark_fapu(path: &Path, positions: &[[f64; 3]]) -> Result<Option<f64>, Err
     }
 }
 
+/// Bytes of an input as a user would count them: a .gltf with its external buffers, an OBJ
+/// sequence's .obj files, any other file alone (a PC2's rest mesh is not counted).
+fn input_size(p: &Path) -> u64 {
+    let len = |q: &Path| std::fs::metadata(q).map(|m| m.len()).unwrap_or(0);
+    if p.is_dir() {
+        return std::fs::read_dir(p)
+            .map(|d| {
+                d.filter_map(|e| e.ok())
+                    .map(|e| e.path())
+                    .filter(|q| has_ext(q, "obj"))
+                    .map(|q| len(&q))
+                    .sum()
+            })
+            .unwrap_or(0);
+    }
+    let mut total = len(p);
+    if has_ext(p, "gltf") {
+        if let Ok(j) = read_json(p) {
+            for b in j["buffers"].as_array().into_iter().flatten() {
+                if let Some(uri) = b["uri"].as_str().filter(|u| !u.starts_with("data:")) {
+                    total += len(&p.parent().unwrap_or(Path::new(".")).join(uri));
+                }
+            }
+        }
+    }
+    total
+}
+
 /// Landmark names (`{"vertex": V, "name": N}` entries of "control_points") → file vertex.
 fn read_landmark_names(path: &Path) -> Result<std::collections::HashMap<String, u32>, Error> {
     let v = read_json(path)?;
@@ -677,9 +705,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             let (bytes, report) = encode(&anim, &opts, |s| pb.set_message(s.to_string()))?;
             pb.finish_and_clear();
             write_atomic(&output, &bytes, &[&input.input])?;
-            let input_bytes = std::fs::metadata(&input.input)
-                .map(|m| m.len())
-                .unwrap_or(0);
+            let input_bytes = input_size(&input.input);
             for w in report.warnings.iter().take(5) {
                 eprintln!("fxz: warning: {w}");
             }
