@@ -44,21 +44,7 @@ pub fn blend_parameters(
             )));
         }
     }
-    let step = model.params.step;
-    let mut p = vec![0.0f64; m * 3];
-    for (j, &w) in weights.iter().enumerate() {
-        for (x, &q) in p
-            .iter_mut()
-            .zip(&model.params.q[j * m * 3..(j + 1) * m * 3])
-        {
-            *x += w * q as f64 * step;
-        }
-    }
-    if let Some(imp) = importance {
-        for (row, &s) in p.chunks_exact_mut(3).zip(imp) {
-            row.iter_mut().for_each(|x| *x *= s);
-        }
-    }
+    let p = blended_parameters(model, weights, importance);
     let mut d = vec![0.0f64; n * 3];
     dec.basis().apply_add(&p, &mut d);
     if let Some(r) = &model.residual {
@@ -113,20 +99,7 @@ pub fn blend_model(
             weights.len()
         )));
     }
-    let mut p = vec![0.0f64; m * 3];
-    for (j, &w) in weights.iter().enumerate() {
-        for (x, &q) in p
-            .iter_mut()
-            .zip(&model.params.q[j * m * 3..(j + 1) * m * 3])
-        {
-            *x += w * q as f64 * model.params.step;
-        }
-    }
-    if let Some(imp) = importance {
-        for (row, &s) in p.chunks_exact_mut(3).zip(imp) {
-            row.iter_mut().for_each(|x| *x *= s);
-        }
-    }
+    let p = blended_parameters(model, weights, importance);
     let pstep = model.params.step / 64.0;
     let residual = model.residual.as_ref().map(|r| {
         let mut d = vec![0.0f64; n * 3];
@@ -157,4 +130,25 @@ pub fn blend_model(
         names: vec![name.to_string()],
         ..model.clone()
     })
+}
+
+/// Eq. 7 on the control points: `Σ_j w_j P^j`, each control point's row then scaled by its
+/// importance. Lengths are the callers' to check.
+fn blended_parameters(model: &FileModel, weights: &[f64], importance: Option<&[f64]>) -> Vec<f64> {
+    let m = model.handles.len();
+    let mut p = vec![0.0f64; m * 3];
+    for (j, &w) in weights.iter().enumerate() {
+        for (x, &q) in p
+            .iter_mut()
+            .zip(&model.params.q[j * m * 3..(j + 1) * m * 3])
+        {
+            *x += w * q as f64 * model.params.step;
+        }
+    }
+    if let Some(imp) = importance {
+        for (row, &s) in p.chunks_exact_mut(3).zip(imp) {
+            row.iter_mut().for_each(|x| *x *= s);
+        }
+    }
+    p
 }

@@ -17,37 +17,17 @@ fn tmp(name: &str) -> PathBuf {
 }
 
 fn synth_glb(nan: bool, targets: bool) -> Vec<u8> {
-    let a = fxz::synth::mini(false);
-    let mut rest: Vec<[f32; 3]> = a
-        .rest
-        .iter()
-        .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32])
-        .collect();
+    let mut a = fxz::synth::mini(false);
     if nan {
-        rest[7][1] = f32::NAN;
+        a.rest[7][1] = f64::NAN;
     }
-    let fxz::io::Content::Targets {
-        names,
-        deltas,
-        times,
-        weights,
-    } = &a.content
-    else {
-        unreachable!()
-    };
-    let t: Vec<f32> = times.iter().map(|&x| x as f32).collect();
-    let empty: Vec<Vec<[f32; 3]>> = Vec::new();
-    fxz::io::glb::write(&fxz::io::glb::GlbAnimation {
-        positions: &rest,
-        triangles: &a.triangles,
-        names,
-        targets: if targets { deltas } else { &empty },
-        times: &t,
-        weights,
-        interpolation: "LINEAR",
-        normals: false,
-        normal_of: &[],
-    })
+    if !targets {
+        if let fxz::io::Content::Targets { names, deltas, .. } = &mut a.content {
+            names.clear();
+            deltas.clear();
+        }
+    }
+    fxz::io::glb::from_animation(&a)
 }
 
 /// Runs `fxz encode IN OUT` and checks the failure contract.

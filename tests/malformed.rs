@@ -215,28 +215,10 @@ fn hostile_templates_fail_cleanly() {
     // `fxz decode --template` parses a user-given glb: every prefix, and a JSON that lies
     // about the vertex count, give an error, not a panic.
     let a = fxz::synth::mini(false);
-    let fxz::io::Content::Targets {
-        names,
-        deltas,
-        times,
-        weights,
-    } = &a.content
-    else {
+    let fxz::io::Content::Targets { deltas, .. } = &a.content else {
         unreachable!()
     };
-    let rest: Vec<[f32; 3]> = a.rest.iter().map(|p| p.map(|x| x as f32)).collect();
-    let t: Vec<f32> = times.iter().map(|&x| x as f32).collect();
-    let glb = fxz::io::glb::write(&fxz::io::glb::GlbAnimation {
-        positions: &rest,
-        triangles: &a.triangles,
-        names,
-        targets: deltas,
-        times: &t,
-        weights,
-        interpolation: "LINEAR",
-        normals: false,
-        normal_of: &[],
-    });
+    let glb = fxz::io::glb::from_animation(&a);
     let opts = fxz::io::gltf::Options::default();
     let ok = fxz::io::gltf::replace_targets(&glb, "t.glb", &opts, deltas).unwrap();
     let back = fxz::io::gltf::parse(&ok, None, "back.glb", &opts).unwrap();
@@ -254,20 +236,8 @@ fn hostile_templates_fail_cleanly() {
     let l = u32::from_le_bytes([glb[12], glb[13], glb[14], glb[15]]) as usize;
     let mut json: serde_json::Value = serde_json::from_slice(&glb[20..20 + l]).unwrap();
     json["accessors"][0]["count"] = serde_json::json!(1u64 << 62);
-    let js = json.to_string();
-    let mut js = js.into_bytes();
-    while js.len() % 4 != 0 {
-        js.push(b' ');
-    }
-    let mut bad = Vec::new();
-    bad.extend_from_slice(b"glTF");
-    bad.extend_from_slice(&2u32.to_le_bytes());
-    let total = 12 + 8 + js.len() + (glb.len() - 20 - l);
-    bad.extend_from_slice(&(total as u32).to_le_bytes());
-    bad.extend_from_slice(&(js.len() as u32).to_le_bytes());
-    bad.extend_from_slice(&0x4E4F534Au32.to_le_bytes());
-    bad.extend_from_slice(&js);
-    bad.extend_from_slice(&glb[20 + l..]);
+    // The BIN chunk's payload starts after its 8-byte chunk header.
+    let bad = fxz::io::glb::container(&json, &glb[20 + l + 8..]);
     let e = fxz::io::gltf::replace_targets(&bad, "t.glb", &opts, deltas).unwrap_err();
     assert!(e.to_string().contains("vertices"), "{e}");
 }

@@ -1478,7 +1478,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
         }
         Command::Synth { landmarks, output } => {
             let a = fxz::synth::face();
-            let bytes = animation_glb(&a);
+            let bytes = fxz::io::glb::from_animation(&a);
             write_atomic(&output, &bytes, &[])?;
             if let Some(l) = landmarks {
                 write_atomic(&l, fxz::synth::face_landmarks_json().as_bytes(), &[])?;
@@ -1529,48 +1529,6 @@ fn in_file(p: &Path, e: Error) -> Error {
     }
 }
 
-/// A glb of an [`fxz::io::Animation`] with morph targets (used by `synth`).
-fn animation_glb(a: &fxz::io::Animation) -> Vec<u8> {
-    let rest: Vec<[f32; 3]> = a
-        .rest
-        .iter()
-        .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32])
-        .collect();
-    match &a.content {
-        fxz::io::Content::Targets {
-            names,
-            deltas,
-            times,
-            weights,
-        } => {
-            let t: Vec<f32> = times.iter().map(|&x| x as f32).collect();
-            fxz::io::glb::write(&fxz::io::glb::GlbAnimation {
-                positions: &rest,
-                triangles: &a.triangles,
-                names,
-                targets: deltas,
-                times: &t,
-                weights,
-                interpolation: "LINEAR",
-                normals: false,
-                normal_of: &[],
-            })
-        }
-        fxz::io::Content::Frames { .. } => fxz::io::glb::write(&fxz::io::glb::GlbAnimation {
-            positions: &rest,
-            triangles: &a.triangles,
-            names: &[],
-            targets: &[],
-            times: &[],
-            weights: &[],
-            interpolation: "LINEAR",
-            normals: false,
-            normal_of: &[],
-        }),
-    }
-}
-
-/// The decoded animation as a glb on the welded surface.
 /// The template glb with the decoded targets: checks that the template is the encoded
 /// asset (same vertex count, rest positions within 1 % of the diagonal).
 fn templated_glb(dec: &Decoder, t: &Path, mesh: Option<String>) -> Result<Vec<u8>, Error> {
@@ -1666,24 +1624,11 @@ fn decoded_glb(dec: &Decoder) -> Vec<u8> {
         fxz::model::Interpolation::Step => "STEP",
         fxz::model::Interpolation::Linear => "LINEAR",
     };
-    if dec.info().mode == Mode::Expressions {
-        let k = dec.target_count();
-        let targets: Vec<Vec<[f32; 3]>> = (0..k)
+    let (names, targets, weights, interp) = if dec.info().mode == Mode::Expressions {
+        let targets: Vec<Vec<[f32; 3]>> = (0..dec.target_count())
             .map(|j| scatter(dec.welded_target(j).unwrap_or(&[])))
             .collect();
-        let names = dec.target_names();
-        let (_, weights) = dec.weight_track();
-        fxz::io::glb::write(&fxz::io::glb::GlbAnimation {
-            positions: &rest,
-            triangles: &tris,
-            names: &names,
-            targets: &targets,
-            times: &times,
-            weights: &weights,
-            interpolation: interp,
-            normals: true,
-            normal_of: &normal_of,
-        })
+        (dec.target_names(), targets, dec.weight_track().1, interp)
     } else if dec.model().residual.is_none() && 3 * dec.info().control_points < fc {
         // The paper's own representation: 3·m targets (column c of B along axis a) whose
         // weights are the parameter tracks P_f. Exact, since positions are linear in P, and
@@ -1714,17 +1659,7 @@ fn decoded_glb(dec: &Decoder) -> Vec<u8> {
             .chunks_exact(3 * m)
             .map(|p| p.iter().map(|&q| (q as f64 * step) as f32).collect())
             .collect();
-        fxz::io::glb::write(&fxz::io::glb::GlbAnimation {
-            positions: &rest,
-            triangles: &tris,
-            names: &names,
-            targets: &targets,
-            times: &times,
-            weights: &weights,
-            interpolation: interp,
-            normals: true,
-            normal_of: &normal_of,
-        })
+        (names, targets, weights, interp)
     } else {
         // One target per frame, one-hot weights: exact for any residual.
         let targets: Vec<Vec<[f32; 3]>> = (0..fc).map(|f| scatter(&dec.welded_frame(f))).collect();
@@ -1732,16 +1667,17 @@ fn decoded_glb(dec: &Decoder) -> Vec<u8> {
         let weights: Vec<Vec<f32>> = (0..fc)
             .map(|f| (0..fc).map(|g| if f == g { 1.0 } else { 0.0 }).collect())
             .collect();
-        fxz::io::glb::write(&fxz::io::glb::GlbAnimation {
-            positions: &rest,
-            triangles: &tris,
-            names: &names,
-            targets: &targets,
-            times: &times,
-            weights: &weights,
-            interpolation: "STEP",
-            normals: true,
-            normal_of: &normal_of,
-        })
-    }
+        (names, targets, weights, "STEP")
+    };
+    fxz::io::glb::write(&fxz::io::glb::GlbAnimation {
+        positions: &rest,
+        triangles: &tris,
+        names: &names,
+        targets: &targets,
+        times: &times,
+        weights: &weights,
+        interpolation: interp,
+        normals: true,
+        normal_of: &normal_of,
+    })
 }

@@ -2,6 +2,7 @@
 //! targets with names in `extras.targetNames`) on one node, plus an optional weights
 //! animation. Every accessor that glTF requires bounds for gets `min`/`max`.
 
+use super::{Animation, Content};
 use serde_json::{Value, json};
 
 /// A morph-target animation to write.
@@ -181,11 +182,18 @@ pub fn write(a: &GlbAnimation<'_>) -> Vec<u8> {
     doc["buffers"] = json!([{"byteLength": b.bin.len()}]);
     doc["bufferViews"] = json!(b.views);
     doc["accessors"] = json!(b.accessors);
-    let mut js = doc.to_string().into_bytes();
+    container(&doc, &b.bin)
+}
+
+/// A GLB file: the 12-byte header, the JSON chunk (padded with spaces) and the BIN chunk
+/// (`bin`, padded with zeros), every length little-endian as glTF 2.0 §4.4 requires.
+pub fn container(json: &Value, bin: &[u8]) -> Vec<u8> {
+    let mut js = json.to_string().into_bytes();
     while js.len() % 4 != 0 {
         js.push(b' ');
     }
-    let total = 12 + 8 + js.len() + 8 + b.bin.len();
+    let pad = (4 - bin.len() % 4) % 4;
+    let total = 12 + 8 + js.len() + 8 + bin.len() + pad;
     let mut out = Vec::with_capacity(total);
     out.extend_from_slice(b"glTF");
     out.extend_from_slice(&2u32.to_le_bytes());
@@ -193,8 +201,41 @@ pub fn write(a: &GlbAnimation<'_>) -> Vec<u8> {
     out.extend_from_slice(&(js.len() as u32).to_le_bytes());
     out.extend_from_slice(&0x4E4F534Au32.to_le_bytes());
     out.extend_from_slice(&js);
-    out.extend_from_slice(&(b.bin.len() as u32).to_le_bytes());
+    out.extend_from_slice(&((bin.len() + pad) as u32).to_le_bytes());
     out.extend_from_slice(&0x004E4942u32.to_le_bytes());
-    out.extend_from_slice(&b.bin);
+    out.extend_from_slice(bin);
+    out.extend(std::iter::repeat_n(0u8, pad));
     out
+}
+
+/// Target names, deltas, key times and weights.
+type Tracks<'a> = (&'a [String], &'a [Vec<[f32; 3]>], &'a [f64], &'a [Vec<f32>]);
+
+/// A glb of an [`Animation`]: its rest pose and morph targets with their weight track
+/// (LINEAR); a vertex cache gives its rest mesh alone. `fxz synth` and the tests write
+/// their inputs with it.
+pub fn from_animation(a: &Animation) -> Vec<u8> {
+    let rest: Vec<[f32; 3]> = a.rest.iter().map(|p| p.map(|x| x as f32)).collect();
+    let none: Tracks<'_> = (&[], &[], &[], &[]);
+    let (names, targets, times, weights) = match &a.content {
+        Content::Targets {
+            names,
+            deltas,
+            times,
+            weights,
+        } => (&names[..], &deltas[..], &times[..], &weights[..]),
+        Content::Frames { .. } => none,
+    };
+    let times: Vec<f32> = times.iter().map(|&x| x as f32).collect();
+    write(&GlbAnimation {
+        positions: &rest,
+        triangles: &a.triangles,
+        names,
+        targets,
+        times: &times,
+        weights,
+        interpolation: "LINEAR",
+        normals: false,
+        normal_of: &[],
+    })
 }

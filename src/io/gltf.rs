@@ -814,22 +814,7 @@ pub fn replace_targets(
         Some(b) if !b.is_empty() => b[0]["byteLength"] = serde_json::json!(bin.len()),
         _ => json["buffers"] = serde_json::json!([{"byteLength": bin.len()}]),
     }
-    let mut js = json.to_string().into_bytes();
-    while js.len() % 4 != 0 {
-        js.push(b' ');
-    }
-    let total = 12 + 8 + js.len() + 8 + bin.len();
-    let mut out = Vec::with_capacity(total);
-    out.extend_from_slice(b"glTF");
-    out.extend_from_slice(&2u32.to_le_bytes());
-    out.extend_from_slice(&(total as u32).to_le_bytes());
-    out.extend_from_slice(&(js.len() as u32).to_le_bytes());
-    out.extend_from_slice(&0x4E4F534Au32.to_le_bytes());
-    out.extend_from_slice(&js);
-    out.extend_from_slice(&(bin.len() as u32).to_le_bytes());
-    out.extend_from_slice(&0x004E4942u32.to_le_bytes());
-    out.extend_from_slice(&bin);
-    Ok(out)
+    Ok(super::glb::container(&json, &bin))
 }
 
 /// Inverse of the linear (upper-left 3 × 3) part of `m`, as a 4 × 4 with no translation.
