@@ -51,19 +51,15 @@ pub fn correspond(
     let d2 = |a: &[f64; 3], b: &[f64; 3]| (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>();
     // A candidate that keeps the reference's vertex order (same count, every vertex within
     // the radius of its namesake) needs no search: the identity is the correspondence.
-    if candidate.rest.len() == reference.rest.len()
-        && reference
-            .rest
-            .iter()
-            .zip(&candidate.rest)
-            .all(|(a, b)| d2(a, b) <= radius * radius)
-    {
-        let max_rest = reference
+    let same_order_max = (candidate.rest.len() == reference.rest.len()).then(|| {
+        reference
             .rest
             .iter()
             .zip(&candidate.rest)
             .map(|(a, b)| d2(a, b).sqrt())
-            .fold(0.0, f64::max);
+            .fold(0.0, f64::max)
+    });
+    if let Some(max_rest) = same_order_max.filter(|&d| d <= radius) {
         return Ok(Correspondence {
             map: (0..reference.rest.len() as u32).collect(),
             far: 0,
@@ -168,18 +164,22 @@ enum Sampling {
     Rest,
 }
 
-fn sampling(reference: &Animation, candidate: &Animation) -> Sampling {
-    let times = |a: &Animation| match &a.content {
-        Content::Targets { times, .. } => Some(times.clone()),
+/// The weight track's key times; `None` for a vertex cache.
+fn key_times(a: &Animation) -> Option<&[f64]> {
+    match &a.content {
+        Content::Targets { times, .. } => Some(times),
         Content::Frames { .. } => None,
-    };
-    match (times(reference), times(candidate)) {
+    }
+}
+
+fn sampling(reference: &Animation, candidate: &Animation) -> Sampling {
+    match (key_times(reference), key_times(candidate)) {
         (Some(r), Some(c)) if !r.is_empty() && c.is_empty() => Sampling::Rest,
         (Some(r), Some(c)) if !r.is_empty() => {
             // Key times written as f32 by another tool still count as the same keys.
             let same = r.len() == c.len()
                 && r.iter()
-                    .zip(&c)
+                    .zip(c)
                     .all(|(a, b)| (a - b).abs() <= 1e-5 * a.abs().max(1.0));
             if same {
                 Sampling::ByIndex

@@ -30,6 +30,23 @@ fn synth_glb(nan: bool, targets: bool) -> Vec<u8> {
     fxz::io::glb::from_animation(&a)
 }
 
+/// Runs `fxz encode IN OUT ARGS…`, which must succeed.
+fn encode_ok(input: &Path, out: &Path, args: &[&str]) {
+    let r = bin()
+        .arg("encode")
+        .arg(input)
+        .arg(out)
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        r.status.success(),
+        "{}: {}",
+        input.display(),
+        String::from_utf8_lossy(&r.stderr)
+    );
+}
+
 /// Runs `fxz encode IN OUT` and checks the failure contract.
 fn expect_failure(input: &Path, extra: &[&str], phrase: &str) {
     let out = tmp("out.fxz");
@@ -209,14 +226,11 @@ fn readme_main_command_on_the_embedded_default() {
 fn render_writes_a_png_of_the_expected_size() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let fxz_file = tmp("render.fxz");
-    let r = bin()
-        .arg("encode")
-        .arg(root.join("corpora/synth_face.glb"))
-        .arg(&fxz_file)
-        .args(["--max-error", "0.5%"])
-        .output()
-        .unwrap();
-    assert!(r.status.success());
+    encode_ok(
+        &root.join("corpora/synth_face.glb"),
+        &fxz_file,
+        &["--max-error", "0.5%"],
+    );
     let png_path = tmp("render.png");
     let r = bin()
         .arg("render")
@@ -282,14 +296,11 @@ fn muscle_preset_writes_six_expressions_and_blend_writes_a_one_target_fxz() {
 
     // blend OUT.fxz: a one-target file that decodes.
     let src = tmp("blend_src.fxz");
-    let r = bin()
-        .arg("encode")
-        .arg(root.join("corpora/synth_face.glb"))
-        .arg(&src)
-        .args(["--max-error", "0.1%"])
-        .output()
-        .unwrap();
-    assert!(r.status.success());
+    encode_ok(
+        &root.join("corpora/synth_face.glb"),
+        &src,
+        &["--max-error", "0.1%"],
+    );
     let out = tmp("blend.fxz");
     let r = bin()
         .arg("blend")
@@ -317,14 +328,11 @@ fn decode_with_template_keeps_the_asset_and_carries_the_decoded_targets() {
     };
     let orig = shared.join("corpora/facecap/facecap.glb");
     let fxz_file = tmp("template.fxz");
-    let r = bin()
-        .arg("encode")
-        .arg(&orig)
-        .arg(&fxz_file)
-        .args(["--max-error", "0.1%", "--control-points", "64"])
-        .output()
-        .unwrap();
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    encode_ok(
+        &orig,
+        &fxz_file,
+        &["--max-error", "0.1%", "--control-points", "64"],
+    );
     let out = tmp("template.glb");
     let r = bin()
         .arg("decode")
@@ -424,14 +432,7 @@ fn frames_without_residual_decode_to_basis_targets_driven_by_the_parameters() {
     };
     let pc2 = shared.join("corpora/md2/sydney_frames.pc2");
     let f = tmp("basis_targets.fxz");
-    let r = bin()
-        .arg("encode")
-        .arg(&pc2)
-        .arg(&f)
-        .args(["--control-points", "32"])
-        .output()
-        .unwrap();
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    encode_ok(&pc2, &f, &["--control-points", "32"]);
     let glb = tmp("basis_targets.glb");
     let r = bin().arg("decode").arg(&f).arg(&glb).output().unwrap();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));

@@ -2,6 +2,8 @@
 //! recovery of `P_true` from `B P_true`, weld/scatter identity, independence of vertex order,
 //! quantiser bounds, and container round trips.
 
+mod common;
+
 use fxz::basis::Basis;
 use fxz::fit::Fitter;
 use fxz::mesh::operator::{Energy, MassKind};
@@ -274,16 +276,7 @@ proptest! {
         };
         let (bytes, report) = encode(&a, &opts, |_| {}).unwrap();
         let d = fxz::Decoder::new(&bytes).unwrap();
-        let mut worst = 0.0f64;
-        let mut buf = vec![0.0f32; d.vertex_count() * 3];
-        for f in 0..a.frame_count() {
-            d.decode_frame(f, &mut buf).unwrap();
-            let want = a.frame_positions(f);
-            for (p, q) in want.chunks_exact(3).zip(buf.chunks_exact(3)) {
-                let e2: f64 = (0..3).map(|k| (p[k] - f64::from(q[k])).powi(2)).sum();
-                worst = worst.max(e2.sqrt());
-            }
-        }
+        let worst = common::true_max_error(&a, &d);
         prop_assert!(worst <= budget, "true max {worst} over the budget {budget}");
         prop_assert!(report.error.max >= worst * (1.0 - 1e-9), "reported {} < true {worst}", report.error.max);
     }

@@ -7,26 +7,7 @@ mod common;
 
 use fxz::Decoder;
 use fxz::encode::{EncodeOptions, encode};
-use fxz::io::Animation;
 use fxz::model::{BasisKind, Mode};
-
-/// Largest per-vertex distance between the input and the decoded frames, computed here.
-fn true_max_error(a: &Animation, d: &Decoder) -> f64 {
-    let mut worst = 0.0f64;
-    let mut buf = vec![0.0f32; d.vertex_count() * 3];
-    for f in 0..a.frame_count() {
-        d.decode_frame(f, &mut buf).unwrap();
-        let want = a.frame_positions(f);
-        for (p, q) in want.chunks_exact(3).zip(buf.chunks_exact(3)) {
-            let e = ((p[0] - q[0] as f64).powi(2)
-                + (p[1] - q[1] as f64).powi(2)
-                + (p[2] - q[2] as f64).powi(2))
-            .sqrt();
-            worst = worst.max(e);
-        }
-    }
-    worst
-}
 
 #[test]
 fn synthetic_face_every_mode_and_basis() {
@@ -44,7 +25,7 @@ fn synthetic_face_every_mode_and_basis() {
                 };
                 let (bytes, rep) = encode(&a, &opts, |_| {}).unwrap();
                 let d = Decoder::new(&bytes).unwrap();
-                let t = true_max_error(&a, &d);
+                let t = common::true_max_error(&a, &d);
                 let what = format!("{mode:?} {basis:?} {budget:?}");
                 if let Some(b) = budget {
                     assert!(t <= b, "{what}: true max error {t} exceeds the budget {b}");
@@ -182,7 +163,7 @@ fn corpus_roundtrip(rel: &str, m: usize, budget_rel: f64) {
     };
     let (bytes, rep) = encode(&a, &opts, |_| {}).unwrap_or_else(|e| panic!("{rel}: {e}"));
     let d = Decoder::new(&bytes).unwrap();
-    let t = true_max_error(&a, &d);
+    let t = common::true_max_error(&a, &d);
     eprintln!(
         "{rel}: {} bytes, max error {:.3e} of the diagonal (KG {:.4} %)",
         bytes.len(),

@@ -423,9 +423,14 @@ fn read_json(p: &Path) -> Result<serde_json::Value, Error> {
 }
 
 fn read_indices(path: &Path, key: &str) -> Result<Vec<u32>, Error> {
+    indices_in(path, &read_json(path)?, key)
+}
+
+/// Vertex indices of `v` (a bare array, or the array under `key`; entries a number or an
+/// object with "vertex"); errors name `path` and the entry.
+fn indices_in(path: &Path, v: &serde_json::Value, key: &str) -> Result<Vec<u32>, Error> {
     let name = path.display().to_string();
-    let v = read_json(path)?;
-    let arr = if v.is_array() { &v } else { &v[key] };
+    let arr = if v.is_array() { v } else { &v[key] };
     let arr = arr.as_array().ok_or_else(|| Error::Input {
         path: name.clone(),
         message: format!("expected an array or an object with \"{key}\""),
@@ -443,48 +448,6 @@ fn read_indices(path: &Path, key: &str) -> Result<Vec<u32>, Error> {
                 })
         })
         .collect()
-}
-
-/// A face's FAPU from its landmarks file (spec/LANDMARKS.md): the unit named by "fapu"
-/// (default ES), ES on the "es" pair when one is given, otherwise measured between the named
-/// landmarks the unit needs. `None` when the file gives neither (and names no unit).
-fn landmark_fapu(path: &Path, positions: &[[f64; 3]]) -> Result<Option<f64>, Error> {
-    let j = read_json(path)?;
-    let bad = |message: String| Error::Input {
-        path: path.display().to_string(),
-        message,
-    };
-    let named_unit = j["fapu"].as_str();
-    let unit: fxz::clone::FapuUnit = named_unit
-        .unwrap_or("ES")
-        .parse()
-        .map_err(|e: Error| bad(e.to_string()))?;
-    let vert = |v: &serde_json::Value| -> Result<[f64; 3], Error> {
-        v.as_u64()
-            .and_then(|i| positions.get(i as usize).copied())
-            .ok_or_else(|| bad(format!("\"es\" entry {v} is not a vertex of the mesh")))
-    };
-    if unit == fxz::clone::FapuUnit::Es {
-        if let Some(es) = j["es"].as_array() {
-            if es.len() != 2 {
-                return Err(bad("\"es\" must list two vertices".into()));
-            }
-            let (p, q) = (vert(&es[0])?, vert(&es[1])?);
-            let d = (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f64>().sqrt();
-            return Ok(Some(d));
-        }
-    }
-    let names = read_landmark_names(path)?;
-    let point = |n: &str| {
-        names
-            .get(n)
-            .and_then(|&v| positions.get(v as usize).copied())
-    };
-    match fxz::clone::fapu(unit, point) {
-        Ok(d) => Ok(Some(d)),
-        Err(e) if named_unit.is_some() => Err(bad(e.to_string())),
-        Err(_) => Ok(None),
-    }
 }
 
 /// Bytes of an input as a user would count them: a .gltf with its external buffers, an OBJ
@@ -515,9 +478,74 @@ fn input_size(p: &Path) -> u64 {
     total
 }
 
+/// A landmarks file (spec/LANDMARKS.md), read and parsed once.
+struct Landmarks {
+    path: PathBuf,
+    json: serde_json::Value,
+    /// Control points, file vertex indices, in order.
+    control_points: Vec<u32>,
+    /// Named control points → file vertex.
+    names: std::collections::HashMap<String, u32>,
+}
+
+impl Landmarks {
+    fn read(path: &Path) -> Result<Landmarks, Error> {
+        let json = read_json(path)?;
+        Ok(Landmarks {
+            control_points: indices_in(path, &json, "control_points")?,
+            names: names_in(path, &json)?,
+            path: path.to_path_buf(),
+            json,
+        })
+    }
+
+    /// A face's FAPU from its landmarks file (spec/LANDMARKS.md): the unit named by "fapu"
+    /// (default ES), ES on the "es" pair when one is given, otherwise measured between the named
+    /// landmarks the unit needs. `None` when the file gives neither (and names no unit).
+    fn fapu(&self, positions: &[[f64; 3]]) -> Result<Option<f64>, Error> {
+        let (path, j) = (&self.path, &self.json);
+        let bad = |message: String| Error::Input {
+            path: path.display().to_string(),
+            message,
+        };
+        let named_unit = j["fapu"].as_str();
+        let unit: fxz::clone::FapuUnit = named_unit
+            .unwrap_or("ES")
+            .parse()
+            .map_err(|e: Error| bad(e.to_string()))?;
+        let vert = |v: &serde_json::Value| -> Result<[f64; 3], Error> {
+            v.as_u64()
+                .and_then(|i| positions.get(i as usize).copied())
+                .ok_or_else(|| bad(format!("\"es\" entry {v} is not a vertex of the mesh")))
+        };
+        if unit == fxz::clone::FapuUnit::Es {
+            if let Some(es) = j["es"].as_array() {
+                if es.len() != 2 {
+                    return Err(bad("\"es\" must list two vertices".into()));
+                }
+                let (p, q) = (vert(&es[0])?, vert(&es[1])?);
+                let d = (0..3).map(|k| (p[k] - q[k]).powi(2)).sum::<f64>().sqrt();
+                return Ok(Some(d));
+            }
+        }
+        let point = |n: &str| {
+            self.names
+                .get(n)
+                .and_then(|&v| positions.get(v as usize).copied())
+        };
+        match fxz::clone::fapu(unit, point) {
+            Ok(d) => Ok(Some(d)),
+            Err(e) if named_unit.is_some() => Err(bad(e.to_string())),
+            Err(_) => Ok(None),
+        }
+    }
+}
+
 /// Landmark names (`{"vertex": V, "name": N}` entries of "control_points") → file vertex.
-fn read_landmark_names(path: &Path) -> Result<std::collections::HashMap<String, u32>, Error> {
-    let v = read_json(path)?;
+fn names_in(
+    path: &Path,
+    v: &serde_json::Value,
+) -> Result<std::collections::HashMap<String, u32>, Error> {
     let mut out = std::collections::HashMap::new();
     if let Some(arr) = v["control_points"].as_array() {
         for (i, e) in arr.iter().enumerate() {
@@ -1100,17 +1128,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                     acc
                 },
             );
-            let glb = fxz::io::glb::write(&fxz::io::glb::GlbAnimation {
-                positions: &welded,
-                triangles: &dec.model().triangles,
-                names: &[],
-                targets: &[],
-                times: &[],
-                weights: &[],
-                interpolation: "LINEAR",
-                normals: false,
-                normal_of: &[],
-            });
+            let glb = fxz::io::glb::static_mesh(&welded, &dec.model().triangles);
             write_atomic(&output, &glb, &[&input])?;
             println!("wrote {} ({} bytes)", output.display(), glb.len());
             Ok(ExitCode::SUCCESS)
@@ -1126,9 +1144,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
         } => {
             let (rest, tris) = read_mesh(&mesh)?;
             let surface = fxz::mesh::Surface::weld(&rest, &tris, &[], Default::default())?;
-            let lm = read_json(&landmarks)?;
-            let cps_file = read_indices(&landmarks, "control_points")?;
-            let names = read_landmark_names(&landmarks)?;
+            let lm = Landmarks::read(&landmarks)?;
             let map = |v: u32, what: &str| -> Result<u32, Error> {
                 surface
                     .file_to_welded
@@ -1139,12 +1155,13 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                         message: format!("{what} {v} is out of range ({} vertices)", rest.len()),
                     })
             };
-            let handles: Vec<u32> = cps_file
+            let handles: Vec<u32> = lm
+                .control_points
                 .iter()
                 .map(|&v| map(v, "control point"))
                 .collect::<Result<_, _>>()?;
             let diag = fxz::mesh::bbox_diagonal(&rest);
-            let fapu = match landmark_fapu(&landmarks, &rest)? {
+            let fapu = match lm.fapu(&rest)? {
                 Some(f) => f,
                 None => {
                     eprintln!(
@@ -1154,7 +1171,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                     diag / 10.0
                 }
             };
-            let fixed = match (lm["nose_tip"].as_u64(), lm["forehead"].as_u64()) {
+            let mut fixed = match (lm.json["nose_tip"].as_u64(), lm.json["forehead"].as_u64()) {
                 (Some(n), Some(f)) => {
                     let mut fx = fxz::solve::select::fixed_paper(
                         &surface,
@@ -1166,22 +1183,21 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                 }
                 _ => Vec::new(),
             };
-            let mut fixed = fixed;
             fixed.extend(fxz::solve::select::unconstrained_components(
                 &surface, &handles,
             ));
             fixed.sort_unstable();
             fixed.dedup();
-            let (rig_json, rig_name) = if rig == "builtin:six" {
-                let v: serde_json::Value = serde_json::from_str(fxz::muscle::PRESET_SIX)
-                    .map_err(|e| Error::InvalidArgument(format!("built-in rig: {e}")))?;
-                (v, rig.clone())
+            let rig_json = if rig == "builtin:six" {
+                serde_json::from_str(fxz::muscle::PRESET_SIX)
+                    .map_err(|e| Error::InvalidArgument(format!("built-in rig: {e}")))?
             } else {
-                (read_json(Path::new(&rig))?, rig.clone())
+                read_json(Path::new(&rig))?
             };
+            let rig_name = rig;
             let frame = fxz::muscle::RigFrame {
                 positions: &rest,
-                names: &names,
+                names: &lm.names,
                 fapu,
             };
             let rig = fxz::muscle::parse_rig(&rig_json, &frame).map_err(|e| Error::Input {
@@ -1257,17 +1273,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                     .zip(&deltas[0])
                     .map(|(p, d)| [0, 1, 2].map(|a| p[a] as f32 + d[a]))
                     .collect();
-                fxz::io::glb::write(&fxz::io::glb::GlbAnimation {
-                    positions: &pos,
-                    triangles: &surface.triangles,
-                    names: &[],
-                    targets: &[],
-                    times: &[],
-                    weights: &[],
-                    interpolation: "LINEAR",
-                    normals: false,
-                    normal_of: &[],
-                })
+                fxz::io::glb::static_mesh(&pos, &surface.triangles)
             } else {
                 // Each expression rises and falls in its own second.
                 let k = sets.len();
@@ -1314,8 +1320,8 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             let dec = Decoder::new(&bytes).map_err(|e| in_file(&input, e))?;
             let (trest, ttris) = read_mesh(&target)?;
             let tsurf = fxz::mesh::Surface::weld(&trest, &ttris, &[], Default::default())?;
-            let src_lm = read_indices(&landmarks, "control_points")?;
-            let tgt_lm = read_indices(&target_landmarks, "control_points")?;
+            let src_lm = Landmarks::read(&landmarks)?;
+            let tgt_lm = Landmarks::read(&target_landmarks)?;
             let map = &dec.model().map;
             let to_welded = |v: u32, path: &Path, table: &[u32]| -> Result<u32, Error> {
                 table.get(v as usize).copied().ok_or_else(|| Error::Input {
@@ -1324,18 +1330,20 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                 })
             };
             let src_cp: Vec<u32> = src_lm
+                .control_points
                 .iter()
                 .map(|&v| to_welded(v, &landmarks, map))
                 .collect::<Result<_, _>>()?;
             let tgt_cp: Vec<u32> = tgt_lm
+                .control_points
                 .iter()
                 .map(|&v| to_welded(v, &target_landmarks, &tsurf.file_to_welded))
                 .collect::<Result<_, _>>()?;
             let src_surf = dec.surface()?;
             let src_pos = &src_surf.positions;
-            let fapu = |path: &Path, pos: &[[f64; 3]]| -> Result<f64, Error> {
-                landmark_fapu(path, pos)?.ok_or_else(|| Error::Input {
-                    path: path.display().to_string(),
+            let fapu = |lm: &Landmarks, pos: &[[f64; 3]]| -> Result<f64, Error> {
+                lm.fapu(pos)?.ok_or_else(|| Error::Input {
+                    path: lm.path.display().to_string(),
                     message: "cloning needs a FAPU: an \"es\" pair (inner eye corners) or named landmarks".into(),
                 })
             };
@@ -1343,12 +1351,12 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             let src = fxz::clone::Face {
                 surface: &src_surf,
                 control_points: &src_cp,
-                fapu: fapu(&landmarks, &src_file_pos)?,
+                fapu: fapu(&src_lm, &src_file_pos)?,
             };
             let tgt = fxz::clone::Face {
                 surface: &tsurf,
                 control_points: &tgt_cp,
-                fapu: fapu(&target_landmarks, &trest)?,
+                fapu: fapu(&tgt_lm, &trest)?,
             };
             let anim = fxz::clone::clone_expressions(&dec, &src, &tgt, energy(&en)?, &[])?;
             let opts = EncodeOptions {
@@ -1553,20 +1561,17 @@ fn templated_glb(dec: &Decoder, t: &Path, mesh: Option<String>) -> Result<Vec<u8
             ),
         });
     }
-    let rest_w = dec.welded_rest();
-    let map = &dec.model().map;
-    let rest: Vec<[f64; 3]> = map
-        .iter()
-        .map(|&w| {
-            let w = w as usize;
-            [rest_w[3 * w], rest_w[3 * w + 1], rest_w[3 * w + 2]]
-        })
-        .collect();
+    let rest = file_order(dec, dec.welded_rest());
     let tol = 1e-2 * dec.model().diagonal.max(f64::MIN_POSITIVE);
     if let Some((v, d)) = rest
         .iter()
         .zip(&orig.rest)
-        .map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>().sqrt())
+        .map(|(a, b)| {
+            (0..3)
+                .map(|k| (f64::from(a[k]) - b[k]).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        })
         .enumerate()
         .find(|&(_, d)| d > tol)
     {
@@ -1577,18 +1582,23 @@ fn templated_glb(dec: &Decoder, t: &Path, mesh: Option<String>) -> Result<Vec<u8
             ),
         });
     }
-    let mut shape = vec![0.0f32; n * 3];
-    let mut deltas = Vec::with_capacity(dec.target_count());
-    for j in 0..dec.target_count() {
-        dec.target_shape(j, &mut shape)?;
-        deltas.push(
-            (0..n)
-                .map(|i| [0, 1, 2].map(|a| (f64::from(shape[3 * i + a]) - rest[i][a]) as f32))
-                .collect::<Vec<_>>(),
-        );
-    }
+    let deltas: Vec<Vec<[f32; 3]>> = (0..dec.target_count())
+        .map(|j| file_order(dec, dec.welded_target(j).unwrap_or(&[])))
+        .collect();
     let bytes = read_file(t)?;
     fxz::io::gltf::replace_targets(&bytes, &name, &opts, &deltas)
+}
+
+/// Welded per-vertex values (welded × 3) in the file's vertex order, through the output map.
+fn file_order(dec: &Decoder, welded: &[f64]) -> Vec<[f32; 3]> {
+    dec.model()
+        .map
+        .iter()
+        .map(|&w| {
+            let w = 3 * w as usize;
+            [welded[w] as f32, welded[w + 1] as f32, welded[w + 2] as f32]
+        })
+        .collect()
 }
 
 fn decoded_glb(dec: &Decoder) -> Vec<u8> {
@@ -1603,14 +1613,7 @@ fn decoded_glb(dec: &Decoder) -> Vec<u8> {
         }
     }
     let normal_of: Vec<u32> = map.iter().map(|&w| first[w as usize]).collect();
-    let scatter = |v: &[f64]| -> Vec<[f32; 3]> {
-        map.iter()
-            .map(|&w| {
-                let w = 3 * w as usize;
-                [v[w] as f32, v[w + 1] as f32, v[w + 2] as f32]
-            })
-            .collect()
-    };
+    let scatter = |v: &[f64]| file_order(dec, v);
     let rest = scatter(dec.welded_rest());
     let tris: Vec<[u32; 3]> = dec
         .model()

@@ -216,15 +216,14 @@ type Tracks<'a> = (&'a [String], &'a [Vec<[f32; 3]>], &'a [f64], &'a [Vec<f32>])
 /// their inputs with it.
 pub fn from_animation(a: &Animation) -> Vec<u8> {
     let rest: Vec<[f32; 3]> = a.rest.iter().map(|p| p.map(|x| x as f32)).collect();
-    let none: Tracks<'_> = (&[], &[], &[], &[]);
-    let (names, targets, times, weights) = match &a.content {
+    let (names, targets, times, weights): Tracks<'_> = match &a.content {
         Content::Targets {
             names,
             deltas,
             times,
             weights,
         } => (&names[..], &deltas[..], &times[..], &weights[..]),
-        Content::Frames { .. } => none,
+        Content::Frames { .. } => return static_mesh(&rest, &a.triangles),
     };
     let times: Vec<f32> = times.iter().map(|&x| x as f32).collect();
     write(&GlbAnimation {
@@ -234,6 +233,21 @@ pub fn from_animation(a: &Animation) -> Vec<u8> {
         targets,
         times: &times,
         weights,
+        interpolation: "LINEAR",
+        normals: false,
+        normal_of: &[],
+    })
+}
+
+/// A glb of one static mesh (no targets, no animation, no normals).
+pub fn static_mesh(positions: &[[f32; 3]], triangles: &[[u32; 3]]) -> Vec<u8> {
+    write(&GlbAnimation {
+        positions,
+        triangles,
+        names: &[],
+        targets: &[],
+        times: &[],
+        weights: &[],
         interpolation: "LINEAR",
         normals: false,
         normal_of: &[],
