@@ -167,6 +167,7 @@ pub fn encode(
             )));
         }
     }
+    anim.validate()?;
     progress("welding");
     let prep = prepare(anim, opts.weld)?;
     let surface = prep.surface;
@@ -203,7 +204,10 @@ pub fn encode(
         None => fine,
     };
     let origin = lower_corner(&surface.positions);
+    // Bounded: at most ~40 refinements reach 1e-12 of the diagonal from any budget.
+    let mut refinements = 0;
     let (pos_q, qsurface) = loop {
+        refinements += 1;
         let q: Vec<i64> = surface
             .positions
             .iter()
@@ -223,7 +227,7 @@ pub fn encode(
             .triangles
             .iter()
             .all(|t| double_area(deq[t[0] as usize], deq[t[1] as usize], deq[t[2] as usize]) > 0.0);
-        if ok || pos_step < diag * 1e-12 {
+        if ok || pos_step < diag * 1e-12 || refinements > 64 {
             let mut s = surface.clone();
             s.positions = deq;
             break (q, s);

@@ -27,7 +27,7 @@ fn synth_glb(nan: bool, targets: bool) -> Vec<u8> {
             deltas.clear();
         }
     }
-    fxz::io::glb::from_animation(&a)
+    fxz::io::glb::from_animation(&a).unwrap()
 }
 
 /// Runs `fxz encode IN OUT ARGS…`, which must succeed.

@@ -218,7 +218,7 @@ fn hostile_templates_fail_cleanly() {
     let fxz::io::Content::Targets { deltas, .. } = &a.content else {
         unreachable!()
     };
-    let glb = fxz::io::glb::from_animation(&a);
+    let glb = fxz::io::glb::from_animation(&a).unwrap();
     let opts = fxz::io::gltf::Options::default();
     let ok = fxz::io::gltf::replace_targets(&glb, "t.glb", &opts, deltas).unwrap();
     let back = fxz::io::gltf::parse(&ok, None, "back.glb", &opts).unwrap();
@@ -237,7 +237,7 @@ fn hostile_templates_fail_cleanly() {
     let mut json: serde_json::Value = serde_json::from_slice(&glb[20..20 + l]).unwrap();
     json["accessors"][0]["count"] = serde_json::json!(1u64 << 62);
     // The BIN chunk's payload starts after its 8-byte chunk header.
-    let bad = fxz::io::glb::container(&json, &glb[20 + l + 8..]);
+    let bad = fxz::io::glb::container(&json, &glb[20 + l + 8..]).unwrap();
     let e = fxz::io::gltf::replace_targets(&bad, "t.glb", &opts, deltas).unwrap_err();
     assert!(e.to_string().contains("vertices"), "{e}");
 }

@@ -345,6 +345,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    install_signal_cleanup();
     // `fxz info x.fxz | head` closes stdout early; `println!` then panics. Exit quietly, as
     // Unix tools do on SIGPIPE, and keep the default report for every other panic.
     let default_hook = std::panic::take_hook();
@@ -580,9 +581,33 @@ fn spinner(msg: &str) -> ProgressBar {
     pb
 }
 
-/// Writes `bytes` to `path` through a temporary file in the same directory and a rename, so
-/// a failure never leaves a partial file.
+/// Temporary files being written, removed by the signal handler: an interrupted long write
+/// leaves nothing behind (kill -9 cannot be caught; the file is then a hidden `.fxz-*` that
+/// no later run reuses).
+static PENDING: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
+
+/// Installs the SIGINT/SIGTERM/SIGHUP handler that removes [`PENDING`] files and exits 130.
+fn install_signal_cleanup() {
+    let _ = ctrlc::set_handler(|| {
+        if let Ok(p) = PENDING.lock() {
+            for f in p.iter() {
+                let _ = std::fs::remove_file(f);
+            }
+        }
+        std::process::exit(130);
+    });
+}
+
+/// Writes `bytes` to `path` so that OUT is never half-written and nothing else is touched:
+/// an exclusively created temporary file with an unpredictable name in OUT's folder
+/// (`O_EXCL`, no symlink followed), fsync, then a rename over OUT. OUT must be absent or a
+/// regular file (not a symlink, device or FIFO), and not one of the inputs.
 fn write_atomic(path: &Path, bytes: &[u8], inputs: &[&Path]) -> Result<(), Error> {
+    use std::io::Write;
+    let fail = |m: String| Error::Input {
+        path: path.display().to_string(),
+        message: m,
+    };
     for i in inputs {
         if let (Ok(a), Ok(b)) = (std::fs::canonicalize(i), std::fs::canonicalize(path)) {
             if a == b {
@@ -593,21 +618,45 @@ fn write_atomic(path: &Path, bytes: &[u8], inputs: &[&Path]) -> Result<(), Error
             }
         }
     }
+    match std::fs::symlink_metadata(path) {
+        Ok(m) if !m.file_type().is_file() => {
+            return Err(fail(
+                "exists and is not a regular file (a symlink, device, FIFO or folder): refusing to replace it".into(),
+            ));
+        }
+        _ => {}
+    }
     let dir = path
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
-    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("out");
-    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
-    let res = std::fs::write(&tmp, bytes).and_then(|_| std::fs::rename(&tmp, path));
-    if let Err(e) = res {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(Error::Input {
-            path: path.display().to_string(),
-            message: format!("cannot write: {e}"),
-        });
+    let mut tmp = tempfile::Builder::new()
+        .prefix(".fxz-")
+        .suffix(".tmp")
+        .tempfile_in(dir)
+        .map_err(|e| {
+            fail(format!(
+                "cannot create a temporary file in {}: {e}",
+                dir.display()
+            ))
+        })?;
+    let tmp_path = tmp.path().to_path_buf();
+    if let Ok(mut p) = PENDING.lock() {
+        p.push(tmp_path.clone());
     }
-    Ok(())
+    let res = tmp
+        .write_all(bytes)
+        .and_then(|_| tmp.as_file().sync_all())
+        .map_err(|e| fail(format!("cannot write: {e}")))
+        .and_then(|_| {
+            tmp.persist(path)
+                .map(|_| ())
+                .map_err(|e| fail(format!("cannot write: {}", e.error)))
+        });
+    if let Ok(mut p) = PENDING.lock() {
+        p.retain(|f| f != &tmp_path);
+    }
+    res
 }
 
 fn error_json(e: &ErrorReport) -> serde_json::Value {
@@ -790,7 +839,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                         "--template needs a .glb output".into(),
                     ));
                 }
-                ("glb", None) => decoded_glb(&dec),
+                ("glb", None) => decoded_glb(&dec)?,
                 ("pc2" | "mdd", None) => {
                     let frames: Vec<Vec<[f32; 3]>> = dec
                         .frames()
@@ -1128,7 +1177,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                     acc
                 },
             );
-            let glb = fxz::io::glb::static_mesh(&welded, &dec.model().triangles);
+            let glb = fxz::io::glb::static_mesh(&welded, &dec.model().triangles)?;
             write_atomic(&output, &glb, &[&input])?;
             println!("wrote {} ({} bytes)", output.display(), glb.len());
             Ok(ExitCode::SUCCESS)
@@ -1273,7 +1322,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                     .zip(&deltas[0])
                     .map(|(p, d)| [0, 1, 2].map(|a| p[a] as f32 + d[a]))
                     .collect();
-                fxz::io::glb::static_mesh(&pos, &surface.triangles)
+                fxz::io::glb::static_mesh(&pos, &surface.triangles)?
             } else {
                 // Each expression rises and falls in its own second.
                 let k = sets.len();
@@ -1297,7 +1346,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                     interpolation: "LINEAR",
                     normals: true,
                     normal_of: &[],
-                })
+                })?
             };
             write_atomic(&output, &glb, &[&mesh, Path::new(&rig_name), &landmarks])?;
             println!(
@@ -1486,7 +1535,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
         }
         Command::Synth { landmarks, output } => {
             let a = fxz::synth::face();
-            let bytes = fxz::io::glb::from_animation(&a);
+            let bytes = fxz::io::glb::from_animation(&a)?;
             write_atomic(&output, &bytes, &[])?;
             if let Some(l) = landmarks {
                 write_atomic(&l, fxz::synth::face_landmarks_json().as_bytes(), &[])?;
@@ -1601,7 +1650,7 @@ fn file_order(dec: &Decoder, welded: &[f64]) -> Vec<[f32; 3]> {
         .collect()
 }
 
-fn decoded_glb(dec: &Decoder) -> Vec<u8> {
+fn decoded_glb(dec: &Decoder) -> Result<Vec<u8>, Error> {
     // The file's own vertices, in its order (a drop-in for the original's indices): welded
     // values scattered through the output map, triangles on each welded vertex's first file
     // vertex, and the other copies (seams) borrowing that vertex's normal.

@@ -48,6 +48,9 @@ impl ErrorAccumulator {
         }
         for (p, q) in original.chunks_exact(3).zip(decoded.chunks_exact(3)) {
             let e2 = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
+            // A non-finite decoded (or original) coordinate is an infinite error: NaN would
+            // otherwise compare false against every bound and pass unseen.
+            let e2 = if e2.is_nan() { f64::INFINITY } else { e2 };
             let e = e2.sqrt();
             self.errors.push(e as f32);
             self.sum_sq += e2;
@@ -128,4 +131,25 @@ impl ErrorReport {
 
 fn rel(x: f64, d: f64) -> f64 {
     if d > 0.0 { x / d } else { 0.0 }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn non_finite_decoded_values_are_infinite_errors() {
+        let original = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0];
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            let mut acc = ErrorAccumulator::new();
+            acc.add_frame(&original, &[0.0, 0.0, 0.0, bad, 0.0, 0.0]);
+            let r = acc.finish(1.0);
+            assert_eq!(r.max, f64::INFINITY, "decoded {bad}");
+            assert!(!(r.max <= 1e-12), "a bound check must fail for {bad}");
+            assert!(acc.share_below(1.0) < 1.0);
+        }
+        let mut acc = ErrorAccumulator::new();
+        acc.add_frame(&original, &original);
+        assert_eq!(acc.finish(1.0).max, 0.0);
+    }
 }

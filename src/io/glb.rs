@@ -3,6 +3,7 @@
 //! animation. Every accessor that glTF requires bounds for gets `min`/`max`.
 
 use super::{Animation, Content};
+use crate::error::{Error, Result};
 use serde_json::{Value, json};
 
 /// A morph-target animation to write.
@@ -108,7 +109,10 @@ impl Builder {
 }
 
 /// Serialises to GLB bytes.
-pub fn write(a: &GlbAnimation<'_>) -> Vec<u8> {
+///
+/// # Errors
+/// As [`container`].
+pub fn write(a: &GlbAnimation<'_>) -> Result<Vec<u8>> {
     let mut b = Builder {
         bin: Vec::new(),
         views: Vec::new(),
@@ -187,13 +191,19 @@ pub fn write(a: &GlbAnimation<'_>) -> Vec<u8> {
 
 /// A GLB file: the 12-byte header, the JSON chunk (padded with spaces) and the BIN chunk
 /// (`bin`, padded with zeros), every length little-endian as glTF 2.0 §4.4 requires.
-pub fn container(json: &Value, bin: &[u8]) -> Vec<u8> {
+///
+/// # Errors
+/// [`Error::LimitExceeded`] when the file would exceed the 4 GiB that GLB's 32-bit length
+/// fields can describe: refused before anything is written, never truncated.
+pub fn container(json: &Value, bin: &[u8]) -> Result<Vec<u8>> {
     let mut js = json.to_string().into_bytes();
     while js.len() % 4 != 0 {
         js.push(b' ');
     }
     let pad = (4 - bin.len() % 4) % 4;
-    let total = 12 + 8 + js.len() + 8 + bin.len() + pad;
+    let total = 12u64 + 8 + js.len() as u64 + 8 + bin.len() as u64 + pad as u64;
+    glb_fits(total)?;
+    let total = total as usize;
     let mut out = Vec::with_capacity(total);
     out.extend_from_slice(b"glTF");
     out.extend_from_slice(&2u32.to_le_bytes());
@@ -205,7 +215,19 @@ pub fn container(json: &Value, bin: &[u8]) -> Vec<u8> {
     out.extend_from_slice(&0x004E4942u32.to_le_bytes());
     out.extend_from_slice(bin);
     out.extend(std::iter::repeat_n(0u8, pad));
-    out
+    Ok(out)
+}
+
+/// GLB's header and chunk lengths are u32 (glTF 2.0 §4.4).
+pub fn glb_fits(total: u64) -> Result<()> {
+    if total > u64::from(u32::MAX) {
+        return Err(Error::LimitExceeded {
+            what: "GLB file bytes (32-bit length fields)",
+            requested: total,
+            limit: u64::from(u32::MAX),
+        });
+    }
+    Ok(())
 }
 
 /// Target names, deltas, key times and weights.
@@ -214,7 +236,10 @@ type Tracks<'a> = (&'a [String], &'a [Vec<[f32; 3]>], &'a [f64], &'a [Vec<f32>])
 /// A glb of an [`Animation`]: its rest pose and morph targets with their weight track
 /// (LINEAR); a vertex cache gives its rest mesh alone. `fxz synth` and the tests write
 /// their inputs with it.
-pub fn from_animation(a: &Animation) -> Vec<u8> {
+///
+/// # Errors
+/// As [`container`].
+pub fn from_animation(a: &Animation) -> Result<Vec<u8>> {
     let rest: Vec<[f32; 3]> = a.rest.iter().map(|p| p.map(|x| x as f32)).collect();
     let (names, targets, times, weights): Tracks<'_> = match &a.content {
         Content::Targets {
@@ -240,7 +265,10 @@ pub fn from_animation(a: &Animation) -> Vec<u8> {
 }
 
 /// A glb of one static mesh (no targets, no animation, no normals).
-pub fn static_mesh(positions: &[[f32; 3]], triangles: &[[u32; 3]]) -> Vec<u8> {
+///
+/// # Errors
+/// As [`container`].
+pub fn static_mesh(positions: &[[f32; 3]], triangles: &[[u32; 3]]) -> Result<Vec<u8>> {
     write(&GlbAnimation {
         positions,
         triangles,

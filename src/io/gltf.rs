@@ -38,6 +38,91 @@ pub fn read(path: &Path, opts: &Options) -> Result<Animation> {
     parse(&bytes, path.parent(), &name, opts)
 }
 
+/// Largest glTF buffer fxz reads (1 GiB): a declared `byteLength` above it is refused before
+/// anything is read.
+pub const MAX_BUFFER_BYTES: usize = 1 << 30;
+
+/// Decodes a `data:` URI; only base64 payloads are valid glTF buffers.
+fn decode_data_uri(uri: &str) -> std::result::Result<Vec<u8>, String> {
+    let comma = uri.find(',').ok_or("bad data URI: no comma")?;
+    if !uri[..comma].ends_with(";base64") {
+        return Err("data URI is not base64 (glTF buffers must be ';base64,')".into());
+    }
+    if (uri.len() - comma - 1) / 4 * 3 > MAX_BUFFER_BYTES + 3 {
+        return Err(format!("data URI exceeds {MAX_BUFFER_BYTES} bytes"));
+    }
+    base64::engine::general_purpose::STANDARD
+        .decode(&uri[comma + 1..])
+        .map_err(|e| format!("bad base64: {e}"))
+}
+
+/// Percent-decodes a URI reference (RFC 3986 §2.1); a malformed escape or non-UTF-8 result
+/// is an error, not a literal.
+fn percent_decode(uri: &str) -> std::result::Result<String, String> {
+    let b = uri.as_bytes();
+    let mut out = Vec::with_capacity(b.len());
+    let mut i = 0;
+    while i < b.len() {
+        if b[i] == b'%' {
+            let hex = b
+                .get(i + 1..i + 3)
+                .and_then(|h| std::str::from_utf8(h).ok());
+            let v = hex
+                .and_then(|h| u8::from_str_radix(h, 16).ok())
+                .ok_or_else(|| format!("bad percent escape in URI {uri:?}"))?;
+            out.push(v);
+            i += 3;
+        } else {
+            out.push(b[i]);
+            i += 1;
+        }
+    }
+    String::from_utf8(out).map_err(|_| format!("URI {uri:?} is not UTF-8 once decoded"))
+}
+
+/// Reads an external buffer under fxz's URI policy: the URI is a relative path inside the
+/// asset's folder (percent-decoded; no scheme, no absolute path, no `..`, no backslash),
+/// the file is a regular file whose real path stays inside that folder (symlinks resolved),
+/// and at most `len` bytes are read: a device, FIFO or huge file cannot stall or exhaust
+/// the reader.
+fn read_relative_uri(dir: &Path, uri: &str, len: usize) -> std::result::Result<Vec<u8>, String> {
+    use std::io::Read;
+    let path = percent_decode(uri)?;
+    let scheme = path.find(':').is_some_and(|c| !path[..c].contains('/'));
+    if scheme {
+        return Err(format!(
+            "URI {uri:?} has a scheme: only relative paths and data: URIs are read"
+        ));
+    }
+    if path.starts_with('/') || path.contains('\\') || path.contains('\0') {
+        return Err(format!(
+            "URI {uri:?} is not a relative path inside the asset's folder"
+        ));
+    }
+    if path.split('/').any(|c| c == "..") {
+        return Err(format!("URI {uri:?} leaves the asset's folder (\"..\")"));
+    }
+    let full = dir.join(&path);
+    let base = std::fs::canonicalize(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let real = std::fs::canonicalize(&full).map_err(|e| format!("{}: {e}", full.display()))?;
+    if !real.starts_with(&base) {
+        return Err(format!(
+            "URI {uri:?} resolves outside the asset's folder ({})",
+            real.display()
+        ));
+    }
+    let meta = std::fs::metadata(&real).map_err(|e| format!("{}: {e}", real.display()))?;
+    if !meta.is_file() {
+        return Err(format!("URI {uri:?} does not name a regular file"));
+    }
+    let f = std::fs::File::open(&real).map_err(|e| format!("{}: {e}", real.display()))?;
+    let mut data = Vec::with_capacity(len.min(meta.len() as usize));
+    f.take(len as u64)
+        .read_to_end(&mut data)
+        .map_err(|e| format!("{}: {e}", real.display()))?;
+    Ok(data)
+}
+
 fn err(name: &str, msg: impl Into<String>) -> Error {
     Error::input(name, msg)
 }
@@ -136,22 +221,27 @@ pub fn parse(bytes: &[u8], dir: Option<&Path>, name: &str, opts: &Options) -> Re
             buffers.push(Vec::new());
             continue;
         }
+        if len > MAX_BUFFER_BYTES {
+            return Err(err(
+                name,
+                format!(
+                    "buffer {i}: byteLength {len} exceeds fxz's limit of {MAX_BUFFER_BYTES} bytes"
+                ),
+            ));
+        }
         let data = match b["uri"].as_str() {
             None if i == 0 => bin.map(|s| s.to_vec()).unwrap_or_default(),
             None => Vec::new(),
             Some(uri) if uri.starts_with("data:") => {
-                let comma = uri
-                    .find(',')
-                    .ok_or_else(|| err(name, format!("buffer {i}: bad data URI")))?;
-                base64::engine::general_purpose::STANDARD
-                    .decode(&uri[comma + 1..])
-                    .map_err(|e| err(name, format!("buffer {i}: bad base64: {e}")))?
+                decode_data_uri(uri).map_err(|m| err(name, format!("buffer {i}: {m}")))?
             }
-            Some(uri) => {
-                let p = dir.unwrap_or(Path::new(".")).join(uri);
-                std::fs::read(&p)
-                    .map_err(|e| err(name, format!("buffer {i} ({}): {e}", p.display())))?
+            Some(uri) => match dir {
+                Some(d) => read_relative_uri(d, uri, len),
+                None => Err(format!(
+                    "external URI {uri:?} with no asset folder to resolve it in"
+                )),
             }
+            .map_err(|m| err(name, format!("buffer {i}: {m}")))?,
         };
         if data.len() < len {
             return Err(err(
@@ -800,8 +890,23 @@ pub fn replace_targets(
             }
             views.push(serde_json::json!({"buffer": 0, "byteOffset": off, "byteLength": count * 12, "target": 34962}));
             accessors.push(serde_json::json!({"bufferView": views.len() - 1, "componentType": 5126, "count": count, "type": "VEC3", "min": lo, "max": hi}));
-            json["meshes"][chosen]["primitives"][pi]["targets"][k]["POSITION"] =
-                serde_json::json!(accessors.len() - 1);
+            // Checked access: serde_json's index-assignment panics on a non-object, and a
+            // template is untrusted.
+            let target = json
+                .get_mut("meshes")
+                .and_then(|m| m.get_mut(chosen))
+                .and_then(|m| m.get_mut("primitives"))
+                .and_then(|p| p.get_mut(pi))
+                .and_then(|p| p.get_mut("targets"))
+                .and_then(|t| t.get_mut(k))
+                .and_then(Value::as_object_mut)
+                .ok_or_else(|| {
+                    err(
+                        name,
+                        format!("mesh {chosen} primitive {pi}: morph target {k} is not an object"),
+                    )
+                })?;
+            target.insert("POSITION".into(), serde_json::json!(accessors.len() - 1));
         }
         base += count;
     }
@@ -810,11 +915,23 @@ pub fn replace_targets(
     }
     json["bufferViews"] = Value::Array(views);
     json["accessors"] = Value::Array(accessors);
-    match json["buffers"].as_array_mut() {
-        Some(b) if !b.is_empty() => b[0]["byteLength"] = serde_json::json!(bin.len()),
-        _ => json["buffers"] = serde_json::json!([{"byteLength": bin.len()}]),
+    match json.get_mut("buffers").and_then(Value::as_array_mut) {
+        Some(b) if !b.is_empty() => match b[0].as_object_mut() {
+            Some(b0) => {
+                b0.insert("byteLength".into(), serde_json::json!(bin.len()));
+            }
+            None => return Err(err(name, "buffer 0 is not an object")),
+        },
+        _ => {
+            if let Some(o) = json.as_object_mut() {
+                o.insert(
+                    "buffers".into(),
+                    serde_json::json!([{"byteLength": bin.len()}]),
+                );
+            }
+        }
     }
-    Ok(super::glb::container(&json, &bin))
+    super::glb::container(&json, &bin)
 }
 
 /// Inverse of the linear (upper-left 3 × 3) part of `m`, as a 4 × 4 with no translation.

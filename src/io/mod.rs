@@ -192,6 +192,79 @@ impl Animation {
         }
     }
 
+    /// Checks that every number the encoder will use is finite: rest and frame positions,
+    /// target deltas, weights and key times (key times also strictly increasing). One
+    /// infinite weight would otherwise make the diagonal infinite and every step search
+    /// endless; a NaN would hide from every error bound.
+    ///
+    /// # Errors
+    /// [`Error::Input`] naming the source and where the bad value is.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |what: String| Err(Error::input(self.source.clone(), what));
+        for (v, p) in self.rest.iter().enumerate() {
+            if !p.iter().all(|x| x.is_finite()) {
+                return bad(format!("rest position of vertex {v} is not finite: {p:?}"));
+            }
+        }
+        let check_times = |times: &[f64]| -> Result<()> {
+            for (f, t) in times.iter().enumerate() {
+                if !t.is_finite() {
+                    return bad(format!("key time {f} is not finite ({t})"));
+                }
+                if f > 0 && !(*t > times[f - 1]) {
+                    return bad(format!(
+                        "key times must increase: key {f} is at {t} after {}",
+                        times[f - 1]
+                    ));
+                }
+            }
+            Ok(())
+        };
+        match &self.content {
+            Content::Frames { times, frames } => {
+                check_times(times)?;
+                for (f, fr) in frames.iter().enumerate() {
+                    if let Some(v) = fr.iter().position(|p| !p.iter().all(|x| x.is_finite())) {
+                        return bad(format!(
+                            "frame {f}, vertex {v}: position {:?} is not finite",
+                            fr[v]
+                        ));
+                    }
+                }
+            }
+            Content::Targets {
+                names,
+                deltas,
+                times,
+                weights,
+            } => {
+                check_times(times)?;
+                for (j, d) in deltas.iter().enumerate() {
+                    if let Some(v) = d.iter().position(|p| !p.iter().all(|x| x.is_finite())) {
+                        let name = names.get(j).map(String::as_str).unwrap_or("");
+                        return bad(format!(
+                            "target {j} ({name:?}), vertex {v}: delta {:?} is not finite",
+                            d[v]
+                        ));
+                    }
+                }
+                for (f, w) in weights.iter().enumerate() {
+                    if let Some(j) = w.iter().position(|x| !x.is_finite()) {
+                        return bad(format!(
+                            "key {f}, target {j}: weight {} is not finite",
+                            w[j]
+                        ));
+                    }
+                }
+            }
+        }
+        let d = self.diagonal();
+        if !d.is_finite() {
+            return bad(format!("the animation's extent overflows ({d})"));
+        }
+        Ok(())
+    }
+
     /// Bounding-box diagonal over the rest pose and every frame.
     pub fn diagonal(&self) -> f64 {
         let mut lo = [f64::INFINITY; 3];
