@@ -95,8 +95,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     b[1] = b'G';
     put("invalid_magic", b, "bad signature")?;
     let mut b = base.clone();
-    b[8] = 2;
-    put("invalid_major_version", b, "format version 2")?;
+    b[8] = 3;
+    put("invalid_major_version", b, "format version 3")?;
     let mut b = base.clone();
     b[13] ^= 0x01;
     put("invalid_header_crc", b, "CRC-32 mismatch")?;

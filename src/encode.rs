@@ -137,6 +137,33 @@ pub struct EncodeReport {
 /// Weight quantisation step, 2^-16: more than 8 bits (facecap's own tracks are 8-bit) and
 /// an error of ≤ 7.7e-6 per weight.
 const WEIGHT_STEP: f64 = 1.0 / 65536.0;
+/// The weight grid: the coarsest of the grids tracks are commonly authored on (8-bit ARKit
+/// capture: 1/255; 16-bit: 1/65535; powers of two) on which every weight lies to within
+/// 1e-6 (so the grid loses nothing), else [`WEIGHT_STEP`]. An exact grid makes the deltas
+/// small integers, where 2^-16 would spread each over 8 bits of noise.
+fn weight_step(weights: &[Vec<f32>]) -> f64 {
+    let candidates = [
+        1.0 / 100.0,
+        1.0 / 127.0,
+        1.0 / 128.0,
+        1.0 / 255.0,
+        1.0 / 256.0,
+        1.0 / 1000.0,
+        1.0 / 1024.0,
+        1.0 / 4096.0,
+        1.0 / 65535.0,
+    ];
+    candidates
+        .into_iter()
+        .find(|&s| {
+            weights.iter().flatten().all(|&w| {
+                let x = f64::from(w) / s;
+                (x - x.round()).abs() * s <= 1e-6
+            })
+        })
+        .unwrap_or(WEIGHT_STEP)
+}
+
 /// Stored-basis step, 2^-14 (B lies in about [−0.4, 1.6]); its error is absorbed by the
 /// residual when there is one.
 const BASIS_STEP: f64 = 1.0 / 16384.0;
@@ -170,7 +197,16 @@ pub fn encode(
     anim.validate()?;
     progress("welding");
     let prep = prepare(anim, opts.weld)?;
-    let surface = prep.surface;
+    let mut surface = prep.surface;
+    // Triangle order and rotation carry no meaning: each triangle starts at its smallest
+    // index (winding kept) and the list is sorted, so MESH's deltas are small and repeat
+    // (ICT-FaceKit: 110.5 kB -> 93.8 kB of connectivity). Done before the operator is
+    // built, so the encoder's basis is the decoder's.
+    for t in surface.triangles.iter_mut() {
+        let r = (0..3).min_by_key(|&r| t[r]).unwrap_or(0);
+        *t = [t[r], t[(r + 1) % 3], t[(r + 2) % 3]];
+    }
+    surface.triangles.sort_unstable();
     let n = surface.vertex_count();
     let diag = anim.diagonal();
     if anim.frame_count() == 0 && mode == Mode::Frames {
@@ -267,14 +303,17 @@ pub fn encode(
     };
 
     let weights_q: Option<Quantised> = match (&anim.content, mode) {
-        (Content::Targets { weights, .. }, Mode::Expressions) => Some(Quantised {
-            step: WEIGHT_STEP,
-            q: weights
-                .iter()
-                .flatten()
-                .map(|&w| quantize(w as f64, WEIGHT_STEP))
-                .collect(),
-        }),
+        (Content::Targets { weights, .. }, Mode::Expressions) => {
+            let step = weight_step(weights);
+            Some(Quantised {
+                step,
+                q: weights
+                    .iter()
+                    .flatten()
+                    .map(|&w| quantize(w as f64, step))
+                    .collect(),
+            })
+        }
         _ => None,
     };
 
@@ -528,6 +567,10 @@ impl Ctx<'_> {
             }
         };
         let mut attempts = 0;
+        // Measured (ICT-FaceKit at 0.1 %, horse-gallop at 0.1 %): keeping the previous
+        // frame's integer within 0.9 steps makes frames-mode files 9 % smaller at the same
+        // max error; in expressions mode any dead zone beyond rounding costs bytes.
+        let dead = if self.mode == Mode::Frames { 0.9 } else { 0.5 };
         loop {
             let pstep = pstep_for(rstep);
             // P as the decoder stores it: column-major over (column, control point, axis).
@@ -551,8 +594,21 @@ impl Ctx<'_> {
                     bhat.apply_add(&pc, &mut pred);
                     for i in 0..n {
                         for a in 0..3 {
-                            rq[(col * n + i) * 3 + a] =
-                                quantize(self.d[(i, 3 * col + a)] - pred[3 * i + a], rstep);
+                            let x = (self.d[(i, 3 * col + a)] - pred[3 * i + a]) / rstep;
+                            // The integer the decoder predicts (the previous frame's in
+                            // frames mode, 0 otherwise) is kept whenever it lies within
+                            // `dead` steps: the budget is a maximum, and a repeated value
+                            // costs almost nothing after prediction.
+                            let guess = if self.mode == Mode::Frames && col > 0 {
+                                rq[((col - 1) * n + i) * 3 + a]
+                            } else {
+                                0
+                            };
+                            rq[(col * n + i) * 3 + a] = if (x - guess as f64).abs() <= dead {
+                                guess
+                            } else {
+                                x.round() as i64
+                            };
                         }
                     }
                 }

@@ -38,6 +38,7 @@ pub mod container;
 pub mod decode;
 #[cfg(feature = "encoder")]
 pub mod encode;
+pub mod entropy;
 pub mod error;
 #[cfg(feature = "encoder")]
 pub mod fit;

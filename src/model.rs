@@ -4,6 +4,7 @@
 //! the header and the [`Limits`] before anything is allocated for it.
 
 use crate::container::{Compression, SectionIn, SectionOut, tag_str};
+use crate::entropy;
 use crate::error::{Error, Result};
 use crate::limits::Limits;
 use crate::quant::{Reader, put_svarint, put_varint};
@@ -176,19 +177,26 @@ impl FileModel {
             put_svarint(&mut p, t[2] as i64 - a);
             prev = a;
         }
-        for &v in &order {
-            for a in 0..3 {
-                let q = self.positions.q[3 * v as usize + a];
-                let pred = parent_value(&parent, v, |u| self.positions.q[3 * u + a]);
-                put_svarint(&mut p, q - pred);
-            }
-        }
         let mut prev = 0i64;
         for &w in &self.map {
             put_svarint(&mut p, w as i64 - prev);
             prev = w as i64;
         }
         s.push(sec(*b"MESH", true, p, Compression::Zstd));
+        let mut enc = entropy::Encoder::new();
+        let mut mo = entropy::models(REST_CONTEXTS);
+        let pg = Parallelogram::new(n, &self.triangles);
+        let mut decoded = vec![false; n];
+        for &v in &order {
+            let root = parent[v as usize] == u32::MAX;
+            let pred = pg.predict(&self.triangles, &parent, &decoded, &self.positions.q, v);
+            for a in 0..3 {
+                let q = self.positions.q[3 * v as usize + a];
+                enc.int(&mut mo[position_context(a, root)], q - pred[a]);
+            }
+            decoded[v as usize] = true;
+        }
+        s.push(sec(*b"REST", true, enc.finish(), Compression::None));
 
         let mut c = Vec::new();
         let mut prev = 0i64;
@@ -206,32 +214,35 @@ impl FileModel {
         if let Some(b) = &self.basis {
             let mut o = Vec::new();
             o.extend_from_slice(&b.step.to_le_bytes());
+            let mut enc = entropy::Encoder::new();
+            let mut mo = entropy::models(2);
             for k in 0..m {
                 for &v in &order {
                     let q = b.q[v as usize * m + k];
-                    put_svarint(&mut o, q - parent_value(&parent, v, |u| b.q[u * m + k]));
+                    let root = parent[v as usize] == u32::MAX;
+                    let pred = parent_value(&parent, v, |u| b.q[u * m + k]);
+                    enc.int(&mut mo[usize::from(root)], q - pred);
                 }
             }
-            s.push(sec(*b"BASS", true, o, Compression::Zstd));
+            o.extend_from_slice(&enc.finish());
+            s.push(sec(*b"BASS", true, o, Compression::None));
         }
 
         let mut o = Vec::new();
         o.extend_from_slice(&self.params.step.to_le_bytes());
         let per = 3 * m;
-        match self.mode {
-            Mode::Expressions => {
-                for &q in &self.params.q {
-                    put_svarint(&mut o, q);
-                }
-            }
-            Mode::Frames => {
-                for (i, &q) in self.params.q.iter().enumerate() {
-                    let prev = if i >= per { self.params.q[i - per] } else { 0 };
-                    put_svarint(&mut o, q - prev);
-                }
-            }
+        let mut enc = entropy::Encoder::new();
+        let mut mo = entropy::models(3);
+        for (i, &q) in self.params.q.iter().enumerate() {
+            let prev = if self.mode == Mode::Frames && i >= per {
+                self.params.q[i - per]
+            } else {
+                0
+            };
+            enc.int(&mut mo[i % 3], q - prev);
         }
-        s.push(sec(*b"PARM", true, o, Compression::Zstd));
+        o.extend_from_slice(&enc.finish());
+        s.push(sec(*b"PARM", true, o, Compression::None));
 
         let mut o = Vec::new();
         match &self.times {
@@ -250,20 +261,36 @@ impl FileModel {
         if let Some(w) = &self.weights {
             o.extend_from_slice(&w.step.to_le_bytes());
             let k = self.target_count as usize;
+            let mut enc = entropy::Encoder::new();
+            let mut mo = entropy::models(k);
             for (i, &q) in w.q.iter().enumerate() {
                 let prev = if i >= k { w.q[i - k] } else { 0 };
-                put_svarint(&mut o, q - prev);
+                enc.int(&mut mo[i % k], q - prev);
             }
+            o.extend_from_slice(&enc.finish());
         }
-        s.push(sec(*b"TRAK", true, o, Compression::Zstd));
+        s.push(sec(*b"TRAK", true, o, Compression::None));
 
         if let Some(r) = &self.residual {
             let mut o = Vec::new();
             o.extend_from_slice(&r.step.to_le_bytes());
-            for &q in &r.q {
-                put_svarint(&mut o, q);
+            let mut rc = ResidualCoder::new(n, self.mode);
+            let mut enc = entropy::Encoder::new();
+            for c in 0..self.columns() {
+                let col = &r.q[c * n * 3..(c + 1) * n * 3];
+                for &v in &order {
+                    for a in 0..3 {
+                        let i = 3 * v as usize + a;
+                        let x = col[i] - rc.prediction(i);
+                        let ctx = rc.context(&parent, v, a);
+                        enc.int(&mut rc.models[ctx], x);
+                        rc.record(i, x, col[i]);
+                    }
+                }
+                rc.next_column();
             }
-            s.push(sec(*b"RESI", true, o, Compression::Zstd));
+            o.extend_from_slice(&enc.finish());
+            s.push(sec(*b"RESI", true, o, Compression::None));
         }
         if !self.names.is_empty() {
             let mut o = Vec::new();
@@ -297,6 +324,7 @@ impl FileModel {
                 &s.tag,
                 b"HEAD"
                     | b"MESH"
+                    | b"REST"
                     | b"CTRL"
                     | b"BASS"
                     | b"PARM"
@@ -421,11 +449,11 @@ impl FileModel {
             });
         }
 
-        // MESH. Every integer takes at least one byte, so a count larger than the payload is
+        // MESH. Every svarint takes at least one byte, so a count larger than the payload is
         // rejected before allocation.
         let ms = need(b"MESH")?;
         let mut r = Reader::new(&ms.payload, ms.offset, "MESH");
-        let min_bytes = 32u64 + 3 * tri_count as u64 + 3 * n as u64 + vertex_count as u64;
+        let min_bytes = 32u64 + 3 * tri_count as u64 + vertex_count as u64;
         if (ms.payload.len() as u64) < min_bytes {
             return Err(r.error(format!(
                 "{} bytes cannot hold the counts in HEAD (at least {min_bytes})",
@@ -464,18 +492,6 @@ impl FileModel {
             }
             triangles.push(tri);
         }
-        let (order, parent) = traversal_order(n, &triangles);
-        let mut q = vec![0i64; 3 * n];
-        for &v in &order {
-            for a in 0..3 {
-                let d = r.svarint()?;
-                let pred = parent_value(&parent, v, |u| q[3 * u + a]);
-                q[3 * v as usize + a] = pred
-                    .checked_add(d)
-                    .filter(|x| x.unsigned_abs() < 1 << 52)
-                    .ok_or_else(|| r.error("position integer out of range"))?;
-            }
-        }
         let mut map = Vec::with_capacity(vertex_count as usize);
         let mut prev = 0i64;
         let mut seen = vec![false; n];
@@ -495,6 +511,31 @@ impl FileModel {
             prev = v;
         }
         r.finish()?;
+
+        // REST: positions, range coded, in traversal order with parallelogram prediction.
+        let (order, parent) = traversal_order(n, &triangles);
+        let rs = need(b"REST")?;
+        let r = Reader::new(&rs.payload, rs.offset, "REST");
+        check_symbols(&r, 3 * n as u64, rs.payload.len(), "position values")?;
+        let mut d = entropy::Decoder::new(&rs.payload, rs.offset)?;
+        let mut mo = entropy::models(REST_CONTEXTS);
+        let mut q = vec![0i64; 3 * n];
+        let pg = Parallelogram::new(n, &triangles);
+        let mut decoded = vec![false; n];
+        for &v in &order {
+            let root = parent[v as usize] == u32::MAX;
+            // Decoded positions are below 2^52, so a parallelogram's mean is below 2^54.
+            let pred = pg.predict(&triangles, &parent, &decoded, &q, v);
+            for a in 0..3 {
+                let x = d.int(&mut mo[position_context(a, root)])?;
+                q[3 * v as usize + a] = pred[a]
+                    .checked_add(x)
+                    .filter(|x| x.unsigned_abs() < 1 << 52)
+                    .ok_or_else(|| r.error("position integer out of range"))?;
+            }
+            decoded[v as usize] = true;
+        }
+        d.end()?;
         if let Some(w) = seen.iter().position(|s| !s) {
             return Err(Error::format(
                 ms.offset,
@@ -557,24 +598,26 @@ impl FileModel {
         let basis = match (basis_kind, find(b"BASS")) {
             (BasisKind::Stored, Some(bs)) => {
                 let mut r = Reader::new(&bs.payload, bs.offset, "BASS");
-                if (bs.payload.len() as u64) < 8 + (n as u64) * (m as u64) {
-                    return Err(r.error("too short for n × m values"));
-                }
                 let step = r.f64()?;
                 if !(step > 0.0) {
                     return Err(r.error("basis step must be positive"));
                 }
+                check_symbols(&r, n as u64 * m as u64, r.remaining(), "basis values")?;
+                let base = r.offset();
+                let mut d = entropy::Decoder::new(r.bytes(r.remaining())?, base)?;
+                let mut mo = entropy::models(2);
                 let mut q = vec![0i64; n * m];
                 for k in 0..m {
                     for &v in &order {
+                        let root = parent[v as usize] == u32::MAX;
                         let pred = parent_value(&parent, v, |u| q[u * m + k]);
                         q[v as usize * m + k] = pred
-                            .checked_add(r.svarint()?)
+                            .checked_add(d.int(&mut mo[usize::from(root)])?)
                             .filter(|x| x.unsigned_abs() < 1 << 52)
                             .ok_or_else(|| r.error("basis integer out of range"))?;
                     }
                 }
-                r.finish()?;
+                d.end()?;
                 Some(Quantised { step, q })
             }
             (BasisKind::Stored, None) => {
@@ -596,28 +639,29 @@ impl FileModel {
         let ps = need(b"PARM")?;
         let mut r = Reader::new(&ps.payload, ps.offset, "PARM");
         let count = cols * m * 3;
-        if (ps.payload.len() as u64) < 8 + count as u64 {
-            return Err(r.error(format!("too short for {cols} × {m} × 3 values")));
-        }
         let step = r.f64()?;
         if !(step > 0.0) {
             return Err(r.error("parameter step must be positive"));
         }
+        check_symbols(&r, count as u64, r.remaining(), "parameter values")?;
+        let base = r.offset();
+        let mut d = entropy::Decoder::new(r.bytes(r.remaining())?, base)?;
+        let mut mo = entropy::models(3);
         let mut pq = Vec::with_capacity(count);
         for i in 0..count {
-            let d = r.svarint()?;
+            let x = d.int(&mut mo[i % 3])?;
             let prev = if mode == Mode::Frames && i >= 3 * m {
                 pq[i - 3 * m]
             } else {
                 0i64
             };
             let v = prev
-                .checked_add(d)
+                .checked_add(x)
                 .filter(|x: &i64| x.unsigned_abs() < 1 << 52)
                 .ok_or_else(|| r.error("parameter integer out of range"))?;
             pq.push(v);
         }
-        r.finish()?;
+        d.end()?;
         let params = Quantised { step, q: pq };
 
         // TRAK
@@ -656,19 +700,21 @@ impl FileModel {
                 return Err(r.error("weight step must be positive"));
             }
             let count = fc * tc;
-            if r.remaining() < count {
-                return Err(r.error(format!("too short for {fc} × {tc} weights")));
-            }
+            check_symbols(&r, count as u64, r.remaining(), "weights")?;
+            let base = r.offset();
+            let mut d = entropy::Decoder::new(r.bytes(r.remaining())?, base)?;
+            let mut mo = entropy::models(tc);
             let mut q = Vec::with_capacity(count);
             for i in 0..count {
-                let d = r.svarint()?;
+                let x = d.int(&mut mo[i % tc])?;
                 let prev = if i >= tc { q[i - tc] } else { 0i64 };
                 let v = prev
-                    .checked_add(d)
+                    .checked_add(x)
                     .filter(|x: &i64| x.unsigned_abs() < 1 << 52)
                     .ok_or_else(|| r.error("weight integer out of range"))?;
                 q.push(v);
             }
+            d.end()?;
             Some(Quantised { step, q })
         } else {
             None
@@ -680,22 +726,34 @@ impl FileModel {
             Some(rs) => {
                 let mut r = Reader::new(&rs.payload, rs.offset, "RESI");
                 let count = cols * n * 3;
-                if (rs.payload.len() as u64) < 8 + count as u64 {
-                    return Err(r.error(format!("too short for {cols} × {n} × 3 values")));
-                }
                 let step = r.f64()?;
                 if !(step > 0.0) {
                     return Err(r.error("residual step must be positive"));
                 }
-                let mut q = Vec::with_capacity(count);
-                for _ in 0..count {
-                    let v = r.svarint()?;
-                    if v.unsigned_abs() >= 1 << 52 {
-                        return Err(r.error("residual integer out of range"));
+                check_symbols(&r, count as u64, r.remaining(), "residual values")?;
+                let base = r.offset();
+                let mut d = entropy::Decoder::new(r.bytes(r.remaining())?, base)?;
+                let mut rc = ResidualCoder::new(n, mode);
+                let mut q = vec![0i64; count];
+                for c in 0..cols {
+                    let col = &mut q[c * n * 3..(c + 1) * n * 3];
+                    for &v in &order {
+                        for a in 0..3 {
+                            let i = 3 * v as usize + a;
+                            let ctx = rc.context(&parent, v, a);
+                            let x = d.int(&mut rc.models[ctx])?;
+                            let qv = rc
+                                .prediction(i)
+                                .checked_add(x)
+                                .filter(|x: &i64| x.unsigned_abs() < 1 << 52)
+                                .ok_or_else(|| r.error("residual integer out of range"))?;
+                            col[i] = qv;
+                            rc.record(i, x, qv);
+                        }
                     }
-                    q.push(v);
+                    rc.next_column();
                 }
-                r.finish()?;
+                d.end()?;
                 Some(Quantised { step, q })
             }
             None => None,
@@ -761,6 +819,158 @@ fn sec(tag: [u8; 4], required: bool, payload: Vec<u8>, compression: Compression)
         required,
         payload,
         compression,
+    }
+}
+
+/// Contexts of the REST stream (spec §4.3): positions by axis, for non-roots and roots.
+const REST_CONTEXTS: usize = 6;
+
+fn position_context(axis: usize, root: bool) -> usize {
+    axis + if root { 3 } else { 0 }
+}
+
+/// A conforming range-coded stream spends at least 0.0219 bits a coded bit (probabilities
+/// stay within [31, 2017]/2048), so a stream of `b` bytes holds fewer than 366·8·b/8 symbols.
+/// Readers check counts against this before allocating (spec §1.2); no valid file fails it.
+pub const MAX_SYMBOLS_PER_BYTE: u64 = 400;
+
+/// Refuses a count of range-coded symbols that `bytes` cannot hold.
+fn check_symbols(r: &Reader<'_>, count: u64, bytes: usize, what: &str) -> Result<()> {
+    if count > MAX_SYMBOLS_PER_BYTE.saturating_mul(bytes as u64 + 1) {
+        return Err(r.error(format!(
+            "{bytes} range-coded bytes cannot hold {count} {what}"
+        )));
+    }
+    Ok(())
+}
+
+/// Residual prediction and contexts (spec §4.7). Each coded value is `x = q − pred`, with
+/// `pred` the same vertex and axis in the previous column in frames mode (0 for the first
+/// column) and 0 in expressions mode. Its context combines the magnitudes (0, 1, ≥2) of the
+/// x already coded at the traversal parent (3 for a root) and at the previous axis of the same
+/// vertex (3 for axis 0), and of the previous column's x at the same place.
+struct ResidualCoder {
+    frames: bool,
+    cur: Vec<i64>,
+    prev_x: Vec<i64>,
+    prev_q: Vec<i64>,
+    models: Vec<entropy::IntModel>,
+}
+
+impl ResidualCoder {
+    fn new(n: usize, mode: Mode) -> Self {
+        ResidualCoder {
+            frames: mode == Mode::Frames,
+            cur: vec![0; 3 * n],
+            prev_x: vec![0; 3 * n],
+            prev_q: vec![0; 3 * n],
+            models: entropy::models(48),
+        }
+    }
+
+    fn prediction(&self, i: usize) -> i64 {
+        if self.frames { self.prev_q[i] } else { 0 }
+    }
+
+    fn context(&self, parent: &[u32], v: u32, a: usize) -> usize {
+        let mag = |x: i64| x.unsigned_abs().min(2) as usize;
+        let pc = match parent[v as usize] {
+            u32::MAX => 3,
+            p => mag(self.cur[3 * p as usize + a]),
+        };
+        let ac = if a == 0 {
+            3
+        } else {
+            mag(self.cur[3 * v as usize + a - 1])
+        };
+        let tc = mag(self.prev_x[3 * v as usize + a]);
+        (tc * 4 + pc) * 4 + ac
+    }
+
+    fn record(&mut self, i: usize, x: i64, q: i64) {
+        self.cur[i] = x;
+        self.prev_q[i] = q;
+    }
+
+    fn next_column(&mut self) {
+        std::mem::swap(&mut self.cur, &mut self.prev_x);
+    }
+}
+
+/// Multi-parallelogram prediction of rest positions (spec §4.2). For vertex `v`, every
+/// triangle (v, a, b) whose a and b are decoded, and every other triangle (a, b, c) on that
+/// edge with c decoded and c ≠ v, gives the parallelogram `a + b − c`; the prediction is
+/// their mean, rounded to nearest with halves toward +∞ (`floor((2·sum + k) / (2k))`). With
+/// no parallelogram it is the traversal parent's position, and 0 for a root.
+struct Parallelogram {
+    start: Vec<usize>,
+    tris: Vec<u32>,
+}
+
+impl Parallelogram {
+    fn new(n: usize, triangles: &[[u32; 3]]) -> Self {
+        let mut start = vec![0usize; n + 1];
+        for t in triangles {
+            for &v in t {
+                start[v as usize + 1] += 1;
+            }
+        }
+        for i in 0..n {
+            start[i + 1] += start[i];
+        }
+        let mut fill = start.clone();
+        let mut tris = vec![0u32; start[n]];
+        for (i, t) in triangles.iter().enumerate() {
+            for &v in t {
+                tris[fill[v as usize]] = i as u32;
+                fill[v as usize] += 1;
+            }
+        }
+        Parallelogram { start, tris }
+    }
+
+    fn predict(
+        &self,
+        triangles: &[[u32; 3]],
+        parent: &[u32],
+        decoded: &[bool],
+        q: &[i64],
+        v: u32,
+    ) -> [i64; 3] {
+        let mut sum = [0i128; 3];
+        let mut k = 0i128;
+        let vi = v as usize;
+        for &t in &self.tris[self.start[vi]..self.start[vi + 1]] {
+            let tri = triangles[t as usize];
+            let r = tri.iter().position(|&x| x == v).unwrap_or(0);
+            let (a, b) = (tri[(r + 1) % 3], tri[(r + 2) % 3]);
+            if !(decoded[a as usize] && decoded[b as usize]) {
+                continue;
+            }
+            let ai = a as usize;
+            for &u in &self.tris[self.start[ai]..self.start[ai + 1]] {
+                if u == t {
+                    continue;
+                }
+                let o = triangles[u as usize];
+                if !o.contains(&b) {
+                    continue;
+                }
+                let c = o.iter().copied().find(|&x| x != a && x != b).unwrap_or(v);
+                if c == v || !decoded[c as usize] {
+                    continue;
+                }
+                for x in 0..3 {
+                    sum[x] += i128::from(q[3 * ai + x]) + i128::from(q[3 * b as usize + x])
+                        - i128::from(q[3 * c as usize + x]);
+                }
+                k += 1;
+            }
+        }
+        if k == 0 {
+            return [0, 1, 2].map(|x| parent_value(parent, v, |u| q[3 * u + x]));
+        }
+        sum.map(|s| (2 * s + k).div_euclid(2 * k) as i64)
     }
 }
 

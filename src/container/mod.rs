@@ -9,7 +9,7 @@ use crate::quant::Reader;
 /// The 8-byte signature: a non-ASCII byte, "FXZ", CR LF, ^Z, LF (catches text-mode damage).
 pub const MAGIC: [u8; 8] = [0x89, b'F', b'X', b'Z', b'\r', b'\n', 0x1a, b'\n'];
 /// Major version written and read by this library.
-pub const MAJOR: u16 = 1;
+pub const MAJOR: u16 = 2;
 /// Minor version written by this library.
 pub const MINOR: u16 = 0;
 /// Header size in bytes.
