@@ -143,6 +143,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             prev = w;
         }
         println!("{name}: fifo {}  ", fifo_code(&rt));
+        println!("{name}: fifo, original numbering {}", fifo_code(tl));
         report("  map", &mp);
     }
     // Renumbered by first use.
@@ -213,7 +214,15 @@ pub fn fifo_code(tris: &[[u32; 3]]) -> usize {
                        verts: &mut std::collections::VecDeque<u32>,
                        next: &mut u32,
                        z: u32| {
-        if z == *next {
+        if std::env::var("FIFO_DELTA").is_ok() {
+            if let Some(k) = verts.iter().position(|&v| v == z) {
+                e.uint(&mut m[2], 1 + k as u64);
+            } else {
+                e.uint(&mut m[2], 0);
+                e.int(&mut m[3], z as i64 - *next as i64);
+                *next = z;
+            }
+        } else if z == *next {
             e.uint(&mut m[2], 0);
             *next += 1;
         } else if let Some(k) = verts.iter().position(|&v| v == z) {

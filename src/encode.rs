@@ -198,15 +198,11 @@ pub fn encode(
     progress("welding");
     let prep = prepare(anim, opts.weld)?;
     let mut surface = prep.surface;
-    // Triangle order and rotation carry no meaning: each triangle starts at its smallest
-    // index (winding kept) and the list is sorted, so MESH's deltas are small and repeat
-    // (ICT-FaceKit: 110.5 kB -> 93.8 kB of connectivity). Done before the operator is
-    // built, so the encoder's basis is the decoder's.
-    for t in surface.triangles.iter_mut() {
-        let r = (0..3).min_by_key(|&r| t[r]).unwrap_or(0);
-        *t = [t[r], t[(r + 1) % 3], t[(r + 2) % 3]];
-    }
-    surface.triangles.sort_unstable();
+    // Triangle order and rotation carry no meaning: the connectivity coder's preferred order
+    // (depth-first over shared edges, rotated onto the edge FIFO) makes MESH small
+    // (ICT-FaceKit: 66.9 kB against 110.5 kB in v1). Set before the operator is built, so
+    // the encoder's basis is the decoder's.
+    surface.triangles = crate::connectivity::canonical_order(&surface.triangles);
     let n = surface.vertex_count();
     let diag = anim.diagonal();
     if anim.frame_count() == 0 && mode == Mode::Frames {
@@ -240,7 +236,7 @@ pub fn encode(
         None => fine,
     };
     let origin = lower_corner(&surface.positions);
-    // Bounded: at most ~40 refinements reach 1e-12 of the diagonal from any budget.
+    // Bounded: at most ~160 halvings reach 1e-12 of the diagonal from any budget.
     let mut refinements = 0;
     let (pos_q, qsurface) = loop {
         refinements += 1;
@@ -263,12 +259,13 @@ pub fn encode(
             .triangles
             .iter()
             .all(|t| double_area(deq[t[0] as usize], deq[t[1] as usize], deq[t[2] as usize]) > 0.0);
-        if ok || pos_step < diag * 1e-12 || refinements > 64 {
+        if ok || pos_step < diag * 1e-12 || refinements > 160 {
             let mut s = surface.clone();
             s.positions = deq;
             break (q, s);
         }
-        pos_step /= 16.0;
+        // Halve (not /16): the coarsest grid that keeps every triangle is the cheapest.
+        pos_step /= 2.0;
     };
 
     progress("operator and symbolic factorisation");
@@ -559,9 +556,13 @@ impl Ctx<'_> {
         // With a residual, P finer than the residual step is wasted bytes; without one, P
         // carries the whole signal at ~1e-6 of the diagonal.
         let mut rstep = budget.map(|e| 2.0 * e / 3f64.sqrt()).unwrap_or(0.0);
+        // Measured on horse-gallop at 0.1 %: in frames mode a parameter step of half the
+        // residual step keeps the residual's frame-to-frame prediction clean (6 % smaller
+        // files); coarser steps cost more residual than they save.
+        let pk = if self.mode == Mode::Frames { 0.5 } else { 1.0 };
         let pstep_for = |rs: f64| {
             if rs > 0.0 {
-                rs
+                rs * pk
             } else {
                 self.diag.max(f64::MIN_POSITIVE) / (1u64 << 20) as f64
             }

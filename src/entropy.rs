@@ -332,6 +332,11 @@ impl<'a> Decoder<'a> {
         Ok(u)
     }
 
+    /// Absolute file offset of the next byte to read (for error messages).
+    pub fn position(&self) -> u64 {
+        self.base + self.pos as u64
+    }
+
     /// Bytes consumed so far.
     pub fn consumed(&self) -> usize {
         self.pos

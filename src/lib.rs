@@ -34,6 +34,7 @@ pub mod blend;
 pub mod clone;
 #[cfg(feature = "encoder")]
 pub mod compare;
+pub mod connectivity;
 pub mod container;
 pub mod decode;
 #[cfg(feature = "encoder")]

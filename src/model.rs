@@ -3,6 +3,7 @@
 //! reconstruction live in [`crate::decode`]. Every count read from a file is checked against
 //! the header and the [`Limits`] before anything is allocated for it.
 
+use crate::connectivity;
 use crate::container::{Compression, SectionIn, SectionOut, tag_str};
 use crate::entropy;
 use crate::error::{Error, Result};
@@ -169,20 +170,16 @@ impl FileModel {
         for o in self.origin {
             p.extend_from_slice(&o.to_le_bytes());
         }
-        let mut prev = 0i64;
-        for t in &self.triangles {
-            let a = t[0] as i64;
-            put_svarint(&mut p, a - prev);
-            put_svarint(&mut p, t[1] as i64 - a);
-            put_svarint(&mut p, t[2] as i64 - a);
-            prev = a;
-        }
+        let mut enc = entropy::Encoder::new();
+        let mut mo = entropy::models(MESH_CONTEXTS);
+        connectivity::encode(&mut enc, &mut mo[..connectivity::CONTEXTS], &self.triangles);
         let mut prev = 0i64;
         for &w in &self.map {
-            put_svarint(&mut p, w as i64 - prev);
+            enc.int(&mut mo[connectivity::CONTEXTS], w as i64 - prev);
             prev = w as i64;
         }
-        s.push(sec(*b"MESH", true, p, Compression::Zstd));
+        p.extend_from_slice(&enc.finish());
+        s.push(sec(*b"MESH", true, p, Compression::None));
         let mut enc = entropy::Encoder::new();
         let mut mo = entropy::models(REST_CONTEXTS);
         let pg = Parallelogram::new(n, &self.triangles);
@@ -449,60 +446,37 @@ impl FileModel {
             });
         }
 
-        // MESH. Every svarint takes at least one byte, so a count larger than the payload is
-        // rejected before allocation.
+        // MESH: the counts are checked against what the range-coded bytes can hold before
+        // anything is allocated for them (two symbols at least per triangle, one per output
+        // vertex).
         let ms = need(b"MESH")?;
         let mut r = Reader::new(&ms.payload, ms.offset, "MESH");
-        let min_bytes = 32u64 + 3 * tri_count as u64 + vertex_count as u64;
-        if (ms.payload.len() as u64) < min_bytes {
-            return Err(r.error(format!(
-                "{} bytes cannot hold the counts in HEAD (at least {min_bytes})",
-                ms.payload.len()
-            )));
-        }
         let pos_step = r.f64()?;
         if !(pos_step > 0.0) {
             return Err(r.error("position step must be positive"));
         }
         let origin = [r.f64()?, r.f64()?, r.f64()?];
-        let mut triangles = Vec::with_capacity(tri_count as usize);
-        let mut prev = 0i64;
-        for t in 0..tri_count {
-            let mut tri = [0u32; 3];
-            for c in 0..3 {
-                let at = r.offset();
-                let v = prev
-                    .checked_add(r.svarint()?)
-                    .filter(|&v| v >= 0 && (v as usize) < n);
-                let v = v.ok_or_else(|| {
-                    Error::format(
-                        at,
-                        format!(
-                            "MESH: triangle {t} has a vertex index out of range ({n} vertices)"
-                        ),
-                    )
-                })?;
-                tri[c] = v as u32;
-                // The first index is coded against the previous triangle's first, the other
-                // two against this triangle's first.
-                prev = tri[0] as i64;
-            }
-            if tri[0] == tri[1] || tri[1] == tri[2] || tri[0] == tri[2] {
-                return Err(r.error(format!("triangle {t} repeats a vertex")));
-            }
-            triangles.push(tri);
-        }
+        let symbols = 2 * tri_count as u64 + vertex_count as u64;
+        check_symbols(&r, symbols, r.remaining(), "triangle and map symbols")?;
+        let base = r.offset();
+        let mut d = entropy::Decoder::new(r.bytes(r.remaining())?, base)?;
+        let mut mo = entropy::models(MESH_CONTEXTS);
+        let triangles = connectivity::decode(
+            &mut d,
+            &mut mo[..connectivity::CONTEXTS],
+            tri_count as usize,
+            n,
+        )?;
         let mut map = Vec::with_capacity(vertex_count as usize);
         let mut prev = 0i64;
         let mut seen = vec![false; n];
         for o in 0..vertex_count {
-            let at = r.offset();
             let v = prev
-                .checked_add(r.svarint()?)
+                .checked_add(d.int(&mut mo[connectivity::CONTEXTS])?)
                 .filter(|&v| v >= 0 && (v as usize) < n);
             let v = v.ok_or_else(|| {
                 Error::format(
-                    at,
+                    d.position(),
                     format!("MESH: output vertex {o} maps outside the {n} welded vertices"),
                 )
             })?;
@@ -510,7 +484,7 @@ impl FileModel {
             map.push(v as u32);
             prev = v;
         }
-        r.finish()?;
+        d.end()?;
 
         // REST: positions, range coded, in traversal order with parallelogram prediction.
         let (order, parent) = traversal_order(n, &triangles);
@@ -821,6 +795,9 @@ fn sec(tag: [u8; 4], required: bool, payload: Vec<u8>, compression: Compression)
         compression,
     }
 }
+
+/// Contexts of the MESH stream (spec §4.2): the connectivity coder's, then the output map.
+const MESH_CONTEXTS: usize = connectivity::CONTEXTS + 1;
 
 /// Contexts of the REST stream (spec §4.3): positions by axis, for non-roots and roots.
 const REST_CONTEXTS: usize = 6;
