@@ -20,9 +20,9 @@ WORK = os.path.join(tempfile.gettempdir(), "fxz-ratio")
 os.makedirs(WORK, exist_ok=True)
 BUDGETS = ["1%", "0.3%", "0.1%", "0.03%", "0.01%"]
 GLTF = ["derived/ict_facecap_anim.glb", "facecap/facecap_plain.glb", "threejs/Horse.glb",
-        "threejs/RobotExpressive.glb", "khronos/AnimatedMorphCube/AnimatedMorphCube.glb",
-        "khronos/AnimatedMorphSphere/AnimatedMorphSphere.glb",
-        "peer-dev/synth_face.glb"]
+        "threejs/RobotExpressive.glb", "khronos/AnimatedMorphCube/AnimatedMorphCube.gltf",
+        "khronos/AnimatedMorphSphere/AnimatedMorphSphere.gltf",
+        "khronos/SimpleMorph/SimpleMorph.gltf", "peer-dev/synth_face.glb"]
 CACHES = ["sequences/horse-gallop.pc2", "sequences/chickenCrossing.pc2",
           "sequences/samba.pc2", "sequences/face-poses.pc2", "md2/sydney_frames.pc2",
           "md2/faerie_frames.pc2"]
@@ -95,12 +95,16 @@ def main():
         name = os.path.relpath(f, C) if f.startswith(C) else f
         is_cache = f.endswith((".pc2", ".mdd"))
         src = f
-        if is_cache:
-            pts, peer = trivial_curve(f), "trivial cache codec"
-        else:
-            src = os.path.join(WORK, "morph_only.glb")
-            run(PEERS, "morph-only", f, src)
-            pts, peer = gltfpack_curve(src), "gltfpack -cc + zstd -19"
+        try:
+            if is_cache:
+                pts, peer = trivial_curve(f), "trivial cache codec"
+            else:
+                src = os.path.join(WORK, "morph_only.glb")
+                run(PEERS, "morph-only", f, src)
+                pts, peer = gltfpack_curve(src), "gltfpack -cc + zstd -19"
+        except subprocess.CalledProcessError as e:
+            print(f"| {name} | | | peer failed: {e.stderr.strip()[:80]} | | | | |")
+            continue
         for budget in BUDGETS:
             out = os.path.join(WORK, "x.fxz")
             try:

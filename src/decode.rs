@@ -298,6 +298,22 @@ impl Decoder {
         &self.model
     }
 
+    /// Triangles over output vertices: each welded vertex is represented by the first output
+    /// vertex that maps to it (seam copies share their twin's position in every frame).
+    pub fn output_triangles(&self) -> Vec<[u32; 3]> {
+        let mut first = vec![u32::MAX; self.info.welded_count];
+        for (o, &w) in self.model.map.iter().enumerate() {
+            if first[w as usize] == u32::MAX {
+                first[w as usize] = o as u32;
+            }
+        }
+        self.model
+            .triangles
+            .iter()
+            .map(|t| t.map(|w| first[w as usize]))
+            .collect()
+    }
+
     /// Time of key `f`, seconds.
     pub fn time(&self, f: usize) -> f64 {
         match &self.model.times {

@@ -45,7 +45,7 @@ const UNARY: usize = 4;
 const BUCKET_BITS: usize = 6;
 
 /// The adaptive model of one integer context: a zero flag, a sign, the Exp-Golomb bucket
-/// (unary below [`UNARY`], then a bit tree) and the leading mantissa bit of each bucket.
+/// (unary below 4, then a bit tree) and the leading mantissa bit of each bucket.
 #[derive(Debug, Clone)]
 pub struct IntModel {
     zero: Bit,

@@ -821,7 +821,7 @@ fn check_symbols(r: &Reader<'_>, count: u64, bytes: usize, what: &str) -> Result
     Ok(())
 }
 
-/// Residual prediction and contexts (spec §4.7). Each coded value is `x = q − pred`, with
+/// Residual prediction and contexts (spec §4.8). Each coded value is `x = q − pred`, with
 /// `pred` the same vertex and axis in the previous column in frames mode (0 for the first
 /// column) and 0 in expressions mode. Its context combines the magnitudes (0, 1, ≥2) of the
 /// x already coded at the traversal parent (3 for a root) and at the previous axis of the same
@@ -874,7 +874,7 @@ impl ResidualCoder {
     }
 }
 
-/// Multi-parallelogram prediction of rest positions (spec §4.2). For vertex `v`, every
+/// Multi-parallelogram prediction of rest positions (spec §4.3). For vertex `v`, every
 /// triangle (v, a, b) whose a and b are decoded, and every other triangle (a, b, c) on that
 /// edge with c decoded and c ≠ v, gives the parallelogram `a + b − c`; the prediction is
 /// their mean, rounded to nearest with halves toward +∞ (`floor((2·sum + k) / (2k))`). With
@@ -959,7 +959,7 @@ fn parent_value(parent: &[u32], v: u32, value: impl Fn(usize) -> i64) -> i64 {
     }
 }
 
-/// The vertex order used for prediction (spec §4.2) and each vertex's parent in it:
+/// The vertex order used for prediction (spec §4.3) and each vertex's parent in it:
 /// breadth-first over the triangle adjacency, starting from the lowest unvisited vertex,
 /// visiting neighbours in increasing index; the parent of a vertex is the vertex whose visit
 /// enqueued it (`u32::MAX` for the root of each search). Vertices in no triangle are roots
