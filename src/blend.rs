@@ -46,7 +46,7 @@ pub fn blend_parameters(
     }
     let p = blended_parameters(model, weights, importance);
     let mut d = vec![0.0f64; n * 3];
-    dec.basis().apply_add(&p, &mut d);
+    dec.basis()?.apply_add(&p, &mut d);
     if let Some(r) = &model.residual {
         for (j, &w) in weights.iter().enumerate() {
             for (x, &q) in d.iter_mut().zip(&r.q[j * n * 3..(j + 1) * n * 3]) {

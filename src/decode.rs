@@ -80,6 +80,7 @@ pub fn parse(bytes: &[u8], limits: &Limits) -> Result<(FileModel, Info)> {
     let duration = match &model.times {
         Times::Uniform { step, .. } => *step * (model.frame_count.saturating_sub(1)) as f64,
         Times::Explicit(t) => t.last().copied().unwrap_or(0.0) - t.first().copied().unwrap_or(0.0),
+        Times::Grid { step, k, .. } => step * k.last().copied().unwrap_or(0) as f64,
     };
     let info = Info {
         version,
@@ -196,6 +197,57 @@ fn rebuild_basis(model: &FileModel, rest: &[f64]) -> Result<Basis> {
     solver.basis(&surface, &c)
 }
 
+/// Expressions mode, implicit basis: `D_j = B P_j + R_j` for every target by 3·K direct
+/// solves (`BasisSolver::apply`) instead of m basis columns and a product; K × welded × 3.
+#[cfg(feature = "solver")]
+fn implicit_targets(model: &FileModel, rest: &[f64]) -> Result<Vec<f64>> {
+    use crate::mesh::operator::{Energy, MassKind};
+    use crate::solve::{BasisSolver, Constraints};
+    let surface = welded_surface(model, rest)?;
+    let mass =
+        MassKind::from_code(model.mass).ok_or_else(|| Error::format(0, "unknown mass type"))?;
+    let solver = BasisSolver::new(
+        &surface,
+        Energy {
+            ks: model.ks,
+            kb: model.kb,
+            mass,
+        },
+    )?;
+    let c = Constraints {
+        handles: model.handles.clone(),
+        fixed: model.fixed.clone(),
+    };
+    let (n, m, k) = (
+        model.welded_count(),
+        model.handles.len(),
+        model.target_count as usize,
+    );
+    let ps = model.params.step;
+    let mut p = vec![0.0f64; 3 * k * m];
+    for j in 0..k {
+        for kk in 0..m {
+            for a in 0..3 {
+                p[(3 * j + a) * m + kk] = model.params.q[(j * m + kk) * 3 + a] as f64 * ps;
+            }
+        }
+    }
+    let bp = solver.apply(&surface, &c, &p, 3 * k)?;
+    let mut t = vec![0.0f64; k * n * 3];
+    for j in 0..k {
+        for i in 0..n {
+            for a in 0..3 {
+                let mut x = bp[i * 3 * k + 3 * j + a];
+                if let Some(r) = &model.residual {
+                    x += r.q[(j * n + i) * 3 + a] as f64 * r.step;
+                }
+                t[(j * n + i) * 3 + a] = x;
+            }
+        }
+    }
+    Ok(t)
+}
+
 #[cfg(not(feature = "solver"))]
 fn rebuild_basis(_: &FileModel, _: &[f64]) -> Result<Basis> {
     Err(Error::Unsupported(
@@ -208,7 +260,9 @@ pub struct Decoder {
     model: FileModel,
     info: Info,
     rest: Vec<f64>,
-    basis: Basis,
+    /// Built at open in frames mode; in expressions mode with an implicit basis the targets
+    /// are solved for directly and `B` is rebuilt only if a caller asks for it.
+    basis: std::sync::OnceLock<Basis>,
     /// Expressions mode: reconstructed target displacements, K × welded × 3.
     targets: Vec<f64>,
 }
@@ -229,6 +283,17 @@ impl Decoder {
     pub fn with_limits(bytes: &[u8], limits: Limits) -> Result<Decoder> {
         let (model, info) = parse(bytes, &limits)?;
         let rest = rest_positions(&model);
+        #[cfg(feature = "solver")]
+        if model.mode == Mode::Expressions && model.basis_kind == BasisKind::Implicit {
+            let targets = implicit_targets(&model, &rest)?;
+            return Ok(Decoder {
+                model,
+                info,
+                rest,
+                basis: std::sync::OnceLock::new(),
+                targets,
+            });
+        }
         let basis = model_basis(&model, &rest)?;
         Self::assemble(model, info, rest, basis)
     }
@@ -253,7 +318,7 @@ impl Decoder {
             model,
             info,
             rest,
-            basis,
+            basis: std::sync::OnceLock::from(basis),
             targets: Vec::new(),
         };
         if d.model.mode == Mode::Expressions {
@@ -261,7 +326,7 @@ impl Decoder {
             let k = d.model.target_count as usize;
             let mut t = vec![0.0f64; k * n * 3];
             for j in 0..k {
-                d.column_displacement(j, &mut t[j * n * 3..(j + 1) * n * 3]);
+                d.column_displacement(j, &mut t[j * n * 3..(j + 1) * n * 3])?;
             }
             d.targets = t;
         }
@@ -288,9 +353,20 @@ impl Decoder {
         self.model.target_count as usize
     }
 
-    /// The basis the decoder uses.
-    pub fn basis(&self) -> &Basis {
-        &self.basis
+    /// The basis the decoder uses (rebuilt on first use for an expressions-mode file with
+    /// an implicit basis, whose open solves for the targets directly).
+    ///
+    /// # Errors
+    /// As [`Decoder::new`] for the rebuild.
+    pub fn basis(&self) -> Result<&Basis> {
+        if let Some(b) = self.basis.get() {
+            return Ok(b);
+        }
+        let b = model_basis(&self.model, &self.rest)?;
+        let _ = self.basis.set(b);
+        self.basis
+            .get()
+            .ok_or_else(|| Error::Solver("the basis could not be kept".into()))
     }
 
     /// The parsed file model.
@@ -316,14 +392,11 @@ impl Decoder {
 
     /// Time of key `f`, seconds.
     pub fn time(&self, f: usize) -> f64 {
-        match &self.model.times {
-            Times::Uniform { start, step } => start + step * f as f64,
-            Times::Explicit(t) => t.get(f).copied().unwrap_or(0.0),
-        }
+        self.model.times.at(f)
     }
 
     /// `B P_c + R_c` for column c (target or frame), welded × 3.
-    fn column_displacement(&self, c: usize, out: &mut [f64]) {
+    fn column_displacement(&self, c: usize, out: &mut [f64]) -> Result<()> {
         let m = self.model.handles.len();
         let n = self.model.welded_count();
         let ps = self.model.params.step;
@@ -332,12 +405,13 @@ impl Decoder {
             .map(|&q| q as f64 * ps)
             .collect();
         out.iter_mut().for_each(|x| *x = 0.0);
-        self.basis.apply_add(&p, out);
+        self.basis()?.apply_add(&p, out);
         if let Some(r) = &self.model.residual {
             for (o, &q) in out.iter_mut().zip(&r.q[c * n * 3..(c + 1) * n * 3]) {
                 *o += q as f64 * r.step;
             }
         }
+        Ok(())
     }
 
     fn check_out(&self, out: &[f32]) -> Result<()> {
@@ -435,7 +509,12 @@ impl Decoder {
         let n = self.model.welded_count();
         let mut d = vec![0.0f64; n * 3];
         match self.model.mode {
-            Mode::Frames => self.column_displacement(f, &mut d),
+            // Frames-mode decoders build B at open, so this cannot fail; zeros if it did.
+            Mode::Frames => {
+                if self.column_displacement(f, &mut d).is_err() {
+                    d.iter_mut().for_each(|x| *x = 0.0);
+                }
+            }
             Mode::Expressions => {
                 let k = self.target_count();
                 if let Some(w) = &self.model.weights {
@@ -501,7 +580,7 @@ impl Decoder {
             let n = self.model.welded_count();
             let m = self.model.handles.len();
             let ps = self.model.params.step;
-            let b = self.basis.data();
+            let b = self.basis()?.data();
             let mut d = vec![0.0f64; count * n * 3];
             let p = &self.model.params.q[start * m * 3..(start + count) * m * 3];
             for i in 0..n {

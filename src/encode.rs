@@ -321,9 +321,12 @@ pub fn encode(
         // with its minimum at or near the top, so the search stops at the first count whose
         // file is larger than the previous one (two encodes instead of four on facecap and
         // ICT-FaceKit).
-        (None, None, Some(_)) => [256usize, 128, 64, 32]
+        // 512 first where the surface is large enough: opening no longer costs per control
+        // point (expressions mode solves for the targets directly), and on ICT-FaceKit at
+        // 0.1 % m = 512 gives 301 kB against 375 kB at 256.
+        (None, None, Some(_)) => [512usize, 256, 128, 64, 32]
             .into_iter()
-            .filter(|&m| m <= n / 2 || m == 32)
+            .filter(|&m| m <= n / 8 || (m <= n / 2 && m <= 256) || m == 32)
             .collect(),
         (None, None, None) => vec![128],
     };
@@ -736,6 +739,36 @@ fn times_of(t: &[f64]) -> Times {
                 .all(|(f, &x)| (x - (t[0] + step * f as f64)).abs() <= 1e-9 * step.max(x.abs()));
         if uniform {
             return Times::Uniform { start: t[0], step };
+        }
+        // Keys at fixed rates with gaps (clips back to back, at 24 and 30 fps, say): on the
+        // grid of the smallest interval or a fraction of it (1/30 s over 4 also holds 1/24 s),
+        // to within f32 rounding of the key time (glTF times are f32); a time then costs a
+        // fraction of a byte, not 8.
+        let min = t
+            .windows(2)
+            .map(|w| w[1] - w[0])
+            .fold(f64::INFINITY, f64::min);
+        if min > 0.0 && min.is_finite() {
+            for div in 1..=6 {
+                let rough = min / div as f64;
+                let k: Vec<f64> = t.iter().map(|&x| ((x - t[0]) / rough).round()).collect();
+                // The smallest interval carries f32 noise: fit the step to every key.
+                let kk: f64 = k.iter().map(|k| k * k).sum();
+                let kx: f64 = k.iter().zip(t).map(|(k, &x)| k * (x - t[0])).sum();
+                let step = if kk > 0.0 { kx / kk } else { rough };
+                let k: Vec<f64> = t.iter().map(|&x| ((x - t[0]) / step).round()).collect();
+                let on_grid = t.iter().zip(&k).all(|(&x, &k)| {
+                    let tol = (1e-6 * step).max(4.0 * f64::from(f32::EPSILON) * x.abs());
+                    (x - (t[0] + step * k)).abs() <= tol && k < 2f64.powi(52)
+                }) && k.windows(2).all(|w| w[1] > w[0]);
+                if on_grid {
+                    return Times::Grid {
+                        start: t[0],
+                        step,
+                        k: k.into_iter().map(|k| k as u64).collect(),
+                    };
+                }
+            }
         }
     }
     Times::Explicit(t.to_vec())

@@ -49,6 +49,27 @@ pub enum Times {
     },
     /// One time per key, strictly increasing.
     Explicit(Vec<f64>),
+    /// `t_f = start + k_f · step` on an integer grid (`k_0 = 0`, strictly increasing): clips
+    /// played back to back, or keys with gaps, at a fixed rate.
+    Grid {
+        /// First key time, seconds.
+        start: f64,
+        /// Grid interval, seconds (> 0).
+        step: f64,
+        /// Grid index of each key.
+        k: Vec<u64>,
+    },
+}
+
+impl Times {
+    /// Time of key `f` (0 beyond the keys of an explicit or grid list).
+    pub fn at(&self, f: usize) -> f64 {
+        match self {
+            Times::Uniform { start, step } => start + step * f as f64,
+            Times::Explicit(t) => t.get(f).copied().unwrap_or(0.0),
+            Times::Grid { start, step, k } => k.get(f).map_or(0.0, |&k| start + step * k as f64),
+        }
+    }
 }
 
 /// A quantised integer array with its step.
@@ -242,6 +263,7 @@ impl FileModel {
         s.push(sec(*b"PARM", true, o, Compression::None));
 
         let mut o = Vec::new();
+        let mut gaps = None;
         match &self.times {
             Times::Uniform { start, step } => {
                 o.push(0);
@@ -254,15 +276,30 @@ impl FileModel {
                     o.extend_from_slice(&x.to_le_bytes());
                 }
             }
+            Times::Grid { start, step, k } => {
+                o.push(2);
+                o.extend_from_slice(&start.to_le_bytes());
+                o.extend_from_slice(&step.to_le_bytes());
+                gaps = Some(k);
+            }
         }
         if let Some(w) = &self.weights {
             o.extend_from_slice(&w.step.to_le_bytes());
+        }
+        if gaps.is_some() || self.weights.is_some() {
             let k = self.target_count as usize;
             let mut enc = entropy::Encoder::new();
-            let mut mo = entropy::models(k);
-            for (i, &q) in w.q.iter().enumerate() {
-                let prev = if i >= k { w.q[i - k] } else { 0 };
-                enc.int(&mut mo[i % k], q - prev);
+            let mut mo = entropy::models(k + 1);
+            if let Some(g) = gaps {
+                for f in 1..g.len() {
+                    enc.uint(&mut mo[k], g[f] - g[f - 1] - 1);
+                }
+            }
+            if let Some(w) = &self.weights {
+                for (i, &q) in w.q.iter().enumerate() {
+                    let prev = if i >= k { w.q[i - k] } else { 0 };
+                    enc.int(&mut mo[i % k], q - prev);
+                }
             }
             o.extend_from_slice(&enc.finish());
         }
@@ -666,33 +703,72 @@ impl FileModel {
                 }
                 Times::Explicit(t)
             }
+            2 => {
+                let start = r.f64()?;
+                let step = r.f64()?;
+                if !(step > 0.0) {
+                    return Err(r.error("grid time step must be positive"));
+                }
+                Times::Grid {
+                    start,
+                    step,
+                    k: Vec::new(),
+                }
+            }
             x => return Err(r.error(format!("unknown time kind {x}"))),
         };
-        let weights = if mode == Mode::Expressions {
+        let wstep = if mode == Mode::Expressions {
             let step = r.f64()?;
             if !(step > 0.0) {
                 return Err(r.error("weight step must be positive"));
             }
-            let count = fc * tc;
-            check_symbols(&r, count as u64, r.remaining(), "weights")?;
-            let base = r.offset();
-            let mut d = entropy::Decoder::new(r.bytes(r.remaining())?, base)?;
-            let mut mo = entropy::models(tc);
-            let mut q = Vec::with_capacity(count);
-            for i in 0..count {
-                let x = d.int(&mut mo[i % tc])?;
-                let prev = if i >= tc { q[i - tc] } else { 0i64 };
-                let v = prev
-                    .checked_add(x)
-                    .filter(|x: &i64| x.unsigned_abs() < 1 << 52)
-                    .ok_or_else(|| r.error("weight integer out of range"))?;
-                q.push(v);
-            }
-            d.end()?;
-            Some(Quantised { step, q })
+            Some(step)
         } else {
             None
         };
+        let mut times = times;
+        let mut weights = None;
+        let grid = matches!(times, Times::Grid { .. });
+        if grid || wstep.is_some() {
+            let count = fc * tc;
+            let gaps = if grid { fc.saturating_sub(1) } else { 0 };
+            check_symbols(
+                &r,
+                (count + gaps) as u64,
+                r.remaining(),
+                "key gaps and weights",
+            )?;
+            let base = r.offset();
+            let mut d = entropy::Decoder::new(r.bytes(r.remaining())?, base)?;
+            let mut mo = entropy::models(tc + 1);
+            if let Times::Grid { start, step, k } = &mut times {
+                k.reserve_exact(fc);
+                k.push(0u64);
+                for f in 1..fc {
+                    let g = d.uint(&mut mo[tc])?;
+                    let next = k[f - 1]
+                        .checked_add(1)
+                        .and_then(|x| x.checked_add(g))
+                        .filter(|&x| x < 1 << 52 && (*start + *step * x as f64).is_finite())
+                        .ok_or_else(|| r.error(format!("grid index of key {f} out of range")))?;
+                    k.push(next);
+                }
+            }
+            if let Some(step) = wstep {
+                let mut q = Vec::with_capacity(count);
+                for i in 0..count {
+                    let x = d.int(&mut mo[i % tc])?;
+                    let prev = if i >= tc { q[i - tc] } else { 0i64 };
+                    let v = prev
+                        .checked_add(x)
+                        .filter(|x: &i64| x.unsigned_abs() < 1 << 52)
+                        .ok_or_else(|| r.error("weight integer out of range"))?;
+                    q.push(v);
+                }
+                weights = Some(Quantised { step, q });
+            }
+            d.end()?;
+        }
         r.finish()?;
 
         // RESI

@@ -116,7 +116,7 @@ fn clone_onto_scaled_rotated_copy_scales_exactly() {
             .map(|&q| q as f64 * step)
             .collect();
         let mut bp = vec![0.0; src_pos.len() * 3];
-        dec.basis().apply_add(&p, &mut bp);
+        dec.basis().unwrap().apply_add(&p, &mut bp);
         let mut worst = 0.0f64;
         let mut size = 0.0f64;
         for (i, got) in d.iter().enumerate() {

@@ -296,7 +296,7 @@ fn clone_onto_decimated(
             .map(|&q| q as f64 * step)
             .collect();
         let mut bp = vec![0.0; n * 3];
-        dec.basis().apply_add(&p, &mut bp);
+        dec.basis().unwrap().apply_add(&p, &mut bp);
         let (mut ce, mut fe, mut sz) = (0.0f64, 0.0f64, 0.0f64);
         for (t, &v) in from.iter().enumerate() {
             let want = truth[j][welded_to_file[v]];

@@ -323,7 +323,7 @@ fn row_bound(d: &Decoder) -> f64 {
         e.iter_mut().for_each(|x| *x = 0.0);
         out.iter_mut().for_each(|x| *x = 0.0);
         e[3 * c] = 1.0;
-        d.basis().apply_add(&e, &mut out);
+        d.basis().unwrap().apply_add(&e, &mut out);
         for (s, o) in sums.iter_mut().zip(out.chunks_exact(3)) {
             *s += o[0].abs();
         }
@@ -435,4 +435,44 @@ fn retime_resamples_weight_tracks_and_retimes_caches() {
     for (f, t) in times.iter().enumerate() {
         assert!((t - f as f64 / 24.0).abs() < 1e-12);
     }
+}
+
+#[test]
+fn direct_target_solves_match_the_basis_product() {
+    // Expressions-mode files with an implicit basis open by solving for B·P_j directly
+    // (3·K solves); the basis, rebuilt on request, must give the same targets.
+    let a = fxz::synth::face();
+    let opts = fxz::encode::EncodeOptions {
+        control_points: Some(48),
+        max_error: Some(0.002),
+        ..Default::default()
+    };
+    let (bytes, _) = fxz::encode::encode(&a, &opts, |_| {}).unwrap();
+    let dec = fxz::Decoder::new(&bytes).unwrap();
+    let model = dec.model();
+    let (n, m) = (model.welded_count(), model.handles.len());
+    let b = dec.basis().unwrap();
+    let mut worst = 0.0f64;
+    for j in 0..dec.target_count() {
+        let p: Vec<f64> = model.params.q[j * m * 3..(j + 1) * m * 3]
+            .iter()
+            .map(|&q| q as f64 * model.params.step)
+            .collect();
+        let mut d = vec![0.0; n * 3];
+        b.apply_add(&p, &mut d);
+        if let Some(r) = &model.residual {
+            for (x, &q) in d.iter_mut().zip(&r.q[j * n * 3..(j + 1) * n * 3]) {
+                *x += q as f64 * r.step;
+            }
+        }
+        let t = dec.welded_target(j).unwrap();
+        for (x, y) in d.iter().zip(t) {
+            worst = worst.max((x - y).abs());
+        }
+    }
+    assert!(dec.target_count() > 0);
+    assert!(
+        worst < 1e-9 * model.diagonal,
+        "direct solves differ by {worst:e}"
+    );
 }

@@ -1685,7 +1685,7 @@ fn decoded_glb(dec: &Decoder) -> Result<Vec<u8>, Error> {
         // The paper's own representation: 3·m targets (column c of B along axis a) whose
         // weights are the parameter tracks P_f. Exact, since positions are linear in P, and
         // smaller than one target per frame when 3·m < frames.
-        let basis = dec.basis();
+        let basis = dec.basis()?;
         let m = basis.cols();
         let mut targets = Vec::with_capacity(3 * m);
         let mut names = Vec::with_capacity(3 * m);

@@ -166,14 +166,115 @@ impl BasisSolver {
     pub fn basis(&self, surface: &Surface, c: &Constraints) -> Result<Basis> {
         let role = c.roles(surface)?;
         let n = self.q.n;
+        let m = c.handles.len();
+        let mut out = vec![0.0f64; n * m];
+        self.solve_blocks(
+            &role,
+            m,
+            |start, cols, rhs| {
+                for jc in 0..cols {
+                    let h = c.handles[start + jc] as usize;
+                    let (ci, vi) = self.q.row(h);
+                    for (&i, &v) in ci.iter().zip(vi) {
+                        if role[i as usize] == Role::Free {
+                            rhs[(i as usize, jc)] = -v;
+                        }
+                    }
+                    rhs[(h, jc)] = 1.0;
+                }
+            },
+            |start, cols, rhs| {
+                for i in 0..n {
+                    let row = &mut out[i * m + start..i * m + start + cols];
+                    for (jc, x) in row.iter_mut().enumerate() {
+                        *x = match role[i] {
+                            Role::Free => rhs[(i, jc)],
+                            Role::Handle(k) => f64::from(k as usize == start + jc),
+                            Role::Fixed => 0.0,
+                        };
+                    }
+                }
+            },
+        )?;
+        Ok(Basis::from_row_major(n, m, out))
+    }
+
+    /// `B · P` for `cols` parameter columns without forming `B`: each column is one solve
+    /// `Q_UU x_U = −Q_UH p` (with `x_H = p`, `x_F = 0`), so a decoder that needs 3·K target
+    /// displacements pays 3·K solves whatever m is. `p` holds column c's m values at
+    /// `p[c·m .. (c+1)·m]`; the result is n × cols, row-major.
+    ///
+    /// # Errors
+    /// As [`BasisSolver::basis`], and [`Error::InvalidArgument`] for a wrong `p` length.
+    pub fn apply(
+        &self,
+        surface: &Surface,
+        c: &Constraints,
+        p: &[f64],
+        cols: usize,
+    ) -> Result<Vec<f64>> {
+        let role = c.roles(surface)?;
+        let n = self.q.n;
+        let m = c.handles.len();
+        if p.len() != m * cols {
+            return Err(Error::InvalidArgument(format!(
+                "{} parameter values for {cols} columns of {m}",
+                p.len()
+            )));
+        }
+        let mut out = vec![0.0f64; n * cols];
+        self.solve_blocks(
+            &role,
+            cols,
+            |start, nb, rhs| {
+                for jc in 0..nb {
+                    let pc = &p[(start + jc) * m..(start + jc + 1) * m];
+                    for (k, &pk) in pc.iter().enumerate() {
+                        let h = c.handles[k] as usize;
+                        if pk != 0.0 {
+                            let (ci, vi) = self.q.row(h);
+                            for (&i, &v) in ci.iter().zip(vi) {
+                                if role[i as usize] == Role::Free {
+                                    rhs[(i as usize, jc)] -= v * pk;
+                                }
+                            }
+                        }
+                        rhs[(h, jc)] = pk;
+                    }
+                }
+            },
+            |start, nb, rhs| {
+                for i in 0..n {
+                    for jc in 0..nb {
+                        out[i * cols + start + jc] = match role[i] {
+                            Role::Free => rhs[(i, jc)],
+                            Role::Handle(k) => p[(start + jc) * m + k as usize],
+                            Role::Fixed => 0.0,
+                        };
+                    }
+                }
+            },
+        )?;
+        Ok(out)
+    }
+
+    /// Factorises `K` (Q on free × free, identity on constrained rows and columns) once and
+    /// solves `total` right-hand sides in blocks: `fill` writes a block, `take` reads its
+    /// solution.
+    fn solve_blocks(
+        &self,
+        role: &[Role],
+        total: usize,
+        mut fill: impl FnMut(usize, usize, &mut Mat<f64>),
+        mut take: impl FnMut(usize, usize, &Mat<f64>),
+    ) -> Result<()> {
+        let n = self.q.n;
         if role.len() != n {
             return Err(Error::InvalidArgument(format!(
                 "surface has {} vertices, the solver was built for {n}",
                 role.len()
             )));
         }
-        let m = c.handles.len();
-        // K: Q on free×free, identity on constrained rows and columns (pattern unchanged).
         let mut kval = self.q.val.clone();
         for i in 0..n {
             for p in self.q.ptr[i]..self.q.ptr[i + 1] {
@@ -206,39 +307,19 @@ impl BasisSolver {
             .map_err(|e| Error::Solver(format!("Q_UU is not positive definite: {e:?}")))?;
         let sreq = self
             .symbolic
-            .solve_in_place_scratch::<f64>(RHS_BLOCK.min(m), par);
+            .solve_in_place_scratch::<f64>(RHS_BLOCK.min(total.max(1)), par);
         let mut sbuf = MemBuffer::try_new(sreq)
             .map_err(|_| Error::Solver("out of memory for the solves".into()))?;
-
-        let mut out = vec![0.0f64; n * m];
         let mut start = 0;
-        while start < m {
-            let cols = RHS_BLOCK.min(m - start);
+        while start < total {
+            let cols = RHS_BLOCK.min(total - start);
             let mut rhs = Mat::<f64>::zeros(n, cols);
-            for jc in 0..cols {
-                let h = c.handles[start + jc] as usize;
-                let (ci, vi) = self.q.row(h);
-                for (&i, &v) in ci.iter().zip(vi) {
-                    if role[i as usize] == Role::Free {
-                        rhs[(i as usize, jc)] = -v;
-                    }
-                }
-                rhs[(h, jc)] = 1.0;
-            }
+            fill(start, cols, &mut rhs);
             llt.solve_in_place_with_conj(Conj::No, rhs.as_mut(), par, MemStack::new(&mut sbuf));
-            for i in 0..n {
-                let row = &mut out[i * m + start..i * m + start + cols];
-                for (jc, x) in row.iter_mut().enumerate() {
-                    *x = match role[i] {
-                        Role::Free => rhs[(i, jc)],
-                        Role::Handle(k) => f64::from(k as usize == start + jc),
-                        Role::Fixed => 0.0,
-                    };
-                }
-            }
+            take(start, cols, &rhs);
             start += cols;
         }
-        Ok(Basis::from_row_major(n, m, out))
+        Ok(())
     }
 }
 
