@@ -482,6 +482,37 @@ impl FileModel {
                 limit: limits.max_dense_elements,
             });
         }
+        // One budget for everything this open allocates from the header's counts, charged
+        // before any of it: the model's integer arrays (triangles, map, positions, roles,
+        // parameters, weights, residual, stored basis), the decoder's f64 arrays (rest,
+        // targets or basis, the reconstruction buffers) and the solver's operator (about 40
+        // non-zeros a row for the bi-Laplacian, index and value).
+        let (nu, mu, cu) = (n as u64, m as u64, cols as u64);
+        let budget = [
+            12 * tri_count as u64,
+            5 * vertex_count as u64,
+            (24 + 8 + 24 + 24) * nu,
+            24 * cu * mu,
+            8 * fc as u64 * tc as u64,
+            24 * cu * nu,
+            if basis_kind == BasisKind::Stored {
+                16 * nu * mu
+            } else {
+                0
+            },
+            8 * nu * mu.max(3 * tc as u64).min(nu * mu),
+            24 * nu * tc as u64,
+            40 * 16 * nu,
+        ]
+        .iter()
+        .fold(0u64, |a, &b| a.saturating_add(b));
+        if budget > limits.max_memory_bytes {
+            return Err(Error::LimitExceeded {
+                what: "memory an open would allocate (bytes)",
+                requested: budget,
+                limit: limits.max_memory_bytes,
+            });
+        }
 
         // MESH: the counts are checked against what the range-coded bytes can hold before
         // anything is allocated for them (two symbols at least per triangle, one per output

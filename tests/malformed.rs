@@ -35,19 +35,21 @@ static A: Counting = Counting;
 /// Tests share the allocation counters, so they run one at a time.
 static SERIAL: Mutex<()> = Mutex::new(());
 
-/// Tight limits: 4 MiB decompressed, 2^18 dense elements.
+/// Tight limits: 4 MiB decompressed, 2^18 dense elements, 32 MiB charged per open.
 fn limits() -> Limits {
     Limits {
         max_decompressed_bytes: 4 << 20,
         max_dense_elements: 1 << 18,
+        max_memory_bytes: 32 << 20,
         ..Limits::default()
     }
 }
 
 /// Allocation budget implied by `limits()` for inputs of at most 64 KiB: the input copy, the
-/// decompressed payloads, the integers parsed from them (8 bytes per payload byte at most),
-/// the dense arrays (f64), and solver work space proportional to the dense arrays.
-const PEAK_BUDGET: usize = 64 * 1024 + 9 * (4 << 20) + 8 * 8 * (1 << 18);
+/// decompressed payloads (twice: the zstd output and its copy), what the open is charged for
+/// (model and decoder arrays, `max_memory_bytes`), and solver work space proportional to the
+/// dense arrays.
+const PEAK_BUDGET: usize = 64 * 1024 + 2 * (4 << 20) + (32 << 20) + 8 * 8 * (1 << 18);
 
 fn try_decode(bytes: &[u8]) -> bool {
     let before = CURRENT.load(Ordering::Relaxed);
@@ -240,4 +242,44 @@ fn hostile_templates_fail_cleanly() {
     let bad = fxz::io::glb::container(&json, &glb[20 + l + 8..]).unwrap();
     let e = fxz::io::gltf::replace_targets(&bad, "t.glb", &opts, deltas).unwrap_err();
     assert!(e.to_string().contains("vertices"), "{e}");
+}
+
+#[test]
+fn the_memory_budget_is_charged_before_allocation() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (_, bytes) = vectors().remove(0);
+    let secs = read_all(&bytes, &Limits::default()).unwrap();
+    // HEAD: V and n = 2,000,000, within the vertex limit; the arrays an open would build for
+    // them exceed the default 1 GiB budget.
+    let out: Vec<SectionOut> = secs
+        .iter()
+        .map(|x| {
+            let mut p = x.payload.clone();
+            if &x.tag == b"HEAD" {
+                p[4..8].copy_from_slice(&2_000_000u32.to_le_bytes());
+                p[8..12].copy_from_slice(&2_000_000u32.to_le_bytes());
+            }
+            SectionOut {
+                tag: x.tag,
+                required: x.required,
+                payload: p,
+                compression: Compression::None,
+            }
+        })
+        .collect();
+    let file = write(&out).unwrap();
+    let before = CURRENT.load(Ordering::Relaxed);
+    PEAK.store(before, Ordering::Relaxed);
+    let e = Decoder::new(&file).err().expect("refused");
+    assert!(e.to_string().contains("memory"), "{e}");
+    // Without the budget, the range-coded MESH cannot hold that many symbols: still refused
+    // before the arrays exist.
+    let open = Limits {
+        max_memory_bytes: u64::MAX,
+        ..Limits::default()
+    };
+    let e = Decoder::with_limits(&file, open).err().expect("refused");
+    assert!(e.to_string().contains("cannot hold"), "{e}");
+    let peak = PEAK.load(Ordering::Relaxed) - before;
+    assert!(peak < 1 << 20, "{peak} bytes allocated before refusing");
 }

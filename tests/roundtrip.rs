@@ -476,3 +476,38 @@ fn direct_target_solves_match_the_basis_product() {
         "direct solves differ by {worst:e}"
     );
 }
+
+#[test]
+fn keys_at_two_rates_are_stored_on_a_grid() {
+    // Two clips back to back, at 24 and 30 fps, with f32 key times as glTF stores them: time
+    // kind 2 (spec §4.7) keeps every time to f32 rounding in a fraction of a byte each.
+    let mut a = fxz::synth::mini(false);
+    let fxz::io::Content::Targets { times, .. } = &mut a.content else {
+        unreachable!()
+    };
+    let f = times.len();
+    for (i, t) in times.iter_mut().enumerate() {
+        let x = if i < f / 2 {
+            i as f64 / 24.0
+        } else {
+            (f / 2) as f64 / 24.0 + 0.5 + (i - f / 2) as f64 / 30.0
+        };
+        *t = f64::from(x as f32);
+    }
+    let want = times.clone();
+    let opts = fxz::encode::EncodeOptions {
+        control_points: Some(6),
+        max_error: Some(1e-3),
+        ..Default::default()
+    };
+    let (bytes, _) = fxz::encode::encode(&a, &opts, |_| {}).unwrap();
+    let dec = fxz::Decoder::new(&bytes).unwrap();
+    assert!(matches!(dec.model().times, fxz::model::Times::Grid { .. }));
+    for (i, &t) in want.iter().enumerate() {
+        assert!(
+            (dec.time(i) - t).abs() <= 1e-6,
+            "key {i}: {} vs {t}",
+            dec.time(i)
+        );
+    }
+}
