@@ -619,7 +619,8 @@ impl FileModel {
             let gap = r.varint()?;
             let v = i64::try_from(gap)
                 .ok()
-                .and_then(|g| prev.checked_add(g + 1))
+                .and_then(|g| g.checked_add(1))
+                .and_then(|g| prev.checked_add(g))
                 .filter(|&v| (v as usize) < n && v >= 0);
             let v = v.ok_or_else(|| {
                 Error::format(at, format!("CTRL: fixed vertex {k} is out of range"))
@@ -858,6 +859,35 @@ impl FileModel {
             }
             r.finish()?;
         }
+        // Every dequantised value must be finite and at most 2^64 in magnitude (spec §1), so
+        // no reconstruction overflows: a huge step times a large integer is refused here.
+        let bounded = |what: &str, q: &[i64], step: f64, offset: f64| -> Result<()> {
+            let big = q.iter().map(|x| x.unsigned_abs()).max().unwrap_or(0) as f64;
+            let v = offset.abs() + big * step;
+            if !(v.is_finite() && v <= MAX_VALUE) {
+                return Err(Error::format(
+                    0,
+                    format!("{what}: dequantised values reach {v:e}, beyond 2^64"),
+                ));
+            }
+            Ok(())
+        };
+        let omax = origin.iter().fold(0.0f64, |a, o| a.max(o.abs()));
+        bounded("MESH/REST positions", &q, pos_step, omax)?;
+        bounded("PARM", &params.q, params.step, 0.0)?;
+        if let Some(w) = &weights {
+            bounded("TRAK weights", &w.q, w.step, 0.0)?;
+        }
+        if let Some(r) = &residual {
+            bounded("RESI", &r.q, r.step, 0.0)?;
+        }
+        if let Some(b) = &basis {
+            bounded("BASS", &b.q, b.step, 0.0)?;
+        }
+        let last = times.at(fc.saturating_sub(1));
+        if !(times.at(0).is_finite() && last.is_finite() && last.abs() <= MAX_VALUE) {
+            return Err(Error::format(0, "TRAK: key times are not finite"));
+        }
         let meta = match find(b"META") {
             Some(s) => Some(
                 String::from_utf8(s.payload.clone())
@@ -902,6 +932,9 @@ fn sec(tag: [u8; 4], required: bool, payload: Vec<u8>, compression: Compression)
         compression,
     }
 }
+
+/// Largest magnitude of any dequantised value (spec §1): 2^64.
+const MAX_VALUE: f64 = 18_446_744_073_709_551_616.0;
 
 /// Contexts of the MESH stream (spec §4.2): the connectivity coder's, then the output map.
 const MESH_CONTEXTS: usize = connectivity::CONTEXTS + 1;

@@ -432,7 +432,7 @@ fn frames_without_residual_decode_to_basis_targets_driven_by_the_parameters() {
     };
     let pc2 = shared.join("corpora/md2/sydney_frames.pc2");
     let f = tmp("basis_targets.fxz");
-    encode_ok(&pc2, &f, &["--control-points", "32"]);
+    encode_ok(&pc2, &f, &["--control-points", "32", "--max-error", "none"]);
     let glb = tmp("basis_targets.glb");
     let r = bin().arg("decode").arg(&f).arg(&glb).output().unwrap();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
@@ -457,4 +457,33 @@ fn frames_without_residual_decode_to_basis_targets_driven_by_the_parameters() {
         }
     }
     assert!(worst < 1e-5 * diag, "glb frames differ by {worst}");
+}
+
+#[test]
+fn the_default_is_error_bounded_and_none_is_the_papers_representation() {
+    let input = tmp("default_in.glb");
+    std::fs::write(&input, synth_glb(false, true)).unwrap();
+    let out = tmp("default.fxz");
+    let r = bin()
+        .arg("encode")
+        .arg(&input)
+        .arg(&out)
+        .arg("--json")
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let rep: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    let max_rel = rep["error"]["max_rel"].as_f64().unwrap();
+    assert!(max_rel <= 0.0005, "default max error {max_rel} over 0.05 %");
+    let paper = tmp("paper.fxz");
+    let r = bin()
+        .arg("encode")
+        .arg(&input)
+        .arg(&paper)
+        .args(["--max-error", "none"])
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let dec = fxz::Decoder::new(&std::fs::read(&paper).unwrap()).unwrap();
+    assert!(dec.model().residual.is_none(), "none writes no residual");
 }

@@ -283,3 +283,45 @@ fn the_memory_budget_is_charged_before_allocation() {
     let peak = PEAK.load(Ordering::Relaxed) - before;
     assert!(peak < 1 << 20, "{peak} bytes allocated before refusing");
 }
+
+/// The vector's sections with one payload replaced.
+fn with_payload(name: &str, tag: &[u8; 4], edit: impl Fn(&mut Vec<u8>)) -> Vec<u8> {
+    let bytes = vectors().into_iter().find(|(n, _)| n == name).unwrap().1;
+    let secs = read_all(&bytes, &Limits::default()).unwrap();
+    let out: Vec<SectionOut> = secs
+        .iter()
+        .map(|x| {
+            let mut p = x.payload.clone();
+            if &x.tag == tag {
+                edit(&mut p);
+            }
+            SectionOut {
+                tag: x.tag,
+                required: x.required,
+                payload: p,
+                compression: Compression::None,
+            }
+        })
+        .collect();
+    write(&out).unwrap()
+}
+
+#[test]
+fn huge_steps_and_gaps_are_format_errors_not_overflows() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    // A parameter step of 1e300: every integer is finite, the values are not.
+    let f = with_payload("frames_implicit", b"PARM", |p| {
+        p[..8].copy_from_slice(&1e300f64.to_le_bytes())
+    });
+    let e = Decoder::new(&f).err().expect("refused").to_string();
+    assert!(e.contains("beyond 2^64"), "{e}");
+    // A fixed-vertex gap of i64::MAX (CTRL: four 1-byte handle deltas, then the gaps): the
+    // running sum overflows, which must be an error in debug builds too.
+    let f = with_payload("frames_implicit", b"CTRL", |p| {
+        let mut v = vec![0xffu8; 8];
+        v.push(0x7f);
+        p.splice(4..5, v);
+    });
+    let e = Decoder::new(&f).err().expect("refused").to_string();
+    assert!(e.contains("fixed vertex 0"), "{e}");
+}

@@ -18,7 +18,9 @@ use std::time::Duration;
 /// that brings the error down to what you ask for (--max-error).
 ///
 /// Typical use:
-///   fxz encode face.glb face.fxz --max-error 0.05%     compress, report error and size
+///   fxz encode face.glb face.fxz                       compress to a max error of 0.05 % of
+///                                                      the diagonal (--max-error 0.1%, or
+///                                                      none for the paper's basis alone)
 ///   fxz info face.fxz                                  what is inside
 ///   fxz decode face.fxz face_decoded.glb               play it in any glTF viewer
 ///   fxz verify face.fxz --against face.glb             measure the error again
@@ -126,10 +128,13 @@ enum Command {
         fixed: String,
         #[command(flatten)]
         energy: EnergyArgs,
-        /// Largest per-vertex error: absolute model units (0.01) or percent of the
-        /// bounding-box diagonal (0.05%).
-        #[arg(long)]
-        max_error: Option<String>,
+        /// Largest per-vertex error, measured on the decoded file: absolute model units
+        /// (0.01) or percent of the bounding-box diagonal (0.05%). The default, 0.05 %, is
+        /// visually lossless on faces (about Draco's default 11-bit grid). `none` writes the
+        /// paper's representation alone (basis and parameters, no residual) and reports its
+        /// error.
+        #[arg(long, default_value = "0.05%")]
+        max_error: String,
         /// Parameter layout.
         #[arg(long, value_enum, default_value = "auto")]
         mode: ModeArg,
@@ -581,6 +586,20 @@ fn spinner(msg: &str) -> ProgressBar {
     pb
 }
 
+/// A name from a file, safe to print: control characters (terminal escape sequences among
+/// them) are shown escaped, never sent to the terminal.
+fn printable(s: &str) -> String {
+    s.chars()
+        .flat_map(|c| {
+            if c.is_control() {
+                c.escape_default().collect::<Vec<_>>()
+            } else {
+                vec![c]
+            }
+        })
+        .collect()
+}
+
 /// Temporary files being written, removed by the signal handler: an interrupted long write
 /// leaves nothing behind (kill -9 cannot be caught; the file is then a hidden `.fxz-*` that
 /// no later run reuses).
@@ -764,10 +783,10 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                     .transpose()?,
                 fixed,
                 energy: energy(&en)?,
-                max_error: max_error
-                    .as_deref()
-                    .map(|s| parse_error(s, diag))
-                    .transpose()?,
+                max_error: match max_error.as_str() {
+                    "none" | "paper" => None,
+                    s => Some(parse_error(s, diag)?),
+                },
                 mode: match mode {
                     ModeArg::Auto => None,
                     ModeArg::Frames => Some(Mode::Frames),
@@ -935,7 +954,8 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                     );
                 }
                 if !info.names.is_empty() {
-                    println!("targets: {}", info.names.join(", "));
+                    let shown: Vec<String> = info.names.iter().map(|n| printable(n)).collect();
+                    println!("targets: {}", shown.join(", "));
                 }
             }
             Ok(ExitCode::SUCCESS)
