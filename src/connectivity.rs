@@ -55,15 +55,16 @@ pub fn encode(enc: &mut Encoder, m: &mut [IntModel], triangles: &[[u32; 3]]) {
             None => {
                 enc.uint(&mut m[1], 0);
                 enc.int(&mut m[2], i64::from(z) - st.last);
-                st.last = i64::from(z);
             }
         }
+        st.last = i64::from(z);
         st.touch(z);
     };
     for &[a, b, c] in triangles {
         match st.edge_of(a, b) {
             Some(k) => {
                 enc.uint(&mut m[0], 1 + k as u64);
+                st.last = i64::from(b);
                 vertex(enc, m, &mut st, c);
                 st.push_edges(&[(b, c), (c, a)]);
             }
@@ -105,13 +106,13 @@ pub fn decode(
                     .ok_or_else(|| {
                         bad(d, t, &format!("vertex index out of range ({n} vertices)"))
                     })?;
-                st.last = z;
                 z as u32
             } else {
                 *st.verts
                     .get(k as usize - 1)
                     .ok_or_else(|| bad(d, t, "vertex FIFO position beyond its entries"))?
             };
+            st.last = i64::from(z);
             st.touch(z);
             Ok(z)
         };
@@ -128,6 +129,7 @@ pub fn decode(
                 .get(kind as usize - 1)
                 .ok_or_else(|| bad(d, t, "edge FIFO position beyond its entries"))?;
             let (a, b) = (q, p);
+            st.last = i64::from(b);
             let c = vertex(d, m, &mut st)?;
             st.push_edges(&[(b, c), (c, a)]);
             [a, b, c]
