@@ -6,7 +6,7 @@ diagonal) fxz encodes the file and `fxz verify` measures the decoded bytes. The 
 are built here: for glTF, `gltfpack -cc -vp B` (B = 8 … 16, npm gltfpack) on the morph-only
 glb both tools are given, then `zstd -19`, its error measured by `fxz compare` on gltfpack's
 decoded output; for vertex caches, the trivial cache codec (`examples/peers.rs trivial`,
-B = 6 … 20 bits). The peer's bytes at fxz's measured max error are interpolated log-log between
+B = 4 … 20 bits). The peer's bytes at fxz's measured max error are interpolated log-log between
 neighbouring bit depths ("ext" marks an extrapolation beyond the peer's range).
 
 Run from the repository root: `python3 benches/ratio_table.py [FILES...] > table.md`
@@ -61,7 +61,7 @@ def gltfpack_curve(glb):
 
 def trivial_curve(cache):
     pts = []
-    for b in range(6, 21):
+    for b in range(4, 21):
         nbytes, err = run(PEERS, "trivial", cache, str(b)).split()
         pts.append((float(err), int(nbytes), f"trivial {b}-bit"))
     return pts
@@ -80,9 +80,13 @@ def peer_at(pts, e):
             best = v if best is None else min(best, v)
     if best is not None:
         return best, ""
-    (e0, b0, _), (e1, b1, _) = (pts[0], pts[1]) if e < pts[0][0] else (pts[-2], pts[-1])
-    t = (math.log(e) - math.log(e0)) / (math.log(e1) - math.log(e0))
-    return math.exp(math.log(b0) + t * (math.log(b1) - math.log(b0))), " ext"
+    # Outside the peer's range no extrapolation is trusted: below its finest error the peer
+    # never gets there (its finest point is a lower bound on what it would need: fxz / peer
+    # is at most the printed ratio); above its coarsest, its fewest bytes are an upper bound
+    # on what it would need (the ratio is at least the printed one).
+    if e < pts[0][0]:
+        return pts[0][1], f" (peer's finest: {pts[0][0]*100:.4f} %)", "≤ "
+    return min(p[1] for p in pts), f" (peer's coarsest: {pts[-1][0]*100:.4f} %)", "≥ "
 
 
 def main():
@@ -115,12 +119,13 @@ def main():
             raw = rep.get("raw_f32_bytes", 0)
             ver = json.loads(run(FXZ, "verify", out, "--against", src, "--json"))["error"]["max_rel"]
             nbytes = os.path.getsize(out)
-            pb, ext = peer_at(pts, ver)
+            got = peer_at(pts, ver)
+            pb, ext, bound = got if len(got) == 3 else (*got, "")
             ratio = nbytes / pb
             held = raw >= 64 * 1024
             print(f"| {name} | {raw} | {budget} | {nbytes} | {ver*100:.4f} | {peer} | {pb:.0f}{ext} | "
-                  f"{ratio:.2f}{'' if held else ' (small, not held)'} |", flush=True)
-            if held and (worst is None or ratio > worst[0]):
+                  f"{bound}{ratio:.2f}{'' if held else ' (small, not held)'} |", flush=True)
+            if held and bound != "≤ " and (worst is None or ratio > worst[0]):
                 worst = (ratio, name, budget)
     if worst:
         print(f"\nWorst held row: {worst[1]} at {worst[2]}: fxz / peer = {worst[0]:.2f}.")

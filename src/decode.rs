@@ -175,8 +175,16 @@ pub fn welded_surface(model: &FileModel, rest: &[f64]) -> Result<crate::mesh::Su
     })
 }
 
+/// The solver and constraints of an implicit-basis file's surface (spec §5).
 #[cfg(feature = "solver")]
-fn rebuild_basis(model: &FileModel, rest: &[f64]) -> Result<Basis> {
+fn implicit_solver(
+    model: &FileModel,
+    rest: &[f64],
+) -> Result<(
+    crate::mesh::Surface,
+    crate::solve::BasisSolver,
+    crate::solve::Constraints,
+)> {
     use crate::mesh::operator::{Energy, MassKind};
     use crate::solve::{BasisSolver, Constraints};
     let surface = welded_surface(model, rest)?;
@@ -194,6 +202,12 @@ fn rebuild_basis(model: &FileModel, rest: &[f64]) -> Result<Basis> {
         handles: model.handles.clone(),
         fixed: model.fixed.clone(),
     };
+    Ok((surface, solver, c))
+}
+
+#[cfg(feature = "solver")]
+fn rebuild_basis(model: &FileModel, rest: &[f64]) -> Result<Basis> {
+    let (surface, solver, c) = implicit_solver(model, rest)?;
     solver.basis(&surface, &c)
 }
 
@@ -201,23 +215,7 @@ fn rebuild_basis(model: &FileModel, rest: &[f64]) -> Result<Basis> {
 /// solves (`BasisSolver::apply`) instead of m basis columns and a product; K × welded × 3.
 #[cfg(feature = "solver")]
 fn implicit_targets(model: &FileModel, rest: &[f64]) -> Result<Vec<f64>> {
-    use crate::mesh::operator::{Energy, MassKind};
-    use crate::solve::{BasisSolver, Constraints};
-    let surface = welded_surface(model, rest)?;
-    let mass =
-        MassKind::from_code(model.mass).ok_or_else(|| Error::format(0, "unknown mass type"))?;
-    let solver = BasisSolver::new(
-        &surface,
-        Energy {
-            ks: model.ks,
-            kb: model.kb,
-            mass,
-        },
-    )?;
-    let c = Constraints {
-        handles: model.handles.clone(),
-        fixed: model.fixed.clone(),
-    };
+    let (surface, solver, c) = implicit_solver(model, rest)?;
     let (n, m, k) = (
         model.welded_count(),
         model.handles.len(),

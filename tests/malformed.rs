@@ -147,23 +147,11 @@ fn payload_bit_flips_behind_valid_checksums_never_panic() {
         let mut total = 0;
         for s in 0..secs.len() {
             for bit in 0..secs[s].payload.len() * 8 {
-                let out: Vec<SectionOut> = secs
-                    .iter()
-                    .enumerate()
-                    .map(|(k, x)| {
-                        let mut p = x.payload.clone();
-                        if k == s {
-                            p[bit / 8] ^= 1 << (bit % 8);
-                        }
-                        SectionOut {
-                            tag: x.tag,
-                            required: x.required,
-                            payload: p,
-                            compression: Compression::None,
-                        }
-                    })
-                    .collect();
-                let file = write(&out).unwrap();
+                let file = rewrite(&secs, |k, _, p| {
+                    if k == s {
+                        p[bit / 8] ^= 1 << (bit % 8);
+                    }
+                });
                 total += 1;
                 if try_decode(&file) {
                     decoded += 1;
@@ -247,27 +235,13 @@ fn hostile_templates_fail_cleanly() {
 #[test]
 fn the_memory_budget_is_charged_before_allocation() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let (_, bytes) = vectors().remove(0);
-    let secs = read_all(&bytes, &Limits::default()).unwrap();
     // HEAD: V and n = 2,000,000, within the vertex limit; the arrays an open would build for
     // them exceed the default 1 GiB budget.
-    let out: Vec<SectionOut> = secs
-        .iter()
-        .map(|x| {
-            let mut p = x.payload.clone();
-            if &x.tag == b"HEAD" {
-                p[4..8].copy_from_slice(&2_000_000u32.to_le_bytes());
-                p[8..12].copy_from_slice(&2_000_000u32.to_le_bytes());
-            }
-            SectionOut {
-                tag: x.tag,
-                required: x.required,
-                payload: p,
-                compression: Compression::None,
-            }
-        })
-        .collect();
-    let file = write(&out).unwrap();
+    let name = vectors().remove(0).0;
+    let file = with_payload(&name, b"HEAD", |p| {
+        p[4..8].copy_from_slice(&2_000_000u32.to_le_bytes());
+        p[8..12].copy_from_slice(&2_000_000u32.to_le_bytes());
+    });
     let before = CURRENT.load(Ordering::Relaxed);
     PEAK.store(before, Ordering::Relaxed);
     let e = Decoder::new(&file).err().expect("refused");
@@ -284,17 +258,18 @@ fn the_memory_budget_is_charged_before_allocation() {
     assert!(peak < 1 << 20, "{peak} bytes allocated before refusing");
 }
 
-/// The vector's sections with one payload replaced.
-fn with_payload(name: &str, tag: &[u8; 4], edit: impl Fn(&mut Vec<u8>)) -> Vec<u8> {
-    let bytes = vectors().into_iter().find(|(n, _)| n == name).unwrap().1;
-    let secs = read_all(&bytes, &Limits::default()).unwrap();
+/// A file of `secs` with each payload passed through `edit(index, tag, payload)`, stored
+/// uncompressed behind valid checksums.
+fn rewrite(
+    secs: &[fxz::container::SectionIn],
+    edit: impl Fn(usize, &[u8; 4], &mut Vec<u8>),
+) -> Vec<u8> {
     let out: Vec<SectionOut> = secs
         .iter()
-        .map(|x| {
+        .enumerate()
+        .map(|(k, x)| {
             let mut p = x.payload.clone();
-            if &x.tag == tag {
-                edit(&mut p);
-            }
+            edit(k, &x.tag, &mut p);
             SectionOut {
                 tag: x.tag,
                 required: x.required,
@@ -304,6 +279,17 @@ fn with_payload(name: &str, tag: &[u8; 4], edit: impl Fn(&mut Vec<u8>)) -> Vec<u
         })
         .collect();
     write(&out).unwrap()
+}
+
+/// The named vector with the payload of section `tag` edited.
+fn with_payload(name: &str, tag: &[u8; 4], edit: impl Fn(&mut Vec<u8>)) -> Vec<u8> {
+    let bytes = vectors().into_iter().find(|(n, _)| n == name).unwrap().1;
+    let secs = read_all(&bytes, &Limits::default()).unwrap();
+    rewrite(&secs, |_, t, p| {
+        if t == tag {
+            edit(p)
+        }
+    })
 }
 
 #[test]
