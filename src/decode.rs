@@ -372,15 +372,22 @@ impl Decoder {
         &self.model
     }
 
-    /// Triangles over output vertices: each welded vertex is represented by the first output
-    /// vertex that maps to it (seam copies share their twin's position in every frame).
-    pub fn output_triangles(&self) -> Vec<[u32; 3]> {
+    /// For each welded vertex, the first output vertex that maps to it (every welded vertex
+    /// has one: the reader checks it).
+    pub fn welded_representatives(&self) -> Vec<u32> {
         let mut first = vec![u32::MAX; self.info.welded_count];
         for (o, &w) in self.model.map.iter().enumerate() {
             if first[w as usize] == u32::MAX {
                 first[w as usize] = o as u32;
             }
         }
+        first
+    }
+
+    /// Triangles over output vertices: each welded vertex is represented by the first output
+    /// vertex that maps to it (seam copies share their twin's position in every frame).
+    pub fn output_triangles(&self) -> Vec<[u32; 3]> {
+        let first = self.welded_representatives();
         self.model
             .triangles
             .iter()

@@ -205,6 +205,12 @@ pub fn encode(
     surface.triangles = crate::connectivity::canonical_order(&surface.triangles);
     let n = surface.vertex_count();
     let diag = anim.diagonal();
+    if !diag.is_finite() {
+        return Err(Error::input(
+            anim.source.clone(),
+            format!("the animation's extent overflows ({diag})"),
+        ));
+    }
     if anim.frame_count() == 0 && mode == Mode::Frames {
         return Err(Error::InvalidArgument(
             "frames mode needs at least one frame".into(),

@@ -1674,22 +1674,12 @@ fn decoded_glb(dec: &Decoder) -> Result<Vec<u8>, Error> {
     // The file's own vertices, in its order (a drop-in for the original's indices): welded
     // values scattered through the output map, triangles on each welded vertex's first file
     // vertex, and the other copies (seams) borrowing that vertex's normal.
+    let first = dec.welded_representatives();
     let map = &dec.model().map;
-    let mut first = vec![u32::MAX; dec.info().welded_count];
-    for (o, &w) in map.iter().enumerate() {
-        if first[w as usize] == u32::MAX {
-            first[w as usize] = o as u32;
-        }
-    }
     let normal_of: Vec<u32> = map.iter().map(|&w| first[w as usize]).collect();
     let scatter = |v: &[f64]| file_order(dec, v);
     let rest = scatter(dec.welded_rest());
-    let tris: Vec<[u32; 3]> = dec
-        .model()
-        .triangles
-        .iter()
-        .map(|t| t.map(|w| first[w as usize]))
-        .collect();
+    let tris = dec.output_triangles();
     let fc = dec.frame_count();
     let times: Vec<f32> = (0..fc).map(|f| dec.time(f) as f32).collect();
     let interp = match dec.info().interpolation {

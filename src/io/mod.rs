@@ -195,7 +195,8 @@ impl Animation {
     /// Checks that every number the encoder will use is finite: rest and frame positions,
     /// target deltas, weights and key times (key times also strictly increasing). One
     /// infinite weight would otherwise make the diagonal infinite and every step search
-    /// endless; a NaN would hide from every error bound.
+    /// endless; a NaN would hide from every error bound. (Finite values whose extent still
+    /// overflows are caught where the encoder computes the diagonal.)
     ///
     /// # Errors
     /// [`Error::Input`] naming the source and where the bad value is.
@@ -257,10 +258,6 @@ impl Animation {
                     }
                 }
             }
-        }
-        let d = self.diagonal();
-        if !d.is_finite() {
-            return bad(format!("the animation's extent overflows ({d})"));
         }
         Ok(())
     }
