@@ -191,6 +191,7 @@ pub fn clone_expressions(
             deltas,
             times,
             weights,
+            interpolation: dec.info().interpolation,
         },
     })
 }

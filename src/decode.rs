@@ -117,7 +117,7 @@ pub fn read_info(bytes: &[u8], limits: &Limits) -> Result<Info> {
 }
 
 /// Dequantised rest positions (welded × 3).
-pub(crate) fn rest_positions(model: &FileModel) -> Vec<f64> {
+pub fn rest_positions(model: &FileModel) -> Vec<f64> {
     let s = model.positions.step;
     model
         .positions
@@ -133,6 +133,16 @@ pub(crate) fn rest_positions(model: &FileModel) -> Vec<f64> {
 /// [`Error::Unsupported`] for an implicit basis without the `solver` feature; solver or
 /// constraint errors for a file whose surface cannot carry its constraints.
 pub fn model_basis(model: &FileModel, rest: &[f64]) -> Result<Basis> {
+    model_basis_within(model, rest, &Limits::default())
+}
+
+/// [`model_basis`] under `limits`: an implicit basis whose sparse factor (its fill predicted
+/// by the symbolic analysis) would exceed `limits.max_memory_bytes` is refused before the
+/// numeric factorisation allocates it.
+///
+/// # Errors
+/// As [`model_basis`], and [`Error::LimitExceeded`].
+pub fn model_basis_within(model: &FileModel, rest: &[f64], limits: &Limits) -> Result<Basis> {
     let n = model.welded_count();
     let m = model.handles.len();
     match (&model.basis, model.basis_kind) {
@@ -141,7 +151,7 @@ pub fn model_basis(model: &FileModel, rest: &[f64]) -> Result<Basis> {
             m,
             b.q.iter().map(|&q| q as f64 * b.step).collect(),
         )),
-        _ => rebuild_basis(model, rest),
+        _ => rebuild_basis(model, rest, limits),
     }
 }
 
@@ -180,6 +190,7 @@ pub fn welded_surface(model: &FileModel, rest: &[f64]) -> Result<crate::mesh::Su
 fn implicit_solver(
     model: &FileModel,
     rest: &[f64],
+    limits: &Limits,
 ) -> Result<(
     crate::mesh::Surface,
     crate::solve::BasisSolver,
@@ -198,6 +209,16 @@ fn implicit_solver(
             mass,
         },
     )?;
+    // The factor's fill is the one allocation the header's counts cannot bound (a grid of a
+    // million vertices fills far more than a strip of them); the symbolic analysis knows it.
+    let fill = (solver.factor_values() as u64).saturating_mul(8);
+    if fill > limits.max_memory_bytes {
+        return Err(Error::LimitExceeded {
+            what: "sparse factor of the implicit basis (bytes)",
+            requested: fill,
+            limit: limits.max_memory_bytes,
+        });
+    }
     let c = Constraints {
         handles: model.handles.clone(),
         fixed: model.fixed.clone(),
@@ -206,16 +227,16 @@ fn implicit_solver(
 }
 
 #[cfg(feature = "solver")]
-fn rebuild_basis(model: &FileModel, rest: &[f64]) -> Result<Basis> {
-    let (surface, solver, c) = implicit_solver(model, rest)?;
+fn rebuild_basis(model: &FileModel, rest: &[f64], limits: &Limits) -> Result<Basis> {
+    let (surface, solver, c) = implicit_solver(model, rest, limits)?;
     solver.basis(&surface, &c)
 }
 
 /// Expressions mode, implicit basis: `D_j = B P_j + R_j` for every target by 3·K direct
 /// solves (`BasisSolver::apply`) instead of m basis columns and a product; K × welded × 3.
 #[cfg(feature = "solver")]
-fn implicit_targets(model: &FileModel, rest: &[f64]) -> Result<Vec<f64>> {
-    let (surface, solver, c) = implicit_solver(model, rest)?;
+fn implicit_targets(model: &FileModel, rest: &[f64], limits: &Limits) -> Result<Vec<f64>> {
+    let (surface, solver, c) = implicit_solver(model, rest, limits)?;
     let (n, m, k) = (
         model.welded_count(),
         model.handles.len(),
@@ -247,7 +268,7 @@ fn implicit_targets(model: &FileModel, rest: &[f64]) -> Result<Vec<f64>> {
 }
 
 #[cfg(not(feature = "solver"))]
-fn rebuild_basis(_: &FileModel, _: &[f64]) -> Result<Basis> {
+fn rebuild_basis(_: &FileModel, _: &[f64], _: &Limits) -> Result<Basis> {
     Err(Error::Unsupported(
         "this file has an implicit basis, which needs the decoder's 'solver' feature (sparse Cholesky); rebuild fxz with --features solver or encode with --basis stored".into(),
     ))
@@ -263,6 +284,8 @@ pub struct Decoder {
     basis: std::sync::OnceLock<Basis>,
     /// Expressions mode: reconstructed target displacements, K × welded × 3.
     targets: Vec<f64>,
+    /// The bounds it was opened with (a lazy basis rebuild stays within them).
+    limits: Limits,
 }
 
 impl Decoder {
@@ -283,17 +306,18 @@ impl Decoder {
         let rest = rest_positions(&model);
         #[cfg(feature = "solver")]
         if model.mode == Mode::Expressions && model.basis_kind == BasisKind::Implicit {
-            let targets = implicit_targets(&model, &rest)?;
+            let targets = implicit_targets(&model, &rest, &limits)?;
             return Ok(Decoder {
                 model,
                 info,
                 rest,
+                limits,
                 basis: std::sync::OnceLock::new(),
                 targets,
             });
         }
-        let basis = model_basis(&model, &rest)?;
-        Self::assemble(model, info, rest, basis)
+        let basis = model_basis_within(&model, &rest, &limits)?;
+        Self::assemble(model, info, rest, basis, limits)
     }
 
     /// Opens bytes the encoder has just written with the basis it built for them, skipping
@@ -308,14 +332,21 @@ impl Decoder {
             ));
         }
         let rest = rest_positions(&model);
-        Self::assemble(model, info, rest, basis)
+        Self::assemble(model, info, rest, basis, Limits::default())
     }
 
-    fn assemble(model: FileModel, info: Info, rest: Vec<f64>, basis: Basis) -> Result<Decoder> {
+    fn assemble(
+        model: FileModel,
+        info: Info,
+        rest: Vec<f64>,
+        basis: Basis,
+        limits: Limits,
+    ) -> Result<Decoder> {
         let mut d = Decoder {
             model,
             info,
             rest,
+            limits,
             basis: std::sync::OnceLock::from(basis),
             targets: Vec::new(),
         };
@@ -360,7 +391,7 @@ impl Decoder {
         if let Some(b) = self.basis.get() {
             return Ok(b);
         }
-        let b = model_basis(&self.model, &self.rest)?;
+        let b = model_basis_within(&self.model, &self.rest, &self.limits)?;
         let _ = self.basis.set(b);
         self.basis
             .get()

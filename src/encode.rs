@@ -492,6 +492,45 @@ pub fn measure_decoded(anim: &Animation, dec: &Decoder, diag: f64) -> Result<Err
     Ok(acc.finish(diag))
 }
 
+/// The error of `dec` against `anim` halfway between consecutive keys of a weight track
+/// (the original with its own interpolation, the file with `Decoder::sample`): the bound
+/// [`measure_decoded`] checks at the keys must also hold between them, which it does only if
+/// the file plays the track the way the original does. `None` when there is no track of two
+/// keys or more.
+///
+/// # Errors
+/// As [`measure_decoded`].
+pub fn measure_between_keys(
+    anim: &Animation,
+    dec: &Decoder,
+    diag: f64,
+) -> Result<Option<ErrorReport>> {
+    let Content::Targets { times, .. } = &anim.content else {
+        return Ok(None);
+    };
+    if times.len() < 2 || dec.frame_count() == 0 {
+        return Ok(None);
+    }
+    if dec.vertex_count() != anim.vertex_count() {
+        return Err(Error::ShapeMismatch {
+            what: "decoded vertices".into(),
+            expected: anim.vertex_count(),
+            found: dec.vertex_count(),
+        });
+    }
+    let mut acc = ErrorAccumulator::new();
+    let mut buf = vec![0.0f32; dec.vertex_count() * 3];
+    for w in times.windows(2) {
+        let t = 0.5 * (w[0] + w[1]);
+        dec.sample(t, &mut buf)?;
+        let got: Vec<f64> = buf.iter().map(|&x| x as f64).collect();
+        if let Some(want) = anim.positions_at(t) {
+            acc.add_frame(&want, &got);
+        }
+    }
+    Ok(Some(acc.finish(diag)))
+}
+
 fn lower_corner(p: &[[f64; 3]]) -> [f64; 3] {
     let mut lo = [f64::INFINITY; 3];
     for q in p {
@@ -677,15 +716,30 @@ impl Ctx<'_> {
     ) -> FileModel {
         let (names, target_count, frame_count, times, interpolation) =
             match (&self.anim.content, self.mode) {
-                (Content::Targets { names, times, .. }, Mode::Expressions) => (
+                (
+                    Content::Targets {
+                        names,
+                        times,
+                        interpolation,
+                        ..
+                    },
+                    Mode::Expressions,
+                ) => (
                     names.clone(),
                     cols as u32,
                     times.len() as u32,
                     times_of(times),
-                    Interpolation::Linear,
+                    *interpolation,
                 ),
-                (Content::Targets { times, .. }, Mode::Frames)
-                | (Content::Frames { times, .. }, _) => (
+                (
+                    Content::Targets {
+                        times,
+                        interpolation,
+                        ..
+                    },
+                    Mode::Frames,
+                ) => (Vec::new(), 0, cols as u32, times_of(times), *interpolation),
+                (Content::Frames { times, .. }, _) => (
                     Vec::new(),
                     0,
                     cols as u32,

@@ -4,7 +4,9 @@
 /// Bounds applied while opening a file. The defaults admit every realistic face and body
 /// animation (the largest corpus file, ICT-FaceKit: 26,719 vertices, 335 frames, 55 targets)
 /// with a wide margin while keeping what a hostile file can make an open allocate to about
-/// 1 GiB (the sparse factor's fill aside).
+/// 1 GiB for the arrays the header's counts determine, plus at most `max_memory_bytes` for
+/// an implicit basis's sparse factor (its fill, known from the symbolic analysis before the
+/// numeric factorisation) — 2 GiB at worst with the defaults.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Limits {
     /// Largest accepted file, bytes. Default 1 GiB.
@@ -28,7 +30,7 @@ pub struct Limits {
     pub max_dense_elements: u64,
     /// Largest total an open may allocate, estimated from the header's counts before
     /// anything is read (model arrays, decoder arrays, the solver's operator; the sparse
-    /// factor's fill is not counted). Default 1 GiB.
+    /// factor is bounded by the same figure on its own, before it is allocated). Default 1 GiB.
     pub max_memory_bytes: u64,
 }
 

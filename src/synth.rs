@@ -151,6 +151,7 @@ pub fn face() -> Animation {
             deltas,
             times,
             weights,
+            interpolation: crate::model::Interpolation::Linear,
         },
     }
 }
@@ -273,6 +274,7 @@ pub fn mini(frames: bool) -> Animation {
             deltas,
             times: times.clone(),
             weights,
+            interpolation: crate::model::Interpolation::Linear,
         },
     };
     if !frames {

@@ -248,3 +248,319 @@ fn glb_lengths_beyond_32_bits_are_refused() {
     let e = fxz::io::glb::glb_fits(u64::from(u32::MAX) + 1).unwrap_err();
     assert!(matches!(e, fxz::Error::LimitExceeded { .. }), "{e}");
 }
+
+/// The small synthetic animation as glTF JSON and its binary chunk, to be edited.
+fn mini_parts() -> (serde_json::Value, Vec<u8>) {
+    let glb = fxz::io::glb::from_animation(&fxz::synth::mini(false)).unwrap();
+    let jl = u32::from_le_bytes([glb[12], glb[13], glb[14], glb[15]]) as usize;
+    let json: serde_json::Value = serde_json::from_slice(&glb[20..20 + jl]).unwrap();
+    (json, glb[20 + jl + 8..].to_vec())
+}
+
+fn parse_parts(
+    json: &serde_json::Value,
+    bin: &[u8],
+    opts: &fxz::io::gltf::Options,
+) -> fxz::Result<fxz::io::Animation> {
+    let mut j = json.clone();
+    j["buffers"][0]["byteLength"] = serde_json::json!(bin.len());
+    let glb = fxz::io::glb::container(&j, bin).unwrap();
+    fxz::io::gltf::parse(&glb, None, "hostile.glb", opts)
+}
+
+/// Appends `floats` to the binary chunk as a new view and a new float accessor of `ty`.
+fn add_accessor(
+    json: &mut serde_json::Value,
+    bin: &mut Vec<u8>,
+    floats: &[f32],
+    ty: &str,
+    width: usize,
+) -> usize {
+    while bin.len() % 4 != 0 {
+        bin.push(0);
+    }
+    let off = bin.len();
+    for f in floats {
+        bin.extend_from_slice(&f.to_le_bytes());
+    }
+    let views = json["bufferViews"].as_array_mut().unwrap();
+    views.push(serde_json::json!({"buffer": 0, "byteOffset": off, "byteLength": 4 * floats.len()}));
+    let v = views.len() - 1;
+    let acc = json["accessors"].as_array_mut().unwrap();
+    acc.push(serde_json::json!({"bufferView": v, "componentType": 5126, "count": floats.len() / width, "type": ty}));
+    acc.len() - 1
+}
+
+#[test]
+fn gltf_accessors_cannot_ask_for_more_than_their_bytes() {
+    let (json, bin) = mini_parts();
+    let opts = fxz::io::gltf::Options::default();
+    assert!(parse_parts(&json, &bin, &opts).is_ok());
+    let pos = json["meshes"][0]["primitives"][0]["attributes"]["POSITION"]
+        .as_u64()
+        .unwrap() as usize;
+    let view = json["accessors"][pos]["bufferView"].as_u64().unwrap() as usize;
+    // byteStride 0 with a billion elements: glTF requires a stride of at least the element.
+    let mut j = json.clone();
+    j["bufferViews"][view]["byteStride"] = serde_json::json!(0);
+    j["accessors"][pos]["count"] = serde_json::json!(1_000_000_000u64);
+    let e = parse_parts(&j, &bin, &opts).unwrap_err().to_string();
+    assert!(e.contains("byteStride 0 is smaller"), "{e}");
+    // A count whose byte size wraps 64 bits, and a billion keys in a small view.
+    for count in [u64::MAX / 3 + 2, 1_000_000_000] {
+        let mut j = json.clone();
+        j["accessors"][pos]["count"] = serde_json::json!(count);
+        let e = parse_parts(&j, &bin, &opts).unwrap_err().to_string();
+        assert!(e.contains("do not fit in bufferView"), "{count}: {e}");
+    }
+    // A meshopt view declaring 1 TiB decoded.
+    let mut j = json.clone();
+    j["extensionsUsed"] = serde_json::json!(["EXT_meshopt_compression"]);
+    j["bufferViews"][view]["extensions"] = serde_json::json!({"EXT_meshopt_compression": {
+        "buffer": 0, "byteOffset": 0, "byteLength": 16, "byteStride": 8,
+        "count": 1u64 << 37, "mode": "ATTRIBUTES"}});
+    j["bufferViews"][view]["byteLength"] = serde_json::json!(1u64 << 40);
+    let e = parse_parts(&j, &bin, &opts).unwrap_err().to_string();
+    assert!(e.contains("meshopt count"), "{e}");
+}
+
+/// The smallest budget (bytes) with which `json` reads.
+fn least_budget(json: &serde_json::Value, bin: &[u8]) -> u64 {
+    let ok = |b: u64| {
+        let o = fxz::io::gltf::Options {
+            max_memory_bytes: Some(b),
+            ..Default::default()
+        };
+        parse_parts(json, bin, &o).is_ok()
+    };
+    let (mut lo, mut hi) = (0u64, 1u64 << 30);
+    assert!(ok(hi));
+    while hi - lo > 1 {
+        let mid = (lo + hi) / 2;
+        if ok(mid) { hi = mid } else { lo = mid }
+    }
+    hi
+}
+
+#[test]
+fn the_gltf_budget_counts_every_use_of_a_shared_accessor() {
+    let (json, bin) = mini_parts();
+    let n = fxz::synth::mini(false).vertex_count() as u64;
+    let base = least_budget(&json, &bin);
+    let e = parse_parts(
+        &json,
+        &bin,
+        &fxz::io::gltf::Options {
+            max_memory_bytes: Some(base - 1),
+            ..Default::default()
+        },
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("budget"), "{e}");
+    // Ten more targets all reading target 0's accessor (and ten more weights per key):
+    // each use is charged, so the least budget grows by at least ten decoded copies.
+    let mut j = json.clone();
+    let t0 = j["meshes"][0]["primitives"][0]["targets"][0].clone();
+    let k = j["meshes"][0]["primitives"][0]["targets"]
+        .as_array()
+        .unwrap()
+        .len();
+    for _ in 0..10 {
+        j["meshes"][0]["primitives"][0]["targets"]
+            .as_array_mut()
+            .unwrap()
+            .push(t0.clone());
+    }
+    let mut bin2 = bin.clone();
+    let sampler = &j["animations"][0]["samplers"][0];
+    let (input, output) = (
+        sampler["input"].as_u64().unwrap() as usize,
+        sampler["output"].as_u64().unwrap() as usize,
+    );
+    let keys = j["accessors"][input]["count"].as_u64().unwrap() as usize;
+    let w = add_accessor(&mut j, &mut bin2, &vec![0.25; keys * (k + 10)], "SCALAR", 1);
+    let _ = output;
+    j["animations"][0]["samplers"][0]["output"] = serde_json::json!(w);
+    let more = least_budget(&j, &bin2);
+    assert!(
+        more >= base + 10 * n * 3 * 8,
+        "base {base}, with ten shared targets {more}"
+    );
+}
+
+#[test]
+fn resampling_bounds_keys_times_weights() {
+    let n = 4;
+    let k = 500;
+    let a = fxz::io::Animation {
+        source: "wide".into(),
+        rest: vec![[0.0; 3]; n],
+        triangles: vec![[0, 1, 2], [0, 2, 3]],
+        content: fxz::io::Content::Targets {
+            names: (0..k).map(|j| format!("t{j}")).collect(),
+            deltas: vec![vec![[0.0; 3]; n]; k],
+            times: vec![0.0, 1000.0],
+            weights: vec![vec![0.0; k]; 2],
+            interpolation: fxz::io::Interpolation::Linear,
+        },
+    };
+    let mut b = a.clone();
+    let e = b.retime(900.0, 1_000_000).unwrap_err().to_string();
+    assert!(e.contains("weights, more than"), "{e}");
+    let mut c = a.clone();
+    assert!(c.retime(30.0, 1_000_000).is_ok());
+    assert_eq!(c.frame_count(), 30_001);
+}
+
+#[test]
+fn step_tracks_keep_their_interpolation_and_verify_checks_between_keys() {
+    let (mut json, bin) = mini_parts();
+    json["animations"][0]["samplers"][0]["interpolation"] = serde_json::json!("STEP");
+    let a = parse_parts(&json, &bin, &Default::default()).unwrap();
+    let fxz::io::Content::Targets {
+        interpolation,
+        times,
+        ..
+    } = &a.content
+    else {
+        unreachable!()
+    };
+    assert_eq!(*interpolation, fxz::io::Interpolation::Step);
+    // Halfway between keys a STEP track still shows the earlier key.
+    let mid = 0.5 * (times[1] + times[2]);
+    assert_eq!(a.positions_at(mid).unwrap(), a.frame_positions(1));
+    let opts = fxz::encode::EncodeOptions {
+        max_error: Some(1e-3),
+        control_points: Some(8),
+        ..Default::default()
+    };
+    let out = fxz::encode::encode(&a, &opts, |_| {}).unwrap();
+    let dec = fxz::Decoder::new(&out.0).unwrap();
+    assert_eq!(dec.info().interpolation, fxz::io::Interpolation::Step);
+    let diag = a.diagonal();
+    let between = fxz::encode::measure_between_keys(&a, &dec, diag)
+        .unwrap()
+        .unwrap();
+    assert!(between.max <= 1e-3 * diag * 1.0001, "{:?}", between);
+}
+
+#[test]
+fn cubic_spline_tracks_are_resampled_within_tolerance() {
+    let (mut json, mut bin) = mini_parts();
+    let s = json["animations"][0]["samplers"][0].clone();
+    let input = s["input"].as_u64().unwrap() as usize;
+    let keys = json["accessors"][input]["count"].as_u64().unwrap() as usize;
+    let k = json["meshes"][0]["primitives"][0]["targets"]
+        .as_array()
+        .unwrap()
+        .len();
+    let key_times = fxz::io::read_with(
+        &{
+            let d = scratch("cubic");
+            let p = d.join("a.glb");
+            std::fs::write(
+                &p,
+                fxz::io::glb::from_animation(&fxz::synth::mini(false)).unwrap(),
+            )
+            .unwrap();
+            p
+        },
+        None,
+        &Default::default(),
+    )
+    .unwrap();
+    let fxz::io::Content::Targets { times, .. } = &key_times.content else {
+        unreachable!()
+    };
+    let times = times.clone();
+    // Values v, in-tangents a, out-tangents b per key and target (glTF's layout).
+    let val = |i: usize, j: usize| ((i * 7 + j * 3) % 5) as f32 * 0.2;
+    let tan = |i: usize, j: usize| ((i + 2 * j) % 3) as f32 - 1.0;
+    let mut out = Vec::new();
+    for i in 0..keys {
+        for j in 0..k {
+            out.push(tan(i, j)); // in-tangent
+        }
+        for j in 0..k {
+            out.push(val(i, j));
+        }
+        for j in 0..k {
+            out.push(-tan(i, j)); // out-tangent
+        }
+    }
+    let acc = add_accessor(&mut json, &mut bin, &out, "SCALAR", 1);
+    json["animations"][0]["samplers"][0]["output"] = serde_json::json!(acc);
+    json["animations"][0]["samplers"][0]["interpolation"] = serde_json::json!("CUBICSPLINE");
+    let a = parse_parts(&json, &bin, &Default::default()).unwrap();
+    let fxz::io::Content::Targets {
+        times: rt,
+        weights: rw,
+        interpolation,
+        ..
+    } = &a.content
+    else {
+        unreachable!()
+    };
+    assert_eq!(*interpolation, fxz::io::Interpolation::Linear);
+    assert!(rt.len() > keys, "{} keys resampled to {}", keys, rt.len());
+    // glTF 2.0 Appendix C, evaluated here independently at many points of every interval,
+    // against the resampled track played linearly.
+    for i in 0..keys - 1 {
+        let (t0, t1) = (times[i], times[i + 1]);
+        let dt = t1 - t0;
+        for q in 0..=40 {
+            let u = q as f64 / 40.0;
+            let t = t0 + u * dt;
+            let p = rt.partition_point(|&x| x <= t).clamp(1, rt.len() - 1);
+            let s = ((t - rt[p - 1]) / (rt[p] - rt[p - 1])).clamp(0.0, 1.0);
+            for j in 0..k {
+                let (u2, u3) = (u * u, u * u * u);
+                let want = (2.0 * u3 - 3.0 * u2 + 1.0) * val(i, j) as f64
+                    + (u3 - 2.0 * u2 + u) * dt * -tan(i, j) as f64
+                    + (-2.0 * u3 + 3.0 * u2) * val(i + 1, j) as f64
+                    + (u3 - u2) * dt * tan(i + 1, j) as f64;
+                let got = rw[p - 1][j] as f64 + s * (rw[p][j] as f64 - rw[p - 1][j] as f64);
+                assert!(
+                    (want - got).abs() <= fxz::io::gltf::CUBIC_TOLERANCE + 1e-6,
+                    "interval {i}, u {u}, target {j}: spline {want}, resampled {got}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn gltf_inputs_are_not_silently_changed() {
+    let (json, bin) = mini_parts();
+    let e = parse_parts(
+        &json,
+        &bin,
+        &fxz::io::gltf::Options {
+            animation: Some("nonexistent".into()),
+            ..Default::default()
+        },
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("no animation named or numbered 'nonexistent'"),
+        "{e}"
+    );
+    let ix = json["meshes"][0]["primitives"][0]["indices"]
+        .as_u64()
+        .unwrap() as usize;
+    let mut j = json.clone();
+    let c = j["accessors"][ix]["count"].as_u64().unwrap();
+    j["accessors"][ix]["count"] = serde_json::json!(c - 1);
+    let e = parse_parts(&j, &bin, &Default::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("not a whole number of triangles"), "{e}");
+    let mut j = json.clone();
+    j["accessors"][ix]["componentType"] = serde_json::json!(5126);
+    let e = parse_parts(&j, &bin, &Default::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("unsigned-integer SCALARs"), "{e}");
+}

@@ -311,3 +311,41 @@ fn huge_steps_and_gaps_are_format_errors_not_overflows() {
     let e = Decoder::new(&f).err().expect("refused").to_string();
     assert!(e.contains("fixed vertex 0"), "{e}");
 }
+
+#[test]
+fn the_implicit_factor_is_refused_beyond_the_budget_before_it_is_built() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (name, bytes) = vectors()
+        .into_iter()
+        .find(|(_, b)| {
+            fxz::decode::parse(b, &Limits::default())
+                .is_ok_and(|(m, _)| m.basis_kind == fxz::model::BasisKind::Implicit)
+        })
+        .expect("an implicit-basis vector");
+    let (model, _) = fxz::decode::parse(&bytes, &Limits::default()).unwrap();
+    let rest = fxz::decode::rest_positions(&model);
+    assert!(fxz::decode::model_basis_within(&model, &rest, &Limits::default()).is_ok());
+    // Halve the budget until the factor no longer fits: the refusal names the factor and
+    // the fill the symbolic analysis predicted, which exceeds the budget.
+    let mut budget = 1u64 << 30;
+    let e = loop {
+        budget /= 2;
+        assert!(budget > 0, "{name}: the factor was never refused");
+        let l = Limits {
+            max_memory_bytes: budget,
+            ..Limits::default()
+        };
+        if let Err(e) = fxz::decode::model_basis_within(&model, &rest, &l) {
+            break e;
+        }
+    };
+    match &e {
+        fxz::Error::LimitExceeded {
+            what, requested, ..
+        } => {
+            assert!(what.contains("sparse factor"), "{e}");
+            assert!(*requested > budget, "{e}");
+        }
+        _ => panic!("{e}"),
+    }
+}

@@ -67,7 +67,7 @@ struct InputArgs {
     #[arg(long)]
     animation: Option<String>,
     /// Frame rate: times of a vertex cache's or OBJ sequence's frames (replacing the file's
-    /// own), or the rate at which a glTF weight track is resampled (linear between keys).
+    /// own), or the rate at which a glTF weight track is resampled (with its own interpolation).
     #[arg(long)]
     fps: Option<f64>,
 }
@@ -77,6 +77,7 @@ impl InputArgs {
         let opts = fxz::io::gltf::Options {
             mesh: self.mesh.clone(),
             animation: self.animation.clone(),
+            ..Default::default()
         };
         let mut a = fxz::io::read_with(&self.input, self.rest.as_deref(), &opts)?;
         if let Some(fps) = self.fps {
@@ -972,21 +973,30 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             let anim = fxz::io::read(&against, rest.as_deref())?;
             let diag = anim.diagonal();
             let err = fxz::encode::measure_decoded(&anim, &dec, diag)?;
+            let between = fxz::encode::measure_between_keys(&anim, &dec, diag)?;
             let limit = max_error
                 .as_deref()
                 .map(|s| parse_error(s, diag))
                 .transpose()?;
+            let worst = between.map_or(err.max, |b| err.max.max(b.max));
             if json {
                 println!(
                     "{}",
-                    serde_json::json!({"error": error_json(&err), "max_error_requested": limit, "ok": limit.is_none_or(|l| err.max <= l)})
+                    serde_json::json!({"error": error_json(&err), "between_keys": between.as_ref().map(error_json), "max_error_requested": limit, "ok": limit.is_none_or(|l| worst <= l)})
                 );
             } else {
                 print_error(&err);
+                if let Some(b) = &between {
+                    println!(
+                        "between keys (halfway, played with the track's interpolation): max {:.4e} ({:.4} %)",
+                        b.max,
+                        100.0 * b.max / diag
+                    );
+                }
             }
             if let Some(l) = limit {
-                if err.max > l {
-                    eprintln!("fxz: error: max error {:.4e} exceeds {:.4e}", err.max, l);
+                if !(worst <= l) {
+                    eprintln!("fxz: error: max error {worst:.4e} exceeds {l:.4e}");
                     return Ok(ExitCode::FAILURE);
                 }
             }
@@ -1617,7 +1627,7 @@ fn templated_glb(dec: &Decoder, t: &Path, mesh: Option<String>) -> Result<Vec<u8
     }
     let opts = fxz::io::gltf::Options {
         mesh,
-        animation: None,
+        ..Default::default()
     };
     let orig = fxz::io::gltf::read(t, &opts)?;
     let n = dec.vertex_count();

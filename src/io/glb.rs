@@ -2,7 +2,7 @@
 //! targets with names in `extras.targetNames`) on one node, plus an optional weights
 //! animation. Every accessor that glTF requires bounds for gets `min`/`max`.
 
-use super::{Animation, Content};
+use super::{Animation, Content, Interpolation};
 use crate::error::{Error, Result};
 use serde_json::{Value, json};
 
@@ -231,23 +231,36 @@ pub fn glb_fits(total: u64) -> Result<()> {
 }
 
 /// Target names, deltas, key times and weights.
-type Tracks<'a> = (&'a [String], &'a [Vec<[f32; 3]>], &'a [f64], &'a [Vec<f32>]);
+type Tracks<'a> = (
+    &'a [String],
+    &'a [Vec<[f32; 3]>],
+    &'a [f64],
+    &'a [Vec<f32>],
+    Interpolation,
+);
 
 /// A glb of an [`Animation`]: its rest pose and morph targets with their weight track
-/// (LINEAR); a vertex cache gives its rest mesh alone. `fxz synth` and the tests write
+/// (with its interpolation); a vertex cache gives its rest mesh alone. `fxz synth` and the tests write
 /// their inputs with it.
 ///
 /// # Errors
 /// As [`container`].
 pub fn from_animation(a: &Animation) -> Result<Vec<u8>> {
     let rest: Vec<[f32; 3]> = a.rest.iter().map(|p| p.map(|x| x as f32)).collect();
-    let (names, targets, times, weights): Tracks<'_> = match &a.content {
+    let (names, targets, times, weights, interpolation): Tracks<'_> = match &a.content {
         Content::Targets {
             names,
             deltas,
             times,
             weights,
-        } => (&names[..], &deltas[..], &times[..], &weights[..]),
+            interpolation,
+        } => (
+            &names[..],
+            &deltas[..],
+            &times[..],
+            &weights[..],
+            *interpolation,
+        ),
         Content::Frames { .. } => return static_mesh(&rest, &a.triangles),
     };
     let times: Vec<f32> = times.iter().map(|&x| x as f32).collect();
@@ -258,7 +271,10 @@ pub fn from_animation(a: &Animation) -> Result<Vec<u8>> {
         targets,
         times: &times,
         weights,
-        interpolation: "LINEAR",
+        interpolation: match interpolation {
+            Interpolation::Step => "STEP",
+            Interpolation::Linear => "LINEAR",
+        },
         normals: false,
         normal_of: &[],
     })

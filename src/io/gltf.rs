@@ -2,11 +2,14 @@
 //! bounds-checked accessor decoding (every component type, normalised integers, sparse
 //! accessors with and without a base view, strides). Several primitives of one mesh become
 //! one surface; the mesh node's world transform is applied (so `KHR_mesh_quantization`
-//! positions come out in model units); weight channels are evaluated exactly (STEP, LINEAR,
-//! CUBICSPLINE) at every key time.
+//! positions come out in model units); LINEAR and STEP weight channels are kept at their
+//! keys with their interpolation, CUBICSPLINE ones resampled within [`CUBIC_TOLERANCE`].
+//! Every allocation is charged to a per-read budget ([`Options::max_memory_bytes`]) before
+//! it is made; external buffers are read only under the URI policy of `read_relative_uri`.
 
 use super::{Animation, Content};
 use crate::error::{Error, Result};
+use crate::model::Interpolation;
 use base64::Engine;
 use serde_json::Value;
 use std::path::Path;
@@ -18,6 +21,46 @@ pub struct Options {
     pub mesh: Option<String>,
     /// Animation name or index; default: every animation that drives the mesh, back to back.
     pub animation: Option<String>,
+    /// Most bytes the reader may allocate for one file (buffers, decoded meshopt views,
+    /// accessors, the animation it returns); `None`: [`DEFAULT_MEMORY_BYTES`].
+    pub max_memory_bytes: Option<u64>,
+}
+
+/// The reader's default allocation budget (1 GiB): what one glTF may make [`read`]
+/// allocate, counted before each allocation.
+pub const DEFAULT_MEMORY_BYTES: u64 = 1 << 30;
+
+/// What one read may still allocate. Every buffer, decoded view, accessor and output array
+/// is charged before it is allocated, so views shared between accessors or accessors shared
+/// between targets cost what they really cost.
+struct Budget {
+    left: std::cell::Cell<u64>,
+    limit: u64,
+}
+
+impl Budget {
+    fn new(limit: u64) -> Budget {
+        Budget {
+            left: std::cell::Cell::new(limit),
+            limit,
+        }
+    }
+
+    fn charge(&self, name: &str, what: &str, bytes: u64) -> Result<()> {
+        match self.left.get().checked_sub(bytes) {
+            Some(l) => {
+                self.left.set(l);
+                Ok(())
+            }
+            None => Err(err(
+                name,
+                format!(
+                    "{what} needs {bytes} bytes, beyond what is left of the reader's {} byte budget (gltf::Options::max_memory_bytes)",
+                    self.limit
+                ),
+            )),
+        }
+    }
 }
 
 struct Doc<'a> {
@@ -26,6 +69,7 @@ struct Doc<'a> {
     buffers: Vec<Vec<u8>>,
     /// Decoded `EXT_meshopt_compression` / `KHR_meshopt_compression` buffer views.
     meshopt: std::collections::HashMap<usize, Vec<u8>>,
+    budget: Budget,
 }
 
 /// Reads a `.glb` or `.gltf` file.
@@ -210,6 +254,7 @@ pub fn parse(bytes: &[u8], dir: Option<&Path>, name: &str, opts: &Options) -> Re
             ));
         }
     }
+    let budget = Budget::new(opts.max_memory_bytes.unwrap_or(DEFAULT_MEMORY_BYTES));
     let mut buffers = Vec::new();
     for (i, b) in json["buffers"].as_array().into_iter().flatten().enumerate() {
         let len = b["byteLength"].as_u64().unwrap_or(0) as usize;
@@ -229,6 +274,11 @@ pub fn parse(bytes: &[u8], dir: Option<&Path>, name: &str, opts: &Options) -> Re
                 ),
             ));
         }
+        let held = match b["uri"].as_str() {
+            None if i == 0 => bin.map_or(0, |s| s.len()),
+            _ => len,
+        };
+        budget.charge(name, &format!("buffer {i}"), held as u64)?;
         let data = match b["uri"].as_str() {
             None if i == 0 => bin.map(|s| s.to_vec()).unwrap_or_default(),
             None => Vec::new(),
@@ -259,6 +309,7 @@ pub fn parse(bytes: &[u8], dir: Option<&Path>, name: &str, opts: &Options) -> Re
         json,
         buffers,
         meshopt: Default::default(),
+        budget,
     };
     doc.decode_meshopt()?;
     doc.animation(opts)
@@ -384,6 +435,13 @@ impl Doc<'_> {
             {
                 return Err(self.e(format!("bufferView {i}: meshopt count {count} × stride {stride} does not match byteLength {declared}")));
             }
+            // The decoder's output, the byte copy of index views and the padding to the
+            // declared length.
+            self.budget.charge(
+                self.name,
+                &format!("bufferView {i} (meshopt)"),
+                2 * declared.max(count * stride) as u64,
+            )?;
             let mode = ext["mode"].as_str().unwrap_or("");
             let filter = ext["filter"].as_str().unwrap_or("NONE");
             let fail = |what: String| {
@@ -426,6 +484,15 @@ impl Doc<'_> {
         Ok(())
     }
 
+    /// Charges `count × width` decoded f64 values of accessor `i` to the budget.
+    fn charge_values(&self, i: u64, count: usize, width: usize) -> Result<()> {
+        let bytes = (count as u64)
+            .saturating_mul(width as u64)
+            .saturating_mul(8);
+        self.budget
+            .charge(self.name, &format!("accessor {i}"), bytes)
+    }
+
     /// Decodes an accessor to `count × width` f64 values (row-major).
     fn accessor(&self, i: u64) -> Result<(Vec<f64>, usize)> {
         let a = &self.json["accessors"][i as usize];
@@ -444,6 +511,15 @@ impl Doc<'_> {
         match a["bufferView"].as_u64() {
             Some(v) => {
                 let (bytes, stride) = self.view(v)?;
+                // glTF 2.0 §3.6.2.4: a defined byteStride is at least the element size; a
+                // zero or smaller stride would let a tiny view stand for any count.
+                if let Some(s) = stride {
+                    if s < elem {
+                        return Err(self.e(format!(
+                            "accessor {i}: bufferView {v} byteStride {s} is smaller than the element ({elem} bytes)"
+                        )));
+                    }
+                }
                 let stride = stride.unwrap_or(elem);
                 let off = a["byteOffset"].as_u64().unwrap_or(0) as usize;
                 if count > 0 {
@@ -458,6 +534,7 @@ impl Doc<'_> {
                         )));
                     }
                 }
+                self.charge_values(i, count, width)?;
                 out.reserve_exact(count * width);
                 for k in 0..count {
                     let base = off + k * stride;
@@ -473,6 +550,7 @@ impl Doc<'_> {
                 if count > 1 << 26 {
                     return Err(self.e(format!("accessor {i}: {count} elements without a bufferView is beyond the reader's bound of 2^26")));
                 }
+                self.charge_values(i, count, width)?;
                 out = vec![0.0; count * width];
             }
         }
@@ -617,9 +695,28 @@ impl Doc<'_> {
             for q in v.chunks_exact(3) {
                 rest.push(xform_point(&world, [q[0], q[1], q[2]]));
             }
+            self.budget.charge(
+                self.name,
+                &format!("mesh {chosen} primitive {pi}: rest positions and target deltas"),
+                (nv as u64).saturating_mul(24 + 12 * target_count as u64),
+            )?;
             match p["indices"].as_u64() {
                 Some(ix) => {
+                    let ia = &self.json["accessors"][ix as usize];
+                    let ct = ia["componentType"].as_u64().unwrap_or(0);
+                    if ![5121, 5123, 5125].contains(&ct) || ia["type"].as_str() != Some("SCALAR") {
+                        return Err(self.e(format!(
+                            "mesh {chosen} primitive {pi}: indices accessor {ix} is {} of componentType {ct}; glTF indices are unsigned-integer SCALARs",
+                            ia["type"]
+                        )));
+                    }
                     let (idx, _) = self.accessor(ix)?;
+                    if idx.len() % 3 != 0 {
+                        return Err(self.e(format!(
+                            "mesh {chosen} primitive {pi}: {} indices is not a whole number of triangles",
+                            idx.len()
+                        )));
+                    }
                     for (t, tri) in idx.chunks_exact(3).enumerate() {
                         let mut o = [0u32; 3];
                         for k in 0..3 {
@@ -635,6 +732,11 @@ impl Doc<'_> {
                     }
                 }
                 None => {
+                    if nv % 3 != 0 {
+                        return Err(self.e(format!(
+                            "mesh {chosen} primitive {pi}: {nv} unindexed vertices is not a whole number of triangles"
+                        )));
+                    }
                     for t in 0..nv / 3 {
                         tris.push([
                             base + 3 * t as u32,
@@ -678,12 +780,9 @@ impl Doc<'_> {
                     .unwrap_or_else(|| format!("target_{k}"))
             })
             .collect();
-        let defaults: Vec<f32> = (0..target_count)
-            .map(|k| mesh["weights"][k].as_f64().unwrap_or(0.0) as f32)
-            .collect();
-        let (times, weights) = match node {
-            Some(n) => self.weight_tracks(n, target_count, &defaults, opts)?,
-            None => (Vec::new(), Vec::new()),
+        let (times, weights, interpolation) = match node {
+            Some(n) => self.weight_tracks(n, target_count, opts)?,
+            None => (Vec::new(), Vec::new(), Interpolation::Linear),
         };
         Ok(Animation {
             source: self.name.to_string(),
@@ -694,25 +793,42 @@ impl Doc<'_> {
                 deltas,
                 times,
                 weights,
+                interpolation,
             },
         })
     }
 
-    /// Weight channels of `node`: sampled at every key time, animations back to back.
+    /// Weight channels of `node`, animations back to back: LINEAR and STEP tracks at their
+    /// own keys (the interpolation is kept); CUBICSPLINE tracks resampled on each key
+    /// interval finely enough that linear interpolation stays within [`CUBIC_TOLERANCE`] of
+    /// the spline (the chord bound h²/8 · max|p''|, exact for a cubic's linear second
+    /// derivative).
     fn weight_tracks(
         &self,
         node: usize,
         k: usize,
-        defaults: &[f32],
         opts: &Options,
-    ) -> Result<(Vec<f64>, Vec<Vec<f32>>)> {
+    ) -> Result<(Vec<f64>, Vec<Vec<f32>>, Interpolation)> {
         let anims = self.json["animations"]
             .as_array()
             .cloned()
             .unwrap_or_default();
+        if let Some(sel) = &opts.animation {
+            let found = anims.iter().enumerate().any(|(ai, a)| {
+                a["name"].as_str() == Some(sel.as_str()) || sel.parse::<usize>().ok() == Some(ai)
+            });
+            if !found {
+                return Err(self.e(format!(
+                    "no animation named or numbered '{sel}' ({} animations in the file)",
+                    anims.len()
+                )));
+            }
+        }
         let mut times = Vec::new();
-        let mut weights = Vec::new();
+        let mut weights: Vec<Vec<f32>> = Vec::new();
         let mut offset = 0.0f64;
+        let mut kept: Option<(Interpolation, usize)> = None;
+        let row_bytes = 4 * k as u64 + 32;
         for (ai, a) in anims.iter().enumerate() {
             if let Some(sel) = &opts.animation {
                 if a["name"].as_str() != Some(sel.as_str()) && sel.parse::<usize>().ok() != Some(ai)
@@ -735,12 +851,38 @@ impl Doc<'_> {
                 let (t, _) = self.accessor(s["input"].as_u64().unwrap_or(u64::MAX))?;
                 let (v, _) = self.accessor(s["output"].as_u64().unwrap_or(u64::MAX))?;
                 let interp = s["interpolation"].as_str().unwrap_or("LINEAR");
-                let per = if interp == "CUBICSPLINE" { 3 * k } else { k };
+                let (cubic, mode) = match interp {
+                    "LINEAR" => (false, Interpolation::Linear),
+                    "STEP" => (false, Interpolation::Step),
+                    "CUBICSPLINE" => (true, Interpolation::Linear),
+                    x => {
+                        return Err(self.e(format!(
+                            "animation {ai}: unknown sampler interpolation {x:?}"
+                        )));
+                    }
+                };
+                match kept {
+                    Some((m, first)) if m != mode => {
+                        return Err(self.e(format!(
+                            "animation {first} plays its weights {} and animation {ai} {}: fxz keeps one interpolation per track; pick one with --animation",
+                            interp_name(m),
+                            interp_name(mode)
+                        )));
+                    }
+                    _ => kept = Some((mode, ai)),
+                }
+                let per = if cubic { 3 * k } else { k };
                 if t.is_empty() || v.len() != t.len() * per {
                     return Err(self.e(format!(
                         "animation {ai}: sampler has {} keys but {} output values ({per} per key expected)",
                         t.len(),
                         v.len()
+                    )));
+                }
+                if let Some(f) = t.iter().position(|x| !x.is_finite()) {
+                    return Err(self.e(format!(
+                        "animation {ai}: key time {f} is not finite ({})",
+                        t[f]
                     )));
                 }
                 if t.windows(2).any(|w| !(w[1] > w[0])) {
@@ -753,26 +895,75 @@ impl Doc<'_> {
                 } else {
                     offset - t[0] + 1.0 / 30.0
                 };
-                for (ki, &tk) in t.iter().enumerate() {
-                    let row: Vec<f32> = (0..k)
-                        .map(|j| {
-                            let x = if interp == "CUBICSPLINE" {
-                                v[ki * per + k + j]
-                            } else {
-                                v[ki * per + j]
-                            };
-                            x as f32
-                        })
-                        .collect();
-                    times.push(tk + start);
-                    weights.push(row);
+                let value = |ki: usize, j: usize| v[ki * per + if cubic { k } else { 0 } + j];
+                for ki in 0..t.len() {
+                    self.budget
+                        .charge(self.name, &format!("animation {ai} keys"), row_bytes)?;
+                    times.push(t[ki] + start);
+                    weights.push((0..k).map(|j| value(ki, j) as f32).collect());
+                    if !cubic || ki + 1 == t.len() {
+                        continue;
+                    }
+                    let dt = t[ki + 1] - t[ki];
+                    let (p0, p1) = (ki * per, (ki + 1) * per);
+                    let mut curv = 0.0f64;
+                    for j in 0..k {
+                        let (v0, b0) = (v[p0 + k + j], dt * v[p0 + 2 * k + j]);
+                        let (v1, a1) = (v[p1 + k + j], dt * v[p1 + j]);
+                        let d0 = -6.0 * v0 - 4.0 * b0 + 6.0 * v1 - 2.0 * a1;
+                        let d1 = 6.0 * v0 + 2.0 * b0 - 6.0 * v1 + 4.0 * a1;
+                        curv = curv.max(d0.abs()).max(d1.abs());
+                    }
+                    if !curv.is_finite() {
+                        return Err(self.e(format!(
+                            "animation {ai}: CUBICSPLINE tangents at key {ki} are not finite"
+                        )));
+                    }
+                    let n =
+                        ((curv / (8.0 * CUBIC_TOLERANCE)).sqrt().ceil()).clamp(1.0, 256.0) as usize;
+                    for q in 1..n {
+                        self.budget.charge(
+                            self.name,
+                            &format!("animation {ai} keys"),
+                            row_bytes,
+                        )?;
+                        let u = q as f64 / n as f64;
+                        let (u2, u3) = (u * u, u * u * u);
+                        let h00 = 2.0 * u3 - 3.0 * u2 + 1.0;
+                        let h10 = u3 - 2.0 * u2 + u;
+                        let h01 = -2.0 * u3 + 3.0 * u2;
+                        let h11 = u3 - u2;
+                        times.push(t[ki] + u * dt + start);
+                        weights.push(
+                            (0..k)
+                                .map(|j| {
+                                    (h00 * v[p0 + k + j]
+                                        + h10 * dt * v[p0 + 2 * k + j]
+                                        + h01 * v[p1 + k + j]
+                                        + h11 * dt * v[p1 + j])
+                                        as f32
+                                })
+                                .collect(),
+                        );
+                    }
                 }
                 offset = times.last().copied().unwrap_or(0.0);
                 break;
             }
         }
-        let _ = defaults;
-        Ok((times, weights))
+        let mode = kept.map_or(Interpolation::Linear, |(m, _)| m);
+        Ok((times, weights, mode))
+    }
+}
+
+/// Largest weight deviation between a CUBICSPLINE track and the linear resampling of it
+/// that [`read`] returns.
+pub const CUBIC_TOLERANCE: f64 = 1e-4;
+
+fn interp_name(m: Interpolation) -> &'static str {
+    match m {
+        Interpolation::Step => "STEP",
+        Interpolation::Linear => "LINEAR",
     }
 }
 
@@ -805,6 +996,7 @@ pub fn replace_targets(
         json,
         buffers: Vec::new(),
         meshopt: Default::default(),
+        budget: Budget::new(0),
     };
     let chosen = doc.chosen_mesh(opts)?;
     let node = doc.json["nodes"].as_array().and_then(|ns| {

@@ -8,7 +8,11 @@ pub mod obj;
 pub mod pc2;
 
 use crate::error::{Error, Result};
+pub use crate::model::Interpolation;
 use std::path::Path;
+
+/// Most weights (keys × targets) a resampled track may hold: 64 Mi, 256 MiB of f32.
+pub const MAX_RESAMPLED_WEIGHTS: usize = 64 << 20;
 
 /// What moves the mesh.
 #[derive(Debug, Clone)]
@@ -30,6 +34,8 @@ pub enum Content {
         times: Vec<f64>,
         /// Weights per key, one per target.
         weights: Vec<Vec<f32>>,
+        /// How weights play between keys.
+        interpolation: Interpolation,
     },
 }
 
@@ -110,6 +116,54 @@ impl Animation {
         out
     }
 
+    /// Positions at time `t` of an animation with a weight track, n × 3 row-major: weights
+    /// with the track's interpolation (linear, or held for STEP), clamped to the first and
+    /// last keys. `None` for a vertex cache or targets without a track.
+    pub fn positions_at(&self, t: f64) -> Option<Vec<f64>> {
+        let Content::Targets {
+            deltas,
+            times,
+            weights,
+            interpolation,
+            ..
+        } = &self.content
+        else {
+            return None;
+        };
+        if times.is_empty() {
+            return None;
+        }
+        let k = times.partition_point(|&x| x <= t);
+        let w: Vec<f64> = if k == 0 {
+            weights[0].iter().map(|&x| x as f64).collect()
+        } else if k >= times.len() || *interpolation == Interpolation::Step {
+            weights[k.min(times.len()) - 1]
+                .iter()
+                .map(|&x| x as f64)
+                .collect()
+        } else {
+            let (t0, t1) = (times[k - 1], times[k]);
+            let s = (t - t0) / (t1 - t0);
+            weights[k - 1]
+                .iter()
+                .zip(&weights[k])
+                .map(|(&a, &b)| a as f64 + s * (b as f64 - a as f64))
+                .collect()
+        };
+        let mut out: Vec<f64> = self.rest.iter().flatten().copied().collect();
+        for (d, &wk) in deltas.iter().zip(&w) {
+            if wk == 0.0 {
+                continue;
+            }
+            for (i, x) in d.iter().enumerate() {
+                for a in 0..3 {
+                    out[3 * i + a] += wk * x[a] as f64;
+                }
+            }
+        }
+        Some(out)
+    }
+
     /// Positions of frame `f`, n × 3 row-major.
     pub fn frame_positions(&self, f: usize) -> Vec<f64> {
         let mut d = self.frame_displacement(f);
@@ -123,7 +177,7 @@ impl Animation {
 
     /// Sets the frame rate: a vertex cache's frames get times `f / fps` (replacing the
     /// file's own timing); a weight track is resampled at `fps` from its first to its last
-    /// key, weights linear between keys (what glTF players do for LINEAR tracks).
+    /// key with its own interpolation (linear between keys, or held for STEP).
     ///
     /// # Errors
     /// [`Error::InvalidArgument`] for a rate that is not positive and finite, or a resampled
@@ -140,7 +194,12 @@ impl Animation {
                     *t = f as f64 / fps;
                 }
             }
-            Content::Targets { times, weights, .. } => {
+            Content::Targets {
+                times,
+                weights,
+                interpolation,
+                ..
+            } => {
                 let (Some(&t0), Some(&t1)) = (times.first(), times.last()) else {
                     return Ok(());
                 };
@@ -151,6 +210,15 @@ impl Animation {
                         t1 - t0
                     )));
                 }
+                // The resampled track holds count × K weights: bound the product, not the
+                // keys alone (500 targets at a high rate are a lot of memory).
+                let per = weights.first().map_or(0, Vec::len) as f64;
+                if count * per > MAX_RESAMPLED_WEIGHTS as f64 {
+                    return Err(Error::InvalidArgument(format!(
+                        "--fps {fps} gives {count} keys × {per} weights, more than {MAX_RESAMPLED_WEIGHTS}"
+                    )));
+                }
+                let step = *interpolation == Interpolation::Step;
                 let count = count as usize;
                 let mut nt = Vec::with_capacity(count);
                 let mut nw = Vec::with_capacity(count);
@@ -163,7 +231,9 @@ impl Animation {
                         weights[times.len() - 1].clone()
                     } else {
                         let (a, b) = (times[k - 1], times[k]);
-                        let s = if b > a {
+                        let s = if step {
+                            0.0
+                        } else if b > a {
                             ((t - a) / (b - a)) as f32
                         } else {
                             0.0
@@ -238,6 +308,7 @@ impl Animation {
                 deltas,
                 times,
                 weights,
+                ..
             } => {
                 check_times(times)?;
                 for (j, d) in deltas.iter().enumerate() {

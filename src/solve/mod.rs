@@ -153,6 +153,12 @@ impl BasisSolver {
         })
     }
 
+    /// Non-zeros of the Cholesky factor the symbolic analysis predicts (known before any
+    /// numeric work, so a caller can refuse a factor beyond its memory budget).
+    pub fn factor_values(&self) -> usize {
+        self.symbolic.len_val()
+    }
+
     /// The energy matrix `Q`.
     pub fn energy(&self) -> &SymSparse {
         &self.q
