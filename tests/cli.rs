@@ -487,3 +487,94 @@ fn the_default_is_error_bounded_and_none_is_the_papers_representation() {
     let dec = fxz::Decoder::new(&std::fs::read(&paper).unwrap()).unwrap();
     assert!(dec.model().residual.is_none(), "none writes no residual");
 }
+
+#[test]
+fn long_frames_with_residual_decode_without_an_f_by_f_matrix_and_within_max_output() {
+    // A 1,500-frame cache of the small synthetic surface, encoded with a residual.
+    let base = fxz::synth::mini(true);
+    let fxz::io::Content::Frames { frames, .. } = &base.content else {
+        unreachable!()
+    };
+    let f = 1500;
+    let long: Vec<Vec<[f32; 3]>> = (0..f)
+        .map(|i| {
+            let s = (i as f32 * 0.01).sin();
+            frames[i % frames.len()]
+                .iter()
+                .map(|p| [p[0] + 0.01 * s, p[1], p[2] - 0.005 * s * p[0]])
+                .collect()
+        })
+        .collect();
+    let n = base.vertex_count();
+    let a = fxz::io::Animation {
+        content: fxz::io::Content::Frames {
+            times: (0..f).map(|i| i as f64 / 30.0).collect(),
+            frames: long,
+        },
+        ..base
+    };
+    let opts = fxz::encode::EncodeOptions {
+        max_error: Some(1e-4),
+        control_points: Some(4),
+        ..Default::default()
+    };
+    let (bytes, _) = fxz::encode::encode(&a, &opts, |_| {}).unwrap();
+    let dec = fxz::Decoder::new(&bytes).unwrap();
+    assert!(dec.model().residual.is_some(), "the test needs a residual");
+    let fxz_path = tmp("long.fxz");
+    std::fs::write(&fxz_path, &bytes).unwrap();
+    let glb = tmp("long.glb");
+    let r = bin()
+        .arg("decode")
+        .arg(&fxz_path)
+        .arg(&glb)
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let len = std::fs::metadata(&glb).unwrap().len() as usize;
+    // One target per frame (positions and normals, two accessors of JSON each): linear in
+    // F; the dense one-hot matrix alone would add 4·F² = 9 MB.
+    assert!(
+        len < (30 * n + 1000) * f,
+        "{len} bytes for {f} frames of {n} vertices"
+    );
+    let back = fxz::io::read(&glb, None).unwrap();
+    assert_eq!(back.frame_count(), f);
+    let pc2 = tmp("long.pc2");
+    let r = bin()
+        .arg("decode")
+        .arg(&fxz_path)
+        .arg(&pc2)
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let cache = fxz::io::read(&pc2, None).unwrap_or_else(|_| {
+        let obj = tmp("long.obj");
+        std::fs::write(&obj, fxz::io::obj::write(&back.rest, &back.triangles)).unwrap();
+        fxz::io::read(&pc2, Some(&obj)).unwrap()
+    });
+    let mut worst = 0.0f64;
+    for fr in [0, 1, 777, f - 1] {
+        for (x, y) in back
+            .frame_positions(fr)
+            .iter()
+            .zip(cache.frame_positions(fr))
+        {
+            worst = worst.max((x - y).abs());
+        }
+    }
+    assert!(worst < 1e-5, "glb and pc2 frames differ by {worst}");
+    // --max-output is checked from the counts before anything is written.
+    let small = tmp("small.pc2");
+    let r = bin()
+        .arg("decode")
+        .arg(&fxz_path)
+        .arg(&small)
+        .args(["--max-output", "100K"])
+        .output()
+        .unwrap();
+    assert!(!r.status.success());
+    let e = String::from_utf8_lossy(&r.stderr);
+    assert!(e.contains("--max-output"), "{e}");
+    assert!(!small.exists());
+}

@@ -170,6 +170,11 @@ enum Command {
         /// With --template: the mesh that was encoded (name or index), as given to encode.
         #[arg(long)]
         mesh: Option<String>,
+        /// Largest output to write (bytes; K, M, G suffixes). The size is computed from the
+        /// file's counts before anything is decoded, so a small file declaring millions of
+        /// frames is refused instead of filling the disk.
+        #[arg(long, default_value = "4G")]
+        max_output: String,
     },
     /// Show what a .fxz file holds: header, sections and sizes, target names.
     Info {
@@ -623,6 +628,16 @@ fn install_signal_cleanup() {
 /// (`O_EXCL`, no symlink followed), fsync, then a rename over OUT. OUT must be absent or a
 /// regular file (not a symlink, device or FIFO), and not one of the inputs.
 fn write_atomic(path: &Path, bytes: &[u8], inputs: &[&Path]) -> Result<(), Error> {
+    write_atomic_with(path, inputs, |w| std::io::Write::write_all(w, bytes))
+}
+
+/// [`write_atomic`] for output produced piece by piece: `produce` streams into a buffered
+/// temporary file, which replaces `path` only once everything is written and synced.
+fn write_atomic_with(
+    path: &Path,
+    inputs: &[&Path],
+    produce: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
+) -> Result<(), Error> {
     use std::io::Write;
     let fail = |m: String| Error::Input {
         path: path.display().to_string(),
@@ -664,15 +679,17 @@ fn write_atomic(path: &Path, bytes: &[u8], inputs: &[&Path]) -> Result<(), Error
     if let Ok(mut p) = PENDING.lock() {
         p.push(tmp_path.clone());
     }
-    let res = tmp
-        .write_all(bytes)
-        .and_then(|_| tmp.as_file().sync_all())
-        .map_err(|e| fail(format!("cannot write: {e}")))
-        .and_then(|_| {
-            tmp.persist(path)
-                .map(|_| ())
-                .map_err(|e| fail(format!("cannot write: {}", e.error)))
-        });
+    let res = {
+        let mut w = std::io::BufWriter::with_capacity(1 << 20, tmp.as_file_mut());
+        produce(&mut w).and_then(|_| w.flush())
+    }
+    .and_then(|_| tmp.as_file().sync_all())
+    .map_err(|e| fail(format!("cannot write: {e}")))
+    .and_then(|_| {
+        tmp.persist(path)
+            .map(|_| ())
+            .map_err(|e| fail(format!("cannot write: {}", e.error)))
+    });
     if let Ok(mut p) = PENDING.lock() {
         p.retain(|f| f != &tmp_path);
     }
@@ -830,16 +847,33 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             output,
             template,
             mesh,
+            max_output,
         } => {
-            let bytes = read_file(&input)?;
-            let pb = spinner("opening (rebuilding the basis if implicit)");
-            let dec = Decoder::new(&bytes).map_err(|e| in_file(&input, e))?;
-            pb.set_message("writing");
+            let max_output = parse_size(&max_output)?;
             let ext = output
                 .extension()
                 .and_then(|e| e.to_str())
                 .unwrap_or("")
                 .to_ascii_lowercase();
+            let bytes = read_file(&input)?;
+            // The output's size follows from the header's counts: refuse before opening.
+            let info = fxz::decode::read_info(&bytes, &fxz::Limits::default())
+                .map_err(|e| in_file(&input, e))?;
+            let (v, f) = (info.vertex_count, info.frame_count);
+            let predicted = match ext.as_str() {
+                "pc2" => Some(fxz::io::pc2::pc2_size(v, f)),
+                "mdd" => Some(fxz::io::pc2::mdd_size(v, f)),
+                _ => None,
+            };
+            if let Some(p) = predicted.filter(|&p| p > max_output) {
+                return Err(Error::InvalidArgument(format!(
+                    "{}: {v} vertices × {f} frames make a {p}-byte {ext}, more than --max-output {max_output}",
+                    input.display()
+                )));
+            }
+            let pb = spinner("opening (rebuilding the basis if implicit)");
+            let dec = Decoder::new(&bytes).map_err(|e| in_file(&input, e))?;
+            pb.set_message("writing");
             let out = match (ext.as_str(), &template) {
                 ("glb", Some(t)) => {
                     let out = templated_glb(&dec, t, mesh)?;
@@ -859,22 +893,39 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                         "--template needs a .glb output".into(),
                     ));
                 }
-                ("glb", None) => decoded_glb(&dec)?,
-                ("pc2" | "mdd", None) => {
-                    let frames: Vec<Vec<[f32; 3]>> = dec
-                        .frames()
-                        .map(|f| f.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect())
-                        .collect();
-                    if ext == "pc2" {
-                        fxz::io::pc2::write(&frames)
-                    } else {
-                        let fps = if dec.frame_count() > 1 {
-                            1.0 / (dec.time(1) - dec.time(0)) as f32
-                        } else {
-                            30.0
-                        };
-                        fxz::io::pc2::write_mdd(&frames, fps)
+                ("glb", None) => {
+                    let p = decoded_glb_size(&dec)?;
+                    if p > max_output {
+                        return Err(Error::InvalidArgument(format!(
+                            "{}: the decoded glb would be about {p} bytes, more than --max-output {max_output} (a .pc2 holds frames more compactly)",
+                            input.display()
+                        )));
                     }
+                    decoded_glb(&dec)?
+                }
+                ("pc2" | "mdd", None) => {
+                    // Streamed: one frame in memory at a time, however long the cache.
+                    let (v, f) = (dec.vertex_count(), dec.frame_count());
+                    write_atomic_with(&output, &[&input], |w| {
+                        let mut w = w;
+                        if ext == "pc2" {
+                            fxz::io::pc2::write_to(&mut w, v, f, dec.frames())
+                        } else {
+                            let fps = if f > 1 {
+                                1.0 / (dec.time(1) - dec.time(0)) as f32
+                            } else {
+                                30.0
+                            };
+                            fxz::io::pc2::write_mdd_to(&mut w, v, f, fps, dec.frames())
+                        }
+                    })?;
+                    pb.finish_and_clear();
+                    println!(
+                        "wrote {} ({} bytes, {f} frames)",
+                        output.display(),
+                        predicted.unwrap_or(0)
+                    );
+                    return Ok(ExitCode::SUCCESS);
                 }
                 _ => {
                     return Err(Error::InvalidArgument(format!(
@@ -1373,6 +1424,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                     targets: &deltas,
                     times: &times,
                     weights: &weights,
+                    one_hot: false,
                     interpolation: "LINEAR",
                     normals: true,
                     normal_of: &[],
@@ -1680,6 +1732,45 @@ fn file_order(dec: &Decoder, welded: &[f64]) -> Vec<[f32; 3]> {
         .collect()
 }
 
+/// Parses a byte count: digits with an optional K, M or G (binary) suffix.
+fn parse_size(s: &str) -> Result<u64, Error> {
+    let t = s.trim();
+    let (num, mul) = match t.chars().last().map(|c| c.to_ascii_uppercase()) {
+        Some('K') => (&t[..t.len() - 1], 1u64 << 10),
+        Some('M') => (&t[..t.len() - 1], 1 << 20),
+        Some('G') => (&t[..t.len() - 1], 1 << 30),
+        _ => (t, 1),
+    };
+    num.parse::<u64>()
+        .ok()
+        .and_then(|n| n.checked_mul(mul))
+        .ok_or_else(|| {
+            Error::InvalidArgument(format!(
+                "--max-output: {s:?} is not a byte count (digits with an optional K, M or G)"
+            ))
+        })
+}
+
+/// About how many bytes [`decoded_glb`] writes (positions, normals, indices, every target
+/// with its normals, times and weights), from counts alone, before building anything.
+fn decoded_glb_size(dec: &Decoder) -> Result<u64, Error> {
+    let (v, t, f) = (
+        dec.vertex_count() as u64,
+        dec.output_triangles().len() as u64,
+        dec.frame_count() as u64,
+    );
+    let m = dec.info().control_points as u64;
+    let (k, weights) = if dec.info().mode == Mode::Expressions {
+        let k = dec.target_count() as u64;
+        (k, 4 * f * k)
+    } else if dec.model().residual.is_none() && 3 * m < f {
+        (3 * m, 4 * f * 3 * m)
+    } else {
+        (f, 8 * f)
+    };
+    Ok(24 * v + 12 * t + 24 * v * k + 4 * f + weights + 4096)
+}
+
 fn decoded_glb(dec: &Decoder) -> Result<Vec<u8>, Error> {
     // The file's own vertices, in its order (a drop-in for the original's indices): welded
     // values scattered through the output map, triangles on each welded vertex's first file
@@ -1736,11 +1827,10 @@ fn decoded_glb(dec: &Decoder) -> Result<Vec<u8>, Error> {
         // One target per frame, one-hot weights: exact for any residual.
         let targets: Vec<Vec<[f32; 3]>> = (0..fc).map(|f| scatter(&dec.welded_frame(f))).collect();
         let names: Vec<String> = (0..fc).map(|f| format!("frame_{f}")).collect();
-        let weights: Vec<Vec<f32>> = (0..fc)
-            .map(|f| (0..fc).map(|g| if f == g { 1.0 } else { 0.0 }).collect())
-            .collect();
-        (names, targets, weights, "STEP")
+        // One-hot weights, which the glb writer stores sparsely (F values, not F²).
+        (names, targets, Vec::new(), "STEP")
     };
+    let one_hot = weights.is_empty();
     fxz::io::glb::write(&fxz::io::glb::GlbAnimation {
         positions: &rest,
         triangles: &tris,
@@ -1748,6 +1838,7 @@ fn decoded_glb(dec: &Decoder) -> Result<Vec<u8>, Error> {
         targets: &targets,
         times: &times,
         weights: &weights,
+        one_hot,
         interpolation: interp,
         normals: true,
         normal_of: &normal_of,

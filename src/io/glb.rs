@@ -20,6 +20,9 @@ pub struct GlbAnimation<'a> {
     pub times: &'a [f32],
     /// Weights per key (one per target).
     pub weights: &'a [Vec<f32>],
+    /// Ignore `weights`: key f shows target f alone (one target per frame), written as a
+    /// sparse accessor without ever building the F × F matrix.
+    pub one_hot: bool,
     /// `"LINEAR"` or `"STEP"`.
     pub interpolation: &'a str,
     /// Write vertex normals of the rest pose and normal deltas for every target.
@@ -108,6 +111,72 @@ impl Builder {
     }
 }
 
+impl Builder {
+    /// Weights of `keys` keys over `k` targets, key f showing target f alone: a sparse
+    /// accessor of `min(keys, k)` ones. Falls back to dense rows beyond 32-bit indices.
+    fn one_hot(&mut self, keys: usize, k: usize) -> usize {
+        let total = keys as u64 * k as u64;
+        if total > u64::from(u32::MAX) || keys == 0 || k == 0 {
+            let rows: Vec<Vec<f32>> = (0..keys)
+                .map(|f| (0..k).map(|g| if f == g { 1.0 } else { 0.0 }).collect())
+                .collect();
+            return self.scalars(&rows.concat(), false);
+        }
+        let n = keys.min(k);
+        let idx: Vec<u8> = (0..n)
+            .flat_map(|f| ((f * k + f) as u32).to_le_bytes())
+            .collect();
+        let val: Vec<u8> = (0..n).flat_map(|_| 1f32.to_le_bytes()).collect();
+        let iv = self.push(&idx, None);
+        let vv = self.push(&val, None);
+        self.accessors.push(json!({
+            "componentType": 5126, "count": total, "type": "SCALAR",
+            "sparse": {"count": n, "indices": {"bufferView": iv, "componentType": 5125}, "values": {"bufferView": vv}},
+        }));
+        self.accessors.len() - 1
+    }
+
+    /// The weights output accessor: dense, or — when at most one value in eight is non-zero,
+    /// as for the one-hot weights of one target per frame — a sparse accessor without a
+    /// buffer view (zeros, then the non-zero values; glTF 2.0 §3.6.2.3), so F frames cost
+    /// O(F) bytes instead of F².
+    fn weights(&mut self, rows: &[Vec<f32>]) -> usize {
+        let k = rows.first().map_or(0, Vec::len);
+        let total = rows.len() as u64 * k as u64;
+        let nonzero: Vec<(u32, f32)> = if total <= u64::from(u32::MAX) {
+            rows.iter()
+                .enumerate()
+                .flat_map(|(f, r)| {
+                    r.iter()
+                        .enumerate()
+                        .filter(|(_, w)| **w != 0.0)
+                        .map(move |(j, &w)| ((f * k + j) as u32, w))
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        if total <= u64::from(u32::MAX) && (nonzero.len() as u64) * 8 <= total && total > 0 {
+            let mut a = json!({"componentType": 5126, "count": total, "type": "SCALAR"});
+            if !nonzero.is_empty() {
+                let idx: Vec<u8> = nonzero.iter().flat_map(|(i, _)| i.to_le_bytes()).collect();
+                let val: Vec<u8> = nonzero.iter().flat_map(|(_, w)| w.to_le_bytes()).collect();
+                let iv = self.push(&idx, None);
+                let vv = self.push(&val, None);
+                a["sparse"] = json!({
+                    "count": nonzero.len(),
+                    "indices": {"bufferView": iv, "componentType": 5125},
+                    "values": {"bufferView": vv},
+                });
+            }
+            self.accessors.push(a);
+            return self.accessors.len() - 1;
+        }
+        let flat: Vec<f32> = rows.iter().flatten().copied().collect();
+        self.scalars(&flat, false)
+    }
+}
+
 /// Serialises to GLB bytes.
 ///
 /// # Errors
@@ -172,8 +241,11 @@ pub fn write(a: &GlbAnimation<'_>) -> Result<Vec<u8>> {
     });
     if !a.times.is_empty() && !a.targets.is_empty() {
         let input = b.scalars(a.times, true);
-        let flat: Vec<f32> = a.weights.iter().flatten().copied().collect();
-        let output = b.scalars(&flat, false);
+        let output = if a.one_hot {
+            b.one_hot(a.times.len(), a.targets.len())
+        } else {
+            b.weights(a.weights)
+        };
         doc["animations"] = json!([{
             "name": "fxz",
             "samplers": [{"input": input, "output": output, "interpolation": a.interpolation}],
@@ -271,6 +343,7 @@ pub fn from_animation(a: &Animation) -> Result<Vec<u8>> {
         targets,
         times: &times,
         weights,
+        one_hot: false,
         interpolation: match interpolation {
             Interpolation::Step => "STEP",
             Interpolation::Linear => "LINEAR",
@@ -292,6 +365,7 @@ pub fn static_mesh(positions: &[[f32; 3]], triangles: &[[u32; 3]]) -> Result<Vec
         targets: &[],
         times: &[],
         weights: &[],
+        one_hot: false,
         interpolation: "LINEAR",
         normals: false,
         normal_of: &[],

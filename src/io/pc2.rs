@@ -3,8 +3,8 @@
 //! little-endian) followed by samples × points × 3 float32.
 
 use crate::error::{Error, Result};
-use byteorder::{LittleEndian, ReadBytesExt, WriteBytesExt};
-use std::io::Cursor;
+use byteorder::{LittleEndian, ReadBytesExt};
+use std::io::{Cursor, Write};
 use std::path::{Path, PathBuf};
 
 /// A decoded PC2 cache.
@@ -162,39 +162,119 @@ pub fn parse_mdd(b: &[u8], name: &str) -> Result<Pc2> {
 pub fn write_mdd(frames: &[Vec<[f32; 3]>], fps: f32) -> Vec<u8> {
     let p = frames.first().map_or(0, |f| f.len());
     let mut out = Vec::new();
-    out.extend_from_slice(&(frames.len() as u32).to_be_bytes());
-    out.extend_from_slice(&(p as u32).to_be_bytes());
-    for f in 0..frames.len() {
-        out.extend_from_slice(&(f as f32 / fps).to_be_bytes());
-    }
-    for fr in frames {
-        for q in fr {
-            for x in q {
-                out.extend_from_slice(&x.to_be_bytes());
-            }
-        }
-    }
+    // Writes into a Vec cannot fail.
+    let _ = write_mdd_to(
+        &mut out,
+        p,
+        frames.len(),
+        fps,
+        frames.iter().map(|f| f.iter().flatten().copied().collect()),
+    );
     out
+}
+
+/// Bytes of an MDD of `frames` frames of `points` points.
+pub fn mdd_size(points: usize, frames: usize) -> u64 {
+    8 + 4 * frames as u64 + 12 * frames as u64 * points as u64
+}
+
+/// Bytes of a PC2 of `frames` frames of `points` points.
+pub fn pc2_size(points: usize, frames: usize) -> u64 {
+    32 + 12 * frames as u64 * points as u64
+}
+
+/// Streams an MDD to `w`: `frames` items of `3 · points` coordinates each, so a long
+/// decode never holds more than one frame.
+///
+/// # Errors
+/// The writer's errors, and [`std::io::ErrorKind::InvalidInput`] for counts beyond MDD's
+/// 32-bit fields or a frame of the wrong length.
+pub fn write_mdd_to(
+    w: &mut impl Write,
+    points: usize,
+    frames: usize,
+    fps: f32,
+    data: impl Iterator<Item = Vec<f32>>,
+) -> std::io::Result<()> {
+    let (p, f) = header_counts(points, frames)?;
+    w.write_all(&f.to_be_bytes())?;
+    w.write_all(&p.to_be_bytes())?;
+    for k in 0..frames {
+        w.write_all(&(k as f32 / fps).to_be_bytes())?;
+    }
+    let mut buf = Vec::with_capacity(12 * points);
+    for fr in data {
+        check_frame(&fr, points)?;
+        buf.clear();
+        buf.extend(fr.iter().flat_map(|x| x.to_be_bytes()));
+        w.write_all(&buf)?;
+    }
+    Ok(())
+}
+
+/// Streams a PC2 (start frame 0, sample rate 1) to `w`, one frame at a time.
+///
+/// # Errors
+/// As [`write_mdd_to`].
+pub fn write_to(
+    w: &mut impl Write,
+    points: usize,
+    frames: usize,
+    data: impl Iterator<Item = Vec<f32>>,
+) -> std::io::Result<()> {
+    let (p, f) = header_counts(points, frames)?;
+    w.write_all(b"POINTCACHE2\0")?;
+    w.write_all(&1i32.to_le_bytes())?;
+    w.write_all(&(p as i32).to_le_bytes())?;
+    w.write_all(&0f32.to_le_bytes())?;
+    w.write_all(&1f32.to_le_bytes())?;
+    w.write_all(&(f as i32).to_le_bytes())?;
+    let mut buf = Vec::with_capacity(12 * points);
+    for fr in data {
+        check_frame(&fr, points)?;
+        buf.clear();
+        buf.extend(fr.iter().flat_map(|x| x.to_le_bytes()));
+        w.write_all(&buf)?;
+    }
+    Ok(())
+}
+
+fn header_counts(points: usize, frames: usize) -> std::io::Result<(u32, u32)> {
+    let ok = |x: usize| u32::try_from(x).ok().filter(|&v| v <= i32::MAX as u32);
+    match (ok(points), ok(frames)) {
+        (Some(p), Some(f)) => Ok((p, f)),
+        _ => Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            format!("{points} points × {frames} frames do not fit a cache header"),
+        )),
+    }
+}
+
+fn check_frame(fr: &[f32], points: usize) -> std::io::Result<()> {
+    if fr.len() != 3 * points {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            format!(
+                "a frame of {} values, {points} points need {}",
+                fr.len(),
+                3 * points
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// Serialises frames as PC2 (start frame 0, sample rate 1).
 pub fn write(frames: &[Vec<[f32; 3]>]) -> Vec<u8> {
     let p = frames.first().map_or(0, |f| f.len());
     let mut out = Vec::with_capacity(32 + frames.len() * p * 12);
-    out.extend_from_slice(b"POINTCACHE2\0");
     // Writes into a Vec cannot fail.
-    let _ = out.write_i32::<LittleEndian>(1);
-    let _ = out.write_i32::<LittleEndian>(p as i32);
-    let _ = out.write_f32::<LittleEndian>(0.0);
-    let _ = out.write_f32::<LittleEndian>(1.0);
-    let _ = out.write_i32::<LittleEndian>(frames.len() as i32);
-    for f in frames {
-        for q in f {
-            for &x in q {
-                let _ = out.write_f32::<LittleEndian>(x);
-            }
-        }
-    }
+    let _ = write_to(
+        &mut out,
+        p,
+        frames.len(),
+        frames.iter().map(|f| f.iter().flatten().copied().collect()),
+    );
     out
 }
 
