@@ -97,6 +97,9 @@ pub fn analyze(
     mut progress: impl FnMut(&str),
 ) -> Result<Analysis> {
     let t = Instant::now();
+    // The same up-front checks as encode: a NaN or infinite input would otherwise hide
+    // from every figure analyze reports.
+    anim.validate()?;
     let prep = prepare(anim, opts.weld)?;
     let diagonal = anim.diagonal();
     let fixed = fixed_static(&prep.surface, &prep.d, opts.fixed_tolerance);

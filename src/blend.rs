@@ -15,7 +15,8 @@ use crate::quant::quantize;
 /// Without an importance map the result equals [`Decoder::blend`].
 ///
 /// # Errors
-/// [`Error::InvalidArgument`] for a frames-mode file or wrong lengths.
+/// [`Error::InvalidArgument`] for a frames-mode file, wrong lengths, a weight or importance
+/// that is not finite or beyond [`MAX_FACTOR`], or a blend beyond f32 range.
 pub fn blend_parameters(
     dec: &Decoder,
     weights: &[f64],
@@ -44,6 +45,7 @@ pub fn blend_parameters(
             )));
         }
     }
+    check_factors(weights, importance)?;
     let p = blended_parameters(model, weights, importance);
     let mut d = vec![0.0f64; n * 3];
     dec.basis()?.apply_add(&p, &mut d);
@@ -62,7 +64,41 @@ pub fn blend_parameters(
             out.push((rest[3 * w + a] + d[3 * w + a]) as f32);
         }
     }
+    if let Some(i) = out.iter().position(|x| !x.is_finite()) {
+        return Err(Error::InvalidArgument(format!(
+            "the blend moves vertex {} beyond f32 range",
+            i / 3
+        )));
+    }
     Ok(out)
+}
+
+/// Largest |weight| and importance factor a blend accepts: far beyond any expression
+/// (weights are of order 1) and small enough that no blend of stored integers overflows.
+pub const MAX_FACTOR: f64 = 1e6;
+
+/// Every weight and importance factor finite and within ±[`MAX_FACTOR`] (importance ≥ 0).
+fn check_factors(weights: &[f64], importance: Option<&[f64]>) -> Result<()> {
+    if let Some((j, w)) = weights
+        .iter()
+        .enumerate()
+        .find(|(_, w)| !(w.abs() <= MAX_FACTOR))
+    {
+        return Err(Error::InvalidArgument(format!(
+            "weight {w} of target {j} is not a finite number within ±{MAX_FACTOR}"
+        )));
+    }
+    if let Some((c, s)) = importance
+        .into_iter()
+        .flatten()
+        .enumerate()
+        .find(|(_, s)| !(**s >= 0.0 && **s <= MAX_FACTOR))
+    {
+        return Err(Error::InvalidArgument(format!(
+            "importance {s} of control point {c} is not a number in [0, {MAX_FACTOR}]"
+        )));
+    }
+    Ok(())
 }
 
 /// The blend of a file's targets as a one-target expressions-mode file model, named `name`,
@@ -99,8 +135,16 @@ pub fn blend_model(
             weights.len()
         )));
     }
+    check_factors(weights, importance)?;
     let p = blended_parameters(model, weights, importance);
     let pstep = model.params.step / 64.0;
+    // The requantised integers must stay within what the format stores exactly.
+    let limit = (1u64 << 52) as f64;
+    if p.iter().any(|x| !((x / pstep).abs() < limit)) {
+        return Err(Error::InvalidArgument(
+            "the blended parameters are too large to store".into(),
+        ));
+    }
     let residual = model.residual.as_ref().map(|r| {
         let mut d = vec![0.0f64; n * 3];
         for (j, &w) in weights.iter().enumerate() {

@@ -194,6 +194,11 @@ pub fn encode(
             )));
         }
     }
+    if opts.control_points == Some(0) {
+        return Err(Error::InvalidArgument(
+            "--control-points must be at least 1".into(),
+        ));
+    }
     anim.validate()?;
     progress("welding");
     let prep = prepare(anim, opts.weld)?;
@@ -210,6 +215,23 @@ pub fn encode(
             anim.source.clone(),
             format!("the animation's extent overflows ({diag})"),
         ));
+    }
+    // Decoded positions are f32: a bound finer than their rounding cannot be met, and
+    // chasing it only overflows the parameter integers.
+    if let Some(e) = opts.max_error {
+        let reach = anim
+            .rest
+            .iter()
+            .flatten()
+            .fold(0.0f64, |m, x| m.max(x.abs()))
+            .max(diag);
+        let floor = reach * f64::from(f32::EPSILON);
+        if e < floor {
+            return Err(Error::InvalidArgument(format!(
+                "max error {e:.3e} is below the f32 precision of the decoded positions ({floor:.3e} for coordinates up to {reach:.3e}); the finest bound fxz can keep is {:.2e} % of the diagonal",
+                100.0 * floor / diag.max(f64::MIN_POSITIVE)
+            )));
+        }
     }
     if anim.frame_count() == 0 && mode == Mode::Frames {
         return Err(Error::InvalidArgument(
@@ -287,6 +309,12 @@ pub fn encode(
     };
     fixed.sort_unstable();
     fixed.dedup();
+    // A static animation (or one frame equal to the rest) leaves every vertex "static":
+    // nothing would be left to carry a control point. Nothing moves, so nothing needs holding
+    // either: free them all, and the parameters come out zero.
+    if matches!(opts.fixed, FixedChoice::Auto(_)) && fixed.len() >= n {
+        fixed.clear();
+    }
     let given = match &opts.handles {
         Some(h) => {
             let w = map_file_vertices(&surface, h, "control point")?;

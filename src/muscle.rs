@@ -277,11 +277,21 @@ pub fn displacements(
             }
         }
     }
+    if let Some(i) = out.iter().position(|x| !x.is_finite()) {
+        return Err(Error::InvalidArgument(format!(
+            "the muscles move control point {} to a non-finite position (a rig length or strength overflows)",
+            i / 3
+        )));
+    }
     let unregistered = (0..control_points.len())
         .filter(|&i| !registered[i])
         .collect();
     Ok((out, unregistered))
 }
+
+/// Largest muscle strength a rig may give (the built-in rig's are of order 1; a strength is
+/// a multiple of FAPU/10 of contraction).
+pub const MAX_STRENGTH: f64 = 1e6;
 
 /// The built-in rig (`builtin:six` on the command line): linear muscles of brows, cheeks,
 /// lips and jaw and the orbicularis oris, placed by MPEG-4 feature-point names in FAPU units,
@@ -451,8 +461,12 @@ pub fn parse_rig(json: &serde_json::Value, frame: &RigFrame<'_>) -> Result<Rig> 
             None => 1.0,
             Some(v) => v
                 .as_f64()
-                .filter(|x| x.is_finite() && *x > 0.0)
-                .ok_or_else(|| bad("\"strength\" must be a positive number".into()))?,
+                .filter(|x| x.is_finite() && *x > 0.0 && *x <= MAX_STRENGTH)
+                .ok_or_else(|| {
+                    bad(format!(
+                        "\"strength\" must be a positive number up to {MAX_STRENGTH}"
+                    ))
+                })?,
         };
         // rs: a length, or "length" (the muscle's own length, so that the skin attachment
         // gets full influence); rf: a length, or rf_extra beyond rs.

@@ -1,7 +1,15 @@
 //! A small software rasteriser for looking at faces: orthographic camera on the +z axis
 //! looking at the model (the canonical face frame: y up, face towards +z), z-buffered
 //! triangles, Lambert shading from area-weighted vertex normals, and optionally a per-vertex
-//! scalar (an error) as a colour map. Output: RGB8 pixels.
+//! scalar (an error) as a colour map. Output: RGB8 pixels. The work is bounded before any
+//! pixel is drawn ([`MAX_RENDER_WORK`]): each triangle costs its rows and its covered pixels,
+//! never its bounding box, so slivers are cheap and a hostile mesh is refused.
+
+use crate::error::{Error, Result};
+
+/// Most pixel tests one [`render`] may do (triangle rows plus covered pixels, summed over
+/// triangles): 2³², about 30 times what a face filling an 8,192-pixel-wide image needs.
+pub const MAX_RENDER_WORK: u64 = 1 << 32;
 
 /// An RGB image, row-major, top row first.
 pub struct Image {
@@ -80,7 +88,22 @@ pub fn render(
     frame_positions: &[f64],
     width: usize,
     values: Option<(&[f64], f64)>,
-) -> Image {
+) -> Result<Image> {
+    if width == 0 || width > 1 << 16 {
+        return Err(Error::InvalidArgument(format!(
+            "render width {width} is not in 1..=65536"
+        )));
+    }
+    if let Some(i) = triangles
+        .iter()
+        .flatten()
+        .find(|&&i| 3 * i as usize + 2 >= positions.len())
+    {
+        return Err(Error::InvalidArgument(format!(
+            "a triangle uses vertex {i}; there are {}",
+            positions.len() / 3
+        )));
+    }
     let mut lo = [f64::INFINITY; 3];
     let mut hi = [f64::NEG_INFINITY; 3];
     for p in frame_positions.chunks_exact(3) {
@@ -128,30 +151,52 @@ pub fn render(
             None => [0.85, 0.72, 0.62],
         })
         .collect();
+    if height > 1 << 16 || !scale.is_finite() {
+        return Err(Error::InvalidArgument(format!(
+            "the frame's extent gives an image {width} × {height} pixels; nothing to render"
+        )));
+    }
+    let project = |t: &[u32; 3]| {
+        t.map(|i| {
+            let q = at(i);
+            [ox + scale * q[0], oy - scale * q[1], q[2]]
+        })
+    };
+    // The bound, before any pixel: rows inside the image plus covered pixels, per triangle.
+    let mut work = 0u64;
+    for t in triangles {
+        let p = project(t);
+        let area = ((p[1][0] - p[0][0]) * (p[2][1] - p[0][1])
+            - (p[2][0] - p[0][0]) * (p[1][1] - p[0][1]))
+            .abs()
+            / 2.0;
+        let ys = p.map(|q| q[1].clamp(0.0, height as f64));
+        let rows = ys.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+            - ys.iter().copied().fold(f64::INFINITY, f64::min);
+        // Each row tests its span plus a pixel either side.
+        let cost = 4.0 * (rows + 1.0) + area.min((width * height) as f64);
+        work = work.saturating_add(if cost.is_finite() {
+            cost as u64
+        } else {
+            u64::MAX
+        });
+        if work > MAX_RENDER_WORK {
+            return Err(Error::LimitExceeded {
+                what: "render work (triangle rows plus covered pixels; lower --width)",
+                requested: work,
+                limit: MAX_RENDER_WORK,
+            });
+        }
+    }
     let mut rgb = vec![255u8; width * height * 3];
     let mut z = vec![f64::NEG_INFINITY; width * height];
     for t in triangles {
-        let p = t.map(|i| {
-            let q = at(i);
-            [ox + scale * q[0], oy - scale * q[1], q[2]]
-        });
+        let p = project(t);
         let area =
             (p[1][0] - p[0][0]) * (p[2][1] - p[0][1]) - (p[2][0] - p[0][0]) * (p[1][1] - p[0][1]);
-        if area.abs() < 1e-12 {
+        if area.abs() < 1e-12 || !area.is_finite() {
             continue;
         }
-        let x0 = p
-            .iter()
-            .map(|q| q[0])
-            .fold(f64::INFINITY, f64::min)
-            .floor()
-            .max(0.0) as usize;
-        let x1 = (p
-            .iter()
-            .map(|q| q[0])
-            .fold(f64::NEG_INFINITY, f64::max)
-            .ceil() as usize)
-            .min(width.saturating_sub(1));
         let y0 = p
             .iter()
             .map(|q| q[1])
@@ -165,6 +210,23 @@ pub fn render(
             .ceil() as usize)
             .min(height.saturating_sub(1));
         for y in y0..=y1 {
+            // The row's span: where the pixel-centre line crosses the triangle's edges.
+            let py = y as f64 + 0.5;
+            let (mut sx0, mut sx1) = (f64::INFINITY, f64::NEG_INFINITY);
+            for e in 0..3 {
+                let (a, b) = (p[e], p[(e + 1) % 3]);
+                if (a[1] - py) * (b[1] - py) > 0.0 || a[1] == b[1] {
+                    continue;
+                }
+                let x = a[0] + (py - a[1]) / (b[1] - a[1]) * (b[0] - a[0]);
+                sx0 = sx0.min(x);
+                sx1 = sx1.max(x);
+            }
+            if !(sx0 <= sx1) {
+                continue;
+            }
+            let x0 = (sx0 - 1.0).floor().max(0.0) as usize;
+            let x1 = ((sx1 + 1.0).ceil().max(0.0) as usize).min(width.saturating_sub(1));
             for x in x0..=x1 {
                 let (px, py) = (x as f64 + 0.5, y as f64 + 0.5);
                 let w0 = ((p[1][0] - px) * (p[2][1] - py) - (p[2][0] - px) * (p[1][1] - py)) / area;
@@ -189,5 +251,57 @@ pub fn render(
             }
         }
     }
-    Image { width, height, rgb }
+    Ok(Image { width, height, rgb })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A unit square as two triangles, framed on itself.
+    fn square() -> (Vec<f64>, Vec<[u32; 3]>) {
+        (
+            vec![0., 0., 0., 1., 0., 0., 1., 1., 0., 0., 1., 0.],
+            vec![[0, 1, 2], [0, 2, 3]],
+        )
+    }
+
+    #[test]
+    fn covered_pixels_match_the_projected_area() {
+        let (p, t) = square();
+        for w in [16, 101, 512] {
+            let img = render(&p, &t, &p, w, None).unwrap();
+            let drawn = img
+                .rgb
+                .chunks_exact(3)
+                .filter(|c| c != &[255, 255, 255])
+                .count();
+            // The square spans 90 % of the width each way (5 % margins).
+            let side = 0.9 * w as f64;
+            let want = side * side;
+            assert!(
+                (drawn as f64 - want).abs() <= 4.0 * side + 4.0,
+                "width {w}: {drawn} pixels drawn, the square covers {want}"
+            );
+        }
+    }
+
+    #[test]
+    fn slivers_cost_their_area_and_overdraw_is_bounded() {
+        // Long thin diagonal slivers: each bounding box is the whole image (2,000 of them
+        // would be 2.7e10 pixel tests by box), their area is a few pixels: within the bound.
+        let mut p = vec![0., 0., 0., 1., 1., 0.];
+        let mut t = Vec::new();
+        for i in 0..2_000u32 {
+            let e = 1e-8 * f64::from(i);
+            p.extend_from_slice(&[e, 0.0, 0.0]);
+            t.push([0, 1, 2 + i]);
+        }
+        assert!(render(&p, &t, &p, 4096, None).is_ok());
+        // The same full-frame square drawn over and over: refused before drawing.
+        let (p, t) = square();
+        let many: Vec<[u32; 3]> = t.iter().cycle().take(2_000).copied().collect();
+        let e = render(&p, &many, &p, 8192, None).err().expect("refused");
+        assert!(matches!(e, Error::LimitExceeded { .. }), "{e}");
+    }
 }

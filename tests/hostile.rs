@@ -564,3 +564,183 @@ fn gltf_inputs_are_not_silently_changed() {
         .to_string();
     assert!(e.contains("unsigned-integer SCALARs"), "{e}");
 }
+
+#[test]
+fn blend_factors_must_be_finite_and_bounded() {
+    let a = fxz::synth::mini(false);
+    let opts = fxz::encode::EncodeOptions {
+        max_error: Some(1e-3),
+        control_points: Some(8),
+        ..Default::default()
+    };
+    let (bytes, _) = fxz::encode::encode(&a, &opts, |_| {}).unwrap();
+    let dec = fxz::Decoder::new(&bytes).unwrap();
+    let k = dec.target_count();
+    let m = dec.info().control_points;
+    let ok = vec![0.5; k];
+    assert!(fxz::blend::blend_parameters(&dec, &ok, None).is_ok());
+    for bad in [f64::INFINITY, f64::NAN, 1e308, -1e308] {
+        let mut w = ok.clone();
+        w[0] = bad;
+        let e = fxz::blend::blend_parameters(&dec, &w, None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("target 0"), "{bad}: {e}");
+        assert!(
+            fxz::blend::blend_model(&dec, &w, None, "b").is_err(),
+            "{bad}"
+        );
+    }
+    for bad in [1e308, f64::NAN, -1.0] {
+        let mut imp = vec![1.0; m];
+        imp[m - 1] = bad;
+        let e = fxz::blend::blend_parameters(&dec, &ok, Some(&imp))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains(&format!("control point {}", m - 1)),
+            "{bad}: {e}"
+        );
+    }
+}
+
+#[test]
+fn bad_inputs_are_named_as_input_problems() {
+    let opts = fxz::encode::EncodeOptions {
+        max_error: Some(1e-3),
+        control_points: Some(8),
+        ..Default::default()
+    };
+    // Weights of 1e12: finite, but no face plays them; the error names the input.
+    let mut a = fxz::synth::mini(false);
+    if let fxz::io::Content::Targets { weights, .. } = &mut a.content {
+        weights[2][1] = 1e12;
+    }
+    let e = fxz::encode::encode(&a, &opts, |_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("key 2, target 1"), "{e}");
+    // A bound below f32 precision, zero control points.
+    let a = fxz::synth::mini(false);
+    let tight = fxz::encode::EncodeOptions {
+        max_error: Some(1e-14),
+        ..opts.clone()
+    };
+    let e = fxz::encode::encode(&a, &tight, |_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("below the f32 precision"), "{e}");
+    let none = fxz::encode::EncodeOptions {
+        control_points: Some(0),
+        ..opts.clone()
+    };
+    let e = fxz::encode::encode(&a, &none, |_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("at least 1"), "{e}");
+    // analyze checks its input as encode does.
+    let mut a = fxz::synth::mini(false);
+    if let fxz::io::Content::Targets { weights, .. } = &mut a.content {
+        weights[0][0] = f32::NAN;
+    }
+    let Err(e) = fxz::analysis::analyze(&a, &Default::default(), |_| {}) else {
+        panic!("analyze accepted a NaN weight")
+    };
+    let e = e.to_string();
+    assert!(e.contains("key 0, target 0"), "{e}");
+    // --fps of a denormal, or of a million frames a second.
+    for fps in [1e-320, 1e7] {
+        let mut a = fxz::synth::mini(false);
+        let e = a.retime(fps, 1_000_000).unwrap_err().to_string();
+        assert!(e.contains("--fps"), "{e}");
+    }
+    let d = scratch("caches");
+    // PC2 with a NaN start and an infinite rate, MDD with non-increasing times.
+    let base = fxz::synth::mini(true);
+    let fxz::io::Content::Frames { frames, .. } = &base.content else {
+        unreachable!()
+    };
+    let obj = d.join("m.obj");
+    std::fs::write(&obj, fxz::io::obj::write(&base.rest, &base.triangles)).unwrap();
+    for (start, rate) in [
+        (f32::NAN, 1.0),
+        (0.0, f32::INFINITY),
+        (0.0, -1.0),
+        (f32::INFINITY, 1.0),
+    ] {
+        let mut b = fxz::io::pc2::write(frames);
+        b[20..24].copy_from_slice(&start.to_le_bytes());
+        b[24..28].copy_from_slice(&rate.to_le_bytes());
+        let p = d.join("c.pc2");
+        std::fs::write(&p, &b).unwrap();
+        let r = fxz::io::read(&p, Some(&obj));
+        let e = match r {
+            Ok(a) => fxz::encode::encode(&a, &opts, |_| {})
+                .map(|_| ())
+                .unwrap_err()
+                .to_string(),
+            Err(e) => e.to_string(),
+        };
+        assert!(
+            e.contains("c.pc2") && e.contains("PC2"),
+            "{start} {rate}: {e}"
+        );
+    }
+    let mut b = fxz::io::pc2::write_mdd(frames, 30.0);
+    b[12..16].copy_from_slice(&0f32.to_be_bytes());
+    let p = d.join("c.mdd");
+    std::fs::write(&p, &b).unwrap();
+    let e = match fxz::io::read(&p, Some(&obj)) {
+        Ok(a) => fxz::encode::encode(&a, &opts, |_| {})
+            .map(|_| ())
+            .unwrap_err()
+            .to_string(),
+        Err(e) => e.to_string(),
+    };
+    assert!(
+        e.contains("c.mdd") && e.contains("key times must increase"),
+        "{e}"
+    );
+}
+
+#[test]
+fn static_and_single_frame_caches_encode() {
+    let base = fxz::synth::mini(true);
+    let fxz::io::Content::Frames { frames, .. } = &base.content else {
+        unreachable!()
+    };
+    let still: Vec<Vec<[f32; 3]>> = base
+        .rest
+        .iter()
+        .map(|p| p.map(|x| x as f32))
+        .collect::<Vec<_>>()
+        .chunks(base.vertex_count())
+        .map(|c| c.to_vec())
+        .collect();
+    for (what, fr) in [
+        ("static", vec![still[0].clone(); 4]),
+        ("single frame", vec![frames[1].clone()]),
+    ] {
+        let a = fxz::io::Animation {
+            content: fxz::io::Content::Frames {
+                times: (0..fr.len()).map(|i| i as f64).collect(),
+                frames: fr,
+            },
+            ..base.clone()
+        };
+        for max_error in [Some(1e-3), None] {
+            let opts = fxz::encode::EncodeOptions {
+                max_error,
+                ..Default::default()
+            };
+            let (bytes, _) = fxz::encode::encode(&a, &opts, |_| {})
+                .unwrap_or_else(|e| panic!("{what}, {max_error:?}: {e}"));
+            let dec = fxz::Decoder::new(&bytes).unwrap();
+            assert_eq!(dec.frame_count(), a.frame_count());
+            let err = fxz::encode::measure_decoded(&a, &dec, a.diagonal()).unwrap();
+            if let Some(e) = max_error {
+                assert!(err.max <= e * 1.0001, "{what}: {}", err.max);
+            }
+        }
+    }
+}

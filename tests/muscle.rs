@@ -331,4 +331,13 @@ fn rig_errors_name_the_entry() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("expression 'x'") && e.contains("'n'"), "{e}");
+    // A strength of 1e308 once made NaN glbs; refused where the rig is read.
+    let json: serde_json::Value = serde_json::from_str(
+        r#"{"muscles": [{"name": "m", "bony": 1, "skin": 0, "rs": 1, "rf": 2, "omega_degrees": 30, "strength": 1e308}]}"#,
+    )
+    .unwrap();
+    let e = fxz::muscle::parse_rig(&json, &frame)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("strength") && e.contains("muscle 0"), "{e}");
 }

@@ -1590,7 +1590,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                 &rest,
                 width,
                 values.as_ref().map(|(v, s)| (&v[..], *s)),
-            );
+            )?;
             let mut png_bytes = Vec::new();
             {
                 let mut enc =

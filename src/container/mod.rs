@@ -330,6 +330,9 @@ pub(crate) fn read_table(bytes: &[u8], limits: &Limits) -> Result<(Version, Vec<
     Ok((Version { major, minor }, entries))
 }
 
+/// The magic number that opens a (non-skippable) zstd frame, RFC 8878 §3.1.1.
+const ZSTD_MAGIC: [u8; 4] = [0x28, 0xB5, 0x2F, 0xFD];
+
 /// Verifies and decompresses one section.
 pub(crate) fn load(bytes: &[u8], e: &Entry) -> Result<SectionIn> {
     let name = tag_str(&e.tag);
@@ -337,6 +340,16 @@ pub(crate) fn load(bytes: &[u8], e: &Entry) -> Result<SectionIn> {
     let data = &bytes[e.offset as usize..(e.offset + e.stored_len) as usize];
     check_crc(&name, e.offset, e.crc, data)?;
     let payload = if e.compression == 1 {
+        // Exactly one zstd frame (spec §3): a skippable frame, a second frame or trailing
+        // bytes would be data no conforming decoder is required to see the same way.
+        let one_frame = data.starts_with(&ZSTD_MAGIC)
+            && zstd::zstd_safe::find_frame_compressed_size(data).is_ok_and(|n| n == data.len());
+        if !one_frame {
+            return Err(Error::format(
+                e.offset,
+                format!("section '{name}': the payload is not exactly one zstd frame"),
+            ));
+        }
         let out = zstd::bulk::decompress(data, e.raw_len as usize)
             .map_err(|err| Error::format(e.offset, format!("section '{name}': zstd: {err}")))?;
         if out.len() as u64 != e.raw_len {
@@ -369,4 +382,40 @@ pub(crate) fn load(bytes: &[u8], e: &Entry) -> Result<SectionIn> {
 pub fn read_all(bytes: &[u8], limits: &Limits) -> Result<Vec<SectionIn>> {
     let (_, entries) = read_table(bytes, limits)?;
     entries.iter().map(|e| load(bytes, e)).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn entry(data: &[u8], raw_len: u64) -> Entry {
+        Entry {
+            tag: *b"MESH",
+            required: true,
+            compression: 1,
+            offset: 0,
+            stored_len: data.len() as u64,
+            raw_len,
+            crc: crc(data),
+        }
+    }
+
+    #[test]
+    fn a_compressed_section_is_exactly_one_zstd_frame() {
+        let a = zstd::bulk::compress(&[7u8; 100], 3).unwrap();
+        assert_eq!(load(&a, &entry(&a, 100)).unwrap().payload, vec![7u8; 100]);
+        // Two frames: zstd alone would decode both (200 bytes) or stop after the first.
+        let two = [a.clone(), a.clone()].concat();
+        let e = load(&two, &entry(&two, 200)).expect_err("refused");
+        assert!(e.to_string().contains("exactly one zstd frame"), "{e}");
+        // A skippable frame (magic 0x184D2A50, 4 bytes of content) before the real one.
+        let mut skip = vec![0x50, 0x2A, 0x4D, 0x18, 4, 0, 0, 0, 1, 2, 3, 4];
+        skip.extend_from_slice(&a);
+        let e = load(&skip, &entry(&skip, 100)).expect_err("refused");
+        assert!(e.to_string().contains("exactly one zstd frame"), "{e}");
+        // Trailing bytes after the frame.
+        let mut tail = a.clone();
+        tail.push(0);
+        assert!(load(&tail, &entry(&tail, 100)).is_err());
+    }
 }

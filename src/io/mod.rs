@@ -11,6 +11,10 @@ use crate::error::{Error, Result};
 pub use crate::model::Interpolation;
 use std::path::Path;
 
+/// Largest |weight| an animation may key: morph weights are of order 1 (glTF players clamp
+/// nothing, so a few units either way are kept); 1e12 is a broken file, not a face.
+pub const MAX_WEIGHT: f32 = 1e6;
+
 /// Most weights (keys × targets) a resampled track may hold: 64 Mi, 256 MiB of f32.
 pub const MAX_RESAMPLED_WEIGHTS: usize = 64 << 20;
 
@@ -183,9 +187,9 @@ impl Animation {
     /// [`Error::InvalidArgument`] for a rate that is not positive and finite, or a resampled
     /// track of more than `max_keys` keys.
     pub fn retime(&mut self, fps: f64, max_keys: usize) -> Result<()> {
-        if !(fps > 0.0 && fps.is_finite()) {
+        if !((1e-3..=1e6).contains(&fps)) {
             return Err(Error::InvalidArgument(format!(
-                "--fps must be a positive number, got {fps}"
+                "--fps must be a number of frames a second in [0.001, 1e6], got {fps}"
             )));
         }
         match &mut self.content {
@@ -321,9 +325,9 @@ impl Animation {
                     }
                 }
                 for (f, w) in weights.iter().enumerate() {
-                    if let Some(j) = w.iter().position(|x| !x.is_finite()) {
+                    if let Some(j) = w.iter().position(|x| !(x.abs() <= MAX_WEIGHT)) {
                         return bad(format!(
-                            "key {f}, target {j}: weight {} is not finite",
+                            "key {f}, target {j}: weight {} is not a finite number within ±{MAX_WEIGHT}",
                             w[j]
                         ));
                     }

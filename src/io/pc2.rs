@@ -88,6 +88,16 @@ pub fn parse(bytes: &[u8], name: &str) -> Result<Pc2> {
         }
         frames.push(fr);
     }
+    // A zero rate (some exporters leave it unset) means one frame per sample; a negative or
+    // non-finite rate, or a non-finite start, is a broken header, not a timing to guess.
+    if !start.is_finite() || !rate.is_finite() || rate < 0.0 {
+        return Err(Error::input(
+            name,
+            format!(
+                "PC2 header: start frame {start} and sample rate {rate} must be finite, the rate not negative"
+            ),
+        ));
+    }
     let step = if rate > 0.0 { rate as f64 } else { 1.0 };
     Ok(Pc2 {
         vertex_count: p,
