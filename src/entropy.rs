@@ -420,7 +420,7 @@ mod tests {
         let mut ones = 0;
         for _ in 0..10_000 {
             x = x.wrapping_mul(1_103_515_245).wrapping_add(12345);
-            let b = (x >> 16) % 16 == 0;
+            let b = (x >> 16).is_multiple_of(16);
             ones += usize::from(b);
             enc.bit(&mut p, b);
         }

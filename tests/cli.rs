@@ -93,7 +93,7 @@ fn glb_json_lies_about_buffer_sizes() {
     let mut json: serde_json::Value = serde_json::from_slice(&glb[20..20 + jlen]).unwrap();
     json["bufferViews"][0]["byteLength"] = serde_json::json!(1_000_000_000u64);
     let mut js = json.to_string().into_bytes();
-    while js.len() % 4 != 0 {
+    while !js.len().is_multiple_of(4) {
         js.push(b' ');
     }
     let bin_chunk = &glb[20 + jlen..];

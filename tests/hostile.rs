@@ -276,7 +276,7 @@ fn add_accessor(
     ty: &str,
     width: usize,
 ) -> usize {
-    while bin.len() % 4 != 0 {
+    while !bin.len().is_multiple_of(4) {
         bin.push(0);
     }
     let off = bin.len();

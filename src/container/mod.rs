@@ -83,6 +83,7 @@ pub fn write(sections: &[SectionOut]) -> Result<Vec<u8>> {
         // zstd only where it pays: tiny payloads grow by the frame header.
         let (data, mode) = match s.compression {
             Compression::None => (s.payload.clone(), Compression::None),
+            #[cfg(feature = "encoder")]
             Compression::Zstd => {
                 let z = zstd::bulk::compress(&s.payload, ZSTD_LEVEL)?;
                 if z.len() < s.payload.len() {
@@ -91,6 +92,9 @@ pub fn write(sections: &[SectionOut]) -> Result<Vec<u8>> {
                     (s.payload.clone(), Compression::None)
                 }
             }
+            // A playback build has no compressor: stored sections are valid files too.
+            #[cfg(not(feature = "encoder"))]
+            Compression::Zstd => (s.payload.clone(), Compression::None),
         };
         stored.push(data);
         modes.push(mode);
@@ -341,17 +345,32 @@ pub(crate) fn load(bytes: &[u8], e: &Entry) -> Result<SectionIn> {
     check_crc(&name, e.offset, e.crc, data)?;
     let payload = if e.compression == 1 {
         // Exactly one zstd frame (spec §3): a skippable frame, a second frame or trailing
-        // bytes would be data no conforming decoder is required to see the same way.
-        let one_frame = data.starts_with(&ZSTD_MAGIC)
-            && zstd::zstd_safe::find_frame_compressed_size(data).is_ok_and(|n| n == data.len());
-        if !one_frame {
-            return Err(Error::format(
-                e.offset,
-                format!("section '{name}': the payload is not exactly one zstd frame"),
-            ));
+        // bytes would be data no conforming decoder is required to see the same way. Pure
+        // Rust (ruzstd), so the playback and wasm builds need no C toolchain; the window it
+        // allocates is bounded by the section's own size (a frame of `raw` bytes never needs
+        // a larger one; 1 MiB of slack for encoders that round it up).
+        let fail = |what: String| Error::format(e.offset, format!("section '{name}': {what}"));
+        if !data.starts_with(&ZSTD_MAGIC) {
+            return Err(fail("the payload is not exactly one zstd frame".into()));
         }
-        let out = zstd::bulk::decompress(data, e.raw_len as usize)
-            .map_err(|err| Error::format(e.offset, format!("section '{name}': zstd: {err}")))?;
+        let mut src: &[u8] = data;
+        let mut out = Vec::new();
+        {
+            use std::io::Read;
+            let dec = ruzstd::decoding::StreamingDecoder::new_with_max_window_size(
+                &mut src,
+                e.raw_len.max(1 << 20),
+            )
+            .map_err(|err| fail(format!("zstd: {err}")))?;
+            out.try_reserve_exact(e.raw_len as usize)
+                .map_err(|_| fail("no memory for the decompressed section".into()))?;
+            dec.take(e.raw_len + 1)
+                .read_to_end(&mut out)
+                .map_err(|err| fail(format!("zstd: {err}")))?;
+        }
+        if !src.is_empty() {
+            return Err(fail("the payload is not exactly one zstd frame".into()));
+        }
         if out.len() as u64 != e.raw_len {
             return Err(Error::format(
                 e.offset,
@@ -402,8 +421,23 @@ mod tests {
 
     #[test]
     fn a_compressed_section_is_exactly_one_zstd_frame() {
-        let a = zstd::bulk::compress(&[7u8; 100], 3).unwrap();
+        // 100 bytes of 7, compressed by the zstd command-line tool (1.5, level 3), without
+        // and with the frame's content checksum.
+        let a = vec![
+            0x28, 0xb5, 0x2f, 0xfd, 0x20, 0x64, 0x45, 0x00, 0x00, 0x10, 0x07, 0x07, 0x01, 0x00,
+            0x3f, 0x01, 0x2c,
+        ];
         assert_eq!(load(&a, &entry(&a, 100)).unwrap().payload, vec![7u8; 100]);
+        let checked = vec![
+            0x28, 0xb5, 0x2f, 0xfd, 0x24, 0x64, 0x45, 0x00, 0x00, 0x10, 0x07, 0x07, 0x01, 0x00,
+            0x3f, 0x01, 0x2c, 0x45, 0x83, 0x9b, 0xdd,
+        ];
+        assert_eq!(
+            load(&checked, &entry(&checked, 100)).unwrap().payload,
+            vec![7u8; 100]
+        );
+        // A table that says fewer bytes than the frame holds: decoding stops one byte past.
+        assert!(load(&a, &entry(&a, 99)).is_err());
         // Two frames: zstd alone would decode both (200 bytes) or stop after the first.
         let two = [a.clone(), a.clone()].concat();
         let e = load(&two, &entry(&two, 200)).expect_err("refused");

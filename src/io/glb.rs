@@ -62,7 +62,7 @@ struct Builder {
 
 impl Builder {
     fn push(&mut self, bytes: &[u8], target: Option<u32>) -> usize {
-        while self.bin.len() % 4 != 0 {
+        while !self.bin.len().is_multiple_of(4) {
             self.bin.push(0);
         }
         let off = self.bin.len();
@@ -252,7 +252,7 @@ pub fn write(a: &GlbAnimation<'_>) -> Result<Vec<u8>> {
             "channels": [{"sampler": 0, "target": {"node": 0, "path": "weights"}}]
         }]);
     }
-    while b.bin.len() % 4 != 0 {
+    while !b.bin.len().is_multiple_of(4) {
         b.bin.push(0);
     }
     doc["buffers"] = json!([{"byteLength": b.bin.len()}]);
@@ -269,7 +269,7 @@ pub fn write(a: &GlbAnimation<'_>) -> Result<Vec<u8>> {
 /// fields can describe: refused before anything is written, never truncated.
 pub fn container(json: &Value, bin: &[u8]) -> Result<Vec<u8>> {
     let mut js = json.to_string().into_bytes();
-    while js.len() % 4 != 0 {
+    while !js.len().is_multiple_of(4) {
         js.push(b' ');
     }
     let pad = (4 - bin.len() % 4) % 4;

@@ -1257,7 +1257,7 @@ fn decode_attributes(
             }
         };
     }
-    if stride % 4 != 0 {
+    if !stride.is_multiple_of(4) {
         return Err(format!("vertex stride {stride} is not a multiple of 4"));
     }
     by_words!(1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17 18 19 20 21 22 23 24 25 26 27 28 29 30 31 32)

@@ -118,7 +118,12 @@ pub struct BasisSolver {
 /// small for two threads to beat their synchronisation (measured: 5k vertices / 47 points took
 /// 36 ms on 2 threads, 19 ms on one).
 fn parallelism(n: usize) -> Par {
-    if n < 50_000 { Par::Seq } else { Par::rayon(0) }
+    #[cfg(feature = "parallel")]
+    if n >= 50_000 {
+        return Par::rayon(0);
+    }
+    let _ = n;
+    Par::Seq
 }
 
 /// Columns solved together; bounds the dense right-hand side to `n × 64` f64.
