@@ -470,6 +470,22 @@ impl Decoder {
         }
     }
 
+    /// The rest pose (every weight zero), 3 floats per output vertex: what morph targets
+    /// are relative to.
+    ///
+    /// # Errors
+    /// [`Error::InvalidArgument`] for a buffer of the wrong length.
+    pub fn rest_shape(&self, out: &mut [f32]) -> Result<()> {
+        self.check_out(out)?;
+        for (o, &w) in out.chunks_exact_mut(3).zip(&self.model.map) {
+            let w = w as usize;
+            for a in 0..3 {
+                o[a] = self.rest[3 * w + a] as f32;
+            }
+        }
+        Ok(())
+    }
+
     /// Dequantised rest positions of the welded surface (welded × 3).
     pub fn welded_rest(&self) -> &[f64] {
         &self.rest

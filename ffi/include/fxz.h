@@ -94,6 +94,21 @@ int32_t fxz_weights(const FxzDecoder *dec, uint32_t frame, float *out, size_t ou
  *  fxz_close; NULL when out of range or for NULL. */
 const char *fxz_target_name(const FxzDecoder *dec, uint32_t target);
 
+/** The rest pose (every weight zero), 3·V floats: what targets and frames displace. */
+int32_t fxz_rest(const FxzDecoder *dec, float *out, size_t out_len);
+
+/** Interpolation between keys: 0 STEP (hold the earlier key), 1 LINEAR; FXZ_ERR_NULL for a
+ *  NULL decoder. */
+int32_t fxz_interpolation(const FxzDecoder *dec);
+
+/** Allocates len bytes (8-aligned) for the caller to fill, e.g. with a file's bytes before
+ *  fxz_open (a wasm host has no other way to place data in the module's memory). NULL when
+ *  len is 0 or memory is exhausted. Release with fxz_free(p, len). */
+uint8_t *fxz_alloc(size_t len);
+
+/** Releases memory from fxz_alloc(len); NULL is ignored. */
+void fxz_free(uint8_t *ptr, size_t len);
+
 /** Message of the last failed call on the calling thread ("" if none). Owned by the library;
  *  valid until the next failing call on the same thread. */
 const char *fxz_last_error(void);

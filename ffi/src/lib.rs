@@ -263,6 +263,37 @@ pub unsafe extern "C" fn fxz_decode_frame(
     })
 }
 
+/// The rest pose (all weights zero) into 3·V floats: what target shapes and frames are
+/// displacements from.
+///
+/// # Safety
+/// `dec` is NULL or an open decoder; `out` points to `out_len` writable floats.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn fxz_rest(dec: *const FxzDecoder, out: *mut f32, out_len: usize) -> i32 {
+    guard(|| {
+        let d = decoder(dec)?;
+        let o = buffer(out, out_len, 3 * d.dec.vertex_count(), "position")?;
+        d.dec.rest_shape(o).map_err(lib)?;
+        Ok(FXZ_OK)
+    })
+}
+
+/// How the file plays between keys: 0 STEP (hold the earlier key), 1 LINEAR; a negative
+/// code for a NULL decoder.
+///
+/// # Safety
+/// `dec` is NULL or an open decoder.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn fxz_interpolation(dec: *const FxzDecoder) -> i32 {
+    guard(|| {
+        let d = decoder(dec)?;
+        Ok(match d.dec.info().interpolation {
+            fxz::model::Interpolation::Step => 0,
+            fxz::model::Interpolation::Linear => 1,
+        })
+    })
+}
+
 /// Positions at time `t` (seconds) with the file's interpolation, clamped to the key range.
 ///
 /// # Safety
@@ -365,6 +396,38 @@ pub unsafe extern "C" fn fxz_target_name(dec: *const FxzDecoder, target: u32) ->
 #[unsafe(no_mangle)]
 pub extern "C" fn fxz_last_error() -> *const c_char {
     LAST_ERROR.with(|e| e.borrow().as_ptr())
+}
+
+/// Allocates `len` bytes (aligned to 8) for the caller to fill, e.g. with a file's bytes
+/// before [`fxz_open`]: a wasm host has no other way to place data in the module's memory.
+/// NULL when `len` is 0 or the memory is not available. Release with [`fxz_free`].
+#[unsafe(no_mangle)]
+pub extern "C" fn fxz_alloc(len: usize) -> *mut u8 {
+    let Ok(layout) = std::alloc::Layout::from_size_align(len, 8) else {
+        return std::ptr::null_mut();
+    };
+    if len == 0 {
+        return std::ptr::null_mut();
+    }
+    // SAFETY: the layout has a non-zero size (checked above).
+    unsafe { std::alloc::alloc(layout) }
+}
+
+/// Releases memory from [`fxz_alloc`]; `len` must be the length it was allocated with. NULL
+/// is ignored.
+///
+/// # Safety
+/// `ptr` is NULL or came from `fxz_alloc(len)` and was not released before.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn fxz_free(ptr: *mut u8, len: usize) {
+    if ptr.is_null() || len == 0 {
+        return;
+    }
+    if let Ok(layout) = std::alloc::Layout::from_size_align(len, 8) {
+        // SAFETY: the caller guarantees ptr came from fxz_alloc(len), i.e. from `alloc` with
+        // this very layout, and is released once.
+        unsafe { std::alloc::dealloc(ptr, layout) }
+    }
 }
 
 // The decoder is read-only after open: sharing it between threads is sound.

@@ -1,0 +1,135 @@
+// Runs in the browser (web/test/browser.mjs serves it). Each check compares what three.js
+// computes from the helpers' output (its AnimationMixer's influences, GLTFLoader's meshes and
+// world matrices) against the decoder's own frames, so the glue is tested against the
+// decoder, and the decoder against the spec vectors in test/node.mjs.
+import * as THREE from "three";
+import { GLTFLoader } from "three/addons/loaders/GLTFLoader.js";
+import { MeshoptDecoder } from "three/addons/libs/meshopt_decoder.module.js";
+import { FxzDecoder } from "/web/index.js";
+import { fxzToThree, applyToGltfMesh } from "/web/three.js";
+
+const result = { checks: [], timings: {} };
+const check = (ok, what) => result.checks.push({ ok: !!ok, what });
+const bytes = async (name) => new Uint8Array(await (await fetch(`/files/${name}`)).arrayBuffer());
+
+function extent(p) {
+  let lo = Infinity;
+  let hi = -Infinity;
+  for (const x of p) {
+    lo = Math.min(lo, x);
+    hi = Math.max(hi, x);
+  }
+  return hi - lo;
+}
+
+// Positions three.js would draw for `mesh` (relative morph targets, current influences).
+function morphed(mesh) {
+  const g = mesh.geometry;
+  const pos = g.getAttribute("position");
+  const out = new Float32Array(3 * pos.count);
+  const v = new THREE.Vector3();
+  const d = new THREE.Vector3();
+  const morphs = g.morphAttributes.position ?? [];
+  for (let i = 0; i < pos.count; i++) {
+    v.fromBufferAttribute(pos, i);
+    morphs.forEach((m, j) => {
+      const w = mesh.morphTargetInfluences[j];
+      if (w) v.add(d.fromBufferAttribute(m, i).multiplyScalar(w));
+    });
+    v.applyMatrix4(mesh.matrixWorld);
+    out.set([v.x, v.y, v.z], 3 * i);
+  }
+  return out;
+}
+
+const maxDiff = (a, b) => a.reduce((m, x, k) => Math.max(m, Math.abs(x - b[k])), 0);
+
+// The clip from fxzToThree, played by three's AnimationMixer between keys, is dec.sample(t).
+function checkClip(dec, label) {
+  const { geometry, clip } = fxzToThree(THREE, dec, { name: label });
+  const n = dec.targetCount || dec.frameCount;
+  check(geometry.morphAttributes.position.length === n, `${label}: ${n} morph targets`);
+  check(clip && clip.tracks.length === 1, `${label}: one weight track`);
+  const mesh = new THREE.Mesh(geometry, new THREE.MeshBasicMaterial());
+  mesh.updateMorphTargets();
+  const mixer = new THREE.AnimationMixer(mesh);
+  mixer.clipAction(clip).play();
+  const size = extent(dec.rest());
+  let worst = 0;
+  const f = dec.frameCount;
+  for (const i of [0, Math.floor(f / 3), Math.floor((2 * f) / 3), f - 2]) {
+    if (i < 0 || i + 1 >= f) continue;
+    const t = 0.5 * (dec.frameTime(i) + dec.frameTime(i + 1));
+    mixer.setTime(t);
+    mesh.updateMatrixWorld(true);
+    worst = Math.max(worst, maxDiff(morphed(mesh), dec.sample(t)));
+  }
+  check(worst <= 1e-5 * size, `${label}: AnimationMixer between keys = dec.sample(t) (max diff ${worst.toExponential(2)}, extent ${size.toFixed(3)})`);
+}
+
+try {
+  const params = new URLSearchParams(location.search);
+  const expr = await bytes("expr");
+  let t0 = performance.now();
+  const dec = await FxzDecoder.create(expr);
+  result.timings["open expr (first, compiles the module)"] = performance.now() - t0;
+  check(dec.targetCount > 0 && dec.frameCount > 1, `expressions file: ${dec.vertexCount} vertices, ${dec.targetCount} targets, ${dec.frameCount} frames`);
+  checkClip(dec, "expressions");
+
+  // The template case: GLTFLoader's mesh of the original asset, its targets replaced.
+  const gltf = await new GLTFLoader().setMeshoptDecoder(MeshoptDecoder).loadAsync("/files/glb");
+  const meshes = [];
+  gltf.scene.traverse((o) => o.isMesh && o.geometry.morphAttributes.position && meshes.push(o));
+  applyToGltfMesh(THREE, dec, meshes.length === 1 ? meshes[0] : gltf.scene);
+  const size = extent(dec.rest());
+  let worst = 0;
+  for (const i of [1, Math.floor(dec.frameCount / 2), dec.frameCount - 1]) {
+    const w = dec.weights(i);
+    for (const m of meshes) w.forEach((x, j) => (m.morphTargetInfluences[j] = x));
+    gltf.scene.updateMatrixWorld(true);
+    const got = new Float32Array(3 * dec.vertexCount);
+    let base = 0;
+    for (const m of meshes) {
+      const p = morphed(m);
+      got.set(p, base);
+      base += p.length;
+    }
+    // The glb's rest is the original's, the decoder's its reconstruction: equal within the
+    // file's error bound (the CI file: 0.1 % of the diagonal).
+    worst = Math.max(worst, maxDiff(got, dec.decodeFrame(i)));
+  }
+  check(worst <= 2e-3 * size, `template: GLTFLoader mesh with decoded targets = dec.decodeFrame (max diff ${worst.toExponential(2)})`);
+  dec.free();
+
+  if (params.get("frames")) {
+    const fr = await FxzDecoder.create(await bytes("frames"));
+    check(fr.targetCount === 0, `frames file: ${fr.vertexCount} vertices, ${fr.frameCount} frames`);
+    checkClip(fr, "frames");
+    fr.free();
+  }
+
+  let threw = null;
+  try {
+    await FxzDecoder.create(new Uint8Array(64).fill(7));
+  } catch (e) {
+    threw = e;
+  }
+  check(threw instanceof Error && /^fxz: ./.test(threw.message), `junk throws an Error: ${threw && threw.message}`);
+
+  for (let i = 0; i < Number(params.get("timed") || 0); i++) {
+    const b = await bytes(`time${i}`);
+    t0 = performance.now();
+    const d = await FxzDecoder.create(b);
+    const ms = performance.now() - t0;
+    result.timings[`open time${i} (${d.vertexCount} vertices, ${d.targetCount} targets, ${b.length} bytes)`] = ms;
+    const out = new Float32Array(3 * d.vertexCount);
+    t0 = performance.now();
+    for (let f = 0; f < d.frameCount; f++) d.decodeFrame(f, out);
+    result.timings[`decode every frame of time${i} (${d.frameCount})`] = performance.now() - t0;
+    d.free();
+  }
+} catch (e) {
+  check(false, `exception: ${e && e.stack ? e.stack : e}`);
+}
+window.__result = result;
+window.__done = true;
