@@ -52,6 +52,8 @@ pub mod model;
 #[cfg(feature = "encoder")]
 pub mod muscle;
 #[cfg(feature = "encoder")]
+pub mod pack;
+#[cfg(feature = "encoder")]
 pub mod prepare;
 pub mod quant;
 pub mod render;

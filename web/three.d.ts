@@ -17,3 +17,10 @@ export function updateFromDecoder(dec: FxzDecoder, geometry: any, t: number): vo
 /** Replaces the morph targets of a GLTFLoader mesh (or Group of primitive meshes) with the
  *  decoded ones; returns the meshes updated. */
 export function applyToGltfMesh(THREE: any, dec: FxzDecoder, meshOrGroup: any): any[];
+
+/** GLTFLoader plugin for FXZ_morph_compression: loader.register((p) => new FxzGltfPlugin(p, THREE)). */
+export class FxzGltfPlugin {
+  constructor(parser: any, THREE: any, options?: { wasm?: import("./index.js").WasmSource });
+  readonly name: "FXZ_morph_compression";
+  afterRoot(result: any): Promise<void>;
+}

@@ -122,3 +122,86 @@ export function applyToGltfMesh(THREE, dec, meshOrGroup) {
   }
   return meshes;
 }
+
+/**
+ * GLTFLoader plugin for the FXZ_morph_compression extension (spec/FXZ_morph_compression.md):
+ * `loader.register((parser) => new FxzGltfPlugin(parser, THREE, { wasm }))`. After the asset
+ * loads, every packed mesh's payload is decoded and its primitives' morph targets (positions,
+ * and normals when the extension says "derived") are set from it, in the mesh's own space.
+ */
+export class FxzGltfPlugin {
+  constructor(parser, THREE, options = {}) {
+    this.name = "FXZ_morph_compression";
+    this.parser = parser;
+    this.THREE = THREE;
+    this.options = options;
+  }
+
+  async afterRoot(result) {
+    const { parser, THREE } = this;
+    const { FxzDecoder } = await import("./index.js");
+    const meshDefs = parser.json.meshes ?? [];
+    for (let mi = 0; mi < meshDefs.length; mi++) {
+      const ext = meshDefs[mi].extensions?.[this.name];
+      if (!ext) continue;
+      const view = await parser.getDependency("bufferView", ext.bufferView);
+      const dec = await FxzDecoder.create(new Uint8Array(view), { wasm: this.options.wasm });
+      try {
+        // The three.js meshes of glTF mesh mi, in primitive order.
+        const parts = [];
+        result.scene.traverse((o) => {
+          const a = parser.associations.get(o);
+          if (o.isMesh && a && a.meshes === mi) parts.push([a.primitives ?? 0, o]);
+        });
+        parts.sort((x, y) => x[0] - y[0]);
+        const seen = new Set();
+        const meshes = parts.map((p) => p[1]).filter((m) => !seen.has(m.geometry) && seen.add(m.geometry));
+        const rest = dec.rest();
+        let base = 0;
+        for (const m of meshes) {
+          const g = m.geometry;
+          const n = g.getAttribute("position").count;
+          const relative = g.morphTargetsRelative;
+          const positions = [];
+          for (let j = 0; j < dec.targetCount; j++) {
+            const shape = dec.targetShape(j);
+            const out = new Float32Array(3 * n);
+            for (let k = 0; k < 3 * n; k++) {
+              out[k] = shape[3 * base + k] - (relative ? rest[3 * base + k] : 0);
+            }
+            positions.push(new THREE.BufferAttribute(out, 3));
+          }
+          g.morphAttributes.position = positions;
+          if (ext.normals === "derived" && g.getAttribute("normal")) {
+            const p0 = new THREE.BufferGeometry();
+            p0.setAttribute("position", new THREE.BufferAttribute(rest.slice(3 * base, 3 * (base + n)), 3));
+            if (g.index) p0.setIndex(g.index);
+            p0.computeVertexNormals();
+            const n0 = p0.getAttribute("normal").array;
+            g.morphAttributes.normal = positions.map((d) => {
+              const moved = new Float32Array(3 * n);
+              for (let k = 0; k < 3 * n; k++) {
+                moved[k] = (relative ? rest[3 * base + k] : 0) + d.array[k];
+              }
+              const p1 = new THREE.BufferGeometry();
+              p1.setAttribute("position", new THREE.BufferAttribute(moved, 3));
+              if (g.index) p1.setIndex(g.index);
+              p1.computeVertexNormals();
+              const n1 = p1.getAttribute("normal").array;
+              const out = new Float32Array(3 * n);
+              for (let k = 0; k < 3 * n; k++) out[k] = relative ? n1[k] - n0[k] : n1[k];
+              return new THREE.BufferAttribute(out, 3);
+            });
+          }
+          m.updateMorphTargets();
+          base += n;
+        }
+        if (base !== dec.vertexCount) {
+          throw new Error(`fxz: mesh ${mi} has ${base} vertices, its payload ${dec.vertexCount}`);
+        }
+      } finally {
+        dec.free();
+      }
+    }
+  }
+}

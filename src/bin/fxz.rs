@@ -116,7 +116,7 @@ enum Command {
         /// Output .fxz file.
         output: PathBuf,
         /// Number of control points (default: with --max-error, the smallest file found by
-        /// trying 256, 128, 64, 32 in turn until the file grows; without, 128).
+        /// trying 512, 256, 128, 64, 32 in turn until the file grows; without, 128).
         #[arg(long)]
         control_points: Option<usize>,
         /// Control points given as a JSON file: {"control_points": [vertex, ...]} or a bare
@@ -145,6 +145,36 @@ enum Command {
         /// Print the report as JSON.
         #[arg(long)]
         json: bool,
+    },
+    /// Put a glb's morph targets inside it compressed (the FXZ_morph_compression extension).
+    ///
+    /// The animated mesh's morph-target positions are encoded (expressions mode, in the
+    /// mesh's own space, each target within --max-error) into a .fxz carried in a buffer view;
+    /// the targets' POSITION accessors keep their counts but no data, so a viewer without the
+    /// extension shows the rest pose. Everything else is kept; bytes nothing references any
+    /// more are dropped. `fxz decode OUT.glb PLAIN.glb` and the three.js plugin in web/
+    /// read it back. See spec/FXZ_morph_compression.md.
+    ///
+    /// Example: fxz pack face.glb face_fxz.glb --max-error 0.05%
+    Pack {
+        /// Input .glb.
+        input: PathBuf,
+        /// Output .glb.
+        output: PathBuf,
+        /// The mesh to pack (name or index); default: the one with the most morph targets.
+        #[arg(long)]
+        mesh: Option<String>,
+        /// Largest per-vertex error of every target at weight 1 (model units or % of the
+        /// diagonal), measured on the decoded payload.
+        #[arg(long, default_value = "0.05%")]
+        max_error: String,
+        /// Number of control points (default: the smallest file among 512 … 32).
+        #[arg(long)]
+        control_points: Option<usize>,
+        /// Keep the NORMAL morph targets as they are (default: drop them too; loaders
+        /// derive them from the decoded positions, `"normals": "derived"`).
+        #[arg(long)]
+        keep_normals: bool,
     },
     /// Decode a .fxz file to a glb (plays in glTF viewers) or a PC2/MDD vertex cache.
     ///
@@ -842,6 +872,58 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             }
             Ok(ExitCode::SUCCESS)
         }
+        Command::Pack {
+            input,
+            output,
+            mesh,
+            max_error,
+            control_points,
+            keep_normals,
+        } => {
+            let bytes = read_file(&input)?;
+            let name = input.display().to_string();
+            let ropts = fxz::io::gltf::Options {
+                mesh,
+                mesh_space: true,
+                ..Default::default()
+            };
+            let pb = spinner(&format!("reading {name}"));
+            let mut anim = fxz::io::gltf::parse(&bytes, input.parent(), &name, &ropts)?;
+            // The asset's own animations drive the weights: the payload holds the targets.
+            if let fxz::io::Content::Targets { times, weights, .. } = &mut anim.content {
+                times.clear();
+                weights.clear();
+            }
+            let diag = anim.diagonal();
+            let opts = EncodeOptions {
+                control_points,
+                max_error: Some(parse_error(&max_error, diag)?),
+                mode: Some(Mode::Expressions),
+                ..Default::default()
+            };
+            let (fxz_bytes, report) = encode(&anim, &opts, |s| pb.set_message(s.to_string()))?;
+            pb.finish_and_clear();
+            let normals = if keep_normals {
+                fxz::pack::NormalTargets::Kept
+            } else {
+                fxz::pack::NormalTargets::Derived
+            };
+            let out = fxz::pack::pack(&bytes, &name, &ropts, &fxz_bytes, normals)?;
+            write_atomic(&output, &out, &[&input])?;
+            println!(
+                "wrote {} ({} bytes, from {}: {} morph targets of {} vertices in a {}-byte {} payload; max error {:.4e} = {:.4} % of the diagonal)",
+                output.display(),
+                out.len(),
+                bytes.len(),
+                report.targets,
+                report.vertices,
+                fxz_bytes.len(),
+                fxz::io::gltf::FXZ_EXTENSION,
+                report.error.max,
+                100.0 * report.error.max / diag.max(f64::MIN_POSITIVE)
+            );
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Decode {
             input,
             output,
@@ -856,6 +938,29 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                 .unwrap_or("")
                 .to_ascii_lowercase();
             let bytes = read_file(&input)?;
+            if bytes.starts_with(b"glTF") {
+                // A glb packed by `fxz pack`: restore its targets as plain float accessors.
+                if ext != "glb" || template.is_some() {
+                    return Err(Error::InvalidArgument(
+                        "a packed .glb decodes to a .glb (no --template: it is its own template)"
+                            .into(),
+                    ));
+                }
+                let opts = fxz::io::gltf::Options {
+                    mesh,
+                    ..Default::default()
+                };
+                let out = fxz::pack::unpack(&bytes, &input.display().to_string(), &opts)?;
+                write_atomic(&output, &out, &[&input])?;
+                println!(
+                    "wrote {} ({} bytes: {} with its {} targets decoded)",
+                    output.display(),
+                    out.len(),
+                    input.display(),
+                    fxz::io::gltf::FXZ_EXTENSION
+                );
+                return Ok(ExitCode::SUCCESS);
+            }
             // The output's size follows from the header's counts: refuse before opening.
             let info = fxz::decode::read_info(&bytes, &fxz::Limits::default())
                 .map_err(|e| in_file(&input, e))?;

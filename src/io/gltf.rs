@@ -24,7 +24,17 @@ pub struct Options {
     /// Most bytes the reader may allocate for one file (buffers, decoded meshopt views,
     /// accessors, the animation it returns); `None`: [`DEFAULT_MEMORY_BYTES`].
     pub max_memory_bytes: Option<u64>,
+    /// Positions and deltas in the mesh's own space (the node transform not applied), as
+    /// the `FXZ_morph_compression` extension stores them.
+    pub mesh_space: bool,
+    /// Read a mesh whose morph targets are packed with `FXZ_morph_compression` as its
+    /// fallback (zero deltas) instead of refusing it; `crate::pack` fills them in.
+    pub packed: bool,
 }
+
+/// The vendor extension whose payload is a `.fxz` of a mesh's morph targets
+/// (spec/FXZ_morph_compression.md).
+pub const FXZ_EXTENSION: &str = "FXZ_morph_compression";
 
 /// The reader's default allocation budget (1 GiB): what one glTF may make [`read`]
 /// allocate, counted before each allocation.
@@ -172,7 +182,7 @@ fn err(name: &str, msg: impl Into<String>) -> Error {
 }
 
 /// Splits a GLB into its JSON and BIN chunks, checking every length against the bytes.
-fn split_glb<'b>(b: &'b [u8], name: &str) -> Result<(&'b [u8], Option<&'b [u8]>)> {
+pub(crate) fn split_glb<'b>(b: &'b [u8], name: &str) -> Result<(&'b [u8], Option<&'b [u8]>)> {
     let rd = |o: usize| -> Option<u32> {
         b.get(o..o + 4)
             .map(|s| u32::from_le_bytes([s[0], s[1], s[2], s[3]]))
@@ -659,8 +669,14 @@ impl Doc<'_> {
                 .position(|n| n["mesh"].as_u64() == Some(chosen as u64))
         });
         let world = node
+            .filter(|_| !opts.mesh_space)
             .and_then(|n| self.node_world(n))
             .unwrap_or_else(identity);
+        if mesh["extensions"][FXZ_EXTENSION].is_object() && !opts.packed {
+            return Err(self.e(format!(
+                "mesh {chosen}'s morph targets are packed with {FXZ_EXTENSION}: unpack it first (fxz decode IN.glb OUT.glb)"
+            )));
+        }
 
         let mut rest = Vec::new();
         let mut tris = Vec::new();
@@ -967,6 +983,37 @@ fn interp_name(m: Interpolation) -> &'static str {
     }
 }
 
+/// The JSON of a `.glb` and its binary chunk, and the index of the mesh [`read`] would pick
+/// with `opts`.
+///
+/// # Errors
+/// As [`read`] for the container, the JSON and the mesh choice.
+pub(crate) fn glb_json(
+    bytes: &[u8],
+    name: &str,
+    opts: &Options,
+) -> Result<(Value, Vec<u8>, usize)> {
+    if !bytes.starts_with(b"glTF") {
+        return Err(err(name, "not a .glb (binary glTF)"));
+    }
+    let (json_bytes, bin) = split_glb(bytes, name)?;
+    let json: Value =
+        serde_json::from_slice(json_bytes).map_err(|e| err(name, format!("invalid JSON: {e}")))?;
+    let doc = Doc {
+        name,
+        json,
+        buffers: Vec::new(),
+        meshopt: Default::default(),
+        budget: Budget::new(0),
+    };
+    let chosen = doc.chosen_mesh(opts)?;
+    Ok((
+        doc.json,
+        bin.map(<[u8]>::to_vec).unwrap_or_default(),
+        chosen,
+    ))
+}
+
 /// Puts new morph-target position deltas (model units, the vertex order [`read`] gives:
 /// primitives back to back) into a GLB template for the mesh [`read`] would pick, and
 /// returns the new GLB. Everything else in the template (materials, textures, skins, other
@@ -983,6 +1030,21 @@ pub fn replace_targets(
     bytes: &[u8],
     name: &str,
     opts: &Options,
+    deltas: &[Vec<[f32; 3]>],
+) -> Result<Vec<u8>> {
+    replace_target_attributes(bytes, name, opts, "POSITION", deltas)
+}
+
+/// [`replace_targets`] for any VEC3 target attribute (`POSITION`, `NORMAL`): new float
+/// accessors for `attribute` of every target, the old ones left unreferenced.
+///
+/// # Errors
+/// As [`replace_targets`].
+pub fn replace_target_attributes(
+    bytes: &[u8],
+    name: &str,
+    opts: &Options,
+    attribute: &str,
     deltas: &[Vec<[f32; 3]>],
 ) -> Result<Vec<u8>> {
     if !bytes.starts_with(b"glTF") {
@@ -1004,6 +1066,7 @@ pub fn replace_targets(
             .position(|n| n["mesh"].as_u64() == Some(chosen as u64))
     });
     let world = node
+        .filter(|_| !opts.mesh_space)
         .and_then(|n| doc.node_world(n))
         .unwrap_or_else(identity);
     let inv = invert3(&world).ok_or_else(|| {
@@ -1098,7 +1161,7 @@ pub fn replace_targets(
                         format!("mesh {chosen} primitive {pi}: morph target {k} is not an object"),
                     )
                 })?;
-            target.insert("POSITION".into(), serde_json::json!(accessors.len() - 1));
+            target.insert(attribute.into(), serde_json::json!(accessors.len() - 1));
         }
         base += count;
     }

@@ -3,7 +3,9 @@
 //
 // Usage (repository root, after bash web/build.sh):
 //   NODE_PATH=TOOLS/node_modules node web/test/browser.mjs \
-//     --expr F.fxz --glb ORIGINAL.glb [--frames G.fxz] [--time H.fxz ...]
+//     --expr F.fxz --glb ORIGINAL.glb [--frames G.fxz] [--packed ORIGINAL_PACKED.glb]
+//     [--time H.fxz ...]
+// (--packed: `fxz pack ORIGINAL.glb` at the default 0.05 %.)
 // TOOLS/node_modules holds puppeteer-core and three; the browser is $CHROME, else the first
 // of chromium-headless-shell, chromium, google-chrome on the PATH.
 import { createServer } from "node:http";
@@ -84,7 +86,11 @@ try {
   const page = await browser.newPage();
   page.on("console", (m) => console.log(`  [page] ${m.text()}`));
   page.on("pageerror", (e) => console.error(`  [page error] ${e.message}`));
-  const query = new URLSearchParams({ frames: files.frames ? "1" : "", timed: String(timed.length) });
+  const query = new URLSearchParams({
+    frames: files.frames ? "1" : "",
+    packed: files.packed ? "1" : "",
+    timed: String(timed.length),
+  });
   await page.goto(`http://127.0.0.1:${port}/?${query}`);
   await page.waitForFunction("window.__done === true", { timeout: 600_000 });
   const r = await page.evaluate("window.__result");

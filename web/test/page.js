@@ -6,7 +6,7 @@ import * as THREE from "three";
 import { GLTFLoader } from "three/addons/loaders/GLTFLoader.js";
 import { MeshoptDecoder } from "three/addons/libs/meshopt_decoder.module.js";
 import { FxzDecoder } from "/web/index.js";
-import { fxzToThree, applyToGltfMesh } from "/web/three.js";
+import { fxzToThree, applyToGltfMesh, FxzGltfPlugin } from "/web/three.js";
 
 const result = { checks: [], timings: {} };
 const check = (ok, what) => result.checks.push({ ok: !!ok, what });
@@ -106,6 +106,43 @@ try {
     check(fr.targetCount === 0, `frames file: ${fr.vertexCount} vertices, ${fr.frameCount} frames`);
     checkClip(fr, "frames");
     fr.free();
+  }
+
+  if (params.get("packed")) {
+    // fxz pack's output through GLTFLoader with the plugin, against the original asset
+    // through GLTFLoader alone: every target within the pack's error bound.
+    const plain = await new GLTFLoader().setMeshoptDecoder(MeshoptDecoder).loadAsync("/files/glb");
+    const loader = new GLTFLoader().setMeshoptDecoder(MeshoptDecoder);
+    loader.register((parser) => new FxzGltfPlugin(parser, THREE));
+    const packed = await loader.loadAsync("/files/packed");
+    const morphMeshes = (g) => {
+      const out = [];
+      g.scene.traverse((o) => o.isMesh && o.geometry.morphAttributes.position && out.push(o));
+      return out;
+    };
+    const [a, b] = [morphMeshes(plain), morphMeshes(packed)];
+    check(a.length === b.length && a.length > 0, `packed: ${b.length} meshes with morph targets, as the original`);
+    let worst = 0;
+    let diag = 0;
+    let normals = 0;
+    a.forEach((ma, mi) => {
+      const mb = b[mi];
+      const ta = ma.geometry.morphAttributes.position;
+      const tb = mb.geometry.morphAttributes.position;
+      check(ta.length === tb.length, `packed mesh ${mi}: ${tb.length} targets`);
+      ma.geometry.computeBoundingBox();
+      diag = Math.max(diag, ma.geometry.boundingBox.getSize(new THREE.Vector3()).length());
+      const va = new THREE.Vector3();
+      const vb = new THREE.Vector3();
+      ta.forEach((t, j) => {
+        for (let i = 0; i < t.count; i++) {
+          worst = Math.max(worst, va.fromBufferAttribute(t, i).distanceTo(vb.fromBufferAttribute(tb[j], i)));
+        }
+      });
+      normals += (mb.geometry.morphAttributes.normal ?? []).length;
+    });
+    check(worst <= 0.0005 * diag * 1.01, `packed: every target within 0.05 % of the original (max ${(100 * worst / diag).toFixed(4)} % of the diagonal)`);
+    check(normals > 0, `packed: ${normals} derived normal targets`);
   }
 
   let threw = null;
