@@ -4,8 +4,9 @@
 // Usage (repository root, after bash web/build.sh):
 //   NODE_PATH=TOOLS/node_modules node web/test/browser.mjs \
 //     --expr F.fxz --glb ORIGINAL.glb [--frames G.fxz] [--packed ORIGINAL_PACKED.glb]
-//     [--time H.fxz ...]
-// (--packed: `fxz pack ORIGINAL.glb` at the default 0.05 %.)
+//     [--pc2 REF.pc2] [--time H.fxz ...]
+// (--packed: `fxz pack ORIGINAL.glb` at the default 0.05 %; --pc2: `fxz decode F.fxz REF.pc2`,
+// which the page compares with its own decode, positions and pixels.)
 // TOOLS/node_modules holds puppeteer-core and three; the browser is $CHROME, else the first
 // of chromium-headless-shell, chromium, google-chrome on the PATH.
 import { createServer } from "node:http";
@@ -44,6 +45,7 @@ const server = createServer((req, res) => {
   let file = null;
   if (url.pathname.startsWith("/web/")) file = inside(path.join(root, "web"), url.pathname.slice(5));
   else if (url.pathname.startsWith("/three/")) file = inside(threeDir, url.pathname.slice(7));
+  else if (url.pathname.startsWith("/spec/")) file = inside(path.join(root, "spec"), url.pathname.slice(6));
   else if (url.pathname.startsWith("/files/")) file = files[url.pathname.slice(7)] ?? null;
   const allowed = file !== null;
   if (url.pathname === "/") {
@@ -89,6 +91,7 @@ try {
   const query = new URLSearchParams({
     frames: files.frames ? "1" : "",
     packed: files.packed ? "1" : "",
+    pc2: files.pc2 ? "1" : "",
     timed: String(timed.length),
   });
   await page.goto(`http://127.0.0.1:${port}/?${query}`);

@@ -67,14 +67,104 @@ function checkClip(dec, label) {
   check(worst <= 1e-5 * size, `${label}: AnimationMixer between keys = dec.sample(t) (max diff ${worst.toExponential(2)}, extent ${size.toFixed(3)})`);
 }
 
+const table = new Uint32Array(256).map((_, n) => {
+  let c = n;
+  for (let k = 0; k < 8; k++) c = c & 1 ? 0xedb88320 ^ (c >>> 1) : c >>> 1;
+  return c >>> 0;
+});
+function crc32(bytes) {
+  let c = 0xffffffff;
+  for (const b of bytes) c = table[(c ^ b) & 0xff] ^ (c >>> 8);
+  return (c ^ 0xffffffff) >>> 0;
+}
+function le(f32) {
+  const out = new Uint8Array(f32.length * 4);
+  const v = new DataView(out.buffer);
+  f32.forEach((x, i) => v.setFloat32(4 * i, x, true));
+  return out;
+}
+
+// Draws `positions` (with the decoder's triangles) into a fixed camera and returns the RGBA
+// pixels; the same renderer, scene and camera for every call.
+function renderer(dec) {
+  const canvas = document.createElement("canvas");
+  canvas.width = 256;
+  canvas.height = 256;
+  const gl = new THREE.WebGLRenderer({ canvas, preserveDrawingBuffer: true, antialias: false });
+  gl.setSize(256, 256, false);
+  const geometry = new THREE.BufferGeometry();
+  geometry.setIndex(new THREE.BufferAttribute(dec.triangles(), 1));
+  const pos = new THREE.BufferAttribute(new Float32Array(3 * dec.vertexCount), 3);
+  geometry.setAttribute("position", pos);
+  const scene = new THREE.Scene();
+  scene.background = new THREE.Color(0x000000);
+  scene.add(new THREE.Mesh(geometry, new THREE.MeshNormalMaterial()));
+  const rest = dec.rest();
+  const box = new THREE.Box3().setFromArray(rest);
+  const c = box.getCenter(new THREE.Vector3());
+  const r = box.getSize(new THREE.Vector3()).length();
+  const camera = new THREE.PerspectiveCamera(35, 1, r / 100, r * 10);
+  camera.position.set(c.x, c.y, c.z + 2.2 * r);
+  camera.lookAt(c);
+  const ctx = gl.getContext();
+  return (positions) => {
+    pos.array.set(positions);
+    pos.needsUpdate = true;
+    geometry.computeVertexNormals();
+    gl.render(scene, camera);
+    const px = new Uint8Array(256 * 256 * 4);
+    ctx.readPixels(0, 0, 256, 256, ctx.RGBA, ctx.UNSIGNED_BYTE, px);
+    return px;
+  };
+}
+
 try {
   const params = new URLSearchParams(location.search);
+  // Every valid spec vector, in the browser too, against its recorded frame CRCs.
+  const valid = await (await fetch("/spec/vectors/valid.json")).json();
+  let vectorsOk = true;
+  for (const v of valid) {
+    const d = await FxzDecoder.create(new Uint8Array(await (await fetch(`/spec/vectors/${v.file}`)).arrayBuffer()));
+    v.frame_crc32.forEach((want, i) => {
+      const got = crc32(le(d.decodeFrame(i))).toString(16).padStart(8, "0");
+      if (got !== want.toLowerCase()) vectorsOk = false;
+    });
+    d.free();
+  }
+  check(vectorsOk, `${valid.length} spec vectors match their frame CRCs`);
   const expr = await bytes("expr");
   let t0 = performance.now();
   const dec = await FxzDecoder.create(expr);
   result.timings["open expr (first, compiles the module)"] = performance.now() - t0;
   check(dec.targetCount > 0 && dec.frameCount > 1, `expressions file: ${dec.vertexCount} vertices, ${dec.targetCount} targets, ${dec.frameCount} frames`);
   checkClip(dec, "expressions");
+  if (params.get("pc2")) {
+    // The implicit-basis corpus file against the native decoder: positions, then pixels.
+    const pc2 = await bytes("pc2");
+    const dv = new DataView(pc2.buffer);
+    const n = dv.getInt32(16, true);
+    const f = dv.getInt32(28, true);
+    let differing = 0;
+    const mine = new Float32Array(3 * n);
+    for (let i = 0; i < f; i++) {
+      const a = le(dec.decodeFrame(i, mine));
+      const b = pc2.subarray(32 + 12 * n * i, 32 + 12 * n * (i + 1));
+      if (!a.every((x, k) => x === b[k])) differing++;
+    }
+    check(n === dec.vertexCount && f === dec.frameCount && differing === 0, `${f} frames equal to fxz decode's (${differing} differ)`);
+    const draw = renderer(dec);
+    const frame = Math.floor(f / 2);
+    const native = new Float32Array(pc2.buffer.slice(32 + 12 * n * frame, 32 + 12 * n * (frame + 1)));
+    const a = draw(dec.decodeFrame(frame));
+    const b = draw(native);
+    let lit = 0;
+    let diff = 0;
+    for (let k = 0; k < a.length; k += 4) {
+      if (a[k] || a[k + 1] || a[k + 2]) lit++;
+      if (a[k] !== b[k] || a[k + 1] !== b[k + 1] || a[k + 2] !== b[k + 2]) diff++;
+    }
+    check(lit > 2000 && diff === 0, `three.js render of frame ${frame}: ${lit} face pixels, ${diff} differ from the natively decoded frame's`);
+  }
 
   // The template case: GLTFLoader's mesh of the original asset, its targets replaced.
   const gltf = await new GLTFLoader().setMeshoptDecoder(MeshoptDecoder).loadAsync("/files/glb");
