@@ -128,9 +128,8 @@ impl Error {
             message: message.into(),
         }
     }
-    // Only the readers (encoder feature) report input-file errors.
-    #[cfg_attr(not(feature = "encoder"), allow(dead_code))]
-    pub(crate) fn input(path: impl Into<String>, message: impl Into<String>) -> Self {
+    /// An [`Error::Input`] naming `path` (a file, or `<stdin>`).
+    pub fn input(path: impl Into<String>, message: impl Into<String>) -> Self {
         Error::Input {
             path: path.into(),
             message: message.into(),

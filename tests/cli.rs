@@ -47,8 +47,14 @@ fn encode_ok(input: &Path, out: &Path, args: &[&str]) {
     );
 }
 
-/// Runs `fxz encode IN OUT` and checks the failure contract.
+/// Runs `fxz encode IN OUT` and checks the failure contract for a bad input file (exit 1).
 fn expect_failure(input: &Path, extra: &[&str], phrase: &str) {
+    expect_exit(input, extra, phrase, 1)
+}
+
+/// The failure contract: exit `code` (1 bad input, 2 usage), one error line naming `phrase`,
+/// no output file.
+fn expect_exit(input: &Path, extra: &[&str], phrase: &str, code: i32) {
     let out = tmp("out.fxz");
     let _ = std::fs::remove_file(&out);
     let r = bin()
@@ -62,7 +68,7 @@ fn expect_failure(input: &Path, extra: &[&str], phrase: &str) {
     assert!(!r.status.success(), "{}: succeeded", input.display());
     assert_eq!(
         r.status.code(),
-        Some(1),
+        Some(code),
         "{}: exit code {:?} (a panic gives 101)",
         input.display(),
         r.status.code()
@@ -145,7 +151,7 @@ fn pc2_vertex_count_differs_from_mesh() {
 fn bad_max_error_argument() {
     let p = tmp("ok.glb");
     std::fs::write(&p, synth_glb(false, true)).unwrap();
-    expect_failure(&p, &["--max-error", "lots"], "--max-error");
+    expect_exit(&p, &["--max-error", "lots"], "--max-error", 2);
 }
 
 #[test]
@@ -577,4 +583,96 @@ fn long_frames_with_residual_decode_without_an_f_by_f_matrix_and_within_max_outp
     let e = String::from_utf8_lossy(&r.stderr);
     assert!(e.contains("--max-output"), "{e}");
     assert!(!small.exists());
+}
+
+#[test]
+fn stdin_stdout_quiet_report_and_exit_codes() {
+    use std::io::Write;
+    use std::process::Stdio;
+    let glb = synth_glb(false, true);
+    // encode - -: the glb from stdin, the .fxz on stdout, the summary on stderr.
+    let mut child = bin()
+        .args(["encode", "-", "-", "--max-error", "0.1%"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child.stdin.take().unwrap().write_all(&glb).unwrap();
+    let r = child.wait_with_output().unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let dec = fxz::Decoder::new(&r.stdout).expect("stdout is the .fxz");
+    assert!(dec.target_count() > 0);
+    assert!(String::from_utf8_lossy(&r.stderr).contains("wrote"));
+    let f = tmp("stdio.fxz");
+    std::fs::write(&f, &r.stdout).unwrap();
+    // --quiet: nothing on stdout; --report: the JSON with its schema and generator.
+    let report = tmp("stdio_report.json");
+    let r = bin()
+        .args(["info", "--quiet", "--report"])
+        .arg(&report)
+        .arg(&f)
+        .output()
+        .unwrap();
+    assert!(r.status.success());
+    assert!(
+        r.stdout.is_empty(),
+        "{}",
+        String::from_utf8_lossy(&r.stdout)
+    );
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(j["schema"], "fxz-report/1");
+    assert_eq!(j["command"], "info");
+    assert!(j["generator"].as_str().unwrap().starts_with("fxz "));
+    assert_eq!(j["targets"].as_u64(), Some(dec.target_count() as u64));
+    // Exit codes: 3 when verify's bound is exceeded, 2 for bad arguments, 1 for a bad file.
+    let orig = tmp("stdio.glb");
+    std::fs::write(&orig, &glb).unwrap();
+    let code = |args: &[&str], extra: &[&Path]| {
+        bin().args(args).args(extra).output().unwrap().status.code()
+    };
+    assert_eq!(
+        code(
+            &["verify", "--max-error", "1e-12"],
+            &[&f, Path::new("--against"), &orig]
+        ),
+        Some(3)
+    );
+    assert_eq!(
+        code(
+            &["verify", "--max-error", "1%"],
+            &[&f, Path::new("--against"), &orig]
+        ),
+        Some(0)
+    );
+    assert_eq!(
+        code(
+            &["encode", "--control-points", "0"],
+            &[&orig, &tmp("x.fxz")]
+        ),
+        Some(2)
+    );
+    assert_eq!(
+        code(&["encode", "--no-such-flag"], &[&orig, &tmp("x.fxz")]),
+        Some(2)
+    );
+    assert_eq!(code(&["info"], &[&tmp("does_not_exist.fxz")]), Some(1));
+    // decode - -: a .fxz from stdin, a glb on stdout.
+    let mut child = bin()
+        .args(["decode", "-", "-"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(&std::fs::read(&f).unwrap())
+        .unwrap();
+    let r = child.wait_with_output().unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert!(r.stdout.starts_with(b"glTF"));
 }

@@ -26,10 +26,80 @@ use std::time::Duration;
 ///   fxz verify face.fxz --against face.glb             measure the error again
 ///   fxz analyze face.glb --control-points 16,47,128    how good is the basis alone?
 #[derive(Parser)]
-#[command(name = "fxz", version, about, verbatim_doc_comment)]
+#[command(
+    name = "fxz",
+    version,
+    about,
+    verbatim_doc_comment,
+    after_help = "Files: `-` as an input reads stdin (a .glb/.gltf for encode and pack, a .fxz\n\
+for decode, info and verify); `-` as an output writes stdout (encode: the .fxz, pack and\n\
+decode: a .glb), and the human summary then goes to stderr.\n\n\
+Exit codes: 0 success; 1 error (bad file, I/O); 2 usage (bad arguments or options);\n\
+3 verify: the measured error exceeds --max-error; 141 stdout closed early."
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// No progress and no summary (errors and warnings still go to stderr; --json output is
+    /// still printed).
+    #[arg(long, short, global = true)]
+    quiet: bool,
+    /// Also write the command's JSON report (the --json object, with "schema" and
+    /// "generator") to this file (encode, pack, verify, compare, analyze, info).
+    #[arg(long, global = true, value_name = "FILE")]
+    report: Option<PathBuf>,
+}
+
+/// The version of the JSON reports' layout; bumped when a field changes meaning or goes.
+const REPORT_SCHEMA: &str = "fxz-report/1";
+
+/// Set once from the command line: `--quiet`, `--report`, and whether stdout carries data
+/// (an output of `-`), in which case summaries go to stderr.
+static QUIET: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+static STDOUT_IS_DATA: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+static REPORT: std::sync::OnceLock<Option<PathBuf>> = std::sync::OnceLock::new();
+
+/// A human summary line: stdout, or stderr when stdout carries data; nothing with --quiet.
+macro_rules! say {
+    ($($t:tt)*) => {{
+        use std::sync::atomic::Ordering;
+        if !QUIET.load(Ordering::Relaxed) {
+            if STDOUT_IS_DATA.load(Ordering::Relaxed) {
+                eprintln!($($t)*);
+            } else {
+                println!($($t)*);
+            }
+        }
+    }};
+}
+
+fn reporting() -> bool {
+    REPORT.get().is_some_and(|r| r.is_some())
+}
+
+/// Emits a JSON report: printed with --json, written to --report FILE when given; both carry
+/// the schema version, the generator and the command.
+fn emit_json(command: &str, mut o: serde_json::Value, print: bool) -> Result<(), Error> {
+    if let Some(m) = o.as_object_mut() {
+        m.insert("schema".into(), serde_json::json!(REPORT_SCHEMA));
+        m.insert(
+            "generator".into(),
+            serde_json::json!(concat!("fxz ", env!("CARGO_PKG_VERSION"))),
+        );
+        m.insert("command".into(), serde_json::json!(command));
+    }
+    if print {
+        if STDOUT_IS_DATA.load(std::sync::atomic::Ordering::Relaxed) {
+            eprintln!("{o}");
+        } else {
+            println!("{o}");
+        }
+    }
+    if let Some(Some(path)) = REPORT.get() {
+        let text = format!("{o}\n");
+        write_atomic(path, text.as_bytes(), &[])?;
+    }
+    Ok(())
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -79,7 +149,20 @@ impl InputArgs {
             animation: self.animation.clone(),
             ..Default::default()
         };
-        let mut a = fxz::io::read_with(&self.input, self.rest.as_deref(), &opts)?;
+        let mut a = if is_stdio(&self.input) {
+            // No extension to go by: stdin carries a GLB or a glTF JSON (external buffers
+            // are refused: there is no asset folder).
+            let b = read_file(&self.input)?;
+            if !(b.starts_with(b"glTF") || b.trim_ascii_start().starts_with(b"{")) {
+                return Err(Error::input(
+                    "<stdin>",
+                    "fxz reads a .glb or .gltf from stdin (a cache needs its rest mesh beside it)",
+                ));
+            }
+            fxz::io::gltf::parse(&b, None, "<stdin>", &opts)?
+        } else {
+            fxz::io::read_with(&self.input, self.rest.as_deref(), &opts)?
+        };
         if let Some(fps) = self.fps {
             a.retime(fps, fxz::Limits::default().max_frames as usize)?;
         }
@@ -403,11 +486,24 @@ fn main() -> ExitCode {
         default_hook(info);
     }));
     let cli = Cli::parse();
+    QUIET.store(cli.quiet, std::sync::atomic::Ordering::Relaxed);
+    let _ = REPORT.set(cli.report.clone());
+    let data_out = match &cli.command {
+        Command::Encode { output, .. }
+        | Command::Decode { output, .. }
+        | Command::Pack { output, .. } => output.as_os_str() == "-",
+        _ => false,
+    };
+    STDOUT_IS_DATA.store(data_out, std::sync::atomic::Ordering::Relaxed);
     match run(cli) {
         Ok(code) => code,
         Err(e) => {
             eprintln!("fxz: error: {e}");
-            ExitCode::FAILURE
+            match e {
+                // Bad arguments are usage errors, as clap's own (exit 2).
+                Error::InvalidArgument(_) => ExitCode::from(2),
+                _ => ExitCode::FAILURE,
+            }
         }
     }
 }
@@ -612,6 +708,9 @@ fn names_in(
 }
 
 fn spinner(msg: &str) -> ProgressBar {
+    if QUIET.load(std::sync::atomic::Ordering::Relaxed) {
+        return ProgressBar::hidden();
+    }
     let pb = ProgressBar::new_spinner();
     pb.set_style(
         ProgressStyle::with_template("{spinner} {elapsed:>4} {msg}")
@@ -669,6 +768,13 @@ fn write_atomic_with(
     produce: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
 ) -> Result<(), Error> {
     use std::io::Write;
+    if is_stdio(path) {
+        let out = std::io::stdout();
+        let mut w = std::io::BufWriter::new(out.lock());
+        return produce(&mut w)
+            .and_then(|_| w.flush())
+            .map_err(|e| Error::input("<stdout>", e.to_string()));
+    }
     let fail = |m: String| Error::Input {
         path: path.display().to_string(),
         message: m,
@@ -734,7 +840,7 @@ fn error_json(e: &ErrorReport) -> serde_json::Value {
 }
 
 fn print_error(e: &ErrorReport) {
-    println!(
+    say!(
         "error      max {:.4e} ({:.4}% of diagonal), p99 {:.4e} ({:.4}%), rms {:.4e} ({:.4}%), KG {:.5}%",
         e.max,
         100.0 * e.max_rel(),
@@ -747,15 +853,20 @@ fn print_error(e: &ErrorReport) {
 }
 
 fn print_report(r: &EncodeReport, input_bytes: u64, out: &Path) {
-    println!("wrote      {} ({} bytes)", out.display(), r.file_bytes);
-    println!(
+    say!("wrote      {} ({} bytes)", out.display(), r.file_bytes);
+    say!(
         "mesh       {} vertices ({} welded), {} fixed, {} control points, {:?} mode, {:?} basis",
-        r.vertices, r.welded, r.fixed, r.control_points, r.mode, r.basis
+        r.vertices,
+        r.welded,
+        r.fixed,
+        r.control_points,
+        r.mode,
+        r.basis
     );
-    println!("animation  {} frames, {} targets", r.frames, r.targets);
+    say!("animation  {} frames, {} targets", r.frames, r.targets);
     print_error(&r.error);
     for s in &r.sections {
-        println!(
+        say!(
             "section    {:<4} {:>10} bytes (raw {:>10}){}",
             s.tag,
             s.stored_len,
@@ -763,24 +874,33 @@ fn print_report(r: &EncodeReport, input_bytes: u64, out: &Path) {
             if s.required { "" } else { "  optional" }
         );
     }
-    println!(
-        "size       {} bytes: {:.2}× smaller than the input ({} bytes), {:.2}× smaller than a raw float32 cache ({} bytes)",
+    // The input's size is unknown when it came from stdin.
+    let vs_input = if input_bytes > 0 {
+        format!(
+            "{:.2}× smaller than the input ({input_bytes} bytes), ",
+            input_bytes as f64 / r.file_bytes as f64
+        )
+    } else {
+        String::new()
+    };
+    say!(
+        "size       {} bytes: {vs_input}{:.2}× smaller than a raw float32 cache ({} bytes)",
         r.file_bytes,
-        input_bytes as f64 / r.file_bytes as f64,
-        input_bytes,
         r.raw_f32_bytes as f64 / r.file_bytes as f64,
         r.raw_f32_bytes
     );
-    println!(
+    say!(
         "paper      eq. 16 ratio m/n + m/(3E) = {:.5} (real ratio vs raw float32: {:.5})",
         r.eq16_ratio,
         r.file_bytes as f64 / r.raw_f32_bytes as f64
     );
     if r.trials.len() > 1 {
         for t in &r.trials {
-            println!(
+            say!(
                 "tried      m = {:>4}: {:>9} bytes, max error {:.4e}",
-                t.control_points, t.bytes, t.max_error
+                t.control_points,
+                t.bytes,
+                t.max_error
             );
         }
     }
@@ -853,7 +973,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             for w in report.warnings.iter().take(5) {
                 eprintln!("fxz: warning: {w}");
             }
-            if json {
+            if json || reporting() {
                 let o = serde_json::json!({
                     "output": output.display().to_string(),
                     "vertices": report.vertices, "welded": report.welded, "fixed": report.fixed,
@@ -866,8 +986,9 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                     "sections": report.sections.iter().map(|s| serde_json::json!({"tag": s.tag, "stored": s.stored_len, "raw": s.raw_len})).collect::<Vec<_>>(),
                     "trials": report.trials.iter().map(|t| serde_json::json!({"control_points": t.control_points, "bytes": t.bytes, "max_error": t.max_error})).collect::<Vec<_>>(),
                 });
-                println!("{o}");
-            } else {
+                emit_json("encode", o, json)?;
+            }
+            if !json {
                 print_report(&report, input_bytes, &output);
             }
             Ok(ExitCode::SUCCESS)
@@ -888,7 +1009,8 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                 ..Default::default()
             };
             let pb = spinner(&format!("reading {name}"));
-            let mut anim = fxz::io::gltf::parse(&bytes, input.parent(), &name, &ropts)?;
+            let dir = input.parent().filter(|_| !is_stdio(&input));
+            let mut anim = fxz::io::gltf::parse(&bytes, dir, &name, &ropts)?;
             // The asset's own animations drive the weights: the payload holds the targets.
             if let fxz::io::Content::Targets { times, weights, .. } = &mut anim.content {
                 times.clear();
@@ -910,7 +1032,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             };
             let out = fxz::pack::pack(&bytes, &name, &ropts, &fxz_bytes, normals)?;
             write_atomic(&output, &out, &[&input])?;
-            println!(
+            say!(
                 "wrote {} ({} bytes, from {}: {} morph targets of {} vertices in a {}-byte {} payload; max error {:.4e} = {:.4} % of the diagonal)",
                 output.display(),
                 out.len(),
@@ -932,11 +1054,16 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             max_output,
         } => {
             let max_output = parse_size(&max_output)?;
-            let ext = output
-                .extension()
-                .and_then(|e| e.to_str())
-                .unwrap_or("")
-                .to_ascii_lowercase();
+            // stdout (`-`) gets a glb.
+            let ext = if is_stdio(&output) {
+                "glb".to_string()
+            } else {
+                output
+                    .extension()
+                    .and_then(|e| e.to_str())
+                    .unwrap_or("")
+                    .to_ascii_lowercase()
+            };
             let bytes = read_file(&input)?;
             if bytes.starts_with(b"glTF") {
                 // A glb packed by `fxz pack`: restore its targets as plain float accessors.
@@ -952,7 +1079,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                 };
                 let out = fxz::pack::unpack(&bytes, &input.display().to_string(), &opts)?;
                 write_atomic(&output, &out, &[&input])?;
-                println!(
+                say!(
                     "wrote {} ({} bytes: {} with its {} targets decoded)",
                     output.display(),
                     out.len(),
@@ -984,7 +1111,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                     let out = templated_glb(&dec, t, mesh)?;
                     pb.finish_and_clear();
                     write_atomic(&output, &out, &[&input, t])?;
-                    println!(
+                    say!(
                         "wrote {} ({} bytes: {} with {} decoded targets)",
                         output.display(),
                         out.len(),
@@ -1025,7 +1152,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                         }
                     })?;
                     pb.finish_and_clear();
-                    println!(
+                    say!(
                         "wrote {} ({} bytes, {f} frames)",
                         output.display(),
                         predicted.unwrap_or(0)
@@ -1041,7 +1168,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             };
             pb.finish_and_clear();
             write_atomic(&output, &out, &[&input])?;
-            println!(
+            say!(
                 "wrote {} ({} bytes, {} frames)",
                 output.display(),
                 out.len(),
@@ -1053,7 +1180,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             let bytes = read_file(&input)?;
             let info = fxz::decode::read_info(&bytes, &fxz::Limits::default())
                 .map_err(|e| in_file(&input, e))?;
-            if json {
+            if json || reporting() {
                 let o = serde_json::json!({
                     "version": format!("{}.{}", info.version.major, info.version.minor),
                     "mode": format!("{:?}", info.mode).to_lowercase(), "basis": format!("{:?}", info.basis_kind).to_lowercase(),
@@ -1065,22 +1192,23 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                     "sections": info.sections.iter().map(|s| serde_json::json!({"tag": s.tag, "required": s.required, "stored": s.stored_len, "raw": s.raw_len})).collect::<Vec<_>>(),
                     "meta": info.meta.as_deref().and_then(|m| serde_json::from_str::<serde_json::Value>(m).ok()),
                 });
-                println!("{o}");
-            } else {
-                println!(
+                emit_json("info", o, json)?;
+            }
+            if !json {
+                say!(
                     "{}: fxz {}.{}, {} bytes",
                     input.display(),
                     info.version.major,
                     info.version.minor,
                     info.file_bytes
                 );
-                println!(
+                say!(
                     "mode {:?}, basis {:?}, residual {}",
                     info.mode,
                     info.basis_kind,
                     if info.has_residual { "yes" } else { "no" }
                 );
-                println!(
+                say!(
                     "{} vertices ({} welded), {} triangles, {} control points, {} fixed",
                     info.vertex_count,
                     info.welded_count,
@@ -1088,7 +1216,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                     info.control_points,
                     info.fixed_count
                 );
-                println!(
+                say!(
                     "{} frames over {:.3} s, {} targets; ks {}, kb {}, mass {}",
                     info.frame_count,
                     info.duration,
@@ -1102,7 +1230,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                     }
                 );
                 for s in &info.sections {
-                    println!(
+                    say!(
                         "  {:<4} {:>10} bytes stored, {:>10} raw{}",
                         s.tag,
                         s.stored_len,
@@ -1112,7 +1240,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                 }
                 if !info.names.is_empty() {
                     let shown: Vec<String> = info.names.iter().map(|n| printable(n)).collect();
-                    println!("targets: {}", shown.join(", "));
+                    say!("targets: {}", shown.join(", "));
                 }
             }
             Ok(ExitCode::SUCCESS)
@@ -1135,15 +1263,14 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                 .map(|s| parse_error(s, diag))
                 .transpose()?;
             let worst = between.map_or(err.max, |b| err.max.max(b.max));
-            if json {
-                println!(
-                    "{}",
-                    serde_json::json!({"error": error_json(&err), "between_keys": between.as_ref().map(error_json), "max_error_requested": limit, "ok": limit.is_none_or(|l| worst <= l)})
-                );
-            } else {
+            if json || reporting() {
+                let o = serde_json::json!({"error": error_json(&err), "between_keys": between.as_ref().map(error_json), "max_error_requested": limit, "ok": limit.is_none_or(|l| worst <= l)});
+                emit_json("verify", o, json)?;
+            }
+            if !json {
                 print_error(&err);
                 if let Some(b) = &between {
-                    println!(
+                    say!(
                         "between keys (halfway, played with the track's interpolation): max {:.4e} ({:.4} %)",
                         b.max,
                         100.0 * b.max / diag
@@ -1153,7 +1280,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             if let Some(l) = limit {
                 if !(worst <= l) {
                     eprintln!("fxz: error: max error {worst:.4e} exceeds {l:.4e}");
-                    return Ok(ExitCode::FAILURE);
+                    return Ok(ExitCode::from(3));
                 }
             }
             Ok(ExitCode::SUCCESS)
@@ -1175,9 +1302,9 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             pb.finish_and_clear();
             let size = |p: &Path| std::fs::metadata(p).map(|m| m.len()).unwrap_or(0);
             let (sa, sb) = (size(&reference), size(&candidate));
-            if json {
-                println!(
-                    "{}",
+            if json || reporting() {
+                emit_json(
+                    "compare",
                     serde_json::json!({
                         "reference": reference.display().to_string(),
                         "candidate": candidate.display().to_string(),
@@ -1185,17 +1312,19 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                         "reference_vertices": a.vertex_count(), "candidate_vertices": b.vertex_count(),
                         "unmatched_within_radius": corr.far, "max_rest_distance": corr.max_rest_distance,
                         "error": error_json(&err),
-                    })
-                );
-            } else {
-                println!(
+                    }),
+                    json,
+                )?;
+            }
+            if !json {
+                say!(
                     "{} vertices matched to {} candidate vertices ({} beyond the radius; largest rest distance {:.3e})",
                     a.vertex_count(),
                     b.vertex_count(),
                     corr.far,
                     corr.max_rest_distance
                 );
-                println!(
+                say!(
                     "size: {sb} bytes vs {sa} (reference / candidate = {:.2})",
                     sa as f64 / sb.max(1) as f64
                 );
@@ -1226,7 +1355,8 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             if a.warnings.len() > 10 {
                 eprintln!("fxz: ... and {} more warnings", a.warnings.len() - 10);
             }
-            if json {
+            if json || reporting() {
+                let mut rows = Vec::new();
                 for r in &a.rows {
                     let o = serde_json::json!({
                         "input": input.input.display().to_string(),
@@ -1239,10 +1369,12 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                         "seconds": {"weld": a.weld_seconds, "operator": a.operator_seconds, "select": r.select_seconds,
                                     "basis": r.basis_seconds, "fit": r.fit_seconds, "measure": r.measure_seconds}
                     });
-                    println!("{o}");
+                    rows.push(o);
                 }
-            } else {
-                println!(
+                emit_json("analyze", serde_json::json!({"rows": rows}), json)?;
+            }
+            if !json {
+                say!(
                     "{}: {} vertices ({} welded, {} fixed), {} frames, {} {} fitted, diagonal {:.4}",
                     input.input.display(),
                     a.vertices,
@@ -1257,11 +1389,12 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                     },
                     a.diagonal
                 );
-                println!(
+                say!(
                     "weld {:.3}s, operator+symbolic {:.3}s",
-                    a.weld_seconds, a.operator_seconds
+                    a.weld_seconds,
+                    a.operator_seconds
                 );
-                println!(
+                say!(
                     "{:>6} {:>9} {:>10} {:>10} {:>10}   {:>8} {:>8} {:>8} {:>8}",
                     "m",
                     "KG %",
@@ -1274,7 +1407,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                     "meas s"
                 );
                 for r in &a.rows {
-                    println!(
+                    say!(
                         "{:>6} {:>9.4} {:>10.3e} {:>10.3e} {:>10.3e}   {:>8.3} {:>8.3} {:>8.3} {:>8.3}",
                         r.control_points,
                         r.error.kg_percent,
@@ -1347,7 +1480,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                     .map(|(a, b)| (a - b).abs())
                     .fold(0.0f32, f32::max);
                 write_atomic(&output, &out, &[&input])?;
-                println!(
+                say!(
                     "wrote {} ({} bytes; max deviation from the exact blend {:.3e}, {:.5}% of the diagonal)",
                     output.display(),
                     out.len(),
@@ -1365,7 +1498,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             );
             let glb = fxz::io::glb::static_mesh(&welded, &dec.model().triangles)?;
             write_atomic(&output, &glb, &[&input])?;
-            println!("wrote {} ({} bytes)", output.display(), glb.len());
+            say!("wrote {} ({} bytes)", output.display(), glb.len());
             Ok(ExitCode::SUCCESS)
         }
         Command::Muscle {
@@ -1536,7 +1669,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                 })?
             };
             write_atomic(&output, &glb, &[&mesh, Path::new(&rig_name), &landmarks])?;
-            println!(
+            say!(
                 "wrote {} ({} bytes; {} expression(s); FAPU {fapu:.4})",
                 output.display(),
                 glb.len(),
@@ -1609,7 +1742,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             };
             let (out, report) = encode(&anim, &opts, |_| {})?;
             write_atomic(&output, &out, &[&input, &target])?;
-            println!(
+            say!(
                 "wrote {} ({} bytes, {} targets on {} vertices; FAPU ratio {:.4})",
                 output.display(),
                 out.len(),
@@ -1710,13 +1843,13 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             }
             write_atomic(&output, &png_bytes, &[&input])?;
             match values {
-                Some((_, s)) => println!(
+                Some((_, s)) => say!(
                     "wrote {} ({}×{}; red = error {s:.4e})",
                     output.display(),
                     img.width,
                     img.height
                 ),
-                None => println!("wrote {} ({}×{})", output.display(), img.width, img.height),
+                None => say!("wrote {} ({}×{})", output.display(), img.width, img.height),
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -1726,9 +1859,9 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             write_atomic(&output, &bytes, &[])?;
             if let Some(l) = landmarks {
                 write_atomic(&l, fxz::synth::face_landmarks_json().as_bytes(), &[])?;
-                println!("wrote {}", l.display());
+                say!("wrote {}", l.display());
             }
-            println!(
+            say!(
                 "wrote {} ({} bytes, {} vertices, {} frames)",
                 output.display(),
                 bytes.len(),
@@ -1759,7 +1892,30 @@ fn read_mesh(p: &Path) -> Result<Mesh, Error> {
     }
 }
 
+/// Most bytes read from stdin (`-`): the largest input fxz reads from a file too.
+const MAX_STDIN_BYTES: u64 = 1 << 30;
+
+fn is_stdio(p: &Path) -> bool {
+    p.as_os_str() == "-"
+}
+
 fn read_file(p: &Path) -> Result<Vec<u8>, Error> {
+    if is_stdio(p) {
+        use std::io::Read;
+        let mut b = Vec::new();
+        std::io::stdin()
+            .lock()
+            .take(MAX_STDIN_BYTES + 1)
+            .read_to_end(&mut b)
+            .map_err(|e| Error::input("<stdin>", e.to_string()))?;
+        if b.len() as u64 > MAX_STDIN_BYTES {
+            return Err(Error::input(
+                "<stdin>",
+                format!("more than {MAX_STDIN_BYTES} bytes"),
+            ));
+        }
+        return Ok(b);
+    }
     std::fs::read(p).map_err(|e| Error::Input {
         path: p.display().to_string(),
         message: e.to_string(),
