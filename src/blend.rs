@@ -5,7 +5,7 @@
 use crate::decode::Decoder;
 use crate::error::{Error, Result};
 use crate::model::{FileModel, Mode, Quantised, Times};
-use crate::quant::quantize;
+use crate::quant::{dequantize, quantize};
 
 /// Positions (output vertices × 3) of the blend of a file's targets.
 ///
@@ -52,7 +52,7 @@ pub fn blend_parameters(
     if let Some(r) = &model.residual {
         for (j, &w) in weights.iter().enumerate() {
             for (x, &q) in d.iter_mut().zip(&r.q[j * n * 3..(j + 1) * n * 3]) {
-                *x += w * q as f64 * r.step;
+                *x += w * dequantize(q, r.step);
             }
         }
     }
@@ -186,7 +186,7 @@ fn blended_parameters(model: &FileModel, weights: &[f64], importance: Option<&[f
             .iter_mut()
             .zip(&model.params.q[j * m * 3..(j + 1) * m * 3])
         {
-            *x += w * q as f64 * model.params.step;
+            *x += w * dequantize(q, model.params.step);
         }
     }
     if let Some(imp) = importance {

@@ -13,6 +13,7 @@ use crate::io::{Animation, Content};
 use crate::mesh::Surface;
 use crate::mesh::operator::Energy;
 use crate::model::Mode;
+use crate::quant::dequantize;
 use crate::solve::select::unconstrained_components;
 use crate::solve::{BasisSolver, Constraints};
 
@@ -167,7 +168,11 @@ pub fn clone_expressions(
         let mut p = vec![0.0f64; m * 3];
         for c in 0..m {
             let q = &model.params.q[(j * m + c) * 3..(j * m + c) * 3 + 3];
-            let v = [q[0] as f64 * step, q[1] as f64 * step, q[2] as f64 * step];
+            let v = [
+                dequantize(q[0], step),
+                dequantize(q[1], step),
+                dequantize(q[2], step),
+            ];
             for a in 0..3 {
                 p[3 * c + a] = scale * (r[a][0] * v[0] + r[a][1] * v[1] + r[a][2] * v[2]);
             }

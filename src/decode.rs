@@ -11,6 +11,7 @@ use crate::container::{self, SectionInfo, Version};
 use crate::error::{Error, Result};
 use crate::limits::Limits;
 use crate::model::{BasisKind, FileModel, Interpolation, Mode, Times};
+use crate::quant::dequantize;
 
 /// What a file holds, without decoding any frame.
 #[derive(Debug, Clone, PartialEq)]
@@ -123,7 +124,7 @@ pub fn rest_positions(model: &FileModel) -> Vec<f64> {
         .positions
         .q
         .chunks_exact(3)
-        .flat_map(|q| (0..3).map(move |a| model.origin[a] + q[a] as f64 * s))
+        .flat_map(|q| (0..3).map(move |a| model.origin[a] + dequantize(q[a], s)))
         .collect()
 }
 
@@ -149,7 +150,7 @@ pub fn model_basis_within(model: &FileModel, rest: &[f64], limits: &Limits) -> R
         (Some(b), BasisKind::Stored) => Ok(Basis::from_row_major(
             n,
             m,
-            b.q.iter().map(|&q| q as f64 * b.step).collect(),
+            b.q.iter().map(|&q| dequantize(q, b.step)).collect(),
         )),
         _ => rebuild_basis(model, rest, limits),
     }
@@ -247,7 +248,7 @@ fn implicit_targets(model: &FileModel, rest: &[f64], limits: &Limits) -> Result<
     for j in 0..k {
         for kk in 0..m {
             for a in 0..3 {
-                p[(3 * j + a) * m + kk] = model.params.q[(j * m + kk) * 3 + a] as f64 * ps;
+                p[(3 * j + a) * m + kk] = dequantize(model.params.q[(j * m + kk) * 3 + a], ps);
             }
         }
     }
@@ -258,7 +259,7 @@ fn implicit_targets(model: &FileModel, rest: &[f64], limits: &Limits) -> Result<
             for a in 0..3 {
                 let mut x = bp[i * 3 * k + 3 * j + a];
                 if let Some(r) = &model.residual {
-                    x += r.q[(j * n + i) * 3 + a] as f64 * r.step;
+                    x += dequantize(r.q[(j * n + i) * 3 + a], r.step);
                 }
                 t[(j * n + i) * 3 + a] = x;
             }
@@ -438,13 +439,13 @@ impl Decoder {
         let ps = self.model.params.step;
         let p: Vec<f64> = self.model.params.q[c * m * 3..(c + 1) * m * 3]
             .iter()
-            .map(|&q| q as f64 * ps)
+            .map(|&q| dequantize(q, ps))
             .collect();
         out.iter_mut().for_each(|x| *x = 0.0);
         self.basis()?.apply_add(&p, out);
         if let Some(r) = &self.model.residual {
             for (o, &q) in out.iter_mut().zip(&r.q[c * n * 3..(c + 1) * n * 3]) {
-                *o += q as f64 * r.step;
+                *o += dequantize(q, r.step);
             }
         }
         Ok(())
@@ -542,7 +543,7 @@ impl Decoder {
         Some(
             w.q.get(f * k..(f + 1) * k)?
                 .iter()
-                .map(|&q| q as f64 * w.step)
+                .map(|&q| dequantize(q, w.step))
                 .collect(),
         )
     }
@@ -572,7 +573,7 @@ impl Decoder {
                 if let Some(w) = &self.model.weights {
                     let ws: Vec<f64> = w.q[f * k..(f + 1) * k]
                         .iter()
-                        .map(|&q| q as f64 * w.step)
+                        .map(|&q| dequantize(q, w.step))
                         .collect();
                     self.blend_welded(&ws, &mut d);
                 }
@@ -655,7 +656,7 @@ impl Decoder {
                 for f in 0..count {
                     let src = &r.q[(start + f) * n * 3..(start + f + 1) * n * 3];
                     for (x, &q) in d[f * n * 3..(f + 1) * n * 3].iter_mut().zip(src) {
-                        *x += q as f64 * r.step;
+                        *x += dequantize(q, r.step);
                     }
                 }
             }

@@ -211,18 +211,22 @@ fn readme_main_command_on_the_embedded_default() {
     let back = fxz::io::read(&glb, None).unwrap();
     let dec = fxz::Decoder::new(&std::fs::read(&out).unwrap()).unwrap();
     assert_eq!(back.frame_count(), dec.frame_count());
+    // File order on both sides (seam copies included), lengths checked: a zip over
+    // welded-order values would silently drop the copies and misalign the rest.
+    assert_eq!(back.vertex_count(), dec.vertex_count());
+    assert!(
+        dec.vertex_count() > dec.info().welded_count,
+        "the test needs seam copies"
+    );
+    let mut want = vec![0.0f32; 3 * dec.vertex_count()];
     for f in 0..dec.frame_count() {
-        let want: Vec<f64> = dec
-            .welded_frame(f)
-            .iter()
-            .zip(dec.welded_rest())
-            .map(|(d, r)| d + r)
-            .collect();
+        dec.decode_frame(f, &mut want).unwrap();
         let got = back.frame_positions(f);
+        assert_eq!(got.len(), want.len());
         let worst = want
             .iter()
             .zip(&got)
-            .map(|(a, b)| (a - b).abs())
+            .map(|(a, b)| (f64::from(*a) - b).abs())
             .fold(0.0, f64::max);
         assert!(worst < 1e-5, "frame {f}: decoded glb differs by {worst}");
     }
