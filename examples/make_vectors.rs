@@ -41,15 +41,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ),
     ];
     let mut valid = Vec::new();
-    for (name, frames, mode, basis, max_error) in cases {
-        let anim = fxz::synth::mini(frames);
-        let opts = EncodeOptions {
-            control_points: Some(4),
-            mode: Some(mode),
-            basis,
-            max_error,
-            ..Default::default()
-        };
+    let mut all: Vec<(&str, fxz::io::Animation, EncodeOptions)> = cases
+        .into_iter()
+        .map(|(name, frames, mode, basis, max_error)| {
+            let opts = EncodeOptions {
+                control_points: Some(4),
+                mode: Some(mode),
+                basis,
+                max_error,
+                ..Default::default()
+            };
+            (name, fxz::synth::mini(frames), opts)
+        })
+        .collect();
+    all.extend(extra_cases());
+    for (name, anim, opts) in all {
         let (bytes, _) = encode(&anim, &opts, |_| {})?;
         // Drop the metadata (it names the encoder version) so vectors stay byte-stable.
         let bytes = strip_meta(&bytes)?;
@@ -61,8 +67,23 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .iter()
             .map(|f| format!("{:08x}", crc32(f)))
             .collect();
+        // Halfway between consecutive keys (and before the first, after the last): what
+        // `sample(t)` must return with the file's interpolation (spec §6, "Time t").
+        let mut samples = Vec::new();
+        let f = dec.frame_count();
+        if f >= 2 {
+            let mut ts = vec![dec.time(0) - 1.0, dec.time(f - 1) + 1.0];
+            ts.extend((0..f - 1).map(|i| 0.5 * (dec.time(i) + dec.time(i + 1))));
+            let mut out = vec![0.0f32; 3 * dec.vertex_count()];
+            for t in ts {
+                dec.sample(t, &mut out)?;
+                samples.push(json!({"t": t, "crc32": format!("{:08x}", crc32(&out))}));
+            }
+        }
         valid.push(json!({
             "file": format!("{name}.fxz"),
+            "interpolation": format!("{:?}", info.interpolation).to_lowercase(),
+            "sample_crc32": samples,
             "bytes": bytes.len(),
             "crc32": format!("{:08x}", crc32fast::hash(&bytes)),
             "info": {
@@ -133,6 +154,85 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         dir.display()
     );
     Ok(())
+}
+
+/// Vectors for what the four above leave out: seam copies (V > n), explicit key times, step
+/// interpolation, barycentric mass with ks > 0, an isolated vertex, and F = 0 (targets
+/// without a weight track).
+fn extra_cases() -> Vec<(&'static str, fxz::io::Animation, EncodeOptions)> {
+    use fxz::io::{Content, Interpolation};
+    // Seams: copies of the first three vertices, used by the first triangle instead of the
+    // originals (same positions and motion, so they weld); irregular key times; STEP.
+    let mut a = fxz::synth::mini(false);
+    let n = a.vertex_count() as u32;
+    let t0 = a.triangles[0];
+    for k in 0..3 {
+        a.rest.push(a.rest[t0[k] as usize]);
+    }
+    a.triangles[0] = [n, n + 1, n + 2];
+    if let Content::Targets {
+        deltas,
+        times,
+        interpolation,
+        ..
+    } = &mut a.content
+    {
+        for d in deltas.iter_mut() {
+            for k in 0..3 {
+                d.push(d[t0[k] as usize]);
+            }
+        }
+        for (i, t) in times.iter_mut().enumerate() {
+            *t = (i as f64).powf(1.5) * 0.13 + 0.01;
+        }
+        *interpolation = Interpolation::Step;
+    }
+    let seams = EncodeOptions {
+        control_points: Some(4),
+        mode: Some(Mode::Expressions),
+        basis: BasisKind::Stored,
+        max_error: Some(0.002),
+        ..Default::default()
+    };
+    // Barycentric mass, ks > 0, and a vertex in no triangle (its own component: it never
+    // moves, so it is fixed).
+    let mut b = fxz::synth::mini(true);
+    b.rest.push([2.0, 2.0, 2.0]);
+    if let Content::Frames { frames, .. } = &mut b.content {
+        for f in frames.iter_mut() {
+            f.push([2.0, 2.0, 2.0]);
+        }
+    }
+    let energy = EncodeOptions {
+        control_points: Some(4),
+        mode: Some(Mode::Frames),
+        basis: BasisKind::Implicit,
+        max_error: Some(0.002),
+        energy: fxz::mesh::operator::Energy {
+            ks: 0.5,
+            kb: 1.0,
+            mass: fxz::mesh::operator::MassKind::Barycentric,
+        },
+        ..Default::default()
+    };
+    // F = 0: the targets alone.
+    let mut c = fxz::synth::mini(false);
+    if let Content::Targets { times, weights, .. } = &mut c.content {
+        times.clear();
+        weights.clear();
+    }
+    let no_track = EncodeOptions {
+        control_points: Some(4),
+        mode: Some(Mode::Expressions),
+        basis: BasisKind::Implicit,
+        max_error: Some(0.002),
+        ..Default::default()
+    };
+    vec![
+        ("expr_seams_step_explicit", a, seams),
+        ("frames_barycentric_ks_isolated", b, energy),
+        ("expr_no_track", c, no_track),
+    ]
 }
 
 fn crc32(f: &[f32]) -> u32 {

@@ -447,6 +447,12 @@ impl FileModel {
                 "welded vertex count {welded} must be in 1..={vertex_count}"
             )));
         }
+        // Finite (the reader checked) and positive: it scales the conformance tolerance.
+        if !(diagonal > 0.0) || !(metres_per_unit >= 0.0) {
+            return Err(bad(format!(
+                "diagonal {diagonal} must be positive and metres per unit {metres_per_unit} not negative"
+            )));
+        }
         if m == 0 || m > welded {
             return Err(bad(format!(
                 "control point count {m} must be in 1..={welded}"

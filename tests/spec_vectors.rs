@@ -98,7 +98,39 @@ fn valid_vectors_decode_as_recorded() {
                 );
             }
         }
+        assert_eq!(
+            format!("{:?}", info.interpolation).to_lowercase(),
+            v["interpolation"].as_str().unwrap(),
+            "{file}"
+        );
+        // Sampling between keys (and beyond both ends) with the file's interpolation.
+        let mut out = vec![0.0f32; 3 * dec.vertex_count()];
+        let samples = v["sample_crc32"].as_array().unwrap();
+        assert_eq!(samples.is_empty(), dec.frame_count() < 2, "{file}");
+        for s in samples {
+            let t = s["t"].as_f64().unwrap();
+            dec.sample(t, &mut out).unwrap();
+            if stored {
+                assert_eq!(crc32(&out), s["crc32"].as_str().unwrap(), "{file}: t = {t}");
+            }
+            if info.interpolation == fxz::model::Interpolation::Step {
+                // Step: the sample is exactly the key at or before t.
+                let k = (0..dec.frame_count())
+                    .rev()
+                    .find(|&k| dec.time(k) <= t)
+                    .unwrap_or(0);
+                assert_eq!(out, frames[k], "{file}: t = {t} is not key {k}");
+            }
+        }
     }
+    // The vectors cover what spec/vectors/README.md lists.
+    let all = list.as_array().unwrap();
+    let has = |p: &dyn Fn(&serde_json::Value) -> bool| all.iter().any(p);
+    assert!(has(
+        &|v| v["info"]["vertices"].as_u64() > v["info"]["welded"].as_u64()
+    ));
+    assert!(has(&|v| v["interpolation"] == "step"));
+    assert!(has(&|v| v["info"]["frames"] == 0));
 }
 
 #[test]

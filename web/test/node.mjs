@@ -59,6 +59,11 @@ for (const v of valid) {
   check(tri.length === 3 * dec.triangleCount && tri.every((i) => i < dec.vertexCount), `${v.file}: triangles`);
   check(dec.targetNames.length === dec.targetCount, `${v.file}: names`);
   for (let j = 0; j < dec.targetCount; j++) dec.targetShape(j);
+  for (const { t, crc32: want } of v.sample_crc32 ?? []) {
+    const got = crc32(le(dec.sample(t, pos))).toString(16).padStart(8, "0");
+    check(got === want, `${v.file} sample at t = ${t}: CRC ${got}, want ${want}`);
+  }
+  check(dec.interpolation === v.interpolation.toUpperCase(), `${v.file}: interpolation ${dec.interpolation}`);
   if (dec.frameCount > 1) {
     const t = dec.frameTime(1);
     const a = dec.sample(t);
@@ -70,7 +75,8 @@ for (const v of valid) {
   await throws(() => dec.sample(NaN), `${v.file}: NaN time`);
   await throws(() => dec.targetShape(dec.targetCount), `${v.file}: target out of range`);
   if (dec.targetCount === 0) await throws(() => dec.weights(0), `${v.file}: weights of a frames file`);
-  else check(dec.weights(0).length === dec.targetCount, `${v.file}: weights`);
+  else if (dec.frameCount > 0) check(dec.weights(0).length === dec.targetCount, `${v.file}: weights`);
+  else await throws(() => dec.weights(0), `${v.file}: weights without a track`);
   dec.free();
   dec.free();
   await throws(() => dec.decodeFrame(0), `${v.file}: use after free`);
