@@ -680,3 +680,60 @@ fn stdin_stdout_quiet_report_and_exit_codes() {
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     assert!(r.stdout.starts_with(b"glTF"));
 }
+
+#[test]
+fn batch_encodes_every_file_and_reports_failures_without_stopping() {
+    let d = std::env::temp_dir().join(format!("fxz-batch-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    let inputs = d.join("in");
+    std::fs::create_dir_all(&inputs).unwrap();
+    let glb = synth_glb(false, true);
+    std::fs::write(inputs.join("a.glb"), &glb).unwrap();
+    std::fs::write(inputs.join("b.glb"), &glb).unwrap();
+    std::fs::write(inputs.join("broken.glb"), &glb[..300]).unwrap();
+    let other = d.join("c.glb");
+    std::fs::write(&other, &glb).unwrap();
+    let out = d.join("out");
+    let report = d.join("report.json");
+    let r = bin()
+        .arg("encode")
+        .arg(&inputs)
+        .arg(&other)
+        .arg("--out-dir")
+        .arg(&out)
+        .args(["--max-error", "0.1%", "--report"])
+        .arg(&report)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&r.stderr);
+    let stdout = String::from_utf8_lossy(&r.stdout);
+    assert_eq!(r.status.code(), Some(1), "one input is broken: {stderr}");
+    assert!(stderr.contains("broken.glb"), "{stderr}");
+    assert!(stdout.contains("3 of 4 files encoded"), "{stdout}");
+    for name in ["a", "b", "c"] {
+        let bytes = std::fs::read(out.join(format!("{name}.fxz"))).unwrap();
+        assert!(fxz::Decoder::new(&bytes).is_ok(), "{name}.fxz");
+    }
+    assert!(!out.join("broken.fxz").exists());
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let files = j["files"].as_array().unwrap();
+    assert_eq!(files.len(), 4);
+    assert_eq!(files.iter().filter(|f| f["ok"] == true).count(), 3);
+    // Two inputs with one name would overwrite each other: refused before any work.
+    let r = bin()
+        .arg("encode")
+        .arg(inputs.join("a.glb"))
+        .arg(d.join("in").join("..").join("in").join("a.glb"))
+        .arg("--out-dir")
+        .arg(d.join("out2"))
+        .output()
+        .unwrap();
+    assert_eq!(
+        r.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&r.stderr)
+    );
+    assert!(!d.join("out2").join("a.fxz").exists());
+}

@@ -196,8 +196,16 @@ enum Command {
     Encode {
         #[command(flatten)]
         input: InputArgs,
-        /// Output .fxz file.
+        /// Output .fxz file (`-`: stdout). With --out-dir: another input.
         output: PathBuf,
+        /// With --out-dir: more inputs (files, or folders whose .glb/.gltf/.pc2/.mdd files are
+        /// all encoded).
+        more: Vec<PathBuf>,
+        /// Batch mode: every positional argument is an input, each written to DIR/NAME.fxz;
+        /// files are encoded on all cores, one failure does not stop the others, and a
+        /// summary table follows (exit 1 if any failed).
+        #[arg(long, value_name = "DIR")]
+        out_dir: Option<PathBuf>,
         /// Number of control points (default: with --max-error, the smallest file found by
         /// trying 512, 256, 128, 64, 32 in turn until the file grows; without, 128).
         #[arg(long)]
@@ -906,11 +914,243 @@ fn print_report(r: &EncodeReport, input_bytes: u64, out: &Path) {
     }
 }
 
+/// What every file of a batch is encoded with (the single-file options that make sense for
+/// many files).
+struct BatchSettings {
+    control_points: Option<usize>,
+    fixed: String,
+    energy: Energy,
+    max_error: String,
+    mode: ModeArg,
+    basis: BasisArg,
+}
+
+/// One row of the batch summary.
+struct BatchRow {
+    input: PathBuf,
+    output: PathBuf,
+    result: Result<(u64, EncodeReport, f64), Error>,
+}
+
+/// The inputs of a batch: files as given, folders expanded to their animation files.
+fn batch_inputs(args: Vec<PathBuf>) -> Result<Vec<PathBuf>, Error> {
+    let mut out = Vec::new();
+    for a in args {
+        if a.is_dir() {
+            let mut found: Vec<PathBuf> = std::fs::read_dir(&a)
+                .map_err(|e| Error::input(a.display().to_string(), e.to_string()))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| {
+                    p.is_file()
+                        && p.extension().and_then(|e| e.to_str()).is_some_and(|e| {
+                            ["glb", "gltf", "pc2", "mdd"].contains(&e.to_ascii_lowercase().as_str())
+                        })
+                })
+                .collect();
+            if found.is_empty() {
+                // A folder of .obj frames is one input (an OBJ sequence).
+                found.push(a);
+            }
+            found.sort();
+            out.extend(found);
+        } else {
+            out.push(a);
+        }
+    }
+    Ok(out)
+}
+
+/// `fxz encode A B … --out-dir DIR`: every input on its own worker (as many as cores), one
+/// progress bar, a summary table; a failure is reported and leaves no output behind.
+fn encode_batch(
+    template: &InputArgs,
+    args: Vec<PathBuf>,
+    dir: &Path,
+    settings: &BatchSettings,
+) -> Result<ExitCode, Error> {
+    let inputs = batch_inputs(args)?;
+    let mut outputs = Vec::with_capacity(inputs.len());
+    let mut seen = std::collections::HashMap::new();
+    for i in &inputs {
+        let stem = i
+            .file_stem()
+            .map_or("out".into(), |s| s.to_string_lossy().into_owned());
+        if let Some(prev) = seen.insert(stem.clone(), i.clone()) {
+            return Err(Error::InvalidArgument(format!(
+                "{} and {} would both be written to {}.fxz",
+                prev.display(),
+                i.display(),
+                stem
+            )));
+        }
+        outputs.push(dir.join(format!("{stem}.fxz")));
+    }
+    if !dir.is_dir() {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| Error::input(dir.display().to_string(), e.to_string()))?;
+    }
+    let pb = if QUIET.load(std::sync::atomic::Ordering::Relaxed) {
+        ProgressBar::hidden()
+    } else {
+        let pb = ProgressBar::new(inputs.len() as u64);
+        pb.set_style(
+            ProgressStyle::with_template("{bar:30} {pos}/{len} {elapsed:>4} {msg}")
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+        pb
+    };
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let rows = std::sync::Mutex::new(Vec::<BatchRow>::new());
+    let workers = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .min(inputs.len())
+        .max(1);
+    std::thread::scope(|sc| {
+        for _ in 0..workers {
+            sc.spawn(|| {
+                loop {
+                    let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some(input) = inputs.get(k) else { break };
+                    let output = &outputs[k];
+                    let t = std::time::Instant::now();
+                    // A panic in one file is that file's failure, not the batch's.
+                    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                        encode_file(template, input, output, settings)
+                    }))
+                    .unwrap_or_else(|_| Err(Error::Solver("the encoder panicked".into())))
+                    .map(|(bytes, report)| (bytes, report, t.elapsed().as_secs_f64()));
+                    pb.set_message(input.display().to_string());
+                    pb.inc(1);
+                    if let Ok(mut r) = rows.lock() {
+                        r.push(BatchRow {
+                            input: input.clone(),
+                            output: output.clone(),
+                            result,
+                        });
+                    }
+                }
+            });
+        }
+    });
+    pb.finish_and_clear();
+    let mut rows = rows.into_inner().unwrap_or_default();
+    rows.sort_by(|a, b| a.input.cmp(&b.input));
+    let failed = rows.iter().filter(|r| r.result.is_err()).count();
+    say!(
+        "{:<40} {:>12} {:>10} {:>8} {:>10} {:>8}",
+        "input",
+        "input bytes",
+        ".fxz bytes",
+        "ratio",
+        "max error",
+        "seconds"
+    );
+    let mut json_rows = Vec::new();
+    for r in &rows {
+        match &r.result {
+            Ok((inb, rep, secs)) => {
+                let rel = 100.0 * rep.error.max / rep.error.diagonal.max(f64::MIN_POSITIVE);
+                say!(
+                    "{:<40} {:>12} {:>10} {:>8.2} {:>9.4}% {:>8.1}",
+                    r.input.display().to_string(),
+                    inb,
+                    rep.file_bytes,
+                    *inb as f64 / rep.file_bytes.max(1) as f64,
+                    rel,
+                    secs
+                );
+                json_rows.push(serde_json::json!({"input": r.input.display().to_string(), "output": r.output.display().to_string(),
+                    "input_bytes": inb, "file_bytes": rep.file_bytes, "max_error": rep.error.max, "max_error_rel": rep.error.max_rel(), "seconds": secs, "ok": true}));
+            }
+            Err(e) => {
+                let msg = e.to_string();
+                let name = r.input.display().to_string();
+                if msg.contains(&name) {
+                    eprintln!("fxz: error: {msg}");
+                } else {
+                    eprintln!("fxz: error: {name}: {msg}");
+                }
+                json_rows.push(serde_json::json!({"input": r.input.display().to_string(), "ok": false, "error": e.to_string()}));
+            }
+        }
+    }
+    say!(
+        "{} of {} files encoded into {}{}",
+        rows.len() - failed,
+        rows.len(),
+        dir.display(),
+        if failed > 0 {
+            format!("; {failed} failed")
+        } else {
+            String::new()
+        }
+    );
+    if reporting() {
+        emit_json("encode", serde_json::json!({"files": json_rows}), false)?;
+    }
+    Ok(if failed > 0 {
+        ExitCode::FAILURE
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
+/// One file of a batch: read, encode, write atomically; the input's size and the report.
+fn encode_file(
+    template: &InputArgs,
+    input: &Path,
+    output: &Path,
+    settings: &BatchSettings,
+) -> Result<(u64, EncodeReport), Error> {
+    let args = InputArgs {
+        input: input.to_path_buf(),
+        rest: None,
+        mesh: template.mesh.clone(),
+        animation: template.animation.clone(),
+        fps: template.fps,
+    };
+    let anim = args.read()?;
+    let diag = anim.diagonal();
+    let fixed = match settings.fixed.as_str() {
+        "auto" => FixedChoice::Auto(fxz::solve::select::DEFAULT_FIXED_TOLERANCE),
+        "none" => FixedChoice::None,
+        s => {
+            return Err(Error::InvalidArgument(format!(
+                "--fixed {s} names one file's vertices: use auto or none in a batch"
+            )));
+        }
+    };
+    let opts = EncodeOptions {
+        control_points: settings.control_points,
+        fixed,
+        energy: settings.energy,
+        max_error: match settings.max_error.as_str() {
+            "none" | "paper" => None,
+            s => Some(parse_error(s, diag)?),
+        },
+        mode: match settings.mode {
+            ModeArg::Auto => None,
+            ModeArg::Frames => Some(Mode::Frames),
+            ModeArg::Expressions => Some(Mode::Expressions),
+        },
+        basis: match settings.basis {
+            BasisArg::Implicit => BasisKind::Implicit,
+            BasisArg::Stored => BasisKind::Stored,
+        },
+        ..Default::default()
+    };
+    let (bytes, report) = encode(&anim, &opts, |_| {})?;
+    write_atomic(output, &bytes, &[input])?;
+    Ok((input_size(input), report))
+}
+
 fn run(cli: Cli) -> Result<ExitCode, Error> {
     match cli.command {
         Command::Encode {
             input,
             output,
+            more,
+            out_dir,
             control_points,
             landmarks,
             fixed,
@@ -920,6 +1160,30 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
             basis,
             json,
         } => {
+            if let Some(dir) = out_dir {
+                let mut inputs = vec![input.input.clone(), output];
+                inputs.extend(more);
+                let settings = BatchSettings {
+                    control_points,
+                    fixed,
+                    energy: energy(&en)?,
+                    max_error,
+                    mode,
+                    basis,
+                };
+                if landmarks.is_some() {
+                    return Err(Error::InvalidArgument(
+                        "--landmarks names one file's vertices: encode that file on its own".into(),
+                    ));
+                }
+                return encode_batch(&input, inputs, &dir, &settings);
+            }
+            if !more.is_empty() {
+                return Err(Error::InvalidArgument(format!(
+                    "{} extra arguments: several inputs need --out-dir DIR",
+                    more.len()
+                )));
+            }
             let pb = spinner(&format!("reading {}", input.input.display()));
             let anim = input.read()?;
             let diag = anim.diagonal();
