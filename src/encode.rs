@@ -164,6 +164,37 @@ fn weight_step(weights: &[Vec<f32>]) -> f64 {
         .unwrap_or(WEIGHT_STEP)
 }
 
+/// The weight grid under a budget: rounding every weight by at most s/2 moves a vertex by
+/// at most `s/2 · Σ_j |D_j[v]|`; the coarsest power of two that keeps that within an eighth
+/// of the budget (the rest is the fit's and the residual's, whose search measures the
+/// decoded file, weights included) is used when it is coarser than `exact` (the lossless
+/// grid of [`weight_step`]), but never coarser than 1/256. Without a budget, `exact`.
+fn budget_weight_step(exact: f64, deltas: &[Vec<[f32; 3]>], budget: Option<f64>) -> f64 {
+    let Some(e) = budget else { return exact };
+    let n = deltas.first().map_or(0, Vec::len);
+    let mut reach = 0.0f64;
+    for v in 0..n {
+        let s: f64 = deltas
+            .iter()
+            .map(|d| {
+                let p = d[v];
+                (f64::from(p[0]).powi(2) + f64::from(p[1]).powi(2) + f64::from(p[2]).powi(2)).sqrt()
+            })
+            .sum();
+        reach = reach.max(s);
+    }
+    if !(reach > 0.0) {
+        return exact;
+    }
+    let allowed = e / (4.0 * reach);
+    let pow2 = 2f64.powi(allowed.log2().floor().clamp(-16.0, -8.0) as i32);
+    if pow2 > exact && allowed >= pow2 {
+        pow2
+    } else {
+        exact
+    }
+}
+
 /// Stored-basis step, 2^-14 (B lies in about [−0.4, 1.6]); its error is absorbed by the
 /// residual when there is one.
 const BASIS_STEP: f64 = 1.0 / 16384.0;
@@ -334,8 +365,13 @@ pub fn encode(
     };
 
     let weights_q: Option<Quantised> = match (&anim.content, mode) {
-        (Content::Targets { weights, .. }, Mode::Expressions) => {
-            let step = weight_step(weights);
+        (
+            Content::Targets {
+                weights, deltas, ..
+            },
+            Mode::Expressions,
+        ) => {
+            let step = budget_weight_step(weight_step(weights), deltas, opts.max_error);
             Some(Quantised {
                 step,
                 q: weights

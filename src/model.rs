@@ -299,20 +299,35 @@ impl FileModel {
         }
         if gaps.is_some() || self.weights.is_some() {
             let k = self.target_count as usize;
-            let mut enc = entropy::Encoder::new();
-            let mut mo = entropy::models(k + 1);
-            if let Some(g) = gaps {
-                for f in 1..g.len() {
-                    enc.uint(&mut mo[k], g[f] - g[f - 1] - 1);
+            // Both weight predictors (previous key; linear extrapolation, which smooth
+            // authored curves favour), the smaller stream kept.
+            let stream = |pred: u8| {
+                let mut enc = entropy::Encoder::new();
+                let mut mo = entropy::models(k + 1);
+                if let Some(g) = &gaps {
+                    for f in 1..g.len() {
+                        enc.uint(&mut mo[k], g[f] - g[f - 1] - 1);
+                    }
                 }
-            }
-            if let Some(w) = &self.weights {
-                for (i, &q) in w.q.iter().enumerate() {
-                    let prev = if i >= k { w.q[i - k] } else { 0 };
-                    enc.int(&mut mo[i % k], q - prev);
+                if let Some(w) = &self.weights {
+                    for (i, &q) in w.q.iter().enumerate() {
+                        enc.int(&mut mo[i % k], q - weight_prediction(&w.q, i, k, pred));
+                    }
                 }
+                enc.finish()
+            };
+            if self.weights.is_some() {
+                let (a, b) = (stream(0), stream(1));
+                let (pred, best) = if b.len() < a.len() {
+                    (1u8, b)
+                } else {
+                    (0u8, a)
+                };
+                o.push(pred);
+                o.extend_from_slice(&best);
+            } else {
+                o.extend_from_slice(&stream(0));
             }
-            o.extend_from_slice(&enc.finish());
         }
         s.push(sec(*b"TRAK", true, o, Compression::None));
 
@@ -782,6 +797,14 @@ impl FileModel {
         } else {
             None
         };
+        let wpred = if wstep.is_some() {
+            match r.u8()? {
+                p @ (0 | 1) => p,
+                p => return Err(r.error(format!("unknown weight predictor {p}"))),
+            }
+        } else {
+            0
+        };
         let mut times = times;
         let mut weights = None;
         let grid = matches!(times, Times::Grid { .. });
@@ -814,7 +837,8 @@ impl FileModel {
                 let mut q = Vec::with_capacity(count);
                 for i in 0..count {
                     let x = d.int(&mut mo[i % tc])?;
-                    let prev = if i >= tc { q[i - tc] } else { 0i64 };
+                    // Every stored |q| < 2^52, so the prediction cannot overflow.
+                    let prev = weight_prediction(&q, i, tc, wpred);
                     let v = prev
                         .checked_add(x)
                         .filter(|x: &i64| x.unsigned_abs() < 1 << 52)
@@ -945,6 +969,19 @@ impl FileModel {
             names,
             meta,
         })
+    }
+}
+
+/// The prediction of weight integer `i` (key `i / k`, target `i % k`) from the keys before
+/// it (spec §4.7): 0 for the first key; predictor 0 the previous key; predictor 1 linear
+/// extrapolation `2·q[f−1] − q[f−2]` from the third key on (the previous key for the second).
+fn weight_prediction(q: &[i64], i: usize, k: usize, pred: u8) -> i64 {
+    if i < k {
+        0
+    } else if pred == 1 && i >= 2 * k {
+        2 * q[i - k] - q[i - 2 * k]
+    } else {
+        q[i - k]
     }
 }
 
