@@ -172,6 +172,7 @@ pub fn blend_model(
         }),
         residual,
         names: vec![name.to_string()],
+        clips: Vec::new(),
         ..model.clone()
     })
 }

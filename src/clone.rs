@@ -197,6 +197,14 @@ pub fn clone_expressions(
             times,
             weights,
             interpolation: dec.info().interpolation,
+            clips: dec
+                .clips()
+                .iter()
+                .map(|c| crate::io::Clip {
+                    name: c.name.clone(),
+                    first_key: c.first_key,
+                })
+                .collect(),
         },
     })
 }

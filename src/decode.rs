@@ -13,6 +13,22 @@ use crate::limits::Limits;
 use crate::model::{BasisKind, FileModel, Interpolation, Mode, Times};
 use crate::quant::dequantize;
 
+/// A named clip of the weight track (`CLIP`, spec §4.11): keys `first_key ..
+/// first_key + key_count`, from `start` to `end` seconds.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClipInfo {
+    /// Its name (a glTF animation's name).
+    pub name: String,
+    /// Index of its first key.
+    pub first_key: usize,
+    /// Number of keys.
+    pub key_count: usize,
+    /// Time of its first key, seconds.
+    pub start: f64,
+    /// Time of its last key, seconds.
+    pub end: f64,
+}
+
 /// What a file holds, without decoding any frame.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Info {
@@ -56,6 +72,8 @@ pub struct Info {
     pub meta: Option<String>,
     /// Sections with their sizes, in file order.
     pub sections: Vec<SectionInfo>,
+    /// Named clips of the track, in key order (empty: the track is one unnamed clip).
+    pub clips: Vec<ClipInfo>,
     /// File size, bytes.
     pub file_bytes: u64,
 }
@@ -105,6 +123,25 @@ pub fn parse(bytes: &[u8], limits: &Limits) -> Result<(FileModel, Info)> {
         meta: model.meta.clone(),
         sections: infos,
         file_bytes: bytes.len() as u64,
+        clips: model
+            .clips
+            .iter()
+            .enumerate()
+            .map(|(i, (name, first))| {
+                let first = *first as usize;
+                let next = model
+                    .clips
+                    .get(i + 1)
+                    .map_or(model.frame_count as usize, |c| c.1 as usize);
+                ClipInfo {
+                    name: name.clone(),
+                    first_key: first,
+                    key_count: next - first,
+                    start: model.times.at(first),
+                    end: model.times.at(next.saturating_sub(1)),
+                }
+            })
+            .collect(),
     };
     Ok((model, info))
 }
@@ -366,6 +403,29 @@ impl Decoder {
     /// The file's information.
     pub fn info(&self) -> &Info {
         &self.info
+    }
+
+    /// The named clips of the track (empty: one unnamed clip).
+    pub fn clips(&self) -> &[ClipInfo] {
+        &self.info.clips
+    }
+
+    /// Positions at time `t` seconds into clip `clip` (clamped to the clip's own keys, so
+    /// one clip never plays into the next), with the file's interpolation.
+    ///
+    /// # Errors
+    /// [`Error::InvalidArgument`] for a clip out of range, a non-finite `t` or a wrong buffer.
+    pub fn sample_clip(&self, clip: usize, t: f64, out: &mut [f32]) -> Result<()> {
+        let c = self.info.clips.get(clip).ok_or_else(|| {
+            Error::InvalidArgument(format!(
+                "clip {clip} out of range ({} clips)",
+                self.info.clips.len()
+            ))
+        })?;
+        if !t.is_finite() {
+            return Err(Error::InvalidArgument(format!("time {t} is not finite")));
+        }
+        self.sample((c.start + t.max(0.0)).min(c.end), out)
     }
 
     /// Output vertices per frame.

@@ -849,6 +849,13 @@ impl Ctx<'_> {
             residual,
             names,
             meta: Some(meta),
+            clips: match &self.anim.content {
+                Content::Targets { clips, times, .. } if !times.is_empty() => clips
+                    .iter()
+                    .map(|c| (c.name.clone(), c.first_key as u32))
+                    .collect(),
+                _ => Vec::new(),
+            },
         }
     }
 }

@@ -132,6 +132,9 @@ pub struct FileModel {
     pub names: Vec<String>,
     /// Free-form JSON metadata.
     pub meta: Option<String>,
+    /// Named clips of the track (`CLIP`, optional): name and first key, keys increasing
+    /// from 0. Empty: one unnamed clip.
+    pub clips: Vec<(String, u32)>,
 }
 
 const HEAD_LEN: usize = 64;
@@ -361,6 +364,16 @@ impl FileModel {
             }
             s.push(sec(*b"NAME", false, o, Compression::Zstd));
         }
+        if !self.clips.is_empty() {
+            let mut o = Vec::new();
+            put_varint(&mut o, self.clips.len() as u64);
+            for (name, first) in &self.clips {
+                put_varint(&mut o, u64::from(*first));
+                put_varint(&mut o, name.len() as u64);
+                o.extend_from_slice(name.as_bytes());
+            }
+            s.push(sec(*b"CLIP", false, o, Compression::Zstd));
+        }
         if let Some(meta) = &self.meta {
             s.push(sec(
                 *b"META",
@@ -391,6 +404,7 @@ impl FileModel {
                     | b"TRAK"
                     | b"RESI"
                     | b"NAME"
+                    | b"CLIP"
                     | b"META"
             );
             if !known && s.required {
@@ -907,6 +921,36 @@ impl FileModel {
             }
             r.finish()?;
         }
+        // CLIP (optional): clips start at key 0, first keys strictly increase below F.
+        let mut clips = Vec::new();
+        if let Some(cs) = find(b"CLIP") {
+            let mut r = Reader::new(&cs.payload, cs.offset, "CLIP");
+            let c = r.varint()?;
+            if c == 0 || c > u64::from(fc.max(1) as u32) {
+                return Err(r.error(format!("{c} clips for {fc} keys")));
+            }
+            for i in 0..c {
+                let first = r.varint()?;
+                let ok = if i == 0 {
+                    first == 0
+                } else {
+                    clips
+                        .last()
+                        .is_some_and(|&(_, p): &(String, u32)| first > u64::from(p))
+                        && first < fc as u64
+                };
+                if !ok {
+                    return Err(r.error(format!("clip {i} starts at key {first}")));
+                }
+                let len = r.varint()?;
+                let len = usize::try_from(len).map_err(|_| r.error("clip name too long"))?;
+                let b = r.bytes(len)?;
+                let name = std::str::from_utf8(b)
+                    .map_err(|_| r.error(format!("clip {i}'s name is not UTF-8")))?;
+                clips.push((name.to_string(), first as u32));
+            }
+            r.finish()?;
+        }
         // Every dequantised value must be finite and at most 2^64 in magnitude (spec §1), so
         // no reconstruction overflows: a huge step times a large integer is refused here.
         let bounded = |what: &str, q: &[i64], step: f64, offset: f64| -> Result<()> {
@@ -968,6 +1012,7 @@ impl FileModel {
             residual,
             names,
             meta,
+            clips,
         })
     }
 }

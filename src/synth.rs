@@ -152,6 +152,7 @@ pub fn face() -> Animation {
             times,
             weights,
             interpolation: crate::model::Interpolation::Linear,
+            clips: Vec::new(),
         },
     }
 }
@@ -275,6 +276,7 @@ pub fn mini(frames: bool) -> Animation {
             times: times.clone(),
             weights,
             interpolation: crate::model::Interpolation::Linear,
+            clips: Vec::new(),
         },
     };
     if !frames {

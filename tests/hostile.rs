@@ -403,6 +403,7 @@ fn resampling_bounds_keys_times_weights() {
             times: vec![0.0, 1000.0],
             weights: vec![vec![0.0; k]; 2],
             interpolation: fxz::io::Interpolation::Linear,
+            clips: Vec::new(),
         },
     };
     let mut b = a.clone();

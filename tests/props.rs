@@ -262,6 +262,7 @@ proptest! {
                 times: vec![0.0, 0.5, 1.0],
                 weights: vec![vec![0.0, 0.5, 1.0], vec![1.0, 0.2, 0.0], vec![0.3, 0.3, 0.3]],
                 interpolation: fxz::io::Interpolation::Linear,
+                clips: Vec::new(),
             }
         };
         let a = Animation { source: "prop".into(), rest: v.clone(), triangles: t, content };

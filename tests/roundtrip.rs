@@ -511,3 +511,62 @@ fn keys_at_two_rates_are_stored_on_a_grid() {
         );
     }
 }
+
+#[test]
+fn named_clips_survive_encode_decode_and_the_glb() {
+    // Two glTF animations driving one mesh: "talk" and "blink".
+    let a = fxz::synth::mini(false);
+    let glb = fxz::io::glb::from_animation(&a).unwrap();
+    let jl = u32::from_le_bytes([glb[12], glb[13], glb[14], glb[15]]) as usize;
+    let mut json: serde_json::Value = serde_json::from_slice(&glb[20..20 + jl]).unwrap();
+    let bin = glb[20 + jl + 8..].to_vec();
+    let mut second = json["animations"][0].clone();
+    second["name"] = serde_json::json!("blink");
+    json["animations"][0]["name"] = serde_json::json!("talk");
+    json["animations"].as_array_mut().unwrap().push(second);
+    let two = fxz::io::glb::container(&json, &bin).unwrap();
+    let read = fxz::io::gltf::parse(&two, None, "two.glb", &Default::default()).unwrap();
+    let fxz::io::Content::Targets { clips, times, .. } = &read.content else {
+        unreachable!()
+    };
+    let keys = times.len() / 2;
+    assert_eq!(clips.len(), 2);
+    assert_eq!((clips[0].name.as_str(), clips[0].first_key), ("talk", 0));
+    assert_eq!(
+        (clips[1].name.as_str(), clips[1].first_key),
+        ("blink", keys)
+    );
+    let opts = fxz::encode::EncodeOptions {
+        max_error: Some(1e-3),
+        control_points: Some(8),
+        ..Default::default()
+    };
+    let (bytes, _) = fxz::encode::encode(&read, &opts, |_| {}).unwrap();
+    let dec = fxz::Decoder::new(&bytes).unwrap();
+    let c = dec.clips();
+    assert_eq!(c.len(), 2);
+    assert_eq!(c[1].name, "blink");
+    assert_eq!((c[1].first_key, c[1].key_count), (keys, keys));
+    // sample_clip(1, 0) is clip 1's first key; past its end it holds its last key, never
+    // running into another clip.
+    let n = dec.vertex_count();
+    let (mut s, mut f) = (vec![0.0f32; 3 * n], vec![0.0f32; 3 * n]);
+    dec.sample_clip(1, 0.0, &mut s).unwrap();
+    dec.decode_frame(keys, &mut f).unwrap();
+    assert_eq!(s, f);
+    dec.sample_clip(0, 1e6, &mut s).unwrap();
+    dec.decode_frame(keys - 1, &mut f).unwrap();
+    assert_eq!(s, f);
+    assert!(dec.sample_clip(2, 0.0, &mut s).is_err());
+    // A glb of the decoded animation has one animation per clip, by name.
+    let back = fxz::io::glb::from_animation(&read).unwrap();
+    let jl = u32::from_le_bytes([back[12], back[13], back[14], back[15]]) as usize;
+    let j: serde_json::Value = serde_json::from_slice(&back[20..20 + jl]).unwrap();
+    let names: Vec<&str> = j["animations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["talk", "blink"]);
+}

@@ -133,7 +133,7 @@ struct InputArgs {
     #[arg(long)]
     mesh: Option<String>,
     /// glTF: the animation to read, by name or index (default: every animation that drives
-    /// the mesh, back to back).
+    /// the mesh, back to back, each kept as a named clip).
     #[arg(long)]
     animation: Option<String>,
     /// Frame rate: times of a vertex cache's or OBJ sequence's frames (replacing the file's
@@ -1455,6 +1455,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                     "diagonal": info.diagonal, "file_bytes": info.file_bytes, "names": info.names,
                     "sections": info.sections.iter().map(|s| serde_json::json!({"tag": s.tag, "required": s.required, "stored": s.stored_len, "raw": s.raw_len})).collect::<Vec<_>>(),
                     "meta": info.meta.as_deref().and_then(|m| serde_json::from_str::<serde_json::Value>(m).ok()),
+                    "clips": info.clips.iter().map(|c| serde_json::json!({"name": c.name, "first_key": c.first_key, "keys": c.key_count, "start": c.start, "end": c.end})).collect::<Vec<_>>(),
                 });
                 emit_json("info", o, json)?;
             }
@@ -1500,6 +1501,16 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                         s.stored_len,
                         s.raw_len,
                         if s.required { "" } else { " (optional)" }
+                    );
+                }
+                for c in &info.clips {
+                    say!(
+                        "clip       {} (keys {}..{}, {:.3} s to {:.3} s)",
+                        printable(&c.name),
+                        c.first_key,
+                        c.first_key + c.key_count,
+                        c.start,
+                        c.end
                     );
                 }
                 if !info.names.is_empty() {
@@ -1927,6 +1938,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                     times: &times,
                     weights: &weights,
                     one_hot: false,
+                    clips: &[],
                     interpolation: "LINEAR",
                     normals: true,
                     normal_of: &[],
@@ -2356,7 +2368,13 @@ fn decoded_glb(dec: &Decoder) -> Result<Vec<u8>, Error> {
         (names, targets, Vec::new(), "STEP")
     };
     let one_hot = weights.is_empty();
+    let clips: Vec<(String, usize)> = dec
+        .clips()
+        .iter()
+        .map(|c| (c.name.clone(), c.first_key))
+        .collect();
     fxz::io::glb::write(&fxz::io::glb::GlbAnimation {
+        clips: &clips,
         positions: &rest,
         triangles: &tris,
         names: &names,

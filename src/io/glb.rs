@@ -23,6 +23,9 @@ pub struct GlbAnimation<'a> {
     /// Ignore `weights`: key f shows target f alone (one target per frame), written as a
     /// sparse accessor without ever building the F × F matrix.
     pub one_hot: bool,
+    /// Named clips (name, first key), in key order: one glTF animation each, all starting
+    /// at the first key's time. Empty: one animation named "fxz".
+    pub clips: &'a [(String, usize)],
     /// `"LINEAR"` or `"STEP"`.
     pub interpolation: &'a str,
     /// Write vertex normals of the rest pose and normal deltas for every target.
@@ -240,17 +243,43 @@ pub fn write(a: &GlbAnimation<'_>) -> Result<Vec<u8>> {
         "meshes": [mesh],
     });
     if !a.times.is_empty() && !a.targets.is_empty() {
-        let input = b.scalars(a.times, true);
-        let output = if a.one_hot {
-            b.one_hot(a.times.len(), a.targets.len())
+        let whole = [("fxz".to_string(), 0usize)];
+        let clips = if a.clips.is_empty() || a.one_hot {
+            &whole[..]
         } else {
-            b.weights(a.weights)
+            a.clips
         };
-        doc["animations"] = json!([{
-            "name": "fxz",
-            "samplers": [{"input": input, "output": output, "interpolation": a.interpolation}],
-            "channels": [{"sampler": 0, "target": {"node": 0, "path": "weights"}}]
-        }]);
+        let mut anims = Vec::new();
+        for (ci, (name, first)) in clips.iter().enumerate() {
+            let end = clips
+                .get(ci + 1)
+                .map_or(a.times.len(), |c| c.1)
+                .min(a.times.len());
+            let first = (*first).min(end);
+            if first == end {
+                continue;
+            }
+            // Every clip starts where the first does (glTF clips usually share a start,
+            // often 0 or one frame in), which is also how readers lay them back to back.
+            let input = if clips.len() > 1 {
+                let shift = a.times[first] - a.times[0];
+                let t: Vec<f32> = a.times[first..end].iter().map(|&t| t - shift).collect();
+                b.scalars(&t, true)
+            } else {
+                b.scalars(a.times, true)
+            };
+            let output = if a.one_hot {
+                b.one_hot(a.times.len(), a.targets.len())
+            } else {
+                b.weights(&a.weights[first..end])
+            };
+            anims.push(json!({
+                "name": name,
+                "samplers": [{"input": input, "output": output, "interpolation": a.interpolation}],
+                "channels": [{"sampler": 0, "target": {"node": 0, "path": "weights"}}]
+            }));
+        }
+        doc["animations"] = json!(anims);
     }
     while !b.bin.len().is_multiple_of(4) {
         b.bin.push(0);
@@ -309,6 +338,7 @@ type Tracks<'a> = (
     &'a [f64],
     &'a [Vec<f32>],
     Interpolation,
+    Vec<(String, usize)>,
 );
 
 /// A glb of an [`Animation`]: its rest pose and morph targets with their weight track
@@ -319,19 +349,25 @@ type Tracks<'a> = (
 /// As [`container`].
 pub fn from_animation(a: &Animation) -> Result<Vec<u8>> {
     let rest: Vec<[f32; 3]> = a.rest.iter().map(|p| p.map(|x| x as f32)).collect();
-    let (names, targets, times, weights, interpolation): Tracks<'_> = match &a.content {
+    let (names, targets, times, weights, interpolation, clips): Tracks<'_> = match &a.content {
         Content::Targets {
             names,
             deltas,
             times,
             weights,
             interpolation,
+            clips,
+            ..
         } => (
             &names[..],
             &deltas[..],
             &times[..],
             &weights[..],
             *interpolation,
+            clips
+                .iter()
+                .map(|c| (c.name.clone(), c.first_key))
+                .collect(),
         ),
         Content::Frames { .. } => return static_mesh(&rest, &a.triangles),
     };
@@ -344,6 +380,7 @@ pub fn from_animation(a: &Animation) -> Result<Vec<u8>> {
         times: &times,
         weights,
         one_hot: false,
+        clips: &clips,
         interpolation: match interpolation {
             Interpolation::Step => "STEP",
             Interpolation::Linear => "LINEAR",
@@ -366,6 +403,7 @@ pub fn static_mesh(positions: &[[f32; 3]], triangles: &[[u32; 3]]) -> Result<Vec
         times: &[],
         weights: &[],
         one_hot: false,
+        clips: &[],
         interpolation: "LINEAR",
         normals: false,
         normal_of: &[],

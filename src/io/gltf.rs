@@ -796,9 +796,9 @@ impl Doc<'_> {
                     .unwrap_or_else(|| format!("target_{k}"))
             })
             .collect();
-        let (times, weights, interpolation) = match node {
+        let (times, weights, interpolation, clips) = match node {
             Some(n) => self.weight_tracks(n, target_count, opts)?,
-            None => (Vec::new(), Vec::new(), Interpolation::Linear),
+            None => (Vec::new(), Vec::new(), Interpolation::Linear, Vec::new()),
         };
         Ok(Animation {
             source: self.name.to_string(),
@@ -810,6 +810,7 @@ impl Doc<'_> {
                 times,
                 weights,
                 interpolation,
+                clips,
             },
         })
     }
@@ -819,12 +820,7 @@ impl Doc<'_> {
     /// interval finely enough that linear interpolation stays within [`CUBIC_TOLERANCE`] of
     /// the spline (the chord bound h²/8 · max|p''|, exact for a cubic's linear second
     /// derivative).
-    fn weight_tracks(
-        &self,
-        node: usize,
-        k: usize,
-        opts: &Options,
-    ) -> Result<(Vec<f64>, Vec<Vec<f32>>, Interpolation)> {
+    fn weight_tracks(&self, node: usize, k: usize, opts: &Options) -> Result<WeightTrack> {
         let anims = self.json["animations"]
             .as_array()
             .cloned()
@@ -844,6 +840,7 @@ impl Doc<'_> {
         let mut weights: Vec<Vec<f32>> = Vec::new();
         let mut offset = 0.0f64;
         let mut kept: Option<(Interpolation, usize)> = None;
+        let mut clips = Vec::new();
         let row_bytes = 4 * k as u64 + 32;
         for (ai, a) in anims.iter().enumerate() {
             if let Some(sel) = &opts.animation {
@@ -911,6 +908,12 @@ impl Doc<'_> {
                 } else {
                     offset - t[0] + 1.0 / 30.0
                 };
+                clips.push(super::Clip {
+                    name: a["name"]
+                        .as_str()
+                        .map_or_else(|| format!("animation_{ai}"), str::to_string),
+                    first_key: times.len(),
+                });
                 let value = |ki: usize, j: usize| v[ki * per + if cubic { k } else { 0 } + j];
                 for ki in 0..t.len() {
                     self.budget
@@ -968,9 +971,12 @@ impl Doc<'_> {
             }
         }
         let mode = kept.map_or(Interpolation::Linear, |(m, _)| m);
-        Ok((times, weights, mode))
+        Ok((times, weights, mode, clips))
     }
 }
+
+/// Key times, weights per key, interpolation and clips of a mesh's weight animations.
+type WeightTrack = (Vec<f64>, Vec<Vec<f32>>, Interpolation, Vec<super::Clip>);
 
 /// Largest weight deviation between a CUBICSPLINE track and the linear resampling of it
 /// that [`read`] returns.

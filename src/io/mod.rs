@@ -40,7 +40,19 @@ pub enum Content {
         weights: Vec<Vec<f32>>,
         /// How weights play between keys.
         interpolation: Interpolation,
+        /// Named clips (a glTF file's animations) back to back in the track, in key order;
+        /// empty: one unnamed clip.
+        clips: Vec<Clip>,
     },
+}
+
+/// A named part of a weight track: keys `first_key` up to the next clip's first key.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Clip {
+    /// The clip's name (a glTF animation's name, or `animation_N`).
+    pub name: String,
+    /// Index of its first key in the track.
+    pub first_key: usize,
 }
 
 /// A mesh with its animation, in file vertex order and model units.
@@ -202,11 +214,16 @@ impl Animation {
                 times,
                 weights,
                 interpolation,
+                clips,
                 ..
             } => {
                 let (Some(&t0), Some(&t1)) = (times.first(), times.last()) else {
                     return Ok(());
                 };
+                let starts: Vec<f64> = clips
+                    .iter()
+                    .map(|c| times.get(c.first_key).copied().unwrap_or(t1))
+                    .collect();
                 let count = ((t1 - t0) * fps).floor() + 1.0;
                 if !(count <= max_keys as f64) {
                     return Err(Error::InvalidArgument(format!(
@@ -251,6 +268,11 @@ impl Animation {
                     nt.push(t);
                     nw.push(w);
                 }
+                // Each clip starts at the first resampled key at or after its old start.
+                for (c, &st) in clips.iter_mut().zip(&starts) {
+                    c.first_key = nt.partition_point(|&t| t < st - 1e-9);
+                }
+                clips.dedup_by(|b, a| b.first_key == a.first_key);
                 *times = nt;
                 *weights = nw;
             }
