@@ -989,6 +989,17 @@ fn interp_name(m: Interpolation) -> &'static str {
     }
 }
 
+/// A document of JSON alone (no buffers read): for choosing meshes and walking nodes.
+fn json_only(name: &str, json: Value) -> Doc<'_> {
+    Doc {
+        name,
+        json,
+        buffers: Vec::new(),
+        meshopt: Default::default(),
+        budget: Budget::new(0),
+    }
+}
+
 /// The JSON of a `.glb` and its binary chunk, and the index of the mesh [`read`] would pick
 /// with `opts`.
 ///
@@ -1005,13 +1016,7 @@ pub(crate) fn glb_json(
     let (json_bytes, bin) = split_glb(bytes, name)?;
     let json: Value =
         serde_json::from_slice(json_bytes).map_err(|e| err(name, format!("invalid JSON: {e}")))?;
-    let doc = Doc {
-        name,
-        json,
-        buffers: Vec::new(),
-        meshopt: Default::default(),
-        budget: Budget::new(0),
-    };
+    let doc = json_only(name, json);
     let chosen = doc.chosen_mesh(opts)?;
     Ok((
         doc.json,
@@ -1053,20 +1058,8 @@ pub fn replace_target_attributes(
     attribute: &str,
     deltas: &[Vec<[f32; 3]>],
 ) -> Result<Vec<u8>> {
-    if !bytes.starts_with(b"glTF") {
-        return Err(err(name, "a template must be a .glb (binary glTF)"));
-    }
-    let (json_bytes, bin) = split_glb(bytes, name)?;
-    let json: Value =
-        serde_json::from_slice(json_bytes).map_err(|e| err(name, format!("invalid JSON: {e}")))?;
-    let doc = Doc {
-        name,
-        json,
-        buffers: Vec::new(),
-        meshopt: Default::default(),
-        budget: Budget::new(0),
-    };
-    let chosen = doc.chosen_mesh(opts)?;
+    let (json, bin, chosen) = glb_json(bytes, name, opts)?;
+    let doc = json_only(name, json);
     let node = doc.json["nodes"].as_array().and_then(|ns| {
         ns.iter()
             .position(|n| n["mesh"].as_u64() == Some(chosen as u64))
@@ -1126,7 +1119,7 @@ pub fn replace_target_attributes(
             format!("mesh {chosen} has {total} vertices, the .fxz {}", d.len()),
         ));
     }
-    let mut bin = bin.map(<[u8]>::to_vec).unwrap_or_default();
+    let mut bin = bin;
     let mut views = json["bufferViews"].as_array().cloned().unwrap_or_default();
     let mut accessors = json["accessors"].as_array().cloned().unwrap_or_default();
     let mut base = 0usize;

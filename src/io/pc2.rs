@@ -212,14 +212,7 @@ pub fn write_mdd_to(
     for k in 0..frames {
         w.write_all(&(k as f32 / fps).to_be_bytes())?;
     }
-    let mut buf = Vec::with_capacity(12 * points);
-    for fr in data {
-        check_frame(&fr, points)?;
-        buf.clear();
-        buf.extend(fr.iter().flat_map(|x| x.to_be_bytes()));
-        w.write_all(&buf)?;
-    }
-    Ok(())
+    write_frames(w, points, data, f32::to_be_bytes)
 }
 
 /// Streams a PC2 (start frame 0, sample rate 1) to `w`, one frame at a time.
@@ -239,11 +232,22 @@ pub fn write_to(
     w.write_all(&0f32.to_le_bytes())?;
     w.write_all(&1f32.to_le_bytes())?;
     w.write_all(&(f as i32).to_le_bytes())?;
+    write_frames(w, points, data, f32::to_le_bytes)
+}
+
+/// Writes each frame (3 · `points` floats, checked) in the byte order `bytes` gives, one
+/// frame buffered at a time.
+fn write_frames(
+    w: &mut impl Write,
+    points: usize,
+    data: impl Iterator<Item = Vec<f32>>,
+    bytes: fn(f32) -> [u8; 4],
+) -> std::io::Result<()> {
     let mut buf = Vec::with_capacity(12 * points);
     for fr in data {
         check_frame(&fr, points)?;
         buf.clear();
-        buf.extend(fr.iter().flat_map(|x| x.to_le_bytes()));
+        buf.extend(fr.iter().flat_map(|&x| bytes(x)));
         w.write_all(&buf)?;
     }
     Ok(())

@@ -6,6 +6,7 @@
 // Usage (repository root, after bash web/build.sh): node web/test/node.mjs [--pc2 F.fxz R.pc2]
 import { readFileSync } from "node:fs";
 import { FxzDecoder } from "../index.js";
+import { crc32, le } from "./crc.js";
 
 const root = new URL("../../", import.meta.url);
 const read = (p) => new Uint8Array(readFileSync(new URL(p, root)));
@@ -16,24 +17,6 @@ const check = (ok, what) => {
     console.error(`FAIL: ${what}`);
   }
 };
-
-const table = new Uint32Array(256).map((_, n) => {
-  let c = n;
-  for (let k = 0; k < 8; k++) c = c & 1 ? 0xedb88320 ^ (c >>> 1) : c >>> 1;
-  return c >>> 0;
-});
-function crc32(bytes) {
-  let c = 0xffffffff;
-  for (const b of bytes) c = table[(c ^ b) & 0xff] ^ (c >>> 8);
-  return (c ^ 0xffffffff) >>> 0;
-}
-// Little-endian f32 bytes (the CRCs are over those, whatever the host's byte order).
-function le(f32) {
-  const out = new Uint8Array(f32.length * 4);
-  const v = new DataView(out.buffer);
-  f32.forEach((x, i) => v.setFloat32(4 * i, x, true));
-  return out;
-}
 
 async function throws(f, what) {
   try {

@@ -7,6 +7,7 @@ import { GLTFLoader } from "three/addons/loaders/GLTFLoader.js";
 import { MeshoptDecoder } from "three/addons/libs/meshopt_decoder.module.js";
 import { FxzDecoder } from "/web/index.js";
 import { fxzToThree, applyToGltfMesh, FxzGltfPlugin } from "/web/three.js";
+import { crc32, le } from "/web/test/crc.js";
 
 const result = { checks: [], timings: {} };
 const check = (ok, what) => result.checks.push({ ok: !!ok, what });
@@ -67,22 +68,6 @@ function checkClip(dec, label) {
   check(worst <= 1e-5 * size, `${label}: AnimationMixer between keys = dec.sample(t) (max diff ${worst.toExponential(2)}, extent ${size.toFixed(3)})`);
 }
 
-const table = new Uint32Array(256).map((_, n) => {
-  let c = n;
-  for (let k = 0; k < 8; k++) c = c & 1 ? 0xedb88320 ^ (c >>> 1) : c >>> 1;
-  return c >>> 0;
-});
-function crc32(bytes) {
-  let c = 0xffffffff;
-  for (const b of bytes) c = table[(c ^ b) & 0xff] ^ (c >>> 8);
-  return (c ^ 0xffffffff) >>> 0;
-}
-function le(f32) {
-  const out = new Uint8Array(f32.length * 4);
-  const v = new DataView(out.buffer);
-  f32.forEach((x, i) => v.setFloat32(4 * i, x, true));
-  return out;
-}
 
 // Draws `positions` (with the decoder's triangles) into a fixed camera and returns the RGBA
 // pixels; the same renderer, scene and camera for every call.
