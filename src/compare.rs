@@ -212,20 +212,7 @@ fn displacement_at(a: &Animation, f: usize, t: f64, how: Sampling) -> Result<Vec
             weights,
             ..
         } if !times.is_empty() && matches!(how, Sampling::ByTime) => {
-            let k = times.partition_point(|&x| x <= t);
-            let w: Vec<f64> = if k == 0 {
-                weights[0].iter().map(|&x| x as f64).collect()
-            } else if k >= times.len() {
-                weights[times.len() - 1].iter().map(|&x| x as f64).collect()
-            } else {
-                let (t0, t1) = (times[k - 1], times[k]);
-                let s = if t1 > t0 { (t - t0) / (t1 - t0) } else { 0.0 };
-                weights[k - 1]
-                    .iter()
-                    .zip(&weights[k])
-                    .map(|(&a, &b)| a as f64 + s * (b as f64 - a as f64))
-                    .collect()
-            };
+            let w = crate::io::weights_at(times, weights, t, crate::io::Interpolation::Linear);
             let n = a.vertex_count();
             let mut out = vec![0.0f64; 3 * n];
             for (d, &wk) in deltas.iter().zip(&w) {

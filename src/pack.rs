@@ -262,6 +262,8 @@ pub fn unpack(glb: &[u8], name: &str, opts: &Options) -> Result<Vec<u8>> {
     let dec = Decoder::new(&fxz).map_err(|e| err(name, format!("{FXZ_EXTENSION} payload: {e}")))?;
     let (mut doc, bin, _) = gltf::glb_json(glb, name, opts)?;
     check_fit(&doc, name, chosen, &dec)?;
+    let normals_derived =
+        doc["meshes"][chosen]["extensions"][FXZ_EXTENSION]["normals"].as_str() == Some("derived");
     let deltas = decoded_deltas(&dec)?;
     // glTF forbids empty extension objects and arrays: remove what becomes empty.
     if let Some(m) = doc["meshes"][chosen].as_object_mut() {
@@ -287,7 +289,7 @@ pub fn unpack(glb: &[u8], name: &str, opts: &Options) -> Result<Vec<u8>> {
         ..opts.clone()
     };
     let mut restored = gltf::replace_targets(&plain, name, &mesh_space, &deltas)?;
-    if doc_normals_derived(glb, name, opts)? {
+    if normals_derived {
         let normals = derived_normal_deltas(&dec, &deltas);
         restored =
             gltf::replace_target_attributes(&restored, name, &mesh_space, "NORMAL", &normals)?;
@@ -295,11 +297,6 @@ pub fn unpack(glb: &[u8], name: &str, opts: &Options) -> Result<Vec<u8>> {
     let (mut doc, bin, _) = gltf::glb_json(&restored, name, &mesh_space)?;
     let bin = compact(&mut doc, &bin, name)?;
     crate::io::glb::container(&doc, &bin)
-}
-
-fn doc_normals_derived(glb: &[u8], name: &str, opts: &Options) -> Result<bool> {
-    let (doc, _, chosen) = gltf::glb_json(glb, name, opts)?;
-    Ok(doc["meshes"][chosen]["extensions"][FXZ_EXTENSION]["normals"].as_str() == Some("derived"))
 }
 
 /// NORMAL target deltas derived from decoded positions: area-weighted vertex normals of

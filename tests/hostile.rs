@@ -674,14 +674,7 @@ fn bad_inputs_are_named_as_input_problems() {
         b[24..28].copy_from_slice(&rate.to_le_bytes());
         let p = d.join("c.pc2");
         std::fs::write(&p, &b).unwrap();
-        let r = fxz::io::read(&p, Some(&obj));
-        let e = match r {
-            Ok(a) => fxz::encode::encode(&a, &opts, |_| {})
-                .map(|_| ())
-                .unwrap_err()
-                .to_string(),
-            Err(e) => e.to_string(),
-        };
+        let e = read_or_encode_error(&p, &obj, &opts);
         assert!(
             e.contains("c.pc2") && e.contains("PC2"),
             "{start} {rate}: {e}"
@@ -691,17 +684,22 @@ fn bad_inputs_are_named_as_input_problems() {
     b[12..16].copy_from_slice(&0f32.to_be_bytes());
     let p = d.join("c.mdd");
     std::fs::write(&p, &b).unwrap();
-    let e = match fxz::io::read(&p, Some(&obj)) {
-        Ok(a) => fxz::encode::encode(&a, &opts, |_| {})
-            .map(|_| ())
-            .unwrap_err()
-            .to_string(),
-        Err(e) => e.to_string(),
-    };
+    let e = read_or_encode_error(&p, &obj, &opts);
     assert!(
         e.contains("c.mdd") && e.contains("key times must increase"),
         "{e}"
     );
+}
+
+/// The error reading the cache `p` (rest mesh `obj`), or encoding it if it reads.
+fn read_or_encode_error(p: &Path, obj: &Path, opts: &fxz::encode::EncodeOptions) -> String {
+    match fxz::io::read(p, Some(obj)) {
+        Ok(a) => fxz::encode::encode(&a, opts, |_| {})
+            .map(|_| ())
+            .unwrap_err()
+            .to_string(),
+        Err(e) => e.to_string(),
+    }
 }
 
 #[test]

@@ -1352,16 +1352,23 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                 );
                 return Ok(ExitCode::SUCCESS);
             }
-            // The output's size follows from the header's counts: refuse before opening.
-            let info = fxz::decode::read_info(&bytes, &fxz::Limits::default())
-                .map_err(|e| in_file(&input, e))?;
-            let (v, f) = (info.vertex_count, info.frame_count);
+            // A cache's size follows from the header's counts: refuse before opening (the
+            // glb's is checked on the open decoder; no second parse for it).
             let predicted = match ext.as_str() {
-                "pc2" => Some(fxz::io::pc2::pc2_size(v, f)),
-                "mdd" => Some(fxz::io::pc2::mdd_size(v, f)),
+                "pc2" | "mdd" => {
+                    let info = fxz::decode::read_info(&bytes, &fxz::Limits::default())
+                        .map_err(|e| in_file(&input, e))?;
+                    let (v, f) = (info.vertex_count, info.frame_count);
+                    let size = if ext == "pc2" {
+                        fxz::io::pc2::pc2_size(v, f)
+                    } else {
+                        fxz::io::pc2::mdd_size(v, f)
+                    };
+                    Some((size, v, f))
+                }
                 _ => None,
             };
-            if let Some(p) = predicted.filter(|&p| p > max_output) {
+            if let Some((p, v, f)) = predicted.filter(|&(p, _, _)| p > max_output) {
                 return Err(Error::InvalidArgument(format!(
                     "{}: {v} vertices × {f} frames make a {p}-byte {ext}, more than --max-output {max_output}",
                     input.display()
@@ -1419,7 +1426,7 @@ fn run(cli: Cli) -> Result<ExitCode, Error> {
                     say!(
                         "wrote {} ({} bytes, {f} frames)",
                         output.display(),
-                        predicted.unwrap_or(0)
+                        predicted.map_or(0, |p| p.0)
                     );
                     return Ok(ExitCode::SUCCESS);
                 }
@@ -2293,7 +2300,7 @@ fn parse_size(s: &str) -> Result<u64, Error> {
 fn decoded_glb_size(dec: &Decoder) -> Result<u64, Error> {
     let (v, t, f) = (
         dec.vertex_count() as u64,
-        dec.output_triangles().len() as u64,
+        dec.info().triangle_count as u64,
         dec.frame_count() as u64,
     );
     let m = dec.info().control_points as u64;

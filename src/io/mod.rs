@@ -18,6 +18,33 @@ pub const MAX_WEIGHT: f32 = 1e6;
 /// Most weights (keys × targets) a resampled track may hold: 64 Mi, 256 MiB of f32.
 pub const MAX_RESAMPLED_WEIGHTS: usize = 64 << 20;
 
+/// The weights of a track at time `t`: held before the first and after the last key,
+/// linear between keys or held for STEP. `times` is non-empty, one row of `weights` a key.
+pub fn weights_at(
+    times: &[f64],
+    weights: &[Vec<f32>],
+    t: f64,
+    interpolation: Interpolation,
+) -> Vec<f64> {
+    let k = times.partition_point(|&x| x <= t);
+    if k == 0 {
+        weights[0].iter().map(|&x| x as f64).collect()
+    } else if k >= times.len() || interpolation == Interpolation::Step {
+        weights[k.min(times.len()) - 1]
+            .iter()
+            .map(|&x| x as f64)
+            .collect()
+    } else {
+        let (t0, t1) = (times[k - 1], times[k]);
+        let s = if t1 > t0 { (t - t0) / (t1 - t0) } else { 0.0 };
+        weights[k - 1]
+            .iter()
+            .zip(&weights[k])
+            .map(|(&a, &b)| a as f64 + s * (b as f64 - a as f64))
+            .collect()
+    }
+}
+
 /// What moves the mesh.
 #[derive(Debug, Clone)]
 pub enum Content {
@@ -149,23 +176,7 @@ impl Animation {
         if times.is_empty() {
             return None;
         }
-        let k = times.partition_point(|&x| x <= t);
-        let w: Vec<f64> = if k == 0 {
-            weights[0].iter().map(|&x| x as f64).collect()
-        } else if k >= times.len() || *interpolation == Interpolation::Step {
-            weights[k.min(times.len()) - 1]
-                .iter()
-                .map(|&x| x as f64)
-                .collect()
-        } else {
-            let (t0, t1) = (times[k - 1], times[k]);
-            let s = (t - t0) / (t1 - t0);
-            weights[k - 1]
-                .iter()
-                .zip(&weights[k])
-                .map(|(&a, &b)| a as f64 + s * (b as f64 - a as f64))
-                .collect()
-        };
+        let w = weights_at(times, weights, t, *interpolation);
         let mut out: Vec<f64> = self.rest.iter().flatten().copied().collect();
         for (d, &wk) in deltas.iter().zip(&w) {
             if wk == 0.0 {
