@@ -1,10 +1,10 @@
 //! `fxz analyze`: how well the paper's representation alone (basis + fitted parameters, no
 //! residual) reproduces an animation, for several control-point counts, with stage timings.
 
+use crate::animation::Animation;
 use crate::error::Result;
 use crate::fit::metrics::{ErrorAccumulator, ErrorReport};
 use crate::fit::{Fitter, basis_mat};
-use crate::io::Animation;
 use crate::mesh::WeldOptions;
 use crate::mesh::operator::Energy;
 use crate::prepare::{Mode, frames_from_columns, prepare};

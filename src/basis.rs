@@ -39,21 +39,31 @@ impl Basis {
         &self.data
     }
 
+    /// Row i of `B · P`, `Σ_k B[i,k] · p(k)` summed in k order: the one reconstruction
+    /// kernel of every decoder path and [`Basis::apply_add`], so all give the same floats.
+    /// `p(k)` is control point k's displacement.
+    #[inline]
+    pub fn row_dot(&self, i: usize, p: impl Fn(usize) -> [f64; 3]) -> [f64; 3] {
+        let mut s = [0.0f64; 3];
+        for (k, b) in self.row(i).iter().enumerate() {
+            let pk = p(k);
+            s[0] += b * pk[0];
+            s[1] += b * pk[1];
+            s[2] += b * pk[2];
+        }
+        s
+    }
+
     /// Adds `B · p` to `out` for one frame: `p` is m × 3 row-major (control point k's
     /// displacement at `p[3k..3k+3]`), `out` is n × 3.
     pub fn apply_add(&self, p: &[f64], out: &mut [f64]) {
         debug_assert_eq!(p.len(), self.m * 3);
         debug_assert_eq!(out.len(), self.n * 3);
-        for (row, o) in self.data.chunks_exact(self.m).zip(out.chunks_exact_mut(3)) {
-            let (mut x, mut y, mut z) = (0.0, 0.0, 0.0);
-            for (b, pk) in row.iter().zip(p.chunks_exact(3)) {
-                x += b * pk[0];
-                y += b * pk[1];
-                z += b * pk[2];
-            }
-            o[0] += x;
-            o[1] += y;
-            o[2] += z;
+        for (i, o) in out.chunks_exact_mut(3).enumerate() {
+            let s = self.row_dot(i, |k| [p[3 * k], p[3 * k + 1], p[3 * k + 2]]);
+            o[0] += s[0];
+            o[1] += s[1];
+            o[2] += s[2];
         }
     }
 }

@@ -22,7 +22,7 @@ pub fn blend_parameters(
     weights: &[f64],
     importance: Option<&[f64]>,
 ) -> Result<Vec<f32>> {
-    let model = dec.model();
+    let model = dec.file_model();
     if model.mode != Mode::Expressions {
         return Err(Error::InvalidArgument(
             "blending needs an expressions-mode file".into(),
@@ -118,7 +118,7 @@ pub fn blend_model(
     name: &str,
 ) -> Result<FileModel> {
     // Validates the arguments the same way.
-    let model = dec.model();
+    let model = dec.file_model();
     if model.mode != Mode::Expressions {
         return Err(Error::InvalidArgument(
             "blending needs an expressions-mode file".into(),
@@ -196,4 +196,30 @@ fn blended_parameters(model: &FileModel, weights: &[f64], importance: Option<&[f
         }
     }
     p
+}
+/// [`blend_model`] written as `.fxz` bytes, with the largest coordinate deviation of the
+/// written file's pose from the exact blend ([`blend_parameters`]), measured on the bytes as
+/// written so the figure a caller reports is the truth.
+///
+/// # Errors
+/// As [`blend_model`], and the writer's and reader's errors.
+#[cfg(feature = "encoder")]
+pub fn blend_file(
+    dec: &Decoder,
+    weights: &[f64],
+    importance: Option<&[f64]>,
+    name: &str,
+) -> Result<(Vec<u8>, f64)> {
+    let exact = blend_parameters(dec, weights, importance)?;
+    let bytes =
+        crate::container::write(&blend_model(dec, weights, importance, name)?.to_sections())?;
+    let back = Decoder::new(&bytes)?;
+    let mut got = vec![0.0f32; back.vertex_count() * 3];
+    back.target_shape(0, &mut got)?;
+    let worst = got
+        .iter()
+        .zip(&exact)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
+    Ok((bytes, f64::from(worst)))
 }

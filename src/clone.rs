@@ -7,9 +7,9 @@
 //! frame, applying, and moving back. The result is an [`Animation`] of the target mesh with
 //! the cloned targets and the source's weight tracks, ready for the encoder.
 
+use crate::animation::{Animation, Content};
 use crate::decode::Decoder;
 use crate::error::{Error, Result};
-use crate::io::{Animation, Content};
 use crate::mesh::Surface;
 use crate::mesh::operator::Energy;
 use crate::model::Mode;
@@ -103,7 +103,7 @@ pub fn clone_expressions(
     energy: Energy,
     fixed: &[u32],
 ) -> Result<Animation> {
-    let model = dec.model();
+    let model = dec.file_model();
     if model.mode != Mode::Expressions {
         return Err(Error::InvalidArgument(
             "cloning needs an expressions-mode source".into(),
@@ -111,7 +111,7 @@ pub fn clone_expressions(
     }
     if model.handles.as_slice() != source.control_points {
         return Err(Error::InvalidArgument(
-            "the source file's control points are not the source landmarks: encode it with --landmarks".into(),
+            "the source file's control points are not the source landmarks: encode it with the source landmarks as its control points".into(),
         ));
     }
     let m = source.control_points.len();
@@ -200,13 +200,62 @@ pub fn clone_expressions(
             clips: dec
                 .clips()
                 .iter()
-                .map(|c| crate::io::Clip {
+                .map(|c| crate::animation::Clip {
                     name: c.name.clone(),
                     first_key: c.first_key,
                 })
                 .collect(),
         },
     })
+}
+
+/// [`clone_expressions`] from landmark files: the source's control points (in its output
+/// order) and FAPU from `source`, the target mesh (`rest`, `triangles`) welded and its
+/// control points and FAPU from its landmarks. Returns the cloned animation, the target's
+/// control points in its file order (to encode it with) and the FAPU ratio target/source.
+///
+/// # Errors
+/// [`Error::Input`] naming a landmarks file whose vertex is out of range or that gives no
+/// FAPU; as [`clone_expressions`].
+pub fn clone_with_landmarks(
+    dec: &Decoder,
+    source: &crate::landmarks::Landmarks,
+    (rest, triangles, target): (&[[f64; 3]], &[[u32; 3]], &crate::landmarks::Landmarks),
+    energy: Energy,
+) -> Result<(Animation, Vec<u32>, f64)> {
+    let tsurf = Surface::weld(rest, triangles, &[], Default::default())?;
+    let src_cp = source.control_points_in(dec.output_map())?;
+    let tgt_cp = target.control_points_in(&tsurf.file_to_welded)?;
+    let src_surf = dec.surface()?;
+    let fapu = |lm: &crate::landmarks::Landmarks, pos: &[[f64; 3]]| -> Result<f64> {
+        lm.fapu(pos)?.ok_or_else(|| {
+            Error::input(
+                &lm.source,
+                "cloning needs a FAPU: an \"es\" pair (inner eye corners) or named landmarks",
+            )
+        })
+    };
+    let src_file_pos: Vec<[f64; 3]> = dec
+        .output_map()
+        .iter()
+        .map(|&w| src_surf.positions[w as usize])
+        .collect();
+    let src = Face {
+        surface: &src_surf,
+        control_points: &src_cp,
+        fapu: fapu(source, &src_file_pos)?,
+    };
+    let tgt = Face {
+        surface: &tsurf,
+        control_points: &tgt_cp,
+        fapu: fapu(target, rest)?,
+    };
+    let anim = clone_expressions(dec, &src, &tgt, energy, &[])?;
+    let handles = tgt_cp
+        .iter()
+        .map(|&w| tsurf.welded_to_file[w as usize])
+        .collect();
+    Ok((anim, handles, tgt.fapu / src.fapu))
 }
 
 /// An MPEG-4 face animation parameter unit, measured between named landmarks (labels as in

@@ -3,9 +3,9 @@
 //! input, or fxz's decoded glb against the original. Owns the vertex correspondence and the
 //! frame-by-frame error report, in the same metrics as `fxz encode` and `fxz verify`.
 
+use crate::animation::{Animation, Content};
 use crate::error::{Error, Result};
 use crate::fit::metrics::{ErrorAccumulator, ErrorReport};
-use crate::io::{Animation, Content};
 use std::collections::HashMap;
 
 /// How a candidate's vertices were matched to the reference's.
@@ -212,7 +212,12 @@ fn displacement_at(a: &Animation, f: usize, t: f64, how: Sampling) -> Result<Vec
             weights,
             ..
         } if !times.is_empty() && matches!(how, Sampling::ByTime) => {
-            let w = crate::io::weights_at(times, weights, t, crate::io::Interpolation::Linear);
+            let w = crate::animation::weights_at(
+                times,
+                weights,
+                t,
+                crate::animation::Interpolation::Linear,
+            );
             let n = a.vertex_count();
             let mut out = vec![0.0f64; 3 * n];
             for (d, &wk) in deltas.iter().zip(&w) {

@@ -271,7 +271,7 @@ fn rebuild_basis(model: &FileModel, rest: &[f64], limits: &Limits) -> Result<Bas
 }
 
 /// Expressions mode, implicit basis: `D_j = B P_j + R_j` for every target by 3·K direct
-/// solves (`BasisSolver::apply`) instead of m basis columns and a product; K × welded × 3.
+/// solves (`BasisSolver::apply`) instead of m basis columns and a product; welded × K × 3.
 #[cfg(feature = "solver")]
 fn implicit_targets(model: &FileModel, rest: &[f64], limits: &Limits) -> Result<Vec<f64>> {
     let (surface, solver, c) = implicit_solver(model, rest, limits)?;
@@ -289,16 +289,14 @@ fn implicit_targets(model: &FileModel, rest: &[f64], limits: &Limits) -> Result<
             }
         }
     }
-    let bp = solver.apply(&surface, &c, &p, 3 * k)?;
-    let mut t = vec![0.0f64; k * n * 3];
-    for j in 0..k {
+    let mut t = solver.apply(&surface, &c, &p, 3 * k)?;
+    // Already vertex-major (welded × K × 3): the layout the blend kernel reads.
+    if let Some(r) = &model.residual {
         for i in 0..n {
-            for a in 0..3 {
-                let mut x = bp[i * 3 * k + 3 * j + a];
-                if let Some(r) = &model.residual {
-                    x += dequantize(r.q[(j * n + i) * 3 + a], r.step);
+            for j in 0..k {
+                for a in 0..3 {
+                    t[(i * k + j) * 3 + a] += dequantize(r.q[(j * n + i) * 3 + a], r.step);
                 }
-                t[(j * n + i) * 3 + a] = x;
             }
         }
     }
@@ -308,7 +306,7 @@ fn implicit_targets(model: &FileModel, rest: &[f64], limits: &Limits) -> Result<
 #[cfg(not(feature = "solver"))]
 fn rebuild_basis(_: &FileModel, _: &[f64], _: &Limits) -> Result<Basis> {
     Err(Error::Unsupported(
-        "this file has an implicit basis, which needs the decoder's 'solver' feature (sparse Cholesky); rebuild fxz with --features solver or encode with --basis stored".into(),
+        "this file has an implicit basis, which needs the decoder's 'solver' feature (sparse Cholesky); build the decoder with the solver feature or encode the file with a stored basis".into(),
     ))
 }
 
@@ -320,7 +318,8 @@ pub struct Decoder {
     /// Built at open in frames mode; in expressions mode with an implicit basis the targets
     /// are solved for directly and `B` is rebuilt only if a caller asks for it.
     basis: std::sync::OnceLock<Basis>,
-    /// Expressions mode: reconstructed target displacements, K × welded × 3.
+    /// Expressions mode: reconstructed target displacements, vertex-major (welded × K × 3)
+    /// so that one vertex's blend reads one contiguous run.
     targets: Vec<f64>,
     /// The bounds it was opened with (a lazy basis rebuild stays within them).
     limits: Limits,
@@ -389,11 +388,13 @@ impl Decoder {
             targets: Vec::new(),
         };
         if d.model.mode == Mode::Expressions {
-            let n = d.model.welded_count();
-            let k = d.model.target_count as usize;
-            let mut t = vec![0.0f64; k * n * 3];
-            for j in 0..k {
-                d.column_displacement(j, &mut t[j * n * 3..(j + 1) * n * 3])?;
+            let (n, k) = (d.model.welded_count(), d.target_count());
+            let b = d.basis()?;
+            let mut t = vec![0.0f64; n * k * 3];
+            for w in 0..n {
+                for j in 0..k {
+                    t[(w * k + j) * 3..(w * k + j) * 3 + 3].copy_from_slice(&d.column_at(b, j, w));
+                }
             }
             d.targets = t;
         }
@@ -459,9 +460,46 @@ impl Decoder {
             .ok_or_else(|| Error::Solver("the basis could not be kept".into()))
     }
 
-    /// The parsed file model.
-    pub fn model(&self) -> &FileModel {
+    /// The parsed sections as the reader validated them: for conformance tools and the tests
+    /// that check the stored integers. Playback and export use the accessors below.
+    pub fn file_model(&self) -> &FileModel {
         &self.model
+    }
+
+    /// Output vertex → welded vertex (the file's vertex order onto the welded surface).
+    pub fn output_map(&self) -> &[u32] {
+        &self.model.map
+    }
+
+    /// Triangles over welded vertices (the surface the basis lives on).
+    pub fn welded_triangles(&self) -> &[[u32; 3]] {
+        &self.model.triangles
+    }
+
+    /// The bounding-box diagonal of the encoded animation (the unit of relative errors).
+    pub fn diagonal(&self) -> f64 {
+        self.model.diagonal
+    }
+
+    /// Whether the file stores a residual (frames mode: then `B · P_f` alone is not frame f).
+    pub fn has_residual(&self) -> bool {
+        self.model.residual.is_some()
+    }
+
+    /// Dequantised control-point displacements `P_c` of column c (a frame in frames mode, a
+    /// target in expressions mode), m × 3 row-major; `None` out of range.
+    pub fn parameters(&self, c: usize) -> Option<Vec<f64>> {
+        let m3 = self.model.handles.len() * 3;
+        let s = self.model.params.step;
+        Some(
+            self.model
+                .params
+                .q
+                .get(c * m3..(c + 1) * m3)?
+                .iter()
+                .map(|&q| dequantize(q, s))
+                .collect(),
+        )
     }
 
     /// For each welded vertex, the first output vertex that maps to it (every welded vertex
@@ -492,23 +530,71 @@ impl Decoder {
         self.model.times.at(f)
     }
 
-    /// `B P_c + R_c` for column c (target or frame), welded × 3.
-    fn column_displacement(&self, c: usize, out: &mut [f64]) -> Result<()> {
+    /// The reconstruction kernel (spec §6) for one column c (a frame, or a target) at welded
+    /// vertex w: `D_c[w] = Σ_k B[w,k] · (q_k · s) + R_c[w]`.
+    #[inline]
+    fn column_at(&self, b: &Basis, c: usize, w: usize) -> [f64; 3] {
         let m = self.model.handles.len();
-        let n = self.model.welded_count();
-        let ps = self.model.params.step;
-        let p: Vec<f64> = self.model.params.q[c * m * 3..(c + 1) * m * 3]
-            .iter()
-            .map(|&q| dequantize(q, ps))
-            .collect();
-        out.iter_mut().for_each(|x| *x = 0.0);
-        self.basis()?.apply_add(&p, out);
+        let (ps, q) = (
+            self.model.params.step,
+            &self.model.params.q[c * m * 3..(c + 1) * m * 3],
+        );
+        let mut d = b.row_dot(w, |k| {
+            [
+                dequantize(q[3 * k], ps),
+                dequantize(q[3 * k + 1], ps),
+                dequantize(q[3 * k + 2], ps),
+            ]
+        });
         if let Some(r) = &self.model.residual {
-            for (o, &q) in out.iter_mut().zip(&r.q[c * n * 3..(c + 1) * n * 3]) {
-                *o += dequantize(q, r.step);
+            let at = (c * self.model.welded_count() + w) * 3;
+            for a in 0..3 {
+                d[a] += dequantize(r.q[at + a], r.step);
             }
         }
-        Ok(())
+        d
+    }
+
+    /// The blend kernel at welded vertex w: `Σ_j weight(j) · D_j[w]`, summed in j order,
+    /// zero weights skipped.
+    #[inline]
+    fn blend_at(&self, weight: impl Fn(usize) -> f64, w: usize) -> [f64; 3] {
+        let k = self.target_count();
+        let mut d = [0.0f64; 3];
+        for (j, t) in self.targets[w * k * 3..(w + 1) * k * 3]
+            .chunks_exact(3)
+            .enumerate()
+        {
+            let x = weight(j);
+            if x != 0.0 {
+                d[0] += x * t[0];
+                d[1] += x * t[1];
+                d[2] += x * t[2];
+            }
+        }
+        d
+    }
+
+    /// Displacement of key f at welded vertex w; `b` is the basis in frames mode.
+    #[inline]
+    fn key_at(&self, b: Option<&Basis>, f: usize, w: usize) -> [f64; 3] {
+        match (b, &self.model.weights) {
+            (Some(b), _) => self.column_at(b, f, w),
+            (None, Some(q)) => {
+                let k = self.target_count();
+                let row = &q.q[f * k..(f + 1) * k];
+                self.blend_at(|j| dequantize(row[j], q.step), w)
+            }
+            (None, None) => [0.0; 3],
+        }
+    }
+
+    /// The basis a frame needs: frames mode only (built at open, so this cannot fail there).
+    fn frame_basis(&self) -> Result<Option<&Basis>> {
+        match self.model.mode {
+            Mode::Frames => self.basis().map(Some),
+            Mode::Expressions => Ok(None),
+        }
     }
 
     fn check_out(&self, out: &[f32]) -> Result<()> {
@@ -522,11 +608,15 @@ impl Decoder {
         Ok(())
     }
 
-    fn scatter(&self, welded_disp: &[f64], out: &mut [f32]) {
+    /// Writes `rest + disp(w)` for every output vertex (seam copies evaluate their welded
+    /// vertex again: a handful of rows, and no welded buffer to allocate).
+    #[inline]
+    fn write_positions(&self, out: &mut [f32], disp: impl Fn(usize) -> [f64; 3]) {
         for (o, &w) in out.chunks_exact_mut(3).zip(&self.model.map) {
             let w = w as usize;
+            let d = disp(w);
             for a in 0..3 {
-                o[a] = (self.rest[3 * w + a] + welded_disp[3 * w + a]) as f32;
+                o[a] = (self.rest[3 * w + a] + d[a]) as f32;
             }
         }
     }
@@ -554,9 +644,17 @@ impl Decoder {
 
     /// Expressions mode: reconstructed displacement of target j on the welded surface
     /// (welded × 3), or `None` out of range / in frames mode.
-    pub fn welded_target(&self, j: usize) -> Option<&[f64]> {
-        let n3 = self.model.welded_count() * 3;
-        self.targets.get(j * n3..(j + 1) * n3)
+    pub fn welded_target(&self, j: usize) -> Option<Vec<f64>> {
+        let k = self.target_count();
+        if j >= k || self.targets.is_empty() {
+            return None;
+        }
+        Some(
+            self.targets
+                .chunks_exact(3 * k)
+                .flat_map(|row| row[3 * j..3 * j + 3].iter().copied())
+                .collect(),
+        )
     }
 
     /// The welded rest surface the basis lives on (dequantised positions, the file's
@@ -611,50 +709,19 @@ impl Decoder {
     /// Displacement of frame f on the welded surface (welded × 3, f64); frames out of
     /// range give zeros.
     pub fn welded_frame(&self, f: usize) -> Vec<f64> {
-        if f >= self.frame_count() {
-            return vec![0.0; self.model.welded_count() * 3];
-        }
-        self.frame_welded(f)
-    }
-
-    /// Welded displacement of frame f (f64).
-    fn frame_welded(&self, f: usize) -> Vec<f64> {
         let n = self.model.welded_count();
-        let mut d = vec![0.0f64; n * 3];
-        match self.model.mode {
-            // Frames-mode decoders build B at open, so this cannot fail; zeros if it did.
-            Mode::Frames => {
-                if self.column_displacement(f, &mut d).is_err() {
-                    d.iter_mut().for_each(|x| *x = 0.0);
-                }
-            }
-            Mode::Expressions => {
-                let k = self.target_count();
-                if let Some(w) = &self.model.weights {
-                    let ws: Vec<f64> = w.q[f * k..(f + 1) * k]
-                        .iter()
-                        .map(|&q| dequantize(q, w.step))
-                        .collect();
-                    self.blend_welded(&ws, &mut d);
-                }
-            }
+        if f >= self.frame_count() {
+            return vec![0.0; n * 3];
         }
-        d
+        // Frames-mode decoders build B at open, so this cannot fail; zeros if it did.
+        let Ok(b) = self.frame_basis() else {
+            return vec![0.0; n * 3];
+        };
+        (0..n).flat_map(|w| self.key_at(b, f, w)).collect()
     }
 
-    fn blend_welded(&self, weights: &[f64], d: &mut [f64]) {
-        let n3 = self.model.welded_count() * 3;
-        for (j, &w) in weights.iter().enumerate() {
-            if w == 0.0 {
-                continue;
-            }
-            for (x, &t) in d.iter_mut().zip(&self.targets[j * n3..(j + 1) * n3]) {
-                *x += w * t;
-            }
-        }
-    }
-
-    /// Decodes frame `f` into `out` (vertex_count × 3 floats, xyz per vertex).
+    /// Decodes frame `f` into `out` (vertex_count × 3 floats, xyz per vertex). Allocates
+    /// nothing: each output vertex is reconstructed straight into `out`.
     ///
     /// # Errors
     /// [`Error::InvalidArgument`] for a frame out of range or a buffer of the wrong size.
@@ -666,13 +733,14 @@ impl Decoder {
                 self.frame_count()
             )));
         }
-        let d = self.frame_welded(f);
-        self.scatter(&d, out);
+        let b = self.frame_basis()?;
+        self.write_positions(out, |w| self.key_at(b, f, w));
         Ok(())
     }
 
-    /// Decodes `count` frames from `start` into `out` (count × vertex_count × 3). Frames
-    /// mode computes them as one product `B · [P_start … P_end]`.
+    /// Decodes `count` frames from `start` into `out` (count × vertex_count × 3): vertex by
+    /// vertex across the frames, so each basis row is read once for all of them. The same
+    /// kernel as [`Decoder::decode_frame`]: the same floats.
     ///
     /// # Errors
     /// As [`Decoder::decode_frame`].
@@ -689,53 +757,22 @@ impl Decoder {
                 out.len()
             )));
         }
-        if self.model.mode == Mode::Frames && count > 1 {
-            let n = self.model.welded_count();
-            let m = self.model.handles.len();
-            let ps = self.model.params.step;
-            let b = self.basis()?.data();
-            let mut d = vec![0.0f64; count * n * 3];
-            let p = &self.model.params.q[start * m * 3..(start + count) * m * 3];
-            for i in 0..n {
-                let row = &b[i * m..(i + 1) * m];
-                for f in 0..count {
-                    let pf = &p[f * m * 3..(f + 1) * m * 3];
-                    let (mut x, mut y, mut z) = (0.0, 0.0, 0.0);
-                    for (bk, q) in row.iter().zip(pf.chunks_exact(3)) {
-                        x += bk * q[0] as f64;
-                        y += bk * q[1] as f64;
-                        z += bk * q[2] as f64;
-                    }
-                    let o = &mut d[f * n * 3 + 3 * i..f * n * 3 + 3 * i + 3];
-                    o[0] = x * ps;
-                    o[1] = y * ps;
-                    o[2] = z * ps;
-                }
-            }
-            if let Some(r) = &self.model.residual {
-                for f in 0..count {
-                    let src = &r.q[(start + f) * n * 3..(start + f + 1) * n * 3];
-                    for (x, &q) in d[f * n * 3..(f + 1) * n * 3].iter_mut().zip(src) {
-                        *x += dequantize(q, r.step);
-                    }
-                }
-            }
+        let b = self.frame_basis()?;
+        for (o, &w) in self.model.map.iter().enumerate() {
+            let w = w as usize;
             for f in 0..count {
-                self.scatter(
-                    &d[f * n * 3..(f + 1) * n * 3],
-                    &mut out[f * per..(f + 1) * per],
-                );
+                let d = self.key_at(b, start + f, w);
+                let x = &mut out[f * per + 3 * o..f * per + 3 * o + 3];
+                for a in 0..3 {
+                    x[a] = (self.rest[3 * w + a] + d[a]) as f32;
+                }
             }
-            return Ok(());
-        }
-        for f in 0..count {
-            self.decode_frame(start + f, &mut out[f * per..(f + 1) * per])?;
         }
         Ok(())
     }
 
     /// Positions at time `t` (seconds) with the file's interpolation; clamps outside the
-    /// key range.
+    /// key range. Allocates nothing.
     ///
     /// # Errors
     /// [`Error::InvalidArgument`] for a buffer of the wrong size or a non-finite time.
@@ -769,10 +806,11 @@ impl Decoder {
             return self.decode_frame(f, out);
         }
         let a = (t - self.time(lo)) / (self.time(hi) - self.time(lo));
-        let d0 = self.frame_welded(lo);
-        let d1 = self.frame_welded(hi);
-        let d: Vec<f64> = d0.iter().zip(&d1).map(|(x, y)| x + a * (y - x)).collect();
-        self.scatter(&d, out);
+        let b = self.frame_basis()?;
+        self.write_positions(out, |w| {
+            let (d0, d1) = (self.key_at(b, lo, w), self.key_at(b, hi, w));
+            [0, 1, 2].map(|k| d0[k] + a * (d1[k] - d0[k]))
+        });
         Ok(())
     }
 
@@ -780,8 +818,8 @@ impl Decoder {
     pub fn frames(&self) -> impl Iterator<Item = Vec<f32>> + '_ {
         (0..self.frame_count()).map(move |f| {
             let mut out = vec![0.0f32; self.vertex_count() * 3];
-            let d = self.frame_welded(f);
-            self.scatter(&d, &mut out);
+            // In range and sized: cannot fail (zeros if it somehow did).
+            let _ = self.decode_frame(f, &mut out);
             out
         })
     }
@@ -791,18 +829,21 @@ impl Decoder {
     /// # Errors
     /// [`Error::InvalidArgument`] in frames mode, for j out of range or a wrong buffer.
     pub fn target_shape(&self, j: usize, out: &mut [f32]) -> Result<()> {
-        let mut w = vec![0.0f32; self.target_count()];
-        if j >= w.len() {
+        self.check_out(out)?;
+        if self.model.mode != Mode::Expressions || j >= self.target_count() {
             return Err(Error::InvalidArgument(format!(
                 "target {j} is out of range ({} targets)",
-                w.len()
+                self.target_count()
             )));
         }
-        w[j] = 1.0;
-        self.blend(&w, out)
+        self.write_positions(out, |w| {
+            self.blend_at(|i| if i == j { 1.0 } else { 0.0 }, w)
+        });
+        Ok(())
     }
 
     /// Expressions mode: positions for caller-given weights (eq. 7; weights are not clamped).
+    /// Allocates nothing.
     ///
     /// # Errors
     /// [`Error::InvalidArgument`] in frames mode or for wrong lengths.
@@ -820,10 +861,7 @@ impl Decoder {
                 self.target_count()
             )));
         }
-        let w: Vec<f64> = weights.iter().map(|&x| x as f64).collect();
-        let mut d = vec![0.0f64; self.model.welded_count() * 3];
-        self.blend_welded(&w, &mut d);
-        self.scatter(&d, out);
+        self.write_positions(out, |w| self.blend_at(|j| f64::from(weights[j]), w));
         Ok(())
     }
 }

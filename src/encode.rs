@@ -7,16 +7,18 @@
 //! `D − B̂ P̂` quantised with the largest step whose measured max error meets the budget.
 //! Without a budget it writes the paper's representation (no residual).
 
+use crate::animation::{Animation, Content};
 use crate::basis::Basis;
 use crate::container::{self, SectionInfo};
 use crate::decode::Decoder;
 use crate::error::{Error, Result};
 use crate::fit::Fitter;
 use crate::fit::metrics::{ErrorAccumulator, ErrorReport};
-use crate::io::{Animation, Content};
 use crate::mesh::operator::{Energy, MassKind, mass_diagonal};
 use crate::mesh::{Surface, WeldOptions, double_area};
-use crate::model::{BasisKind, FileModel, Interpolation, Mode, Quantised, Times};
+/// The options' mode and basis kinds (the file model's own enums).
+pub use crate::model::{BasisKind, Mode};
+use crate::model::{FileModel, Interpolation, Quantised, Times};
 use crate::prepare::prepare;
 use crate::quant::quantize;
 use crate::solve::select::{
@@ -41,6 +43,13 @@ pub enum FixedChoice {
         /// Forehead centre (file vertex).
         forehead: u32,
     },
+}
+
+impl FixedChoice {
+    /// Vertices that never move by more than the encoder's default tolerance.
+    pub fn auto() -> FixedChoice {
+        FixedChoice::Auto(crate::solve::select::DEFAULT_FIXED_TOLERANCE)
+    }
 }
 
 /// Encoder settings.
@@ -227,7 +236,7 @@ pub fn encode(
     }
     if opts.control_points == Some(0) {
         return Err(Error::InvalidArgument(
-            "--control-points must be at least 1".into(),
+            "the number of control points must be at least 1".into(),
         ));
     }
     anim.validate()?;

@@ -5,9 +5,12 @@
 //! bi-Laplacian basis functions `B`, so each frame is `m` control-point displacements `P`
 //! (`D = B P`) plus an optional quantised residual.
 //!
-//! Stages (one module each, data flows forward only):
-//! [`mesh`] (welded surface, operators) → [`solve`] (constraints, basis) → [`fit`]
-//! (least squares, metrics) → [`quant`] → [`container`] (bytes) → [`decode`].
+//! Stages (one module each, data flows forward only): `io` (files) → `animation` (what
+//! readers produce) → `mesh` (welded surface, operators) → `solve` (constraints, basis) →
+//! `fit` (least squares, metrics) → [`quant`] → [`container`] (bytes) → [`decode`] →
+//! `export` (glb, caches) and `render`. Around them: `landmarks`, `muscle`, `clone`,
+//! [`blend`] (the paper's sections 5–6), `report` (the CLI's JSON). Features: `solver`,
+//! `encoder`, `io`, `render`, `report`, `cli` (see the README).
 //!
 //! ```
 //! use fxz::mesh::{Surface, WeldOptions};
@@ -28,6 +31,8 @@
 
 #[cfg(feature = "encoder")]
 pub mod analysis;
+#[cfg(feature = "encoder")]
+pub mod animation;
 pub mod basis;
 pub mod blend;
 #[cfg(feature = "encoder")]
@@ -41,22 +46,29 @@ pub mod decode;
 pub mod encode;
 pub mod entropy;
 pub mod error;
+#[cfg(feature = "io")]
+pub mod export;
 #[cfg(feature = "encoder")]
 pub mod fit;
-#[cfg(feature = "encoder")]
+#[cfg(feature = "io")]
 pub mod io;
+#[cfg(feature = "encoder")]
+pub mod landmarks;
 pub mod limits;
 #[cfg(feature = "solver")]
 pub mod mesh;
 pub mod model;
 #[cfg(feature = "encoder")]
 pub mod muscle;
-#[cfg(feature = "encoder")]
+#[cfg(feature = "io")]
 pub mod pack;
 #[cfg(feature = "encoder")]
 pub mod prepare;
 pub mod quant;
+#[cfg(feature = "render")]
 pub mod render;
+#[cfg(feature = "report")]
+pub mod report;
 #[cfg(feature = "solver")]
 pub mod solve;
 #[cfg(feature = "encoder")]

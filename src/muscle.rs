@@ -562,3 +562,161 @@ pub fn parse_rig(json: &serde_json::Value, frame: &RigFrame<'_>) -> Result<Rig> 
     }
     Ok(rig)
 }
+/// A face ready for a muscle rig (paper section 6): its welded surface, the landmarks'
+/// control points, the fixed region (the paper's nose/forehead rule when the landmarks give
+/// it, plus every component without a control point) and the basis they define.
+pub struct MuscleFace {
+    /// The welded surface.
+    pub surface: crate::mesh::Surface,
+    /// Rest positions in the mesh's file order (what rigs and landmarks index).
+    pub rest: Vec<[f64; 3]>,
+    /// Positions of the control points, in basis-column order.
+    pub control_points: Vec<[f64; 3]>,
+    /// FAPU in model units.
+    pub fapu: f64,
+    /// False when the landmarks name no FAPU and one tenth of the diagonal stands in.
+    pub fapu_measured: bool,
+    basis: crate::basis::Basis,
+}
+
+impl MuscleFace {
+    /// Welds the mesh, maps the landmarks onto it and builds the basis.
+    ///
+    /// # Errors
+    /// [`Error::Input`] naming the landmarks file for a vertex beyond the mesh; the weld's
+    /// and the solver's errors.
+    pub fn new(
+        rest: &[[f64; 3]],
+        triangles: &[[u32; 3]],
+        landmarks: &crate::landmarks::Landmarks,
+        energy: crate::mesh::operator::Energy,
+    ) -> Result<MuscleFace> {
+        use crate::solve::select::{fixed_paper, unconstrained_components};
+        let surface = crate::mesh::Surface::weld(rest, triangles, &[], Default::default())?;
+        let table = &surface.file_to_welded;
+        let handles = landmarks.control_points_in(table)?;
+        let (fapu, fapu_measured) = match landmarks.fapu(rest)? {
+            Some(f) => (f, true),
+            None => (crate::mesh::bbox_diagonal(rest) / 10.0, false),
+        };
+        let mut fixed = match landmarks.nose_forehead {
+            Some((n, f)) => {
+                let mut fx = fixed_paper(
+                    &surface,
+                    landmarks.map(n, table, "nose_tip")?,
+                    landmarks.map(f, table, "forehead")?,
+                )?;
+                fx.retain(|v| !handles.contains(v));
+                fx
+            }
+            None => Vec::new(),
+        };
+        fixed.extend(unconstrained_components(&surface, &handles));
+        fixed.sort_unstable();
+        fixed.dedup();
+        let control_points = handles
+            .iter()
+            .map(|&h| surface.positions[h as usize])
+            .collect();
+        let basis = crate::solve::build_basis(
+            &surface,
+            energy,
+            &crate::solve::Constraints { handles, fixed },
+        )?;
+        Ok(MuscleFace {
+            surface,
+            rest: rest.to_vec(),
+            control_points,
+            fapu,
+            fapu_measured,
+            basis,
+        })
+    }
+
+    /// Parses a rig for this face (its points resolved against the landmarks' names).
+    ///
+    /// # Errors
+    /// As [`parse_rig`].
+    pub fn rig(
+        &self,
+        json: &serde_json::Value,
+        landmarks: &crate::landmarks::Landmarks,
+    ) -> Result<Rig> {
+        parse_rig(
+            json,
+            &RigFrame {
+                positions: &self.rest,
+                names: &landmarks.names,
+                fapu: self.fapu,
+            },
+        )
+    }
+
+    /// The surface displacement (welded × 3) of contractions `w` of `rig`'s muscles,
+    /// `D = B · ΔP`, and the control points no muscle registers.
+    ///
+    /// # Errors
+    /// As [`displacements`].
+    pub fn pose(&self, rig: &Rig, w: &[f64]) -> Result<(Vec<[f32; 3]>, Vec<usize>)> {
+        let (dp, still) = displacements(&rig.muscles, w, &self.control_points, self.fapu)?;
+        let mut d = vec![0.0f64; self.surface.vertex_count() * 3];
+        self.basis.apply_add(&dp, &mut d);
+        Ok((
+            d.chunks_exact(3)
+                .map(|x| [x[0] as f32, x[1] as f32, x[2] as f32])
+                .collect(),
+            still,
+        ))
+    }
+
+    /// A glb of named poses (welded displacements from [`MuscleFace::pose`]): one pose is a
+    /// static mesh; several are morph targets, each rising and falling in its own second.
+    ///
+    /// # Errors
+    /// The glb writer's.
+    #[cfg(feature = "io")]
+    pub fn glb(&self, poses: &[(String, Vec<[f32; 3]>)]) -> Result<Vec<u8>> {
+        use crate::io::glb;
+        let tris = &self.surface.triangles;
+        if let [(_, d)] = poses {
+            let pos: Vec<[f32; 3]> = self
+                .surface
+                .positions
+                .iter()
+                .zip(d)
+                .map(|(p, d)| [0, 1, 2].map(|a| p[a] as f32 + d[a]))
+                .collect();
+            return glb::static_mesh(&pos, tris);
+        }
+        let k = poses.len();
+        let times: Vec<f32> = (0..=2 * k).map(|t| t as f32 * 0.5).collect();
+        let weights: Vec<Vec<f32>> = (0..=2 * k)
+            .map(|t| {
+                (0..k)
+                    .map(|j| if t == 2 * j + 1 { 1.0 } else { 0.0 })
+                    .collect()
+            })
+            .collect();
+        let names: Vec<String> = poses.iter().map(|(n, _)| n.clone()).collect();
+        let targets: Vec<Vec<[f32; 3]>> = poses.iter().map(|(_, d)| d.clone()).collect();
+        let pos: Vec<[f32; 3]> = self
+            .surface
+            .positions
+            .iter()
+            .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32])
+            .collect();
+        glb::write(&glb::GlbAnimation {
+            positions: &pos,
+            triangles: tris,
+            names: &names,
+            targets: &targets,
+            times: &times,
+            weights: &weights,
+            one_hot: false,
+            clips: &[],
+            interpolation: "LINEAR",
+            normals: true,
+            normal_of: &[],
+        })
+    }
+}

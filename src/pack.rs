@@ -310,7 +310,7 @@ fn derived_normal_deltas(dec: &Decoder, deltas: &[Vec<[f32; 3]>]) -> Vec<Vec<[f3
     let rest: Vec<[f32; 3]> = rest.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect();
     let tris = dec.output_triangles();
     let first = dec.welded_representatives();
-    let map = &dec.model().map;
+    let map = dec.output_map();
     let owner = |v: usize| first[map[v] as usize] as usize;
     let n0 = crate::io::glb::vertex_normals(&rest, &tris);
     deltas

@@ -2,8 +2,8 @@
 //! displacement matrix `D` (welded vertices × 3 per target or frame) that control-point
 //! choice and fitting work on.
 
+use crate::animation::{Animation, Content};
 use crate::error::Result;
-use crate::io::{Animation, Content};
 use crate::mesh::{Surface, WeldOptions};
 use faer::Mat;
 

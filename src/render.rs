@@ -5,6 +5,7 @@
 //! pixel is drawn ([`MAX_RENDER_WORK`]): each triangle costs its rows and its covered pixels,
 //! never its bounding box, so slivers are cheap and a hostile mesh is refused.
 
+use crate::decode::Decoder;
 use crate::error::{Error, Result};
 
 /// Most pixel tests one [`render`] may do (triangle rows plus covered pixels, summed over
@@ -38,45 +39,6 @@ pub fn colour_map(t: f64) -> [f64; 3] {
         a[1] + f * (b[1] - a[1]),
         a[2] + f * (b[2] - a[2]),
     ]
-}
-
-/// Area-weighted vertex normals of `positions` (n × 3 row-major), unit length; +z for a vertex
-/// in no triangle. Shared by the renderer and the glb writer.
-pub fn vertex_normals(positions: &[f64], triangles: &[[u32; 3]]) -> Vec<[f64; 3]> {
-    let mut n = vec![[0.0f64; 3]; positions.len() / 3];
-    let at = |i: u32| {
-        [
-            positions[3 * i as usize],
-            positions[3 * i as usize + 1],
-            positions[3 * i as usize + 2],
-        ]
-    };
-    for t in triangles {
-        let [a, b, c] = t.map(at);
-        let (u, v) = (
-            [b[0] - a[0], b[1] - a[1], b[2] - a[2]],
-            [c[0] - a[0], c[1] - a[1], c[2] - a[2]],
-        );
-        let f = [
-            u[1] * v[2] - u[2] * v[1],
-            u[2] * v[0] - u[0] * v[2],
-            u[0] * v[1] - u[1] * v[0],
-        ];
-        for &i in t {
-            for k in 0..3 {
-                n[i as usize][k] += f[k];
-            }
-        }
-    }
-    for x in &mut n {
-        let l = (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt();
-        *x = if l > 0.0 {
-            [x[0] / l, x[1] / l, x[2] / l]
-        } else {
-            [0.0, 0.0, 1.0]
-        };
-    }
-    n
 }
 
 /// Renders `positions` (n × 3 row-major) with `triangles` into a `width`-pixel-wide image
@@ -128,7 +90,7 @@ pub fn render(
             positions[3 * i as usize + 2],
         ]
     };
-    let normals = vertex_normals(positions, triangles);
+    let normals = crate::io::glb::vertex_normals_f64(positions, triangles);
     let light = {
         let l = [0.3f64, 0.4, 1.0];
         let s = (l[0] * l[0] + l[1] * l[1] + l[2] * l[2]).sqrt();
@@ -182,7 +144,7 @@ pub fn render(
         });
         if work > MAX_RENDER_WORK {
             return Err(Error::LimitExceeded {
-                what: "render work (triangle rows plus covered pixels; lower --width)",
+                what: "render work (triangle rows plus covered pixels; a narrower image costs less)",
                 requested: work,
                 limit: MAX_RENDER_WORK,
             });
@@ -252,6 +214,89 @@ pub fn render(
         }
     }
     Ok(Image { width, height, rgb })
+}
+
+impl Image {
+    /// The image as a PNG file (8-bit RGB).
+    ///
+    /// # Errors
+    /// [`Error::InvalidArgument`] if the encoder refuses the image.
+    pub fn png(&self) -> Result<Vec<u8>> {
+        let mut out = Vec::new();
+        let bad = |e: png::EncodingError| Error::InvalidArgument(format!("png: {e}"));
+        let mut enc = png::Encoder::new(&mut out, self.width as u32, self.height as u32);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        enc.write_header()
+            .map_err(bad)?
+            .write_image_data(&self.rgb)
+            .map_err(bad)?;
+        Ok(out)
+    }
+}
+
+/// Per-welded-vertex distance between decoded `positions` (output order, as
+/// [`Decoder::decode_frame`] gives them) and `want` (output order, 3 per vertex): the error
+/// map of `fxz render --heatmap`. Each welded vertex takes its first output copy.
+///
+/// # Errors
+/// [`Error::InvalidArgument`] for arrays not of `vertex_count × 3`.
+pub fn error_values(dec: &Decoder, positions: &[f32], want: &[f64]) -> Result<Vec<f64>> {
+    let n3 = dec.vertex_count() * 3;
+    if positions.len() != n3 || want.len() != n3 {
+        return Err(Error::InvalidArgument(format!(
+            "{} decoded and {} reference coordinates for {} vertices",
+            positions.len(),
+            want.len(),
+            dec.vertex_count()
+        )));
+    }
+    Ok(dec
+        .welded_representatives()
+        .iter()
+        .map(|&o| {
+            let o = 3 * o as usize;
+            (0..3)
+                .map(|a| (want[o + a] - f64::from(positions[o + a])).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        })
+        .collect())
+}
+
+/// Renders a decoded pose (output order) on the file's welded surface, framed on the rest
+/// pose; `values` as in [`render`], one per welded vertex.
+///
+/// # Errors
+/// As [`render`], and for positions not of `vertex_count × 3`.
+pub fn render_decoded(
+    dec: &Decoder,
+    positions: &[f32],
+    width: usize,
+    values: Option<(&[f64], f64)>,
+) -> Result<Image> {
+    if positions.len() != dec.vertex_count() * 3 {
+        return Err(Error::InvalidArgument(format!(
+            "{} coordinates for {} vertices",
+            positions.len(),
+            dec.vertex_count()
+        )));
+    }
+    let welded: Vec<f64> = dec
+        .welded_representatives()
+        .iter()
+        .flat_map(|&o| {
+            let o = 3 * o as usize;
+            [0, 1, 2].map(|a| f64::from(positions[o + a]))
+        })
+        .collect();
+    render(
+        &welded,
+        dec.welded_triangles(),
+        dec.welded_rest(),
+        width,
+        values,
+    )
 }
 
 #[cfg(test)]

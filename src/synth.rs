@@ -4,7 +4,7 @@
 //! seam of duplicated vertices that move together (welding must merge them), and seven
 //! smooth targets driven by a 3-second, 30 fps weight animation.
 
-use crate::io::{Animation, Content};
+use crate::animation::{Animation, Content};
 
 const ROWS: usize = 36;
 const COLS: usize = 33;

@@ -394,7 +394,7 @@ fn decode_with_template_keeps_the_asset_and_carries_the_decoded_targets() {
     for (j, d) in deltas.iter().enumerate() {
         dec.target_shape(j, &mut shape).unwrap();
         for (i, got) in d.iter().enumerate() {
-            let w = dec.model().map[i] as usize;
+            let w = dec.file_model().map[i] as usize;
             for k in 0..3 {
                 let want = f64::from(shape[3 * i + k]) - rest_w[3 * w + k];
                 worst = worst.max((f64::from(got[k]) - want).abs());
@@ -447,7 +447,7 @@ fn frames_without_residual_decode_to_basis_targets_driven_by_the_parameters() {
     let r = bin().arg("decode").arg(&f).arg(&glb).output().unwrap();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let dec = fxz::Decoder::new(&std::fs::read(&f).unwrap()).unwrap();
-    assert!(dec.model().residual.is_none());
+    assert!(dec.file_model().residual.is_none());
     let back = fxz::io::read(&glb, None).unwrap();
     let fxz::io::Content::Targets { deltas, times, .. } = &back.content else {
         panic!("targets expected")
@@ -455,7 +455,7 @@ fn frames_without_residual_decode_to_basis_targets_driven_by_the_parameters() {
     assert_eq!(deltas.len(), 3 * 32, "3·m basis targets");
     assert_eq!(times.len(), dec.frame_count());
     // Every frame of the glb is the decoder's frame.
-    let diag = dec.model().diagonal;
+    let diag = dec.file_model().diagonal;
     let mut pos = vec![0.0f32; dec.vertex_count() * 3];
     let mut worst = 0.0f64;
     for fr in 0..dec.frame_count() {
@@ -495,7 +495,10 @@ fn the_default_is_error_bounded_and_none_is_the_papers_representation() {
         .unwrap();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let dec = fxz::Decoder::new(&std::fs::read(&paper).unwrap()).unwrap();
-    assert!(dec.model().residual.is_none(), "none writes no residual");
+    assert!(
+        dec.file_model().residual.is_none(),
+        "none writes no residual"
+    );
 }
 
 #[test]
@@ -530,7 +533,10 @@ fn long_frames_with_residual_decode_without_an_f_by_f_matrix_and_within_max_outp
     };
     let (bytes, _) = fxz::encode::encode(&a, &opts, |_| {}).unwrap();
     let dec = fxz::Decoder::new(&bytes).unwrap();
-    assert!(dec.model().residual.is_some(), "the test needs a residual");
+    assert!(
+        dec.file_model().residual.is_some(),
+        "the test needs a residual"
+    );
     let fxz_path = tmp("long.fxz");
     std::fs::write(&fxz_path, &bytes).unwrap();
     let glb = tmp("long.glb");
@@ -736,4 +742,39 @@ fn batch_encodes_every_file_and_reports_failures_without_stopping() {
         String::from_utf8_lossy(&r.stderr)
     );
     assert!(!d.join("out2").join("a.fxz").exists());
+}
+
+/// The CLI is a thin shell: it reaches neither the solver nor the file model, builds no JSON
+/// by hand (reports are `fxz::report` types) and has one function per command.
+#[test]
+fn the_cli_is_a_thin_shell_over_the_library() {
+    let src = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/src/bin/fxz.rs"))
+        .expect("the CLI's source");
+    for banned in [
+        "fxz::solve",
+        "fxz::model",
+        "file_model",
+        "serde_json::json",
+        "basis()",
+        "apply_add",
+    ] {
+        assert!(!src.contains(banned), "src/bin/fxz.rs uses {banned}");
+    }
+    let commands = [
+        "encode", "pack", "decode", "info", "verify", "compare", "analyze", "blend", "muscle",
+        "clone", "render", "synth",
+    ];
+    for c in commands {
+        assert!(
+            src.contains(&format!("fn {c}_command(")),
+            "no function for `fxz {c}`"
+        );
+    }
+    // No command function is a second `run`: each stays well under the old 833 lines.
+    let longest = src
+        .split("\nfn ")
+        .map(|f| f.lines().take_while(|l| *l != "}").count())
+        .max()
+        .unwrap_or(0);
+    assert!(longest < 150, "a CLI function of {longest} lines");
 }

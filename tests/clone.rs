@@ -70,7 +70,7 @@ fn clone_onto_scaled_rotated_copy_scales_exactly() {
     };
     let (bytes, _) = encode(&a, &opts, |_| {}).unwrap();
     let dec = fxz::Decoder::new(&bytes).unwrap();
-    let handles = dec.model().handles.clone();
+    let handles = dec.file_model().handles.clone();
     // Source surface as the decoder sees it (dequantised rest).
     let src_surface = dec.surface().unwrap();
     let src_pos = src_surface.positions.clone();
@@ -81,7 +81,7 @@ fn clone_onto_scaled_rotated_copy_scales_exactly() {
         .collect();
     let tgt_surface = Surface::weld(
         &tgt_pos,
-        &dec.model().triangles,
+        &dec.file_model().triangles,
         &[],
         WeldOptions {
             disabled: true,
@@ -109,9 +109,9 @@ fn clone_onto_scaled_rotated_copy_scales_exactly() {
     };
     // Expected: scale · R · (B P_j), the source's parametric target shapes.
     let m = handles.len();
-    let step = dec.model().params.step;
+    let step = dec.file_model().params.step;
     for (j, d) in deltas.iter().enumerate() {
-        let p: Vec<f64> = dec.model().params.q[j * m * 3..(j + 1) * m * 3]
+        let p: Vec<f64> = dec.file_model().params.q[j * m * 3..(j + 1) * m * 3]
             .iter()
             .map(|&q| q as f64 * step)
             .collect();

@@ -44,7 +44,7 @@ fn ict_onto_mediapipe_keeps_the_fapu_scaling() {
     let src_pos = ssurf.positions.clone();
     let src_cp: Vec<u32> = indices(&src_lm)
         .iter()
-        .map(|&v| dec.model().map[v as usize])
+        .map(|&v| dec.file_model().map[v as usize])
         .collect();
     let tgt_cp: Vec<u32> = indices(&tgt_lm)
         .iter()
@@ -76,11 +76,11 @@ fn ict_onto_mediapipe_keeps_the_fapu_scaling() {
     assert_eq!(cloned.rest.len(), 468);
     // Control-point motion: |cloned| = (FAPU_t / FAPU_s) · |source| (a rotation keeps length).
     let m = src_cp.len();
-    let step = dec.model().params.step;
+    let step = dec.file_model().params.step;
     let mut checked = 0;
     for (j, d) in deltas.iter().enumerate() {
         for k in 0..m {
-            let q = &dec.model().params.q[(j * m + k) * 3..(j * m + k) * 3 + 3];
+            let q = &dec.file_model().params.q[(j * m + k) * 3..(j * m + k) * 3 + 3];
             let ls = (0..3)
                 .map(|a| (q[a] as f64 * step).powi(2))
                 .sum::<f64>()
@@ -168,7 +168,7 @@ fn clone_onto_decimated(
 ) -> (f64, f64) {
     let n = ssurf.vertex_count();
     let mut welded_to_file = vec![0usize; n];
-    for (f, &w) in dec.model().map.iter().enumerate() {
+    for (f, &w) in dec.file_model().map.iter().enumerate() {
         welded_to_file[w as usize] = f;
     }
 
@@ -183,7 +183,7 @@ fn clone_onto_decimated(
         meshopt::VertexDataAdapter::new(bytemuck_bytes(&pos32), 12, 0).expect("vertex adapter");
     let mut locks = vec![meshopt::SimplifyVertex::empty(); n];
     if lock {
-        for &h in &dec.model().handles {
+        for &h in &dec.file_model().handles {
             locks[h as usize] = meshopt::SimplifyVertex::Lock;
         }
     }
@@ -223,7 +223,7 @@ fn clone_onto_decimated(
     .unwrap();
     assert!(tsurf.vertex_count() < n * 3 / 4 && tsurf.triangles.len() < ssurf.triangles.len());
 
-    let src_cp = dec.model().handles.clone();
+    let src_cp = dec.file_model().handles.clone();
     // Nearest vertex not already taken: two control points may share a nearest vertex once
     // the mesh is coarser.
     let mut taken = vec![false; tsurf.vertex_count()];
@@ -255,8 +255,8 @@ fn clone_onto_decimated(
             .sqrt()
     };
     let (ea, eb) = (
-        dec.model().map[1528] as usize,
-        dec.model().map[3742] as usize,
+        dec.file_model().map[1528] as usize,
+        dec.file_model().map[3742] as usize,
     );
     let (ta, tb) = (
         nearest(&tsurf.positions, ssurf.positions[ea]) as usize,
@@ -273,7 +273,7 @@ fn clone_onto_decimated(
         fapu: es(&tsurf.positions, ta, tb),
     };
     let fixed: Vec<u32> = dec
-        .model()
+        .file_model()
         .fixed
         .iter()
         .filter_map(|&f| Some(new_id[f as usize]).filter(|&t| t != u32::MAX))
@@ -286,12 +286,12 @@ fn clone_onto_decimated(
     };
 
     let m = src_cp.len();
-    let step = dec.model().params.step;
+    let step = dec.file_model().params.step;
     let (mut clone_sq, mut fit_sq, mut size_sq) = (0.0f64, 0.0f64, 0.0f64);
     let mut worst_ratio: (f64, String) = (0.0, String::new());
     let mut lines = Vec::new();
     for (j, d) in deltas.iter().enumerate() {
-        let p: Vec<f64> = dec.model().params.q[j * m * 3..(j + 1) * m * 3]
+        let p: Vec<f64> = dec.file_model().params.q[j * m * 3..(j + 1) * m * 3]
             .iter()
             .map(|&q| q as f64 * step)
             .collect();

@@ -653,7 +653,7 @@ fn bad_inputs_are_named_as_input_problems() {
     for fps in [1e-320, 1e7] {
         let mut a = fxz::synth::mini(false);
         let e = a.retime(fps, 1_000_000).unwrap_err().to_string();
-        assert!(e.contains("--fps"), "{e}");
+        assert!(e.contains("frames a second"), "{e}");
     }
     let d = scratch("caches");
     // PC2 with a NaN start and an infinite rate, MDD with non-increasing times.

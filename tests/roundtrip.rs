@@ -299,8 +299,8 @@ fn blended_parameters_decode_to_blended_shapes_on_facecap() {
     assert_eq!(d2.target_names(), ["mix".to_string()]);
     let mut got = vec![0.0f32; d2.vertex_count() * 3];
     d2.target_shape(0, &mut got).unwrap();
-    let rstep = d.model().residual.as_ref().map_or(0.0, |r| r.step);
-    let bound = rstep / 16.0 + d.model().params.step / 128.0 * row_bound(&d) + 1e-5;
+    let rstep = d.file_model().residual.as_ref().map_or(0.0, |r| r.step);
+    let bound = rstep / 16.0 + d.file_model().params.step / 128.0 * row_bound(&d) + 1e-5;
     let worst = got
         .iter()
         .zip(&from_params)
@@ -314,7 +314,7 @@ fn blended_parameters_decode_to_blended_shapes_on_facecap() {
 
 /// Largest absolute row sum of B over its columns (per axis, the three axes are alike).
 fn row_bound(d: &Decoder) -> f64 {
-    let n = d.model().welded_count();
+    let n = d.file_model().welded_count();
     let m = d.info().control_points;
     let mut sums = vec![0.0f64; n];
     let mut e = vec![0.0; m * 3];
@@ -449,7 +449,7 @@ fn direct_target_solves_match_the_basis_product() {
     };
     let (bytes, _) = fxz::encode::encode(&a, &opts, |_| {}).unwrap();
     let dec = fxz::Decoder::new(&bytes).unwrap();
-    let model = dec.model();
+    let model = dec.file_model();
     let (n, m) = (model.welded_count(), model.handles.len());
     let b = dec.basis().unwrap();
     let mut worst = 0.0f64;
@@ -502,7 +502,10 @@ fn keys_at_two_rates_are_stored_on_a_grid() {
     };
     let (bytes, _) = fxz::encode::encode(&a, &opts, |_| {}).unwrap();
     let dec = fxz::Decoder::new(&bytes).unwrap();
-    assert!(matches!(dec.model().times, fxz::model::Times::Grid { .. }));
+    assert!(matches!(
+        dec.file_model().times,
+        fxz::model::Times::Grid { .. }
+    ));
     for (i, &t) in want.iter().enumerate() {
         assert!(
             (dec.time(i) - t).abs() <= 1e-6,

@@ -36,10 +36,49 @@ pub struct GlbAnimation<'a> {
     pub normal_of: &'a [u32],
 }
 
-/// Area-weighted unit vertex normals of f32 positions (see [`crate::render::vertex_normals`]).
+/// Area-weighted vertex normals of `positions` (n × 3 row-major), unit length; +z for a vertex
+/// in no triangle. Shared by the glb writer and the renderer.
+pub fn vertex_normals_f64(positions: &[f64], triangles: &[[u32; 3]]) -> Vec<[f64; 3]> {
+    let mut n = vec![[0.0f64; 3]; positions.len() / 3];
+    let at = |i: u32| {
+        [
+            positions[3 * i as usize],
+            positions[3 * i as usize + 1],
+            positions[3 * i as usize + 2],
+        ]
+    };
+    for t in triangles {
+        let [a, b, c] = t.map(at);
+        let (u, v) = (
+            [b[0] - a[0], b[1] - a[1], b[2] - a[2]],
+            [c[0] - a[0], c[1] - a[1], c[2] - a[2]],
+        );
+        let f = [
+            u[1] * v[2] - u[2] * v[1],
+            u[2] * v[0] - u[0] * v[2],
+            u[0] * v[1] - u[1] * v[0],
+        ];
+        for &i in t {
+            for k in 0..3 {
+                n[i as usize][k] += f[k];
+            }
+        }
+    }
+    for x in &mut n {
+        let l = (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt();
+        *x = if l > 0.0 {
+            [x[0] / l, x[1] / l, x[2] / l]
+        } else {
+            [0.0, 0.0, 1.0]
+        };
+    }
+    n
+}
+
+/// Area-weighted unit vertex normals of f32 positions (see [`vertex_normals_f64`]).
 pub fn vertex_normals(p: &[[f32; 3]], tris: &[[u32; 3]]) -> Vec<[f32; 3]> {
     let flat: Vec<f64> = p.iter().flatten().map(|&x| f64::from(x)).collect();
-    crate::render::vertex_normals(&flat, tris)
+    vertex_normals_f64(&flat, tris)
         .iter()
         .map(|n| n.map(|x| x as f32))
         .collect()

@@ -877,7 +877,7 @@ impl Doc<'_> {
                 match kept {
                     Some((m, first)) if m != mode => {
                         return Err(self.e(format!(
-                            "animation {first} plays its weights {} and animation {ai} {}: fxz keeps one interpolation per track; pick one with --animation",
+                            "animation {first} plays its weights {} and animation {ai} {}: fxz keeps one interpolation per track; select one animation",
                             interp_name(m),
                             interp_name(mode)
                         )));

@@ -1,0 +1,387 @@
+//! What every reader produces and every encoder stage consumes: an [`Animation`] (rest mesh
+//! plus either morph targets with a weight track, or per-frame positions), its named clips,
+//! and the track evaluation (`weights_at`) that playback and measurement share.
+
+use crate::error::{Error, Result};
+pub use crate::model::Interpolation;
+/// Largest |weight| an animation may key: morph weights are of order 1 (glTF players clamp
+/// nothing, so a few units either way are kept); 1e12 is a broken file, not a face.
+pub const MAX_WEIGHT: f32 = 1e6;
+
+/// Most weights (keys × targets) a resampled track may hold: 64 Mi, 256 MiB of f32.
+pub const MAX_RESAMPLED_WEIGHTS: usize = 64 << 20;
+
+/// The weights of a track at time `t`: held before the first and after the last key,
+/// linear between keys or held for STEP. `times` is non-empty, one row of `weights` a key.
+pub fn weights_at(
+    times: &[f64],
+    weights: &[Vec<f32>],
+    t: f64,
+    interpolation: Interpolation,
+) -> Vec<f64> {
+    let k = times.partition_point(|&x| x <= t);
+    if k == 0 {
+        weights[0].iter().map(|&x| x as f64).collect()
+    } else if k >= times.len() || interpolation == Interpolation::Step {
+        weights[k.min(times.len()) - 1]
+            .iter()
+            .map(|&x| x as f64)
+            .collect()
+    } else {
+        let (t0, t1) = (times[k - 1], times[k]);
+        let s = if t1 > t0 { (t - t0) / (t1 - t0) } else { 0.0 };
+        weights[k - 1]
+            .iter()
+            .zip(&weights[k])
+            .map(|(&a, &b)| a as f64 + s * (b as f64 - a as f64))
+            .collect()
+    }
+}
+
+/// What moves the mesh.
+#[derive(Debug, Clone)]
+pub enum Content {
+    /// Per-frame positions (vertex caches).
+    Frames {
+        /// Time of each frame, seconds.
+        times: Vec<f64>,
+        /// Positions per frame, one entry per file vertex.
+        frames: Vec<Vec<[f32; 3]>>,
+    },
+    /// Blendshapes and (optionally) weight tracks sampled at key times.
+    Targets {
+        /// Target names (may be generated).
+        names: Vec<String>,
+        /// Position deltas per target, one entry per file vertex.
+        deltas: Vec<Vec<[f32; 3]>>,
+        /// Key times, seconds (empty: no animation).
+        times: Vec<f64>,
+        /// Weights per key, one per target.
+        weights: Vec<Vec<f32>>,
+        /// How weights play between keys.
+        interpolation: Interpolation,
+        /// Named clips (a glTF file's animations) back to back in the track, in key order;
+        /// empty: one unnamed clip.
+        clips: Vec<Clip>,
+    },
+}
+
+/// A named part of a weight track: keys `first_key` up to the next clip's first key.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Clip {
+    /// The clip's name (a glTF animation's name, or `animation_N`).
+    pub name: String,
+    /// Index of its first key in the track.
+    pub first_key: usize,
+}
+
+/// A mesh with its animation, in file vertex order and model units.
+#[derive(Debug, Clone)]
+pub struct Animation {
+    /// Where it came from (for messages).
+    pub source: String,
+    /// Rest positions.
+    pub rest: Vec<[f64; 3]>,
+    /// Triangles.
+    pub triangles: Vec<[u32; 3]>,
+    /// The motion.
+    pub content: Content,
+}
+
+impl Animation {
+    /// Number of file vertices.
+    pub fn vertex_count(&self) -> usize {
+        self.rest.len()
+    }
+
+    /// Number of playable frames (key times for targets; targets themselves when there is
+    /// no weight track).
+    pub fn frame_count(&self) -> usize {
+        match &self.content {
+            Content::Frames { frames, .. } => frames.len(),
+            Content::Targets { times, deltas, .. } => {
+                if times.is_empty() {
+                    deltas.len()
+                } else {
+                    times.len()
+                }
+            }
+        }
+    }
+
+    /// Displacement of frame `f` from the rest pose, n × 3 row-major. For targets without a
+    /// weight track, frame f is target f at weight 1.
+    pub fn frame_displacement(&self, f: usize) -> Vec<f64> {
+        let n = self.vertex_count();
+        let mut out = vec![0.0f64; 3 * n];
+        match &self.content {
+            Content::Frames { frames, .. } => {
+                for (i, (p, r)) in frames[f].iter().zip(&self.rest).enumerate() {
+                    for a in 0..3 {
+                        out[3 * i + a] = p[a] as f64 - r[a];
+                    }
+                }
+            }
+            Content::Targets {
+                deltas,
+                times,
+                weights,
+                ..
+            } => {
+                if times.is_empty() {
+                    for (i, d) in deltas[f].iter().enumerate() {
+                        for a in 0..3 {
+                            out[3 * i + a] = d[a] as f64;
+                        }
+                    }
+                } else {
+                    for (k, d) in deltas.iter().enumerate() {
+                        let w = weights[f][k] as f64;
+                        if w == 0.0 {
+                            continue;
+                        }
+                        for (i, x) in d.iter().enumerate() {
+                            for a in 0..3 {
+                                out[3 * i + a] += w * x[a] as f64;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    /// Positions at time `t` of an animation with a weight track, n × 3 row-major: weights
+    /// with the track's interpolation (linear, or held for STEP), clamped to the first and
+    /// last keys. `None` for a vertex cache or targets without a track.
+    pub fn positions_at(&self, t: f64) -> Option<Vec<f64>> {
+        let Content::Targets {
+            deltas,
+            times,
+            weights,
+            interpolation,
+            ..
+        } = &self.content
+        else {
+            return None;
+        };
+        if times.is_empty() {
+            return None;
+        }
+        let w = weights_at(times, weights, t, *interpolation);
+        let mut out: Vec<f64> = self.rest.iter().flatten().copied().collect();
+        for (d, &wk) in deltas.iter().zip(&w) {
+            if wk == 0.0 {
+                continue;
+            }
+            for (i, x) in d.iter().enumerate() {
+                for a in 0..3 {
+                    out[3 * i + a] += wk * x[a] as f64;
+                }
+            }
+        }
+        Some(out)
+    }
+
+    /// Positions of frame `f`, n × 3 row-major.
+    pub fn frame_positions(&self, f: usize) -> Vec<f64> {
+        let mut d = self.frame_displacement(f);
+        for (i, r) in self.rest.iter().enumerate() {
+            for a in 0..3 {
+                d[3 * i + a] += r[a];
+            }
+        }
+        d
+    }
+
+    /// Sets the frame rate: a vertex cache's frames get times `f / fps` (replacing the
+    /// file's own timing); a weight track is resampled at `fps` from its first to its last
+    /// key with its own interpolation (linear between keys, or held for STEP).
+    ///
+    /// # Errors
+    /// [`Error::InvalidArgument`] for a rate that is not positive and finite, or a resampled
+    /// track of more than `max_keys` keys.
+    pub fn retime(&mut self, fps: f64, max_keys: usize) -> Result<()> {
+        if !((1e-3..=1e6).contains(&fps)) {
+            return Err(Error::InvalidArgument(format!(
+                "the resampling rate must be a number of frames a second in [0.001, 1e6], got {fps}"
+            )));
+        }
+        match &mut self.content {
+            Content::Frames { times, .. } => {
+                for (f, t) in times.iter_mut().enumerate() {
+                    *t = f as f64 / fps;
+                }
+            }
+            Content::Targets {
+                times,
+                weights,
+                interpolation,
+                clips,
+                ..
+            } => {
+                let (Some(&t0), Some(&t1)) = (times.first(), times.last()) else {
+                    return Ok(());
+                };
+                let starts: Vec<f64> = clips
+                    .iter()
+                    .map(|c| times.get(c.first_key).copied().unwrap_or(t1))
+                    .collect();
+                let count = ((t1 - t0) * fps).floor() + 1.0;
+                if !(count <= max_keys as f64) {
+                    return Err(Error::InvalidArgument(format!(
+                        "resampling at {fps} frames a second over {:.3} s gives {count} keys, more than {max_keys}",
+                        t1 - t0
+                    )));
+                }
+                // The resampled track holds count × K weights: bound the product, not the
+                // keys alone (500 targets at a high rate are a lot of memory).
+                let per = weights.first().map_or(0, Vec::len) as f64;
+                if count * per > MAX_RESAMPLED_WEIGHTS as f64 {
+                    return Err(Error::InvalidArgument(format!(
+                        "resampling at {fps} frames a second gives {count} keys × {per} weights, more than {MAX_RESAMPLED_WEIGHTS}"
+                    )));
+                }
+                let step = *interpolation == Interpolation::Step;
+                let count = count as usize;
+                let mut nt = Vec::with_capacity(count);
+                let mut nw = Vec::with_capacity(count);
+                for f in 0..count {
+                    let t = t0 + f as f64 / fps;
+                    let k = times.partition_point(|&x| x <= t);
+                    let w = if k == 0 {
+                        weights[0].clone()
+                    } else if k >= times.len() {
+                        weights[times.len() - 1].clone()
+                    } else {
+                        let (a, b) = (times[k - 1], times[k]);
+                        let s = if step {
+                            0.0
+                        } else if b > a {
+                            ((t - a) / (b - a)) as f32
+                        } else {
+                            0.0
+                        };
+                        weights[k - 1]
+                            .iter()
+                            .zip(&weights[k])
+                            .map(|(&x, &y)| x + s * (y - x))
+                            .collect()
+                    };
+                    nt.push(t);
+                    nw.push(w);
+                }
+                // Each clip starts at the first resampled key at or after its old start.
+                for (c, &st) in clips.iter_mut().zip(&starts) {
+                    c.first_key = nt.partition_point(|&t| t < st - 1e-9);
+                }
+                clips.dedup_by(|b, a| b.first_key == a.first_key);
+                *times = nt;
+                *weights = nw;
+            }
+        }
+        Ok(())
+    }
+
+    /// The arrays that welding must respect: every target delta, or every frame.
+    pub fn motion_arrays(&self) -> Vec<&[[f32; 3]]> {
+        match &self.content {
+            Content::Frames { frames, .. } => frames.iter().map(|f| &f[..]).collect(),
+            Content::Targets { deltas, .. } => deltas.iter().map(|f| &f[..]).collect(),
+        }
+    }
+
+    /// Checks that every number the encoder will use is finite: rest and frame positions,
+    /// target deltas, weights and key times (key times also strictly increasing). One
+    /// infinite weight would otherwise make the diagonal infinite and every step search
+    /// endless; a NaN would hide from every error bound. (Finite values whose extent still
+    /// overflows are caught where the encoder computes the diagonal.)
+    ///
+    /// # Errors
+    /// [`Error::Input`] naming the source and where the bad value is.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |what: String| Err(Error::input(self.source.clone(), what));
+        for (v, p) in self.rest.iter().enumerate() {
+            if !p.iter().all(|x| x.is_finite()) {
+                return bad(format!("rest position of vertex {v} is not finite: {p:?}"));
+            }
+        }
+        let check_times = |times: &[f64]| -> Result<()> {
+            for (f, t) in times.iter().enumerate() {
+                if !t.is_finite() {
+                    return bad(format!("key time {f} is not finite ({t})"));
+                }
+                if f > 0 && !(*t > times[f - 1]) {
+                    return bad(format!(
+                        "key times must increase: key {f} is at {t} after {}",
+                        times[f - 1]
+                    ));
+                }
+            }
+            Ok(())
+        };
+        match &self.content {
+            Content::Frames { times, frames } => {
+                check_times(times)?;
+                for (f, fr) in frames.iter().enumerate() {
+                    if let Some(v) = fr.iter().position(|p| !p.iter().all(|x| x.is_finite())) {
+                        return bad(format!(
+                            "frame {f}, vertex {v}: position {:?} is not finite",
+                            fr[v]
+                        ));
+                    }
+                }
+            }
+            Content::Targets {
+                names,
+                deltas,
+                times,
+                weights,
+                ..
+            } => {
+                check_times(times)?;
+                for (j, d) in deltas.iter().enumerate() {
+                    if let Some(v) = d.iter().position(|p| !p.iter().all(|x| x.is_finite())) {
+                        let name = names.get(j).map(String::as_str).unwrap_or("");
+                        return bad(format!(
+                            "target {j} ({name:?}), vertex {v}: delta {:?} is not finite",
+                            d[v]
+                        ));
+                    }
+                }
+                for (f, w) in weights.iter().enumerate() {
+                    if let Some(j) = w.iter().position(|x| !(x.abs() <= MAX_WEIGHT)) {
+                        return bad(format!(
+                            "key {f}, target {j}: weight {} is not a finite number within ±{MAX_WEIGHT}",
+                            w[j]
+                        ));
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Bounding-box diagonal over the rest pose and every frame.
+    pub fn diagonal(&self) -> f64 {
+        let mut lo = [f64::INFINITY; 3];
+        let mut hi = [f64::NEG_INFINITY; 3];
+        let mut add = |p: &[f64]| {
+            for a in 0..3 {
+                lo[a] = lo[a].min(p[a]);
+                hi[a] = hi[a].max(p[a]);
+            }
+        };
+        for r in &self.rest {
+            add(r);
+        }
+        for f in 0..self.frame_count() {
+            for p in self.frame_positions(f).chunks_exact(3) {
+                add(p);
+            }
+        }
+        let d = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
+        (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+    }
+}
