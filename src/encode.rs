@@ -20,7 +20,7 @@ use crate::mesh::{Surface, WeldOptions, double_area};
 pub use crate::model::{BasisKind, Mode};
 use crate::model::{FileModel, Interpolation, Quantised, Times};
 use crate::prepare::prepare;
-use crate::quant::quantize;
+use crate::quant::{dequantize, quantize};
 use crate::solve::select::{
     DEFAULT_FIXED_TOLERANCE, SelectOptions, choose_control_points, fixed_paper, fixed_static,
 };
@@ -317,9 +317,9 @@ pub fn encode(
             .chunks_exact(3)
             .map(|c| {
                 [
-                    origin[0] + c[0] as f64 * pos_step,
-                    origin[1] + c[1] as f64 * pos_step,
-                    origin[2] + c[2] as f64 * pos_step,
+                    origin[0] + dequantize(c[0], pos_step),
+                    origin[1] + dequantize(c[1], pos_step),
+                    origin[2] + dequantize(c[2], pos_step),
                 ]
             })
             .collect();
@@ -656,8 +656,11 @@ impl Ctx<'_> {
                     .iter()
                     .map(|&b| quantize(b, BASIS_STEP))
                     .collect();
-                let deq =
-                    Basis::from_row_major(n, m, q.iter().map(|&x| x as f64 * BASIS_STEP).collect());
+                let deq = Basis::from_row_major(
+                    n,
+                    m,
+                    q.iter().map(|&x| dequantize(x, BASIS_STEP)).collect(),
+                );
                 (
                     Some(Quantised {
                         step: BASIS_STEP,
@@ -710,7 +713,7 @@ impl Ctx<'_> {
                 for col in 0..cols {
                     let pc: Vec<f64> = pq[col * m * 3..(col + 1) * m * 3]
                         .iter()
-                        .map(|&q| q as f64 * pstep)
+                        .map(|&q| dequantize(q, pstep))
                         .collect();
                     pred.iter_mut().for_each(|x| *x = 0.0);
                     bhat.apply_add(&pc, &mut pred);
