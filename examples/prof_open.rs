@@ -37,6 +37,25 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let t = Instant::now();
     let _ = solver.apply(&surface, &c, &p, 3 * k)?;
     let t_all = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let energy = Energy {
+        ks: model.ks,
+        kb: model.kb,
+        mass,
+    };
+    let reduced = fxz::solve::ConstrainedSolver::new(&surface, energy, &c)?;
+    let t_rsym = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let _ = reduced.apply(&p, 3 * k)?;
+    let t_rall = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let _ = fxz::mesh::operator::energy_matrix(&surface, energy);
+    let t_q = t.elapsed().as_secs_f64();
+    println!(
+        "Q_UU only: factor nnz {}, operator + symbolic {t_rsym:.3} s (Q alone {t_q:.3} s), factor + {} solves {t_rall:.3} s",
+        reduced.factor_values(),
+        3 * k
+    );
     println!(
         "{path}: n {} m {m} K {k}, factor nnz {}: parse {t_parse:.3} s, surface {t_surface:.3} s, operator + symbolic {t_symbolic:.3} s, factor + 1 solve {t_one:.3} s, factor + {} solves {t_all:.3} s",
         model.welded_count(),

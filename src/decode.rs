@@ -223,30 +223,29 @@ pub fn welded_surface(model: &FileModel, rest: &[f64]) -> Result<crate::mesh::Su
     })
 }
 
-/// The solver and constraints of an implicit-basis file's surface (spec §5).
+/// The solver of an implicit-basis file's surface and constraints (spec §5): `Q_UU` alone,
+/// analysed, its fill checked against the limits before any numeric work.
 #[cfg(feature = "solver")]
 fn implicit_solver(
     model: &FileModel,
     rest: &[f64],
     limits: &Limits,
-) -> Result<(
-    crate::mesh::Surface,
-    crate::solve::BasisSolver,
-    crate::solve::Constraints,
-)> {
+) -> Result<crate::solve::ConstrainedSolver> {
     use crate::mesh::operator::{Energy, MassKind};
-    use crate::solve::{BasisSolver, Constraints};
+    use crate::solve::{ConstrainedSolver, Constraints};
     let surface = welded_surface(model, rest)?;
     let mass =
         MassKind::from_code(model.mass).ok_or_else(|| Error::format(0, "unknown mass type"))?;
-    let solver = BasisSolver::new(
-        &surface,
-        Energy {
-            ks: model.ks,
-            kb: model.kb,
-            mass,
-        },
-    )?;
+    let c = Constraints {
+        handles: model.handles.clone(),
+        fixed: model.fixed.clone(),
+    };
+    let energy = Energy {
+        ks: model.ks,
+        kb: model.kb,
+        mass,
+    };
+    let solver = ConstrainedSolver::new(&surface, energy, &c)?;
     // The factor's fill is the one allocation the header's counts cannot bound (a grid of a
     // million vertices fills far more than a strip of them); the symbolic analysis knows it.
     let fill = (solver.factor_values() as u64).saturating_mul(8);
@@ -257,24 +256,20 @@ fn implicit_solver(
             limit: limits.max_memory_bytes,
         });
     }
-    let c = Constraints {
-        handles: model.handles.clone(),
-        fixed: model.fixed.clone(),
-    };
-    Ok((surface, solver, c))
+    Ok(solver)
 }
 
 #[cfg(feature = "solver")]
 fn rebuild_basis(model: &FileModel, rest: &[f64], limits: &Limits) -> Result<Basis> {
-    let (surface, solver, c) = implicit_solver(model, rest, limits)?;
-    solver.basis(&surface, &c)
+    implicit_solver(model, rest, limits)?.basis()
 }
 
 /// Expressions mode, implicit basis: `D_j = B P_j + R_j` for every target by 3·K direct
-/// solves (`BasisSolver::apply`) instead of m basis columns and a product; welded × K × 3.
+/// solves ([`crate::solve::ConstrainedSolver::apply`]) instead of m basis columns and a
+/// product; welded × K × 3.
 #[cfg(feature = "solver")]
 fn implicit_targets(model: &FileModel, rest: &[f64], limits: &Limits) -> Result<Vec<f64>> {
-    let (surface, solver, c) = implicit_solver(model, rest, limits)?;
+    let solver = implicit_solver(model, rest, limits)?;
     let (n, m, k) = (
         model.welded_count(),
         model.handles.len(),
@@ -289,7 +284,7 @@ fn implicit_targets(model: &FileModel, rest: &[f64], limits: &Limits) -> Result<
             }
         }
     }
-    let mut t = solver.apply(&surface, &c, &p, 3 * k)?;
+    let mut t = solver.apply(&p, 3 * k)?;
     // Already vertex-major (welded × K × 3): the layout the blend kernel reads.
     if let Some(r) = &model.residual {
         for i in 0..n {

@@ -22,27 +22,42 @@ pub struct SymSparse {
 }
 
 impl SymSparse {
-    /// Builds from (row, col, value) triplets, summing duplicates.
-    pub fn from_triplets(n: usize, mut t: Vec<(u32, u32, f64)>) -> SymSparse {
-        t.sort_unstable_by_key(|e| (e.0, e.1));
-        let mut ptr = vec![0usize; n + 1];
-        let mut idx = Vec::with_capacity(t.len());
-        let mut val: Vec<f64> = Vec::with_capacity(t.len());
-        let mut last: Option<(u32, u32)> = None;
-        for (r, c, v) in t {
-            if last == Some((r, c)) {
-                if let Some(x) = val.last_mut() {
-                    *x += v;
-                }
-            } else {
-                idx.push(c);
-                val.push(v);
-                ptr[r as usize + 1] += 1;
-                last = Some((r, c));
-            }
+    /// Builds from (row, col, value) triplets, summing duplicates in the order given.
+    /// Linear in the triplets: a counting sort by row, then each (short) row sorted by
+    /// column, stably, so the sums are the same on every machine.
+    pub fn from_triplets(n: usize, t: Vec<(u32, u32, f64)>) -> SymSparse {
+        let mut start = vec![0usize; n + 1];
+        for e in &t {
+            start[e.0 as usize + 1] += 1;
         }
         for i in 0..n {
-            ptr[i + 1] += ptr[i];
+            start[i + 1] += start[i];
+        }
+        let mut next = start.clone();
+        let mut by_row = vec![(0u32, 0.0f64); t.len()];
+        for (r, c, v) in t {
+            by_row[next[r as usize]] = (c, v);
+            next[r as usize] += 1;
+        }
+        let mut ptr = Vec::with_capacity(n + 1);
+        let mut idx = Vec::with_capacity(by_row.len());
+        let mut val: Vec<f64> = Vec::with_capacity(by_row.len());
+        ptr.push(0);
+        for i in 0..n {
+            let row = &mut by_row[start[i]..start[i + 1]];
+            row.sort_by_key(|e| e.0);
+            let first = idx.len();
+            for &(c, v) in row.iter() {
+                if idx.len() > first && idx.last() == Some(&c) {
+                    if let Some(x) = val.last_mut() {
+                        *x += v;
+                    }
+                } else {
+                    idx.push(c);
+                    val.push(v);
+                }
+            }
+            ptr.push(idx.len());
         }
         SymSparse { n, ptr, idx, val }
     }
@@ -101,16 +116,39 @@ impl SymSparse {
         SymSparse { n, ptr, idx, val }
     }
 
-    /// `a·self + b·other` over the union of patterns.
+    /// `a·self + b·other` over the union of patterns (a merge of sorted rows).
     pub fn add_scaled(&self, a: f64, other: &SymSparse, b: f64) -> SymSparse {
-        let mut t = Vec::with_capacity(self.nnz() + other.nnz());
-        for i in 0..self.n {
-            let (c, v) = self.row(i);
-            t.extend(c.iter().zip(v).map(|(&j, &x)| (i as u32, j, a * x)));
-            let (c, v) = other.row(i);
-            t.extend(c.iter().zip(v).map(|(&j, &x)| (i as u32, j, b * x)));
+        let n = self.n;
+        let mut ptr = Vec::with_capacity(n + 1);
+        let mut idx = Vec::with_capacity(self.nnz().max(other.nnz()));
+        let mut val = Vec::with_capacity(idx.capacity());
+        ptr.push(0);
+        for i in 0..n {
+            let (c1, v1) = self.row(i);
+            let (c2, v2) = other.row(i);
+            let (mut p, mut q) = (0, 0);
+            while p < c1.len() || q < c2.len() {
+                let j1 = c1.get(p).copied().unwrap_or(u32::MAX);
+                let j2 = c2.get(q).copied().unwrap_or(u32::MAX);
+                // Same sums as the triplets of self then other: a·x + b·y.
+                if j1 == j2 {
+                    idx.push(j1);
+                    val.push(a * v1[p] + b * v2[q]);
+                    p += 1;
+                    q += 1;
+                } else if j1 < j2 {
+                    idx.push(j1);
+                    val.push(a * v1[p]);
+                    p += 1;
+                } else {
+                    idx.push(j2);
+                    val.push(b * v2[q]);
+                    q += 1;
+                }
+            }
+            ptr.push(idx.len());
         }
-        SymSparse::from_triplets(self.n, t)
+        SymSparse { n, ptr, idx, val }
     }
 
     /// `y = self · x` for one column.
