@@ -83,6 +83,13 @@ pub struct Info {
 /// # Errors
 /// Any format, checksum, limit or unsupported-version error.
 pub fn parse(bytes: &[u8], limits: &Limits) -> Result<(FileModel, Info)> {
+    parse_keeping(bytes, limits, true)
+}
+
+/// [`parse`], leaving the residual out when `residual` is false (its section is still
+/// checked by the container: CRC, sizes). An implicit basis does not depend on the residual,
+/// so a decoder can rebuild it while another thread decodes RESI.
+fn parse_keeping(bytes: &[u8], limits: &Limits, residual: bool) -> Result<(FileModel, Info)> {
     let (version, entries) = container::read_table(bytes, limits)?;
     let mut sections = Vec::with_capacity(entries.len());
     let mut infos = Vec::with_capacity(entries.len());
@@ -93,7 +100,9 @@ pub fn parse(bytes: &[u8], limits: &Limits) -> Result<(FileModel, Info)> {
             stored_len: e.stored_len,
             raw_len: e.raw_len,
         });
-        sections.push(container::load(bytes, e)?);
+        if residual || &e.tag != b"RESI" {
+            sections.push(container::load(bytes, e)?);
+        }
     }
     let model = FileModel::from_sections(&sections, limits)?;
     let duration = match &model.times {
@@ -270,11 +279,7 @@ fn rebuild_basis(model: &FileModel, rest: &[f64], limits: &Limits) -> Result<Bas
 #[cfg(feature = "solver")]
 fn implicit_targets(model: &FileModel, rest: &[f64], limits: &Limits) -> Result<Vec<f64>> {
     let solver = implicit_solver(model, rest, limits)?;
-    let (n, m, k) = (
-        model.welded_count(),
-        model.handles.len(),
-        model.target_count as usize,
-    );
+    let (m, k) = (model.handles.len(), model.target_count as usize);
     let ps = model.params.step;
     let mut p = vec![0.0f64; 3 * k * m];
     for j in 0..k {
@@ -285,7 +290,15 @@ fn implicit_targets(model: &FileModel, rest: &[f64], limits: &Limits) -> Result<
         }
     }
     let mut t = solver.apply(&p, 3 * k)?;
-    // Already vertex-major (welded × K × 3): the layout the blend kernel reads.
+    add_target_residual(&mut t, model);
+    Ok(t)
+}
+
+/// Adds `R_j` to vertex-major target displacements (welded × K × 3, the layout the blend
+/// kernel reads).
+#[cfg(feature = "solver")]
+fn add_target_residual(t: &mut [f64], model: &FileModel) {
+    let (n, k) = (model.welded_count(), model.target_count as usize);
     if let Some(r) = &model.residual {
         for i in 0..n {
             for j in 0..k {
@@ -295,7 +308,6 @@ fn implicit_targets(model: &FileModel, rest: &[f64], limits: &Limits) -> Result<
             }
         }
     }
-    Ok(t)
 }
 
 #[cfg(not(feature = "solver"))]
@@ -334,6 +346,10 @@ impl Decoder {
     /// # Errors
     /// Format, checksum, limit, unsupported-version or solver errors; never panics.
     pub fn with_limits(bytes: &[u8], limits: Limits) -> Result<Decoder> {
+        #[cfg(feature = "parallel")]
+        if let Some(d) = Self::open_overlapped(bytes, &limits)? {
+            return Ok(d);
+        }
         let (model, info) = parse(bytes, &limits)?;
         let rest = rest_positions(&model);
         #[cfg(feature = "solver")]
@@ -350,6 +366,55 @@ impl Decoder {
         }
         let basis = model_basis_within(&model, &rest, &limits)?;
         Self::assemble(model, info, rest, basis, limits)
+    }
+
+    /// An implicit-basis file with a residual, opened on two threads: one decodes every
+    /// section (RESI is most of the work), the other parses all but RESI and rebuilds the
+    /// basis or the targets, which do not depend on it. `None` for other files.
+    #[cfg(feature = "parallel")]
+    fn open_overlapped(bytes: &[u8], limits: &Limits) -> Result<Option<Decoder>> {
+        let (_, entries) = container::read_table(bytes, limits)?;
+        let has = |t: &[u8; 4]| entries.iter().any(|e| &e.tag == t);
+        if !has(b"RESI") || has(b"BASS") {
+            return Ok(None);
+        }
+        enum Built {
+            Targets(Vec<f64>),
+            Basis(Basis),
+        }
+        let (full, built) = std::thread::scope(|sc| {
+            let full = sc.spawn(|| parse(bytes, limits));
+            let built = parse_keeping(bytes, limits, false).and_then(|(m, _)| {
+                let rest = rest_positions(&m);
+                match (m.mode, m.basis_kind) {
+                    (Mode::Expressions, BasisKind::Implicit) => {
+                        implicit_targets(&m, &rest, limits).map(Built::Targets)
+                    }
+                    _ => model_basis_within(&m, &rest, limits).map(Built::Basis),
+                }
+            });
+            let full = full
+                .join()
+                .map_err(|_| Error::Solver("the parsing thread panicked".into()));
+            (full, built)
+        });
+        // A bad file is reported as the full parse finds it, whatever the rebuild said.
+        let (model, info) = full??;
+        let rest = rest_positions(&model);
+        match built? {
+            Built::Targets(mut targets) => {
+                add_target_residual(&mut targets, &model);
+                Ok(Some(Decoder {
+                    model,
+                    info,
+                    rest,
+                    limits: *limits,
+                    basis: std::sync::OnceLock::new(),
+                    targets,
+                }))
+            }
+            Built::Basis(b) => Self::assemble(model, info, rest, b, *limits).map(Some),
+        }
     }
 
     /// Opens bytes the encoder has just written with the basis it built for them, skipping

@@ -1,7 +1,7 @@
 //! Encode → decode on arbitrary small meshes (a jittered grid driven by the input bytes):
 //! the encoder either refuses with an error or writes a file that decodes within the budget.
 #![no_main]
-use fxz::io::{Animation, Content};
+use fxz::io::{Animation, Content, Interpolation};
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
@@ -35,7 +35,7 @@ fuzz_target!(|data: &[u8]| {
         source: "fuzz".into(),
         rest,
         triangles: tris,
-        content: Content::Targets { names: vec!["a".into(), "b".into()], deltas, times: vec![0.0, 1.0], weights: vec![vec![1.0, 0.0], vec![0.3, 0.7]] },
+        content: Content::Targets { names: vec!["a".into(), "b".into()], deltas, times: vec![0.0, 1.0], weights: vec![vec![1.0, 0.0], vec![0.3, 0.7]], interpolation: Interpolation::Linear, clips: Vec::new() },
     };
     let budget = 0.01 * anim.diagonal();
     let opts = fxz::encode::EncodeOptions { control_points: Some(m), max_error: Some(budget), ..Default::default() };

@@ -488,11 +488,13 @@ impl ConstrainedSolver {
         }
     }
 
-    /// Factorises `Q_UU` once and solves `total` right-hand sides in blocks.
+    /// Factorises `Q_UU` once and solves `total` right-hand sides in blocks: `fill` writes a
+    /// block, `take` reads its solution (in block order). With the `parallel` feature the
+    /// blocks are spread over the machine's cores (each block's solve is independent).
     fn solve_blocks(
         &self,
         total: usize,
-        mut fill: impl FnMut(usize, usize, &mut Mat<f64>),
+        fill: impl Fn(usize, usize, &mut Mat<f64>) + Sync,
         mut take: impl FnMut(usize, usize, &Mat<f64>),
     ) -> Result<()> {
         let nu = self.uu_ptr.len() - 1;
@@ -517,22 +519,64 @@ impl ConstrainedSolver {
                 Default::default(),
             )
             .map_err(|e| Error::Solver(format!("Q_UU is not positive definite: {e:?}")))?;
-        let sreq = self
-            .symbolic
-            .solve_in_place_scratch::<f64>(RHS_BLOCK.min(total.max(1)), par);
-        let mut sbuf = MemBuffer::try_new(sreq)
-            .map_err(|_| Error::Solver("out of memory for the solves".into()))?;
-        let mut start = 0;
-        while start < total {
-            let cols = RHS_BLOCK.min(total - start);
+        let threads = solve_threads(total);
+        let block = RHS_BLOCK.min(total.div_ceil(threads).max(1));
+        let blocks: Vec<(usize, usize)> = (0..total)
+            .step_by(block)
+            .map(|s| (s, block.min(total - s)))
+            .collect();
+        // One block, solved with its own scratch.
+        let solve = |start: usize, cols: usize| -> Result<Mat<f64>> {
+            let sreq = self.symbolic.solve_in_place_scratch::<f64>(cols, Par::Seq);
+            let mut sbuf = MemBuffer::try_new(sreq)
+                .map_err(|_| Error::Solver("out of memory for the solves".into()))?;
             let mut rhs = Mat::<f64>::zeros(nu, cols);
             fill(start, cols, &mut rhs);
-            llt.solve_in_place_with_conj(Conj::No, rhs.as_mut(), par, MemStack::new(&mut sbuf));
-            take(start, cols, &rhs);
-            start += cols;
+            llt.solve_in_place_with_conj(
+                Conj::No,
+                rhs.as_mut(),
+                Par::Seq,
+                MemStack::new(&mut sbuf),
+            );
+            Ok(rhs)
+        };
+        // Rounds of one block per thread: at most `threads` blocks are held at once.
+        for round in blocks.chunks(threads) {
+            let solved: Vec<Result<Mat<f64>>> = if round.len() > 1 {
+                std::thread::scope(|sc| {
+                    let hs: Vec<_> = round
+                        .iter()
+                        .map(|&(start, cols)| sc.spawn(move || solve(start, cols)))
+                        .collect();
+                    hs.into_iter()
+                        .map(|h| {
+                            h.join()
+                                .map_err(|_| Error::Solver("a solver thread panicked".into()))?
+                        })
+                        .collect()
+                })
+            } else {
+                round.iter().map(|&(s, c)| solve(s, c)).collect()
+            };
+            for (&(start, cols), rhs) in round.iter().zip(solved) {
+                take(start, cols, &rhs?);
+            }
         }
         Ok(())
     }
+}
+
+/// Threads for `total` independent right-hand sides: with the `parallel` feature, the cores
+/// (at most 8) when there are enough columns to share; otherwise one.
+fn solve_threads(total: usize) -> usize {
+    #[cfg(feature = "parallel")]
+    if total >= 32 {
+        return std::thread::available_parallelism()
+            .map_or(1, |n| n.get())
+            .min(8);
+    }
+    let _ = total;
+    1
 }
 
 /// Convenience: assemble, analyse and solve once.
