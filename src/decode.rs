@@ -275,7 +275,7 @@ fn rebuild_basis(model: &FileModel, rest: &[f64], limits: &Limits) -> Result<Bas
 
 /// Expressions mode, implicit basis: `D_j = B P_j + R_j` for every target by 3·K direct
 /// solves ([`crate::solve::ConstrainedSolver::apply`]) instead of m basis columns and a
-/// product; welded × K × 3.
+/// product; K × welded × 3.
 #[cfg(feature = "solver")]
 fn implicit_targets(model: &FileModel, rest: &[f64], limits: &Limits) -> Result<Vec<f64>> {
     let solver = implicit_solver(model, rest, limits)?;
@@ -289,23 +289,28 @@ fn implicit_targets(model: &FileModel, rest: &[f64], limits: &Limits) -> Result<
             }
         }
     }
-    let mut t = solver.apply(&p, 3 * k)?;
+    let bp = solver.apply(&p, 3 * k)?;
+    // The solves come vertex-major (n × 3K); targets are kept target-major (K × n × 3), so a
+    // blend reads only the targets whose weight is not zero.
+    let n = model.welded_count();
+    let mut t = vec![0.0f64; k * n * 3];
+    for i in 0..n {
+        for j in 0..k {
+            for a in 0..3 {
+                t[(j * n + i) * 3 + a] = bp[i * 3 * k + 3 * j + a];
+            }
+        }
+    }
     add_target_residual(&mut t, model);
     Ok(t)
 }
 
-/// Adds `R_j` to vertex-major target displacements (welded × K × 3, the layout the blend
-/// kernel reads).
+/// Adds `R_j` to target displacements (K × welded × 3, the residual's own layout).
 #[cfg(feature = "solver")]
 fn add_target_residual(t: &mut [f64], model: &FileModel) {
-    let (n, k) = (model.welded_count(), model.target_count as usize);
     if let Some(r) = &model.residual {
-        for i in 0..n {
-            for j in 0..k {
-                for a in 0..3 {
-                    t[(i * k + j) * 3 + a] += dequantize(r.q[(j * n + i) * 3 + a], r.step);
-                }
-            }
+        for (x, &q) in t.iter_mut().zip(&r.q) {
+            *x += dequantize(q, r.step);
         }
     }
 }
@@ -317,6 +322,9 @@ fn rebuild_basis(_: &FileModel, _: &[f64], _: &Limits) -> Result<Basis> {
     ))
 }
 
+/// Output vertices reconstructed together by the decoder (a 3 KB stack buffer of f64 sums).
+const BLOCK: usize = 128;
+
 /// An open `.fxz` file, ready to decode frames.
 pub struct Decoder {
     model: FileModel,
@@ -325,8 +333,8 @@ pub struct Decoder {
     /// Built at open in frames mode; in expressions mode with an implicit basis the targets
     /// are solved for directly and `B` is rebuilt only if a caller asks for it.
     basis: std::sync::OnceLock<Basis>,
-    /// Expressions mode: reconstructed target displacements, vertex-major (welded × K × 3)
-    /// so that one vertex's blend reads one contiguous run.
+    /// Expressions mode: reconstructed target displacements, K × welded × 3 (a blend reads
+    /// only the targets whose weight is not zero).
     targets: Vec<f64>,
     /// The bounds it was opened with (a lazy basis rebuild stays within them).
     limits: Limits,
@@ -450,10 +458,10 @@ impl Decoder {
         if d.model.mode == Mode::Expressions {
             let (n, k) = (d.model.welded_count(), d.target_count());
             let b = d.basis()?;
-            let mut t = vec![0.0f64; n * k * 3];
-            for w in 0..n {
-                for j in 0..k {
-                    t[(w * k + j) * 3..(w * k + j) * 3 + 3].copy_from_slice(&d.column_at(b, j, w));
+            let mut t = vec![0.0f64; k * n * 3];
+            for j in 0..k {
+                for w in 0..n {
+                    t[(j * n + w) * 3..(j * n + w) * 3 + 3].copy_from_slice(&d.column_at(b, j, w));
                 }
             }
             d.targets = t;
@@ -615,37 +623,42 @@ impl Decoder {
         d
     }
 
-    /// The blend kernel at welded vertex w: `Σ_j weight(j) · D_j[w]`, summed in j order,
-    /// zero weights skipped.
+    /// The blend kernel on a block of welded vertices `ws`: `acc[i] = Σ_j weight(j) · D_j[ws[i]]`,
+    /// summed in j order from zero, zero weights skipped (their targets are not read).
     #[inline]
-    fn blend_at(&self, weight: impl Fn(usize) -> f64, w: usize) -> [f64; 3] {
-        let k = self.target_count();
-        let mut d = [0.0f64; 3];
-        for (j, t) in self.targets[w * k * 3..(w + 1) * k * 3]
-            .chunks_exact(3)
-            .enumerate()
-        {
+    fn blend_block(&self, weight: impl Fn(usize) -> f64, ws: &[u32], acc: &mut [[f64; 3]]) {
+        acc.fill([0.0; 3]);
+        let n3 = self.model.welded_count() * 3;
+        for j in 0..self.target_count() {
             let x = weight(j);
-            if x != 0.0 {
-                d[0] += x * t[0];
-                d[1] += x * t[1];
-                d[2] += x * t[2];
+            if x == 0.0 {
+                continue;
+            }
+            let t = &self.targets[j * n3..(j + 1) * n3];
+            for (d, &w) in acc.iter_mut().zip(ws) {
+                let p = &t[3 * w as usize..3 * w as usize + 3];
+                d[0] += x * p[0];
+                d[1] += x * p[1];
+                d[2] += x * p[2];
             }
         }
-        d
     }
 
-    /// Displacement of key f at welded vertex w; `b` is the basis in frames mode.
+    /// Displacements of key f on a block of welded vertices; `b` is the basis in frames mode.
     #[inline]
-    fn key_at(&self, b: Option<&Basis>, f: usize, w: usize) -> [f64; 3] {
+    fn key_block(&self, b: Option<&Basis>, f: usize, ws: &[u32], acc: &mut [[f64; 3]]) {
         match (b, &self.model.weights) {
-            (Some(b), _) => self.column_at(b, f, w),
+            (Some(b), _) => {
+                for (d, &w) in acc.iter_mut().zip(ws) {
+                    *d = self.column_at(b, f, w as usize);
+                }
+            }
             (None, Some(q)) => {
                 let k = self.target_count();
                 let row = &q.q[f * k..(f + 1) * k];
-                self.blend_at(|j| dequantize(row[j], q.step), w)
+                self.blend_block(|j| dequantize(row[j], q.step), ws, acc);
             }
-            (None, None) => [0.0; 3],
+            (None, None) => acc.fill([0.0; 3]),
         }
     }
 
@@ -668,15 +681,21 @@ impl Decoder {
         Ok(())
     }
 
-    /// Writes `rest + disp(w)` for every output vertex (seam copies evaluate their welded
-    /// vertex again: a handful of rows, and no welded buffer to allocate).
+    /// Writes `rest + D` for every output vertex, block by block: `fill(ws, acc)` puts the
+    /// displacements of the block's welded vertices `ws` into a stack buffer, so nothing is
+    /// allocated and a blend streams each target once per block. (Seam copies evaluate their
+    /// welded vertex again: a handful of rows.)
     #[inline]
-    fn write_positions(&self, out: &mut [f32], disp: impl Fn(usize) -> [f64; 3]) {
-        for (o, &w) in out.chunks_exact_mut(3).zip(&self.model.map) {
-            let w = w as usize;
-            let d = disp(w);
-            for a in 0..3 {
-                o[a] = (self.rest[3 * w + a] + d[a]) as f32;
+    fn write_blocked(&self, out: &mut [f32], mut fill: impl FnMut(&[u32], &mut [[f64; 3]])) {
+        let mut acc = [[0.0f64; 3]; BLOCK];
+        for (oc, ws) in out.chunks_mut(3 * BLOCK).zip(self.model.map.chunks(BLOCK)) {
+            let acc = &mut acc[..ws.len()];
+            fill(ws, acc);
+            for ((o, &w), d) in oc.chunks_exact_mut(3).zip(ws).zip(acc.iter()) {
+                let w = w as usize;
+                for a in 0..3 {
+                    o[a] = (self.rest[3 * w + a] + d[a]) as f32;
+                }
             }
         }
     }
@@ -704,17 +723,9 @@ impl Decoder {
 
     /// Expressions mode: reconstructed displacement of target j on the welded surface
     /// (welded × 3), or `None` out of range / in frames mode.
-    pub fn welded_target(&self, j: usize) -> Option<Vec<f64>> {
-        let k = self.target_count();
-        if j >= k || self.targets.is_empty() {
-            return None;
-        }
-        Some(
-            self.targets
-                .chunks_exact(3 * k)
-                .flat_map(|row| row[3 * j..3 * j + 3].iter().copied())
-                .collect(),
-        )
+    pub fn welded_target(&self, j: usize) -> Option<&[f64]> {
+        let n3 = self.model.welded_count() * 3;
+        self.targets.get(j * n3..(j + 1) * n3)
     }
 
     /// The welded rest surface the basis lives on (dequantised positions, the file's
@@ -777,7 +788,10 @@ impl Decoder {
         let Ok(b) = self.frame_basis() else {
             return vec![0.0; n * 3];
         };
-        (0..n).flat_map(|w| self.key_at(b, f, w)).collect()
+        let ws: Vec<u32> = (0..n as u32).collect();
+        let mut acc = vec![[0.0f64; 3]; n];
+        self.key_block(b, f, &ws, &mut acc);
+        acc.into_iter().flatten().collect()
     }
 
     /// Decodes frame `f` into `out` (vertex_count × 3 floats, xyz per vertex). Allocates
@@ -794,13 +808,13 @@ impl Decoder {
             )));
         }
         let b = self.frame_basis()?;
-        self.write_positions(out, |w| self.key_at(b, f, w));
+        self.write_blocked(out, |ws, acc| self.key_block(b, f, ws, acc));
         Ok(())
     }
 
-    /// Decodes `count` frames from `start` into `out` (count × vertex_count × 3): vertex by
-    /// vertex across the frames, so each basis row is read once for all of them. The same
-    /// kernel as [`Decoder::decode_frame`]: the same floats.
+    /// Decodes `count` frames from `start` into `out` (count × vertex_count × 3). In frames
+    /// mode vertex by vertex across the frames, so each basis row is read once for all of
+    /// them. The same kernel as [`Decoder::decode_frame`]: the same floats.
     ///
     /// # Errors
     /// As [`Decoder::decode_frame`].
@@ -818,10 +832,18 @@ impl Decoder {
             )));
         }
         let b = self.frame_basis()?;
+        if b.is_none() {
+            // Expressions: a frame is a blend of targets held in memory; frame by frame keeps
+            // the writes contiguous.
+            for f in 0..count {
+                self.decode_frame(start + f, &mut out[f * per..(f + 1) * per])?;
+            }
+            return Ok(());
+        }
         for (o, &w) in self.model.map.iter().enumerate() {
             let w = w as usize;
             for f in 0..count {
-                let d = self.key_at(b, start + f, w);
+                let d = b.map_or([0.0; 3], |b| self.column_at(b, start + f, w));
                 let x = &mut out[f * per + 3 * o..f * per + 3 * o + 3];
                 for a in 0..3 {
                     x[a] = (self.rest[3 * w + a] + d[a]) as f32;
@@ -867,9 +889,14 @@ impl Decoder {
         }
         let a = (t - self.time(lo)) / (self.time(hi) - self.time(lo));
         let b = self.frame_basis()?;
-        self.write_positions(out, |w| {
-            let (d0, d1) = (self.key_at(b, lo, w), self.key_at(b, hi, w));
-            [0, 1, 2].map(|k| d0[k] + a * (d1[k] - d0[k]))
+        let mut next = [[0.0f64; 3]; BLOCK];
+        self.write_blocked(out, |ws, acc| {
+            let d1 = &mut next[..ws.len()];
+            self.key_block(b, lo, ws, acc);
+            self.key_block(b, hi, ws, d1);
+            for (d0, d1) in acc.iter_mut().zip(d1.iter()) {
+                *d0 = [0, 1, 2].map(|k| d0[k] + a * (d1[k] - d0[k]));
+            }
         });
         Ok(())
     }
@@ -896,8 +923,8 @@ impl Decoder {
                 self.target_count()
             )));
         }
-        self.write_positions(out, |w| {
-            self.blend_at(|i| if i == j { 1.0 } else { 0.0 }, w)
+        self.write_blocked(out, |ws, acc| {
+            self.blend_block(|i| if i == j { 1.0 } else { 0.0 }, ws, acc)
         });
         Ok(())
     }
@@ -921,7 +948,9 @@ impl Decoder {
                 self.target_count()
             )));
         }
-        self.write_positions(out, |w| self.blend_at(|j| f64::from(weights[j]), w));
+        self.write_blocked(out, |ws, acc| {
+            self.blend_block(|j| f64::from(weights[j]), ws, acc)
+        });
         Ok(())
     }
 }

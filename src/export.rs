@@ -115,7 +115,7 @@ pub fn decoded_glb(dec: &Decoder) -> Result<Vec<u8>> {
     };
     let (names, targets, weights, interp) = if dec.info().mode == Mode::Expressions {
         let targets: Vec<Vec<[f32; 3]>> = (0..dec.target_count())
-            .map(|j| file_order(dec, &dec.welded_target(j).unwrap_or_default()))
+            .map(|j| file_order(dec, dec.welded_target(j).unwrap_or_default()))
             .collect();
         (dec.target_names(), targets, dec.weight_track().1, interp)
     } else if parameter_targets(dec) {
@@ -228,7 +228,7 @@ pub fn templated_glb(
         ));
     }
     let deltas: Vec<Vec<[f32; 3]>> = (0..dec.target_count())
-        .map(|j| file_order(dec, &dec.welded_target(j).unwrap_or_default()))
+        .map(|j| file_order(dec, dec.welded_target(j).unwrap_or_default()))
         .collect();
     gltf::replace_targets(bytes, name, opts, &deltas)
 }
