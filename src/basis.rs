@@ -66,4 +66,13 @@ impl Basis {
             o[2] += s[2];
         }
     }
+
+    /// `B · P` for many columns at once (`p` is m × c): a blocked, multi-threaded product for
+    /// the encoder's predictions and candidate measurements. Decoders reconstruct with
+    /// [`Basis::row_dot`]; the two agree to rounding.
+    #[cfg(feature = "solver")]
+    pub fn times(&self, p: &faer::Mat<f64>) -> faer::Mat<f64> {
+        let bm = faer::MatRef::from_row_major_slice(&self.data, self.n, self.m);
+        bm * p
+    }
 }

@@ -437,6 +437,38 @@ impl Decoder {
             ));
         }
         let rest = rest_positions(&model);
+        if model.mode == Mode::Expressions {
+            // The targets by one blocked product (the encoder measures many candidates; the
+            // decoder proper reconstructs with the row kernel, equal to rounding).
+            let (n, m, k) = (
+                model.welded_count(),
+                model.handles.len(),
+                model.target_count as usize,
+            );
+            let s = model.params.step;
+            let q = &model.params.q;
+            let p = faer::Mat::from_fn(m, 3 * k, |kk, j| {
+                dequantize(q[((j / 3) * m + kk) * 3 + j % 3], s)
+            });
+            let bp = basis.times(&p);
+            let mut targets = vec![0.0f64; k * n * 3];
+            for j in 0..k {
+                for i in 0..n {
+                    for a in 0..3 {
+                        targets[(j * n + i) * 3 + a] = bp[(i, 3 * j + a)];
+                    }
+                }
+            }
+            add_target_residual(&mut targets, &model);
+            return Ok(Decoder {
+                model,
+                info,
+                rest,
+                limits: Limits::default(),
+                basis: std::sync::OnceLock::from(basis),
+                targets,
+            });
+        }
         Self::assemble(model, info, rest, basis, Limits::default())
     }
 

@@ -409,8 +409,15 @@ pub fn encode(
             .collect(),
         (None, None, None) => vec![128],
     };
+    // Every candidate is measured against the same original frames: compute them once when
+    // they fit in 256 MiB (ICT-FaceKit's 335 frames: 215 MB), else per measurement.
+    let fc = anim.frame_count();
+    let frames: Option<Vec<f64>> = (fc > 0
+        && fc.saturating_mul(anim.vertex_count()).saturating_mul(24) <= 256 << 20)
+        .then(|| (0..fc).flat_map(|f| anim.frame_positions(f)).collect());
     let ctx = Ctx {
         anim,
+        frames: frames.as_deref(),
         surface: &surface,
         qsurface: &qsurface,
         d: &d,
@@ -513,6 +520,17 @@ pub fn encode(
 /// # Errors
 /// If the decoder and the input disagree in vertex count.
 pub fn measure_decoded(anim: &Animation, dec: &Decoder, diag: f64) -> Result<ErrorReport> {
+    measure_against(anim, None, dec, diag)
+}
+
+/// [`measure_decoded`] with the original frames' positions precomputed (`frames`, all
+/// frames concatenated) or computed per frame (`None`).
+fn measure_against(
+    anim: &Animation,
+    cache: Option<&[f64]>,
+    dec: &Decoder,
+    diag: f64,
+) -> Result<ErrorReport> {
     if dec.vertex_count() != anim.vertex_count() {
         return Err(Error::ShapeMismatch {
             what: "decoded vertices".into(),
@@ -532,7 +550,11 @@ pub fn measure_decoded(anim: &Animation, dec: &Decoder, diag: f64) -> Result<Err
                 dec.decode_frame(f, &mut buf)?;
             }
             let dd: Vec<f64> = buf.iter().map(|&x| x as f64).collect();
-            acc.add_frame(&anim.frame_positions(f), &dd);
+            let n3 = dd.len();
+            match cache.and_then(|c| c.get(f * n3..(f + 1) * n3)) {
+                Some(want) => acc.add_frame(want, &dd),
+                None => acc.add_frame(&anim.frame_positions(f), &dd),
+            }
         }
         Ok(acc)
     };
@@ -629,6 +651,8 @@ fn map_file_vertices(s: &Surface, v: &[u32], what: &str) -> Result<Vec<u32>> {
 
 struct Ctx<'a> {
     anim: &'a Animation,
+    /// The original frames' positions, all frames concatenated (when they fit).
+    frames: Option<&'a [f64]>,
     surface: &'a Surface,
     qsurface: &'a Surface,
     d: &'a Mat<f64>,
@@ -709,17 +733,15 @@ impl Ctx<'_> {
             }
             let residual = if rstep > 0.0 {
                 let mut rq = vec![0i64; cols * n * 3];
-                let mut pred = vec![0.0f64; n * 3];
+                // B̂ P̂ for every column in one blocked product (column 3·col + a).
+                let phat = Mat::from_fn(m, 3 * cols, |k, j| {
+                    dequantize(pq[((j / 3) * m + k) * 3 + j % 3], pstep)
+                });
+                let pred = bhat.times(&phat);
                 for col in 0..cols {
-                    let pc: Vec<f64> = pq[col * m * 3..(col + 1) * m * 3]
-                        .iter()
-                        .map(|&q| dequantize(q, pstep))
-                        .collect();
-                    pred.iter_mut().for_each(|x| *x = 0.0);
-                    bhat.apply_add(&pc, &mut pred);
                     for i in 0..n {
                         for a in 0..3 {
-                            let x = (self.d[(i, 3 * col + a)] - pred[3 * i + a]) / rstep;
+                            let x = (self.d[(i, 3 * col + a)] - pred[(i, 3 * col + a)]) / rstep;
                             // The integer the decoder predicts (the previous frame's in
                             // frames mode, 0 otherwise) is kept whenever it lies within
                             // `dead` steps: the budget is a maximum, and a repeated value
@@ -752,7 +774,7 @@ impl Ctx<'_> {
             let Some(e) = budget else {
                 let bytes = container::write(&sections)?;
                 let dec = decoder_with_basis(&bytes, &bhat)?;
-                let err = measure_decoded(self.anim, &dec, self.diag)?;
+                let err = measure_against(self.anim, self.frames, &dec, self.diag)?;
                 return Ok((bytes, err.max, 0.0));
             };
             // A candidate step is measured on uncompressed bytes (the same values; zstd is
@@ -766,7 +788,7 @@ impl Ctx<'_> {
                 .collect();
             let trial = container::write(&raw)?;
             let dec = decoder_with_basis(&trial, &bhat)?;
-            let err = measure_decoded(self.anim, &dec, self.diag)?;
+            let err = measure_against(self.anim, self.frames, &dec, self.diag)?;
             if err.max <= e || attempts >= 12 {
                 if err.max > e {
                     return Err(Error::InvalidArgument(format!(
