@@ -290,19 +290,24 @@ fn implicit_targets(model: &FileModel, rest: &[f64], limits: &Limits) -> Result<
         }
     }
     let bp = solver.apply(&p, 3 * k)?;
-    // The solves come vertex-major (n × 3K); targets are kept target-major (K × n × 3), so a
-    // blend reads only the targets whose weight is not zero.
-    let n = model.welded_count();
+    let mut t = target_major(model.welded_count(), k, |i, c| bp[i * 3 * k + c]);
+    add_target_residual(&mut t, model);
+    Ok(t)
+}
+
+/// Targets kept target-major (K × n × 3, so a blend reads only the targets whose weight is
+/// not zero) from products `at(i, 3j + a)` that come vertex-major.
+#[cfg(feature = "solver")]
+fn target_major(n: usize, k: usize, at: impl Fn(usize, usize) -> f64) -> Vec<f64> {
     let mut t = vec![0.0f64; k * n * 3];
     for i in 0..n {
         for j in 0..k {
             for a in 0..3 {
-                t[(j * n + i) * 3 + a] = bp[i * 3 * k + 3 * j + a];
+                t[(j * n + i) * 3 + a] = at(i, 3 * j + a);
             }
         }
     }
-    add_target_residual(&mut t, model);
-    Ok(t)
+    t
 }
 
 /// Adds `R_j` to target displacements (K × welded × 3, the residual's own layout).
@@ -324,6 +329,9 @@ fn rebuild_basis(_: &FileModel, _: &[f64], _: &Limits) -> Result<Basis> {
 
 /// Output vertices reconstructed together by the decoder (a 3 KB stack buffer of f64 sums).
 const BLOCK: usize = 128;
+
+/// Widest welded range a block blends as one flat slice (a 12 KB stack buffer).
+const SPAN: usize = 512;
 
 /// An open `.fxz` file, ready to decode frames.
 pub struct Decoder {
@@ -451,14 +459,7 @@ impl Decoder {
                 dequantize(q[((j / 3) * m + kk) * 3 + j % 3], s)
             });
             let bp = basis.times(&p);
-            let mut targets = vec![0.0f64; k * n * 3];
-            for j in 0..k {
-                for i in 0..n {
-                    for a in 0..3 {
-                        targets[(j * n + i) * 3 + a] = bp[(i, 3 * j + a)];
-                    }
-                }
-            }
+            let mut targets = target_major(n, k, |i, c| bp[(i, c)]);
             add_target_residual(&mut targets, &model);
             return Ok(Decoder {
                 model,
@@ -659,8 +660,35 @@ impl Decoder {
     /// summed in j order from zero, zero weights skipped (their targets are not read).
     #[inline]
     fn blend_block(&self, weight: impl Fn(usize) -> f64, ws: &[u32], acc: &mut [[f64; 3]]) {
-        acc.fill([0.0; 3]);
         let n3 = self.model.welded_count() * 3;
+        let (lo, hi) = ws
+            .iter()
+            .fold((u32::MAX, 0), |(lo, hi), &w| (lo.min(w), hi.max(w)));
+        let span = (hi as usize + 1).saturating_sub(lo as usize);
+        if span <= SPAN {
+            // The block's welded vertices lie in a short contiguous range (the usual case:
+            // welded vertices are numbered in file order): accumulate the whole range as one
+            // flat slice, which vectorises, then pick the block's vertices from it.
+            let mut sum = [0.0f64; 3 * SPAN];
+            let sum = &mut sum[..3 * span];
+            let lo3 = 3 * lo as usize;
+            for j in 0..self.target_count() {
+                let x = weight(j);
+                if x == 0.0 {
+                    continue;
+                }
+                let t = &self.targets[j * n3 + lo3..j * n3 + lo3 + 3 * span];
+                for (s, &p) in sum.iter_mut().zip(t) {
+                    *s += x * p;
+                }
+            }
+            for (d, &w) in acc.iter_mut().zip(ws) {
+                let at = 3 * (w - lo) as usize;
+                *d = [sum[at], sum[at + 1], sum[at + 2]];
+            }
+            return;
+        }
+        acc.fill([0.0; 3]);
         for j in 0..self.target_count() {
             let x = weight(j);
             if x == 0.0 {
