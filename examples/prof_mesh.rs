@@ -10,61 +10,6 @@ fn bytes(tris: &[[u32; 3]]) -> usize {
     e.finish().len()
 }
 
-/// The same coder with one more vertex kind: "the next vertex not yet used" (FIFO + 1).
-fn bytes_fresh(tris: &[[u32; 3]]) -> usize {
-    use std::collections::VecDeque;
-    let mut e = Encoder::new();
-    let mut m = models(4);
-    let (mut edges, mut verts): (VecDeque<(u32, u32)>, VecDeque<u32>) = Default::default();
-    let (mut last, mut fresh) = (0i64, 0u32);
-    let mut vertex = |e: &mut Encoder,
-                      m: &mut [fxz::entropy::IntModel],
-                      verts: &mut VecDeque<u32>,
-                      last: &mut i64,
-                      z: u32| {
-        match verts.iter().position(|&v| v == z) {
-            Some(k) => e.uint(&mut m[1], 2 + k as u64),
-            None if z == fresh => {
-                e.uint(&mut m[1], 1);
-                fresh += 1;
-            }
-            None => {
-                e.uint(&mut m[1], 0);
-                e.int(&mut m[2], i64::from(z) - *last);
-            }
-        }
-        *last = i64::from(z);
-        if let Some(k) = verts.iter().position(|&v| v == z) {
-            verts.remove(k);
-        }
-        verts.push_front(z);
-        verts.truncate(16);
-    };
-    for &[a, b, c] in tris {
-        match edges.iter().position(|&(p, q)| p == b && q == a) {
-            Some(k) => {
-                e.uint(&mut m[0], 1 + k as u64);
-                last = i64::from(b);
-                vertex(&mut e, &mut m, &mut verts, &mut last, c);
-                for x in [(b, c), (c, a)] {
-                    edges.push_front(x);
-                }
-            }
-            None => {
-                e.uint(&mut m[0], 0);
-                for z in [a, b, c] {
-                    vertex(&mut e, &mut m, &mut verts, &mut last, z);
-                }
-                for x in [(a, b), (b, c), (c, a)] {
-                    edges.push_front(x);
-                }
-            }
-        }
-        edges.truncate(16);
-    }
-    e.finish().len()
-}
-
 /// Kinds: how many triangles name an edge (by FIFO slot), and how many vertices come from
 /// the vertex FIFO or explicitly.
 fn stats(tris: &[[u32; 3]]) {
@@ -220,11 +165,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         })
         .collect();
     println!(
-        "{} triangles: as numbered {} B, renumbered by traversal {} B, with a next-fresh code {} B",
+        "{} triangles: as numbered {} B, renumbered by traversal {} B",
         t.len(),
         bytes(&t),
-        bytes(&renum),
-        bytes_fresh(&renum)
+        bytes(&renum)
     );
     stats(&t);
     println!(

@@ -276,8 +276,8 @@ impl BasisSolver {
         &self,
         role: &[Role],
         total: usize,
-        mut fill: impl FnMut(usize, usize, &mut Mat<f64>),
-        mut take: impl FnMut(usize, usize, &Mat<f64>),
+        fill: impl Fn(usize, usize, &mut Mat<f64>) + Sync,
+        take: impl FnMut(usize, usize, &Mat<f64>),
     ) -> Result<()> {
         let n = self.q.n;
         if role.len() != n {
@@ -295,42 +295,14 @@ impl BasisSolver {
                 }
             }
         }
-        let sym = SymbolicSparseColMatRef::new_checked(n, n, &self.col_ptr, None, &self.row_idx);
-        let k = SparseColMatRef::new(sym, &kval);
-        let par = parallelism(n);
-        let mut lval = vec![0.0f64; self.symbolic.len_val()];
-        let req = self
-            .symbolic
-            .factorize_numeric_llt_scratch::<f64>(par, Default::default());
-        let mut buf = MemBuffer::try_new(req)
-            .map_err(|_| Error::Solver("out of memory for the factorisation".into()))?;
-        let llt = self
-            .symbolic
-            .factorize_numeric_llt(
-                &mut lval,
-                k,
-                Side::Lower,
-                Default::default(),
-                par,
-                MemStack::new(&mut buf),
-                Default::default(),
-            )
-            .map_err(|e| Error::Solver(format!("Q_UU is not positive definite: {e:?}")))?;
-        let sreq = self
-            .symbolic
-            .solve_in_place_scratch::<f64>(RHS_BLOCK.min(total.max(1)), par);
-        let mut sbuf = MemBuffer::try_new(sreq)
-            .map_err(|_| Error::Solver("out of memory for the solves".into()))?;
-        let mut start = 0;
-        while start < total {
-            let cols = RHS_BLOCK.min(total - start);
-            let mut rhs = Mat::<f64>::zeros(n, cols);
-            fill(start, cols, &mut rhs);
-            llt.solve_in_place_with_conj(Conj::No, rhs.as_mut(), par, MemStack::new(&mut sbuf));
-            take(start, cols, &rhs);
-            start += cols;
-        }
-        Ok(())
+        factor_and_solve(
+            &self.symbolic,
+            (&self.col_ptr, &self.row_idx, &kval),
+            parallelism(n),
+            total,
+            fill,
+            take,
+        )
     }
 }
 
@@ -495,75 +467,89 @@ impl ConstrainedSolver {
         &self,
         total: usize,
         fill: impl Fn(usize, usize, &mut Mat<f64>) + Sync,
-        mut take: impl FnMut(usize, usize, &Mat<f64>),
+        take: impl FnMut(usize, usize, &Mat<f64>),
     ) -> Result<()> {
-        let nu = self.uu_ptr.len() - 1;
-        let sym = SymbolicSparseColMatRef::new_checked(nu, nu, &self.uu_ptr, None, &self.uu_idx);
-        let k = SparseColMatRef::new(sym, &self.uu_val);
-        let par = parallelism(self.q.n);
-        let mut lval = vec![0.0f64; self.symbolic.len_val()];
-        let req = self
-            .symbolic
-            .factorize_numeric_llt_scratch::<f64>(par, Default::default());
-        let mut buf = MemBuffer::try_new(req)
-            .map_err(|_| Error::Solver("out of memory for the factorisation".into()))?;
-        let llt = self
-            .symbolic
-            .factorize_numeric_llt(
-                &mut lval,
-                k,
-                Side::Lower,
-                Default::default(),
-                par,
-                MemStack::new(&mut buf),
-                Default::default(),
-            )
-            .map_err(|e| Error::Solver(format!("Q_UU is not positive definite: {e:?}")))?;
-        let threads = solve_threads(total);
-        let block = RHS_BLOCK.min(total.div_ceil(threads).max(1));
-        let blocks: Vec<(usize, usize)> = (0..total)
-            .step_by(block)
-            .map(|s| (s, block.min(total - s)))
-            .collect();
-        // One block, solved with its own scratch.
-        let solve = |start: usize, cols: usize| -> Result<Mat<f64>> {
-            let sreq = self.symbolic.solve_in_place_scratch::<f64>(cols, Par::Seq);
-            let mut sbuf = MemBuffer::try_new(sreq)
-                .map_err(|_| Error::Solver("out of memory for the solves".into()))?;
-            let mut rhs = Mat::<f64>::zeros(nu, cols);
-            fill(start, cols, &mut rhs);
-            llt.solve_in_place_with_conj(
-                Conj::No,
-                rhs.as_mut(),
-                Par::Seq,
-                MemStack::new(&mut sbuf),
-            );
-            Ok(rhs)
-        };
-        // Rounds of one block per thread: at most `threads` blocks are held at once.
-        for round in blocks.chunks(threads) {
-            let solved: Vec<Result<Mat<f64>>> = if round.len() > 1 {
-                std::thread::scope(|sc| {
-                    let hs: Vec<_> = round
-                        .iter()
-                        .map(|&(start, cols)| sc.spawn(move || solve(start, cols)))
-                        .collect();
-                    hs.into_iter()
-                        .map(|h| {
-                            h.join()
-                                .map_err(|_| Error::Solver("a solver thread panicked".into()))?
-                        })
-                        .collect()
-                })
-            } else {
-                round.iter().map(|&(s, c)| solve(s, c)).collect()
-            };
-            for (&(start, cols), rhs) in round.iter().zip(solved) {
-                take(start, cols, &rhs?);
-            }
-        }
-        Ok(())
+        factor_and_solve(
+            &self.symbolic,
+            (&self.uu_ptr, &self.uu_idx, &self.uu_val),
+            parallelism(self.q.n),
+            total,
+            fill,
+            take,
+        )
     }
+}
+
+/// Factorises the matrix `pattern` (compressed columns, both triangles) under `symbolic` and
+/// solves `total` right-hand sides in blocks: `fill` writes a block, `take` reads its
+/// solution, in block order. With the `parallel` feature the blocks are spread over the
+/// machine's cores (each block's solve is independent).
+fn factor_and_solve(
+    symbolic: &SymbolicCholesky<usize>,
+    pattern: (&[usize], &[usize], &[f64]),
+    par: Par,
+    total: usize,
+    fill: impl Fn(usize, usize, &mut Mat<f64>) + Sync,
+    mut take: impl FnMut(usize, usize, &Mat<f64>),
+) -> Result<()> {
+    let (ptr, idx, val) = pattern;
+    let nu = ptr.len() - 1;
+    let sym = SymbolicSparseColMatRef::new_checked(nu, nu, ptr, None, idx);
+    let k = SparseColMatRef::new(sym, val);
+    let mut lval = vec![0.0f64; symbolic.len_val()];
+    let req = symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default());
+    let mut buf = MemBuffer::try_new(req)
+        .map_err(|_| Error::Solver("out of memory for the factorisation".into()))?;
+    let llt = symbolic
+        .factorize_numeric_llt(
+            &mut lval,
+            k,
+            Side::Lower,
+            Default::default(),
+            par,
+            MemStack::new(&mut buf),
+            Default::default(),
+        )
+        .map_err(|e| Error::Solver(format!("Q_UU is not positive definite: {e:?}")))?;
+    let threads = solve_threads(total);
+    let block = RHS_BLOCK.min(total.div_ceil(threads).max(1));
+    let blocks: Vec<(usize, usize)> = (0..total)
+        .step_by(block)
+        .map(|s| (s, block.min(total - s)))
+        .collect();
+    // One block, solved with its own scratch.
+    let solve = |start: usize, cols: usize| -> Result<Mat<f64>> {
+        let sreq = symbolic.solve_in_place_scratch::<f64>(cols, Par::Seq);
+        let mut sbuf = MemBuffer::try_new(sreq)
+            .map_err(|_| Error::Solver("out of memory for the solves".into()))?;
+        let mut rhs = Mat::<f64>::zeros(nu, cols);
+        fill(start, cols, &mut rhs);
+        llt.solve_in_place_with_conj(Conj::No, rhs.as_mut(), Par::Seq, MemStack::new(&mut sbuf));
+        Ok(rhs)
+    };
+    // Rounds of one block per thread: at most `threads` blocks are held at once.
+    for round in blocks.chunks(threads) {
+        let solved: Vec<Result<Mat<f64>>> = if round.len() > 1 {
+            std::thread::scope(|sc| {
+                let hs: Vec<_> = round
+                    .iter()
+                    .map(|&(start, cols)| sc.spawn(move || solve(start, cols)))
+                    .collect();
+                hs.into_iter()
+                    .map(|h| {
+                        h.join()
+                            .map_err(|_| Error::Solver("a solver thread panicked".into()))?
+                    })
+                    .collect()
+            })
+        } else {
+            round.iter().map(|&(s, c)| solve(s, c)).collect()
+        };
+        for (&(start, cols), rhs) in round.iter().zip(solved) {
+            take(start, cols, &rhs?);
+        }
+    }
+    Ok(())
 }
 
 /// Threads for `total` independent right-hand sides: with the `parallel` feature, the cores
