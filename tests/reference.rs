@@ -127,6 +127,7 @@ fn basis_matches_libigl_every_energy_and_mass() {
             .unwrap();
             let b = solver.basis(&s, &c).unwrap();
             check_basis(case, &b, &k2[key]["B"], &format!("k2 {key}"));
+            check_constrained(case, &s, &c, mass, &k2[key]["B"], key);
             let mixed = common::read_json(&dir.join("basis_mixed.json"));
             let solver = BasisSolver::new(
                 &s,
@@ -188,46 +189,42 @@ fn fit_matches_numpy_lstsq() {
     }
 }
 
-/// The decoder's solver (`Q_UU` alone) against the same libigl bases, and its `apply`
-/// against `B · P` formed from them.
-#[test]
-fn the_decoders_constrained_solver_matches_libigl_too() {
-    for case in CASES {
-        let Some((dir, s)) = load(case) else { return };
-        let k2 = common::read_json(&dir.join("basis_k2.json"));
-        let c = Constraints {
-            handles: common::ints(&k2["H"]),
-            fixed: common::ints(&k2["F"]),
-        };
-        for (mass, key) in [
-            (MassKind::Voronoi, "voronoi"),
-            (MassKind::Barycentric, "barycentric"),
-        ] {
-            let e = Energy {
-                ks: 0.0,
-                kb: 1.0,
-                mass,
-            };
-            let solver = fxz::solve::ConstrainedSolver::new(&s, e, &c).unwrap();
-            let b = solver.basis().unwrap();
-            check_basis(case, &b, &k2[key]["B"], &format!("constrained k2 {key}"));
-            // Three columns of parameters: B·P by direct solves equals the product.
-            let m = c.handles.len();
-            let p: Vec<f64> = (0..3 * m)
-                .map(|i| ((i * 7919) % 13) as f64 / 13.0 - 0.5)
-                .collect();
-            let bp = solver.apply(&p, 3).unwrap();
-            let r = common::mat(&k2[key]["B"]);
-            for (i, row) in r.iter().enumerate() {
-                for col in 0..3 {
-                    let want: f64 = (0..m).map(|k| row[k] * p[col * m + k]).sum();
-                    let got = bp[i * 3 + col];
-                    assert!(
-                        (got - want).abs() <= 1e-6,
-                        "{case} {key}: (B·P)[{i},{col}] {got} vs {want}"
-                    );
-                }
-            }
+/// The decoder's solver (`Q_UU` alone) against the same libigl basis, and its `apply`
+/// against `B · P` formed from it.
+fn check_constrained(
+    case: &str,
+    s: &Surface,
+    c: &Constraints,
+    mass: MassKind,
+    reference: &serde_json::Value,
+    key: &str,
+) {
+    let e = Energy {
+        ks: 0.0,
+        kb: 1.0,
+        mass,
+    };
+    let solver = fxz::solve::ConstrainedSolver::new(s, e, c).unwrap();
+    check_basis(
+        case,
+        &solver.basis().unwrap(),
+        reference,
+        &format!("constrained k2 {key}"),
+    );
+    // Three columns of parameters: B·P by direct solves equals the product.
+    let m = c.handles.len();
+    let p: Vec<f64> = (0..3 * m)
+        .map(|i| ((i * 7919) % 13) as f64 / 13.0 - 0.5)
+        .collect();
+    let bp = solver.apply(&p, 3).unwrap();
+    for (i, row) in common::mat(reference).iter().enumerate() {
+        for col in 0..3 {
+            let want: f64 = (0..m).map(|k| row[k] * p[col * m + k]).sum();
+            let got = bp[i * 3 + col];
+            assert!(
+                (got - want).abs() <= 1e-6,
+                "{case} {key}: (B·P)[{i},{col}] {got} vs {want}"
+            );
         }
     }
 }

@@ -73,15 +73,20 @@ struct Decoder {
     inner: fxz::Decoder,
 }
 
+/// `IndexError` unless `i < count` (`what` names the kind, plural).
+fn check_index(i: usize, count: usize, what: &str) -> PyResult<()> {
+    if i >= count {
+        return Err(PyIndexError::new_err(format!(
+            "{} {i} is out of range ({count} {what})",
+            what.trim_end_matches('s')
+        )));
+    }
+    Ok(())
+}
+
 impl Decoder {
     fn check_frame(&self, i: usize) -> PyResult<()> {
-        if i >= self.inner.frame_count() {
-            return Err(PyIndexError::new_err(format!(
-                "frame {i} is out of range ({} frames)",
-                self.inner.frame_count()
-            )));
-        }
-        Ok(())
+        check_index(i, self.inner.frame_count(), "frames")
     }
 
     fn floats(&self) -> usize {
@@ -211,12 +216,7 @@ impl Decoder {
         clip: usize,
         t: f64,
     ) -> PyResult<Bound<'py, PyBytes>> {
-        if clip >= self.inner.clips().len() {
-            return Err(PyIndexError::new_err(format!(
-                "clip {clip} is out of range ({} clips)",
-                self.inner.clips().len()
-            )));
-        }
+        check_index(clip, self.inner.clips().len(), "clips")?;
         f32_bytes(py, self.floats(), |o| self.inner.sample_clip(clip, t, o))
     }
 
@@ -227,12 +227,7 @@ impl Decoder {
 
     /// Target j's shape at weight 1 (expressions mode).
     fn target_shape<'py>(&self, py: Python<'py>, j: usize) -> PyResult<Bound<'py, PyBytes>> {
-        if j >= self.inner.target_count() {
-            return Err(PyIndexError::new_err(format!(
-                "target {j} is out of range ({} targets)",
-                self.inner.target_count()
-            )));
-        }
+        check_index(j, self.inner.target_count(), "targets")?;
         f32_bytes(py, self.floats(), |o| self.inner.target_shape(j, o))
     }
 
