@@ -67,12 +67,13 @@ impl Basis {
         }
     }
 
-    /// `B · P` for many columns at once (`p` is m × c): a blocked, multi-threaded product for
-    /// the encoder's predictions and candidate measurements. Decoders reconstruct with
+    /// `B · P` for `cols` columns at once (`p` is m × cols, column-major, as
+    /// [`crate::quant::parameter_columns`] gives it): a blocked, multi-threaded product for the
+    /// encoder's predictions and candidate measurements. Decoders reconstruct with
     /// [`Basis::row_dot`]; the two agree to rounding.
     #[cfg(feature = "solver")]
-    pub fn times(&self, p: &faer::Mat<f64>) -> faer::Mat<f64> {
+    pub fn times(&self, p: &[f64], cols: usize) -> faer::Mat<f64> {
         let bm = faer::MatRef::from_row_major_slice(&self.data, self.n, self.m);
-        bm * p
+        bm * faer::MatRef::from_column_major_slice(p, self.m, cols)
     }
 }

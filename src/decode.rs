@@ -280,15 +280,7 @@ fn rebuild_basis(model: &FileModel, rest: &[f64], limits: &Limits) -> Result<Bas
 fn implicit_targets(model: &FileModel, rest: &[f64], limits: &Limits) -> Result<Vec<f64>> {
     let solver = implicit_solver(model, rest, limits)?;
     let (m, k) = (model.handles.len(), model.target_count as usize);
-    let ps = model.params.step;
-    let mut p = vec![0.0f64; 3 * k * m];
-    for j in 0..k {
-        for kk in 0..m {
-            for a in 0..3 {
-                p[(3 * j + a) * m + kk] = dequantize(model.params.q[(j * m + kk) * 3 + a], ps);
-            }
-        }
-    }
+    let p = crate::quant::parameter_columns(&model.params.q, model.params.step, m, k);
     let bp = solver.apply(&p, 3 * k)?;
     let mut t = target_major(model.welded_count(), k, |i, c| bp[i * 3 * k + c]);
     add_target_residual(&mut t, model);
@@ -453,12 +445,8 @@ impl Decoder {
                 model.handles.len(),
                 model.target_count as usize,
             );
-            let s = model.params.step;
-            let q = &model.params.q;
-            let p = faer::Mat::from_fn(m, 3 * k, |kk, j| {
-                dequantize(q[((j / 3) * m + kk) * 3 + j % 3], s)
-            });
-            let bp = basis.times(&p);
+            let p = crate::quant::parameter_columns(&model.params.q, model.params.step, m, k);
+            let bp = basis.times(&p, 3 * k);
             let mut targets = target_major(n, k, |i, c| bp[(i, c)]);
             add_target_residual(&mut targets, &model);
             return Ok(Decoder {

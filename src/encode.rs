@@ -734,10 +734,8 @@ impl Ctx<'_> {
             let residual = if rstep > 0.0 {
                 let mut rq = vec![0i64; cols * n * 3];
                 // B̂ P̂ for every column in one blocked product (column 3·col + a).
-                let phat = Mat::from_fn(m, 3 * cols, |k, j| {
-                    dequantize(pq[((j / 3) * m + k) * 3 + j % 3], pstep)
-                });
-                let pred = bhat.times(&phat);
+                let phat = crate::quant::parameter_columns(&pq, pstep, m, cols);
+                let pred = bhat.times(&phat, 3 * cols);
                 for col in 0..cols {
                     for i in 0..n {
                         for a in 0..3 {

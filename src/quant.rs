@@ -19,6 +19,21 @@ pub fn dequantize(q: i64, step: f64) -> f64 {
     q as f64 * step
 }
 
+/// Stored control-point parameters (column c's point k, axis a at `q[(c·m + k)·3 + a]`, the
+/// PARM layout) dequantised as axis columns: m × 3·cols, column-major, column `3c + a` holding
+/// axis a of column c. What the solver's right-hand sides and the blocked `B · P` take.
+pub fn parameter_columns(q: &[i64], step: f64, m: usize, cols: usize) -> Vec<f64> {
+    let mut p = vec![0.0f64; 3 * cols * m];
+    for c in 0..cols {
+        for k in 0..m {
+            for a in 0..3 {
+                p[(3 * c + a) * m + k] = dequantize(q[(c * m + k) * 3 + a], step);
+            }
+        }
+    }
+    p
+}
+
 /// Maps signed to unsigned so small magnitudes get small codes: 0, −1, 1, −2 → 0, 1, 2, 3.
 pub fn zigzag(v: i64) -> u64 {
     ((v << 1) ^ (v >> 63)) as u64
