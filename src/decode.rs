@@ -278,18 +278,37 @@ fn rebuild_basis(model: &FileModel, rest: &[f64], limits: &Limits) -> Result<Bas
 /// product; K × welded × 3.
 #[cfg(feature = "solver")]
 fn implicit_targets(model: &FileModel, rest: &[f64], limits: &Limits) -> Result<Vec<f64>> {
-    let solver = implicit_solver(model, rest, limits)?;
-    let (m, k) = (model.handles.len(), model.target_count as usize);
+    targets_by_solver(&implicit_solver(model, rest, limits)?, model)
+}
+
+/// `D_j = B P_j + R_j`, K × welded × 3, each value written once as its column is solved.
+#[cfg(feature = "solver")]
+fn targets_by_solver(
+    solver: &crate::solve::ConstrainedSolver,
+    model: &FileModel,
+) -> Result<Vec<f64>> {
+    let (n, m, k) = (
+        model.welded_count(),
+        model.handles.len(),
+        model.target_count as usize,
+    );
     let p = crate::quant::parameter_columns(&model.params.q, model.params.step, m, k);
-    let bp = solver.apply(&p, 3 * k)?;
-    let mut t = target_major(model.welded_count(), k, |i, c| bp[i * 3 * k + c]);
-    add_target_residual(&mut t, model);
+    let mut t = vec![0.0f64; k * n * 3];
+    // Column c of B P is axis c % 3 of target c / 3; the residual has the targets' layout.
+    let at = |i: usize, c: usize| ((c / 3) * n + i) * 3 + c % 3;
+    match &model.residual {
+        Some(r) => solver.apply_each(&p, 3 * k, |i, c, x| {
+            let j = at(i, c);
+            t[j] = x + dequantize(r.q[j], r.step);
+        })?,
+        None => solver.apply_each(&p, 3 * k, |i, c, x| t[at(i, c)] = x)?,
+    }
     Ok(t)
 }
 
 /// Targets kept target-major (K × n × 3, so a blend reads only the targets whose weight is
 /// not zero) from products `at(i, 3j + a)` that come vertex-major.
-#[cfg(feature = "solver")]
+#[cfg(feature = "encoder")]
 fn target_major(n: usize, k: usize, at: impl Fn(usize, usize) -> f64) -> Vec<f64> {
     let mut t = vec![0.0f64; k * n * 3];
     for i in 0..n {
@@ -303,7 +322,7 @@ fn target_major(n: usize, k: usize, at: impl Fn(usize, usize) -> f64) -> Vec<f64
 }
 
 /// Adds `R_j` to target displacements (K × welded × 3, the residual's own layout).
-#[cfg(feature = "solver")]
+#[cfg(feature = "encoder")]
 fn add_target_residual(t: &mut [f64], model: &FileModel) {
     if let Some(r) = &model.residual {
         for (x, &q) in t.iter_mut().zip(&r.q) {
@@ -386,43 +405,45 @@ impl Decoder {
         if !has(b"RESI") || has(b"BASS") {
             return Ok(None);
         }
-        enum Built {
-            Targets(Vec<f64>),
+        enum Prepared {
+            Solver(Box<crate::solve::ConstrainedSolver>),
             Basis(Basis),
         }
-        let (full, built) = std::thread::scope(|sc| {
+        // The full parse (RESI is most of it) runs beside the symbolic analysis; the targets
+        // are solved once it is done, so the solves have both cores and write each value,
+        // residual added, once.
+        std::thread::scope(|sc| {
             let full = sc.spawn(|| parse(bytes, limits));
-            let built = parse_keeping(bytes, limits, false).and_then(|(m, _)| {
+            let prepared = parse_keeping(bytes, limits, false).and_then(|(m, _)| {
                 let rest = rest_positions(&m);
                 match (m.mode, m.basis_kind) {
                     (Mode::Expressions, BasisKind::Implicit) => {
-                        implicit_targets(&m, &rest, limits).map(Built::Targets)
+                        implicit_solver(&m, &rest, limits).map(|s| Prepared::Solver(Box::new(s)))
                     }
-                    _ => model_basis_within(&m, &rest, limits).map(Built::Basis),
+                    _ => model_basis_within(&m, &rest, limits).map(Prepared::Basis),
                 }
             });
             let full = full
                 .join()
                 .map_err(|_| Error::Solver("the parsing thread panicked".into()));
-            (full, built)
-        });
-        // A bad file is reported as the full parse finds it, whatever the rebuild said.
-        let (model, info) = full??;
-        let rest = rest_positions(&model);
-        match built? {
-            Built::Targets(mut targets) => {
-                add_target_residual(&mut targets, &model);
-                Ok(Some(Decoder {
-                    model,
-                    info,
-                    rest,
-                    limits: *limits,
-                    basis: std::sync::OnceLock::new(),
-                    targets,
-                }))
+            // A bad file is reported as the full parse finds it, whatever the rebuild said.
+            let (model, info) = full??;
+            let rest = rest_positions(&model);
+            match prepared? {
+                Prepared::Solver(solver) => {
+                    let targets = targets_by_solver(&solver, &model)?;
+                    Ok(Some(Decoder {
+                        model,
+                        info,
+                        rest,
+                        limits: *limits,
+                        basis: std::sync::OnceLock::new(),
+                        targets,
+                    }))
+                }
+                Prepared::Basis(b) => Self::assemble(model, info, rest, b, *limits).map(Some),
             }
-            Built::Basis(b) => Self::assemble(model, info, rest, b, *limits).map(Some),
-        }
+        })
     }
 
     /// Opens bytes the encoder has just written with the basis it built for them, skipping

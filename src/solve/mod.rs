@@ -383,6 +383,23 @@ impl ConstrainedSolver {
     /// [`Error::InvalidArgument`] for a wrong `p` length; [`Error::Solver`] if `Q_UU` is not
     /// positive definite.
     pub fn apply(&self, p: &[f64], cols: usize) -> Result<Vec<f64>> {
+        let mut out = vec![0.0f64; self.q.n * cols];
+        self.apply_each(p, cols, |i, c, x| out[i * cols + c] = x)?;
+        Ok(out)
+    }
+
+    /// [`ConstrainedSolver::apply`], handing each value `(B P)[i, c]` to `put(i, c, value)`
+    /// as its block of columns is solved, so a caller lays the product out as it needs
+    /// (the decoder writes its targets target-major, residual added, in one pass).
+    ///
+    /// # Errors
+    /// As [`ConstrainedSolver::apply`].
+    pub fn apply_each(
+        &self,
+        p: &[f64],
+        cols: usize,
+        mut put: impl FnMut(usize, usize, f64),
+    ) -> Result<()> {
         let m = self.handles.len();
         if p.len() != m * cols {
             return Err(Error::InvalidArgument(format!(
@@ -391,7 +408,6 @@ impl ConstrainedSolver {
             )));
         }
         let n = self.q.n;
-        let mut out = vec![0.0f64; n * cols];
         self.solve_blocks(
             cols,
             |start, nb, rhs| {
@@ -407,16 +423,16 @@ impl ConstrainedSolver {
             |start, nb, rhs| {
                 for i in 0..n {
                     for jc in 0..nb {
-                        out[i * cols + start + jc] = match self.role[i] {
+                        let x = match self.role[i] {
                             Role::Free => rhs[(self.free[i] as usize, jc)],
                             Role::Handle(k) => p[(start + jc) * m + k as usize],
                             Role::Fixed => 0.0,
                         };
+                        put(i, start + jc, x);
                     }
                 }
             },
-        )?;
-        Ok(out)
+        )
     }
 
     /// The basis `B` (n × m), column k the response to a unit displacement of handle k.
