@@ -162,14 +162,24 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 fn extra_cases() -> Vec<(&'static str, fxz::io::Animation, EncodeOptions)> {
     use fxz::io::{Content, Interpolation};
     // Seams: copies of the first three vertices, used by the first triangle instead of the
-    // originals (same positions and motion, so they weld); irregular key times; STEP.
+    // originals (same positions and motion, so they weld), and a second copy of the third
+    // right after it (MESH's map kind 2); a triangle that meets the mesh at one vertex only
+    // (its own component: a triangle of three vertices naming an old one); irregular key
+    // times; STEP.
     let mut a = fxz::synth::mini(false);
     let n = a.vertex_count() as u32;
     let t0 = a.triangles[0];
-    for k in 0..3 {
-        a.rest.push(a.rest[t0[k] as usize]);
+    let copies = [t0[0], t0[1], t0[2], t0[2]];
+    for &k in &copies {
+        a.rest.push(a.rest[k as usize]);
     }
     a.triangles[0] = [n, n + 1, n + 2];
+    let tip = 5usize;
+    for off in [[0.3, 0.0, 0.1], [0.0, 0.3, 0.1]] {
+        let r = a.rest[tip];
+        a.rest.push([r[0] + off[0], r[1] + off[1], r[2] + off[2]]);
+    }
+    a.triangles.push([tip as u32, n + 4, n + 5]);
     if let Content::Targets {
         deltas,
         times,
@@ -178,8 +188,11 @@ fn extra_cases() -> Vec<(&'static str, fxz::io::Animation, EncodeOptions)> {
     } = &mut a.content
     {
         for d in deltas.iter_mut() {
-            for k in 0..3 {
-                d.push(d[t0[k] as usize]);
+            for &k in &copies {
+                d.push(d[k as usize]);
+            }
+            for _ in 0..2 {
+                d.push(d[tip]);
             }
         }
         for (i, t) in times.iter_mut().enumerate() {

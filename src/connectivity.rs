@@ -1,12 +1,16 @@
-//! Triangle connectivity coding of container 2 (spec/FORMAT.md §4.2): each triangle either
-//! continues an edge of a recent triangle (an edge FIFO) and adds one vertex, or gives three;
-//! a vertex is a recent one (a vertex FIFO) or an explicit index coded as the difference from
-//! the previous explicit one. All in the range coder of [`crate::entropy`].
+//! Triangle connectivity and output-map coding of container 2 (spec/FORMAT.md §4.2). Each
+//! triangle either continues an edge of a recent triangle (an edge FIFO) and adds one vertex,
+//! or gives three. A vertex is the *next* one in numbering order (free when welded vertices
+//! are numbered by first use, as the reference encoder numbers them), a neighbour of the
+//! shared edge in the triangles coded so far, a recent vertex (a vertex FIFO), or an explicit
+//! index. The output map then names each output vertex's welded vertex: the lowest one not
+//! yet named, a neighbour of the previous one, the previous one, or an explicit index. All in
+//! the range coder of [`crate::entropy`].
 //!
-//! The coder codes any triangle list exactly as given; [`canonical_order`] is the encoder's
-//! choice of order and rotation that makes it cheap (depth-first over shared edges, each
-//! triangle rotated onto an edge in the FIFO). ICT-FaceKit's 52,220 triangles: 66.9 kB, against
-//! 93.8 kB for sorted triangle deltas through zstd -19.
+//! The coder codes any triangle list and numbering exactly as given; [`canonical_order`] and
+//! [`first_use_order`] are the encoder's choices that make it cheap. ICT-FaceKit (52,220
+//! triangles, 26,719 output vertices): 55.9 kB for triangles and map, against 67.3 kB with
+//! container 2.0's first coder and 93.8 kB for sorted triangle deltas through zstd -19.
 
 use crate::entropy::{Decoder, Encoder, IntModel};
 use crate::error::{Error, Result};
@@ -14,18 +18,106 @@ use std::collections::VecDeque;
 
 /// Entries in each FIFO.
 pub const FIFO: usize = 16;
-/// Contexts the coder uses, in order: triangle kind, vertex kind, explicit index delta.
-pub const CONTEXTS: usize = 3;
+/// Neighbours remembered per vertex (later ones are not added: a hostile fan cannot make the
+/// coder quadratic).
+pub const ADJ: usize = 16;
+/// Contexts the coder uses, in order: C0 triangle kind, C1 vertex kind across an edge, C2
+/// vertex kind in a triangle of three, C3 neighbour position, C4 vertex FIFO position, C5
+/// explicit index, C6 map kind, C7 map neighbour position, C8 map explicit index.
+pub const CONTEXTS: usize = 9;
+
+/// Bytes per welded vertex the coder's state needs (adjacency, counts, map flags), for the
+/// reader's memory budget.
+pub const BYTES_PER_VERTEX: u64 = 4 * ADJ as u64 + 2;
+
+/// Each vertex's first [`ADJ`] neighbours in coded triangles, in the order they were met.
+#[derive(Debug)]
+struct Adjacency {
+    list: Vec<u32>,
+    len: Vec<u8>,
+}
+
+impl Adjacency {
+    fn new(n: usize) -> Self {
+        Adjacency {
+            list: vec![0; n * ADJ],
+            len: vec![0; n],
+        }
+    }
+
+    fn of(&self, v: u32) -> &[u32] {
+        let v = v as usize;
+        &self.list[v * ADJ..v * ADJ + self.len[v] as usize]
+    }
+
+    fn link(&mut self, p: u32, q: u32) {
+        let l = self.len[p as usize] as usize;
+        if l < ADJ && !self.of(p).contains(&q) {
+            self.list[p as usize * ADJ + l] = q;
+            self.len[p as usize] += 1;
+        }
+    }
+
+    fn add(&mut self, t: [u32; 3]) {
+        for r in 0..3 {
+            let (p, q) = (t[r], t[(r + 1) % 3]);
+            self.link(p, q);
+            self.link(q, p);
+        }
+    }
+}
+
+/// The vertices adjacent to b, then to a, leaving out a, b and repeats (at most 2·ADJ).
+struct Candidates {
+    v: [u32; 2 * ADJ],
+    len: usize,
+}
+
+impl Candidates {
+    fn none() -> Self {
+        Candidates {
+            v: [0; 2 * ADJ],
+            len: 0,
+        }
+    }
+
+    fn across(adj: &Adjacency, a: u32, b: u32) -> Self {
+        let mut c = Candidates::none();
+        for &x in adj.of(b).iter().chain(adj.of(a)) {
+            if x != a && x != b && !c.get().contains(&x) {
+                c.v[c.len] = x;
+                c.len += 1;
+            }
+        }
+        c
+    }
+
+    fn get(&self) -> &[u32] {
+        &self.v[..self.len]
+    }
+}
 
 /// The coder's state, identical on both sides.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 struct State {
     edges: VecDeque<(u32, u32)>,
     verts: VecDeque<u32>,
     last: i64,
+    next: u64,
+    adj: Adjacency,
 }
 
 impl State {
+    fn new(n: usize) -> Self {
+        State {
+            edges: VecDeque::with_capacity(FIFO + 3),
+            verts: VecDeque::with_capacity(FIFO + 1),
+            last: 0,
+            next: 0,
+            adj: Adjacency::new(n),
+        }
+    }
+
     fn edge_of(&self, a: u32, b: u32) -> Option<usize> {
         self.edges.iter().position(|&(p, q)| p == b && q == a)
     }
@@ -44,102 +136,242 @@ impl State {
         }
         self.edges.truncate(FIFO);
     }
+
+    fn encode_vertex(
+        &mut self,
+        enc: &mut Encoder,
+        m: &mut [IntModel],
+        kind: usize,
+        cand: &Candidates,
+        z: u32,
+    ) {
+        if u64::from(z) == self.next {
+            enc.uint(&mut m[kind], 0);
+            self.next += 1;
+        } else if let Some(j) = cand.get().iter().position(|&x| x == z) {
+            enc.uint(&mut m[kind], 1);
+            enc.uint(&mut m[3], j as u64);
+        } else if let Some(k) = self.verts.iter().position(|&v| v == z) {
+            enc.uint(&mut m[kind], 2);
+            enc.uint(&mut m[4], k as u64);
+        } else {
+            enc.uint(&mut m[kind], 3);
+            enc.int(&mut m[5], i64::from(z) - self.last);
+        }
+        self.last = i64::from(z);
+        self.touch(z);
+    }
+
+    fn decode_vertex(
+        &mut self,
+        d: &mut Decoder<'_>,
+        m: &mut [IntModel],
+        kind: usize,
+        cand: &Candidates,
+        n: usize,
+    ) -> std::result::Result<u32, String> {
+        let z = match d.uint(&mut m[kind]).map_err(|e| e.to_string())? {
+            0 => {
+                let z = self.next;
+                if z >= n as u64 {
+                    return Err(format!("next vertex {z} beyond the {n} vertices"));
+                }
+                self.next += 1;
+                z as u32
+            }
+            1 => {
+                let j = d.uint(&mut m[3]).map_err(|e| e.to_string())?;
+                *cand
+                    .get()
+                    .get(j as usize)
+                    .ok_or("neighbour position beyond the edge's neighbours")?
+            }
+            2 => {
+                let k = d.uint(&mut m[4]).map_err(|e| e.to_string())?;
+                *self
+                    .verts
+                    .get(k as usize)
+                    .ok_or("vertex FIFO position beyond its entries")?
+            }
+            3 => {
+                let x = d.int(&mut m[5]).map_err(|e| e.to_string())?;
+                let z = self
+                    .last
+                    .checked_add(x)
+                    .filter(|&z| z >= 0 && (z as u64) < n as u64)
+                    .ok_or_else(|| format!("vertex index out of range ({n} vertices)"))?;
+                z as u32
+            }
+            k => return Err(format!("vertex kind {k} (0 to 3 are defined)")),
+        };
+        self.last = i64::from(z);
+        self.touch(z);
+        Ok(z)
+    }
 }
 
-/// Codes `triangles` in the order and rotation given.
-pub fn encode(enc: &mut Encoder, m: &mut [IntModel], triangles: &[[u32; 3]]) {
-    let mut st = State::default();
-    let vertex = |enc: &mut Encoder, m: &mut [IntModel], st: &mut State, z: u32| {
-        match st.verts.iter().position(|&v| v == z) {
-            Some(k) => enc.uint(&mut m[1], 1 + k as u64),
-            None => {
-                enc.uint(&mut m[1], 0);
-                enc.int(&mut m[2], i64::from(z) - st.last);
-            }
-        }
-        st.last = i64::from(z);
-        st.touch(z);
-    };
+/// Codes `triangles` (in the order and rotation given) over `n` vertices, then `map`, the
+/// welded vertex of each output vertex.
+pub fn encode(
+    enc: &mut Encoder,
+    m: &mut [IntModel],
+    triangles: &[[u32; 3]],
+    map: &[u32],
+    n: usize,
+) {
+    let mut st = State::new(n);
     for &[a, b, c] in triangles {
         match st.edge_of(a, b) {
             Some(k) => {
                 enc.uint(&mut m[0], 1 + k as u64);
+                let cand = Candidates::across(&st.adj, a, b);
                 st.last = i64::from(b);
-                vertex(enc, m, &mut st, c);
+                st.encode_vertex(enc, m, 1, &cand, c);
                 st.push_edges(&[(b, c), (c, a)]);
             }
             None => {
                 enc.uint(&mut m[0], 0);
                 for z in [a, b, c] {
-                    vertex(enc, m, &mut st, z);
+                    st.encode_vertex(enc, m, 2, &Candidates::none(), z);
                 }
                 st.push_edges(&[(a, b), (b, c), (c, a)]);
             }
         }
+        st.adj.add([a, b, c]);
+    }
+    let mut named = vec![false; n];
+    let mut lowest = 0usize;
+    let mut prev: Option<u32> = None;
+    for &z in map {
+        if z as usize == lowest {
+            enc.uint(&mut m[6], 0);
+        } else if prev == Some(z) {
+            enc.uint(&mut m[6], 2);
+        } else if let Some(j) = prev.and_then(|p| st.adj.of(p).iter().position(|&x| x == z)) {
+            enc.uint(&mut m[6], 1);
+            enc.uint(&mut m[7], j as u64);
+        } else {
+            enc.uint(&mut m[6], 3);
+            enc.int(
+                &mut m[8],
+                i64::from(z) - prev.map_or(0, |p| i64::from(p) + 1),
+            );
+        }
+        named[z as usize] = true;
+        while lowest < n && named[lowest] {
+            lowest += 1;
+        }
+        prev = Some(z);
     }
 }
 
-/// Decodes `count` triangles over `n` vertices.
+/// Decodes `count` triangles over `n` vertices and the map of `outputs` output vertices.
 ///
 /// # Errors
-/// A FIFO position beyond the entries present, an index outside `0..n`, a triangle that
-/// repeats a vertex, or the stream ending early.
+/// A kind or position beyond what is defined or present, an index outside `0..n`, a triangle
+/// that repeats a vertex, a welded vertex no output vertex names, or the stream ending early.
 pub fn decode(
     d: &mut Decoder<'_>,
     m: &mut [IntModel],
     count: usize,
     n: usize,
-) -> Result<Vec<[u32; 3]>> {
-    let mut st = State::default();
+    outputs: usize,
+) -> Result<(Vec<[u32; 3]>, Vec<u32>)> {
+    let mut st = State::new(n);
     let mut out = Vec::with_capacity(count);
-    let bad = |d: &Decoder<'_>, t: usize, what: &str| {
-        Error::format(d.position(), format!("MESH: triangle {t}: {what}"))
-    };
     for t in 0..count {
-        let vertex = |d: &mut Decoder<'_>, m: &mut [IntModel], st: &mut State| -> Result<u32> {
-            let k = d.uint(&mut m[1])?;
-            let z = if k == 0 {
-                let z = st
-                    .last
-                    .checked_add(d.int(&mut m[2])?)
-                    .filter(|&z| z >= 0 && (z as u64) < n as u64)
-                    .ok_or_else(|| {
-                        bad(d, t, &format!("vertex index out of range ({n} vertices)"))
-                    })?;
-                z as u32
-            } else {
-                *st.verts
-                    .get(k as usize - 1)
-                    .ok_or_else(|| bad(d, t, "vertex FIFO position beyond its entries"))?
-            };
-            st.last = i64::from(z);
-            st.touch(z);
-            Ok(z)
-        };
+        let at = d.position();
+        let bad = |what: String| Error::format(at, format!("MESH: triangle {t}: {what}"));
         let kind = d.uint(&mut m[0])?;
         let tri = if kind == 0 {
-            let a = vertex(d, m, &mut st)?;
-            let b = vertex(d, m, &mut st)?;
-            let c = vertex(d, m, &mut st)?;
+            let none = Candidates::none();
+            let a = st.decode_vertex(d, m, 2, &none, n).map_err(bad)?;
+            let b = st.decode_vertex(d, m, 2, &none, n).map_err(bad)?;
+            let c = st.decode_vertex(d, m, 2, &none, n).map_err(bad)?;
             st.push_edges(&[(a, b), (b, c), (c, a)]);
             [a, b, c]
         } else {
             let (p, q) = *st
                 .edges
                 .get(kind as usize - 1)
-                .ok_or_else(|| bad(d, t, "edge FIFO position beyond its entries"))?;
+                .ok_or_else(|| bad("edge FIFO position beyond its entries".into()))?;
             let (a, b) = (q, p);
+            let cand = Candidates::across(&st.adj, a, b);
             st.last = i64::from(b);
-            let c = vertex(d, m, &mut st)?;
+            let c = st.decode_vertex(d, m, 1, &cand, n).map_err(bad)?;
             st.push_edges(&[(b, c), (c, a)]);
             [a, b, c]
         };
         if tri[0] == tri[1] || tri[1] == tri[2] || tri[0] == tri[2] {
-            return Err(bad(d, t, "repeats a vertex"));
+            return Err(bad("repeats a vertex".into()));
         }
+        st.adj.add(tri);
         out.push(tri);
     }
-    Ok(out)
+    let mut map = Vec::with_capacity(outputs);
+    let mut named = vec![false; n];
+    let mut lowest = 0usize;
+    let mut prev: Option<u32> = None;
+    for o in 0..outputs {
+        let at = d.position();
+        let bad = |what: &str| Error::format(at, format!("MESH: output vertex {o}: {what}"));
+        let z = match d.uint(&mut m[6])? {
+            0 if lowest < n => lowest as u32,
+            0 => return Err(bad("every welded vertex is already named")),
+            1 => {
+                let p = prev.ok_or_else(|| bad("a neighbour of no previous vertex"))?;
+                let j = d.uint(&mut m[7])?;
+                *st.adj
+                    .of(p)
+                    .get(j as usize)
+                    .ok_or_else(|| bad("neighbour position beyond the vertex's neighbours"))?
+            }
+            2 => prev.ok_or_else(|| bad("repeats no previous vertex"))?,
+            3 => {
+                let base = prev.map_or(0, |p| i64::from(p) + 1);
+                let z = base
+                    .checked_add(d.int(&mut m[8])?)
+                    .filter(|&z| z >= 0 && (z as u64) < n as u64)
+                    .ok_or_else(|| bad(&format!("maps outside the {n} welded vertices")))?;
+                z as u32
+            }
+            k => return Err(bad(&format!("map kind {k} (0 to 3 are defined)"))),
+        };
+        named[z as usize] = true;
+        while lowest < n && named[lowest] {
+            lowest += 1;
+        }
+        map.push(z);
+        prev = Some(z);
+    }
+    if let Some(w) = named.iter().position(|s| !s) {
+        return Err(Error::format(
+            d.position(),
+            format!("MESH: welded vertex {w} has no output vertex"),
+        ));
+    }
+    Ok((out, map))
+}
+
+/// The encoder's numbering: welded vertices in the order `triangles` first use them
+/// (vertices in no triangle after, in their own order), as `new_of_old`. With it every
+/// vertex a triangle introduces is the coder's *next* vertex.
+pub fn first_use_order(triangles: &[[u32; 3]], n: usize) -> Vec<u32> {
+    let mut new_of_old = vec![u32::MAX; n];
+    let mut next = 0u32;
+    for t in triangles {
+        for &v in t {
+            if new_of_old[v as usize] == u32::MAX {
+                new_of_old[v as usize] = next;
+                next += 1;
+            }
+        }
+    }
+    for x in new_of_old.iter_mut().filter(|x| **x == u32::MAX) {
+        *x = next;
+        next += 1;
+    }
+    new_of_old
 }
 
 /// The encoder's order: triangles depth-first over shared edges (lowest unvisited triangle
@@ -179,7 +411,8 @@ pub fn canonical_order(triangles: &[[u32; 3]]) -> Vec<[u32; 3]> {
             }
         }
     }
-    let mut st = State::default();
+    // Only the FIFOs steer the rotation.
+    let mut st = State::new(0);
     order
         .into_iter()
         .map(|i| {
@@ -232,27 +465,52 @@ mod tests {
         a.sort();
         b.sort();
         assert_eq!(a, b, "same triangles, same windings");
+        let n = (w * w) as usize;
+        // Output vertices: every welded vertex once, a few twice (seams), out of order.
+        let map: Vec<u32> = (0..n as u32)
+            .chain([5, 77, 3])
+            .map(|v| (v * 31) % n as u32)
+            .collect();
         let mut enc = Encoder::new();
         let mut m = entropy::models(CONTEXTS);
-        encode(&mut enc, &mut m, &canon);
+        encode(&mut enc, &mut m, &canon, &map, n);
         let bytes = enc.finish();
         let mut d = Decoder::new(&bytes, 0).unwrap();
         let mut m = entropy::models(CONTEXTS);
         assert_eq!(
-            decode(&mut d, &mut m, canon.len(), (w * w) as usize).unwrap(),
-            canon
+            decode(&mut d, &mut m, canon.len(), n, map.len()).unwrap(),
+            (canon.clone(), map.clone())
         );
         d.end().unwrap();
-        // Most triangles continue an edge: under a byte each even while the models learn.
-        assert!(
-            bytes.len() < canon.len(),
-            "{} bytes for {} triangles",
-            bytes.len(),
-            canon.len()
-        );
         // An index beyond n is an error, not a panic.
         let mut d = Decoder::new(&bytes, 0).unwrap();
         let mut m = entropy::models(CONTEXTS);
-        assert!(decode(&mut d, &mut m, canon.len(), 5).is_err());
+        assert!(decode(&mut d, &mut m, canon.len(), 5, map.len()).is_err());
+
+        // Numbered by first use, every vertex a triangle introduces is the next one: the
+        // grid's triangles with their map cost under a byte a triangle while the models
+        // learn, and less than as numbered.
+        let order = first_use_order(&canon, n);
+        let renumbered: Vec<[u32; 3]> =
+            canon.iter().map(|t| t.map(|v| order[v as usize])).collect();
+        let identity: Vec<u32> = (0..n as u32).collect();
+        let mut enc = Encoder::new();
+        let mut m = entropy::models(CONTEXTS);
+        encode(&mut enc, &mut m, &renumbered, &identity, n);
+        let small = enc.finish();
+        assert!(
+            small.len() < canon.len(),
+            "{} bytes for {} triangles",
+            small.len(),
+            canon.len()
+        );
+        assert!(small.len() < bytes.len());
+    }
+
+    #[test]
+    fn first_use_order_is_a_permutation_that_puts_isolated_vertices_last() {
+        // 4, 2, 0 and 5 in first use; 1, 3 and 6 in no triangle, after them in their order.
+        let order = first_use_order(&[[4, 2, 0], [2, 4, 5]], 7);
+        assert_eq!(order, vec![2, 4, 1, 5, 0, 3, 6]);
     }
 }

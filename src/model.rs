@@ -195,13 +195,8 @@ impl FileModel {
             p.extend_from_slice(&o.to_le_bytes());
         }
         let mut enc = entropy::Encoder::new();
-        let mut mo = entropy::models(MESH_CONTEXTS);
-        connectivity::encode(&mut enc, &mut mo[..connectivity::CONTEXTS], &self.triangles);
-        let mut prev = 0i64;
-        for &w in &self.map {
-            enc.int(&mut mo[connectivity::CONTEXTS], w as i64 - prev);
-            prev = w as i64;
-        }
+        let mut mo = entropy::models(connectivity::CONTEXTS);
+        connectivity::encode(&mut enc, &mut mo, &self.triangles, &self.map, n);
         p.extend_from_slice(&enc.finish());
         s.push(sec(*b"MESH", true, p, Compression::None));
         let mut enc = entropy::Encoder::new();
@@ -549,6 +544,7 @@ impl FileModel {
             8 * nu * mu.max(3 * tc as u64).min(nu * mu),
             24 * nu * tc as u64,
             40 * 16 * nu,
+            connectivity::BYTES_PER_VERTEX * nu,
         ]
         .iter()
         .fold(0u64, |a, &b| a.saturating_add(b));
@@ -574,30 +570,14 @@ impl FileModel {
         check_symbols(&r, symbols, r.remaining(), "triangle and map symbols")?;
         let base = r.offset();
         let mut d = entropy::Decoder::new(r.bytes(r.remaining())?, base)?;
-        let mut mo = entropy::models(MESH_CONTEXTS);
-        let triangles = connectivity::decode(
+        let mut mo = entropy::models(connectivity::CONTEXTS);
+        let (triangles, map) = connectivity::decode(
             &mut d,
-            &mut mo[..connectivity::CONTEXTS],
+            &mut mo,
             tri_count as usize,
             n,
+            vertex_count as usize,
         )?;
-        let mut map = Vec::with_capacity(vertex_count as usize);
-        let mut prev = 0i64;
-        let mut seen = vec![false; n];
-        for o in 0..vertex_count {
-            let v = prev
-                .checked_add(d.int(&mut mo[connectivity::CONTEXTS])?)
-                .filter(|&v| v >= 0 && (v as usize) < n);
-            let v = v.ok_or_else(|| {
-                Error::format(
-                    d.position(),
-                    format!("MESH: output vertex {o} maps outside the {n} welded vertices"),
-                )
-            })?;
-            seen[v as usize] = true;
-            map.push(v as u32);
-            prev = v;
-        }
         d.end()?;
 
         // REST: positions, range coded, in traversal order with parallelogram prediction.
@@ -624,12 +604,6 @@ impl FileModel {
             decoded[v as usize] = true;
         }
         d.end()?;
-        if let Some(w) = seen.iter().position(|s| !s) {
-            return Err(Error::format(
-                ms.offset,
-                format!("MESH: welded vertex {w} has no output vertex"),
-            ));
-        }
 
         // CTRL
         let cs = need(b"CTRL")?;
@@ -1065,9 +1039,6 @@ fn parm_prediction(order: u8, q: &[i64], xs: &[i64], i: usize, per: usize) -> (i
 
 /// Largest magnitude of any dequantised value (spec §1): 2^64.
 const MAX_VALUE: f64 = 18_446_744_073_709_551_616.0;
-
-/// Contexts of the MESH stream (spec §4.2): the connectivity coder's, then the output map.
-const MESH_CONTEXTS: usize = connectivity::CONTEXTS + 1;
 
 /// Contexts of the REST stream (spec §4.3): positions by axis, for non-roots and roots.
 const REST_CONTEXTS: usize = 6;

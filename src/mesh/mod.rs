@@ -319,6 +319,31 @@ impl Surface {
         Ok(surface)
     }
 
+    /// Renames welded vertex `w` to `new_of_old[w]` (a permutation of `0..n`) everywhere:
+    /// positions, triangles and both maps to file vertices.
+    ///
+    /// # Panics
+    /// If `new_of_old` is not a permutation of the welded vertices.
+    pub fn renumber(&mut self, new_of_old: &[u32]) {
+        let n = self.vertex_count();
+        assert_eq!(new_of_old.len(), n, "a permutation of the welded vertices");
+        let mut positions = vec![[0.0f64; 3]; n];
+        let mut welded_to_file = vec![u32::MAX; n];
+        for (w, &x) in new_of_old.iter().enumerate() {
+            assert_eq!(welded_to_file[x as usize], u32::MAX, "a permutation");
+            positions[x as usize] = self.positions[w];
+            welded_to_file[x as usize] = self.welded_to_file[w];
+        }
+        self.positions = positions;
+        self.welded_to_file = welded_to_file;
+        for t in &mut self.triangles {
+            *t = t.map(|v| new_of_old[v as usize]);
+        }
+        for w in &mut self.file_to_welded {
+            *w = new_of_old[*w as usize];
+        }
+    }
+
     /// Number of welded vertices.
     pub fn vertex_count(&self) -> usize {
         self.positions.len()
