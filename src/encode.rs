@@ -904,14 +904,28 @@ impl Ctx<'_> {
     }
 }
 
-/// Uniform times when every interval matches the first to 1e-9 relative, else explicit.
+/// How far (in key intervals) the encoder moves a key time to store the track on a uniform
+/// grid or a grid with gaps: 10⁻⁴ of an interval, 3.3 µs at 30 fps, against 8 bytes a key
+/// for explicit times. Exporters that accumulate f32 time steps (Khronos
+/// AnimatedMorphSphere: keys a few 10⁻⁶ of an interval off 1/30 s) no longer pay 8 bytes a
+/// key; positions are not moved, and a player's sampling between keys moves by at most that.
+const TIME_TOLERANCE: f64 = 1e-4;
+
+/// Key times as the container stores them most cheaply: uniform, or on a grid with gaps, when
+/// every key lies within [`TIME_TOLERANCE`] of an interval of it (or within f32 rounding),
+/// else explicit.
 fn times_of(t: &[f64]) -> Times {
     if t.len() >= 2 {
-        let step = t[1] - t[0];
+        let f = (t.len() - 1) as f64;
+        let step = (t[t.len() - 1] - t[0]) / f;
+        let near = |x: f64, y: f64, step: f64| {
+            (x - y).abs() <= (TIME_TOLERANCE * step).max(4.0 * f64::from(f32::EPSILON) * x.abs())
+        };
         let uniform = step > 0.0
+            && step.is_finite()
             && t.iter()
                 .enumerate()
-                .all(|(f, &x)| (x - (t[0] + step * f as f64)).abs() <= 1e-9 * step.max(x.abs()));
+                .all(|(f, &x)| near(x, t[0] + step * f as f64, step));
         if uniform {
             return Times::Uniform { start: t[0], step };
         }
@@ -932,10 +946,11 @@ fn times_of(t: &[f64]) -> Times {
                 let kx: f64 = k.iter().zip(t).map(|(k, &x)| k * (x - t[0])).sum();
                 let step = if kk > 0.0 { kx / kk } else { rough };
                 let k: Vec<f64> = t.iter().map(|&x| ((x - t[0]) / step).round()).collect();
-                let on_grid = t.iter().zip(&k).all(|(&x, &k)| {
-                    let tol = (1e-6 * step).max(4.0 * f64::from(f32::EPSILON) * x.abs());
-                    (x - (t[0] + step * k)).abs() <= tol && k < 2f64.powi(52)
-                }) && k.windows(2).all(|w| w[1] > w[0]);
+                let on_grid = t
+                    .iter()
+                    .zip(&k)
+                    .all(|(&x, &k)| near(x, t[0] + step * k, step) && k < 2f64.powi(52))
+                    && k.windows(2).all(|w| w[1] > w[0]);
                 if on_grid {
                     return Times::Grid {
                         start: t[0],
@@ -956,4 +971,53 @@ fn times_of(t: &[f64]) -> Times {
 /// `encode` fails if that measurement disagrees with the budget.
 fn decoder_with_basis(bytes: &[u8], basis: &Basis) -> Result<Decoder> {
     Decoder::with_known_basis(bytes, basis.clone())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Times as an exporter that adds an f32 step writes them (Khronos AnimatedMorphSphere).
+    fn accumulated(n: usize, step: f32) -> Vec<f64> {
+        let mut t = 0f32;
+        (0..n)
+            .map(|_| {
+                let x = t;
+                t += step;
+                f64::from(x)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn times_within_the_tolerance_of_a_grid_are_stored_on_it() {
+        let t = accumulated(217, 1.0 / 30.0);
+        // The f32 sums drift off k/30 s by more than f32 rounding of each key.
+        assert!(t.iter().enumerate().any(|(k, &x)| {
+            (x - k as f64 / 30.0).abs() > 4.0 * f64::from(f32::EPSILON) * x.abs()
+        }));
+        match times_of(&t) {
+            Times::Uniform { start, step } => {
+                assert_eq!(start, 0.0);
+                assert!((step - 1.0 / 30.0).abs() < 1e-6, "{step}");
+                for (k, &x) in t.iter().enumerate() {
+                    assert!((x - step * k as f64).abs() <= TIME_TOLERANCE * step);
+                }
+            }
+            other => panic!("{other:?}"),
+        }
+        // Two clips with a gap: a grid.
+        let mut g = accumulated(40, 1.0 / 24.0);
+        let end = g[39];
+        g.extend(accumulated(30, 1.0 / 24.0).iter().map(|x| x + end + 0.5));
+        assert!(
+            matches!(times_of(&g), Times::Grid { .. }),
+            "{:?}",
+            times_of(&g)
+        );
+        // One key moved by a thousandth of an interval: kept as given.
+        let mut off = t.clone();
+        off[100] += 1e-3 / 30.0;
+        assert!(matches!(times_of(&off), Times::Explicit(_)));
+    }
 }
