@@ -1,6 +1,7 @@
 //! The adaptive binary range coder of container 2 (spec/FORMAT.md §1.2): the LZMA range
-//! coder (32-bit range, 11-bit probabilities adapted by 1/32 per bit, carry propagation
-//! through a cached byte), and the adaptive Exp-Golomb binarisation of integers on top of
+//! coder (32-bit range, carry propagation through a cached byte) with 15-bit probabilities
+//! adapted by 1/32 per bit (LZMA's 11 bits floor a near-certain bit at 0.022 bits, which
+//! the residual's millions of zeros paid), and the adaptive Exp-Golomb binarisation of integers on top of
 //! it. Integer arithmetic only, so every conforming decoder reproduces the encoder's bits.
 //!
 //! This module owns the bit-exact coding; which context a value is coded in is each
@@ -8,8 +9,8 @@
 
 use crate::error::{Error, Result};
 
-/// Probability scale: a probability is `p / 2^11` that the next bit is 0.
-const PROB_BITS: u32 = 11;
+/// Probability scale: a probability is `p / 2^15` that the next bit is 0.
+const PROB_BITS: u32 = 15;
 const PROB_ONE: u16 = 1 << PROB_BITS;
 const MOVE_BITS: u32 = 5;
 const TOP: u32 = 1 << 24;

@@ -1047,10 +1047,11 @@ fn position_context(axis: usize, root: bool) -> usize {
     axis + if root { 3 } else { 0 }
 }
 
-/// A conforming range-coded stream spends at least 0.0219 bits a coded bit (probabilities
-/// stay within [31, 2017]/2048), so a stream of `b` bytes holds fewer than 366·8·b/8 symbols.
-/// Readers check counts against this before allocating (spec §1.2); no valid file fails it.
-pub const MAX_SYMBOLS_PER_BYTE: u64 = 400;
+/// A conforming range-coded stream spends at least 0.001366 bits a coded bit (probabilities
+/// stay within [31, 32737]/32768), so a stream of `b` bytes holds fewer than 5,858·b
+/// symbols. Readers check counts against this before allocating (spec §1.2); no valid file
+/// fails it.
+pub const MAX_SYMBOLS_PER_BYTE: u64 = 6000;
 
 /// Refuses a count of range-coded symbols that `bytes` cannot hold.
 fn check_symbols(r: &Reader<'_>, count: u64, bytes: usize, what: &str) -> Result<()> {
