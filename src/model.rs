@@ -330,24 +330,50 @@ impl FileModel {
         s.push(sec(*b"TRAK", true, o, Compression::None));
 
         if let Some(r) = &self.residual {
+            // Both predictors, the smaller stream kept (spatial prediction wins on targets,
+            // smooth over the mesh; frames' residuals, already temporal differences, are
+            // usually smaller without it).
+            let frames = self.mode == Mode::Frames;
+            let stream = |predictor: u8| {
+                let mut rc = ResidualCoder::new(n, &self.triangles, &order, predictor);
+                let mut enc = entropy::Encoder::new();
+                for c in 0..self.columns() {
+                    let col = &r.q[c * n * 3..(c + 1) * n * 3];
+                    for &v in &order {
+                        let (pred, g) = rc.predict(v as usize);
+                        for a in 0..3 {
+                            let i = 3 * v as usize + a;
+                            let base = if frames && c > 0 {
+                                r.q[(c - 1) * n * 3 + i]
+                            } else {
+                                0
+                            };
+                            let y = col[i] - base;
+                            let ctx = rc.context(v as usize, a, g[a]);
+                            enc.int(&mut rc.models[ctx], y - pred[a]);
+                            rc.record(i, y - pred[a], y);
+                        }
+                    }
+                    rc.next_column();
+                }
+                enc.finish()
+            };
+            let spatial = stream(1);
+            // Measured (ICT-FaceKit, facecap: a third smaller with spatial prediction) so
+            // expressions files skip the second coding, which encodes cost per candidate.
+            let none = frames.then(|| stream(0));
             let mut o = Vec::new();
             o.extend_from_slice(&r.step.to_le_bytes());
-            let mut rc = ResidualCoder::new(n, self.mode);
-            let mut enc = entropy::Encoder::new();
-            for c in 0..self.columns() {
-                let col = &r.q[c * n * 3..(c + 1) * n * 3];
-                for &v in &order {
-                    for a in 0..3 {
-                        let i = 3 * v as usize + a;
-                        let x = col[i] - rc.prediction(i);
-                        let ctx = rc.context(&parent, v, a);
-                        enc.int(&mut rc.models[ctx], x);
-                        rc.record(i, x, col[i]);
-                    }
+            match none {
+                Some(none) if none.len() <= spatial.len() => {
+                    o.push(0);
+                    o.extend_from_slice(&none);
                 }
-                rc.next_column();
+                _ => {
+                    o.push(1);
+                    o.extend_from_slice(&spatial);
+                }
             }
-            o.extend_from_slice(&enc.finish());
             s.push(sec(*b"RESI", true, o, Compression::None));
         }
         if !self.names.is_empty() {
@@ -545,6 +571,12 @@ impl FileModel {
             24 * nu * tc as u64,
             40 * 16 * nu,
             connectivity::BYTES_PER_VERTEX * nu,
+            // RESI's coder: neighbour lists, positions and three columns of integers.
+            if find(b"RESI").is_some() {
+                24 * tri_count as u64 + 40 * nu
+            } else {
+                0
+            },
         ]
         .iter()
         .fold(0u64, |a, &b| a.saturating_add(b));
@@ -848,25 +880,33 @@ impl FileModel {
                 if !(step > 0.0) {
                     return Err(r.error("residual step must be positive"));
                 }
+                let predictor = r.u8()?;
+                if predictor > 1 {
+                    return Err(r.error(format!("unknown residual predictor {predictor}")));
+                }
                 check_symbols(&r, count as u64, r.remaining(), "residual values")?;
                 let base = r.offset();
                 let mut d = entropy::Decoder::new(r.bytes(r.remaining())?, base)?;
-                let mut rc = ResidualCoder::new(n, mode);
+                let mut rc = ResidualCoder::new(n, &triangles, &order, predictor);
                 let mut q = vec![0i64; count];
+                let frames = mode == Mode::Frames;
                 for c in 0..cols {
-                    let col = &mut q[c * n * 3..(c + 1) * n * 3];
+                    let (done, rest) = q.split_at_mut(c * n * 3);
+                    let col = &mut rest[..n * 3];
+                    let prev = (frames && c > 0).then(|| &done[(c - 1) * n * 3..]);
                     for &v in &order {
+                        let (pred, g) = rc.predict(v as usize);
                         for a in 0..3 {
                             let i = 3 * v as usize + a;
-                            let ctx = rc.context(&parent, v, a);
+                            let ctx = rc.context(v as usize, a, g[a]);
                             let x = d.int(&mut rc.models[ctx])?;
-                            let qv = rc
-                                .prediction(i)
-                                .checked_add(x)
+                            // |pred| and |x| are below 2^53 and |base| below 2^52: no overflow.
+                            let y = pred[a] + x;
+                            let qv = Some(prev.map_or(0, |p| p[i]) + y)
                                 .filter(|x: &i64| x.unsigned_abs() < 1 << 52)
                                 .ok_or_else(|| r.error("residual integer out of range"))?;
                             col[i] = qv;
-                            rc.record(i, x, qv);
+                            rc.record(i, x, y);
                         }
                     }
                     rc.next_column();
@@ -1063,52 +1103,138 @@ fn check_symbols(r: &Reader<'_>, count: u64, bytes: usize, what: &str) -> Result
     Ok(())
 }
 
-/// Residual prediction and contexts (spec §4.8). Each coded value is `x = q − pred`, with
-/// `pred` the same vertex and axis in the previous column in frames mode (0 for the first
-/// column) and 0 in expressions mode. Its context combines the magnitudes (0, 1, ≥2) of the
-/// x already coded at the traversal parent (3 for a root) and at the previous axis of the same
-/// vertex (3 for axis 0), and of the previous column's x at the same place.
+/// Residual prediction and contexts (spec §4.8). Each value is coded as
+/// `x = y − pred` with `y = q − base`, `base` the previous column's integer in frames mode
+/// (0 in the first column and in expressions mode) and `pred` (predictor 1) the rounded mean
+/// of `y` over the vertex's neighbours decoded before it in this column. Its context combines
+/// the neighbours' mean |y| (7 buckets), the magnitude of the previous axis's x and that of the
+/// previous column's x at the same place.
 struct ResidualCoder {
-    frames: bool,
+    spatial: bool,
+    /// Distinct neighbours of each vertex (CSR over `start`).
+    start: Vec<usize>,
+    adj: Vec<u32>,
+    /// Position of each vertex in traversal order: a neighbour is decoded before v in a
+    /// column when its position is smaller.
+    pos: Vec<u32>,
+    y: Vec<i64>,
     cur: Vec<i64>,
     prev_x: Vec<i64>,
-    prev_q: Vec<i64>,
     models: Vec<entropy::IntModel>,
 }
 
+/// Contexts of the RESI stream (spec §4.8): 3 previous-column × 7 activity × 4 previous-axis.
+const RESI_CONTEXTS: usize = 84;
+
 impl ResidualCoder {
-    fn new(n: usize, mode: Mode) -> Self {
+    fn new(n: usize, triangles: &[[u32; 3]], order: &[u32], predictor: u8) -> Self {
+        let mut start = vec![0usize; n + 1];
+        for t in triangles {
+            for &v in t {
+                start[v as usize + 1] += 2;
+            }
+        }
+        for i in 0..n {
+            start[i + 1] += start[i];
+        }
+        let mut fill = start.clone();
+        let mut adj = vec![0u32; start[n]];
+        for t in triangles {
+            for k in 0..3 {
+                let v = t[k] as usize;
+                adj[fill[v]] = t[(k + 1) % 3];
+                adj[fill[v] + 1] = t[(k + 2) % 3];
+                fill[v] += 2;
+            }
+        }
+        // Each list sorted and deduplicated, compacted in place.
+        let mut out = 0usize;
+        let mut compact = vec![0usize; n + 1];
+        for v in 0..n {
+            let (s0, s1) = (start[v], start[v + 1]);
+            adj[s0..s1].sort_unstable();
+            let mut prev = u32::MAX;
+            for k in s0..s1 {
+                let w = adj[k];
+                if w != prev {
+                    adj[out] = w;
+                    out += 1;
+                    prev = w;
+                }
+            }
+            compact[v + 1] = out;
+        }
+        adj.truncate(out);
+        let mut pos = vec![0u32; n];
+        for (k, &v) in order.iter().enumerate() {
+            pos[v as usize] = k as u32;
+        }
         ResidualCoder {
-            frames: mode == Mode::Frames,
+            spatial: predictor == 1,
+            start: compact,
+            adj,
+            pos,
+            y: vec![0; 3 * n],
             cur: vec![0; 3 * n],
             prev_x: vec![0; 3 * n],
-            prev_q: vec![0; 3 * n],
-            models: entropy::models(48),
+            models: entropy::models(RESI_CONTEXTS),
         }
     }
 
-    fn prediction(&self, i: usize) -> i64 {
-        if self.frames { self.prev_q[i] } else { 0 }
+    /// The predictions of `y[v, 0..3]` and their activity buckets (one pass over the
+    /// neighbours for the three axes).
+    #[inline]
+    fn predict(&self, v: usize) -> ([i64; 3], [usize; 3]) {
+        let (mut s, mut act, mut k) = ([0i128; 3], [0u128; 3], 0i128);
+        let pv = self.pos[v];
+        for &w in &self.adj[self.start[v]..self.start[v + 1]] {
+            if self.pos[w as usize] < pv {
+                let y = &self.y[3 * w as usize..3 * w as usize + 3];
+                for a in 0..3 {
+                    s[a] += i128::from(y[a]);
+                    act[a] += u128::from(y[a].unsigned_abs());
+                }
+                k += 1;
+            }
+        }
+        let ku = k as u128;
+        let mut pred = [0i64; 3];
+        let mut g = [6usize; 3];
+        if k > 0 {
+            for a in 0..3 {
+                // Every |y| is below 2^53, so the mean fits in i64.
+                if self.spatial {
+                    pred[a] = (2 * s[a] + k).div_euclid(2 * k) as i64;
+                }
+                g[a] = match act[a] {
+                    0 => 0,
+                    x if 2 * x <= ku => 1,
+                    x if x <= ku => 2,
+                    x if x <= 2 * ku => 3,
+                    x if x <= 4 * ku => 4,
+                    _ => 5,
+                };
+            }
+        }
+        (pred, g)
     }
 
-    fn context(&self, parent: &[u32], v: u32, a: usize) -> usize {
+    /// The model of axis `a`'s x at `v`, given its activity bucket `g`.
+    #[inline]
+    fn context(&self, v: usize, a: usize, g: usize) -> usize {
         let mag = |x: i64| x.unsigned_abs().min(2) as usize;
-        let pc = match parent[v as usize] {
-            u32::MAX => 3,
-            p => mag(self.cur[3 * p as usize + a]),
-        };
-        let ac = if a == 0 {
+        let sc = if a == 0 {
             3
         } else {
-            mag(self.cur[3 * v as usize + a - 1])
+            mag(self.cur[3 * v + a - 1])
         };
-        let tc = mag(self.prev_x[3 * v as usize + a]);
-        (tc * 4 + pc) * 4 + ac
+        let tc = mag(self.prev_x[3 * v + a]);
+        (tc * 7 + g) * 4 + sc
     }
 
-    fn record(&mut self, i: usize, x: i64, q: i64) {
+    fn record(&mut self, i: usize, x: i64, y: i64) {
         self.cur[i] = x;
-        self.prev_q[i] = q;
+        self.y[i] = y;
     }
 
     fn next_column(&mut self) {
