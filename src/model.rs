@@ -1111,12 +1111,10 @@ fn check_symbols(r: &Reader<'_>, count: u64, bytes: usize, what: &str) -> Result
 /// previous column's x at the same place.
 struct ResidualCoder {
     spatial: bool,
-    /// Distinct neighbours of each vertex (CSR over `start`).
+    /// Distinct neighbours of each vertex that come before it in traversal order (CSR over
+    /// `start`): the neighbours decoded before it in every column.
     start: Vec<usize>,
     adj: Vec<u32>,
-    /// Position of each vertex in traversal order: a neighbour is decoded before v in a
-    /// column when its position is smaller.
-    pos: Vec<u32>,
     y: Vec<i64>,
     cur: Vec<i64>,
     prev_x: Vec<i64>,
@@ -1125,6 +1123,22 @@ struct ResidualCoder {
 
 /// Contexts of the RESI stream (spec §4.8): 3 previous-column × 7 activity × 4 previous-axis.
 const RESI_CONTEXTS: usize = 84;
+
+/// Most neighbours whose sums [`ResidualCoder::predict`] takes in i64: 511 · 2^53 · 2 + 511
+/// is below 2^63.
+const NARROW_DEGREE: usize = 511;
+
+/// The activity bucket of k decoded neighbours whose |y| sum to `act` (spec §4.8).
+fn activity(act: u128, k: u128) -> usize {
+    match act {
+        0 => 0,
+        x if 2 * x <= k => 1,
+        x if x <= k => 2,
+        x if x <= 2 * k => 3,
+        x if x <= 4 * k => 4,
+        _ => 5,
+    }
+}
 
 impl ResidualCoder {
     fn new(n: usize, triangles: &[[u32; 3]], order: &[u32], predictor: u8) -> Self {
@@ -1147,7 +1161,12 @@ impl ResidualCoder {
                 fill[v] += 2;
             }
         }
-        // Each list sorted and deduplicated, compacted in place.
+        let mut pos = vec![0u32; n];
+        for (k, &v) in order.iter().enumerate() {
+            pos[v as usize] = k as u32;
+        }
+        // Each list sorted, deduplicated and cut to the neighbours decoded before the vertex
+        // (earlier in traversal order: the only ones a prediction reads), compacted in place.
         let mut out = 0usize;
         let mut compact = vec![0usize; n + 1];
         for v in 0..n {
@@ -1156,24 +1175,19 @@ impl ResidualCoder {
             let mut prev = u32::MAX;
             for k in s0..s1 {
                 let w = adj[k];
-                if w != prev {
+                if w != prev && pos[w as usize] < pos[v] {
                     adj[out] = w;
                     out += 1;
-                    prev = w;
                 }
+                prev = w;
             }
             compact[v + 1] = out;
         }
         adj.truncate(out);
-        let mut pos = vec![0u32; n];
-        for (k, &v) in order.iter().enumerate() {
-            pos[v as usize] = k as u32;
-        }
         ResidualCoder {
             spatial: predictor == 1,
             start: compact,
             adj,
-            pos,
             y: vec![0; 3 * n],
             cur: vec![0; 3 * n],
             prev_x: vec![0; 3 * n],
@@ -1182,38 +1196,57 @@ impl ResidualCoder {
     }
 
     /// The predictions of `y[v, 0..3]` and their activity buckets (one pass over the
-    /// neighbours for the three axes).
+    /// neighbours for the three axes). Every |y| is below 2^53, so with at most
+    /// [`NARROW_DEGREE`] neighbours the sums fit in i64 (exact, and without i128's division,
+    /// which tripled the residual's decoding time); busier vertices take the i128 path.
     #[inline]
     fn predict(&self, v: usize) -> ([i64; 3], [usize; 3]) {
-        let (mut s, mut act, mut k) = ([0i128; 3], [0u128; 3], 0i128);
-        let pv = self.pos[v];
-        for &w in &self.adj[self.start[v]..self.start[v + 1]] {
-            if self.pos[w as usize] < pv {
-                let y = &self.y[3 * w as usize..3 * w as usize + 3];
-                for a in 0..3 {
-                    s[a] += i128::from(y[a]);
-                    act[a] += u128::from(y[a].unsigned_abs());
-                }
-                k += 1;
+        let nb = &self.adj[self.start[v]..self.start[v + 1]];
+        if nb.len() > NARROW_DEGREE {
+            return self.predict_wide(v);
+        }
+        let (mut s, mut act) = ([0i64; 3], [0u64; 3]);
+        for &w in nb {
+            let y = &self.y[3 * w as usize..3 * w as usize + 3];
+            for a in 0..3 {
+                s[a] += y[a];
+                act[a] += y[a].unsigned_abs();
             }
         }
-        let ku = k as u128;
+        let k = nb.len() as i64;
         let mut pred = [0i64; 3];
         let mut g = [6usize; 3];
         if k > 0 {
             for a in 0..3 {
-                // Every |y| is below 2^53, so the mean fits in i64.
+                if self.spatial {
+                    pred[a] = (2 * s[a] + k).div_euclid(2 * k);
+                }
+                g[a] = activity(u128::from(act[a]), k as u128);
+            }
+        }
+        (pred, g)
+    }
+
+    fn predict_wide(&self, v: usize) -> ([i64; 3], [usize; 3]) {
+        let (mut s, mut act) = ([0i128; 3], [0u128; 3]);
+        let nb = &self.adj[self.start[v]..self.start[v + 1]];
+        for &w in nb {
+            let y = &self.y[3 * w as usize..3 * w as usize + 3];
+            for a in 0..3 {
+                s[a] += i128::from(y[a]);
+                act[a] += u128::from(y[a].unsigned_abs());
+            }
+        }
+        let k = nb.len() as i128;
+        let mut pred = [0i64; 3];
+        let mut g = [6usize; 3];
+        if k > 0 {
+            for a in 0..3 {
+                // The mean of values below 2^53 in magnitude fits in i64.
                 if self.spatial {
                     pred[a] = (2 * s[a] + k).div_euclid(2 * k) as i64;
                 }
-                g[a] = match act[a] {
-                    0 => 0,
-                    x if 2 * x <= ku => 1,
-                    x if x <= ku => 2,
-                    x if x <= 2 * ku => 3,
-                    x if x <= 4 * ku => 4,
-                    _ => 5,
-                };
+                g[a] = activity(act[a], k as u128);
             }
         }
         (pred, g)
