@@ -1411,3 +1411,52 @@ pub fn traversal_order(n: usize, triangles: &[[u32; 3]]) -> (Vec<u32>, Vec<u32>)
     }
     (order, parent)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A fan: vertex `k` (last in traversal order) shares a triangle with each of the `k`
+    /// rim vertices before it.
+    fn fan(k: u32) -> (Vec<[u32; 3]>, Vec<u32>) {
+        let tris = (0..k).map(|i| [i, (i + 1) % k, k]).collect();
+        let order = (0..=k).collect();
+        (tris, order)
+    }
+
+    #[test]
+    fn residual_prediction_is_the_exact_rounded_mean_on_both_paths() {
+        for k in [7u32, 600] {
+            let (tris, order) = fan(k);
+            let n = k as usize + 1;
+            let mut rc = ResidualCoder::new(n, &tris, &order, 1);
+            assert_eq!(
+                rc.start[n] - rc.start[n - 1],
+                k as usize,
+                "all rim vertices earlier"
+            );
+            // Values near the format's bound: the sums need more than 64 bits on the fan of 600.
+            let big = (1i64 << 53) - 1;
+            for w in 0..k as usize {
+                let sign = if w % 3 == 0 { -1 } else { 1 };
+                rc.y[3 * w] = sign * (big - w as i64);
+                rc.y[3 * w + 1] = (w as i64 % 5) - 2;
+                rc.y[3 * w + 2] = 0;
+            }
+            let (pred, g) = rc.predict(n - 1);
+            let (wide, gw) = rc.predict_wide(n - 1);
+            assert_eq!((pred, g), (wide, gw));
+            // Against the definition, in i128 written out here.
+            for a in 0..3 {
+                let ys: Vec<i128> = (0..k as usize)
+                    .map(|w| i128::from(rc.y[3 * w + a]))
+                    .collect();
+                let s: i128 = ys.iter().sum();
+                let kk = i128::from(k);
+                let mean = (2 * s + kk).div_euclid(2 * kk);
+                assert_eq!(i128::from(pred[a]), mean, "axis {a}");
+            }
+            assert_eq!(g[2], 0, "no activity where every neighbour is 0");
+        }
+    }
+}
