@@ -783,7 +783,7 @@ impl Ctx<'_> {
             let sections = model.to_sections();
             let Some(e) = budget else {
                 let bytes = container::write(&sections)?;
-                let dec = decoder_with_basis(&bytes, &bhat)?;
+                let dec = decoder_with_basis(&bytes, &bhat, &self.surface.file_to_welded)?;
                 let err = measure_against(self.anim, self.frames, &dec, self.diag)?;
                 return Ok((bytes, err.max, 0.0));
             };
@@ -797,7 +797,7 @@ impl Ctx<'_> {
                 })
                 .collect();
             let trial = container::write(&raw)?;
-            let dec = decoder_with_basis(&trial, &bhat)?;
+            let dec = decoder_with_basis(&trial, &bhat, &self.surface.file_to_welded)?;
             let err = measure_against(self.anim, self.frames, &dec, self.diag)?;
             if err.max <= e || attempts >= 12 {
                 if err.max > e {
@@ -969,8 +969,18 @@ fn times_of(t: &[f64]) -> Times {
 /// stored basis, the dequantised one), to measure candidates without a factorisation each.
 /// The final report always reopens the chosen bytes with a full [`Decoder::new`], and
 /// `encode` fails if that measurement disagrees with the budget.
-fn decoder_with_basis(bytes: &[u8], basis: &Basis) -> Result<Decoder> {
-    Decoder::with_known_basis(bytes, basis.clone())
+/// `basis` is in the file's welded numbering, `map` the file's output map; the decoder
+/// numbers welded vertices in output order ([`crate::model::output_order`]), so its rows are
+/// moved there.
+fn decoder_with_basis(bytes: &[u8], basis: &Basis, map: &[u32]) -> Result<Decoder> {
+    let (n, m) = (basis.rows(), basis.cols());
+    let new_of_old = crate::model::output_order(map, n);
+    let mut data = vec![0.0f64; n * m];
+    for (w, &x) in new_of_old.iter().enumerate() {
+        let x = x as usize;
+        data[x * m..(x + 1) * m].copy_from_slice(basis.row(w));
+    }
+    Decoder::with_known_basis(bytes, Basis::from_row_major(n, m, data))
 }
 
 #[cfg(test)]
