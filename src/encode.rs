@@ -210,11 +210,50 @@ const BASIS_STEP: f64 = 1.0 / 16384.0;
 
 /// Encodes an animation. `progress` receives short stage descriptions.
 ///
+/// With a budget, the rest positions may take [`REST_SHARE`] of it (the residual, repeated
+/// in every target or frame, the rest); on small inputs (at most [`SMALL_INPUT`] welded
+/// vertices × columns, where a whole encode takes well under a second) a larger share is
+/// also tried and the smaller file kept: where the residual is small, rest positions are
+/// most of the file (synthetic face at 0.3 %: 7,336 → 6,953 bytes; RobotExpressive at 1 %:
+/// 3,791 → 3,503), while on large captured inputs the larger share costs more residual than
+/// it saves (facecap at 0.1 %: +24 %).
+///
 /// # Errors
 /// Geometry, constraint, solver and argument errors, each naming the problem.
 pub fn encode(
     anim: &Animation,
     opts: &EncodeOptions,
+    mut progress: impl FnMut(&str),
+) -> Result<(Vec<u8>, EncodeReport)> {
+    let first = encode_at(anim, opts, REST_SHARE, &mut progress)?;
+    let cols = match &anim.content {
+        Content::Frames { frames, .. } => frames.len(),
+        Content::Targets { deltas, .. } => deltas.len(),
+    };
+    if opts.max_error.is_none() || first.1.welded.saturating_mul(cols.max(1)) > SMALL_INPUT {
+        return Ok(first);
+    }
+    progress("a larger share of the budget for the rest positions");
+    match encode_at(anim, opts, LARGE_REST_SHARE, &mut progress) {
+        Ok(second) if second.0.len() < first.0.len() => Ok(second),
+        _ => Ok(first),
+    }
+}
+
+/// The rest positions' share of the error budget (their error is added once to every
+/// frame): the grid step is `2·share·E/√3`, so the rest's error is at most `share·E`.
+pub const REST_SHARE: f64 = 0.125;
+
+/// The share also tried on small inputs.
+pub const LARGE_REST_SHARE: f64 = 0.75;
+
+/// Welded vertices × columns up to which [`encode`] tries both rest shares.
+pub const SMALL_INPUT: usize = 50_000;
+
+fn encode_at(
+    anim: &Animation,
+    opts: &EncodeOptions,
+    rest_share: f64,
     mut progress: impl FnMut(&str),
 ) -> Result<(Vec<u8>, EncodeReport)> {
     let mode = match (&anim.content, opts.mode) {
@@ -308,11 +347,11 @@ pub fn encode(
     };
 
     // Rest grid: 2^-20 of the diagonal (≈1e-6) without a budget. With one, the rest error
-    // (at most √3/2 of the step, added once to every frame) may take an eighth of the budget:
-    // step = E/(4√3). Finer wherever a triangle would collapse on the grid.
+    // (at most √3/2 of the step, added once to every frame) may take `rest_share` of the
+    // budget: step = 2·share·E/√3. Finer wherever a triangle would collapse on the grid.
     let fine = diag.max(f64::MIN_POSITIVE) / (1u64 << 20) as f64;
     let mut pos_step = match opts.max_error {
-        Some(e) => (e / (4.0 * 3f64.sqrt())).max(fine),
+        Some(e) => (2.0 * rest_share * e / 3f64.sqrt()).max(fine),
         None => fine,
     };
     let origin = lower_corner(&surface.positions);

@@ -358,9 +358,6 @@ impl FileModel {
         s.push(sec(*b"TRAK", true, o, Compression::None));
 
         if let Some(r) = &self.residual {
-            // Both predictors, the smaller stream kept (spatial prediction wins on targets,
-            // smooth over the mesh; frames' residuals, already temporal differences, are
-            // usually smaller without it).
             let frames = self.mode == Mode::Frames;
             let stream = |predictor: u8| {
                 let mut rc = ResidualCoder::new(n, &self.triangles, &order, predictor);
@@ -386,21 +383,17 @@ impl FileModel {
                 }
                 enc.finish()
             };
-            let spatial = stream(1);
-            // Measured (ICT-FaceKit, facecap: a third smaller with spatial prediction) so
-            // expressions files skip the second coding, which encodes cost per candidate.
-            let none = frames.then(|| stream(0));
+            // Both coded, the smaller kept: a third smaller with spatial prediction on
+            // ICT-FaceKit and facecap, 10 % larger on three.js Horse's targets.
+            let (none, spatial) = (stream(0), stream(1));
             let mut o = Vec::new();
             o.extend_from_slice(&r.step.to_le_bytes());
-            match none {
-                Some(none) if none.len() <= spatial.len() => {
-                    o.push(0);
-                    o.extend_from_slice(&none);
-                }
-                _ => {
-                    o.push(1);
-                    o.extend_from_slice(&spatial);
-                }
+            if spatial.len() < none.len() {
+                o.push(1);
+                o.extend_from_slice(&spatial);
+            } else {
+                o.push(0);
+                o.extend_from_slice(&none);
             }
             s.push(sec(*b"RESI", true, o, Compression::None));
         }
