@@ -1,8 +1,12 @@
-//! Development aid: where a file's residual integers are non-zero, by how far the source
-//! target moves the vertex (expressions mode): `prof_resi FILE.fxz SOURCE.glb`.
+//! Development aid: a file's residual re-coded with parts of RESI's scheme switched off, and
+//! (expressions mode, given the source) where its integers are non-zero by how far the source
+//! target moves the vertex: `cargo run --release --example prof_resi FILE.fxz [SOURCE.glb]`.
+//! The reader numbers welded vertices in output order, so the re-coding follows that
+//! numbering's traversal and differs from the file's section by a few percent.
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let a: Vec<String> = std::env::args().collect();
-    let bytes = std::fs::read(&a[1])?;
+    let path = a.get(1).ok_or("usage: prof_resi FILE.fxz [SOURCE.glb]")?;
+    let bytes = std::fs::read(path)?;
     let dec = fxz::Decoder::new(&bytes)?;
     let m = dec.file_model();
     let r = m.residual.as_ref().ok_or("no residual")?;
@@ -11,7 +15,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for (t, sp) in [(false, true), (true, true), (true, false)] {
         println!(
             "frames {frames} temporal ctx {t} spatial {sp}: {} B",
-            recode2(n, m.columns(), &r.q, &m.triangles, frames, t, sp)
+            recode(n, m.columns(), &r.q, &m.triangles, frames, t, sp)
         );
     }
     if frames || a.len() < 3 {
@@ -51,128 +55,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for (b, c) in cnt.iter().enumerate() {
         println!("bucket {b}: {c:?}");
     }
-    for kind in 0..7 {
-        println!(
-            "prediction {kind}: {} B",
-            recode(n, k, &r.q, &m.triangles, kind)
-        );
-    }
     Ok(())
 }
 
-/// Bytes of the residual re-coded with prediction `kind`: 0 none (the file's), 1 the
-/// traversal parent's integer, 2 the rounded mean of decoded neighbours.
-pub fn recode(n: usize, k: usize, q: &[i64], triangles: &[[u32; 3]], kind: u8) -> usize {
-    use fxz::entropy::{Encoder, models};
-    let (order, parent) = fxz::model::traversal_order(n, triangles);
-    let mut adj: Vec<Vec<u32>> = vec![Vec::new(); n];
-    for t in triangles {
-        for r in 0..3 {
-            adj[t[r] as usize].push(t[(r + 1) % 3]);
-            adj[t[(r + 1) % 3] as usize].push(t[r]);
-        }
-    }
-    for l in &mut adj {
-        l.sort_unstable();
-        l.dedup();
-    }
-    let mut e = Encoder::new();
-    let mut m = models(84);
-    let mut prev_x = vec![0i64; 3 * n];
-    let mut cur = vec![0i64; 3 * n];
-    let mag = |x: i64| x.unsigned_abs().min(2) as usize;
-    for j in 0..k {
-        let col = &q[j * n * 3..(j + 1) * n * 3];
-        let mut done = vec![false; n];
-        for &v in &order {
-            let v = v as usize;
-            for a in 0..3 {
-                let pred = match kind {
-                    1 => match parent[v] {
-                        u32::MAX => 0,
-                        p => col[3 * p as usize + a],
-                    },
-                    2..=6 => {
-                        let (mut s, mut c) = (0i64, 0i64);
-                        for &w in &adj[v] {
-                            if done[w as usize] {
-                                s += col[3 * w as usize + a];
-                                c += 1;
-                            }
-                        }
-                        if c == 0 {
-                            0
-                        } else {
-                            (2 * s + c).div_euclid(2 * c)
-                        }
-                    }
-                    _ => 0,
-                };
-                let x = col[3 * v + a] - pred;
-                let pc = if kind >= 3 {
-                    let (mut s, mut c) = (0u64, 0u64);
-                    for &w in &adj[v] {
-                        if done[w as usize] {
-                            s += if kind == 3 {
-                                cur[3 * w as usize + a].unsigned_abs()
-                            } else {
-                                col[3 * w as usize + a].unsigned_abs()
-                            };
-                            c += 1;
-                        }
-                    }
-                    if kind >= 5 {
-                        if c == 0 {
-                            6
-                        } else if s == 0 {
-                            0
-                        } else if 2 * s <= c {
-                            1
-                        } else if s <= c {
-                            2
-                        } else if s <= 2 * c {
-                            3
-                        } else if s <= 4 * c {
-                            4
-                        } else {
-                            5
-                        }
-                    } else if c == 0 {
-                        3
-                    } else if s == 0 {
-                        0
-                    } else if 2 * s <= c * 2 {
-                        1
-                    } else {
-                        2
-                    }
-                } else {
-                    match parent[v] {
-                        u32::MAX => 3,
-                        p => mag(cur[3 * p as usize + a]),
-                    }
-                };
-                let ac = if a == 0 { 3 } else { mag(cur[3 * v + a - 1]) };
-                let tc = mag(prev_x[3 * v + a]);
-                let ctx = if kind >= 5 {
-                    (if kind == 6 { 0 } else { tc } * 7 + pc) * 4 + ac
-                } else {
-                    (tc * 4 + pc) * 4 + ac
-                };
-                e.int(&mut m[ctx], x);
-                cur[3 * v + a] = x;
-            }
-            done[v] = true;
-        }
-        std::mem::swap(&mut cur, &mut prev_x);
-    }
-    e.finish().len()
-}
-
-/// The proposed RESI coding: y = q − (previous column's q in frames mode), predicted by the
-/// rounded mean of y over decoded neighbours; context = activity bucket × previous-axis
-/// magnitude (× previous column's x magnitude when `temporal`).
-pub fn recode2(
+/// RESI's coding (spec §4.8), parts switchable: y = q − (previous column's q in frames
+/// mode), predicted (when `spatial`) by the rounded mean of y over decoded neighbours;
+/// context = activity bucket × previous-axis magnitude (× previous column's x magnitude
+/// when `temporal`).
+pub fn recode(
     n: usize,
     cols: usize,
     q: &[i64],
