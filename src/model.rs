@@ -1190,36 +1190,17 @@ fn activity(act: u128, k: u128) -> usize {
 
 impl ResidualCoder {
     fn new(n: usize, triangles: &[[u32; 3]], order: &[u32], predictor: u8) -> Self {
-        let mut start = vec![0usize; n + 1];
-        for t in triangles {
-            for &v in t {
-                start[v as usize + 1] += 2;
-            }
-        }
-        for i in 0..n {
-            start[i + 1] += start[i];
-        }
-        let mut fill = start.clone();
-        let mut adj = vec![0u32; start[n]];
-        for t in triangles {
-            for k in 0..3 {
-                let v = t[k] as usize;
-                adj[fill[v]] = t[(k + 1) % 3];
-                adj[fill[v] + 1] = t[(k + 2) % 3];
-                fill[v] += 2;
-            }
-        }
+        let (start, mut adj) = neighbour_lists(n, triangles);
         let mut pos = vec![0u32; n];
         for (k, &v) in order.iter().enumerate() {
             pos[v as usize] = k as u32;
         }
-        // Each list sorted, deduplicated and cut to the neighbours decoded before the vertex
+        // Each (sorted) list deduplicated and cut to the neighbours decoded before the vertex
         // (earlier in traversal order: the only ones a prediction reads), compacted in place.
         let mut out = 0usize;
         let mut compact = vec![0usize; n + 1];
         for v in 0..n {
             let (s0, s1) = (start[v], start[v + 1]);
-            adj[s0..s1].sort_unstable();
             let mut prev = u32::MAX;
             for k in s0..s1 {
                 let w = adj[k];
@@ -1408,34 +1389,41 @@ fn parent_value(parent: &[u32], v: u32, value: impl Fn(usize) -> i64) -> i64 {
     }
 }
 
+/// For every vertex, the other two vertices of each triangle containing it, sorted by index
+/// (duplicates kept), as CSR: vertex v's list is `nb[start[v]..start[v + 1]]`.
+fn neighbour_lists(n: usize, triangles: &[[u32; 3]]) -> (Vec<usize>, Vec<u32>) {
+    let mut start = vec![0usize; n + 1];
+    for t in triangles {
+        for &v in t {
+            start[v as usize + 1] += 2;
+        }
+    }
+    for i in 0..n {
+        start[i + 1] += start[i];
+    }
+    let mut fill = start.clone();
+    let mut nb = vec![0u32; start[n]];
+    for t in triangles {
+        for k in 0..3 {
+            let v = t[k] as usize;
+            nb[fill[v]] = t[(k + 1) % 3];
+            nb[fill[v] + 1] = t[(k + 2) % 3];
+            fill[v] += 2;
+        }
+    }
+    for i in 0..n {
+        nb[start[i]..start[i + 1]].sort_unstable();
+    }
+    (start, nb)
+}
+
 /// The vertex order used for prediction (spec §4.3) and each vertex's parent in it:
 /// breadth-first over the triangle adjacency, starting from the lowest unvisited vertex,
 /// visiting neighbours in increasing index; the parent of a vertex is the vertex whose visit
 /// enqueued it (`u32::MAX` for the root of each search). Vertices in no triangle are roots
 /// where the scan reaches them.
 pub fn traversal_order(n: usize, triangles: &[[u32; 3]]) -> (Vec<u32>, Vec<u32>) {
-    let mut deg = vec![0usize; n + 1];
-    for t in triangles {
-        for k in 0..3 {
-            deg[t[k] as usize + 1] += 2;
-        }
-    }
-    for i in 0..n {
-        deg[i + 1] += deg[i];
-    }
-    let mut fill = deg.clone();
-    let mut nb = vec![0u32; deg[n]];
-    for t in triangles {
-        for k in 0..3 {
-            let (a, b, c) = (t[k], t[(k + 1) % 3], t[(k + 2) % 3]);
-            nb[fill[a as usize]] = b;
-            nb[fill[a as usize] + 1] = c;
-            fill[a as usize] += 2;
-        }
-    }
-    for i in 0..n {
-        nb[deg[i]..deg[i + 1]].sort_unstable();
-    }
+    let (deg, nb) = neighbour_lists(n, triangles);
     let mut seen = vec![false; n];
     let mut parent = vec![u32::MAX; n];
     let mut order = Vec::with_capacity(n);
