@@ -205,21 +205,20 @@ pub fn model_basis_within(model: &FileModel, rest: &[f64], limits: &Limits) -> R
 /// The welded rest surface of a file (its own vertex order, maps the identity).
 ///
 /// # Errors
-/// [`Error::Format`] for a zero-area triangle (the spec makes such a file invalid).
+/// [`Error::Format`] for a triangle whose three corners coincide (spec §5 rule 1 makes
+/// such a file invalid: even the floored area is zero).
 #[cfg(feature = "solver")]
 pub fn welded_surface(model: &FileModel, rest: &[f64]) -> Result<crate::mesh::Surface> {
     let n = model.welded_count();
     let positions: Vec<[f64; 3]> = rest.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect();
     for (f, t) in model.triangles.iter().enumerate() {
-        let a2 = crate::mesh::double_area(
-            positions[t[0] as usize],
-            positions[t[1] as usize],
-            positions[t[2] as usize],
-        );
-        if !(a2 > 0.0 && a2.is_finite()) {
+        let (d, _) = crate::mesh::operator::floored_double_area(t.map(|v| positions[v as usize]));
+        if !(d > 0.0 && d.is_finite()) {
             return Err(Error::format(
                 0,
-                format!("MESH: triangle {f} has zero area, the basis is undefined"),
+                format!(
+                    "MESH: triangle {f} has all three corners at one point, the basis is undefined"
+                ),
             ));
         }
     }

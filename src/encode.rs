@@ -14,8 +14,8 @@ use crate::decode::Decoder;
 use crate::error::{Error, Result};
 use crate::fit::Fitter;
 use crate::fit::metrics::{ErrorAccumulator, ErrorReport};
-use crate::mesh::operator::{Energy, MassKind, mass_diagonal};
-use crate::mesh::{Surface, WeldOptions, double_area};
+use crate::mesh::operator::{Energy, MassKind, floored_double_area, mass_diagonal};
+use crate::mesh::{Surface, WeldOptions};
 /// The options' mode and basis kinds (the file model's own enums).
 pub use crate::model::{BasisKind, Mode};
 use crate::model::{FileModel, Interpolation, Quantised, Times};
@@ -348,7 +348,7 @@ fn encode_at(
 
     // Rest grid: 2^-20 of the diagonal (≈1e-6) without a budget. With one, the rest error
     // (at most √3/2 of the step, added once to every frame) may take `rest_share` of the
-    // budget: step = 2·share·E/√3. Finer wherever a triangle would collapse on the grid.
+    // budget: step = 2·share·E/√3. Finer wherever a triangle would collapse to a point.
     let fine = diag.max(f64::MIN_POSITIVE) / (1u64 << 20) as f64;
     let mut pos_step = match opts.max_error {
         Some(e) => (2.0 * rest_share * e / 3f64.sqrt()).max(fine),
@@ -374,10 +374,12 @@ fn encode_at(
                 ]
             })
             .collect();
+        // The basis floors thin triangles' areas (spec §5 rule 1), so only a triangle whose
+        // corners all land on one grid point leaves it undefined.
         let ok = surface
             .triangles
             .iter()
-            .all(|t| double_area(deq[t[0] as usize], deq[t[1] as usize], deq[t[2] as usize]) > 0.0);
+            .all(|t| floored_double_area(t.map(|v| deq[v as usize])).0 > 0.0);
         if ok || pos_step < diag * 1e-12 || refinements > 160 {
             let mut s = surface.clone();
             s.positions = deq;

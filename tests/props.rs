@@ -283,3 +283,107 @@ proptest! {
         prop_assert!(report.error.max >= worst * (1.0 - 1e-9), "reported {} < true {worst}", report.error.max);
     }
 }
+
+fn lcg(x: &mut u64) -> f64 {
+    *x = x
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    ((*x >> 11) as f64) / ((1u64 << 53) as f64)
+}
+
+/// A captured-like sheet from a seed: about a third of its columns sit a hair (down to
+/// 5e-10 of the spacing) from their neighbour, and quads split either way, so a coarse rest
+/// grid squashes, flattens or folds the slivers.
+fn sliver_sheet(seed: u64) -> fxz::animation::Animation {
+    use fxz::animation::{Animation, Content};
+    let mut r = seed * 7919 + 1;
+    let (w, h) = (8 + (seed % 13) as usize, 6 + (seed % 7) as usize);
+    let mut xs = vec![0.0f64];
+    for _ in 1..w {
+        let gap = if lcg(&mut r) < 0.3 {
+            0.05 * 10f64.powf(-8.0 * lcg(&mut r))
+        } else {
+            1.0
+        };
+        xs.push(xs[xs.len() - 1] + gap);
+    }
+    let mut v = Vec::new();
+    for j in 0..h {
+        for &x0 in &xs {
+            let y = j as f64 + 0.2 * (lcg(&mut r) - 0.5);
+            let x = x0 + 1e-4 * (lcg(&mut r) - 0.5);
+            v.push([x, y, 0.3 * (x * 0.7).sin() * (y * 0.5).cos()]);
+        }
+    }
+    let mut t = Vec::new();
+    for j in 0..h - 1 {
+        for i in 0..w - 1 {
+            let a = (j * w + i) as u32;
+            let (b, c, d) = (a + 1, a + 1 + w as u32, a + w as u32);
+            if lcg(&mut r) < 0.5 {
+                t.extend([[a, b, c], [a, c, d]]);
+            } else {
+                t.extend([[a, b, d], [b, c, d]]);
+            }
+        }
+    }
+    let frames: Vec<Vec<[f32; 3]>> = (0..6)
+        .map(|f| {
+            v.iter()
+                .map(|p| {
+                    let s = 0.2 * (f as f64 * 0.4 + p[0] * 0.3).sin();
+                    [
+                        p[0] as f32,
+                        (p[1] + 0.1 * s * p[0]) as f32,
+                        (p[2] + s) as f32,
+                    ]
+                })
+                .collect()
+        })
+        .collect();
+    Animation {
+        source: format!("sliver sheet {seed}"),
+        rest: v,
+        triangles: t,
+        content: Content::Frames {
+            times: (0..6).map(|f| f as f64 / 30.0).collect(),
+            frames,
+        },
+    }
+}
+
+/// Issue 9 direction 6: every budget encodes every valid input. Before the floored triangle
+/// area (spec §5 rule 1) five of these encodes (three sheets; 2 % … 0.1 %) failed with
+/// `Q_UU is not positive definite`; a wider search also met "rank deficient" control points
+/// and a decoder basis that disagreed with the encoder's.
+#[test]
+fn sliver_meshes_encode_at_every_budget() {
+    let mut failures = Vec::new();
+    for seed in 0..48 {
+        let a = sliver_sheet(seed);
+        for pct in [2.0, 1.0, 0.5, 0.1] {
+            let budget = pct / 100.0 * a.diagonal();
+            let opts = fxz::encode::EncodeOptions {
+                max_error: Some(budget),
+                ..Default::default()
+            };
+            match fxz::encode::encode(&a, &opts, |_| {}) {
+                Ok((bytes, _)) => {
+                    let d = fxz::Decoder::new(&bytes).unwrap();
+                    let worst = common::true_max_error(&a, &d);
+                    assert!(
+                        worst <= budget,
+                        "seed {seed} at {pct} %: true max {worst} over {budget}"
+                    );
+                }
+                Err(e) => failures.push(format!("seed {seed} at {pct} %: {e}")),
+            }
+        }
+    }
+    assert!(
+        failures.is_empty(),
+        "{} encodes failed:\n{}",
+        failures.len(),
+        failures.join("\n")
+    );
+}

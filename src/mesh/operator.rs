@@ -3,7 +3,8 @@
 //!
 //! Conventions are libigl's (`cotmatrix`, `massmatrix`): `L_ij = ½ Σ cot θ` over the
 //! triangles on edge ij, θ the angle opposite the edge, `L_ii = −Σ_j L_ij`, so L is negative
-//! semidefinite. The same formulas are normative for implicit-basis decoding (spec/FORMAT.md).
+//! semidefinite, except that a triangle thinner than [`THIN_FLOOR`] has its area floored. The
+//! same formulas are normative for implicit-basis decoding (spec/FORMAT.md §5).
 
 use super::{Surface, cross, dot, norm, sub};
 
@@ -211,7 +212,30 @@ impl Default for Energy {
     }
 }
 
-/// The cotangent Laplacian (libigl `cotmatrix` convention, negative semidefinite).
+/// Thinness floor σ = 2⁻¹⁰ (spec/FORMAT.md §5 rule 1): a triangle's doubled area `D` is
+/// used as `D* = max(D, σ·ℓ²)`, ℓ² the sum of its squared edge lengths.
+///
+/// An equilateral triangle has `D/ℓ² = √3/6 ≈ 0.29`; σ only touches triangles about 300×
+/// thinner, whose angles the rest grid has already made meaningless. Flooring the area
+/// caps every cotangent near `1/(4σ)` while keeping each triangle's stiffness a Gram matrix
+/// `e_i·e_j / (2D*)` (e_i the edge opposite corner i), so L stays negative semidefinite
+/// with constant null space whatever the slivers: without it, captured meshes on a coarse
+/// grid made `Q_UU` lose positive definiteness in floating point.
+pub const THIN_FLOOR: f64 = 1.0 / 1024.0;
+
+/// A triangle's doubled area `D = |(p1 − p0) × (p2 − p0)|`, floored to `σ·ℓ²`
+/// ([`THIN_FLOOR`]), and whether the floor applied.
+pub fn floored_double_area(p: [[f64; 3]; 3]) -> (f64, bool) {
+    let d = norm(cross(sub(p[1], p[0]), sub(p[2], p[0])));
+    let l2 = dot(sub(p[1], p[2]), sub(p[1], p[2]))
+        + dot(sub(p[2], p[0]), sub(p[2], p[0]))
+        + dot(sub(p[0], p[1]), sub(p[0], p[1]));
+    let floor = THIN_FLOOR * l2;
+    if d < floor { (floor, true) } else { (d, false) }
+}
+
+/// The cotangent Laplacian (libigl `cotmatrix` convention, negative semidefinite), with each
+/// triangle's area floored as [`THIN_FLOOR`] describes.
 pub fn cotangent_laplacian(s: &Surface) -> SymSparse {
     let n = s.vertex_count();
     let mut t = Vec::with_capacity(s.triangles.len() * 12 + n);
@@ -219,14 +243,17 @@ pub fn cotangent_laplacian(s: &Surface) -> SymSparse {
     // writes the identity into constrained rows through this pattern.
     t.extend((0..n as u32).map(|i| (i, i, 0.0)));
     for tri in &s.triangles {
+        let p = tri.map(|v| s.positions[v as usize]);
+        let (d, _) = floored_double_area(p);
         for k in 0..3 {
             let i = tri[k] as usize;
             let j = tri[(k + 1) % 3] as usize;
             let o = tri[(k + 2) % 3] as usize;
-            // Angle at o, opposite edge ij: cot = (u·v)/|u×v|.
+            // Angle at o, opposite edge ij: cot = (u·v)/D*, which is (u·v)/|u×v| unless
+            // the triangle is thinner than the floor.
             let u = sub(s.positions[i], s.positions[o]);
             let v = sub(s.positions[j], s.positions[o]);
-            let w = 0.5 * dot(u, v) / norm(cross(u, v));
+            let w = 0.5 * dot(u, v) / d;
             t.push((i as u32, j as u32, w));
             t.push((j as u32, i as u32, w));
             t.push((i as u32, i as u32, -w));
@@ -251,10 +278,13 @@ pub fn mass_diagonal(s: &Surface, kind: MassKind) -> Vec<f64> {
             norm(sub(p[2], p[0])),
             norm(sub(p[0], p[1])),
         ];
-        let area = 0.5 * norm(cross(sub(p[1], p[0]), sub(p[2], p[0])));
+        let (d, thin) = floored_double_area(p);
+        let area = 0.5 * d;
+        // A floored triangle has no meaningful angles for the Voronoi split (an edge may
+        // even have length 0): its corners share the floored area equally.
         let add: [f64; 3] = match kind {
-            MassKind::Barycentric => [area / 3.0; 3],
-            MassKind::Voronoi => voronoi_corners(l, area),
+            MassKind::Voronoi if !thin => voronoi_corners(l, area),
+            _ => [area / 3.0; 3],
         };
         for k in 0..3 {
             m[tri[k] as usize] += add[k];
