@@ -3,7 +3,7 @@
 //! invalid files with the error each must produce. Run: `cargo run --example make_vectors`.
 
 use fxz::encode::{EncodeOptions, encode};
-use fxz::model::{BasisKind, Mode};
+use fxz::format::{BasisKind, Mode};
 use serde_json::json;
 use std::path::Path;
 
@@ -103,40 +103,325 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         serde_json::to_string_pretty(&valid)?,
     )?;
 
-    // Invalid files, each derived from the first valid vector.
+    // Invalid files, each derived from a valid vector and breaking one rule of the spec; the
+    // `kind` is the FormatErrorKind name the reference decoder must report (spec §3.1).
     let base = std::fs::read(dir.join("expr_implicit_residual.fxz"))?;
     let mut invalid = Vec::new();
-    let mut put = |name: &str, bytes: Vec<u8>, error: &str| -> std::io::Result<()> {
+    let mut put = |name: &str, bytes: Vec<u8>, kind: &str, error: &str| -> std::io::Result<()> {
         std::fs::write(dir.join(format!("{name}.fxz")), &bytes)?;
-        invalid.push(json!({"file": format!("{name}.fxz"), "error": error}));
+        invalid.push(json!({"file": format!("{name}.fxz"), "kind": kind, "error": error}));
         Ok(())
     };
-    put("invalid_truncated_header", base[..10].to_vec(), "too short")?;
+    // §3 reader rules 1–7, on the bytes.
+    put(
+        "invalid_truncated_header",
+        base[..10].to_vec(),
+        "too_short",
+        "too short",
+    )?;
     let mut b = base.clone();
     b[1] = b'G';
-    put("invalid_magic", b, "bad signature")?;
+    put("invalid_magic", b, "bad_signature", "bad signature")?;
     let mut b = base.clone();
     b[8] = 3;
-    put("invalid_major_version", b, "format version 3")?;
+    put(
+        "invalid_major_version",
+        b,
+        "unsupported_version",
+        "format version 3",
+    )?;
     let mut b = base.clone();
     b[13] ^= 0x01;
-    put("invalid_header_crc", b, "CRC-32 mismatch")?;
+    put(
+        "invalid_header_crc",
+        b,
+        "checksum",
+        "header: CRC-32 mismatch",
+    )?;
+    let mut b = base.clone();
+    b[24 + 20] ^= 0x01;
+    put(
+        "invalid_table_crc",
+        b,
+        "checksum",
+        "section table: CRC-32 mismatch",
+    )?;
     let mut b = base.clone();
     let last = b.len() - 1;
     b[last] ^= 0x40;
-    put("invalid_section_crc", b, "CRC-32 mismatch")?;
+    put("invalid_section_crc", b, "checksum", "CRC-32 mismatch")?;
     put(
         "invalid_truncated_section",
         base[..base.len() - 3].to_vec(),
+        "layout",
         "outside the data area",
     )?;
     let mut b = base.clone();
     b.push(0);
-    put("invalid_trailing_byte", b, "trailing bytes")?;
+    put(
+        "invalid_trailing_byte",
+        b,
+        "trailing_bytes",
+        "trailing bytes",
+    )?;
+    let plain = raw_sections(&base)?;
+    let edit = |f: &dyn Fn(&mut Vec<Raw>)| {
+        let mut r = plain.clone();
+        f(&mut r);
+        raw_file(&r)
+    };
+    put(
+        "invalid_reserved_flags",
+        edit(&|r| r[1].flags |= 2),
+        "reserved",
+        "reserved bits",
+    )?;
+    put(
+        "invalid_reserved_byte",
+        edit(&|r| r[1].reserved = 1),
+        "reserved",
+        "reserved bits",
+    )?;
+    put(
+        "invalid_reserved_word",
+        edit(&|r| r[1].reserved2 = 1),
+        "reserved",
+        "reserved bits",
+    )?;
+    put(
+        "invalid_compression_code",
+        edit(&|r| r[1].coding = 2),
+        "compression",
+        "unknown compression 2",
+    )?;
+    put(
+        "invalid_raw_length",
+        edit(&|r| r[1].raw_len += 1),
+        "compression",
+        "raw and stored lengths differ",
+    )?;
+    put(
+        "invalid_duplicate_tag",
+        edit(&|r| r[2].tag = r[1].tag),
+        "duplicate_section",
+        "appears twice",
+    )?;
+    put(
+        "invalid_gap",
+        edit(&|r| r[1].offset_shift = 1),
+        "layout",
+        "expected",
+    )?;
+    let ctrl = plain
+        .iter()
+        .position(|x| &x.tag == b"CTRL")
+        .ok_or("no CTRL")?;
+    let zstd = |data: &[u8]| zstd::bulk::compress(data, 19);
+    let z = zstd(&plain[ctrl].stored)?;
+    put(
+        "invalid_zstd_two_frames",
+        edit(&|r| {
+            r[ctrl].coding = 1;
+            r[ctrl].stored = [z.clone(), zstd(b"").unwrap()].concat();
+        }),
+        "compression",
+        "exactly one zstd frame",
+    )?;
+    put(
+        "invalid_zstd_skippable",
+        edit(&|r| {
+            r[ctrl].coding = 1;
+            r[ctrl].stored = [&[0x50, 0x2a, 0x4d, 0x18, 0, 0, 0, 0][..], &z].concat();
+        }),
+        "compression",
+        "exactly one zstd frame",
+    )?;
+    put(
+        "invalid_zstd_size",
+        edit(&|r| {
+            r[ctrl].coding = 1;
+            r[ctrl].raw_len += 1;
+            r[ctrl].stored = z.clone();
+        }),
+        "compression",
+        "decompressed to",
+    )?;
+    // §3 rule 8 and §4: sections.
     put(
         "invalid_unknown_required",
         with_extra(&base, *b"ZZZZ", true)?,
+        "unknown_required_section",
         "required section 'ZZZZ'",
+    )?;
+    put(
+        "invalid_missing_section",
+        edit(&|r| r.retain(|x| &x.tag != b"PARM")),
+        "missing_section",
+        "required section 'PARM' is missing",
+    )?;
+    let payload = |r: &mut Vec<Raw>, tag: &[u8; 4], f: &dyn Fn(&mut Vec<u8>)| {
+        let x = r.iter_mut().find(|x| &x.tag == tag).unwrap();
+        f(&mut x.stored);
+        x.raw_len = x.stored.len() as u64;
+    };
+    put(
+        "invalid_head_unconsumed",
+        edit(&|r| payload(r, b"HEAD", &|p| p.push(0))),
+        "unconsumed_bytes",
+        "trailing bytes",
+    )?;
+    put(
+        "invalid_head_truncated",
+        edit(&|r| payload(r, b"HEAD", &|p| p.truncate(60))),
+        "truncated",
+        "more bytes",
+    )?;
+    put(
+        "invalid_head_nan",
+        edit(&|r| {
+            payload(r, b"HEAD", &|p| {
+                p[48..56].copy_from_slice(&f64::NAN.to_le_bytes())
+            })
+        }),
+        "not_finite",
+        "not finite",
+    )?;
+    put(
+        "invalid_head_mode",
+        edit(&|r| payload(r, b"HEAD", &|p| p[0] = 7)),
+        "invalid_value",
+        "unknown mode 7",
+    )?;
+    put(
+        "invalid_head_counts",
+        edit(&|r| {
+            payload(r, b"HEAD", &|p| {
+                p[8..12].copy_from_slice(&0u32.to_le_bytes())
+            })
+        }),
+        "invalid_value",
+        "welded vertex count 0",
+    )?;
+    put(
+        "invalid_stored_without_bass",
+        edit(&|r| payload(r, b"HEAD", &|p| p[1] = 1)),
+        "missing_section",
+        "without a 'BASS' section",
+    )?;
+    put(
+        "invalid_varint",
+        edit(&|r| {
+            payload(r, b"CTRL", &|p| {
+                p.splice(0..1, [0x80u8; 9].into_iter().chain([0x02]));
+            })
+        }),
+        "varint",
+        "varint overflows",
+    )?;
+    put(
+        "invalid_ctrl_repeat",
+        edit(&|r| payload(r, b"CTRL", &|p| p[1] = 0)),
+        "invalid_value",
+        "repeats vertex",
+    )?;
+    put(
+        "invalid_range_start",
+        edit(&|r| payload(r, b"REST", &|p| p[0] = 1)),
+        "range_coder",
+        "must start with 0",
+    )?;
+    put(
+        "invalid_range_tail",
+        edit(&|r| payload(r, b"REST", &|p| p.push(0))),
+        "range_coder",
+        "after the end of the range-coded stream",
+    )?;
+    put(
+        "invalid_range_short",
+        edit(&|r| {
+            payload(r, b"REST", &|p| {
+                p.truncate(p.len() - 2);
+            })
+        }),
+        "range_coder",
+        "ends early",
+    )?;
+    put(
+        "invalid_trak_kind",
+        edit(&|r| payload(r, b"TRAK", &|p| p[0] = 9)),
+        "invalid_value",
+        "unknown time kind 9",
+    )?;
+    put(
+        "invalid_parm_range",
+        edit(&|r| {
+            payload(r, b"PARM", &|p| {
+                p[0..8].copy_from_slice(&1e300f64.to_le_bytes())
+            })
+        }),
+        "integer_range",
+        "beyond 2^64",
+    )?;
+    put(
+        "invalid_name_count",
+        edit(&|r| payload(r, b"NAME", &|p| p[0] += 1)),
+        "invalid_value",
+        "names for",
+    )?;
+    put(
+        "invalid_name_utf8",
+        edit(&|r| payload(r, b"NAME", &|p| p[2] = 0xff)),
+        "utf8",
+        "not UTF-8",
+    )?;
+    put(
+        "invalid_meta_utf8",
+        edit(&|r| {
+            r.push(Raw {
+                tag: *b"META",
+                flags: 0,
+                coding: 0,
+                reserved: 0,
+                reserved2: 0,
+                offset_shift: 0,
+                stored: b"{\"a\": \"\xff\"}".to_vec(),
+                raw_len: 10,
+            })
+        }),
+        "utf8",
+        "META is not UTF-8",
+    )?;
+    // §5: an implicit basis must be defined. Edited as a model and written again.
+    let lim = fxz::Limits::default();
+    let (mut m, _) = fxz::decode::parse(&base, &lim)?;
+    let t = m.triangles[0];
+    for a in 0..3 {
+        let x = m.positions.q[3 * t[0] as usize + a];
+        for v in [t[1], t[2]] {
+            m.positions.q[3 * v as usize + a] = x;
+        }
+    }
+    put(
+        "invalid_collapsed_triangle",
+        fxz::format::container::write(&m.to_sections())?,
+        "undefined_basis",
+        "all three corners at one point",
+    )?;
+    let iso = std::fs::read(dir.join("frames_barycentric_ks_isolated.fxz"))?;
+    let (mut m, _) = fxz::decode::parse(&iso, &lim)?;
+    let mut in_triangle = vec![false; m.welded_count()];
+    m.triangles
+        .iter()
+        .flatten()
+        .for_each(|&v| in_triangle[v as usize] = true);
+    let before = m.fixed.len();
+    m.fixed.retain(|&v| in_triangle[v as usize]);
+    assert!(m.fixed.len() < before, "the isolated vertex is fixed");
+    put(
+        "invalid_unconstrained_component",
+        fxz::format::container::write(&m.to_sections())?,
+        "undefined_basis",
+        "has no control point or fixed vertex",
     )?;
     std::fs::write(
         dir.join("invalid.json"),
@@ -259,33 +544,97 @@ fn strip_meta(bytes: &[u8]) -> fxz::Result<Vec<u8>> {
 
 fn with_extra(bytes: &[u8], tag: [u8; 4], required: bool) -> fxz::Result<Vec<u8>> {
     rebuild(bytes, |s| {
-        s.push(fxz::container::SectionOut {
+        s.push(fxz::format::container::SectionOut {
             tag,
             required,
             payload: b"future".to_vec(),
-            compression: fxz::container::Compression::None,
+            compression: fxz::format::container::Compression::None,
         })
     })
 }
 
 fn rebuild(
     bytes: &[u8],
-    f: impl FnOnce(&mut Vec<fxz::container::SectionOut>),
+    f: impl FnOnce(&mut Vec<fxz::format::container::SectionOut>),
 ) -> fxz::Result<Vec<u8>> {
-    let secs = fxz::container::read_all(bytes, &fxz::Limits::default())?;
-    let mut out: Vec<fxz::container::SectionOut> = secs
+    let secs = fxz::format::container::read_all(bytes, &fxz::Limits::default())?;
+    let mut out: Vec<fxz::format::container::SectionOut> = secs
         .into_iter()
-        .map(|s| fxz::container::SectionOut {
+        .map(|s| fxz::format::container::SectionOut {
             tag: s.tag,
             required: s.required,
             compression: if s.tag == *b"HEAD" {
-                fxz::container::Compression::None
+                fxz::format::container::Compression::None
             } else {
-                fxz::container::Compression::Zstd
+                fxz::format::container::Compression::Zstd
             },
             payload: s.payload,
         })
         .collect();
     f(&mut out);
-    fxz::container::write(&out)
+    fxz::format::container::write(&out)
+}
+
+/// A section as its table entry describes it, for writing files that break one rule.
+#[derive(Clone)]
+struct Raw {
+    tag: [u8; 4],
+    flags: u16,
+    coding: u8,
+    reserved: u8,
+    reserved2: u32,
+    /// Added to the offset the tiling rule gives (0: tiles).
+    offset_shift: u64,
+    stored: Vec<u8>,
+    raw_len: u64,
+}
+
+/// A file's sections, decompressed (coding 0).
+fn raw_sections(bytes: &[u8]) -> fxz::Result<Vec<Raw>> {
+    Ok(
+        fxz::format::container::read_all(bytes, &fxz::Limits::default())?
+            .into_iter()
+            .map(|s| Raw {
+                tag: s.tag,
+                flags: u16::from(s.required),
+                coding: 0,
+                reserved: 0,
+                reserved2: 0,
+                offset_shift: 0,
+                raw_len: s.payload.len() as u64,
+                stored: s.payload,
+            })
+            .collect(),
+    )
+}
+
+/// Header, table and data written field by field from the spec (§2), with correct CRCs.
+fn raw_file(sections: &[Raw]) -> Vec<u8> {
+    let mut table = Vec::new();
+    let mut offset = 24 + 40 * sections.len() as u64;
+    for s in sections {
+        table.extend_from_slice(&s.tag);
+        table.extend_from_slice(&s.flags.to_le_bytes());
+        table.push(s.coding);
+        table.push(s.reserved);
+        table.extend_from_slice(&(offset + s.offset_shift).to_le_bytes());
+        table.extend_from_slice(&(s.stored.len() as u64).to_le_bytes());
+        table.extend_from_slice(&s.raw_len.to_le_bytes());
+        table.extend_from_slice(&crc32fast::hash(&s.stored).to_le_bytes());
+        table.extend_from_slice(&s.reserved2.to_le_bytes());
+        offset += s.stored.len() as u64;
+    }
+    let mut out = Vec::new();
+    out.extend_from_slice(&fxz::format::container::MAGIC);
+    out.extend_from_slice(&2u16.to_le_bytes());
+    out.extend_from_slice(&0u16.to_le_bytes());
+    out.extend_from_slice(&(sections.len() as u32).to_le_bytes());
+    out.extend_from_slice(&crc32fast::hash(&table).to_le_bytes());
+    let hc = crc32fast::hash(&out[..20]);
+    out.extend_from_slice(&hc.to_le_bytes());
+    out.extend_from_slice(&table);
+    for s in sections {
+        out.extend_from_slice(&s.stored);
+    }
+    out
 }

@@ -1,8 +1,8 @@
 //! Development aid: bytes of MESH's range-coded stream (connectivity and output map) for a
 //! file's mesh as numbered by the weld and renumbered by first use, as the encoder writes it:
 //! `cargo run --release --example prof_mesh FILE…`.
-use fxz::connectivity::{CONTEXTS, canonical_order, encode, first_use_order};
 use fxz::entropy::{Encoder, models};
+use fxz::format::mesh::{CONTEXTS, canonical_order, encode, first_use_order};
 
 fn bytes(tris: &[[u32; 3]], map: &[u32], n: usize) -> usize {
     let mut e = Encoder::new();

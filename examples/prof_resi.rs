@@ -11,7 +11,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let m = dec.file_model();
     let r = m.residual.as_ref().ok_or("no residual")?;
     let n = m.welded_count();
-    let frames = m.mode == fxz::model::Mode::Frames;
+    let frames = m.mode == fxz::format::Mode::Frames;
     for (t, sp) in [(false, true), (true, true), (true, false)] {
         println!(
             "frames {frames} temporal ctx {t} spatial {sp}: {} B",
@@ -72,7 +72,7 @@ pub fn recode(
     spatial: bool,
 ) -> usize {
     use fxz::entropy::{Encoder, models};
-    let (order, _parent) = fxz::model::traversal_order(n, triangles);
+    let (order, _parent) = fxz::format::traversal_order(n, triangles);
     let mut adj: Vec<Vec<u32>> = vec![Vec::new(); n];
     for t in triangles {
         for r in 0..3 {

@@ -3,7 +3,7 @@
 //! and the track evaluation (`weights_at`) that playback and measurement share.
 
 use crate::error::{Error, Result};
-pub use crate::model::Interpolation;
+pub use crate::format::Interpolation;
 /// Largest |weight| an animation may key: morph weights are of order 1 (glTF players clamp
 /// nothing, so a few units either way are kept); 1e12 is a broken file, not a face.
 pub const MAX_WEIGHT: f32 = 1e6;

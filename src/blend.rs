@@ -4,7 +4,7 @@
 
 use crate::decode::Decoder;
 use crate::error::{Error, Result};
-use crate::model::{FileModel, Mode, Quantised, Times};
+use crate::format::{FileModel, Mode, Quantised, Times};
 use crate::quant::{dequantize, quantize};
 
 /// Positions (output vertices × 3) of the blend of a file's targets.
@@ -211,8 +211,9 @@ pub fn blend_file(
     name: &str,
 ) -> Result<(Vec<u8>, f64)> {
     let exact = blend_parameters(dec, weights, importance)?;
-    let bytes =
-        crate::container::write(&blend_model(dec, weights, importance, name)?.to_sections())?;
+    let bytes = crate::format::container::write(
+        &blend_model(dec, weights, importance, name)?.to_sections(),
+    )?;
     let back = Decoder::new(&bytes)?;
     let mut got = vec![0.0f32; back.vertex_count() * 3];
     back.target_shape(0, &mut got)?;

@@ -10,9 +10,9 @@
 use crate::animation::{Animation, Content};
 use crate::decode::Decoder;
 use crate::error::{Error, Result};
+use crate::format::Mode;
 use crate::mesh::Surface;
 use crate::mesh::operator::Energy;
-use crate::model::Mode;
 use crate::quant::dequantize;
 use crate::solve::select::unconstrained_components;
 use crate::solve::{BasisSolver, Constraints};

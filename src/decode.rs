@@ -7,10 +7,10 @@
 //! frame is one weighted sum; frames-mode files decode each frame as `rest + B P_f + R_f`.
 
 use crate::basis::Basis;
-use crate::container::{self, SectionInfo, Version};
 use crate::error::{Error, Result};
+use crate::format::container::{self, SectionInfo, Version};
+use crate::format::{BasisKind, FileModel, Interpolation, Mode, Times};
 use crate::limits::Limits;
-use crate::model::{BasisKind, FileModel, Interpolation, Mode, Times};
 use crate::quant::dequantize;
 
 /// A named clip of the weight track (`CLIP`, spec §4.11): keys `first_key ..
@@ -216,6 +216,7 @@ pub fn welded_surface(model: &FileModel, rest: &[f64]) -> Result<crate::mesh::Su
         if !(d > 0.0 && d.is_finite()) {
             return Err(Error::format(
                 0,
+                crate::format::FormatErrorKind::UndefinedBasis,
                 format!(
                     "MESH: triangle {f} has all three corners at one point, the basis is undefined"
                 ),
@@ -242,8 +243,13 @@ fn implicit_solver(
     use crate::mesh::operator::{Energy, MassKind};
     use crate::solve::{ConstrainedSolver, Constraints};
     let surface = welded_surface(model, rest)?;
-    let mass =
-        MassKind::from_code(model.mass).ok_or_else(|| Error::format(0, "unknown mass type"))?;
+    let mass = MassKind::from_code(model.mass).ok_or_else(|| {
+        Error::format(
+            0,
+            crate::format::FormatErrorKind::InvalidValue,
+            "HEAD: unknown mass type",
+        )
+    })?;
     let c = Constraints {
         handles: model.handles.clone(),
         fixed: model.fixed.clone(),
@@ -253,7 +259,14 @@ fn implicit_solver(
         kb: model.kb,
         mass,
     };
-    let solver = ConstrainedSolver::new(&surface, energy, &c)?;
+    // The constraints were read from CTRL, so a component they leave free is the file's
+    // fault (spec §5 rule 5), not the caller's.
+    let solver = ConstrainedSolver::new(&surface, energy, &c).map_err(|e| match e {
+        Error::Constraint(msg) => {
+            Error::format(0, crate::format::FormatErrorKind::UndefinedBasis, msg)
+        }
+        e => e,
+    })?;
     // The factor's fill is the one allocation the header's counts cannot bound (a grid of a
     // million vertices fills far more than a strip of them); the symbolic analysis knows it.
     let fill = (solver.factor_values() as u64).saturating_mul(8);

@@ -9,16 +9,16 @@
 
 use crate::animation::{Animation, Content};
 use crate::basis::Basis;
-use crate::container::{self, SectionInfo};
 use crate::decode::Decoder;
 use crate::error::{Error, Result};
 use crate::fit::Fitter;
 use crate::fit::metrics::{ErrorAccumulator, ErrorReport};
+use crate::format::container::{self, SectionInfo};
+/// The options' mode and basis kinds (the file model's own enums).
+pub use crate::format::{BasisKind, Mode};
+use crate::format::{FileModel, Interpolation, Quantised, Times};
 use crate::mesh::operator::{Energy, MassKind, floored_double_area, mass_diagonal};
 use crate::mesh::{Surface, WeldOptions};
-/// The options' mode and basis kinds (the file model's own enums).
-pub use crate::model::{BasisKind, Mode};
-use crate::model::{FileModel, Interpolation, Quantised, Times};
 use crate::prepare::prepare;
 use crate::quant::{dequantize, quantize};
 use crate::solve::select::{
@@ -286,12 +286,12 @@ fn encode_at(
     // (depth-first over shared edges, rotated onto the edge FIFO) makes MESH small
     // (ICT-FaceKit: 66.9 kB against 110.5 kB in v1). Set before the operator is built, so
     // the encoder's basis is the decoder's.
-    surface.triangles = crate::connectivity::canonical_order(&surface.triangles);
+    surface.triangles = crate::format::mesh::canonical_order(&surface.triangles);
     let n = surface.vertex_count();
     // Welded vertices numbered in that order's first use: each vertex a triangle introduces
     // is then the connectivity coder's "next" one (ICT-FaceKit's MESH: 67.3 kB → 55.9 kB;
     // the output order, and so every output file, is unchanged).
-    let new_of_old = crate::connectivity::first_use_order(&surface.triangles, n);
+    let new_of_old = crate::format::mesh::first_use_order(&surface.triangles, n);
     surface.renumber(&new_of_old);
     let mut d = Mat::<f64>::zeros(n, prep.d.ncols());
     for (w, &x) in new_of_old.iter().enumerate() {
@@ -1011,11 +1011,11 @@ fn times_of(t: &[f64]) -> Times {
 /// The final report always reopens the chosen bytes with a full [`Decoder::new`], and
 /// `encode` fails if that measurement disagrees with the budget.
 /// `basis` is in the file's welded numbering, `map` the file's output map; the decoder
-/// numbers welded vertices in output order ([`crate::model::output_order`]), so its rows are
+/// numbers welded vertices in output order ([`crate::format::output_order`]), so its rows are
 /// moved there.
 fn decoder_with_basis(bytes: &[u8], basis: &Basis, map: &[u32]) -> Result<Decoder> {
     let (n, m) = (basis.rows(), basis.cols());
-    let new_of_old = crate::model::output_order(map, n);
+    let new_of_old = crate::format::output_order(map, n);
     let mut data = vec![0.0f64; n * m];
     for (w, &x) in new_of_old.iter().enumerate() {
         let x = x as usize;

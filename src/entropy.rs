@@ -5,9 +5,10 @@
 //! it. Integer arithmetic only, so every conforming decoder reproduces the encoder's bits.
 //!
 //! This module owns the bit-exact coding; which context a value is coded in is each
-//! section's business ([`crate::model`]).
+//! section's business ([`crate::format`]).
 
 use crate::error::{Error, Result};
+use crate::format::FormatErrorKind;
 
 /// Probability scale: a probability is `p / 2^15` that the next bit is 0.
 const PROB_BITS: u32 = 15;
@@ -222,11 +223,16 @@ impl<'a> Decoder<'a> {
         if data.len() < 5 {
             return Err(Error::format(
                 base,
+                FormatErrorKind::RangeCoder,
                 "range-coded stream shorter than its 5-byte start",
             ));
         }
         if data[0] != 0 {
-            return Err(Error::format(base, "range-coded stream must start with 0"));
+            return Err(Error::format(
+                base,
+                FormatErrorKind::RangeCoder,
+                "range-coded stream must start with 0",
+            ));
         }
         let code = u32::from_be_bytes([data[1], data[2], data[3], data[4]]);
         Ok(Decoder {
@@ -264,6 +270,7 @@ impl<'a> Decoder<'a> {
         if self.short {
             return Err(Error::format(
                 self.base + self.pos as u64,
+                FormatErrorKind::RangeCoder,
                 "range-coded stream ends early",
             ));
         }
@@ -360,6 +367,7 @@ impl<'a> Decoder<'a> {
             self.checked(())?;
             return Err(Error::format(
                 self.base + self.pos as u64,
+                FormatErrorKind::IntegerRange,
                 "range-coded integer of 2^52 or more",
             ));
         }
@@ -393,6 +401,7 @@ impl<'a> Decoder<'a> {
         if self.pos != self.data.len() {
             return Err(Error::format(
                 self.base + self.pos as u64,
+                FormatErrorKind::RangeCoder,
                 format!(
                     "{} bytes after the end of the range-coded stream",
                     self.data.len() - self.pos

@@ -70,29 +70,10 @@ pub enum Error {
     /// The sparse factorisation failed (the system is not positive definite).
     #[error("solver: {0}")]
     Solver(String),
-    /// A `.fxz` file is malformed.
-    #[error("format error at byte {offset}: {message}")]
-    Format {
-        /// Byte offset in the file where the problem was detected.
-        offset: u64,
-        /// What is wrong.
-        message: String,
-    },
-    /// A checksum did not match.
-    #[error(
-        "section '{section}' at byte {offset}: CRC-32 mismatch (stored {stored:08x}, computed {computed:08x})"
-    )]
-    Checksum {
-        /// The section tag.
-        section: String,
-        /// Byte offset of the section payload.
-        offset: u64,
-        /// CRC stored in the table.
-        stored: u32,
-        /// CRC computed over the bytes.
-        computed: u32,
-    },
-    /// The file is a newer major version, or needs a feature this build lacks.
+    /// A `.fxz` file is malformed: where, which rule it breaks, and the detail.
+    #[error(transparent)]
+    Format(#[from] crate::format::FormatError),
+    /// The file needs a feature this build lacks (an implicit basis without the solver).
     #[error("unsupported: {0}")]
     Unsupported(String),
     /// A file asks for more than the caller's [`crate::Limits`] allow.
@@ -122,10 +103,23 @@ pub enum Error {
 }
 
 impl Error {
-    pub(crate) fn format(offset: u64, message: impl Into<String>) -> Self {
-        Error::Format {
+    pub(crate) fn format(
+        offset: u64,
+        kind: crate::format::FormatErrorKind,
+        detail: impl Into<String>,
+    ) -> Self {
+        Error::Format(crate::format::FormatError {
             offset,
-            message: message.into(),
+            kind,
+            detail: detail.into(),
+        })
+    }
+
+    /// The rule a malformed file breaks, if this is a format error.
+    pub fn format_kind(&self) -> Option<crate::format::FormatErrorKind> {
+        match self {
+            Error::Format(f) => Some(f.kind),
+            _ => None,
         }
     }
     /// An [`Error::Input`] naming `path` (a file, or `<stdin>`).

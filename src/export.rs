@@ -6,8 +6,8 @@
 
 use crate::decode::Decoder;
 use crate::error::{Error, Result};
+use crate::format::{Interpolation, Mode};
 use crate::io::{glb, gltf, pc2};
-use crate::model::{Interpolation, Mode};
 use std::path::Path;
 
 /// A vertex-cache format fxz writes.

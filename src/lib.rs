@@ -7,7 +7,7 @@
 //!
 //! Stages (one module each, data flows forward only): `io` (files) → `animation` (what
 //! readers produce) → `mesh` (welded surface, operators) → `solve` (constraints, basis) →
-//! `fit` (least squares, metrics) → [`quant`] → [`container`] (bytes) → [`decode`] →
+//! `fit` (least squares, metrics) → [`quant`] → [`format`](mod@format) (sections and bytes) → [`decode`] →
 //! `export` (glb, caches) and `render`. Around them: `landmarks`, `muscle`, `clone`,
 //! [`blend`] (the paper's sections 5–6), `report` (the CLI's JSON). Features: `solver`,
 //! `encoder`, `io`, `render`, `report`, `cli` (see the README).
@@ -39,8 +39,6 @@ pub mod blend;
 pub mod clone;
 #[cfg(feature = "encoder")]
 pub mod compare;
-pub mod connectivity;
-pub mod container;
 pub mod decode;
 #[cfg(feature = "encoder")]
 pub mod encode;
@@ -50,6 +48,7 @@ pub mod error;
 pub mod export;
 #[cfg(feature = "encoder")]
 pub mod fit;
+pub mod format;
 #[cfg(feature = "io")]
 pub mod io;
 #[cfg(feature = "encoder")]
@@ -57,7 +56,6 @@ pub mod landmarks;
 pub mod limits;
 #[cfg(feature = "solver")]
 pub mod mesh;
-pub mod model;
 #[cfg(feature = "encoder")]
 pub mod muscle;
 #[cfg(feature = "io")]

@@ -6,8 +6,8 @@
 
 use crate::decode::Decoder;
 use crate::error::{Error, Result};
+use crate::format::Mode;
 use crate::io::gltf::{self, FXZ_EXTENSION, Options};
-use crate::model::Mode;
 use serde_json::{Value, json};
 use std::collections::{BTreeMap, BTreeSet};
 

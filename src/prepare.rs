@@ -7,7 +7,7 @@ use crate::error::Result;
 use crate::mesh::{Surface, WeldOptions};
 use faer::Mat;
 
-pub use crate::model::Mode;
+pub use crate::format::Mode;
 
 /// The welded surface with the displacement columns to fit.
 pub struct Prepared {

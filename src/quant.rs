@@ -3,6 +3,7 @@
 //! varints, and a bounds-checked reader that names the byte offset of any error.
 
 use crate::error::{Error, Result};
+use crate::format::FormatErrorKind;
 
 /// Quantises `x` to the integer nearest `x / step` (ties away from zero).
 ///
@@ -89,15 +90,24 @@ impl<'a> Reader<'a> {
         self.data.len() - self.pos
     }
 
-    /// An error at the current offset.
+    /// An [`FormatErrorKind::InvalidValue`] error at the current offset: a field outside
+    /// its allowed values.
     pub fn error(&self, msg: impl std::fmt::Display) -> Error {
-        Error::format(self.offset(), format!("{}: {msg}", self.what))
+        self.fail(FormatErrorKind::InvalidValue, msg)
+    }
+
+    /// An error of `kind` at the current offset, naming the section.
+    pub fn fail(&self, kind: FormatErrorKind, msg: impl std::fmt::Display) -> Error {
+        Error::format(self.offset(), kind, format!("{}: {msg}", self.what))
     }
 
     /// The next `n` bytes.
     pub fn bytes(&mut self, n: usize) -> Result<&'a [u8]> {
         if self.remaining() < n {
-            return Err(self.error(format!("needs {n} more bytes, {} remain", self.remaining())));
+            return Err(self.fail(
+                FormatErrorKind::Truncated,
+                format!("needs {n} more bytes, {} remain", self.remaining()),
+            ));
         }
         let s = &self.data[self.pos..self.pos + n];
         self.pos += n;
@@ -132,6 +142,7 @@ impl<'a> Reader<'a> {
         if !v.is_finite() {
             return Err(Error::format(
                 at,
+                FormatErrorKind::NotFinite,
                 format!("{}: value is not finite", self.what),
             ));
         }
@@ -143,14 +154,14 @@ impl<'a> Reader<'a> {
         for i in 0..10 {
             let b = self.u8()?;
             if i == 9 && b > 1 {
-                return Err(self.error("varint overflows 64 bits"));
+                return Err(self.fail(FormatErrorKind::Varint, "varint overflows 64 bits"));
             }
             v |= ((b & 0x7f) as u64) << (7 * i);
             if b & 0x80 == 0 {
                 return Ok(v);
             }
         }
-        Err(self.error("varint longer than 10 bytes"))
+        Err(self.fail(FormatErrorKind::Varint, "varint longer than 10 bytes"))
     }
     /// Zigzag varint.
     pub fn svarint(&mut self) -> Result<i64> {
@@ -159,7 +170,10 @@ impl<'a> Reader<'a> {
     /// Fails unless every byte was consumed.
     pub fn finish(&self) -> Result<()> {
         if self.remaining() != 0 {
-            return Err(self.error(format!("{} unexpected trailing bytes", self.remaining())));
+            return Err(self.fail(
+                FormatErrorKind::UnconsumedBytes,
+                format!("{} unexpected trailing bytes", self.remaining()),
+            ));
         }
         Ok(())
     }

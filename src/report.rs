@@ -5,10 +5,10 @@
 
 use crate::analysis::Analysis;
 use crate::compare::Correspondence;
-use crate::container::SectionInfo;
 use crate::decode::Info;
 use crate::encode::EncodeReport;
 use crate::fit::metrics::ErrorReport;
+use crate::format::container::SectionInfo;
 use serde::Serialize;
 
 /// The version of the reports' layout.

@@ -151,7 +151,7 @@ pub fn face() -> Animation {
             deltas,
             times,
             weights,
-            interpolation: crate::model::Interpolation::Linear,
+            interpolation: crate::format::Interpolation::Linear,
             clips: Vec::new(),
         },
     }
@@ -275,7 +275,7 @@ pub fn mini(frames: bool) -> Animation {
             deltas,
             times: times.clone(),
             weights,
-            interpolation: crate::model::Interpolation::Linear,
+            interpolation: crate::format::Interpolation::Linear,
             clips: Vec::new(),
         },
     };

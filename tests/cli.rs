@@ -752,7 +752,7 @@ fn the_cli_is_a_thin_shell_over_the_library() {
         .expect("the CLI's source");
     for banned in [
         "fxz::solve",
-        "fxz::model",
+        "FileModel",
         "file_model",
         "serde_json::json",
         "basis()",

@@ -4,7 +4,7 @@
 //! the parsers behind the CRCs are exercised too. A counting allocator checks that peak
 //! allocation stays within what the (tightened) `Limits` allow.
 
-use fxz::container::{Compression, SectionOut, read_all, write};
+use fxz::format::container::{Compression, SectionOut, read_all, write};
 use fxz::{Decoder, Limits};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::Mutex;
@@ -261,7 +261,7 @@ fn the_memory_budget_is_charged_before_allocation() {
 /// A file of `secs` with each payload passed through `edit(index, tag, payload)`, stored
 /// uncompressed behind valid checksums.
 fn rewrite(
-    secs: &[fxz::container::SectionIn],
+    secs: &[fxz::format::container::SectionIn],
     edit: impl Fn(usize, &[u8; 4], &mut Vec<u8>),
 ) -> Vec<u8> {
     let out: Vec<SectionOut> = secs
@@ -319,7 +319,7 @@ fn the_implicit_factor_is_refused_beyond_the_budget_before_it_is_built() {
         .into_iter()
         .find(|(_, b)| {
             fxz::decode::parse(b, &Limits::default())
-                .is_ok_and(|(m, _)| m.basis_kind == fxz::model::BasisKind::Implicit)
+                .is_ok_and(|(m, _)| m.basis_kind == fxz::format::BasisKind::Implicit)
         })
         .expect("an implicit-basis vector");
     let (model, _) = fxz::decode::parse(&bytes, &Limits::default()).unwrap();

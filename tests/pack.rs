@@ -52,7 +52,7 @@ fn pack_and_unpack_round_trip_within_the_bound() {
     let enc = fxz::encode::EncodeOptions {
         max_error: Some(bound),
         control_points: Some(8),
-        mode: Some(fxz::model::Mode::Expressions),
+        mode: Some(fxz::format::Mode::Expressions),
         ..Default::default()
     };
     let (payload, _) = fxz::encode::encode(&targets_only, &enc, |_| {}).unwrap();

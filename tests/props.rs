@@ -187,7 +187,7 @@ proptest! {
 
     #[test]
     fn container_round_trips(payloads in prop::collection::vec(prop::collection::vec(any::<u8>(), 0..200), 1..6), z in any::<bool>()) {
-        use fxz::container::{Compression, SectionOut, write};
+        use fxz::format::container::{Compression, SectionOut, write};
         let secs: Vec<SectionOut> = payloads.iter().enumerate().map(|(i, p)| SectionOut {
             tag: [b'T', b'S', b'T', b'0' + i as u8], required: i % 2 == 0, payload: p.clone(),
             compression: if z { Compression::Zstd } else { Compression::None },
@@ -195,7 +195,7 @@ proptest! {
         let bytes = write(&secs).unwrap();
         // Unknown required sections make the model fail, but the container layer itself
         // must hand back exactly what went in.
-        let back = fxz::container::read_all(&bytes, &fxz::Limits::default()).unwrap();
+        let back = fxz::format::container::read_all(&bytes, &fxz::Limits::default()).unwrap();
         prop_assert_eq!(back.len(), secs.len());
         for (a, b) in back.iter().zip(&secs) {
             prop_assert_eq!(&a.payload, &b.payload);
@@ -273,7 +273,7 @@ proptest! {
             fixed: fxz::encode::FixedChoice::None,
             energy: energy(e),
             max_error: Some(budget),
-            basis: if stored { fxz::model::BasisKind::Stored } else { fxz::model::BasisKind::Implicit },
+            basis: if stored { fxz::format::BasisKind::Stored } else { fxz::format::BasisKind::Implicit },
             ..Default::default()
         };
         let (bytes, report) = encode(&a, &opts, |_| {}).unwrap();

@@ -7,7 +7,7 @@ mod common;
 
 use fxz::Decoder;
 use fxz::encode::{EncodeOptions, encode};
-use fxz::model::{BasisKind, Mode};
+use fxz::format::{BasisKind, Mode};
 
 #[test]
 fn synthetic_face_every_mode_and_basis() {
@@ -293,7 +293,7 @@ fn blended_parameters_decode_to_blended_shapes_on_facecap() {
     // its requantisation allows: 1/16 of a residual step plus 1/128 of a parameter step
     // times the largest absolute row sum of B.
     let model = fxz::blend::blend_model(&d, &w, None, "mix").unwrap();
-    let bytes2 = fxz::container::write(&model.to_sections()).unwrap();
+    let bytes2 = fxz::format::container::write(&model.to_sections()).unwrap();
     let d2 = Decoder::new(&bytes2).unwrap();
     assert_eq!(d2.target_count(), 1);
     assert_eq!(d2.target_names(), ["mix".to_string()]);
@@ -504,7 +504,7 @@ fn keys_at_two_rates_are_stored_on_a_grid() {
     let dec = fxz::Decoder::new(&bytes).unwrap();
     assert!(matches!(
         dec.file_model().times,
-        fxz::model::Times::Grid { .. }
+        fxz::format::Times::Grid { .. }
     ));
     for (i, &t) in want.iter().enumerate() {
         assert!(

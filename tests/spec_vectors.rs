@@ -113,7 +113,7 @@ fn valid_vectors_decode_as_recorded() {
             if stored {
                 assert_eq!(crc32(&out), s["crc32"].as_str().unwrap(), "{file}: t = {t}");
             }
-            if info.interpolation == fxz::model::Interpolation::Step {
+            if info.interpolation == fxz::format::Interpolation::Step {
                 // Step: the sample is exactly the key at or before t.
                 let k = (0..dec.frame_count())
                     .rev()
@@ -135,21 +135,42 @@ fn valid_vectors_decode_as_recorded() {
 
 #[test]
 fn invalid_vectors_fail_with_their_error() {
-    for v in json("invalid.json").as_array().unwrap() {
+    let list = json("invalid.json");
+    let mut kinds = std::collections::BTreeSet::new();
+    for v in list.as_array().unwrap() {
         let file = v["file"].as_str().unwrap();
         let bytes = std::fs::read(dir().join(file)).unwrap();
         let want = v["error"].as_str().unwrap();
+        let kind = v["kind"].as_str().unwrap();
+        kinds.insert(kind.to_string());
+        // The basis rules (spec §5) need the rebuild to see them; a decoder without the
+        // solver refuses those files as needing it.
+        let needs_solver = kind == "undefined_basis" && !cfg!(feature = "solver");
         match Decoder::new(&bytes) {
-            Ok(_) => panic!("{file}: decoded, expected an error containing '{want}'"),
-            Err(e) => assert!(
-                e.to_string().contains(want),
-                "{file}: '{e}' does not contain '{want}'"
-            ),
+            Ok(_) => panic!("{file}: decoded, expected a {kind} error containing '{want}'"),
+            Err(Error::Unsupported(_)) if needs_solver => {}
+            Err(e) => {
+                assert_eq!(
+                    e.format_kind().map(|k| k.name()),
+                    Some(kind),
+                    "{file}: '{e}' is not a {kind} error"
+                );
+                assert!(
+                    e.to_string().contains(want),
+                    "{file}: '{e}' does not contain '{want}'"
+                );
+            }
         }
-        assert!(
-            fxz::decode::read_info(&bytes, &fxz::Limits::default()).is_err(),
-            "{file}: info accepted it"
-        );
+        if kind != "undefined_basis" {
+            assert!(
+                fxz::decode::read_info(&bytes, &fxz::Limits::default()).is_err(),
+                "{file}: info accepted it"
+            );
+        }
+    }
+    // One vector at least for every kind of error the spec defines.
+    for k in fxz::format::FormatErrorKind::ALL {
+        assert!(kinds.contains(k.name()), "no invalid vector of kind {k}");
     }
 }
 

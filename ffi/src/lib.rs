@@ -51,8 +51,17 @@ pub struct FxzDecoder {
 type Failure = (i32, String);
 
 fn code_of(e: &fxz::Error) -> i32 {
+    use fxz::format::FormatErrorKind;
     match e {
-        fxz::Error::Format { .. } | fxz::Error::Checksum { .. } => FXZ_ERR_FORMAT,
+        fxz::Error::Format(f)
+            if matches!(
+                f.kind,
+                FormatErrorKind::UnsupportedVersion | FormatErrorKind::UnknownRequiredSection
+            ) =>
+        {
+            FXZ_ERR_UNSUPPORTED
+        }
+        fxz::Error::Format(_) => FXZ_ERR_FORMAT,
         fxz::Error::Unsupported(_) => FXZ_ERR_UNSUPPORTED,
         fxz::Error::LimitExceeded { .. } => FXZ_ERR_LIMIT,
         fxz::Error::InvalidArgument(_) => FXZ_ERR_ARGUMENT,
@@ -288,8 +297,8 @@ pub unsafe extern "C" fn fxz_interpolation(dec: *const FxzDecoder) -> i32 {
     guard(|| {
         let d = decoder(dec)?;
         Ok(match d.dec.info().interpolation {
-            fxz::model::Interpolation::Step => 0,
-            fxz::model::Interpolation::Linear => 1,
+            fxz::format::Interpolation::Step => 0,
+            fxz::format::Interpolation::Linear => 1,
         })
     })
 }

@@ -132,8 +132,8 @@ impl Decoder {
     #[getter]
     fn mode(&self) -> &'static str {
         match self.inner.info().mode {
-            fxz::model::Mode::Expressions => "expressions",
-            fxz::model::Mode::Frames => "frames",
+            fxz::format::Mode::Expressions => "expressions",
+            fxz::format::Mode::Frames => "frames",
         }
     }
 
@@ -141,8 +141,8 @@ impl Decoder {
     #[getter]
     fn interpolation(&self) -> &'static str {
         match self.inner.info().interpolation {
-            fxz::model::Interpolation::Linear => "linear",
-            fxz::model::Interpolation::Step => "step",
+            fxz::format::Interpolation::Linear => "linear",
+            fxz::format::Interpolation::Step => "step",
         }
     }
 

@@ -9,7 +9,7 @@
 
 use super::{Animation, Content};
 use crate::error::{Error, Result};
-use crate::model::Interpolation;
+use crate::format::Interpolation;
 use base64::Engine;
 use serde_json::Value;
 use std::path::Path;

@@ -7,13 +7,21 @@
 //! yet named, a neighbour of the previous one, the previous one, or an explicit index. All in
 //! the range coder of [`crate::entropy`].
 //!
+//! `write` and `read` frame it as the `MESH` section: the rest grid's step and origin,
+//! then the range-coded triangles and map.
+//!
 //! The coder codes any triangle list and numbering exactly as given; [`canonical_order`] and
 //! [`first_use_order`] are the encoder's choices that make it cheap. ICT-FaceKit (52,220
 //! triangles, 26,719 output vertices): 55.9 kB for triangles and map, against 67.3 kB with
 //! container 2.0's first coder and 93.8 kB for sorted triangle deltas through zstd -19.
 
-use crate::entropy::{Decoder, Encoder, IntModel};
+use super::head::Head;
+use super::{FileModel, check_symbols, sec};
+use crate::entropy::{self, Decoder, Encoder, IntModel};
 use crate::error::{Error, Result};
+use crate::format::FormatErrorKind as K;
+use crate::format::container::{Compression, SectionIn, SectionOut};
+use crate::quant::Reader;
 use std::collections::VecDeque;
 
 /// Entries in each FIFO.
@@ -281,7 +289,9 @@ pub fn decode(
     let mut out = Vec::with_capacity(count);
     for t in 0..count {
         let at = d.position();
-        let bad = |what: String| Error::format(at, format!("MESH: triangle {t}: {what}"));
+        let bad = |what: String| {
+            Error::format(at, K::InvalidValue, format!("MESH: triangle {t}: {what}"))
+        };
         let kind = d.uint(&mut m[0])?;
         let tri = if kind == 0 {
             let none = Candidates::none();
@@ -314,7 +324,13 @@ pub fn decode(
     let mut prev: Option<u32> = None;
     for o in 0..outputs {
         let at = d.position();
-        let bad = |what: &str| Error::format(at, format!("MESH: output vertex {o}: {what}"));
+        let bad = |what: &str| {
+            Error::format(
+                at,
+                K::InvalidValue,
+                format!("MESH: output vertex {o}: {what}"),
+            )
+        };
         let z = match d.uint(&mut m[6])? {
             0 if lowest < n => lowest as u32,
             0 => return Err(bad("every welded vertex is already named")),
@@ -347,6 +363,7 @@ pub fn decode(
     if let Some(w) = named.iter().position(|s| !s) {
         return Err(Error::format(
             d.position(),
+            K::InvalidValue,
             format!("MESH: welded vertex {w} has no output vertex"),
         ));
     }
@@ -432,6 +449,68 @@ pub fn canonical_order(triangles: &[[u32; 3]]) -> Vec<[u32; 3]> {
             [a, b, c]
         })
         .collect()
+}
+
+/// The `MESH` section of `model`: position step, grid origin, then triangles and map.
+pub(super) fn write(model: &FileModel) -> SectionOut {
+    let mut p = Vec::new();
+    p.extend_from_slice(&model.positions.step.to_le_bytes());
+    for o in model.origin {
+        p.extend_from_slice(&o.to_le_bytes());
+    }
+    let mut enc = Encoder::new();
+    let mut mo = entropy::models(CONTEXTS);
+    encode(
+        &mut enc,
+        &mut mo,
+        &model.triangles,
+        &model.map,
+        model.welded_count(),
+    );
+    p.extend_from_slice(&enc.finish());
+    sec(*b"MESH", true, p, Compression::None)
+}
+
+/// What `MESH` holds.
+pub(super) struct Mesh {
+    /// Rest grid step (> 0).
+    pub step: f64,
+    /// Rest grid origin.
+    pub origin: [f64; 3],
+    /// Triangles over welded vertices, in the file's numbering.
+    pub triangles: Vec<[u32; 3]>,
+    /// Output vertex → welded vertex.
+    pub map: Vec<u32>,
+}
+
+/// Reads `MESH`. The counts are checked against what the range-coded bytes can hold before
+/// anything is allocated for them (two symbols at least per triangle, one per output vertex).
+pub(super) fn read(ms: &SectionIn, h: &Head) -> Result<Mesh> {
+    let mut r = Reader::new(&ms.payload, ms.offset, "MESH");
+    let step = r.f64()?;
+    if !(step > 0.0) {
+        return Err(r.error("position step must be positive"));
+    }
+    let origin = [r.f64()?, r.f64()?, r.f64()?];
+    let symbols = 2 * u64::from(h.tri_count) + u64::from(h.vertex_count);
+    check_symbols(&r, symbols, r.remaining(), "triangle and map symbols")?;
+    let base = r.offset();
+    let mut d = Decoder::new(r.bytes(r.remaining())?, base)?;
+    let mut mo = entropy::models(CONTEXTS);
+    let (triangles, map) = decode(
+        &mut d,
+        &mut mo,
+        h.tri_count as usize,
+        h.n,
+        h.vertex_count as usize,
+    )?;
+    d.end()?;
+    Ok(Mesh {
+        step,
+        origin,
+        triangles,
+        map,
+    })
 }
 
 #[cfg(test)]

@@ -3,6 +3,7 @@
 //! decompressed, each size checked against the file and the caller's [`Limits`] first.
 
 use crate::error::{Error, Result};
+use crate::format::FormatErrorKind as K;
 use crate::limits::Limits;
 use crate::quant::Reader;
 
@@ -135,12 +136,11 @@ fn check_crc(what: &str, offset: u64, stored: u32, data: &[u8]) -> Result<()> {
     if cfg!(fuzzing) || computed == stored {
         Ok(())
     } else {
-        Err(Error::Checksum {
-            section: what.to_string(),
+        Err(Error::format(
             offset,
-            stored,
-            computed,
-        })
+            K::Checksum,
+            format!("{what}: CRC-32 mismatch (stored {stored:08x}, computed {computed:08x})"),
+        ))
     }
 }
 
@@ -189,11 +189,16 @@ pub(crate) fn read_table(bytes: &[u8], limits: &Limits) -> Result<(Version, Vec<
         });
     }
     if bytes.len() >= MAGIC.len() && bytes[..MAGIC.len()] != MAGIC {
-        return Err(Error::format(0, "not an .fxz file (bad signature)"));
+        return Err(Error::format(
+            0,
+            K::BadSignature,
+            "not an .fxz file (bad signature)",
+        ));
     }
     if bytes.len() < HEADER_LEN {
         return Err(Error::format(
             0,
+            K::TooShort,
             format!(
                 "file is too short ({} bytes) for the {HEADER_LEN}-byte header",
                 bytes.len()
@@ -201,18 +206,28 @@ pub(crate) fn read_table(bytes: &[u8], limits: &Limits) -> Result<(Version, Vec<
         ));
     }
     let mut r = Reader::new(bytes, 0, "header");
-    let magic = r
-        .bytes(MAGIC.len())
-        .map_err(|_| Error::format(0, "not an .fxz file (too short for the signature)"))?;
+    let magic = r.bytes(MAGIC.len()).map_err(|_| {
+        Error::format(
+            0,
+            K::TooShort,
+            "not an .fxz file (too short for the signature)",
+        )
+    })?;
     if magic != MAGIC {
-        return Err(Error::format(0, "not an .fxz file (bad signature)"));
+        return Err(Error::format(
+            0,
+            K::BadSignature,
+            "not an .fxz file (bad signature)",
+        ));
     }
     let major = r.u16()?;
     let minor = r.u16()?;
     if major != MAJOR {
-        return Err(Error::Unsupported(format!(
-            "format version {major}.{minor}; this decoder reads major version {MAJOR}"
-        )));
+        return Err(Error::format(
+            8,
+            K::UnsupportedVersion,
+            format!("format version {major}.{minor}; this decoder reads major version {MAJOR}"),
+        ));
     }
     let count = r.u32()?;
     let table_crc = r.u32()?;
@@ -229,6 +244,7 @@ pub(crate) fn read_table(bytes: &[u8], limits: &Limits) -> Result<(Version, Vec<
     let table = r.bytes(table_len).map_err(|_| {
         Error::format(
             HEADER_LEN as u64,
+            K::Layout,
             format!("section table of {count} entries is cut off by the end of the file"),
         )
     })?;
@@ -242,7 +258,7 @@ pub(crate) fn read_table(bytes: &[u8], limits: &Limits) -> Result<(Version, Vec<
         let tag: [u8; 4] = t
             .bytes(4)?
             .try_into()
-            .map_err(|_| Error::format(at, "tag"))?;
+            .map_err(|_| Error::format(at, K::Truncated, "tag"))?;
         let flags = t.u16()?;
         let compression = t.u8()?;
         let reserved = t.u8()?;
@@ -254,12 +270,14 @@ pub(crate) fn read_table(bytes: &[u8], limits: &Limits) -> Result<(Version, Vec<
         if flags & !FLAG_REQUIRED != 0 || reserved != 0 || reserved2 != 0 {
             return Err(Error::format(
                 at,
+                K::Reserved,
                 format!("section {i} ('{}'): reserved bits are set", tag_str(&tag)),
             ));
         }
         if compression > 1 {
             return Err(Error::format(
                 at,
+                K::Compression,
                 format!(
                     "section {i} ('{}'): unknown compression {compression}",
                     tag_str(&tag)
@@ -269,6 +287,7 @@ pub(crate) fn read_table(bytes: &[u8], limits: &Limits) -> Result<(Version, Vec<
         if compression == 0 && raw_len != stored_len {
             return Err(Error::format(
                 at,
+                K::Compression,
                 format!(
                     "section {i} ('{}'): uncompressed but raw and stored lengths differ",
                     tag_str(&tag)
@@ -279,6 +298,7 @@ pub(crate) fn read_table(bytes: &[u8], limits: &Limits) -> Result<(Version, Vec<
         if offset < data_start || end.is_none_or(|e| e > len) {
             return Err(Error::format(
                 at,
+                K::Layout,
                 format!(
                     "section {i} ('{}'): bytes {offset}..{} lie outside the data area {data_start}..{len}",
                     tag_str(&tag),
@@ -289,6 +309,7 @@ pub(crate) fn read_table(bytes: &[u8], limits: &Limits) -> Result<(Version, Vec<
         if entries.iter().any(|e| e.tag == tag) {
             return Err(Error::format(
                 at,
+                K::DuplicateSection,
                 format!("section '{}' appears twice", tag_str(&tag)),
             ));
         }
@@ -316,6 +337,7 @@ pub(crate) fn read_table(bytes: &[u8], limits: &Limits) -> Result<(Version, Vec<
         if e.offset != expect {
             return Err(Error::format(
                 HEADER_LEN as u64 + (i * ENTRY_LEN) as u64,
+                K::Layout,
                 format!(
                     "section {i} ('{}') starts at byte {}, expected {expect}",
                     tag_str(&e.tag),
@@ -328,6 +350,7 @@ pub(crate) fn read_table(bytes: &[u8], limits: &Limits) -> Result<(Version, Vec<
     if expect != len {
         return Err(Error::format(
             expect,
+            K::TrailingBytes,
             format!("{} trailing bytes after the last section", len - expect),
         ));
     }
@@ -342,14 +365,20 @@ pub(crate) fn load(bytes: &[u8], e: &Entry) -> Result<SectionIn> {
     let name = tag_str(&e.tag);
     // In range: checked by read_table.
     let data = &bytes[e.offset as usize..(e.offset + e.stored_len) as usize];
-    check_crc(&name, e.offset, e.crc, data)?;
+    check_crc(&format!("section '{name}'"), e.offset, e.crc, data)?;
     let payload = if e.compression == 1 {
         // Exactly one zstd frame (spec §3): a skippable frame, a second frame or trailing
         // bytes would be data no conforming decoder is required to see the same way. Pure
         // Rust (ruzstd), so the playback and wasm builds need no C toolchain; the window it
         // allocates is bounded by the section's own size (a frame of `raw` bytes never needs
         // a larger one; 1 MiB of slack for encoders that round it up).
-        let fail = |what: String| Error::format(e.offset, format!("section '{name}': {what}"));
+        let fail = |what: String| {
+            Error::format(
+                e.offset,
+                K::Compression,
+                format!("section '{name}': {what}"),
+            )
+        };
         if !data.starts_with(&ZSTD_MAGIC) {
             return Err(fail("the payload is not exactly one zstd frame".into()));
         }
@@ -374,6 +403,7 @@ pub(crate) fn load(bytes: &[u8], e: &Entry) -> Result<SectionIn> {
         if out.len() as u64 != e.raw_len {
             return Err(Error::format(
                 e.offset,
+                K::Compression,
                 format!(
                     "section '{name}': decompressed to {} bytes, the table says {}",
                     out.len(),

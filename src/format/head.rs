@@ -1,0 +1,242 @@
+//! `HEAD` (spec/FORMAT.md §4.1): modes, counts and energy weights, fixed 64 bytes. Every
+//! other section is read against the [`Head`] it yields, and the memory an open will
+//! allocate is charged against the [`Limits`] here, before any of it.
+
+use super::{BasisKind, FileModel, Interpolation, Mode, sec};
+use crate::error::{Error, Result};
+use crate::format::FormatErrorKind as K;
+use crate::format::container::{Compression, SectionIn, SectionOut};
+use crate::format::mesh;
+use crate::limits::Limits;
+use crate::quant::Reader;
+
+/// Payload length of `HEAD`.
+pub(super) const HEAD_LEN: usize = 64;
+
+/// What `HEAD` says, validated.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Head {
+    pub mode: Mode,
+    pub basis_kind: BasisKind,
+    pub mass: u8,
+    pub interpolation: Interpolation,
+    /// Output vertices (V).
+    pub vertex_count: u32,
+    /// Welded vertices (n).
+    pub n: usize,
+    pub tri_count: u32,
+    /// Control points (m).
+    pub m: usize,
+    pub fixed_count: u32,
+    pub target_count: u32,
+    pub frame_count: u32,
+    pub ks: f64,
+    pub kb: f64,
+    pub diagonal: f64,
+    pub metres_per_unit: f64,
+}
+
+impl Head {
+    /// Parameter columns C: frames in frames mode, targets in expressions mode.
+    pub fn cols(&self) -> usize {
+        match self.mode {
+            Mode::Frames => self.frame_count as usize,
+            Mode::Expressions => self.target_count as usize,
+        }
+    }
+}
+
+pub(super) fn write(model: &FileModel) -> SectionOut {
+    let mut h = Vec::with_capacity(HEAD_LEN);
+    h.push(match model.mode {
+        Mode::Frames => 0,
+        Mode::Expressions => 1,
+    });
+    h.push(match model.basis_kind {
+        BasisKind::Implicit => 0,
+        BasisKind::Stored => 1,
+    });
+    h.push(model.mass);
+    h.push(match model.interpolation {
+        Interpolation::Step => 0,
+        Interpolation::Linear => 1,
+    });
+    for v in [
+        model.vertex_count,
+        model.welded_count() as u32,
+        model.triangles.len() as u32,
+        model.handles.len() as u32,
+        model.fixed.len() as u32,
+        model.target_count,
+        model.frame_count,
+    ] {
+        h.extend_from_slice(&v.to_le_bytes());
+    }
+    for v in [model.ks, model.kb, model.diagonal, model.metres_per_unit] {
+        h.extend_from_slice(&v.to_le_bytes());
+    }
+    sec(*b"HEAD", true, h, Compression::None)
+}
+
+/// Reads and validates `HEAD`, and checks its counts against the limits.
+pub(super) fn read(hs: &SectionIn, limits: &Limits) -> Result<Head> {
+    let mut r = Reader::new(&hs.payload, hs.offset, "HEAD");
+    let mode = match r.u8()? {
+        0 => Mode::Frames,
+        1 => Mode::Expressions,
+        x => return Err(r.error(format!("unknown mode {x}"))),
+    };
+    let basis_kind = match r.u8()? {
+        0 => BasisKind::Implicit,
+        1 => BasisKind::Stored,
+        x => return Err(r.error(format!("unknown basis kind {x}"))),
+    };
+    let mass = r.u8()?;
+    if mass > 1 {
+        return Err(r.error(format!("unknown mass type {mass}")));
+    }
+    let interpolation = match r.u8()? {
+        0 => Interpolation::Step,
+        1 => Interpolation::Linear,
+        x => return Err(r.error(format!("unknown interpolation {x}"))),
+    };
+    let vertex_count = r.u32()?;
+    let welded = r.u32()?;
+    let tri_count = r.u32()?;
+    let m = r.u32()?;
+    let fixed_count = r.u32()?;
+    let target_count = r.u32()?;
+    let frame_count = r.u32()?;
+    let ks = r.f64()?;
+    let kb = r.f64()?;
+    let diagonal = r.f64()?;
+    let metres_per_unit = r.f64()?;
+    r.finish()?;
+    let lim = |what: &'static str, v: u32, l: u32| -> Result<()> {
+        if v > l {
+            Err(Error::LimitExceeded {
+                what,
+                requested: v as u64,
+                limit: l as u64,
+            })
+        } else {
+            Ok(())
+        }
+    };
+    lim("vertices", vertex_count, limits.max_vertices)?;
+    lim("welded vertices", welded, limits.max_vertices)?;
+    lim("triangles", tri_count, limits.max_triangles)?;
+    lim("control points", m, limits.max_control_points)?;
+    lim("targets", target_count, limits.max_targets)?;
+    lim("frames", frame_count, limits.max_frames)?;
+    let bad = |msg: String| Error::format(hs.offset, K::InvalidValue, format!("HEAD: {msg}"));
+    if welded == 0 || welded > vertex_count {
+        return Err(bad(format!(
+            "welded vertex count {welded} must be in 1..={vertex_count}"
+        )));
+    }
+    // Finite (the reader checked) and positive: it scales the conformance tolerance.
+    if !(diagonal > 0.0) || !(metres_per_unit >= 0.0) {
+        return Err(bad(format!(
+            "diagonal {diagonal} must be positive and metres per unit {metres_per_unit} not negative"
+        )));
+    }
+    if m == 0 || m > welded {
+        return Err(bad(format!(
+            "control point count {m} must be in 1..={welded}"
+        )));
+    }
+    if fixed_count > welded - m {
+        return Err(bad(format!(
+            "{fixed_count} fixed vertices and {m} control points exceed {welded} vertices"
+        )));
+    }
+    if tri_count == 0 {
+        return Err(bad("no triangles".into()));
+    }
+    match mode {
+        Mode::Frames if target_count != 0 => {
+            return Err(bad("frames mode with targets".into()));
+        }
+        Mode::Frames if frame_count == 0 => {
+            return Err(bad("frames mode without frames".into()));
+        }
+        Mode::Expressions if target_count == 0 => {
+            return Err(bad("expressions mode without targets".into()));
+        }
+        _ => {}
+    }
+    if !(ks >= 0.0 && kb >= 0.0 && ks + kb > 0.0) {
+        return Err(bad(format!(
+            "energy weights ks = {ks}, kb = {kb} must be ≥ 0 and not both 0"
+        )));
+    }
+    let head = Head {
+        mode,
+        basis_kind,
+        mass,
+        interpolation,
+        vertex_count,
+        n: welded as usize,
+        tri_count,
+        m: m as usize,
+        fixed_count,
+        target_count,
+        frame_count,
+        ks,
+        kb,
+        diagonal,
+        metres_per_unit,
+    };
+    // Dense arrays the decoder will build from these counts.
+    let (n, m, cols) = (head.n as u64, head.m as u64, head.cols() as u64);
+    let dense = n * m + n * 3 * cols.max(1);
+    if dense > limits.max_dense_elements {
+        return Err(Error::LimitExceeded {
+            what: "dense decoder arrays (elements)",
+            requested: dense,
+            limit: limits.max_dense_elements,
+        });
+    }
+    Ok(head)
+}
+
+/// One budget for everything an open allocates from the header's counts, charged before any
+/// of it: the model's integer arrays (triangles, map, positions, roles, parameters, weights,
+/// residual, stored basis), the decoder's f64 arrays (rest, targets or basis, the
+/// reconstruction buffers) and the solver's operator (about 40 non-zeros a row for the
+/// bi-Laplacian, index and value).
+pub(super) fn charge_memory(h: &Head, has_residual: bool, limits: &Limits) -> Result<()> {
+    let (nu, mu, cu) = (h.n as u64, h.m as u64, h.cols() as u64);
+    let (fc, tc) = (u64::from(h.frame_count), u64::from(h.target_count));
+    let tri = u64::from(h.tri_count);
+    let budget = [
+        12 * tri,
+        5 * u64::from(h.vertex_count),
+        (24 + 8 + 24 + 24) * nu,
+        24 * cu * mu,
+        8 * fc * tc,
+        24 * cu * nu,
+        if h.basis_kind == BasisKind::Stored {
+            16 * nu * mu
+        } else {
+            0
+        },
+        8 * nu * mu.max(3 * tc).min(nu * mu),
+        24 * nu * tc,
+        40 * 16 * nu,
+        mesh::BYTES_PER_VERTEX * nu,
+        // RESI's coder: neighbour lists, positions and three columns of integers.
+        if has_residual { 24 * tri + 40 * nu } else { 0 },
+    ]
+    .iter()
+    .fold(0u64, |a, &b| a.saturating_add(b));
+    if budget > limits.max_memory_bytes {
+        return Err(Error::LimitExceeded {
+            what: "memory an open would allocate (bytes)",
+            requested: budget,
+            limit: limits.max_memory_bytes,
+        });
+    }
+    Ok(())
+}

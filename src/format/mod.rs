@@ -1,0 +1,493 @@
+//! The `.fxz` format (spec/FORMAT.md): the container's bytes ([`container`]), one file per
+//! section with its writer and reader side by side (`head`, [`mesh`], `rest`, `ctrl`,
+//! `bass`, `parm`, `trak`, `resi`, `text`), the typed errors a malformed file produces
+//! ([`FormatError`]), and the logical content they carry ([`FileModel`]). Integers here are
+//! the stored quantised values; dequantisation and reconstruction live in [`crate::decode`].
+//! Every count read from a file is checked against the header and the [`Limits`] before
+//! anything is allocated for it.
+
+mod bass;
+pub mod container;
+mod ctrl;
+mod error;
+mod head;
+pub mod mesh;
+mod parm;
+mod resi;
+mod rest;
+mod text;
+mod trak;
+
+pub use error::{FormatError, FormatErrorKind};
+
+use crate::error::{Error, Result};
+use crate::limits::Limits;
+use crate::quant::Reader;
+use container::{Compression, SectionIn, SectionOut, tag_str};
+
+/// Whether parameters are stored per morph target or per frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// One parameter set per frame (vertex caches). Code 0.
+    Frames,
+    /// One parameter set per morph target, plus weight tracks (paper eq. 7). Code 1.
+    Expressions,
+}
+
+/// How the basis reaches the decoder.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BasisKind {
+    /// Rebuilt by the decoder from the surface and constraints (spec §5). Code 0.
+    Implicit,
+    /// Quantised in the file (section `BASS`). Code 1.
+    Stored,
+}
+
+/// Interpolation between keys.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Interpolation {
+    /// Hold the previous key. Code 0.
+    Step,
+    /// Linear between keys. Code 1.
+    Linear,
+}
+
+/// Key times.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Times {
+    /// `t_f = start + f · step`.
+    Uniform {
+        /// First key time, seconds.
+        start: f64,
+        /// Interval, seconds (> 0).
+        step: f64,
+    },
+    /// One time per key, strictly increasing.
+    Explicit(Vec<f64>),
+    /// `t_f = start + k_f · step` on an integer grid (`k_0 = 0`, strictly increasing): clips
+    /// played back to back, or keys with gaps, at a fixed rate.
+    Grid {
+        /// First key time, seconds.
+        start: f64,
+        /// Grid interval, seconds (> 0).
+        step: f64,
+        /// Grid index of each key.
+        k: Vec<u64>,
+    },
+}
+
+impl Times {
+    /// Time of key `f` (0 beyond the keys of an explicit or grid list).
+    pub fn at(&self, f: usize) -> f64 {
+        match self {
+            Times::Uniform { start, step } => start + step * f as f64,
+            Times::Explicit(t) => t.get(f).copied().unwrap_or(0.0),
+            Times::Grid { start, step, k } => k.get(f).map_or(0.0, |&k| start + step * k as f64),
+        }
+    }
+}
+
+/// A quantised integer array with its step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Quantised {
+    /// Value = `q · step`.
+    pub step: f64,
+    /// Stored integers.
+    pub q: Vec<i64>,
+}
+
+/// Everything a `.fxz` file carries.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FileModel {
+    /// Parameter layout.
+    pub mode: Mode,
+    /// Basis transport.
+    pub basis_kind: BasisKind,
+    /// Mass code (0 Voronoi, 1 barycentric).
+    pub mass: u8,
+    /// Interpolation of tracks.
+    pub interpolation: Interpolation,
+    /// Output (file) vertex count.
+    pub vertex_count: u32,
+    /// Stretching weight.
+    pub ks: f64,
+    /// Bending weight.
+    pub kb: f64,
+    /// Bounding-box diagonal of the source animation (model units; informational).
+    pub diagonal: f64,
+    /// Metres per model unit (0: unknown).
+    pub metres_per_unit: f64,
+    /// Rest positions: grid origin.
+    pub origin: [f64; 3],
+    /// Rest positions: grid step and per-vertex integers (welded count × 3).
+    pub positions: Quantised,
+    /// Triangles over welded vertices.
+    pub triangles: Vec<[u32; 3]>,
+    /// Output vertex → welded vertex.
+    pub map: Vec<u32>,
+    /// Control points (welded indices), column order of B.
+    pub handles: Vec<u32>,
+    /// Fixed vertices, strictly increasing.
+    pub fixed: Vec<u32>,
+    /// Stored basis (welded × m, row-major), when `basis_kind` is stored.
+    pub basis: Option<Quantised>,
+    /// Parameters: columns (targets or frames) × m × 3.
+    pub params: Quantised,
+    /// Number of targets (expressions mode; 0 in frames mode).
+    pub target_count: u32,
+    /// Number of frames (keys).
+    pub frame_count: u32,
+    /// Key times.
+    pub times: Times,
+    /// Weights (expressions mode): frames × targets.
+    pub weights: Option<Quantised>,
+    /// Residual: columns × welded × 3.
+    pub residual: Option<Quantised>,
+    /// Target names (may be empty).
+    pub names: Vec<String>,
+    /// Free-form JSON metadata.
+    pub meta: Option<String>,
+    /// Named clips of the track (`CLIP`, optional): name and first key, keys increasing
+    /// from 0. Empty: one unnamed clip.
+    pub clips: Vec<(String, u32)>,
+}
+
+impl FileModel {
+    /// Renames welded vertex w to `new_of_old[w]` (a permutation) in every array but the
+    /// residual, which the reader writes in the new numbering as it decodes it.
+    fn renumber_except_residual(&mut self, new_of_old: &[u32]) {
+        let n = new_of_old.len();
+        let rename = |v: &mut u32| *v = new_of_old[*v as usize];
+        self.map.iter_mut().for_each(rename);
+        self.handles.iter_mut().for_each(rename);
+        self.fixed.iter_mut().for_each(rename);
+        self.fixed.sort_unstable();
+        for t in &mut self.triangles {
+            t.iter_mut().for_each(rename);
+        }
+        let permute_rows = |q: &mut Vec<i64>, width: usize| {
+            let mut out = vec![0i64; q.len()];
+            for (w, &x) in new_of_old.iter().enumerate() {
+                let x = x as usize;
+                out[x * width..(x + 1) * width].copy_from_slice(&q[w * width..(w + 1) * width]);
+            }
+            *q = out;
+        };
+        debug_assert_eq!(self.positions.q.len(), 3 * n);
+        permute_rows(&mut self.positions.q, 3);
+        let m = self.handles.len();
+        if let Some(b) = &mut self.basis {
+            permute_rows(&mut b.q, m);
+        }
+    }
+
+    /// Welded vertex count.
+    pub fn welded_count(&self) -> usize {
+        self.positions.q.len() / 3
+    }
+
+    /// Columns of parameters (targets or frames).
+    pub fn columns(&self) -> usize {
+        match self.mode {
+            Mode::Frames => self.frame_count as usize,
+            Mode::Expressions => self.target_count as usize,
+        }
+    }
+
+    /// Serialises into sections, in the order the spec prescribes.
+    pub fn to_sections(&self) -> Vec<SectionOut> {
+        let (order, parent) = traversal_order(self.welded_count(), &self.triangles);
+        let mut s = vec![
+            head::write(self),
+            mesh::write(self),
+            rest::write(self, &order, &parent),
+            ctrl::write(self),
+        ];
+        if let Some(b) = &self.basis {
+            s.push(bass::write(b, self.handles.len(), &order, &parent));
+        }
+        s.push(parm::write(self));
+        s.push(trak::write(self));
+        if let Some(r) = &self.residual {
+            s.push(resi::write(self, r, &order));
+        }
+        s.extend(text::write(self));
+        s
+    }
+
+    /// Parses verified sections (spec §4), applying the limits. The model numbers welded
+    /// vertices in the order output vertices first name them, whatever the file's numbering
+    /// (`to_sections` of it writes an equivalent file, not the same bytes).
+    ///
+    /// # Errors
+    /// [`Error::Format`] naming the section, byte offset and [`FormatErrorKind`],
+    /// [`Error::LimitExceeded`].
+    pub fn from_sections(sections: &[SectionIn], limits: &Limits) -> Result<FileModel> {
+        let find = |t: &[u8; 4]| sections.iter().find(|s| &s.tag == t);
+        for s in sections {
+            let known = KNOWN.contains(&&s.tag);
+            if !known && s.required {
+                return Err(Error::format(
+                    s.offset,
+                    FormatErrorKind::UnknownRequiredSection,
+                    format!(
+                        "required section '{}' is unknown to this decoder",
+                        tag_str(&s.tag)
+                    ),
+                ));
+            }
+        }
+        let need = |t: &[u8; 4]| {
+            find(t).ok_or_else(|| {
+                Error::format(
+                    0,
+                    FormatErrorKind::MissingSection,
+                    format!("required section '{}' is missing", tag_str(t)),
+                )
+            })
+        };
+        let h = head::read(need(b"HEAD")?, limits)?;
+        head::charge_memory(&h, find(b"RESI").is_some(), limits)?;
+        let (n, m, fc, tc, cols) = (
+            h.n,
+            h.m,
+            h.frame_count as usize,
+            h.target_count as usize,
+            h.cols(),
+        );
+        let mesh = mesh::read(need(b"MESH")?, &h)?;
+        // The model numbers welded vertices in the order output vertices first name them
+        // (whatever the file's numbering): a decoder blends blocks of consecutive output
+        // vertices, which then read short contiguous runs of every target (ICT-FaceKit,
+        // numbered by its encoder in connectivity order: a frame in 1.5 ms instead of 2.6).
+        // Sections are decoded in the file's numbering, the residual written straight into
+        // the new one; the numbering is in no equation, only in the factorisation's rounding.
+        let new_of_old = output_order(&mesh.map, n);
+        let (order, parent) = traversal_order(n, &mesh.triangles);
+        let q = rest::read(need(b"REST")?, n, &mesh.triangles, &order, &parent)?;
+        let (handles, fixed) = ctrl::read(need(b"CTRL")?, n, m, h.fixed_count)?;
+        let basis = match (h.basis_kind, find(b"BASS")) {
+            (BasisKind::Stored, Some(bs)) => Some(bass::read(bs, n, m, &order, &parent)?),
+            (BasisKind::Stored, None) => {
+                return Err(Error::format(
+                    0,
+                    FormatErrorKind::MissingSection,
+                    "stored-basis file without a 'BASS' section",
+                ));
+            }
+            (BasisKind::Implicit, Some(bs)) => {
+                return Err(Error::format(
+                    bs.offset,
+                    FormatErrorKind::MissingSection,
+                    "implicit-basis file with a 'BASS' section",
+                ));
+            }
+            (BasisKind::Implicit, None) => None,
+        };
+        let params = parm::read(need(b"PARM")?, h.mode, cols, m)?;
+        let (times, weights) = trak::read(need(b"TRAK")?, h.mode, fc, tc)?;
+        let residual = match find(b"RESI") {
+            Some(rs) => Some(resi::read(
+                rs,
+                h.mode,
+                cols,
+                &mesh.triangles,
+                &order,
+                &new_of_old,
+            )?),
+            None => None,
+        };
+        let names = match find(b"NAME") {
+            Some(s) => text::read_names(s, tc)?,
+            None => Vec::new(),
+        };
+        let clips = match find(b"CLIP") {
+            Some(s) => text::read_clips(s, fc)?,
+            None => Vec::new(),
+        };
+        // Every dequantised value must be finite and at most 2^64 in magnitude (spec §1), so
+        // no reconstruction overflows: a huge step times a large integer is refused here.
+        let bounded = |what: &str, q: &[i64], step: f64, offset: f64| -> Result<()> {
+            let big = q.iter().map(|x| x.unsigned_abs()).max().unwrap_or(0) as f64;
+            let v = offset.abs() + big * step;
+            if !(v.is_finite() && v <= MAX_VALUE) {
+                return Err(Error::format(
+                    0,
+                    FormatErrorKind::IntegerRange,
+                    format!("{what}: dequantised values reach {v:e}, beyond 2^64"),
+                ));
+            }
+            Ok(())
+        };
+        let omax = mesh.origin.iter().fold(0.0f64, |a, o| a.max(o.abs()));
+        bounded("MESH/REST positions", &q, mesh.step, omax)?;
+        bounded("PARM", &params.q, params.step, 0.0)?;
+        if let Some(w) = &weights {
+            bounded("TRAK weights", &w.q, w.step, 0.0)?;
+        }
+        if let Some(r) = &residual {
+            bounded("RESI", &r.q, r.step, 0.0)?;
+        }
+        if let Some(b) = &basis {
+            bounded("BASS", &b.q, b.step, 0.0)?;
+        }
+        let last = times.at(fc.saturating_sub(1));
+        if !(times.at(0).is_finite() && last.is_finite() && last.abs() <= MAX_VALUE) {
+            return Err(Error::format(
+                0,
+                FormatErrorKind::IntegerRange,
+                "TRAK: key times are not finite",
+            ));
+        }
+        let meta = match find(b"META") {
+            Some(s) => Some(text::read_meta(s)?),
+            None => None,
+        };
+        let mut model = FileModel {
+            mode: h.mode,
+            basis_kind: h.basis_kind,
+            mass: h.mass,
+            interpolation: h.interpolation,
+            vertex_count: h.vertex_count,
+            ks: h.ks,
+            kb: h.kb,
+            diagonal: h.diagonal,
+            metres_per_unit: h.metres_per_unit,
+            origin: mesh.origin,
+            positions: Quantised { step: mesh.step, q },
+            triangles: mesh.triangles,
+            map: mesh.map,
+            handles,
+            fixed,
+            basis,
+            params,
+            target_count: h.target_count,
+            frame_count: h.frame_count,
+            times,
+            weights,
+            residual,
+            names,
+            meta,
+            clips,
+        };
+        model.renumber_except_residual(&new_of_old);
+        Ok(model)
+    }
+}
+
+/// The section tags this reader knows (spec §4).
+const KNOWN: [&[u8; 4]; 11] = [
+    b"HEAD", b"MESH", b"REST", b"CTRL", b"BASS", b"PARM", b"TRAK", b"RESI", b"NAME", b"CLIP",
+    b"META",
+];
+
+fn sec(tag: [u8; 4], required: bool, payload: Vec<u8>, compression: Compression) -> SectionOut {
+    SectionOut {
+        tag,
+        required,
+        payload,
+        compression,
+    }
+}
+
+/// Largest magnitude of any dequantised value (spec §1): 2^64.
+const MAX_VALUE: f64 = 18_446_744_073_709_551_616.0;
+
+/// The numbering a parsed [`FileModel`] gives welded vertices: `new_of_old[w]` is the rank of
+/// w among welded vertices by the first output vertex that names it. `map` MUST name every
+/// one of the `n` welded vertices (the reader checks it).
+pub fn output_order(map: &[u32], n: usize) -> Vec<u32> {
+    let mut new_of_old = vec![u32::MAX; n];
+    let mut next = 0u32;
+    for &w in map {
+        if new_of_old[w as usize] == u32::MAX {
+            new_of_old[w as usize] = next;
+            next += 1;
+        }
+    }
+    new_of_old
+}
+
+/// A conforming range-coded stream spends at least 0.001366 bits a coded bit (probabilities
+/// stay within [31, 32737]/32768), so a stream of `b` bytes holds fewer than 5,858·b
+/// symbols. Readers check counts against this before allocating (spec §1.2); no valid file
+/// fails it.
+pub const MAX_SYMBOLS_PER_BYTE: u64 = 6000;
+
+/// Refuses a count of range-coded symbols that `bytes` cannot hold.
+fn check_symbols(r: &Reader<'_>, count: u64, bytes: usize, what: &str) -> Result<()> {
+    if count > MAX_SYMBOLS_PER_BYTE.saturating_mul(bytes as u64 + 1) {
+        return Err(r.fail(
+            FormatErrorKind::RangeCoder,
+            format!("{bytes} range-coded bytes cannot hold {count} {what}"),
+        ));
+    }
+    Ok(())
+}
+
+/// The prediction of vertex `v`'s value: its traversal parent's, or 0 for a root.
+pub(crate) fn parent_value(parent: &[u32], v: u32, value: impl Fn(usize) -> i64) -> i64 {
+    match parent[v as usize] {
+        u32::MAX => 0,
+        p => value(p as usize),
+    }
+}
+
+/// For every vertex, the other two vertices of each triangle containing it, sorted by index
+/// (duplicates kept), as CSR: vertex v's list is `nb[start[v]..start[v + 1]]`.
+pub(crate) fn neighbour_lists(n: usize, triangles: &[[u32; 3]]) -> (Vec<usize>, Vec<u32>) {
+    let mut start = vec![0usize; n + 1];
+    for t in triangles {
+        for &v in t {
+            start[v as usize + 1] += 2;
+        }
+    }
+    for i in 0..n {
+        start[i + 1] += start[i];
+    }
+    let mut fill = start.clone();
+    let mut nb = vec![0u32; start[n]];
+    for t in triangles {
+        for k in 0..3 {
+            let v = t[k] as usize;
+            nb[fill[v]] = t[(k + 1) % 3];
+            nb[fill[v] + 1] = t[(k + 2) % 3];
+            fill[v] += 2;
+        }
+    }
+    for i in 0..n {
+        nb[start[i]..start[i + 1]].sort_unstable();
+    }
+    (start, nb)
+}
+
+/// The vertex order used for prediction (spec §4.3) and each vertex's parent in it:
+/// breadth-first over the triangle adjacency, starting from the lowest unvisited vertex,
+/// visiting neighbours in increasing index; the parent of a vertex is the vertex whose visit
+/// enqueued it (`u32::MAX` for the root of each search). Vertices in no triangle are roots
+/// where the scan reaches them.
+pub fn traversal_order(n: usize, triangles: &[[u32; 3]]) -> (Vec<u32>, Vec<u32>) {
+    let (deg, nb) = neighbour_lists(n, triangles);
+    let mut seen = vec![false; n];
+    let mut parent = vec![u32::MAX; n];
+    let mut order = Vec::with_capacity(n);
+    let mut queue = std::collections::VecDeque::new();
+    for s in 0..n {
+        if seen[s] {
+            continue;
+        }
+        seen[s] = true;
+        queue.push_back(s as u32);
+        while let Some(v) = queue.pop_front() {
+            order.push(v);
+            for &w in &nb[deg[v as usize]..deg[v as usize + 1]] {
+                if !seen[w as usize] {
+                    seen[w as usize] = true;
+                    parent[w as usize] = v;
+                    queue.push_back(w);
+                }
+            }
+        }
+    }
+    (order, parent)
+}

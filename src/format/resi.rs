@@ -1,0 +1,307 @@
+//! `RESI` (spec/FORMAT.md §4.8): the residual layer, every column's welded × 3 integers in
+//! traversal order, each predicted from its decoded neighbours (predictor 1) and coded in
+//! contexts of their activity; in frames mode relative to the previous column.
+
+use super::{FileModel, Mode, Quantised, check_symbols, neighbour_lists, sec};
+use crate::entropy;
+use crate::error::Result;
+use crate::format::FormatErrorKind as K;
+use crate::format::container::{Compression, SectionIn, SectionOut};
+use crate::quant::Reader;
+
+pub(super) fn write(model: &FileModel, r: &Quantised, order: &[u32]) -> SectionOut {
+    let n = model.welded_count();
+    let frames = model.mode == Mode::Frames;
+    let stream = |predictor: u8| {
+        let mut rc = ResidualCoder::new(n, &model.triangles, order, predictor);
+        let mut enc = entropy::Encoder::new();
+        for c in 0..model.columns() {
+            let col = &r.q[c * n * 3..(c + 1) * n * 3];
+            for &v in order {
+                let (pred, g) = rc.predict(v as usize);
+                for a in 0..3 {
+                    let i = 3 * v as usize + a;
+                    let base = if frames && c > 0 {
+                        r.q[(c - 1) * n * 3 + i]
+                    } else {
+                        0
+                    };
+                    let y = col[i] - base;
+                    let ctx = rc.context(v as usize, a, g[a]);
+                    enc.int(&mut rc.models[ctx], y - pred[a]);
+                    rc.record(i, y - pred[a], y);
+                }
+            }
+            rc.next_column();
+        }
+        enc.finish()
+    };
+    // Both coded, the smaller kept: a third smaller with spatial prediction on ICT-FaceKit
+    // and facecap, 10 % larger on three.js Horse's targets.
+    let (none, spatial) = (stream(0), stream(1));
+    let mut o = Vec::new();
+    o.extend_from_slice(&r.step.to_le_bytes());
+    if spatial.len() < none.len() {
+        o.push(1);
+        o.extend_from_slice(&spatial);
+    } else {
+        o.push(0);
+        o.extend_from_slice(&none);
+    }
+    sec(*b"RESI", true, o, Compression::None)
+}
+
+/// Reads `RESI`: `cols × n × 3` integers, decoded in the file's numbering and written
+/// straight into the reader's (`new_of_old`).
+pub(super) fn read(
+    rs: &SectionIn,
+    mode: Mode,
+    cols: usize,
+    triangles: &[[u32; 3]],
+    order: &[u32],
+    new_of_old: &[u32],
+) -> Result<Quantised> {
+    let n = new_of_old.len();
+    let mut r = Reader::new(&rs.payload, rs.offset, "RESI");
+    let count = cols * n * 3;
+    let step = r.f64()?;
+    if !(step > 0.0) {
+        return Err(r.error("residual step must be positive"));
+    }
+    let predictor = r.u8()?;
+    if predictor > 1 {
+        return Err(r.error(format!("unknown residual predictor {predictor}")));
+    }
+    check_symbols(&r, count as u64, r.remaining(), "residual values")?;
+    let base = r.offset();
+    let mut d = entropy::Decoder::new(r.bytes(r.remaining())?, base)?;
+    let mut rc = ResidualCoder::new(n, triangles, order, predictor);
+    let mut q = vec![0i64; count];
+    let frames = mode == Mode::Frames;
+    for c in 0..cols {
+        let (done, rest) = q.split_at_mut(c * n * 3);
+        let col = &mut rest[..n * 3];
+        let prev = (frames && c > 0).then(|| &done[(c - 1) * n * 3..]);
+        for &v in order {
+            let (pred, g) = rc.predict(v as usize);
+            let out = 3 * new_of_old[v as usize] as usize;
+            for a in 0..3 {
+                let i = 3 * v as usize + a;
+                let ctx = rc.context(v as usize, a, g[a]);
+                let x = d.int(&mut rc.models[ctx])?;
+                // |pred| and |x| are below 2^53 and |base| below 2^52: no overflow.
+                let y = pred[a] + x;
+                let qv = Some(prev.map_or(0, |p| p[out + a]) + y)
+                    .filter(|x: &i64| x.unsigned_abs() < 1 << 52)
+                    .ok_or_else(|| r.fail(K::IntegerRange, "residual integer out of range"))?;
+                col[out + a] = qv;
+                rc.record(i, x, y);
+            }
+        }
+        rc.next_column();
+    }
+    d.end()?;
+    Ok(Quantised { step, q })
+}
+
+/// Residual prediction and contexts (spec §4.8). Each value is coded as
+/// `x = y − pred` with `y = q − base`, `base` the previous column's integer in frames mode
+/// (0 in the first column and in expressions mode) and `pred` (predictor 1) the rounded mean
+/// of `y` over the vertex's neighbours decoded before it in this column. Its context combines
+/// the neighbours' mean |y| (7 buckets), the magnitude of the previous axis's x and that of the
+/// previous column's x at the same place.
+struct ResidualCoder {
+    spatial: bool,
+    /// Distinct neighbours of each vertex that come before it in traversal order (CSR over
+    /// `start`): the neighbours decoded before it in every column.
+    start: Vec<usize>,
+    adj: Vec<u32>,
+    y: Vec<i64>,
+    cur: Vec<i64>,
+    prev_x: Vec<i64>,
+    models: Vec<entropy::IntModel>,
+}
+
+/// Contexts of the RESI stream (spec §4.8): 3 previous-column × 7 activity × 4 previous-axis.
+const RESI_CONTEXTS: usize = 84;
+
+/// Most neighbours whose sums [`ResidualCoder::predict`] takes in i64: 511 · 2^53 · 2 + 511
+/// is below 2^63.
+const NARROW_DEGREE: usize = 511;
+
+/// The activity bucket of k decoded neighbours whose |y| sum to `act` (spec §4.8).
+fn activity(act: u128, k: u128) -> usize {
+    match act {
+        0 => 0,
+        x if 2 * x <= k => 1,
+        x if x <= k => 2,
+        x if x <= 2 * k => 3,
+        x if x <= 4 * k => 4,
+        _ => 5,
+    }
+}
+
+impl ResidualCoder {
+    fn new(n: usize, triangles: &[[u32; 3]], order: &[u32], predictor: u8) -> Self {
+        let (start, mut adj) = neighbour_lists(n, triangles);
+        let mut pos = vec![0u32; n];
+        for (k, &v) in order.iter().enumerate() {
+            pos[v as usize] = k as u32;
+        }
+        // Each (sorted) list deduplicated and cut to the neighbours decoded before the vertex
+        // (earlier in traversal order: the only ones a prediction reads), compacted in place.
+        let mut out = 0usize;
+        let mut compact = vec![0usize; n + 1];
+        for v in 0..n {
+            let (s0, s1) = (start[v], start[v + 1]);
+            let mut prev = u32::MAX;
+            for k in s0..s1 {
+                let w = adj[k];
+                if w != prev && pos[w as usize] < pos[v] {
+                    adj[out] = w;
+                    out += 1;
+                }
+                prev = w;
+            }
+            compact[v + 1] = out;
+        }
+        adj.truncate(out);
+        ResidualCoder {
+            spatial: predictor == 1,
+            start: compact,
+            adj,
+            y: vec![0; 3 * n],
+            cur: vec![0; 3 * n],
+            prev_x: vec![0; 3 * n],
+            models: entropy::models(RESI_CONTEXTS),
+        }
+    }
+
+    /// The predictions of `y[v, 0..3]` and their activity buckets (one pass over the
+    /// neighbours for the three axes). Every |y| is below 2^53, so with at most
+    /// [`NARROW_DEGREE`] neighbours the sums fit in i64 (exact, and without i128's division,
+    /// which tripled the residual's decoding time); busier vertices take the i128 path.
+    #[inline]
+    fn predict(&self, v: usize) -> ([i64; 3], [usize; 3]) {
+        let nb = &self.adj[self.start[v]..self.start[v + 1]];
+        if nb.len() > NARROW_DEGREE {
+            return self.predict_wide(v);
+        }
+        let (mut s, mut act) = ([0i64; 3], [0u64; 3]);
+        for &w in nb {
+            let y = &self.y[3 * w as usize..3 * w as usize + 3];
+            for a in 0..3 {
+                s[a] += y[a];
+                act[a] += y[a].unsigned_abs();
+            }
+        }
+        let k = nb.len() as i64;
+        let mut pred = [0i64; 3];
+        let mut g = [6usize; 3];
+        if k > 0 {
+            for a in 0..3 {
+                if self.spatial {
+                    pred[a] = (2 * s[a] + k).div_euclid(2 * k);
+                }
+                g[a] = activity(u128::from(act[a]), k as u128);
+            }
+        }
+        (pred, g)
+    }
+
+    fn predict_wide(&self, v: usize) -> ([i64; 3], [usize; 3]) {
+        let (mut s, mut act) = ([0i128; 3], [0u128; 3]);
+        let nb = &self.adj[self.start[v]..self.start[v + 1]];
+        for &w in nb {
+            let y = &self.y[3 * w as usize..3 * w as usize + 3];
+            for a in 0..3 {
+                s[a] += i128::from(y[a]);
+                act[a] += u128::from(y[a].unsigned_abs());
+            }
+        }
+        let k = nb.len() as i128;
+        let mut pred = [0i64; 3];
+        let mut g = [6usize; 3];
+        if k > 0 {
+            for a in 0..3 {
+                // The mean of values below 2^53 in magnitude fits in i64.
+                if self.spatial {
+                    pred[a] = (2 * s[a] + k).div_euclid(2 * k) as i64;
+                }
+                g[a] = activity(act[a], k as u128);
+            }
+        }
+        (pred, g)
+    }
+
+    /// The model of axis `a`'s x at `v`, given its activity bucket `g`.
+    #[inline]
+    fn context(&self, v: usize, a: usize, g: usize) -> usize {
+        let mag = |x: i64| x.unsigned_abs().min(2) as usize;
+        let sc = if a == 0 {
+            3
+        } else {
+            mag(self.cur[3 * v + a - 1])
+        };
+        let tc = mag(self.prev_x[3 * v + a]);
+        (tc * 7 + g) * 4 + sc
+    }
+
+    fn record(&mut self, i: usize, x: i64, y: i64) {
+        self.cur[i] = x;
+        self.y[i] = y;
+    }
+
+    fn next_column(&mut self) {
+        std::mem::swap(&mut self.cur, &mut self.prev_x);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A fan: vertex `k` (last in traversal order) shares a triangle with each of the `k`
+    /// rim vertices before it.
+    fn fan(k: u32) -> (Vec<[u32; 3]>, Vec<u32>) {
+        let tris = (0..k).map(|i| [i, (i + 1) % k, k]).collect();
+        let order = (0..=k).collect();
+        (tris, order)
+    }
+
+    #[test]
+    fn residual_prediction_is_the_exact_rounded_mean_on_both_paths() {
+        for k in [7u32, 600] {
+            let (tris, order) = fan(k);
+            let n = k as usize + 1;
+            let mut rc = ResidualCoder::new(n, &tris, &order, 1);
+            assert_eq!(
+                rc.start[n] - rc.start[n - 1],
+                k as usize,
+                "all rim vertices earlier"
+            );
+            // Values near the format's bound: the sums need more than 64 bits on the fan of 600.
+            let big = (1i64 << 53) - 1;
+            for w in 0..k as usize {
+                let sign = if w % 3 == 0 { -1 } else { 1 };
+                rc.y[3 * w] = sign * (big - w as i64);
+                rc.y[3 * w + 1] = (w as i64 % 5) - 2;
+                rc.y[3 * w + 2] = 0;
+            }
+            let (pred, g) = rc.predict(n - 1);
+            let (wide, gw) = rc.predict_wide(n - 1);
+            assert_eq!((pred, g), (wide, gw));
+            // Against the definition, in i128 written out here.
+            for a in 0..3 {
+                let ys: Vec<i128> = (0..k as usize)
+                    .map(|w| i128::from(rc.y[3 * w + a]))
+                    .collect();
+                let s: i128 = ys.iter().sum();
+                let kk = i128::from(k);
+                let mean = (2 * s + kk).div_euclid(2 * kk);
+                assert_eq!(i128::from(pred[a]), mean, "axis {a}");
+            }
+            assert_eq!(g[2], 0, "no activity where every neighbour is 0");
+        }
+    }
+}

@@ -1,0 +1,196 @@
+//! `TRAK` (spec/FORMAT.md §4.7): key times (uniform, explicit or on a grid with gaps) and,
+//! in expressions mode, the weight tracks.
+
+use super::{FileModel, Mode, Quantised, Times, check_symbols, sec};
+use crate::entropy;
+use crate::error::Result;
+use crate::format::FormatErrorKind as K;
+use crate::format::container::{Compression, SectionIn, SectionOut};
+use crate::quant::Reader;
+
+pub(super) fn write(model: &FileModel) -> SectionOut {
+    let mut o = Vec::new();
+    let mut gaps = None;
+    match &model.times {
+        Times::Uniform { start, step } => {
+            o.push(0);
+            o.extend_from_slice(&start.to_le_bytes());
+            o.extend_from_slice(&step.to_le_bytes());
+        }
+        Times::Explicit(t) => {
+            o.push(1);
+            for x in t {
+                o.extend_from_slice(&x.to_le_bytes());
+            }
+        }
+        Times::Grid { start, step, k } => {
+            o.push(2);
+            o.extend_from_slice(&start.to_le_bytes());
+            o.extend_from_slice(&step.to_le_bytes());
+            gaps = Some(k);
+        }
+    }
+    if let Some(w) = &model.weights {
+        o.extend_from_slice(&w.step.to_le_bytes());
+    }
+    if gaps.is_some() || model.weights.is_some() {
+        let k = model.target_count as usize;
+        // Both weight predictors (previous key; linear extrapolation, which smooth
+        // authored curves favour), the smaller stream kept.
+        let stream = |pred: u8| {
+            let mut enc = entropy::Encoder::new();
+            let mut mo = entropy::models(k + 1);
+            if let Some(g) = &gaps {
+                for f in 1..g.len() {
+                    enc.uint(&mut mo[k], g[f] - g[f - 1] - 1);
+                }
+            }
+            if let Some(w) = &model.weights {
+                for (i, &q) in w.q.iter().enumerate() {
+                    enc.int(&mut mo[i % k], q - weight_prediction(&w.q, i, k, pred));
+                }
+            }
+            enc.finish()
+        };
+        if model.weights.is_some() {
+            let (a, b) = (stream(0), stream(1));
+            let (pred, best) = if b.len() < a.len() {
+                (1u8, b)
+            } else {
+                (0u8, a)
+            };
+            o.push(pred);
+            o.extend_from_slice(&best);
+        } else {
+            o.extend_from_slice(&stream(0));
+        }
+    }
+    sec(*b"TRAK", true, o, Compression::None)
+}
+
+/// Reads `TRAK`: the times of `fc` keys and, in expressions mode, `fc × tc` weights.
+pub(super) fn read(
+    ts: &SectionIn,
+    mode: Mode,
+    fc: usize,
+    tc: usize,
+) -> Result<(Times, Option<Quantised>)> {
+    let mut r = Reader::new(&ts.payload, ts.offset, "TRAK");
+    let mut times = match r.u8()? {
+        0 => {
+            let start = r.f64()?;
+            let step = r.f64()?;
+            if !(step > 0.0) {
+                return Err(r.error("uniform time step must be positive"));
+            }
+            Times::Uniform { start, step }
+        }
+        1 => {
+            if r.remaining() / 8 < fc {
+                return Err(r.fail(K::Truncated, format!("too short for {fc} key times")));
+            }
+            let mut t = Vec::with_capacity(fc);
+            for f in 0..fc {
+                let x = r.f64()?;
+                if f > 0 && !(x > t[f - 1]) {
+                    return Err(r.error(format!("key time {f} is not after key time {}", f - 1)));
+                }
+                t.push(x);
+            }
+            Times::Explicit(t)
+        }
+        2 => {
+            let start = r.f64()?;
+            let step = r.f64()?;
+            if !(step > 0.0) {
+                return Err(r.error("grid time step must be positive"));
+            }
+            Times::Grid {
+                start,
+                step,
+                k: Vec::new(),
+            }
+        }
+        x => return Err(r.error(format!("unknown time kind {x}"))),
+    };
+    let wstep = if mode == Mode::Expressions {
+        let step = r.f64()?;
+        if !(step > 0.0) {
+            return Err(r.error("weight step must be positive"));
+        }
+        Some(step)
+    } else {
+        None
+    };
+    let wpred = if wstep.is_some() {
+        match r.u8()? {
+            p @ (0 | 1) => p,
+            p => return Err(r.error(format!("unknown weight predictor {p}"))),
+        }
+    } else {
+        0
+    };
+    let mut weights = None;
+    let grid = matches!(times, Times::Grid { .. });
+    if grid || wstep.is_some() {
+        let count = fc * tc;
+        let gaps = if grid { fc.saturating_sub(1) } else { 0 };
+        check_symbols(
+            &r,
+            (count + gaps) as u64,
+            r.remaining(),
+            "key gaps and weights",
+        )?;
+        let base = r.offset();
+        let mut d = entropy::Decoder::new(r.bytes(r.remaining())?, base)?;
+        let mut mo = entropy::models(tc + 1);
+        if let Times::Grid { start, step, k } = &mut times {
+            k.reserve_exact(fc);
+            k.push(0u64);
+            for f in 1..fc {
+                let g = d.uint(&mut mo[tc])?;
+                let next = k[f - 1]
+                    .checked_add(1)
+                    .and_then(|x| x.checked_add(g))
+                    .filter(|&x| x < 1 << 52 && (*start + *step * x as f64).is_finite())
+                    .ok_or_else(|| {
+                        r.fail(
+                            K::IntegerRange,
+                            format!("grid index of key {f} out of range"),
+                        )
+                    })?;
+                k.push(next);
+            }
+        }
+        if let Some(step) = wstep {
+            let mut q = Vec::with_capacity(count);
+            for i in 0..count {
+                let x = d.int(&mut mo[i % tc])?;
+                // Every stored |q| < 2^52, so the prediction cannot overflow.
+                let prev = weight_prediction(&q, i, tc, wpred);
+                let v = prev
+                    .checked_add(x)
+                    .filter(|x: &i64| x.unsigned_abs() < 1 << 52)
+                    .ok_or_else(|| r.fail(K::IntegerRange, "weight integer out of range"))?;
+                q.push(v);
+            }
+            weights = Some(Quantised { step, q });
+        }
+        d.end()?;
+    }
+    r.finish()?;
+    Ok((times, weights))
+}
+
+/// The prediction of weight integer `i` (key `i / k`, target `i % k`) from the keys before
+/// it (spec §4.7): 0 for the first key; predictor 0 the previous key; predictor 1 linear
+/// extrapolation `2·q[f−1] − q[f−2]` from the third key on (the previous key for the second).
+fn weight_prediction(q: &[i64], i: usize, k: usize, pred: u8) -> i64 {
+    if i < k {
+        0
+    } else if pred == 1 && i >= 2 * k {
+        2 * q[i - k] - q[i - 2 * k]
+    } else {
+        q[i - k]
+    }
+}
