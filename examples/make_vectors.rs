@@ -172,33 +172,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     put(
         "invalid_reserved_flags",
-        edit(&|r| r[1].flags |= 2),
+        edit(&|r| r[1].flags |= 4),
         "reserved",
         "reserved bits",
-    )?;
-    put(
-        "invalid_reserved_byte",
-        edit(&|r| r[1].reserved = 1),
-        "reserved",
-        "reserved bits",
-    )?;
-    put(
-        "invalid_reserved_word",
-        edit(&|r| r[1].reserved2 = 1),
-        "reserved",
-        "reserved bits",
-    )?;
-    put(
-        "invalid_compression_code",
-        edit(&|r| r[1].coding = 2),
-        "compression",
-        "unknown compression 2",
-    )?;
-    put(
-        "invalid_raw_length",
-        edit(&|r| r[1].raw_len += 1),
-        "compression",
-        "raw and stored lengths differ",
     )?;
     put(
         "invalid_duplicate_tag",
@@ -206,11 +182,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "duplicate_section",
         "appears twice",
     )?;
+    let mut cut = raw_file(&plain);
+    let table_len = u32::from_le_bytes([cut[12], cut[13], cut[14], cut[15]]) - 1;
+    cut[12..16].copy_from_slice(&table_len.to_le_bytes());
+    let table_crc = crc32fast::hash(&cut[24..24 + table_len as usize]);
+    cut[16..20].copy_from_slice(&table_crc.to_le_bytes());
+    let header_crc = crc32fast::hash(&cut[..20]);
+    cut[20..24].copy_from_slice(&header_crc.to_le_bytes());
     put(
-        "invalid_gap",
-        edit(&|r| r[1].offset_shift = 1),
+        "invalid_table_cut",
+        cut,
         "layout",
-        "expected",
+        "cut off by the end of the section table",
     )?;
     let ctrl = plain
         .iter()
@@ -221,7 +204,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     put(
         "invalid_zstd_two_frames",
         edit(&|r| {
-            r[ctrl].coding = 1;
+            r[ctrl].flags |= 2;
             r[ctrl].stored = [z.clone(), zstd(b"").unwrap()].concat();
         }),
         "compression",
@@ -230,7 +213,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     put(
         "invalid_zstd_skippable",
         edit(&|r| {
-            r[ctrl].coding = 1;
+            r[ctrl].flags |= 2;
             r[ctrl].stored = [&[0x50, 0x2a, 0x4d, 0x18, 0, 0, 0, 0][..], &z].concat();
         }),
         "compression",
@@ -239,7 +222,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     put(
         "invalid_zstd_size",
         edit(&|r| {
-            r[ctrl].coding = 1;
+            r[ctrl].flags |= 2;
             r[ctrl].raw_len += 1;
             r[ctrl].stored = z.clone();
         }),
@@ -380,10 +363,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             r.push(Raw {
                 tag: *b"META",
                 flags: 0,
-                coding: 0,
-                reserved: 0,
-                reserved2: 0,
-                offset_shift: 0,
                 stored: b"{\"a\": \"\xff\"}".to_vec(),
                 raw_len: 10,
             })
@@ -579,12 +558,8 @@ fn rebuild(
 #[derive(Clone)]
 struct Raw {
     tag: [u8; 4],
-    flags: u16,
-    coding: u8,
-    reserved: u8,
-    reserved2: u32,
-    /// Added to the offset the tiling rule gives (0: tiles).
-    offset_shift: u64,
+    /// Bit 0 REQUIRED, bit 1 zstd (then `raw_len` is written).
+    flags: u8,
     stored: Vec<u8>,
     raw_len: u64,
 }
@@ -596,11 +571,7 @@ fn raw_sections(bytes: &[u8]) -> fxz::Result<Vec<Raw>> {
             .into_iter()
             .map(|s| Raw {
                 tag: s.tag,
-                flags: u16::from(s.required),
-                coding: 0,
-                reserved: 0,
-                reserved2: 0,
-                offset_shift: 0,
+                flags: u8::from(s.required),
                 raw_len: s.payload.len() as u64,
                 stored: s.payload,
             })
@@ -611,24 +582,20 @@ fn raw_sections(bytes: &[u8]) -> fxz::Result<Vec<Raw>> {
 /// Header, table and data written field by field from the spec (§2), with correct CRCs.
 fn raw_file(sections: &[Raw]) -> Vec<u8> {
     let mut table = Vec::new();
-    let mut offset = 24 + 40 * sections.len() as u64;
     for s in sections {
         table.extend_from_slice(&s.tag);
-        table.extend_from_slice(&s.flags.to_le_bytes());
-        table.push(s.coding);
-        table.push(s.reserved);
-        table.extend_from_slice(&(offset + s.offset_shift).to_le_bytes());
-        table.extend_from_slice(&(s.stored.len() as u64).to_le_bytes());
-        table.extend_from_slice(&s.raw_len.to_le_bytes());
+        table.push(s.flags);
+        fxz::quant::put_varint(&mut table, s.stored.len() as u64);
+        if s.flags & 2 != 0 {
+            fxz::quant::put_varint(&mut table, s.raw_len);
+        }
         table.extend_from_slice(&crc32fast::hash(&s.stored).to_le_bytes());
-        table.extend_from_slice(&s.reserved2.to_le_bytes());
-        offset += s.stored.len() as u64;
     }
     let mut out = Vec::new();
     out.extend_from_slice(&fxz::format::container::MAGIC);
     out.extend_from_slice(&2u16.to_le_bytes());
     out.extend_from_slice(&0u16.to_le_bytes());
-    out.extend_from_slice(&(sections.len() as u32).to_le_bytes());
+    out.extend_from_slice(&(table.len() as u32).to_le_bytes());
     out.extend_from_slice(&crc32fast::hash(&table).to_le_bytes());
     let hc = crc32fast::hash(&out[..20]);
     out.extend_from_slice(&hc.to_le_bytes());

@@ -505,7 +505,11 @@ fn encode_at(
                     },
                     |_, _| {},
                 )?;
-                sel.constraints
+                // Ascending, so CTRL's deltas are small and positive (ICT-like faces: one
+                // byte a point instead of two). The column order is in no equation.
+                let mut c = sel.constraints;
+                c.handles.sort_unstable();
+                c
             }
         };
         let basis = solver.basis(&qsurface, &c)?;

@@ -5,7 +5,7 @@
 use crate::error::{Error, Result};
 use crate::format::FormatErrorKind as K;
 use crate::limits::Limits;
-use crate::quant::Reader;
+use crate::quant::{Reader, put_varint};
 
 /// The 8-byte signature: a non-ASCII byte, "FXZ", CR LF, ^Z, LF (catches text-mode damage).
 pub const MAGIC: [u8; 8] = [0x89, b'F', b'X', b'Z', b'\r', b'\n', 0x1a, b'\n'];
@@ -15,10 +15,13 @@ pub const MAJOR: u16 = 2;
 pub const MINOR: u16 = 0;
 /// Header size in bytes.
 pub const HEADER_LEN: usize = 24;
-/// Section table entry size in bytes.
-pub const ENTRY_LEN: usize = 40;
+/// Smallest section table entry: tag, flags, a one-byte stored length and the CRC.
+pub const MIN_ENTRY_LEN: usize = 10;
 /// Flag bit: a reader that does not know this section must fail.
-pub const FLAG_REQUIRED: u16 = 1;
+pub const FLAG_REQUIRED: u8 = 1;
+/// Flag bit: the stored bytes are one zstd frame (coding 1), followed in the entry by the
+/// raw length.
+pub const FLAG_ZSTD: u8 = 2;
 /// zstd level the encoder uses (19: the files are written once and read many times).
 pub const ZSTD_LEVEL: i32 = 19;
 
@@ -100,26 +103,24 @@ pub fn write(sections: &[SectionOut]) -> Result<Vec<u8>> {
         stored.push(data);
         modes.push(mode);
     }
-    let table_len = ENTRY_LEN * sections.len();
-    let mut table = Vec::with_capacity(table_len);
-    let mut offset = (HEADER_LEN + table_len) as u64;
+    // Entries are written field by field (spec §2); offsets are implied by the tiling.
+    let mut table = Vec::with_capacity(16 * sections.len());
     for ((s, data), mode) in sections.iter().zip(&stored).zip(&modes) {
         table.extend_from_slice(&s.tag);
-        table.extend_from_slice(&(if s.required { FLAG_REQUIRED } else { 0 }).to_le_bytes());
-        table.push(*mode as u8);
-        table.push(0);
-        table.extend_from_slice(&offset.to_le_bytes());
-        table.extend_from_slice(&(data.len() as u64).to_le_bytes());
-        table.extend_from_slice(&(s.payload.len() as u64).to_le_bytes());
+        let zstd = *mode == Compression::Zstd;
+        table.push(if s.required { FLAG_REQUIRED } else { 0 } | if zstd { FLAG_ZSTD } else { 0 });
+        put_varint(&mut table, data.len() as u64);
+        if zstd {
+            put_varint(&mut table, s.payload.len() as u64);
+        }
         table.extend_from_slice(&crc(data).to_le_bytes());
-        table.extend_from_slice(&0u32.to_le_bytes());
-        offset += data.len() as u64;
     }
-    let mut out = Vec::with_capacity(offset as usize);
+    let offset = HEADER_LEN + table.len() + stored.iter().map(Vec::len).sum::<usize>();
+    let mut out = Vec::with_capacity(offset);
     out.extend_from_slice(&MAGIC);
     out.extend_from_slice(&MAJOR.to_le_bytes());
     out.extend_from_slice(&MINOR.to_le_bytes());
-    out.extend_from_slice(&(sections.len() as u32).to_le_bytes());
+    out.extend_from_slice(&(table.len() as u32).to_le_bytes());
     out.extend_from_slice(&crc(&table).to_le_bytes());
     let hc = crc(&out[..20]);
     out.extend_from_slice(&hc.to_le_bytes());
@@ -229,73 +230,66 @@ pub(crate) fn read_table(bytes: &[u8], limits: &Limits) -> Result<(Version, Vec<
             format!("format version {major}.{minor}; this decoder reads major version {MAJOR}"),
         ));
     }
-    let count = r.u32()?;
+    let table_len = r.u32()?;
     let table_crc = r.u32()?;
     let header_crc = r.u32()?;
     check_crc("header", 0, header_crc, &bytes[..20])?;
-    if count > limits.max_sections {
-        return Err(Error::LimitExceeded {
-            what: "section count",
-            requested: count as u64,
-            limit: limits.max_sections as u64,
-        });
-    }
-    let table_len = count as usize * ENTRY_LEN;
-    let table = r.bytes(table_len).map_err(|_| {
+    let table = r.bytes(table_len as usize).map_err(|_| {
         Error::format(
             HEADER_LEN as u64,
             K::Layout,
-            format!("section table of {count} entries is cut off by the end of the file"),
+            format!("section table of {table_len} bytes is cut off by the end of the file"),
         )
     })?;
     check_crc("section table", HEADER_LEN as u64, table_crc, table)?;
     let mut t = Reader::new(table, HEADER_LEN as u64, "section table");
-    let data_start = (HEADER_LEN + table_len) as u64;
-    let mut entries: Vec<Entry> = Vec::with_capacity(count as usize);
+    let data_start = HEADER_LEN as u64 + u64::from(table_len);
+    // Every entry takes at least MIN_ENTRY_LEN bytes: the table's length bounds the count.
+    let most = (table.len() / MIN_ENTRY_LEN).min(limits.max_sections as usize);
+    let mut entries: Vec<Entry> = Vec::with_capacity(most);
     let mut total_raw = 0u64;
-    for i in 0..count {
+    let mut offset = data_start;
+    while t.remaining() > 0 {
+        let i = entries.len();
+        if i >= limits.max_sections as usize {
+            return Err(Error::LimitExceeded {
+                what: "section count",
+                requested: i as u64 + 1,
+                limit: u64::from(limits.max_sections),
+            });
+        }
         let at = t.offset();
+        let cut = |e: Error| match e {
+            Error::Format(f) if f.kind == K::Truncated => Error::format(
+                f.offset,
+                K::Layout,
+                format!("section {i}: entry cut off by the end of the section table"),
+            ),
+            e => e,
+        };
         let tag: [u8; 4] = t
-            .bytes(4)?
+            .bytes(4)
+            .map_err(cut)?
             .try_into()
-            .map_err(|_| Error::format(at, K::Truncated, "tag"))?;
-        let flags = t.u16()?;
-        let compression = t.u8()?;
-        let reserved = t.u8()?;
-        let offset = t.u64()?;
-        let stored_len = t.u64()?;
-        let raw_len = t.u64()?;
-        let crc = t.u32()?;
-        let reserved2 = t.u32()?;
-        if flags & !FLAG_REQUIRED != 0 || reserved != 0 || reserved2 != 0 {
+            .map_err(|_| Error::format(at, K::Layout, "tag"))?;
+        let flags = t.u8().map_err(cut)?;
+        if flags & !(FLAG_REQUIRED | FLAG_ZSTD) != 0 {
             return Err(Error::format(
-                at,
+                at + 4,
                 K::Reserved,
                 format!("section {i} ('{}'): reserved bits are set", tag_str(&tag)),
             ));
         }
-        if compression > 1 {
-            return Err(Error::format(
-                at,
-                K::Compression,
-                format!(
-                    "section {i} ('{}'): unknown compression {compression}",
-                    tag_str(&tag)
-                ),
-            ));
-        }
-        if compression == 0 && raw_len != stored_len {
-            return Err(Error::format(
-                at,
-                K::Compression,
-                format!(
-                    "section {i} ('{}'): uncompressed but raw and stored lengths differ",
-                    tag_str(&tag)
-                ),
-            ));
-        }
+        let compression = u8::from(flags & FLAG_ZSTD != 0);
+        let stored_len = t.varint().map_err(cut)?;
+        let raw_len = if compression == 1 {
+            t.varint().map_err(cut)?
+        } else {
+            stored_len
+        };
+        let crc = t.u32().map_err(cut)?;
         let end = offset.checked_add(stored_len);
-        if offset < data_start || end.is_none_or(|e| e > len) {
+        if end.is_none_or(|e| e > len) {
             return Err(Error::format(
                 at,
                 K::Layout,
@@ -330,28 +324,14 @@ pub(crate) fn read_table(bytes: &[u8], limits: &Limits) -> Result<(Version, Vec<
             raw_len,
             crc,
         });
+        offset += stored_len;
     }
-    // Sections tile the data area in table order: no gaps, no overlaps, no trailing bytes.
-    let mut expect = data_start;
-    for (i, e) in entries.iter().enumerate() {
-        if e.offset != expect {
-            return Err(Error::format(
-                HEADER_LEN as u64 + (i * ENTRY_LEN) as u64,
-                K::Layout,
-                format!(
-                    "section {i} ('{}') starts at byte {}, expected {expect}",
-                    tag_str(&e.tag),
-                    e.offset
-                ),
-            ));
-        }
-        expect = e.offset + e.stored_len;
-    }
-    if expect != len {
+    // The sections tile the data area: the last ends at the end of the file.
+    if offset != len {
         return Err(Error::format(
-            expect,
+            offset,
             K::TrailingBytes,
-            format!("{} trailing bytes after the last section", len - expect),
+            format!("{} trailing bytes after the last section", len - offset),
         ));
     }
     Ok((Version { major, minor }, entries))
