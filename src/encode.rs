@@ -900,9 +900,17 @@ impl Ctx<'_> {
                     Interpolation::Linear,
                 ),
             };
+        // The source's file name only: a full path says where the encoding machine keeps its
+        // files, which a shipped asset has no business telling (and costs bytes).
+        let source = std::path::Path::new(&self.anim.source)
+            .file_name()
+            .map_or_else(
+                || self.anim.source.clone(),
+                |f| f.to_string_lossy().into_owned(),
+            );
         let meta = serde_json::json!({
             "encoder": concat!("fxz ", env!("CARGO_PKG_VERSION")),
-            "source": self.anim.source,
+            "source": source,
             "max_error": self.opts.max_error,
         })
         .to_string();
@@ -1031,6 +1039,17 @@ fn decoder_with_basis(bytes: &[u8], basis: &Basis, map: &[u32]) -> Result<Decode
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn meta_names_the_source_file_without_its_directory() {
+        let mut a = crate::synth::mini(true);
+        a.source = "/home/someone/private/shots/take_07.glb".into();
+        let (bytes, _) = encode(&a, &EncodeOptions::default(), |_| {}).unwrap();
+        let meta = Decoder::new(&bytes).unwrap().info().meta.clone().unwrap();
+        let v: serde_json::Value = serde_json::from_str(&meta).unwrap();
+        assert_eq!(v["source"], "take_07.glb", "{meta}");
+        assert!(!meta.contains("private"), "{meta}");
+    }
 
     /// Times as an exporter that adds an f32 step writes them (Khronos AnimatedMorphSphere).
     fn accumulated(n: usize, step: f32) -> Vec<f64> {
