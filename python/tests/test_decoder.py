@@ -8,6 +8,7 @@ CI=true their absence is a failure, elsewhere a skip.
 import json
 import os
 import pathlib
+import re
 import struct
 import threading
 import zlib
@@ -67,8 +68,10 @@ def test_valid_vectors_decode_to_their_crcs(v):
     "v", json.loads((VECTORS / "invalid.json").read_text()), ids=lambda v: v["file"]
 )
 def test_invalid_vectors_raise_their_error(v):
-    with pytest.raises(fxz.FxzError, match=v["error"].replace("(", r"\(").replace(")", r"\)")):
+    # The phrase is literal text ("beyond 2^64"), not a pattern; the kind is named too.
+    with pytest.raises(fxz.FxzError, match=re.escape(v["error"])) as e:
         fxz.open(VECTORS / v["file"])
+    assert f"({v['kind']})" in str(e.value)
 
 
 def test_junk_and_every_prefix_raise_not_crash():
