@@ -421,11 +421,16 @@ impl ConstrainedSolver {
                 }
             },
             |start, nb, rhs| {
-                for i in 0..n {
-                    for jc in 0..nb {
+                // Column by column: the solution is column-major, and the decoder's targets
+                // take a column as one strided run (vertex-major order scattered every value
+                // over the block's targets: 12 % of an open's cycles).
+                for jc in 0..nb {
+                    let col = rhs.col(jc);
+                    let pc = &p[(start + jc) * m..(start + jc + 1) * m];
+                    for i in 0..n {
                         let x = match self.role[i] {
-                            Role::Free => rhs[(self.free[i] as usize, jc)],
-                            Role::Handle(k) => p[(start + jc) * m + k as usize],
+                            Role::Free => col[self.free[i] as usize],
+                            Role::Handle(k) => pc[k as usize],
                             Role::Fixed => 0.0,
                         };
                         put(i, start + jc, x);
