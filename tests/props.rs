@@ -26,16 +26,25 @@ fn grid(w: usize, h: usize, jitter: &[f64]) -> (Vec<[f64; 3]>, Vec<[u32; 3]>) {
             v.push([x, y, 0.1 * (x * 0.7).sin() * (y * 0.5).cos()]);
         }
     }
+    (v, quads(w, h, || false))
+}
+
+/// Two triangles for each quad of a (w × h) grid of vertices, row by row; `flip()` says, quad by
+/// quad, whether it is split along its other diagonal.
+fn quads(w: usize, h: usize, mut flip: impl FnMut() -> bool) -> Vec<[u32; 3]> {
     let mut t = Vec::new();
     for j in 0..h - 1 {
         for i in 0..w - 1 {
             let a = (j * w + i) as u32;
             let (b, c, d) = (a + 1, a + 1 + w as u32, a + w as u32);
-            t.push([a, b, c]);
-            t.push([a, c, d]);
+            if flip() {
+                t.extend([[a, b, d], [b, c, d]]);
+            } else {
+                t.extend([[a, b, c], [a, c, d]]);
+            }
         }
     }
-    (v, t)
+    t
 }
 
 fn case() -> impl Strategy<Value = (usize, usize, Vec<f64>, Vec<usize>, bool, u8)> {
@@ -315,18 +324,7 @@ fn sliver_sheet(seed: u64) -> fxz::animation::Animation {
             v.push([x, y, 0.3 * (x * 0.7).sin() * (y * 0.5).cos()]);
         }
     }
-    let mut t = Vec::new();
-    for j in 0..h - 1 {
-        for i in 0..w - 1 {
-            let a = (j * w + i) as u32;
-            let (b, c, d) = (a + 1, a + 1 + w as u32, a + w as u32);
-            if lcg(&mut r) < 0.5 {
-                t.extend([[a, b, c], [a, c, d]]);
-            } else {
-                t.extend([[a, b, d], [b, c, d]]);
-            }
-        }
-    }
+    let t = quads(w, h, || lcg(&mut r) >= 0.5);
     let frames: Vec<Vec<[f32; 3]>> = (0..6)
         .map(|f| {
             v.iter()
