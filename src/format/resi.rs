@@ -200,7 +200,9 @@ impl ResidualCoder {
         let mut g = [6usize; 3];
         if k > 0 {
             for a in 0..3 {
-                if self.spatial {
+                // Most neighbourhoods sum to 0, whose rounded mean is 0: the division (a third
+                // of this function's time) is skipped there.
+                if self.spatial && s[a] != 0 {
                     pred[a] = (2 * s[a] + k).div_euclid(2 * k);
                 }
                 g[a] = activity(u128::from(act[a]), k as u128);
