@@ -115,8 +115,8 @@ pub fn write(sections: &[SectionOut]) -> Result<Vec<u8>> {
         }
         table.extend_from_slice(&crc(data).to_le_bytes());
     }
-    let offset = HEADER_LEN + table.len() + stored.iter().map(Vec::len).sum::<usize>();
-    let mut out = Vec::with_capacity(offset);
+    let total = HEADER_LEN + table.len() + stored.iter().map(Vec::len).sum::<usize>();
+    let mut out = Vec::with_capacity(total);
     out.extend_from_slice(&MAGIC);
     out.extend_from_slice(&MAJOR.to_le_bytes());
     out.extend_from_slice(&MINOR.to_le_bytes());
@@ -159,7 +159,8 @@ pub struct Version {
 pub(crate) struct Entry {
     pub tag: [u8; 4],
     pub required: bool,
-    pub compression: u8,
+    /// Coding 1: the stored bytes are one zstd frame.
+    pub zstd: bool,
     pub offset: u64,
     pub stored_len: u64,
     pub raw_len: u64,
@@ -280,9 +281,9 @@ pub(crate) fn read_table(bytes: &[u8], limits: &Limits) -> Result<(Version, Vec<
                 format!("section {i} ('{}'): reserved bits are set", tag_str(&tag)),
             ));
         }
-        let compression = u8::from(flags & FLAG_ZSTD != 0);
+        let zstd = flags & FLAG_ZSTD != 0;
         let stored_len = t.varint().map_err(cut)?;
-        let raw_len = if compression == 1 {
+        let raw_len = if zstd {
             t.varint().map_err(cut)?
         } else {
             stored_len
@@ -318,7 +319,7 @@ pub(crate) fn read_table(bytes: &[u8], limits: &Limits) -> Result<(Version, Vec<
         entries.push(Entry {
             tag,
             required: flags & FLAG_REQUIRED != 0,
-            compression,
+            zstd,
             offset,
             stored_len,
             raw_len,
@@ -346,7 +347,7 @@ pub(crate) fn load(bytes: &[u8], e: &Entry) -> Result<SectionIn> {
     // In range: checked by read_table.
     let data = &bytes[e.offset as usize..(e.offset + e.stored_len) as usize];
     check_crc(&format!("section '{name}'"), e.offset, e.crc, data)?;
-    let payload = if e.compression == 1 {
+    let payload = if e.zstd {
         // Exactly one zstd frame (spec §3): a skippable frame, a second frame or trailing
         // bytes would be data no conforming decoder is required to see the same way. Pure
         // Rust (ruzstd), so the playback and wasm builds need no C toolchain; the window it
@@ -421,7 +422,7 @@ mod tests {
         Entry {
             tag: *b"MESH",
             required: true,
-            compression: 1,
+            zstd: true,
             offset: 0,
             stored_len: data.len() as u64,
             raw_len,
