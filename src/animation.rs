@@ -140,10 +140,10 @@ impl Animation {
                         if w == 0.0 {
                             continue;
                         }
-                        for (i, x) in d.iter().enumerate() {
-                            for a in 0..3 {
-                                out[3 * i + a] += w * x[a] as f64;
-                            }
+                        for (o, x) in out.chunks_exact_mut(3).zip(d) {
+                            o[0] += w * f64::from(x[0]);
+                            o[1] += w * f64::from(x[1]);
+                            o[2] += w * f64::from(x[2]);
                         }
                     }
                 }

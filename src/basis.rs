@@ -39,6 +39,20 @@ impl Basis {
         &self.data
     }
 
+    /// The basis with its columns reordered: column `k` of the result is column `order[k]`
+    /// of `self` (the encoder sorts its control points after choosing them, and the columns
+    /// follow them rather than being solved again).
+    ///
+    /// # Panics
+    /// If an index is out of range (a programming error, never file data).
+    pub fn with_columns(&self, order: &[usize]) -> Basis {
+        let mut data = Vec::with_capacity(self.n * order.len());
+        for row in self.data.chunks_exact(self.m.max(1)).take(self.n) {
+            data.extend(order.iter().map(|&k| row[k]));
+        }
+        Basis::from_row_major(self.n, order.len(), data)
+    }
+
     /// Row i of `B · P`, `Σ_k B[i,k] · p(k)` summed in k order: the one reconstruction
     /// kernel of every decoder path and [`Basis::apply_add`], so all give the same floats.
     /// `p(k)` is control point k's displacement.

@@ -494,6 +494,39 @@ impl Decoder {
         Self::assemble(model, info, rest, basis, Limits::default())
     }
 
+    /// Opens expressions-mode bytes the encoder has just written with the basis part of the
+    /// targets, `B̂ P̂`, that it already computed: `prediction(i, c)` for welded vertex `i` in
+    /// the decoder's (output-order) numbering and column `3·target + axis`. Skips the rebuild
+    /// and the product each candidate step would otherwise repeat; the basis itself is
+    /// rebuilt only if something asks for it.
+    #[cfg(feature = "encoder")]
+    pub(crate) fn with_known_prediction(
+        bytes: &[u8],
+        prediction: impl Fn(usize, usize) -> f64,
+    ) -> Result<Decoder> {
+        let (model, info) = parse(bytes, &Limits::default())?;
+        if model.mode != Mode::Expressions {
+            return Err(Error::InvalidArgument(
+                "a known prediction opens only an expressions-mode file".into(),
+            ));
+        }
+        let rest = rest_positions(&model);
+        let mut targets = target_major(
+            model.welded_count(),
+            model.target_count as usize,
+            prediction,
+        );
+        add_target_residual(&mut targets, &model);
+        Ok(Decoder {
+            model,
+            info,
+            rest,
+            limits: Limits::default(),
+            basis: std::sync::OnceLock::new(),
+            targets,
+        })
+    }
+
     fn assemble(
         model: FileModel,
         info: Info,

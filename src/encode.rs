@@ -100,10 +100,11 @@ impl Default for EncodeOptions {
 pub struct Trial {
     /// Control points.
     pub control_points: usize,
-    /// File size, bytes.
-    pub bytes: usize,
-    /// Measured max error (model units).
-    pub max_error: f64,
+    /// File size, bytes; `None` when the search stopped this count at its first attempt,
+    /// whose file was already no smaller than the best one (a finer step only adds bytes).
+    pub bytes: Option<usize>,
+    /// Measured max error (model units); `None` as for `bytes`.
+    pub max_error: Option<f64>,
 }
 
 /// What the encoder did and measured.
@@ -465,9 +466,10 @@ fn encode_at(
     // Every candidate is measured against the same original frames: compute them once when
     // they fit in 256 MiB (ICT-FaceKit's 335 frames: 215 MB), else per measurement.
     let fc = anim.frame_count();
+    progress("original frames");
     let frames: Option<Vec<f64>> = (fc > 0
         && fc.saturating_mul(anim.vertex_count()).saturating_mul(24) <= 256 << 20)
-        .then(|| (0..fc).flat_map(|f| anim.frame_positions(f)).collect());
+        .then(|| original_frames(anim));
     let ctx = Ctx {
         anim,
         frames: frames.as_deref(),
@@ -487,11 +489,15 @@ fn encode_at(
     let mut trials = Vec::new();
     for &m in &counts {
         progress(&format!("m = {m}: control points and basis"));
-        let c = match &given {
-            Some(h) => Constraints {
-                handles: h.clone(),
-                fixed: fixed.clone(),
-            },
+        let (c, basis) = match &given {
+            Some(h) => {
+                let c = Constraints {
+                    handles: h.clone(),
+                    fixed: fixed.clone(),
+                };
+                let basis = solver.basis(&qsurface, &c)?;
+                (c, basis)
+            }
             None => {
                 let sel = choose_control_points(
                     &qsurface,
@@ -503,22 +509,38 @@ fn encode_at(
                         area_weighted: opts.area_weighted,
                         ..Default::default()
                     },
-                    |_, _| {},
+                    |have, want| progress(&format!("m = {m}: control points {have} of {want}")),
                 )?;
                 // Ascending, so CTRL's deltas are small and positive (ICT-like faces: one
-                // byte a point instead of two). The column order is in no equation.
-                let mut c = sel.constraints;
-                c.handles.sort_unstable();
-                c
+                // byte a point instead of two). The column order is in no equation, and the
+                // selection's basis follows it instead of being solved again.
+                let h = &sel.constraints.handles;
+                let mut order: Vec<usize> = (0..h.len()).collect();
+                order.sort_unstable_by_key(|&k| h[k]);
+                let c = Constraints {
+                    handles: order.iter().map(|&k| h[k]).collect(),
+                    fixed: sel.constraints.fixed,
+                };
+                (c, sel.basis.with_columns(&order))
             }
         };
-        let basis = solver.basis(&qsurface, &c)?;
         progress(&format!("m = {m}: fit, quantise, residual"));
-        let (bytes, max_err, step) = ctx.encode_with(&c, &basis)?;
+        let beat = best.as_ref().map(|b| b.0.len());
+        let Some((bytes, max_err, step)) = ctx.encode_with(&c, &basis, beat, &mut |s| {
+            progress(&format!("m = {m}: {s}"))
+        })?
+        else {
+            trials.push(Trial {
+                control_points: c.handles.len(),
+                bytes: None,
+                max_error: None,
+            });
+            break;
+        };
         trials.push(Trial {
             control_points: c.handles.len(),
-            bytes: bytes.len(),
-            max_error: max_err,
+            bytes: Some(bytes.len()),
+            max_error: Some(max_err),
         });
         let larger = best.as_ref().is_some_and(|b| bytes.len() >= b.0.len());
         if !larger {
@@ -534,7 +556,14 @@ fn encode_at(
     };
     progress("measuring the decoded file");
     let dec = Decoder::new(&bytes)?;
-    let error = measure_decoded(anim, &dec, diag)?;
+    let error = measure_against(
+        anim,
+        frames.as_deref(),
+        &dec,
+        diag,
+        ErrorAccumulator::new,
+        1,
+    )?;
     if let Some(e) = opts.max_error {
         if error.max > e {
             return Err(Error::Solver(format!(
@@ -571,13 +600,38 @@ fn encode_at(
     Ok((bytes, report))
 }
 
+/// Every frame's original positions, frame after frame (n × 3 each), computed on every core
+/// (ICT-FaceKit's 335 frames of 55 targets: about a second on one).
+fn original_frames(anim: &Animation) -> Vec<f64> {
+    let (fc, n3) = (anim.frame_count(), anim.vertex_count() * 3);
+    let mut out = vec![0.0f64; fc * n3];
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |t| t.get())
+        .clamp(1, 8)
+        .min(fc.max(1));
+    let per = fc.div_ceil(threads).max(1);
+    if n3 == 0 {
+        return out;
+    }
+    std::thread::scope(|s| {
+        for (t, chunk) in out.chunks_mut(per * n3).enumerate() {
+            s.spawn(move || {
+                for (k, f) in chunk.chunks_exact_mut(n3).enumerate() {
+                    f.copy_from_slice(&anim.frame_positions(t * per + k));
+                }
+            });
+        }
+    });
+    out
+}
+
 /// The decoder's error against the input, every frame (or every target when there is no
 /// animation).
 ///
 /// # Errors
 /// If the decoder and the input disagree in vertex count.
 pub fn measure_decoded(anim: &Animation, dec: &Decoder, diag: f64) -> Result<ErrorReport> {
-    measure_against(anim, None, dec, diag)
+    measure_against(anim, None, dec, diag, ErrorAccumulator::new, 1)
 }
 
 /// [`measure_decoded`] with the original frames' positions precomputed (`frames`, all
@@ -587,6 +641,8 @@ fn measure_against(
     cache: Option<&[f64]>,
     dec: &Decoder,
     diag: f64,
+    accumulator: fn() -> ErrorAccumulator,
+    stride: usize,
 ) -> Result<ErrorReport> {
     if dec.vertex_count() != anim.vertex_count() {
         return Err(Error::ShapeMismatch {
@@ -595,18 +651,24 @@ fn measure_against(
             found: dec.vertex_count(),
         });
     }
-    let fc = anim.frame_count();
+    let stride = stride.max(1);
+    let fc = anim.frame_count().div_ceil(stride);
     let from_targets = dec.frame_count() == 0;
-    let range = |frames: std::ops::Range<usize>| -> Result<ErrorAccumulator> {
-        let mut acc = ErrorAccumulator::new();
+    let range = |samples: std::ops::Range<usize>| -> Result<ErrorAccumulator> {
+        let mut acc = accumulator();
         let mut buf = vec![0.0f32; dec.vertex_count() * 3];
-        for f in frames {
+        // One widened copy per thread, not per frame (a fresh 640 kB buffer a frame was a
+        // page-fault storm: 1.9 M faults in one ICT-FaceKit encode).
+        let mut dd = vec![0.0f64; buf.len()];
+        for f in samples.map(|k| k * stride) {
             if from_targets {
                 dec.target_shape(f, &mut buf)?;
             } else {
                 dec.decode_frame(f, &mut buf)?;
             }
-            let dd: Vec<f64> = buf.iter().map(|&x| x as f64).collect();
+            for (d, &x) in dd.iter_mut().zip(&buf) {
+                *d = f64::from(x);
+            }
             let n3 = dd.len();
             match cache.and_then(|c| c.get(f * n3..(f + 1) * n3)) {
                 Some(want) => acc.add_frame(want, &dd),
@@ -725,8 +787,14 @@ struct Ctx<'a> {
 
 impl Ctx<'_> {
     /// Encodes with one constraint set: returns the bytes, the measured max error and the
-    /// residual step.
-    fn encode_with(&self, c: &Constraints, basis: &Basis) -> Result<(Vec<u8>, f64, f64)> {
+    /// residual step, or `None` when the file cannot be smaller than `beat` bytes.
+    fn encode_with(
+        &self,
+        c: &Constraints,
+        basis: &Basis,
+        beat: Option<usize>,
+        progress: &mut dyn FnMut(&str),
+    ) -> Result<Option<(Vec<u8>, f64, f64)>> {
         let n = self.n;
         let m = c.handles.len();
         let (stored_q, bhat) = match self.opts.basis {
@@ -773,11 +841,16 @@ impl Ctx<'_> {
             }
         };
         let mut attempts = 0;
+        let output_order = crate::format::output_order(&self.surface.file_to_welded, n);
         // Measured (ICT-FaceKit at 0.1 %, horse-gallop at 0.1 %): keeping the previous
         // frame's integer within 0.9 steps makes frames-mode files 9 % smaller at the same
         // max error; in expressions mode any dead zone beyond rounding costs bytes.
         let dead = if self.mode == Mode::Frames { 0.9 } else { 0.5 };
         loop {
+            progress(&format!(
+                "attempt {}: residual step {rstep:.4e}",
+                attempts + 1
+            ));
             let pstep = pstep_for(rstep);
             // P as the decoder stores it: column-major over (column, control point, axis).
             let mut pq = vec![0i64; cols * m * 3];
@@ -788,11 +861,16 @@ impl Ctx<'_> {
                     }
                 }
             }
-            let residual = if rstep > 0.0 {
+            // B̂ P̂ for every column in one blocked product (column 3·col + a): the residual's
+            // prediction, and in expressions mode the measured decoder's targets.
+            let pred = (rstep > 0.0).then(|| {
+                bhat.times(
+                    &crate::quant::parameter_columns(&pq, pstep, m, cols),
+                    3 * cols,
+                )
+            });
+            let residual = if let Some(pred) = &pred {
                 let mut rq = vec![0i64; cols * n * 3];
-                // B̂ P̂ for every column in one blocked product (column 3·col + a).
-                let phat = crate::quant::parameter_columns(&pq, pstep, m, cols);
-                let pred = bhat.times(&phat, 3 * cols);
                 for col in 0..cols {
                     for i in 0..n {
                         for a in 0..3 {
@@ -825,36 +903,90 @@ impl Ctx<'_> {
                 residual,
                 cols,
             );
+            progress(&format!("attempt {}: coding the sections", attempts + 1));
             let sections = model.to_sections();
             let Some(e) = budget else {
                 let bytes = container::write(&sections)?;
                 let dec = decoder_with_basis(&bytes, &bhat, &self.surface.file_to_welded)?;
-                let err = measure_against(self.anim, self.frames, &dec, self.diag)?;
-                return Ok((bytes, err.max, 0.0));
+                let err = measure_against(
+                    self.anim,
+                    self.frames,
+                    &dec,
+                    self.diag,
+                    ErrorAccumulator::max_only,
+                    1,
+                )?;
+                return Ok(Some((bytes, err.max, 0.0)));
             };
-            // A candidate step is measured on uncompressed bytes (the same values; zstd is
-            // lossless) and compressed only once it is accepted.
-            let raw: Vec<container::SectionOut> = sections
-                .iter()
-                .map(|s| container::SectionOut {
-                    compression: container::Compression::None,
-                    ..s.clone()
-                })
-                .collect();
-            let trial = container::write(&raw)?;
-            let dec = decoder_with_basis(&trial, &bhat, &self.surface.file_to_welded)?;
-            let err = measure_against(self.anim, self.frames, &dec, self.diag)?;
-            if err.max <= e || attempts >= 12 {
-                if err.max > e {
+            // The step only shrinks from here and the file only grows with it (in every
+            // measurement so far), so an attempt no smaller than the best candidate's file
+            // cannot win: stop before measuring it.
+            let file = container::write(&sections)?;
+            if beat.is_some_and(|b| file.len() >= b) {
+                return Ok(None);
+            }
+            let dec = match (&pred, self.mode) {
+                (Some(pred), Mode::Expressions) => {
+                    let mut old_of_new = vec![0usize; n];
+                    for (w, &x) in output_order.iter().enumerate() {
+                        old_of_new[x as usize] = w;
+                    }
+                    Decoder::with_known_prediction(&file, |i, c| pred[(old_of_new[i], c)])?
+                }
+                _ => decoder_with_basis(&file, &bhat, &self.surface.file_to_welded)?,
+            };
+            // The first step (the whole budget to one target's rounding) overshoots wherever
+            // several targets are active, and in every measured file it was rejected: judge
+            // it on every 8th frame (a lower bound of the max, so the next step is no finer
+            // than the full measurement would give), and only a step that passes on the
+            // sample is measured on every frame.
+            let stride = if attempts == 0 && self.anim.frame_count() >= 64 {
+                8
+            } else {
+                1
+            };
+            let mut err = f64::INFINITY;
+            for s in [stride, 1] {
+                progress(&format!(
+                    "attempt {}: measuring {}",
+                    attempts + 1,
+                    if s == 1 {
+                        "every frame"
+                    } else {
+                        "every 8th frame"
+                    }
+                ));
+                err = measure_against(
+                    self.anim,
+                    self.frames,
+                    &dec,
+                    self.diag,
+                    ErrorAccumulator::max_only,
+                    s,
+                )?
+                .max;
+                if err > e || s == 1 {
+                    break;
+                }
+            }
+            // A pass is always the full measurement's; a failure may be the sample's.
+            if err <= e || attempts >= 12 {
+                if err > e {
                     return Err(Error::InvalidArgument(format!(
-                        "could not meet max error {e:.3e} (reached {:.3e}); the budget is below what float32 output can represent",
-                        err.max
+                        "could not meet max error {e:.3e} (reached {err:.3e}); the budget is below what float32 output can represent"
                     )));
                 }
-                return Ok((container::write(&sections)?, err.max, rstep));
+                return Ok(Some((file, err, rstep)));
             }
-            // Shrink the step in proportion to the overshoot (with a margin).
-            rstep *= (0.95 * e / err.max).min(0.9);
+            // Shrink the step in proportion to the overshoot, with a margin: a wide one after
+            // the first step (its error is far from linear in the step there), a narrow one
+            // once the step is close (a fixed 10 % cut cost facecap 3 % of its bytes at
+            // 0.1 %, where the step had missed by 1 %).
+            rstep *= if attempts == 0 {
+                (0.95 * e / err).min(0.9)
+            } else {
+                (0.98 * e / err).min(0.99)
+            };
             attempts += 1;
         }
     }

@@ -114,10 +114,11 @@ fn sections(s: &[SectionInfo], with_required: bool) -> Vec<SectionJson> {
 pub struct TrialJson {
     /// m.
     pub control_points: usize,
-    /// File bytes at that m.
-    pub bytes: usize,
-    /// Max error at that m.
-    pub max_error: f64,
+    /// File bytes at that m (`null`: stopped at its first attempt, already no smaller than
+    /// the best file).
+    pub bytes: Option<usize>,
+    /// Max error at that m (`null` as for `bytes`).
+    pub max_error: Option<f64>,
 }
 
 /// `fxz encode` (one file).

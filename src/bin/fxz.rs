@@ -294,6 +294,10 @@ struct EncodeArgs {
     /// summary table follows (exit 1 if any failed).
     #[arg(long, value_name = "DIR")]
     out_dir: Option<PathBuf>,
+    /// Print each stage of the encode with the seconds elapsed when it began (to stderr),
+    /// to see where a long encode spends its time.
+    #[arg(long)]
+    timings: bool,
     /// Number of control points (default: with --max-error, the smallest file found by
     /// trying 512, 256, 128, 64, 32 in turn until the file grows; without, 128).
     #[arg(long)]
@@ -819,12 +823,18 @@ fn print_report(r: &EncodeReport, input_bytes: u64, out: &Path) {
     );
     if r.trials.len() > 1 {
         for t in &r.trials {
-            say!(
-                "tried      m = {:>4}: {:>9} bytes, max error {:.4e}",
-                t.control_points,
-                t.bytes,
-                t.max_error
-            );
+            match (t.bytes, t.max_error) {
+                (Some(b), Some(e)) => say!(
+                    "tried      m = {:>4}: {:>9} bytes, max error {:.4e}",
+                    t.control_points,
+                    b,
+                    e
+                ),
+                _ => say!(
+                    "tried      m = {:>4}: stopped, already no smaller than the best file",
+                    t.control_points
+                ),
+            }
         }
     }
 }
@@ -1139,7 +1149,16 @@ fn encode_command(a: EncodeArgs) -> Result<ExitCode, Error> {
         .map(|p| Landmarks::read(p).map(|l| l.control_points))
         .transpose()?;
     let opts = settings.options(anim.diagonal(), handles, true)?;
-    let (bytes, report) = encode(&anim, &opts, |s| pb.set_message(s.to_string()))?;
+    let start = std::time::Instant::now();
+    let (bytes, report) = encode(&anim, &opts, |s| {
+        if a.timings {
+            pb.suspend(|| eprintln!("{:8.3} s  {s}", start.elapsed().as_secs_f64()));
+        }
+        pb.set_message(s.to_string());
+    })?;
+    if a.timings {
+        eprintln!("{:8.3} s  done", start.elapsed().as_secs_f64());
+    }
     pb.finish_and_clear();
     write_atomic(&a.output, &bytes, &[&a.input.input])?;
     let input_bytes = input_size(&a.input.input);

@@ -6,6 +6,10 @@
 #[derive(Debug, Clone, Default)]
 pub struct ErrorAccumulator {
     errors: Vec<f32>,
+    /// False for [`ErrorAccumulator::max_only`]: the per-sample errors (4 bytes each, for the
+    /// percentile and [`ErrorAccumulator::share_below`]) are not kept.
+    keep: bool,
+    samples: u64,
     sum_sq: f64,
     max: f64,
     centred_sq: f64,
@@ -31,6 +35,16 @@ pub struct ErrorReport {
 impl ErrorAccumulator {
     /// An empty accumulator.
     pub fn new() -> Self {
+        ErrorAccumulator {
+            keep: true,
+            ..Self::default()
+        }
+    }
+
+    /// An accumulator that keeps no per-sample errors: its report's `p99` is 0 and
+    /// `share_below` counts nothing. For the encoder's step search, which reads only the max
+    /// (ICT-FaceKit: 9 M samples, 36 MB a measurement otherwise).
+    pub fn max_only() -> Self {
         Self::default()
     }
 
@@ -52,7 +66,10 @@ impl ErrorAccumulator {
             // otherwise compare false against every bound and pass unseen.
             let e2 = if e2.is_nan() { f64::INFINITY } else { e2 };
             let e = e2.sqrt();
-            self.errors.push(e as f32);
+            if self.keep {
+                self.errors.push(e as f32);
+            }
+            self.samples += 1;
             self.sum_sq += e2;
             if e > self.max {
                 self.max = e;
@@ -65,6 +82,7 @@ impl ErrorAccumulator {
     /// Adds another accumulator's samples (for frames measured in parallel).
     pub fn merge(&mut self, other: ErrorAccumulator) {
         self.errors.extend(other.errors);
+        self.samples += other.samples;
         self.sum_sq += other.sum_sq;
         self.max = self.max.max(other.max);
         self.centred_sq += other.centred_sq;
@@ -85,13 +103,13 @@ impl ErrorAccumulator {
 
     /// Final figures; `diagonal` is the bounding-box diagonal for relative values.
     pub fn finish(&self, diagonal: f64) -> ErrorReport {
-        let s = self.errors.len();
+        let s = self.samples as usize;
         let mut sorted = self.errors.clone();
-        let p99 = if s == 0 {
+        let p99 = if sorted.is_empty() {
             0.0
         } else {
-            let k = ((s as f64) * 0.99).ceil() as usize;
-            let k = k.clamp(1, s) - 1;
+            let k = ((sorted.len() as f64) * 0.99).ceil() as usize;
+            let k = k.clamp(1, sorted.len()) - 1;
             let (_, v, _) = sorted.select_nth_unstable_by(k, |a, b| a.total_cmp(b));
             *v as f64
         };
@@ -151,5 +169,24 @@ mod tests {
         let mut acc = ErrorAccumulator::new();
         acc.add_frame(&original, &original);
         assert_eq!(acc.finish(1.0).max, 0.0);
+    }
+
+    #[test]
+    fn max_only_agrees_with_the_full_accumulator_on_max_rms_and_kg() {
+        let original = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 2.0, 0.0];
+        let decoded = [0.1, 0.0, 0.0, 1.0, 0.3, 0.0, 0.0, 2.0, -0.2];
+        let (mut full, mut lean) = (ErrorAccumulator::new(), ErrorAccumulator::max_only());
+        for _ in 0..3 {
+            full.add_frame(&original, &decoded);
+            lean.add_frame(&original, &decoded);
+        }
+        let (a, b) = (full.finish(1.0), lean.finish(1.0));
+        assert!((a.max - 0.3).abs() < 1e-12, "{}", a.max);
+        assert_eq!(
+            (a.max, a.rms, a.kg_percent, a.samples),
+            (b.max, b.rms, b.kg_percent, b.samples)
+        );
+        assert_eq!(b.samples, 9);
+        assert!(a.p99 > 0.0 && b.p99 == 0.0);
     }
 }
