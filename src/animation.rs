@@ -365,22 +365,50 @@ impl Animation {
 
     /// Bounding-box diagonal over the rest pose and every frame.
     pub fn diagonal(&self) -> f64 {
-        let mut lo = [f64::INFINITY; 3];
-        let mut hi = [f64::NEG_INFINITY; 3];
-        let mut add = |p: &[f64]| {
+        fn add(b: &mut [[f64; 3]; 2], p: &[f64]) {
             for a in 0..3 {
-                lo[a] = lo[a].min(p[a]);
-                hi[a] = hi[a].max(p[a]);
+                b[0][a] = b[0][a].min(p[a]);
+                b[1][a] = b[1][a].max(p[a]);
             }
-        };
+        }
+        let empty = [[f64::INFINITY; 3], [f64::NEG_INFINITY; 3]];
+        let mut bounds = empty;
         for r in &self.rest {
-            add(r);
+            add(&mut bounds, r);
         }
-        for f in 0..self.frame_count() {
-            for p in self.frame_positions(f).chunks_exact(3) {
-                add(p);
-            }
+        // Every frame is blended to be bounded (ICT-FaceKit: 335 frames of 55 targets, about
+        // a second on one core), so the frames are split over the cores.
+        let fc = self.frame_count();
+        let threads = std::thread::available_parallelism()
+            .map_or(1, |t| t.get())
+            .clamp(1, 8)
+            .min(fc.max(1));
+        let per = fc.div_ceil(threads).max(1);
+        let parts: Vec<[[f64; 3]; 2]> = std::thread::scope(|sc| {
+            let handles: Vec<_> = (0..threads)
+                .map(|t| {
+                    sc.spawn(move || {
+                        let mut b = empty;
+                        for f in (t * per).min(fc)..((t + 1) * per).min(fc) {
+                            for p in self.frame_positions(f).chunks_exact(3) {
+                                add(&mut b, p);
+                            }
+                        }
+                        b
+                    })
+                })
+                .collect();
+            // A part's panic is the caller's, as it would be without threads.
+            handles
+                .into_iter()
+                .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+                .collect()
+        });
+        for b in parts {
+            add(&mut bounds, &b[0]);
+            add(&mut bounds, &b[1]);
         }
+        let [lo, hi] = bounds;
         let d = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
         (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
     }

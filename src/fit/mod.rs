@@ -28,8 +28,9 @@ enum Factor {
 
 /// A factorised least-squares problem for one basis.
 pub struct Fitter {
-    /// `A = W^½ B`, n × m (kept for the Gram path's `Aᵀ W^½ D`).
-    a: Mat<f64>,
+    /// `A = W^½ B`, n × m row-major (kept for the Gram path's `Aᵀ W^½ D`).
+    a: Vec<f64>,
+    rows: usize,
     factor: Factor,
     /// `√a_i`, or `None` for the unweighted fit.
     sqrt_w: Option<Vec<f64>>,
@@ -72,10 +73,19 @@ impl Fitter {
         }
         let sqrt_w: Option<Vec<f64>> =
             weights.map(|w| w.iter().map(|&a| a.max(0.0).sqrt()).collect());
-        let a = Mat::from_fn(n, m, |i, k| {
-            basis.get(i, k) * sqrt_w.as_ref().map_or(1.0, |s| s[i])
-        });
-        let factor = match gram_factor(&a) {
+        // Scaled row by row into a row-major copy, read through a transposed view: reading
+        // B column by column (4 kB strides on ICT-FaceKit) cost more than the Gram product.
+        let a_rows: Vec<f64> = match &sqrt_w {
+            None => basis.data().to_vec(),
+            Some(s) => basis
+                .data()
+                .chunks_exact(m.max(1))
+                .zip(s)
+                .flat_map(|(row, &w)| row.iter().map(move |&b| b * w))
+                .collect(),
+        };
+        let a = faer::MatRef::from_row_major_slice(&a_rows, n, m);
+        let factor = match gram_factor(a) {
             Some(l) => Factor::Gram(l),
             None => {
                 let qr = a.qr();
@@ -92,14 +102,19 @@ impl Fitter {
                 Factor::Qr(q, r)
             }
         };
-        Ok(Fitter { a, factor, sqrt_w })
+        Ok(Fitter {
+            a: a_rows,
+            rows: n,
+            factor,
+            sqrt_w,
+        })
     }
 
     /// Fits the columns of `d` (n × k): returns P (m × k).
     pub fn fit(&self, d: &Mat<f64>) -> Mat<f64> {
         let lhs = match &self.factor {
-            Factor::Gram(_) => &self.a,
-            Factor::Qr(q, _) => q,
+            Factor::Gram(l) => faer::MatRef::from_row_major_slice(&self.a, self.rows, l.nrows()),
+            Factor::Qr(q, _) => q.as_ref(),
         };
         let mut rhs = match &self.sqrt_w {
             None => lhs.transpose() * d,
@@ -123,7 +138,7 @@ impl Fitter {
 
 /// The Cholesky factor of `Aᵀ A`, or `None` when it fails or its diagonal spreads more than
 /// [`GRAM_DIAGONAL_RATIO`] (then the QR path keeps the digits the Gram matrix would lose).
-fn gram_factor(a: &Mat<f64>) -> Option<Mat<f64>> {
+fn gram_factor(a: faer::MatRef<'_, f64>) -> Option<Mat<f64>> {
     let m = a.ncols();
     let mut g = Mat::<f64>::zeros(m, m);
     matmul(
@@ -132,7 +147,7 @@ fn gram_factor(a: &Mat<f64>) -> Option<Mat<f64>> {
         faer::Accum::Replace,
         a.transpose(),
         BlockStructure::Rectangular,
-        a.as_ref(),
+        a,
         BlockStructure::Rectangular,
         1.0,
         parallelism(),
@@ -195,7 +210,7 @@ mod tests {
         assert!(matches!(f.factor, Factor::Qr(..)));
         assert!(recovery_error(&b) < 1e-6, "{}", recovery_error(&b));
         // The Gram path on the same basis is what the fallback avoids.
-        let g = gram_factor(&basis_mat(&b));
+        let g = gram_factor(basis_mat(&b).as_ref());
         assert!(g.is_none());
     }
 }

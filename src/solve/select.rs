@@ -323,8 +323,8 @@ pub fn choose_control_points(
         }
         let fitter = Fitter::new(&basis, weights.as_deref())?;
         let p = fitter.fit(d);
-        let bm = crate::fit::basis_mat(&basis);
-        let r = d - &bm * &p;
+        // B read in place (row-major): a column-major copy of it cost as much as the product.
+        let r = d - faer::MatRef::from_row_major_slice(basis.data(), n, basis.cols()) * &p;
         let mut res = vec![0.0f64; n];
         let mut total = 0.0;
         for j in 0..r.ncols() {
