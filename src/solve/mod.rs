@@ -171,43 +171,16 @@ impl BasisSolver {
 
     /// Builds `B` (n × m) for the given constraints.
     ///
+    /// Solved through `Q_UU` alone ([`ConstrainedSolver`], the decoder's procedure) rather
+    /// than through the shared analysis: on ICT-FaceKit its factor has 1.6 M values instead
+    /// of 2.4 M, and the solves, which dominate, outweigh the one new symbolic analysis per
+    /// constraint set (about 0.04 s).
+    ///
     /// # Errors
     /// [`Error::Constraint`] for invalid constraints (see [`Constraints`]),
     /// [`Error::Solver`] if `Q_UU` is not positive definite.
     pub fn basis(&self, surface: &Surface, c: &Constraints) -> Result<Basis> {
-        let role = c.roles(surface)?;
-        let n = self.q.n;
-        let m = c.handles.len();
-        let mut out = vec![0.0f64; n * m];
-        self.solve_blocks(
-            &role,
-            m,
-            |start, cols, rhs| {
-                for jc in 0..cols {
-                    let h = c.handles[start + jc] as usize;
-                    let (ci, vi) = self.q.row(h);
-                    for (&i, &v) in ci.iter().zip(vi) {
-                        if role[i as usize] == Role::Free {
-                            rhs[(i as usize, jc)] = -v;
-                        }
-                    }
-                    rhs[(h, jc)] = 1.0;
-                }
-            },
-            |start, cols, rhs| {
-                for i in 0..n {
-                    let row = &mut out[i * m + start..i * m + start + cols];
-                    for (jc, x) in row.iter_mut().enumerate() {
-                        *x = match role[i] {
-                            Role::Free => rhs[(i, jc)],
-                            Role::Handle(k) => f64::from(k as usize == start + jc),
-                            Role::Fixed => 0.0,
-                        };
-                    }
-                }
-            },
-        )?;
-        Ok(Basis::from_row_major(n, m, out))
+        ConstrainedSolver::with_matrix(surface, self.q.clone(), c)?.basis()
     }
 
     /// `B · P` for `cols` parameter columns without forming `B`: each column is one solve
@@ -330,8 +303,12 @@ impl ConstrainedSolver {
     /// # Errors
     /// As [`Constraints`]' checks; [`Error::Solver`] if the analysis fails.
     pub fn new(surface: &Surface, energy: Energy, c: &Constraints) -> Result<ConstrainedSolver> {
+        Self::with_matrix(surface, energy_matrix(surface, energy), c)
+    }
+
+    /// [`ConstrainedSolver::new`] with `Q` already assembled for `surface`.
+    fn with_matrix(surface: &Surface, q: SymSparse, c: &Constraints) -> Result<ConstrainedSolver> {
         let role = c.roles(surface)?;
-        let q = energy_matrix(surface, energy);
         let mut free = vec![u32::MAX; q.n];
         let mut nu = 0u32;
         for (i, r) in role.iter().enumerate() {
