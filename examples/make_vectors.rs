@@ -3,9 +3,15 @@
 //! invalid files with the error each must produce. Run: `cargo run --example make_vectors`.
 
 use fxz::encode::{EncodeOptions, encode};
+use fxz::entropy::{Encoder, IntModel, models};
+use fxz::format::mesh::CONTEXTS;
 use fxz::format::{BasisKind, Mode};
 use serde_json::json;
 use std::path::Path;
+
+/// Writes a MESH stream by hand: the encoder, the MESH contexts, the welded vertex count and
+/// the base file's triangles.
+type StreamWriter<'a> = dyn Fn(&mut Encoder, &mut [IntModel], usize, &[[u32; 3]]) + 'a;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let dir = Path::new("spec/vectors");
@@ -370,8 +376,179 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "utf8",
         "META is not UTF-8",
     )?;
-    // §5: an implicit basis must be defined. Edited as a model and written again.
+    // §4.2: the MUSTs inside MESH's range-coded stream, each broken by a stream written
+    // symbol by symbol with the spec's coder (§4.1) behind the base's own step and origin.
+    // Symbols after the offending one are never read. Map errors follow the base's own
+    // triangles, coded by the reference connectivity coder.
     let lim = fxz::Limits::default();
+    let mesh_edit = |from: &[u8], f: &StreamWriter<'_>| {
+        let (m, _) = fxz::decode::parse(from, &lim).expect("a valid base");
+        let mut e = Encoder::new();
+        let mut mo = models(CONTEXTS);
+        f(&mut e, &mut mo, m.welded_count(), &m.triangles);
+        let stream = e.finish();
+        let mut r = raw_sections(from).expect("a valid base");
+        let x = r.iter_mut().find(|x| &x.tag == b"MESH").expect("MESH");
+        x.stored.truncate(32);
+        x.stored.extend_from_slice(&stream);
+        x.raw_len = x.stored.len() as u64;
+        raw_file(&r)
+    };
+    let triangles_then = |e: &mut Encoder, mo: &mut [IntModel], n: usize, t: &[[u32; 3]]| {
+        fxz::format::mesh::encode(e, mo, t, &[], n);
+    };
+    put(
+        "invalid_mesh_vertex_kind",
+        mesh_edit(&base, &|e, mo, _, _| {
+            e.uint(&mut mo[0], 0);
+            e.uint(&mut mo[2], 4);
+        }),
+        "invalid_value",
+        "vertex kind 4",
+    )?;
+    put(
+        "invalid_mesh_vertex_range",
+        mesh_edit(&base, &|e, mo, n, _| {
+            e.uint(&mut mo[0], 0);
+            e.uint(&mut mo[2], 3);
+            e.int(&mut mo[5], n as i64 + 5);
+        }),
+        "invalid_value",
+        "vertex index out of range",
+    )?;
+    put(
+        "invalid_mesh_edge_fifo",
+        mesh_edit(&base, &|e, mo, _, _| e.uint(&mut mo[0], 5)),
+        "invalid_value",
+        "edge FIFO position beyond its entries",
+    )?;
+    put(
+        "invalid_mesh_vertex_fifo",
+        mesh_edit(&base, &|e, mo, _, _| {
+            e.uint(&mut mo[0], 0);
+            e.uint(&mut mo[2], 2);
+            e.uint(&mut mo[4], 7);
+        }),
+        "invalid_value",
+        "vertex FIFO position beyond its entries",
+    )?;
+    put(
+        "invalid_mesh_repeated_vertex",
+        mesh_edit(&base, &|e, mo, _, _| {
+            e.uint(&mut mo[0], 0);
+            e.uint(&mut mo[2], 0);
+            e.uint(&mut mo[2], 2);
+            e.uint(&mut mo[4], 0);
+            e.uint(&mut mo[2], 0);
+        }),
+        "invalid_value",
+        "repeats a vertex",
+    )?;
+    put(
+        "invalid_mesh_edge_neighbour",
+        mesh_edit(&base, &|e, mo, _, _| {
+            e.uint(&mut mo[0], 0);
+            for _ in 0..3 {
+                e.uint(&mut mo[2], 0);
+            }
+            e.uint(&mut mo[0], 1);
+            e.uint(&mut mo[1], 1);
+            e.uint(&mut mo[3], 9);
+        }),
+        "invalid_value",
+        "neighbour position beyond the edge's neighbours",
+    )?;
+    put(
+        "invalid_mesh_next_beyond",
+        mesh_edit(&base, &|e, mo, n, _| {
+            // A fan: one new triangle, then every edge triangle takes the next vertex, one
+            // more than there are.
+            e.uint(&mut mo[0], 0);
+            for _ in 0..3 {
+                e.uint(&mut mo[2], 0);
+            }
+            for _ in 3..=n {
+                e.uint(&mut mo[0], 1);
+                e.uint(&mut mo[1], 0);
+            }
+        }),
+        "invalid_value",
+        "beyond the 30 vertices",
+    )?;
+    put(
+        "invalid_map_kind",
+        mesh_edit(&base, &|e, mo, n, t| {
+            triangles_then(e, mo, n, t);
+            e.uint(&mut mo[6], 4);
+        }),
+        "invalid_value",
+        "map kind 4",
+    )?;
+    put(
+        "invalid_map_first_neighbour",
+        mesh_edit(&base, &|e, mo, n, t| {
+            triangles_then(e, mo, n, t);
+            e.uint(&mut mo[6], 1);
+        }),
+        "invalid_value",
+        "a neighbour of no previous vertex",
+    )?;
+    put(
+        "invalid_map_first_repeat",
+        mesh_edit(&base, &|e, mo, n, t| {
+            triangles_then(e, mo, n, t);
+            e.uint(&mut mo[6], 2);
+        }),
+        "invalid_value",
+        "repeats no previous vertex",
+    )?;
+    put(
+        "invalid_map_neighbour",
+        mesh_edit(&base, &|e, mo, n, t| {
+            triangles_then(e, mo, n, t);
+            e.uint(&mut mo[6], 0);
+            e.uint(&mut mo[6], 1);
+            e.uint(&mut mo[7], 50);
+        }),
+        "invalid_value",
+        "neighbour position beyond the vertex's neighbours",
+    )?;
+    put(
+        "invalid_map_range",
+        mesh_edit(&base, &|e, mo, n, t| {
+            triangles_then(e, mo, n, t);
+            e.uint(&mut mo[6], 3);
+            e.int(&mut mo[8], n as i64 + 3);
+        }),
+        "invalid_value",
+        "maps outside the 30 welded vertices",
+    )?;
+    put(
+        "invalid_map_unnamed",
+        mesh_edit(&base, &|e, mo, n, t| {
+            triangles_then(e, mo, n, t);
+            e.uint(&mut mo[6], 0);
+            for _ in 1..n {
+                e.uint(&mut mo[6], 2);
+            }
+        }),
+        "invalid_value",
+        "welded vertex 1 has no output vertex",
+    )?;
+    let seams = std::fs::read(dir.join("expr_seams_step_explicit.fxz"))?;
+    put(
+        "invalid_map_all_named",
+        mesh_edit(&seams, &|e, mo, n, t| {
+            // 36 output vertices over 32 welded: the 33rd "lowest unnamed" has none.
+            triangles_then(e, mo, n, t);
+            for _ in 0..=n {
+                e.uint(&mut mo[6], 0);
+            }
+        }),
+        "invalid_value",
+        "every welded vertex is already named",
+    )?;
+    // §5: an implicit basis must be defined. Edited as a model and written again.
     let (mut m, _) = fxz::decode::parse(&base, &lim)?;
     let t = m.triangles[0];
     for a in 0..3 {
