@@ -100,8 +100,9 @@ impl Default for EncodeOptions {
 pub struct Trial {
     /// Control points.
     pub control_points: usize,
-    /// File size, bytes; `None` when the search stopped this count at its first attempt,
-    /// whose file was already no smaller than the best one (a finer step only adds bytes).
+    /// File size, bytes; `None` when the search stopped this count before measuring an
+    /// attempt whose file was already no smaller than the best one (a finer step only adds
+    /// bytes).
     pub bytes: Option<usize>,
     /// Measured max error (model units); `None` as for `bytes`.
     pub max_error: Option<f64>,
@@ -635,7 +636,9 @@ pub fn measure_decoded(anim: &Animation, dec: &Decoder, diag: f64) -> Result<Err
 }
 
 /// [`measure_decoded`] with the original frames' positions precomputed (`frames`, all
-/// frames concatenated) or computed per frame (`None`).
+/// frames concatenated) or computed per frame (`None`), into `accumulator`'s kind, over
+/// every `stride`-th frame only (1: every frame; a larger stride gives a lower bound of the
+/// max).
 fn measure_against(
     anim: &Animation,
     cache: Option<&[f64]>,

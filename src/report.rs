@@ -114,8 +114,8 @@ fn sections(s: &[SectionInfo], with_required: bool) -> Vec<SectionJson> {
 pub struct TrialJson {
     /// m.
     pub control_points: usize,
-    /// File bytes at that m (`null`: stopped at its first attempt, already no smaller than
-    /// the best file).
+    /// File bytes at that m (`null`: stopped before a measurement, its file already no
+    /// smaller than the best one).
     pub bytes: Option<usize>,
     /// Max error at that m (`null` as for `bytes`).
     pub max_error: Option<f64>,
