@@ -378,18 +378,12 @@ impl Animation {
         }
         // Every frame is blended to be bounded (ICT-FaceKit: 335 frames of 55 targets, about
         // a second on one core), so the frames are split over the cores.
-        let fc = self.frame_count();
-        let threads = std::thread::available_parallelism()
-            .map_or(1, |t| t.get())
-            .clamp(1, 8)
-            .min(fc.max(1));
-        let per = fc.div_ceil(threads).max(1);
         let parts: Vec<[[f64; 3]; 2]> = std::thread::scope(|sc| {
-            let handles: Vec<_> = (0..threads)
-                .map(|t| {
+            let handles: Vec<_> = frame_blocks(self.frame_count())
+                .map(|r| {
                     sc.spawn(move || {
                         let mut b = empty;
-                        for f in (t * per).min(fc)..((t + 1) * per).min(fc) {
+                        for f in r {
                             for p in self.frame_positions(f).chunks_exact(3) {
                                 add(&mut b, p);
                             }
@@ -412,4 +406,16 @@ impl Animation {
         let d = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
         (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
     }
+}
+
+/// `count` frames split into contiguous blocks, one per core (at most 8): how every
+/// frame-parallel pass of the library shares the work. Always at least one block, which may
+/// be empty.
+pub(crate) fn frame_blocks(count: usize) -> impl Iterator<Item = std::ops::Range<usize>> {
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |t| t.get())
+        .clamp(1, 8)
+        .min(count.max(1));
+    let per = count.div_ceil(threads).max(1);
+    (0..threads).map(move |t| (t * per).min(count)..((t + 1) * per).min(count))
 }

@@ -606,19 +606,14 @@ fn encode_at(
 fn original_frames(anim: &Animation) -> Vec<f64> {
     let (fc, n3) = (anim.frame_count(), anim.vertex_count() * 3);
     let mut out = vec![0.0f64; fc * n3];
-    let threads = std::thread::available_parallelism()
-        .map_or(1, |t| t.get())
-        .clamp(1, 8)
-        .min(fc.max(1));
-    let per = fc.div_ceil(threads).max(1);
-    if n3 == 0 {
-        return out;
-    }
     std::thread::scope(|s| {
-        for (t, chunk) in out.chunks_mut(per * n3).enumerate() {
+        let mut rest = &mut out[..];
+        for r in crate::animation::frame_blocks(fc) {
+            let (chunk, tail) = std::mem::take(&mut rest).split_at_mut(r.len() * n3);
+            rest = tail;
             s.spawn(move || {
-                for (k, f) in chunk.chunks_exact_mut(n3).enumerate() {
-                    f.copy_from_slice(&anim.frame_positions(t * per + k));
+                for (f, x) in r.zip(chunk.chunks_exact_mut(n3.max(1))) {
+                    x.copy_from_slice(&anim.frame_positions(f));
                 }
             });
         }
@@ -682,17 +677,9 @@ fn measure_against(
     };
     // Frames are independent: measure them on every core in fixed contiguous blocks (the
     // result does not depend on the thread count beyond float summation order).
-    let threads = std::thread::available_parallelism()
-        .map_or(1, |t| t.get())
-        .clamp(1, 8)
-        .min(fc.max(1));
-    let per = fc.div_ceil(threads.max(1)).max(1);
     let parts: Vec<Result<ErrorAccumulator>> = std::thread::scope(|s| {
-        let handles: Vec<_> = (0..threads)
-            .map(|t| {
-                let r = (t * per).min(fc)..((t + 1) * per).min(fc);
-                s.spawn(move || range(r))
-            })
+        let handles: Vec<_> = crate::animation::frame_blocks(fc)
+            .map(|r| s.spawn(move || range(r)))
             .collect();
         handles
             .into_iter()
@@ -844,7 +831,13 @@ impl Ctx<'_> {
             }
         };
         let mut attempts = 0;
+        // The measured decoder numbers welded vertices in output order; the encoder's rows
+        // are found through the inverse, once per count.
         let output_order = crate::format::output_order(&self.surface.file_to_welded, n);
+        let mut old_of_new = vec![0usize; n];
+        for (w, &x) in output_order.iter().enumerate() {
+            old_of_new[x as usize] = w;
+        }
         // Measured (ICT-FaceKit at 0.1 %, horse-gallop at 0.1 %): keeping the previous
         // frame's integer within 0.9 steps makes frames-mode files 9 % smaller at the same
         // max error; in expressions mode any dead zone beyond rounding costs bytes.
@@ -910,7 +903,7 @@ impl Ctx<'_> {
             let sections = model.to_sections();
             let Some(e) = budget else {
                 let bytes = container::write(&sections)?;
-                let dec = decoder_with_basis(&bytes, &bhat, &self.surface.file_to_welded)?;
+                let dec = decoder_with_basis(&bytes, &bhat, &output_order)?;
                 let err = measure_against(
                     self.anim,
                     self.frames,
@@ -930,13 +923,9 @@ impl Ctx<'_> {
             }
             let dec = match (&pred, self.mode) {
                 (Some(pred), Mode::Expressions) => {
-                    let mut old_of_new = vec![0usize; n];
-                    for (w, &x) in output_order.iter().enumerate() {
-                        old_of_new[x as usize] = w;
-                    }
                     Decoder::with_known_prediction(&file, |i, c| pred[(old_of_new[i], c)])?
                 }
-                _ => decoder_with_basis(&file, &bhat, &self.surface.file_to_welded)?,
+                _ => decoder_with_basis(&file, &bhat, &output_order)?,
             };
             // The first step (the whole budget to one target's rounding) overshoots wherever
             // several targets are active, and in every measured file it was rejected: judge
@@ -1157,12 +1146,10 @@ fn times_of(t: &[f64]) -> Times {
 /// stored basis, the dequantised one), to measure candidates without a factorisation each.
 /// The final report always reopens the chosen bytes with a full [`Decoder::new`], and
 /// `encode` fails if that measurement disagrees with the budget.
-/// `basis` is in the file's welded numbering, `map` the file's output map; the decoder
-/// numbers welded vertices in output order ([`crate::format::output_order`]), so its rows are
-/// moved there.
-fn decoder_with_basis(bytes: &[u8], basis: &Basis, map: &[u32]) -> Result<Decoder> {
+/// `basis` is in the file's welded numbering; the decoder numbers welded vertices in output
+/// order (`new_of_old`, from [`crate::format::output_order`]), so its rows are moved there.
+fn decoder_with_basis(bytes: &[u8], basis: &Basis, new_of_old: &[u32]) -> Result<Decoder> {
     let (n, m) = (basis.rows(), basis.cols());
-    let new_of_old = crate::format::output_order(map, n);
     let mut data = vec![0.0f64; n * m];
     for (w, &x) in new_of_old.iter().enumerate() {
         let x = x as usize;
