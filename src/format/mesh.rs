@@ -12,8 +12,9 @@
 //!
 //! The coder codes any triangle list and numbering exactly as given; [`canonical_order`] and
 //! [`first_use_order`] are the encoder's choices that make it cheap. ICT-FaceKit (52,220
-//! triangles, 26,719 output vertices): 55.9 kB for triangles and map, against 67.3 kB with
-//! container 2.0's first coder and 93.8 kB for sorted triangle deltas through zstd -19.
+//! triangles, 26,719 output vertices): 41.4 kB for triangles (20.9 kB) and map (20.5 kB),
+//! against 55.6 kB with the depth-first order, 67.3 kB with container 2.0's first coder and
+//! 93.8 kB for sorted triangle deltas through zstd -19.
 
 use super::head::Head;
 use super::{FileModel, check_symbols, sec};
@@ -391,9 +392,16 @@ pub fn first_use_order(triangles: &[[u32; 3]], n: usize) -> Vec<u32> {
     new_of_old
 }
 
-/// The encoder's order: triangles depth-first over shared edges (lowest unvisited triangle
-/// starts each component; neighbours pushed in edge order), each rotated, where one of its
-/// edges reversed is in the coder's edge FIFO, so that edge comes first. Winding is kept.
+/// The encoder's order, a spiral over shared edges: each next triangle is the unvisited one
+/// across the most useful edge of the coder's edge FIFO (entry 1, the edge the last
+/// triangle left on the far side of its new vertex, then entry 0, then the rest in order),
+/// rotated so that edge comes first. With no such edge it is the one across the most
+/// recently pushed edge that still has one (coded with three vertices), and then the lowest
+/// unvisited triangle (a new component). Winding is kept.
+///
+/// Following the FIFO keeps the coded region's boundary short, so a triangle's third vertex
+/// is usually new or a neighbour of its edge. On ICT-FaceKit the triangles take 20.9 kB
+/// instead of 34.7 kB with the depth-first order this replaced (`examples/prof_mesh`).
 pub fn canonical_order(triangles: &[[u32; 3]]) -> Vec<[u32; 3]> {
     let key = |a: u32, b: u32| (a.min(b), a.max(b));
     let mut by_edge: std::collections::HashMap<(u32, u32), Vec<usize>> = Default::default();
@@ -405,50 +413,53 @@ pub fn canonical_order(triangles: &[[u32; 3]]) -> Vec<[u32; 3]> {
                 .push(i);
         }
     }
+    // The unvisited triangle that holds the FIFO edge (p, q) as (q, p), rotated to start
+    // with it: exactly what the coder's `edge_of` finds.
+    let across = |seen: &[bool], (p, q): (u32, u32)| -> Option<(usize, [u32; 3])> {
+        by_edge[&key(p, q)].iter().find_map(|&j| {
+            let t = triangles[j];
+            (0..3)
+                .find(|&r| !seen[j] && t[r] == q && t[(r + 1) % 3] == p)
+                .map(|r| (j, [t[r], t[(r + 1) % 3], t[(r + 2) % 3]]))
+        })
+    };
     let mut seen = vec![false; triangles.len()];
     let mut order = Vec::with_capacity(triangles.len());
-    for s in 0..triangles.len() {
-        if seen[s] {
-            continue;
-        }
-        let mut stack = vec![s];
-        while let Some(i) = stack.pop() {
-            if seen[i] {
-                continue;
-            }
-            seen[i] = true;
-            order.push(i);
-            let t = triangles[i];
-            for r in (0..3).rev() {
-                for &j in &by_edge[&key(t[r], t[(r + 1) % 3])] {
-                    if !seen[j] {
-                        stack.push(j);
-                    }
-                }
-            }
-        }
-    }
-    // Only the FIFOs steer the rotation.
+    // Only the FIFOs matter here, so the state needs no vertices.
     let mut st = State::new(0);
-    order
-        .into_iter()
-        .map(|i| {
-            let t = triangles[i];
-            let hit = (0..3).find(|&r| st.edge_of(t[r], t[(r + 1) % 3]).is_some());
-            let r = hit.unwrap_or(0);
-            let [a, b, c] = [t[r], t[(r + 1) % 3], t[(r + 2) % 3]];
-            if hit.is_some() {
-                st.touch(c);
-                st.push_edges(&[(b, c), (c, a)]);
-            } else {
-                for z in [a, b, c] {
-                    st.touch(z);
-                }
-                st.push_edges(&[(a, b), (b, c), (c, a)]);
+    let mut pushed: Vec<(u32, u32)> = Vec::new();
+    let mut lowest = 0;
+    while order.len() < triangles.len() {
+        let preference = [1, 0].into_iter().chain(2..st.edges.len());
+        let mut pick = preference
+            .filter(|&k| k < st.edges.len())
+            .find_map(|k| across(&seen, st.edges[k]));
+        while pick.is_none() {
+            let Some(e) = pushed.pop() else { break };
+            pick = across(&seen, e);
+        }
+        let (j, t) = pick.unwrap_or_else(|| {
+            while seen[lowest] {
+                lowest += 1;
             }
-            [a, b, c]
-        })
-        .collect()
+            (lowest, triangles[lowest])
+        });
+        seen[j] = true;
+        // A triangle reached off the FIFO may still share a FIFO edge with a different
+        // winding of its neighbour; rotate onto whatever edge the coder will find.
+        let hit = (0..3).find(|&r| st.edge_of(t[r], t[(r + 1) % 3]).is_some());
+        let r = hit.unwrap_or(0);
+        let [a, b, c] = [t[r], t[(r + 1) % 3], t[(r + 2) % 3]];
+        if hit.is_some() {
+            st.push_edges(&[(b, c), (c, a)]);
+            pushed.extend([(b, c), (c, a)]);
+        } else {
+            st.push_edges(&[(a, b), (b, c), (c, a)]);
+            pushed.extend([(a, b), (b, c), (c, a)]);
+        }
+        order.push([a, b, c]);
+    }
+    order
 }
 
 /// The `MESH` section of `model`: position step, grid origin, then triangles and map.
