@@ -3,13 +3,26 @@
 # libfxz_ffi.so and runs it on every valid spec vector (frame CRCs from valid.json), on the
 # error paths, and on an implicit-basis corpus file against `fxz decode`'s PC2 of it.
 # Usage (repository root): bash ffi/tests/c/run.sh [CORPUS.fxz-source]
+# FXZ_PROFILE=release checks the release libraries; the default, the dev profile (the
+# dependencies optimised, see Cargo.toml), reuses what `cargo test` built and saves CI two
+# release builds.
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 cc=${CC:-cc}
-cargo build -p fxz-ffi --release --quiet
-cargo build --release --quiet --bin fxz
+profile=${FXZ_PROFILE:-dev}
+case "$profile" in
+  dev) lib=target/debug ;;
+  *) lib=target/$profile ;;
+esac
+cargo build -p fxz-ffi --profile "$profile" --quiet
+if [ "$profile" = dev ]; then
+  # The fxz binary `cargo test` builds (its dev-dependencies change the features of shared
+  # crates, so a plain `cargo build --bin fxz` would compile faer again).
+  cargo test --no-run --quiet 2>/dev/null
+else
+  cargo build --profile "$profile" --quiet --bin fxz
+fi
 out=$(mktemp -d)
-lib=target/release
 "$cc" -std=c99 -Wall -Wextra -Werror -O2 -Iffi/include ffi/tests/c/check.c "$lib/libfxz_ffi.a" \
   -lpthread -ldl -lm -o "$out/check_static"
 "$cc" -std=c99 -Wall -Wextra -Werror -O2 -Iffi/include ffi/tests/c/check.c -L"$lib" -lfxz_ffi \
@@ -26,8 +39,8 @@ for bin in "$out/check_static" "$out/check_shared"; do
   echo "$(basename "$bin"): $n spec vectors match their frame CRCs; error paths hold"
 done
 src=${1:-../shared/corpora/facecap/facecap_plain.glb}
-target/release/fxz encode "$src" "$out/corpus.fxz" --max-error 0.1% --control-points 64 >/dev/null
-target/release/fxz decode "$out/corpus.fxz" "$out/corpus.pc2" >/dev/null
+"$lib/fxz" encode "$src" "$out/corpus.fxz" --max-error 0.1% --control-points 64 >/dev/null
+"$lib/fxz" decode "$out/corpus.fxz" "$out/corpus.pc2" >/dev/null
 "$out/check_static" pc2 "$out/corpus.fxz" "$out/corpus.pc2"
 "$out/check_shared" pc2 "$out/corpus.fxz" "$out/corpus.pc2"
 rm -rf "$out"
