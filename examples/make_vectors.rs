@@ -4,7 +4,10 @@
 
 use fxz::encode::{EncodeOptions, encode};
 use fxz::entropy::{Encoder, IntModel, models};
-use fxz::format::mesh::CONTEXTS;
+use fxz::format::mesh::{
+    ACROSS_KIND, CONTEXTS, EXPLICIT, MAP_EXPLICIT, MAP_KIND, MAP_NEIGHBOUR, NEIGHBOUR, THREE_KIND,
+    TRIANGLE_KIND, VERTEX_FIFO,
+};
 use fxz::format::{BasisKind, Mode};
 use serde_json::json;
 use std::path::Path;
@@ -394,14 +397,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         x.raw_len = x.stored.len() as u64;
         raw_file(&r)
     };
+    // The triangle-kind model at the start and after a triangle of three (pk = 1, pt = 2).
+    const FIRST: usize = TRIANGLE_KIND + 5;
     let triangles_then = |e: &mut Encoder, mo: &mut [IntModel], n: usize, t: &[[u32; 3]]| {
         fxz::format::mesh::encode(e, mo, t, &[], n);
     };
     put(
         "invalid_mesh_vertex_kind",
         mesh_edit(&base, &|e, mo, _, _| {
-            e.uint(&mut mo[0], 0);
-            e.uint(&mut mo[2], 4);
+            e.uint(&mut mo[FIRST], 0);
+            e.uint(&mut mo[THREE_KIND], 4);
         }),
         "invalid_value",
         "vertex kind 4",
@@ -409,25 +414,25 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     put(
         "invalid_mesh_vertex_range",
         mesh_edit(&base, &|e, mo, n, _| {
-            e.uint(&mut mo[0], 0);
-            e.uint(&mut mo[2], 3);
-            e.int(&mut mo[5], n as i64 + 5);
+            e.uint(&mut mo[FIRST], 0);
+            e.uint(&mut mo[THREE_KIND], 3);
+            e.int(&mut mo[EXPLICIT], n as i64 + 5);
         }),
         "invalid_value",
         "vertex index out of range",
     )?;
     put(
         "invalid_mesh_edge_fifo",
-        mesh_edit(&base, &|e, mo, _, _| e.uint(&mut mo[0], 5)),
+        mesh_edit(&base, &|e, mo, _, _| e.uint(&mut mo[FIRST], 5)),
         "invalid_value",
         "edge FIFO position beyond its entries",
     )?;
     put(
         "invalid_mesh_vertex_fifo",
         mesh_edit(&base, &|e, mo, _, _| {
-            e.uint(&mut mo[0], 0);
-            e.uint(&mut mo[2], 2);
-            e.uint(&mut mo[4], 7);
+            e.uint(&mut mo[FIRST], 0);
+            e.uint(&mut mo[THREE_KIND], 2);
+            e.uint(&mut mo[VERTEX_FIFO], 7);
         }),
         "invalid_value",
         "vertex FIFO position beyond its entries",
@@ -435,11 +440,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     put(
         "invalid_mesh_repeated_vertex",
         mesh_edit(&base, &|e, mo, _, _| {
-            e.uint(&mut mo[0], 0);
-            e.uint(&mut mo[2], 0);
-            e.uint(&mut mo[2], 2);
-            e.uint(&mut mo[4], 0);
-            e.uint(&mut mo[2], 0);
+            e.uint(&mut mo[FIRST], 0);
+            e.uint(&mut mo[THREE_KIND], 0);
+            e.uint(&mut mo[THREE_KIND], 2);
+            e.uint(&mut mo[VERTEX_FIFO], 0);
+            e.uint(&mut mo[THREE_KIND], 0);
         }),
         "invalid_value",
         "repeats a vertex",
@@ -447,13 +452,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     put(
         "invalid_mesh_edge_neighbour",
         mesh_edit(&base, &|e, mo, _, _| {
-            e.uint(&mut mo[0], 0);
+            e.uint(&mut mo[FIRST], 0);
             for _ in 0..3 {
-                e.uint(&mut mo[2], 0);
+                e.uint(&mut mo[THREE_KIND], 0);
             }
-            e.uint(&mut mo[0], 1);
-            e.uint(&mut mo[1], 1);
-            e.uint(&mut mo[3], 9);
+            // After a triangle of three (pk = 1, pt = 2), across FIFO edge 0 (tk = 0).
+            e.uint(&mut mo[FIRST], 1);
+            e.uint(&mut mo[ACROSS_KIND + 1], 1);
+            e.uint(&mut mo[NEIGHBOUR], 9);
         }),
         "invalid_value",
         "neighbour position beyond the edge's neighbours",
@@ -463,13 +469,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         mesh_edit(&base, &|e, mo, n, _| {
             // A fan: one new triangle, then every edge triangle takes the next vertex, one
             // more than there are.
-            e.uint(&mut mo[0], 0);
+            // After the first edge triangle (pk = 0, pt = 0) the models are C0 and C6.
+            e.uint(&mut mo[FIRST], 0);
             for _ in 0..3 {
-                e.uint(&mut mo[2], 0);
+                e.uint(&mut mo[THREE_KIND], 0);
             }
-            for _ in 3..=n {
-                e.uint(&mut mo[0], 1);
-                e.uint(&mut mo[1], 0);
+            for i in 3..=n {
+                let (t, v) = if i == 3 {
+                    (FIRST, ACROSS_KIND + 1)
+                } else {
+                    (TRIANGLE_KIND, ACROSS_KIND)
+                };
+                e.uint(&mut mo[t], 1);
+                e.uint(&mut mo[v], 0);
             }
         }),
         "invalid_value",
@@ -479,7 +491,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "invalid_map_kind",
         mesh_edit(&base, &|e, mo, n, t| {
             triangles_then(e, mo, n, t);
-            e.uint(&mut mo[6], 4);
+            e.uint(&mut mo[MAP_KIND], 4);
         }),
         "invalid_value",
         "map kind 4",
@@ -488,7 +500,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "invalid_map_first_neighbour",
         mesh_edit(&base, &|e, mo, n, t| {
             triangles_then(e, mo, n, t);
-            e.uint(&mut mo[6], 1);
+            e.uint(&mut mo[MAP_KIND], 1);
         }),
         "invalid_value",
         "a neighbour of no previous vertex",
@@ -497,7 +509,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "invalid_map_first_repeat",
         mesh_edit(&base, &|e, mo, n, t| {
             triangles_then(e, mo, n, t);
-            e.uint(&mut mo[6], 2);
+            e.uint(&mut mo[MAP_KIND], 2);
         }),
         "invalid_value",
         "repeats no previous vertex",
@@ -506,9 +518,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "invalid_map_neighbour",
         mesh_edit(&base, &|e, mo, n, t| {
             triangles_then(e, mo, n, t);
-            e.uint(&mut mo[6], 0);
-            e.uint(&mut mo[6], 1);
-            e.uint(&mut mo[7], 50);
+            e.uint(&mut mo[MAP_KIND], 0);
+            e.uint(&mut mo[MAP_KIND], 1);
+            e.uint(&mut mo[MAP_NEIGHBOUR], 50);
         }),
         "invalid_value",
         "neighbour position beyond the vertex's neighbours",
@@ -517,8 +529,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "invalid_map_range",
         mesh_edit(&base, &|e, mo, n, t| {
             triangles_then(e, mo, n, t);
-            e.uint(&mut mo[6], 3);
-            e.int(&mut mo[8], n as i64 + 3);
+            e.uint(&mut mo[MAP_KIND], 3);
+            e.int(&mut mo[MAP_EXPLICIT], n as i64 + 3);
         }),
         "invalid_value",
         "maps outside the 30 welded vertices",
@@ -527,9 +539,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "invalid_map_unnamed",
         mesh_edit(&base, &|e, mo, n, t| {
             triangles_then(e, mo, n, t);
-            e.uint(&mut mo[6], 0);
+            e.uint(&mut mo[MAP_KIND], 0);
             for _ in 1..n {
-                e.uint(&mut mo[6], 2);
+                e.uint(&mut mo[MAP_KIND], 2);
             }
         }),
         "invalid_value",
@@ -542,7 +554,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             // 36 output vertices over 32 welded: the 33rd "lowest unnamed" has none.
             triangles_then(e, mo, n, t);
             for _ in 0..=n {
-                e.uint(&mut mo[6], 0);
+                e.uint(&mut mo[MAP_KIND], 0);
             }
         }),
         "invalid_value",

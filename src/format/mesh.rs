@@ -1,20 +1,21 @@
 //! Triangle connectivity and output-map coding of container 2 (spec/FORMAT.md §4.2). Each
 //! triangle either continues an edge of a recent triangle (an edge FIFO) and adds one vertex,
-//! or gives three. A vertex is the *next* one in numbering order (free when welded vertices
-//! are numbered by first use, as the reference encoder numbers them), a neighbour of the
-//! shared edge in the triangles coded so far, a recent vertex (a vertex FIFO), or an explicit
-//! index. The output map then names each output vertex's welded vertex: the lowest one not
-//! yet named, a neighbour of the previous one, the previous one, or an explicit index. All in
-//! the range coder of [`crate::entropy`].
+//! or gives three; the previous triangle's kinds choose the models. A vertex is the *next*
+//! one in numbering order (free when welded vertices are numbered by first use, as the
+//! reference encoder numbers them), a neighbour of the shared edge in the triangles coded so
+//! far, a recent vertex (a vertex FIFO), or an explicit index. The output map then names each
+//! output vertex's welded vertex: the lowest one not yet named, a neighbour of the previous
+//! one (unnamed ones first), the previous one, or an explicit index. All in the range coder
+//! of [`crate::entropy`].
 //!
 //! `write` and `read` frame it as the `MESH` section: the rest grid's step and origin,
 //! then the range-coded triangles and map.
 //!
 //! The coder codes any triangle list and numbering exactly as given; [`canonical_order`] and
 //! [`first_use_order`] are the encoder's choices that make it cheap. ICT-FaceKit (52,220
-//! triangles, 26,719 output vertices): 41.4 kB for triangles (20.9 kB) and map (20.5 kB),
-//! against 55.6 kB with the depth-first order, 67.3 kB with container 2.0's first coder and
-//! 93.8 kB for sorted triangle deltas through zstd -19.
+//! triangles, 26,719 output vertices): 31.1 kB for triangles (12.4 kB) and map (18.7 kB),
+//! against 41.4 kB with one model per kind, 55.6 kB with a depth-first order as well, 67.3 kB
+//! with container 2.0's first coder and 93.8 kB for sorted triangle deltas through zstd -19.
 
 use super::head::Head;
 use super::{FileModel, check_symbols, sec};
@@ -30,10 +31,27 @@ pub const FIFO: usize = 16;
 /// Neighbours remembered per vertex (later ones are not added: a hostile fan cannot make the
 /// coder quadratic).
 pub const ADJ: usize = 16;
-/// Contexts the coder uses, in order: C0 triangle kind, C1 vertex kind across an edge, C2
-/// vertex kind in a triangle of three, C3 neighbour position, C4 vertex FIFO position, C5
-/// explicit index, C6 map kind, C7 map neighbour position, C8 map explicit index.
-pub const CONTEXTS: usize = 9;
+/// First of the six triangle-kind models, chosen by `3·pk + pt` (the previous triangle's
+/// vertex and edge, see [`State`]).
+pub const TRIANGLE_KIND: usize = 0;
+/// First of the six models of a vertex kind across an edge, chosen by `2·tk + pk`.
+pub const ACROSS_KIND: usize = 6;
+/// The model of a vertex kind in a triangle of three.
+pub const THREE_KIND: usize = 12;
+/// First of the three neighbour-position models, chosen by `tk`.
+pub const NEIGHBOUR: usize = 13;
+/// The vertex-FIFO position model.
+pub const VERTEX_FIFO: usize = 16;
+/// The explicit-index model.
+pub const EXPLICIT: usize = 17;
+/// The map-kind model.
+pub const MAP_KIND: usize = 18;
+/// The map's neighbour-position model.
+pub const MAP_NEIGHBOUR: usize = 19;
+/// The map's explicit-index model.
+pub const MAP_EXPLICIT: usize = 20;
+/// Models the coder uses (spec §4.2's C0 … C20, in the order of the constants above).
+pub const CONTEXTS: usize = 21;
 
 /// Bytes per welded vertex the coder's state needs (adjacency, counts, map flags), for the
 /// reader's memory budget.
@@ -76,7 +94,8 @@ impl Adjacency {
     }
 }
 
-/// The vertices adjacent to b, then to a, leaving out a, b and repeats (at most 2·ADJ).
+/// The vertices adjacent to b, then to a, each in reverse order of meeting, leaving out a,
+/// b and repeats (at most 2·ADJ).
 struct Candidates {
     v: [u32; 2 * ADJ],
     len: usize,
@@ -90,10 +109,27 @@ impl Candidates {
         }
     }
 
+    /// Most recently met first: in a spiral, the vertex that closes a fan was usually met
+    /// last (ICT-FaceKit: 14 % fewer triangle bytes than in meeting order).
     fn across(adj: &Adjacency, a: u32, b: u32) -> Self {
         let mut c = Candidates::none();
-        for &x in adj.of(b).iter().chain(adj.of(a)) {
+        for &x in adj.of(b).iter().rev().chain(adj.of(a).iter().rev()) {
             if x != a && x != b && !c.get().contains(&x) {
+                c.v[c.len] = x;
+                c.len += 1;
+            }
+        }
+        c
+    }
+
+    /// The map's neighbours of `p`: its adjacency list, the vertices no output vertex has
+    /// named yet first, then the named ones, each in list order. The next output vertex is
+    /// more often a new welded vertex than a seam's second copy (ICT-FaceKit's map: 8 %
+    /// fewer bytes than in list order, facecap's 29 %).
+    fn unnamed_first(adj: &Adjacency, p: u32, named: &[bool]) -> Self {
+        let mut c = Candidates::none();
+        for pass in [false, true] {
+            for &x in adj.of(p).iter().filter(|&&x| named[x as usize] == pass) {
                 c.v[c.len] = x;
                 c.len += 1;
             }
@@ -106,7 +142,10 @@ impl Candidates {
     }
 }
 
-/// The coder's state, identical on both sides.
+/// The coder's state, identical on both sides. `pk` and `pt` describe the previous
+/// triangle and choose the next one's models: `pk` is 0 when it named an edge and took the
+/// *next* vertex, else 1; `pt` is `min(k − 1, 2)` for its edge kind k, or 2 for a triangle
+/// of three. Both start as after a triangle of three.
 #[derive(Debug)]
 struct State {
     edges: VecDeque<(u32, u32)>,
@@ -114,6 +153,8 @@ struct State {
     last: i64,
     next: u64,
     adj: Adjacency,
+    pk: usize,
+    pt: usize,
 }
 
 impl State {
@@ -124,6 +165,8 @@ impl State {
             last: 0,
             next: 0,
             adj: Adjacency::new(n),
+            pk: 1,
+            pt: 2,
         }
     }
 
@@ -150,36 +193,42 @@ impl State {
         &mut self,
         enc: &mut Encoder,
         m: &mut [IntModel],
-        kind: usize,
+        (kind, neighbour): (usize, usize),
         cand: &Candidates,
         z: u32,
-    ) {
-        if u64::from(z) == self.next {
+    ) -> u64 {
+        let k = if u64::from(z) == self.next {
             enc.uint(&mut m[kind], 0);
             self.next += 1;
+            0
         } else if let Some(j) = cand.get().iter().position(|&x| x == z) {
             enc.uint(&mut m[kind], 1);
-            enc.uint(&mut m[3], j as u64);
+            enc.uint(&mut m[neighbour], j as u64);
+            1
         } else if let Some(k) = self.verts.iter().position(|&v| v == z) {
             enc.uint(&mut m[kind], 2);
-            enc.uint(&mut m[4], k as u64);
+            enc.uint(&mut m[VERTEX_FIFO], k as u64);
+            2
         } else {
             enc.uint(&mut m[kind], 3);
-            enc.int(&mut m[5], i64::from(z) - self.last);
-        }
+            enc.int(&mut m[EXPLICIT], i64::from(z) - self.last);
+            3
+        };
         self.last = i64::from(z);
         self.touch(z);
+        k
     }
 
     fn decode_vertex(
         &mut self,
         d: &mut Decoder<'_>,
         m: &mut [IntModel],
-        kind: usize,
+        (kind, neighbour): (usize, usize),
         cand: &Candidates,
         n: usize,
-    ) -> std::result::Result<u32, String> {
-        let z = match d.uint(&mut m[kind]).map_err(|e| e.to_string())? {
+    ) -> std::result::Result<(u32, u64), String> {
+        let k = d.uint(&mut m[kind]).map_err(|e| e.to_string())?;
+        let z = match k {
             0 => {
                 let z = self.next;
                 if z >= n as u64 {
@@ -189,21 +238,21 @@ impl State {
                 z as u32
             }
             1 => {
-                let j = d.uint(&mut m[3]).map_err(|e| e.to_string())?;
+                let j = d.uint(&mut m[neighbour]).map_err(|e| e.to_string())?;
                 *cand
                     .get()
                     .get(j as usize)
                     .ok_or("neighbour position beyond the edge's neighbours")?
             }
             2 => {
-                let k = d.uint(&mut m[4]).map_err(|e| e.to_string())?;
+                let k = d.uint(&mut m[VERTEX_FIFO]).map_err(|e| e.to_string())?;
                 *self
                     .verts
                     .get(k as usize)
                     .ok_or("vertex FIFO position beyond its entries")?
             }
             3 => {
-                let x = d.int(&mut m[5]).map_err(|e| e.to_string())?;
+                let x = d.int(&mut m[EXPLICIT]).map_err(|e| e.to_string())?;
                 let z = self
                     .last
                     .checked_add(x)
@@ -215,7 +264,29 @@ impl State {
         };
         self.last = i64::from(z);
         self.touch(z);
-        Ok(z)
+        Ok((z, k))
+    }
+
+    /// The models of the next triangle's kind.
+    fn triangle_model(&self) -> usize {
+        TRIANGLE_KIND + 3 * self.pk + self.pt
+    }
+
+    /// The models of a vertex across FIFO edge kind `k` (≥ 1), and its neighbour position.
+    fn across_models(&self, k: u64) -> (usize, usize) {
+        let tk = (k - 1).min(2) as usize;
+        (ACROSS_KIND + 2 * tk + self.pk, NEIGHBOUR + tk)
+    }
+
+    /// After a triangle across edge kind `k` whose vertex had kind `vk` (or, with `k = 0`, a
+    /// triangle of three).
+    fn after(&mut self, k: u64, vk: u64) {
+        if k == 0 {
+            (self.pk, self.pt) = (1, 2);
+        } else {
+            self.pk = usize::from(vk != 0);
+            self.pt = (k - 1).min(2) as usize;
+        }
     }
 }
 
@@ -232,18 +303,21 @@ pub fn encode(
     for &[a, b, c] in triangles {
         match st.edge_of(a, b) {
             Some(k) => {
-                enc.uint(&mut m[0], 1 + k as u64);
+                let k = 1 + k as u64;
+                enc.uint(&mut m[st.triangle_model()], k);
                 let cand = Candidates::across(&st.adj, a, b);
                 st.last = i64::from(b);
-                st.encode_vertex(enc, m, 1, &cand, c);
+                let vk = st.encode_vertex(enc, m, st.across_models(k), &cand, c);
                 st.push_edges(&[(b, c), (c, a)]);
+                st.after(k, vk);
             }
             None => {
-                enc.uint(&mut m[0], 0);
+                enc.uint(&mut m[st.triangle_model()], 0);
                 for z in [a, b, c] {
-                    st.encode_vertex(enc, m, 2, &Candidates::none(), z);
+                    st.encode_vertex(enc, m, (THREE_KIND, NEIGHBOUR), &Candidates::none(), z);
                 }
                 st.push_edges(&[(a, b), (b, c), (c, a)]);
+                st.after(0, 0);
             }
         }
         st.adj.add([a, b, c]);
@@ -253,16 +327,19 @@ pub fn encode(
     let mut prev: Option<u32> = None;
     for &z in map {
         if z as usize == lowest {
-            enc.uint(&mut m[6], 0);
+            enc.uint(&mut m[MAP_KIND], 0);
         } else if prev == Some(z) {
-            enc.uint(&mut m[6], 2);
-        } else if let Some(j) = prev.and_then(|p| st.adj.of(p).iter().position(|&x| x == z)) {
-            enc.uint(&mut m[6], 1);
-            enc.uint(&mut m[7], j as u64);
+            enc.uint(&mut m[MAP_KIND], 2);
+        } else if let Some(j) = prev.and_then(|p| {
+            let list = Candidates::unnamed_first(&st.adj, p, &named);
+            list.get().iter().position(|&x| x == z)
+        }) {
+            enc.uint(&mut m[MAP_KIND], 1);
+            enc.uint(&mut m[MAP_NEIGHBOUR], j as u64);
         } else {
-            enc.uint(&mut m[6], 3);
+            enc.uint(&mut m[MAP_KIND], 3);
             enc.int(
-                &mut m[8],
+                &mut m[MAP_EXPLICIT],
                 i64::from(z) - prev.map_or(0, |p| i64::from(p) + 1),
             );
         }
@@ -293,13 +370,15 @@ pub fn decode(
         let bad = |what: String| {
             Error::format(at, K::InvalidValue, format!("MESH: triangle {t}: {what}"))
         };
-        let kind = d.uint(&mut m[0])?;
+        let kind = d.uint(&mut m[st.triangle_model()])?;
         let tri = if kind == 0 {
             let none = Candidates::none();
-            let a = st.decode_vertex(d, m, 2, &none, n).map_err(bad)?;
-            let b = st.decode_vertex(d, m, 2, &none, n).map_err(bad)?;
-            let c = st.decode_vertex(d, m, 2, &none, n).map_err(bad)?;
+            let three = (THREE_KIND, NEIGHBOUR);
+            let (a, _) = st.decode_vertex(d, m, three, &none, n).map_err(bad)?;
+            let (b, _) = st.decode_vertex(d, m, three, &none, n).map_err(bad)?;
+            let (c, _) = st.decode_vertex(d, m, three, &none, n).map_err(bad)?;
             st.push_edges(&[(a, b), (b, c), (c, a)]);
+            st.after(0, 0);
             [a, b, c]
         } else {
             let (p, q) = *st
@@ -309,8 +388,10 @@ pub fn decode(
             let (a, b) = (q, p);
             let cand = Candidates::across(&st.adj, a, b);
             st.last = i64::from(b);
-            let c = st.decode_vertex(d, m, 1, &cand, n).map_err(bad)?;
+            let models = st.across_models(kind);
+            let (c, vk) = st.decode_vertex(d, m, models, &cand, n).map_err(bad)?;
             st.push_edges(&[(b, c), (c, a)]);
+            st.after(kind, vk);
             [a, b, c]
         };
         if tri[0] == tri[1] || tri[1] == tri[2] || tri[0] == tri[2] {
@@ -332,14 +413,14 @@ pub fn decode(
                 format!("MESH: output vertex {o}: {what}"),
             )
         };
-        let z = match d.uint(&mut m[6])? {
+        let z = match d.uint(&mut m[MAP_KIND])? {
             0 if lowest < n => lowest as u32,
             0 => return Err(bad("every welded vertex is already named")),
             1 => {
                 let p = prev.ok_or_else(|| bad("a neighbour of no previous vertex"))?;
-                let j = d.uint(&mut m[7])?;
-                *st.adj
-                    .of(p)
+                let j = d.uint(&mut m[MAP_NEIGHBOUR])?;
+                *Candidates::unnamed_first(&st.adj, p, &named)
+                    .get()
                     .get(j as usize)
                     .ok_or_else(|| bad("neighbour position beyond the vertex's neighbours"))?
             }
@@ -347,7 +428,7 @@ pub fn decode(
             3 => {
                 let base = prev.map_or(0, |p| i64::from(p) + 1);
                 let z = base
-                    .checked_add(d.int(&mut m[8])?)
+                    .checked_add(d.int(&mut m[MAP_EXPLICIT])?)
                     .filter(|&z| z >= 0 && (z as u64) < n as u64)
                     .ok_or_else(|| bad(&format!("maps outside the {n} welded vertices")))?;
                 z as u32
@@ -400,8 +481,9 @@ pub fn first_use_order(triangles: &[[u32; 3]], n: usize) -> Vec<u32> {
 /// unvisited triangle (a new component). Winding is kept.
 ///
 /// Following the FIFO keeps the coded region's boundary short, so a triangle's third vertex
-/// is usually new or a neighbour of its edge. On ICT-FaceKit the triangles take 20.9 kB
-/// instead of 34.7 kB with the depth-first order this replaced (`examples/prof_mesh`).
+/// is usually new or a neighbour of its edge. On ICT-FaceKit the triangles took 20.9 kB
+/// instead of 34.7 kB with the depth-first order this replaced, before the coder gained its
+/// per-triangle models (12.4 kB now).
 pub fn canonical_order(triangles: &[[u32; 3]]) -> Vec<[u32; 3]> {
     let key = |a: u32, b: u32| (a.min(b), a.max(b));
     let mut by_edge: std::collections::HashMap<(u32, u32), Vec<usize>> = Default::default();
