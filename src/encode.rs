@@ -285,14 +285,14 @@ fn encode_at(
     let mut prep = prepare(anim, opts.weld)?;
     let mut surface = prep.surface;
     // Triangle order and rotation carry no meaning: the connectivity coder's preferred order
-    // (depth-first over shared edges, rotated onto the edge FIFO) makes MESH small
-    // (ICT-FaceKit: 66.9 kB against 110.5 kB in v1). Set before the operator is built, so
+    // (a spiral that follows its edge FIFO, rotated onto the FIFO's edge) makes MESH small
+    // (ICT-FaceKit: 31.2 kB against 110.5 kB in v1). Set before the operator is built, so
     // the encoder's basis is the decoder's.
     surface.triangles = crate::format::mesh::canonical_order(&surface.triangles);
     let n = surface.vertex_count();
     // Welded vertices numbered in that order's first use: each vertex a triangle introduces
-    // is then the connectivity coder's "next" one (ICT-FaceKit's MESH: 67.3 kB → 55.9 kB;
-    // the output order, and so every output file, is unchanged).
+    // is then the connectivity coder's "next" one (the output order, and so every output
+    // file, is unchanged).
     let new_of_old = crate::format::mesh::first_use_order(&surface.triangles, n);
     surface.renumber(&new_of_old);
     let mut d = Mat::<f64>::zeros(n, prep.d.ncols());
