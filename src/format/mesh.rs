@@ -31,10 +31,12 @@ pub const FIFO: usize = 16;
 /// Neighbours remembered per vertex (later ones are not added: a hostile fan cannot make the
 /// coder quadratic).
 pub const ADJ: usize = 16;
-/// First of the six triangle-kind models, chosen by `3·pk + pt` (the previous triangle's
-/// vertex and edge, see [`State`]).
+/// First of the six triangle-kind models, chosen by `3·pk + pt`: `pk` is 0 when the previous
+/// triangle named an edge and took the *next* vertex, else 1; `pt` is `min(k − 1, 2)` for its
+/// edge kind k, or 2 after a triangle of three (and at the start).
 pub const TRIANGLE_KIND: usize = 0;
-/// First of the six models of a vertex kind across an edge, chosen by `2·tk + pk`.
+/// First of the six models of a vertex kind across an edge, chosen by `2·tk + pk`, with
+/// `tk = min(k − 1, 2)` for the triangle's own edge kind k.
 pub const ACROSS_KIND: usize = 6;
 /// The model of a vertex kind in a triangle of three.
 pub const THREE_KIND: usize = 12;
@@ -110,7 +112,8 @@ impl Candidates {
     }
 
     /// Most recently met first: in a spiral, the vertex that closes a fan was usually met
-    /// last (ICT-FaceKit: 14 % fewer triangle bytes than in meeting order).
+    /// last (ICT-FaceKit: 8 % fewer triangle bytes than in meeting order, with the same
+    /// models).
     fn across(adj: &Adjacency, a: u32, b: u32) -> Self {
         let mut c = Candidates::none();
         for &x in adj.of(b).iter().rev().chain(adj.of(a).iter().rev()) {
