@@ -146,9 +146,7 @@ impl Candidates {
 }
 
 /// The coder's state, identical on both sides. `pk` and `pt` describe the previous
-/// triangle and choose the next one's models: `pk` is 0 when it named an edge and took the
-/// *next* vertex, else 1; `pt` is `min(k − 1, 2)` for its edge kind k, or 2 for a triangle
-/// of three. Both start as after a triangle of three.
+/// triangle and choose the next one's models, as [`TRIANGLE_KIND`] says.
 #[derive(Debug)]
 struct State {
     edges: VecDeque<(u32, u32)>,
@@ -535,13 +533,14 @@ pub fn canonical_order(triangles: &[[u32; 3]]) -> Vec<[u32; 3]> {
         let hit = (0..3).find(|&r| st.edge_of(t[r], t[(r + 1) % 3]).is_some());
         let r = hit.unwrap_or(0);
         let [a, b, c] = [t[r], t[(r + 1) % 3], t[(r + 2) % 3]];
-        if hit.is_some() {
-            st.push_edges(&[(b, c), (c, a)]);
-            pushed.extend([(b, c), (c, a)]);
+        // The edges the coder pushes: the two new ones, or all three of a triangle of three.
+        let edges: &[(u32, u32)] = if hit.is_some() {
+            &[(b, c), (c, a)]
         } else {
-            st.push_edges(&[(a, b), (b, c), (c, a)]);
-            pushed.extend([(a, b), (b, c), (c, a)]);
-        }
+            &[(a, b), (b, c), (c, a)]
+        };
+        st.push_edges(edges);
+        pushed.extend_from_slice(edges);
         order.push([a, b, c]);
     }
     order
