@@ -18,7 +18,7 @@ cargo build -p fxz-ffi --profile "$profile" --quiet
 if [ "$profile" = dev ]; then
   # The fxz binary `cargo test` builds (its dev-dependencies change the features of shared
   # crates, so a plain `cargo build --bin fxz` would compile faer again).
-  cargo test --no-run --quiet 2>/dev/null
+  cargo test --no-run --quiet
 else
   cargo build --profile "$profile" --quiet --bin fxz
 fi
