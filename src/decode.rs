@@ -9,7 +9,7 @@
 use crate::basis::Basis;
 use crate::error::{Error, Result};
 use crate::format::container::{self, SectionInfo, Version};
-use crate::format::{BasisKind, FileModel, Interpolation, Mode, Times};
+use crate::format::{BasisKind, FileModel, Interpolation, Mode, PendingResidual, Times};
 use crate::limits::Limits;
 use crate::quant::dequantize;
 
@@ -83,13 +83,17 @@ pub struct Info {
 /// # Errors
 /// Any format, checksum, limit or unsupported-version error.
 pub fn parse(bytes: &[u8], limits: &Limits) -> Result<(FileModel, Info)> {
-    parse_keeping(bytes, limits, true)
+    parse_deferring(bytes, limits, false).map(|(m, i, _)| (m, i))
 }
 
-/// [`parse`], leaving the residual out when `residual` is false (its section is still
-/// checked by the container: CRC, sizes). An implicit basis does not depend on the residual,
-/// so a decoder can rebuild it while another thread decodes RESI.
-fn parse_keeping(bytes: &[u8], limits: &Limits, residual: bool) -> Result<(FileModel, Info)> {
+/// [`parse`], leaving the residual to decode when `defer` is set
+/// ([`FileModel::from_sections_deferred`]): an implicit basis does not depend on it, so a
+/// decoder can rebuild it while another thread decodes RESI.
+fn parse_deferring(
+    bytes: &[u8],
+    limits: &Limits,
+    defer: bool,
+) -> Result<(FileModel, Info, Option<PendingResidual>)> {
     let (version, entries) = container::read_table(bytes, limits)?;
     let mut sections = Vec::with_capacity(entries.len());
     let mut infos = Vec::with_capacity(entries.len());
@@ -100,11 +104,13 @@ fn parse_keeping(bytes: &[u8], limits: &Limits, residual: bool) -> Result<(FileM
             stored_len: e.stored_len,
             raw_len: e.raw_len,
         });
-        if residual || &e.tag != b"RESI" {
-            sections.push(container::load(bytes, e)?);
-        }
+        sections.push(container::load(bytes, e)?);
     }
-    let model = FileModel::from_sections(&sections, limits)?;
+    let (model, pending) = if defer {
+        FileModel::from_sections_deferred(&sections, limits)?
+    } else {
+        (FileModel::from_sections(&sections, limits)?, None)
+    };
     let duration = match &model.times {
         Times::Uniform { step, .. } => *step * (model.frame_count.saturating_sub(1)) as f64,
         Times::Explicit(t) => t.last().copied().unwrap_or(0.0) - t.first().copied().unwrap_or(0.0),
@@ -121,7 +127,7 @@ fn parse_keeping(bytes: &[u8], limits: &Limits, residual: bool) -> Result<(FileM
         fixed_count: model.fixed.len(),
         target_count: model.target_count as usize,
         frame_count: model.frame_count as usize,
-        has_residual: model.residual.is_some(),
+        has_residual: model.residual.is_some() || pending.is_some(),
         ks: model.ks,
         kb: model.kb,
         mass: model.mass,
@@ -152,7 +158,7 @@ fn parse_keeping(bytes: &[u8], limits: &Limits, residual: bool) -> Result<(FileM
             })
             .collect(),
     };
-    Ok((model, info))
+    Ok((model, info, pending))
 }
 
 /// Reads only the information of a file (validates everything, builds no basis).
@@ -299,23 +305,30 @@ fn targets_by_solver(
     solver: &crate::solve::ConstrainedSolver,
     model: &FileModel,
 ) -> Result<Vec<f64>> {
-    let (n, m, k) = (
-        model.welded_count(),
-        model.handles.len(),
-        model.target_count as usize,
-    );
+    let (m, k) = (model.handles.len(), model.target_count as usize);
     let p = crate::quant::parameter_columns(&model.params.q, model.params.step, m, k);
-    let mut t = vec![0.0f64; k * n * 3];
-    // Column c of B P is axis c % 3 of target c / 3; the residual has the targets' layout.
-    let at = |i: usize, c: usize| ((c / 3) * n + i) * 3 + c % 3;
+    // The residual has the targets' layout.
     match &model.residual {
-        Some(r) => solver.apply_each(&p, 3 * k, |i, c, x| {
-            let j = at(i, c);
-            t[j] = x + dequantize(r.q[j], r.step);
-        })?,
-        None => solver.apply_each(&p, 3 * k, |i, c, x| t[at(i, c)] = x)?,
+        Some(r) => solver.apply_targets(&p, k, |j| dequantize(r.q[j], r.step)),
+        None => solver.apply_targets(&p, k, |_| 0.0),
     }
-    Ok(t)
+}
+
+/// `t += R` for targets laid out as the residual (K × welded × 3), on two threads.
+#[cfg(feature = "parallel")]
+fn add_residual(t: &mut [f64], r: &crate::format::Quantised) {
+    let add = |t: &mut [f64], q: &[i64]| {
+        for (x, &q) in t.iter_mut().zip(q) {
+            *x += dequantize(q, r.step);
+        }
+    };
+    let half = t.len() / 2;
+    let (ta, tb) = t.split_at_mut(half);
+    let (qa, qb) = r.q.split_at(half.min(r.q.len()));
+    std::thread::scope(|sc| {
+        sc.spawn(|| add(tb, qb));
+        add(ta, qa);
+    });
 }
 
 /// Targets kept target-major (K × n × 3, so a blend reads only the targets whose weight is
@@ -407,9 +420,10 @@ impl Decoder {
         Self::assemble(model, info, rest, basis, limits)
     }
 
-    /// An implicit-basis file with a residual, opened on two threads: one decodes every
-    /// section (RESI is most of the work), the other parses all but RESI and rebuilds the
-    /// basis or the targets, which do not depend on it. `None` for other files.
+    /// An implicit-basis file with a residual, opened on two threads: every section but
+    /// RESI is parsed first; then one thread decodes RESI (most of a parse's work) while the
+    /// other assembles and factorises the energy matrix, which do not depend on it, and both
+    /// share the solves. `None` for other files.
     #[cfg(feature = "parallel")]
     fn open_overlapped(bytes: &[u8], limits: &Limits) -> Result<Option<Decoder>> {
         let (_, entries) = container::read_table(bytes, limits)?;
@@ -417,44 +431,51 @@ impl Decoder {
         if !has(b"RESI") || has(b"BASS") {
             return Ok(None);
         }
-        enum Prepared {
-            Solver(Box<crate::solve::ConstrainedSolver>),
-            Basis(Basis),
-        }
-        // The full parse (RESI is most of it) runs beside the symbolic analysis; the targets
-        // are solved once it is done, so the solves have both cores and write each value,
-        // residual added, once.
+        let (mut model, info, pending) = match parse_deferring(bytes, limits, true) {
+            Ok(p) => p,
+            // A bad file is reported as the full parse finds it (the deferred parse skips
+            // RESI, which comes before some other checks).
+            Err(e) => return Err(parse(bytes, limits).err().unwrap_or(e)),
+        };
+        let Some(pending) = pending else {
+            return Ok(None);
+        };
+        let rest = rest_positions(&model);
         std::thread::scope(|sc| {
-            let full = sc.spawn(|| parse(bytes, limits));
-            let prepared = parse_keeping(bytes, limits, false).and_then(|(m, _)| {
-                let rest = rest_positions(&m);
-                match (m.mode, m.basis_kind) {
-                    (Mode::Expressions, BasisKind::Implicit) => {
-                        implicit_solver(&m, &rest, limits).map(|s| Prepared::Solver(Box::new(s)))
-                    }
-                    _ => model_basis_within(&m, &rest, limits).map(Prepared::Basis),
-                }
-            });
-            let full = full
-                .join()
-                .map_err(|_| Error::Solver("the parsing thread panicked".into()));
-            // A bad file is reported as the full parse finds it, whatever the rebuild said.
-            let (model, info) = full??;
-            let rest = rest_positions(&model);
-            match prepared? {
-                Prepared::Solver(solver) => {
-                    let targets = targets_by_solver(&solver, &model)?;
-                    Ok(Some(Decoder {
-                        model,
-                        info,
-                        rest,
-                        limits: *limits,
-                        basis: std::sync::OnceLock::new(),
-                        targets,
-                    }))
-                }
-                Prepared::Basis(b) => Self::assemble(model, info, rest, b, *limits).map(Some),
+            let resi = sc.spawn(move || pending.decode());
+            let residual = move || {
+                resi.join()
+                    .map_err(|_| Error::Solver("the residual's thread panicked".into()))?
+            };
+            // A residual that fails to decode is the error, whatever the rebuild said: the
+            // full parse would have stopped there.
+            if (model.mode, model.basis_kind) != (Mode::Expressions, BasisKind::Implicit) {
+                let basis = model_basis_within(&model, &rest, limits);
+                model.residual = Some(residual()?);
+                return Self::assemble(model, info, rest, basis?, *limits).map(Some);
             }
+            let solver = match implicit_solver(&model, &rest, limits) {
+                Ok(s) => s,
+                Err(e) => {
+                    residual()?;
+                    return Err(e);
+                }
+            };
+            let (m, k) = (model.handles.len(), model.target_count as usize);
+            let p = crate::quant::parameter_columns(&model.params.q, model.params.step, m, k);
+            let (targets, r) = solver.apply_targets_beside(&p, k, residual);
+            let r = r?;
+            let mut targets = targets?;
+            add_residual(&mut targets, &r);
+            model.residual = Some(r);
+            Ok(Some(Decoder {
+                model,
+                info,
+                rest,
+                limits: *limits,
+                basis: std::sync::OnceLock::new(),
+                targets,
+            }))
         })
     }
 

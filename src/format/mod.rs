@@ -223,6 +223,30 @@ impl FileModel {
     /// [`Error::Format`] naming the section, byte offset and [`FormatErrorKind`],
     /// [`Error::LimitExceeded`].
     pub fn from_sections(sections: &[SectionIn], limits: &Limits) -> Result<FileModel> {
+        Self::read_sections(sections, limits, false).map(|(m, _)| m)
+    }
+
+    /// [`FileModel::from_sections`] with the residual left to decode: the model's `residual`
+    /// is `None` and the returned [`PendingResidual`] (if the file has one) decodes it. RESI
+    /// is most of a parse's work and an implicit basis does not depend on it, so a decoder can
+    /// decode it beside the rebuild. Every other check is made; a file this accepts whose
+    /// residual then decodes is one `from_sections` accepts, and a residual that fails fails
+    /// with the error `from_sections` reports (the checks it skips come after RESI's).
+    ///
+    /// # Errors
+    /// As [`FileModel::from_sections`], for every section but RESI.
+    pub fn from_sections_deferred(
+        sections: &[SectionIn],
+        limits: &Limits,
+    ) -> Result<(FileModel, Option<PendingResidual>)> {
+        Self::read_sections(sections, limits, true)
+    }
+
+    fn read_sections(
+        sections: &[SectionIn],
+        limits: &Limits,
+        defer: bool,
+    ) -> Result<(FileModel, Option<PendingResidual>)> {
         let find = |t: &[u8; 4]| sections.iter().find(|s| &s.tag == t);
         for s in sections {
             let known = KNOWN.contains(&&s.tag);
@@ -286,16 +310,30 @@ impl FileModel {
         };
         let params = parm::read(need(b"PARM")?, h.mode, cols, m)?;
         let (times, weights) = trak::read(need(b"TRAK")?, h.mode, fc, tc)?;
-        let residual = match find(b"RESI") {
-            Some(rs) => Some(resi::read(
-                rs,
-                h.mode,
-                cols,
-                &mesh.triangles,
-                &order,
-                &new_of_old,
-            )?),
-            None => None,
+        let (residual, pending) = match find(b"RESI") {
+            Some(rs) if defer => (
+                None,
+                Some(PendingResidual {
+                    section: rs.clone(),
+                    mode: h.mode,
+                    cols,
+                    triangles: mesh.triangles.clone(),
+                    order: order.clone(),
+                    new_of_old: new_of_old.clone(),
+                }),
+            ),
+            Some(rs) => (
+                Some(resi::read(
+                    rs,
+                    h.mode,
+                    cols,
+                    &mesh.triangles,
+                    &order,
+                    &new_of_old,
+                )?),
+                None,
+            ),
+            None => (None, None),
         };
         let names = match find(b"NAME") {
             Some(s) => text::read_names(s, tc)?,
@@ -326,7 +364,7 @@ impl FileModel {
             bounded("TRAK weights", &w.q, w.step, 0.0)?;
         }
         if let Some(r) = &residual {
-            bounded("RESI", &r.q, r.step, 0.0)?;
+            bounded_residual(r)?;
         }
         if let Some(b) = &basis {
             bounded("BASS", &b.q, b.step, 0.0)?;
@@ -371,8 +409,55 @@ impl FileModel {
             clips,
         };
         model.renumber_except_residual(&new_of_old);
-        Ok(model)
+        Ok((model, pending))
     }
+}
+
+/// A file's residual, checked by the container but not yet decoded
+/// ([`FileModel::from_sections_deferred`]).
+#[derive(Debug)]
+pub struct PendingResidual {
+    section: SectionIn,
+    mode: Mode,
+    cols: usize,
+    /// The triangles, traversal order and renumbering in the file's numbering, which RESI is
+    /// coded in.
+    triangles: Vec<[u32; 3]>,
+    order: Vec<u32>,
+    new_of_old: Vec<u32>,
+}
+
+impl PendingResidual {
+    /// Decodes the residual, in the parsed model's numbering.
+    ///
+    /// # Errors
+    /// As [`FileModel::from_sections`] for RESI.
+    pub fn decode(self) -> Result<Quantised> {
+        let r = resi::read(
+            &self.section,
+            self.mode,
+            self.cols,
+            &self.triangles,
+            &self.order,
+            &self.new_of_old,
+        )?;
+        bounded_residual(&r)?;
+        Ok(r)
+    }
+}
+
+/// Every dequantised value must be finite and at most 2^64 in magnitude (spec §1).
+fn bounded_residual(r: &Quantised) -> Result<()> {
+    let big = r.q.iter().map(|x| x.unsigned_abs()).max().unwrap_or(0) as f64;
+    let v = big * r.step;
+    if !(v.is_finite() && v <= MAX_VALUE) {
+        return Err(Error::format(
+            0,
+            FormatErrorKind::IntegerRange,
+            format!("RESI: dequantised values reach {v:e}, beyond 2^64"),
+        ));
+    }
+    Ok(())
 }
 
 /// The section tags this reader knows (spec §4).

@@ -63,6 +63,15 @@ impl SymSparse {
         SymSparse { n, ptr, idx, val }
     }
 
+    /// The stored entry (i, j), which must be in the pattern.
+    fn entry_mut(&mut self, i: usize, j: usize) -> &mut f64 {
+        let (s, e) = (self.ptr[i], self.ptr[i + 1]);
+        let k = self.idx[s..e]
+            .binary_search(&(j as u32))
+            .expect("entry in the pattern");
+        &mut self.val[s + k]
+    }
+
     /// Entry (i, j), zero when not stored.
     pub fn get(&self, i: usize, j: usize) -> f64 {
         let row = &self.idx[self.ptr[i]..self.ptr[i + 1]];
@@ -113,6 +122,57 @@ impl SymSparse {
                 val.push(acc[k as usize]);
             }
             ptr[i + 1] = idx.len();
+        }
+        SymSparse { n, ptr, idx, val }
+    }
+
+    /// `a·self + b·(self · diag(d) · self)`, the same values as
+    /// `self.add_scaled(a, &self.sandwich(d), b)` (the same sums in the same order) without
+    /// the intermediate matrix: on ICT-FaceKit the two passes and their 12 MB took 30 ms of
+    /// a decoder's open. `self` must store every diagonal entry, so its pattern lies within
+    /// the product's.
+    pub fn plus_sandwich(&self, a: f64, d: &[f64], b: f64) -> SymSparse {
+        let n = self.n;
+        let len = |j: u32| self.ptr[j as usize + 1] - self.ptr[j as usize];
+        // At most Σ_i Σ_{j ∈ row i} |row j| entries; reserved untouched, so not paid for.
+        let bound: usize = (0..n)
+            .map(|i| self.row(i).0.iter().map(|&j| len(j)).sum::<usize>())
+            .sum();
+        let mut ptr = Vec::with_capacity(n + 1);
+        ptr.push(0);
+        let mut idx = Vec::with_capacity(bound);
+        let mut val = Vec::with_capacity(bound);
+        let mut acc = vec![0.0f64; n];
+        let mut mark = vec![usize::MAX; n];
+        let mut cols: Vec<u32> = Vec::new();
+        for i in 0..n {
+            cols.clear();
+            let (ci, vi) = self.row(i);
+            for (&j, &lij) in ci.iter().zip(vi) {
+                let w = lij * d[j as usize];
+                let (cj, vj) = self.row(j as usize);
+                for (&k, &ljk) in cj.iter().zip(vj) {
+                    if mark[k as usize] != i {
+                        mark[k as usize] = i;
+                        acc[k as usize] = 0.0;
+                        cols.push(k);
+                    }
+                    acc[k as usize] += w * ljk;
+                }
+            }
+            cols.sort_unstable();
+            let mut p = 0;
+            for &k in &cols {
+                let y = acc[k as usize];
+                idx.push(k);
+                if ci.get(p) == Some(&k) {
+                    val.push(a * vi[p] + b * y);
+                    p += 1;
+                } else {
+                    val.push(b * y);
+                }
+            }
+            ptr.push(idx.len());
         }
         SymSparse { n, ptr, idx, val }
     }
@@ -238,10 +298,11 @@ pub fn floored_double_area(p: [[f64; 3]; 3]) -> (f64, bool) {
 /// triangle's area floored as [`THIN_FLOOR`] describes.
 pub fn cotangent_laplacian(s: &Surface) -> SymSparse {
     let n = s.vertex_count();
-    let mut t = Vec::with_capacity(s.triangles.len() * 12 + n);
-    // Every diagonal entry is stored, even for a vertex in no triangle: the basis solver
-    // writes the identity into constrained rows through this pattern.
-    t.extend((0..n as u32).map(|i| (i, i, 0.0)));
+    let mut l = edge_pattern(n, &s.triangles);
+    // Each entry sums its triangles' terms in triangle order, starting from 0, which is the
+    // order `SymSparse::from_triplets` sums the same terms pushed triangle by triangle: the
+    // values are those of the triplet assembly (ten times slower on ICT-FaceKit: 20 MB of
+    // triplets) to the bit, but for the sign of an entry whose every term is −0.
     for tri in &s.triangles {
         let p = tri.map(|v| s.positions[v as usize]);
         let (d, _) = floored_double_area(p);
@@ -254,13 +315,65 @@ pub fn cotangent_laplacian(s: &Surface) -> SymSparse {
             let u = sub(s.positions[i], s.positions[o]);
             let v = sub(s.positions[j], s.positions[o]);
             let w = 0.5 * dot(u, v) / d;
-            t.push((i as u32, j as u32, w));
-            t.push((j as u32, i as u32, w));
-            t.push((i as u32, i as u32, -w));
-            t.push((j as u32, j as u32, -w));
+            *l.entry_mut(i, j) += w;
+            *l.entry_mut(j, i) += w;
+            *l.entry_mut(i, i) -= w;
+            *l.entry_mut(j, j) -= w;
         }
     }
-    SymSparse::from_triplets(n, t)
+    l
+}
+
+/// The pattern of a triangle mesh's edges with every diagonal entry (even a vertex in no
+/// triangle has one: the basis solver writes the identity into constrained rows through
+/// this pattern), all values 0.
+fn edge_pattern(n: usize, triangles: &[[u32; 3]]) -> SymSparse {
+    let mut ptr = vec![1usize; n + 1];
+    ptr[0] = 0;
+    for t in triangles {
+        for &v in t {
+            ptr[v as usize + 1] += 2;
+        }
+    }
+    for i in 0..n {
+        ptr[i + 1] += ptr[i];
+    }
+    let mut raw = vec![0u32; ptr[n]];
+    let mut next = ptr.clone();
+    let mut put = |r: u32, c: u32| {
+        raw[next[r as usize]] = c;
+        next[r as usize] += 1;
+    };
+    for i in 0..n as u32 {
+        put(i, i);
+    }
+    for t in triangles {
+        for k in 0..3 {
+            put(t[k], t[(k + 1) % 3]);
+            put(t[k], t[(k + 2) % 3]);
+        }
+    }
+    let mut out = Vec::with_capacity(n + 1);
+    out.push(0);
+    let mut idx = Vec::with_capacity(raw.len());
+    for i in 0..n {
+        let row = &mut raw[ptr[i]..ptr[i + 1]];
+        row.sort_unstable();
+        let first = idx.len();
+        for &c in row.iter() {
+            if idx.len() == first || idx.last() != Some(&c) {
+                idx.push(c);
+            }
+        }
+        out.push(idx.len());
+    }
+    let val = vec![0.0; idx.len()];
+    SymSparse {
+        n,
+        ptr: out,
+        idx,
+        val,
+    }
 }
 
 /// Diagonal of the lumped mass matrix.
@@ -325,6 +438,74 @@ pub fn energy_matrix(s: &Surface, e: Energy) -> SymSparse {
         .iter()
         .map(|&x| if x > 0.0 { 1.0 / x } else { 0.0 })
         .collect();
-    let bend = l.sandwich(&minv);
-    l.add_scaled(-e.ks, &bend, e.kb)
+    l.plus_sandwich(-e.ks, &minv, e.kb)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The triplet assembly the direct one replaced, written out as the definition: every
+    /// diagonal 0, then each triangle's four terms per edge, summed by `from_triplets`.
+    fn by_triplets(s: &Surface) -> SymSparse {
+        let n = s.vertex_count();
+        let mut t: Vec<(u32, u32, f64)> = (0..n as u32).map(|i| (i, i, 0.0)).collect();
+        for tri in &s.triangles {
+            let p = tri.map(|v| s.positions[v as usize]);
+            let (d, _) = floored_double_area(p);
+            for k in 0..3 {
+                let (i, j, o) = (tri[k], tri[(k + 1) % 3], tri[(k + 2) % 3]);
+                let u = sub(s.positions[i as usize], s.positions[o as usize]);
+                let v = sub(s.positions[j as usize], s.positions[o as usize]);
+                let w = 0.5 * dot(u, v) / d;
+                t.extend([(i, j, w), (j, i, w), (i, i, -w), (j, j, -w)]);
+            }
+        }
+        SymSparse::from_triplets(n, t)
+    }
+
+    #[test]
+    fn direct_assembly_equals_the_triplet_sums_to_the_bit() {
+        // Irregular positions, a vertex in no triangle (4), a sliver and an edge shared by
+        // three triangles, so rows have repeated and floored terms.
+        let mut positions = Vec::new();
+        for k in 0..12u32 {
+            let x = f64::from(k);
+            positions.push([x.sin() * 3.0 + x, (x * 0.7).cos() * 2.0, (x * 1.3).sin()]);
+        }
+        positions[9] = [positions[8][0] + 1e-12, positions[8][1], positions[8][2]];
+        let triangles = vec![
+            [0, 1, 2],
+            [1, 3, 2],
+            [2, 3, 5],
+            [1, 2, 6],
+            [2, 5, 7],
+            [7, 8, 9],
+            [5, 7, 8],
+            [10, 11, 0],
+            [0, 2, 10],
+            [1, 6, 3],
+        ];
+        let n = positions.len();
+        let s = Surface {
+            positions,
+            triangles,
+            file_to_welded: (0..n as u32).collect(),
+            welded_to_file: (0..n as u32).collect(),
+            warnings: Vec::new(),
+        };
+        let (a, b) = (cotangent_laplacian(&s), by_triplets(&s));
+        assert_eq!((&a.ptr, &a.idx), (&b.ptr, &b.idx));
+        let bits = |m: &SymSparse| m.val.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&a), bits(&b));
+        assert!(a.get(4, 4) == 0.0 && a.row(4).0 == [4]);
+        // The energy's one-pass product against the two passes it replaced.
+        let d: Vec<f64> = (0..n)
+            .map(|i| 1.0 + (i as f64 * 0.37).sin().abs())
+            .collect();
+        let fused = a.plus_sandwich(-0.3, &d, 1.7);
+        let two = a.add_scaled(-0.3, &a.sandwich(&d), 1.7);
+        assert_eq!((&fused.ptr, &fused.idx), (&two.ptr, &two.idx));
+        assert_eq!(bits(&fused), bits(&two));
+    }
 }

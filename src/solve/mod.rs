@@ -16,9 +16,18 @@ use crate::error::{Error, Result};
 use crate::mesh::Surface;
 use crate::mesh::operator::{Energy, SymSparse, energy_matrix};
 use faer::dyn_stack::{MemBuffer, MemStack};
-use faer::sparse::linalg::cholesky::{SymbolicCholesky, factorize_symbolic_cholesky};
+use faer::sparse::linalg::cholesky::supernodal::SupernodalLltRef;
+use faer::sparse::linalg::cholesky::{
+    SymbolicCholesky, SymbolicCholeskyRaw, factorize_symbolic_cholesky,
+};
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
-use faer::{Conj, Mat, Par, Side};
+use faer::{Par, Side};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use triangular::Factor;
+pub use triangular::Rhs;
+
+mod triangular;
 
 /// Handles (control points, one column of B each, in this order) and fixed vertices, as
 /// welded vertex indices.
@@ -126,8 +135,11 @@ fn parallelism(n: usize) -> Par {
     Par::Seq
 }
 
-/// Columns solved together; bounds the dense right-hand side to `n × 64` f64.
+/// Columns solved together; bounds the dense right-hand side to `n × 256` f64.
 const RHS_BLOCK: usize = 256;
+
+/// Vertices whose solved values [`ConstrainedSolver::apply_each`] hands out column by column.
+const TAKE_TILE: usize = 64;
 
 impl BasisSolver {
     /// Assembles `Q` for `surface` and runs the symbolic analysis.
@@ -147,9 +159,7 @@ impl BasisSolver {
         let col_ptr = q.ptr.clone();
         let row_idx: Vec<usize> = q.idx.iter().map(|&i| i as usize).collect();
         let sym = SymbolicSparseColMatRef::new_checked(q.n, q.n, &col_ptr, None, &row_idx);
-        let symbolic =
-            factorize_symbolic_cholesky(sym, Side::Lower, Default::default(), Default::default())
-                .map_err(|e| Error::Solver(format!("symbolic analysis failed: {e:?}")))?;
+        let symbolic = analyse(sym)?;
         Ok(BasisSolver {
             q,
             col_ptr,
@@ -206,40 +216,45 @@ impl BasisSolver {
                 p.len()
             )));
         }
-        let mut out = vec![0.0f64; n * cols];
+        let out = Mutex::new(vec![0.0f64; n * cols]);
         self.solve_blocks(
             &role,
             cols,
             |start, nb, rhs| {
-                for jc in 0..nb {
-                    let pc = &p[(start + jc) * m..(start + jc + 1) * m];
-                    for (k, &pk) in pc.iter().enumerate() {
-                        let h = c.handles[k] as usize;
-                        if pk != 0.0 {
-                            let (ci, vi) = self.q.row(h);
-                            for (&i, &v) in ci.iter().zip(vi) {
-                                if role[i as usize] == Role::Free {
-                                    rhs[(i as usize, jc)] -= v * pk;
-                                }
+                let mut ph = vec![0.0f64; nb];
+                for (k, &h) in c.handles.iter().enumerate() {
+                    let h = h as usize;
+                    for (jc, x) in ph.iter_mut().enumerate() {
+                        *x = p[(start + jc) * m + k];
+                    }
+                    let (ci, vi) = self.q.row(h);
+                    for (&i, &v) in ci.iter().zip(vi) {
+                        if role[i as usize] == Role::Free {
+                            for (r, x) in rhs.row_mut(i as usize).iter_mut().zip(&ph) {
+                                *r -= v * x;
                             }
                         }
-                        rhs[(h, jc)] = pk;
                     }
+                    rhs.row_mut(h).copy_from_slice(&ph);
                 }
             },
             |start, nb, rhs| {
+                let mut out = lock(&out);
                 for i in 0..n {
-                    for jc in 0..nb {
-                        out[i * cols + start + jc] = match role[i] {
-                            Role::Free => rhs[(i, jc)],
-                            Role::Handle(k) => p[(start + jc) * m + k as usize],
-                            Role::Fixed => 0.0,
-                        };
+                    let row = &mut out[i * cols + start..i * cols + start + nb];
+                    match role[i] {
+                        Role::Free => row.copy_from_slice(rhs.row(i)),
+                        Role::Handle(k) => {
+                            for (jc, x) in row.iter_mut().enumerate() {
+                                *x = p[(start + jc) * m + k as usize];
+                            }
+                        }
+                        Role::Fixed => row.fill(0.0),
                     }
                 }
             },
         )?;
-        Ok(out)
+        Ok(out.into_inner().unwrap_or_else(|e| e.into_inner()))
     }
 
     /// Factorises `K` (Q on free × free, identity on constrained rows and columns) once and
@@ -249,8 +264,8 @@ impl BasisSolver {
         &self,
         role: &[Role],
         total: usize,
-        fill: impl Fn(usize, usize, &mut Mat<f64>) + Sync,
-        take: impl FnMut(usize, usize, &Mat<f64>),
+        fill: impl Fn(usize, usize, &mut Rhs<'_>) + Sync,
+        take: impl Fn(usize, usize, &Rhs<'_>) + Sync,
     ) -> Result<()> {
         let n = self.q.n;
         if role.len() != n {
@@ -272,10 +287,12 @@ impl BasisSolver {
             &self.symbolic,
             (&self.col_ptr, &self.row_idx, &kval),
             parallelism(n),
-            total,
+            (total, 1),
             fill,
             take,
+            || (),
         )
+        .0
     }
 }
 
@@ -334,9 +351,7 @@ impl ConstrainedSolver {
         }
         let nu = nu as usize;
         let sym = SymbolicSparseColMatRef::new_checked(nu, nu, &uu_ptr, None, &uu_idx);
-        let symbolic =
-            factorize_symbolic_cholesky(sym, Side::Lower, Default::default(), Default::default())
-                .map_err(|e| Error::Solver(format!("symbolic analysis failed: {e:?}")))?;
+        let symbolic = analyse(sym)?;
         Ok(ConstrainedSolver {
             q,
             role,
@@ -360,23 +375,117 @@ impl ConstrainedSolver {
     /// [`Error::InvalidArgument`] for a wrong `p` length; [`Error::Solver`] if `Q_UU` is not
     /// positive definite.
     pub fn apply(&self, p: &[f64], cols: usize) -> Result<Vec<f64>> {
-        let mut out = vec![0.0f64; self.q.n * cols];
-        self.apply_each(p, cols, |i, c, x| out[i * cols + c] = x)?;
-        Ok(out)
+        let (n, m) = (self.q.n, self.handles.len());
+        self.check_columns(p, cols)?;
+        let out = Mutex::new(vec![0.0f64; n * cols]);
+        self.solve_blocks(
+            cols,
+            1,
+            |start, nb, rhs| self.fill_displaced(p, start, nb, rhs),
+            |start, nb, rhs| {
+                let mut out = lock(&out);
+                for i in 0..n {
+                    let row = &mut out[i * cols + start..i * cols + start + nb];
+                    match self.role[i] {
+                        Role::Free => row.copy_from_slice(rhs.row(self.free[i] as usize)),
+                        Role::Handle(k) => {
+                            for (jc, x) in row.iter_mut().enumerate() {
+                                *x = p[(start + jc) * m + k as usize];
+                            }
+                        }
+                        Role::Fixed => row.fill(0.0),
+                    }
+                }
+            },
+        )?;
+        Ok(out.into_inner().unwrap_or_else(|e| e.into_inner()))
     }
 
-    /// [`ConstrainedSolver::apply`], handing each value `(B P)[i, c]` to `put(i, c, value)`
-    /// as its block of columns is solved, so a caller lays the product out as it needs
-    /// (the decoder writes its targets target-major, residual added, in one pass).
+    /// The 3·K columns of `B · P` that are K targets' displacements (column `3j + a` is axis
+    /// `a` of target `j`), laid out target-major, K × n × 3, with `base(index)` added to the
+    /// value at each index of that layout (the decoder adds the residual). Each solving thread
+    /// writes its own targets, so the solved blocks are never copied again.
     ///
     /// # Errors
     /// As [`ConstrainedSolver::apply`].
-    pub fn apply_each(
+    pub fn apply_targets(
         &self,
         p: &[f64],
-        cols: usize,
-        mut put: impl FnMut(usize, usize, f64),
-    ) -> Result<()> {
+        k: usize,
+        base: impl Fn(usize) -> f64 + Sync,
+    ) -> Result<Vec<f64>> {
+        self.targets(p, k, base, || ()).0
+    }
+
+    /// [`ConstrainedSolver::apply_targets`] with nothing added, one solving thread first
+    /// running `helper_first` (with the `parallel` feature a thread of its own, beside the
+    /// factorisation; otherwise after the solves). The decoder decodes RESI there. Its result
+    /// comes back whatever became of the solves.
+    pub fn apply_targets_beside<R: Send>(
+        &self,
+        p: &[f64],
+        k: usize,
+        helper_first: impl FnOnce() -> R + Send,
+    ) -> (Result<Vec<f64>>, R) {
+        self.targets(p, k, |_| 0.0, helper_first)
+    }
+
+    fn targets<R: Send>(
+        &self,
+        p: &[f64],
+        k: usize,
+        base: impl Fn(usize) -> f64 + Sync,
+        helper_first: impl FnOnce() -> R + Send,
+    ) -> (Result<Vec<f64>>, R) {
+        let (n, m) = (self.q.n, self.handles.len());
+        if let Err(e) = self.check_columns(p, 3 * k) {
+            return (Err(e), helper_first());
+        }
+        let mut t = vec![0.0f64; k * n * 3];
+        // One slab a target; a block holds whole targets, so each lock is taken by one thread.
+        let slabs: Vec<Mutex<&mut [f64]>> = t.chunks_mut((n * 3).max(1)).map(Mutex::new).collect();
+        let (solved, r) = factor_and_solve(
+            &self.symbolic,
+            (&self.uu_ptr, &self.uu_idx, &self.uu_val),
+            parallelism(n),
+            (3 * k, 3),
+            |start, nb, rhs| self.fill_displaced(p, start, nb, rhs),
+            |start, nb, rhs| {
+                let mut mine: Vec<_> = slabs[start / 3..(start + nb) / 3]
+                    .iter()
+                    .map(lock)
+                    .collect();
+                // In tiles of vertices, so the tile's rows of the solution stay in cache while
+                // every target of the block takes its three columns from them.
+                for tile in (0..n).step_by(TAKE_TILE) {
+                    for (g, slab) in mine.iter_mut().enumerate() {
+                        let (j, c) = (start / 3 + g, start + 3 * g);
+                        for i in tile..(tile + TAKE_TILE).min(n) {
+                            let v = match self.role[i] {
+                                Role::Free => {
+                                    let row = &rhs.row(self.free[i] as usize)[3 * g..3 * g + 3];
+                                    [row[0], row[1], row[2]]
+                                }
+                                Role::Handle(h) => {
+                                    let at = |a: usize| p[(c + a) * m + h as usize];
+                                    [at(0), at(1), at(2)]
+                                }
+                                Role::Fixed => [0.0; 3],
+                            };
+                            for (a, v) in v.into_iter().enumerate() {
+                                slab[i * 3 + a] = v + base((j * n + i) * 3 + a);
+                            }
+                        }
+                    }
+                }
+            },
+            helper_first,
+        );
+        drop(slabs);
+        (solved.map(|()| t), r)
+    }
+
+    fn check_columns(&self, p: &[f64], cols: usize) -> Result<()> {
         let m = self.handles.len();
         if p.len() != m * cols {
             return Err(Error::InvalidArgument(format!(
@@ -384,37 +493,25 @@ impl ConstrainedSolver {
                 p.len()
             )));
         }
-        let n = self.q.n;
-        self.solve_blocks(
-            cols,
-            |start, nb, rhs| {
-                for jc in 0..nb {
-                    let pc = &p[(start + jc) * m..(start + jc + 1) * m];
-                    for (k, &pk) in pc.iter().enumerate() {
-                        if pk != 0.0 {
-                            self.subtract_column(self.handles[k] as usize, pk, jc, rhs);
-                        }
-                    }
-                }
-            },
-            |start, nb, rhs| {
-                // Column by column: the solution is column-major, and the decoder's targets
-                // take a column as one strided run (vertex-major order scattered every value
-                // over the block's targets: 12 % of an open's cycles).
-                for jc in 0..nb {
-                    let col = rhs.col(jc);
-                    let pc = &p[(start + jc) * m..(start + jc + 1) * m];
-                    for i in 0..n {
-                        let x = match self.role[i] {
-                            Role::Free => col[self.free[i] as usize],
-                            Role::Handle(k) => pc[k as usize],
-                            Role::Fixed => 0.0,
-                        };
-                        put(i, start + jc, x);
-                    }
-                }
-            },
-        )
+        Ok(())
+    }
+
+    /// Right-hand sides of parameter columns `start .. start + nb`: `−Q_UH p`, handle by
+    /// handle, each handle's neighbours' rows updated for all the block's columns at once
+    /// (column by column, the rows' scattered writes cost more than the solve's setup).
+    fn fill_displaced(&self, p: &[f64], start: usize, nb: usize, rhs: &mut Rhs<'_>) {
+        let m = self.handles.len();
+        let mut ph = vec![0.0f64; nb];
+        for (k, &h) in self.handles.iter().enumerate() {
+            let mut any = false;
+            for (jc, x) in ph.iter_mut().enumerate() {
+                *x = p[(start + jc) * m + k];
+                any |= *x != 0.0;
+            }
+            if any {
+                self.subtract_row(h as usize, &ph, rhs);
+            }
+        }
     }
 
     /// The basis `B` (n × m), column k the response to a unit displacement of handle k.
@@ -423,37 +520,48 @@ impl ConstrainedSolver {
     /// As [`ConstrainedSolver::apply`].
     pub fn basis(&self) -> Result<Basis> {
         let (n, m) = (self.q.n, self.handles.len());
-        let mut out = vec![0.0f64; n * m];
+        let out = Mutex::new(vec![0.0f64; n * m]);
         self.solve_blocks(
             m,
+            1,
             |start, nb, rhs| {
+                let mut ph = vec![0.0f64; nb];
                 for jc in 0..nb {
-                    self.subtract_column(self.handles[start + jc] as usize, 1.0, jc, rhs);
+                    ph[jc] = 1.0;
+                    self.subtract_row(self.handles[start + jc] as usize, &ph, rhs);
+                    ph[jc] = 0.0;
                 }
             },
             |start, nb, rhs| {
+                let mut out = lock(&out);
                 for i in 0..n {
                     let row = &mut out[i * m + start..i * m + start + nb];
-                    for (jc, x) in row.iter_mut().enumerate() {
-                        *x = match self.role[i] {
-                            Role::Free => rhs[(self.free[i] as usize, jc)],
-                            Role::Handle(k) => f64::from(k as usize == start + jc),
-                            Role::Fixed => 0.0,
-                        };
+                    match self.role[i] {
+                        Role::Free => row.copy_from_slice(rhs.row(self.free[i] as usize)),
+                        Role::Handle(k) => {
+                            for (jc, x) in row.iter_mut().enumerate() {
+                                *x = f64::from(k as usize == start + jc);
+                            }
+                        }
+                        Role::Fixed => row.fill(0.0),
                     }
                 }
             },
         )?;
+        let out = out.into_inner().unwrap_or_else(|e| e.into_inner());
         Ok(Basis::from_row_major(n, m, out))
     }
 
-    /// `rhs[:, jc] −= Q[U, h] · x`: handle h displaced by x pushes on its free neighbours.
-    fn subtract_column(&self, h: usize, x: f64, jc: usize, rhs: &mut Mat<f64>) {
+    /// `rhs[i, :] −= Q[i, h] · x` for h's free neighbours i: handle h displaced by `x` (one
+    /// value a column of the block) pushes on them.
+    fn subtract_row(&self, h: usize, x: &[f64], rhs: &mut Rhs<'_>) {
         let (ci, vi) = self.q.row(h);
         for (&i, &v) in ci.iter().zip(vi) {
             let fi = self.free[i as usize];
             if fi != u32::MAX {
-                rhs[(fi as usize, jc)] -= v * x;
+                for (r, x) in rhs.row_mut(fi as usize).iter_mut().zip(x) {
+                    *r -= v * x;
+                }
             }
         }
     }
@@ -464,33 +572,123 @@ impl ConstrainedSolver {
     fn solve_blocks(
         &self,
         total: usize,
-        fill: impl Fn(usize, usize, &mut Mat<f64>) + Sync,
-        take: impl FnMut(usize, usize, &Mat<f64>),
+        align: usize,
+        fill: impl Fn(usize, usize, &mut Rhs<'_>) + Sync,
+        take: impl Fn(usize, usize, &Rhs<'_>) + Sync,
     ) -> Result<()> {
         factor_and_solve(
             &self.symbolic,
             (&self.uu_ptr, &self.uu_idx, &self.uu_val),
             parallelism(self.q.n),
-            total,
+            (total, align),
             fill,
             take,
+            || (),
         )
+        .0
     }
 }
 
+/// The symbolic analysis of a lower-triangle pattern: AMD ordering, then faer's choice of a
+/// supernodal or simplicial factor (the solves read either).
+fn analyse(sym: SymbolicSparseColMatRef<'_, usize>) -> Result<SymbolicCholesky<usize>> {
+    factorize_symbolic_cholesky(sym, Side::Lower, Default::default(), Default::default())
+        .map_err(|e| Error::Solver(format!("symbolic analysis failed: {e:?}")))
+}
+
+/// Blocks of right-hand sides per solving thread: enough that a thread which joins late
+/// (the decoder's, once it has decoded RESI) still finds work, few enough that the factor
+/// is not streamed through the cache many more times.
+const BLOCKS_PER_THREAD: usize = 3;
+
 /// Factorises the matrix `pattern` (compressed columns, both triangles) under `symbolic` and
-/// solves `total` right-hand sides in blocks: `fill` writes a block, `take` reads its
-/// solution, in block order. With the `parallel` feature the blocks are spread over the
-/// machine's cores (each block's solve is independent).
-fn factor_and_solve(
+/// solves `total` right-hand sides in blocks of a multiple of `align` columns: `fill` writes a
+/// block, `take` reads its solution (rows in the matrix's numbering for both), each block
+/// filled, solved and taken by one thread. With the `parallel` feature the blocks are shared
+/// by the machine's cores (at most 8); one of the threads first runs `helper_first`, so work
+/// that the solves do not need can run beside the factorisation, and its result is returned
+/// whatever became of the solves.
+fn factor_and_solve<R: Send>(
     symbolic: &SymbolicCholesky<usize>,
     pattern: (&[usize], &[usize], &[f64]),
     par: Par,
-    total: usize,
-    fill: impl Fn(usize, usize, &mut Mat<f64>) + Sync,
-    mut take: impl FnMut(usize, usize, &Mat<f64>),
-) -> Result<()> {
-    let (ptr, idx, val) = pattern;
+    (total, align): (usize, usize),
+    fill: impl Fn(usize, usize, &mut Rhs<'_>) + Sync,
+    take: impl Fn(usize, usize, &Rhs<'_>) + Sync,
+    helper_first: impl FnOnce() -> R + Send,
+) -> (Result<()>, R) {
+    let lval = match factorize(symbolic, pattern, par) {
+        Ok(v) => v,
+        Err(e) => return (Err(e), helper_first()),
+    };
+    let llt = match symbolic.raw() {
+        SymbolicCholeskyRaw::Supernodal(sn) => Factor::Supernodal(SupernodalLltRef::new(sn, &lval)),
+        SymbolicCholeskyRaw::Simplicial(sm) => Factor::Simplicial {
+            ptr: sm.col_ptr(),
+            rows: sm.row_idx(),
+            values: &lval,
+        },
+    };
+    let nu = pattern.0.len() - 1;
+    // AMD's permutation: matrix row r is factor row inv[r].
+    let inv: Vec<usize> = match symbolic.perm() {
+        Some(p) => p.arrays().1.to_vec(),
+        None => (0..nu).collect(),
+    };
+    let threads = solve_threads(total);
+    let align = align.max(1);
+    let block = RHS_BLOCK
+        .min(total.div_ceil(threads * BLOCKS_PER_THREAD).max(1))
+        .next_multiple_of(align);
+    let count = total.div_ceil(block);
+    let next = AtomicUsize::new(0);
+    // A thread's loop over the blocks left, in one buffer (a fresh one a block paid its
+    // page faults again: 13 ms for ICT-FaceKit's 83 columns).
+    let work = || {
+        let mut rhs = Rhs::zeros(&inv, block);
+        loop {
+            let b = next.fetch_add(1, Ordering::Relaxed);
+            if b >= count {
+                break;
+            }
+            let (start, cols) = (b * block, block.min(total - b * block));
+            rhs.reset(cols);
+            fill(start, cols, &mut rhs);
+            triangular::solve_llt(llt, rhs.factor_rows(), cols);
+            take(start, cols, &rhs);
+        }
+    };
+    if threads == 1 {
+        work();
+        return (Ok(()), helper_first());
+    }
+    std::thread::scope(|sc| {
+        let helper = sc.spawn(|| {
+            let r = helper_first();
+            work();
+            r
+        });
+        let others: Vec<_> = (2..threads).map(|_| sc.spawn(work)).collect();
+        work();
+        let solved = others.into_iter().try_for_each(|h| {
+            h.join()
+                .map_err(|_| Error::Solver("a solver thread panicked".into()))
+        });
+        match helper.join() {
+            Ok(r) => (solved, r),
+            // The helper's own work panicked: that panic is the caller's, as it would be
+            // without threads.
+            Err(p) => std::panic::resume_unwind(p),
+        }
+    })
+}
+
+/// The numeric Cholesky factorisation: the factor's values under `symbolic`.
+fn factorize(
+    symbolic: &SymbolicCholesky<usize>,
+    (ptr, idx, val): (&[usize], &[usize], &[f64]),
+    par: Par,
+) -> Result<Vec<f64>> {
     let nu = ptr.len() - 1;
     let sym = SymbolicSparseColMatRef::new_checked(nu, nu, ptr, None, idx);
     let k = SparseColMatRef::new(sym, val);
@@ -498,7 +696,7 @@ fn factor_and_solve(
     let req = symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default());
     let mut buf = MemBuffer::try_new(req)
         .map_err(|_| Error::Solver("out of memory for the factorisation".into()))?;
-    let llt = symbolic
+    symbolic
         .factorize_numeric_llt(
             &mut lval,
             k,
@@ -509,45 +707,12 @@ fn factor_and_solve(
             Default::default(),
         )
         .map_err(|e| Error::Solver(format!("Q_UU is not positive definite: {e:?}")))?;
-    let threads = solve_threads(total);
-    let block = RHS_BLOCK.min(total.div_ceil(threads).max(1));
-    let blocks: Vec<(usize, usize)> = (0..total)
-        .step_by(block)
-        .map(|s| (s, block.min(total - s)))
-        .collect();
-    // One block, solved with its own scratch.
-    let solve = |start: usize, cols: usize| -> Result<Mat<f64>> {
-        let sreq = symbolic.solve_in_place_scratch::<f64>(cols, Par::Seq);
-        let mut sbuf = MemBuffer::try_new(sreq)
-            .map_err(|_| Error::Solver("out of memory for the solves".into()))?;
-        let mut rhs = Mat::<f64>::zeros(nu, cols);
-        fill(start, cols, &mut rhs);
-        llt.solve_in_place_with_conj(Conj::No, rhs.as_mut(), Par::Seq, MemStack::new(&mut sbuf));
-        Ok(rhs)
-    };
-    // Rounds of one block per thread: at most `threads` blocks are held at once.
-    for round in blocks.chunks(threads) {
-        let solved: Vec<Result<Mat<f64>>> = if round.len() > 1 {
-            std::thread::scope(|sc| {
-                let hs: Vec<_> = round
-                    .iter()
-                    .map(|&(start, cols)| sc.spawn(move || solve(start, cols)))
-                    .collect();
-                hs.into_iter()
-                    .map(|h| {
-                        h.join()
-                            .map_err(|_| Error::Solver("a solver thread panicked".into()))?
-                    })
-                    .collect()
-            })
-        } else {
-            round.iter().map(|&(s, c)| solve(s, c)).collect()
-        };
-        for (&(start, cols), rhs) in round.iter().zip(solved) {
-            take(start, cols, &rhs?);
-        }
-    }
-    Ok(())
+    Ok(lval)
+}
+
+/// A poisoned lock's data is still whole here: each writer fills its own rows or slab.
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 /// Threads for `total` independent right-hand sides: with the `parallel` feature, the cores
