@@ -596,10 +596,11 @@ fn analyse(sym: SymbolicSparseColMatRef<'_, usize>) -> Result<SymbolicCholesky<u
         .map_err(|e| Error::Solver(format!("symbolic analysis failed: {e:?}")))
 }
 
-/// Blocks of right-hand sides per solving thread: enough that a thread which joins late
-/// (the decoder's, once it has decoded RESI) still finds work, few enough that the factor
-/// is not streamed through the cache many more times.
-const BLOCKS_PER_THREAD: usize = 3;
+/// Blocks of right-hand sides per solving thread. Each block streams the factor through the
+/// cache twice, so fewer are cheaper; a thread that joins late (the decoder's, once it has
+/// decoded RESI) takes whatever block is left. On ICT-FaceKit's open 1 measured 0.22 s
+/// against 0.23 s for 3 and 0.25 s for 6 (best of 7 fresh processes each).
+const BLOCKS_PER_THREAD: usize = 1;
 
 /// Factorises the matrix `pattern` (compressed columns, both triangles) under `symbolic` and
 /// solves `total` right-hand sides in blocks of a multiple of `align` columns: `fill` writes a

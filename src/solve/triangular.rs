@@ -152,16 +152,38 @@ impl<'a> Factor<'a> {
 /// Solves `L Lᵀ X = B` in place for the factor `l`, `x` holding B row-major in the factor's
 /// (permuted) numbering with `k` values a row.
 pub fn solve_llt(l: Factor<'_>, x: &mut [f64], k: usize) {
-    let count = l.count();
-    for s in 0..count {
-        forward(&l.node(s), x, k);
-    }
-    for s in (0..count).rev() {
-        backward(&l.node(s), x, k);
+    pulp::Arch::new().dispatch(Solve { l, x, k });
+}
+
+/// The solve as pulp dispatches it: `with_simd` is compiled once per instruction set and
+/// called for the widest the CPU reports (checked at run time), and everything it calls is
+/// inlined into it, so the updates' plain loops are vectorised 4 lanes wide with AVX2
+/// instead of SSE2's 2. Multiplies and adds stay separate operations, so every machine
+/// rounds alike.
+struct Solve<'a, 'x> {
+    l: Factor<'a>,
+    x: &'x mut [f64],
+    k: usize,
+}
+
+impl pulp::WithSimd for Solve<'_, '_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) {
+        let Solve { l, x, k } = self;
+        let count = l.count();
+        for s in 0..count {
+            forward(&l.node(s), x, k);
+        }
+        for s in (0..count).rev() {
+            backward(&l.node(s), x, k);
+        }
     }
 }
 
 /// `L y = b` for one supernode's columns, then their contribution to the rows below.
+#[inline(always)]
 fn forward(nd: &Node<'_>, x: &mut [f64], k: usize) {
     let (w, rows) = (nd.width, nd.width + nd.pattern.len());
     let col = |c: usize| &nd.values[c * rows..(c + 1) * rows];
@@ -204,6 +226,7 @@ fn forward(nd: &Node<'_>, x: &mut [f64], k: usize) {
 }
 
 /// `Lᵀ x = y` for one supernode's columns, the rows below already solved.
+#[inline(always)]
 fn backward(nd: &Node<'_>, x: &mut [f64], k: usize) {
     let (w, rows) = (nd.width, nd.width + nd.pattern.len());
     let col = |c: usize| &nd.values[c * rows..(c + 1) * rows];
