@@ -25,7 +25,7 @@ use faer::{Par, Side};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use triangular::Factor;
-pub use triangular::Rhs;
+use triangular::Rhs;
 
 mod triangular;
 
@@ -138,7 +138,7 @@ fn parallelism(n: usize) -> Par {
 /// Columns solved together; bounds the dense right-hand side to `n × 256` f64.
 const RHS_BLOCK: usize = 256;
 
-/// Vertices whose solved values [`ConstrainedSolver::apply_each`] hands out column by column.
+/// Vertices whose solved values [`ConstrainedSolver::apply_targets`] writes out column by column.
 const TAKE_TILE: usize = 64;
 
 impl BasisSolver {
@@ -735,4 +735,103 @@ fn solve_threads(total: usize) -> usize {
 /// As [`BasisSolver::new`] and [`BasisSolver::basis`].
 pub fn build_basis(surface: &Surface, energy: Energy, c: &Constraints) -> Result<Basis> {
     BasisSolver::new(surface, energy)?.basis(surface, c)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::operator::MassKind;
+
+    /// A bumpy `k × k` grid, so the energy's rows differ and the factor has wide supernodes.
+    fn grid(k: u32) -> Surface {
+        let mut positions = Vec::new();
+        for r in 0..k {
+            for c in 0..k {
+                let (x, y) = (f64::from(c), f64::from(r));
+                positions.push([x, y, 0.3 * (0.7 * x).sin() * (0.4 * y).cos()]);
+            }
+        }
+        let mut triangles = Vec::new();
+        for r in 0..k - 1 {
+            for c in 0..k - 1 {
+                let v = r * k + c;
+                triangles.push([v, v + 1, v + k]);
+                triangles.push([v + 1, v + k + 1, v + k]);
+            }
+        }
+        let n = positions.len() as u32;
+        Surface {
+            positions,
+            triangles,
+            file_to_welded: (0..n).collect(),
+            welded_to_file: (0..n).collect(),
+            warnings: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn solves_satisfy_the_constrained_equations_and_layouts_agree() {
+        let s = grid(24);
+        let n = s.vertex_count();
+        let energy = Energy {
+            ks: 0.5,
+            kb: 1.0,
+            mass: MassKind::Voronoi,
+        };
+        let c = Constraints {
+            handles: vec![30, 101, 250, 333, 410, 477, 520],
+            fixed: (0..24).collect(),
+        };
+        let solver = ConstrainedSolver::new(&s, energy, &c).unwrap();
+        let (m, k) = (c.handles.len(), 9);
+        let p: Vec<f64> = (0..3 * k * m)
+            .map(|i| ((i * 37 % 101) as f64 - 50.0) / 25.0)
+            .collect();
+        let x = solver.apply(&p, 3 * k).unwrap();
+        // Row i of Q · x is 0 at every free vertex (the energy's stationarity, eq. 5), and x
+        // is p on handles and 0 on fixed vertices.
+        let q = energy_matrix(&s, energy);
+        let role = c.roles(&s).unwrap();
+        let scale = q.val.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        for col in 0..3 * k {
+            for i in 0..n {
+                let (ci, vi) = q.row(i);
+                let r: f64 = ci
+                    .iter()
+                    .zip(vi)
+                    .map(|(&j, &v)| v * x[j as usize * 3 * k + col])
+                    .sum();
+                match role[i] {
+                    Role::Free => assert!(r.abs() <= 1e-9 * scale, "row {i} col {col}: {r}"),
+                    Role::Handle(h) => assert_eq!(x[i * 3 * k + col], p[col * m + h as usize]),
+                    Role::Fixed => assert_eq!(x[i * 3 * k + col], 0.0),
+                }
+            }
+        }
+        // Target-major with a base added, and beside a helper: the same values.
+        let base = |j: usize| j as f64 * 1e-3;
+        let t = solver.apply_targets(&p, k, base).unwrap();
+        let (t2, helped) = solver.apply_targets_beside(&p, k, || 42);
+        let t2 = t2.unwrap();
+        assert_eq!(helped, 42);
+        for j in 0..k {
+            for i in 0..n {
+                for a in 0..3 {
+                    let at = (j * n + i) * 3 + a;
+                    let v = x[i * 3 * k + 3 * j + a];
+                    assert_eq!(t2[at], v);
+                    assert_eq!(t[at], v + base(at));
+                }
+            }
+        }
+        // The basis: column h is the response to handle h alone.
+        let b = solver.basis().unwrap();
+        let unit: Vec<f64> = (0..m * m).map(|i| f64::from(i % (m + 1) == 0)).collect();
+        let xb = solver.apply(&unit, m).unwrap();
+        for i in 0..n {
+            for h in 0..m {
+                assert!((b.data()[i * m + h] - xb[i * m + h]).abs() <= 1e-12);
+            }
+        }
+    }
 }

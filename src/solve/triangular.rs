@@ -38,11 +38,6 @@ impl<'p> Rhs<'p> {
         self.data.fill(0.0);
     }
 
-    /// Values a row.
-    pub fn cols(&self) -> usize {
-        self.cols
-    }
-
     /// Matrix row `r`'s values.
     pub fn row(&self, r: usize) -> &[f64] {
         let f = self.at[r];
