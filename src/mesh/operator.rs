@@ -94,36 +94,22 @@ impl SymSparse {
 
     /// `self · diag(d) · self`, the product used for `L M⁻¹ L`.
     pub fn sandwich(&self, d: &[f64]) -> SymSparse {
-        let n = self.n;
-        let mut ptr = vec![0usize; n + 1];
-        let mut idx = Vec::new();
-        let mut val = Vec::new();
-        let mut acc = vec![0.0f64; n];
-        let mut mark = vec![usize::MAX; n];
-        let mut cols: Vec<u32> = Vec::new();
-        for i in 0..n {
-            cols.clear();
-            let (ci, vi) = self.row(i);
-            for (&j, &lij) in ci.iter().zip(vi) {
-                let w = lij * d[j as usize];
-                let (cj, vj) = self.row(j as usize);
-                for (&k, &ljk) in cj.iter().zip(vj) {
-                    if mark[k as usize] != i {
-                        mark[k as usize] = i;
-                        acc[k as usize] = 0.0;
-                        cols.push(k);
-                    }
-                    acc[k as usize] += w * ljk;
-                }
-            }
-            cols.sort_unstable();
-            for &k in &cols {
+        let mut ptr = Vec::with_capacity(self.n + 1);
+        ptr.push(0);
+        let (mut idx, mut val) = (Vec::new(), Vec::new());
+        self.sandwich_rows(d, |_, cols, acc| {
+            for &k in cols {
                 idx.push(k);
                 val.push(acc[k as usize]);
             }
-            ptr[i + 1] = idx.len();
+            ptr.push(idx.len());
+        });
+        SymSparse {
+            n: self.n,
+            ptr,
+            idx,
+            val,
         }
-        SymSparse { n, ptr, idx, val }
     }
 
     /// `a·self + b·(self · diag(d) · self)`, the same values as
@@ -132,37 +118,19 @@ impl SymSparse {
     /// a decoder's open. `self` must store every diagonal entry, so its pattern lies within
     /// the product's.
     pub fn plus_sandwich(&self, a: f64, d: &[f64], b: f64) -> SymSparse {
-        let n = self.n;
         let len = |j: u32| self.ptr[j as usize + 1] - self.ptr[j as usize];
         // At most Σ_i Σ_{j ∈ row i} |row j| entries; reserved untouched, so not paid for.
-        let bound: usize = (0..n)
+        let bound: usize = (0..self.n)
             .map(|i| self.row(i).0.iter().map(|&j| len(j)).sum::<usize>())
             .sum();
-        let mut ptr = Vec::with_capacity(n + 1);
+        let mut ptr = Vec::with_capacity(self.n + 1);
         ptr.push(0);
         let mut idx = Vec::with_capacity(bound);
         let mut val = Vec::with_capacity(bound);
-        let mut acc = vec![0.0f64; n];
-        let mut mark = vec![usize::MAX; n];
-        let mut cols: Vec<u32> = Vec::new();
-        for i in 0..n {
-            cols.clear();
+        self.sandwich_rows(d, |i, cols, acc| {
             let (ci, vi) = self.row(i);
-            for (&j, &lij) in ci.iter().zip(vi) {
-                let w = lij * d[j as usize];
-                let (cj, vj) = self.row(j as usize);
-                for (&k, &ljk) in cj.iter().zip(vj) {
-                    if mark[k as usize] != i {
-                        mark[k as usize] = i;
-                        acc[k as usize] = 0.0;
-                        cols.push(k);
-                    }
-                    acc[k as usize] += w * ljk;
-                }
-            }
-            cols.sort_unstable();
             let mut p = 0;
-            for &k in &cols {
+            for &k in cols {
                 let y = acc[k as usize];
                 idx.push(k);
                 if ci.get(p) == Some(&k) {
@@ -173,8 +141,40 @@ impl SymSparse {
                 }
             }
             ptr.push(idx.len());
+        });
+        SymSparse {
+            n: self.n,
+            ptr,
+            idx,
+            val,
         }
-        SymSparse { n, ptr, idx, val }
+    }
+
+    /// Row by row, the columns of `self · diag(d) · self` (sorted) and their values (in an
+    /// accumulator indexed by column), handed to `emit(i, cols, acc)`.
+    fn sandwich_rows(&self, d: &[f64], mut emit: impl FnMut(usize, &[u32], &[f64])) {
+        let n = self.n;
+        let mut acc = vec![0.0f64; n];
+        let mut mark = vec![usize::MAX; n];
+        let mut cols: Vec<u32> = Vec::new();
+        for i in 0..n {
+            cols.clear();
+            let (ci, vi) = self.row(i);
+            for (&j, &lij) in ci.iter().zip(vi) {
+                let w = lij * d[j as usize];
+                let (cj, vj) = self.row(j as usize);
+                for (&k, &ljk) in cj.iter().zip(vj) {
+                    if mark[k as usize] != i {
+                        mark[k as usize] = i;
+                        acc[k as usize] = 0.0;
+                        cols.push(k);
+                    }
+                    acc[k as usize] += w * ljk;
+                }
+            }
+            cols.sort_unstable();
+            emit(i, &cols, &acc);
+        }
     }
 
     /// `a·self + b·other` over the union of patterns (a merge of sorted rows).

@@ -383,19 +383,7 @@ impl ConstrainedSolver {
             1,
             |start, nb, rhs| self.fill_displaced(p, start, nb, rhs),
             |start, nb, rhs| {
-                let mut out = lock(&out);
-                for i in 0..n {
-                    let row = &mut out[i * cols + start..i * cols + start + nb];
-                    match self.role[i] {
-                        Role::Free => row.copy_from_slice(rhs.row(self.free[i] as usize)),
-                        Role::Handle(k) => {
-                            for (jc, x) in row.iter_mut().enumerate() {
-                                *x = p[(start + jc) * m + k as usize];
-                            }
-                        }
-                        Role::Fixed => row.fill(0.0),
-                    }
-                }
+                self.write_rows(&out, (cols, start, nb), rhs, |k, c| p[c * m + k]);
             },
         )?;
         Ok(out.into_inner().unwrap_or_else(|e| e.into_inner()))
@@ -533,23 +521,35 @@ impl ConstrainedSolver {
                 }
             },
             |start, nb, rhs| {
-                let mut out = lock(&out);
-                for i in 0..n {
-                    let row = &mut out[i * m + start..i * m + start + nb];
-                    match self.role[i] {
-                        Role::Free => row.copy_from_slice(rhs.row(self.free[i] as usize)),
-                        Role::Handle(k) => {
-                            for (jc, x) in row.iter_mut().enumerate() {
-                                *x = f64::from(k as usize == start + jc);
-                            }
-                        }
-                        Role::Fixed => row.fill(0.0),
-                    }
-                }
+                self.write_rows(&out, (m, start, nb), rhs, |k, c| f64::from(k == c));
             },
         )?;
         let out = out.into_inner().unwrap_or_else(|e| e.into_inner());
         Ok(Basis::from_row_major(n, m, out))
+    }
+
+    /// Columns `start .. start + nb` of a row-major n × `width` output from a solved block:
+    /// free rows from the solution, handle k's row `handle(k, column)`, fixed rows 0.
+    fn write_rows(
+        &self,
+        out: &Mutex<Vec<f64>>,
+        (width, start, nb): (usize, usize, usize),
+        rhs: &Rhs<'_>,
+        handle: impl Fn(usize, usize) -> f64,
+    ) {
+        let mut out = lock(out);
+        for i in 0..self.q.n {
+            let row = &mut out[i * width + start..i * width + start + nb];
+            match self.role[i] {
+                Role::Free => row.copy_from_slice(rhs.row(self.free[i] as usize)),
+                Role::Handle(k) => {
+                    for (jc, x) in row.iter_mut().enumerate() {
+                        *x = handle(k as usize, start + jc);
+                    }
+                }
+                Role::Fixed => row.fill(0.0),
+            }
+        }
     }
 
     /// `rhs[i, :] −= Q[i, h] · x` for h's free neighbours i: handle h displaced by `x` (one
@@ -666,19 +666,20 @@ fn factor_and_solve<R: Send>(
     std::thread::scope(|sc| {
         let helper = sc.spawn(|| {
             let r = helper_first();
-            work();
-            r
+            // The solves' panic (a bug) is an error like the other threads'; `helper_first`'s
+            // own is the caller's, as it would be without threads.
+            let solved = std::panic::catch_unwind(std::panic::AssertUnwindSafe(work));
+            (r, solved.is_ok())
         });
         let others: Vec<_> = (2..threads).map(|_| sc.spawn(work)).collect();
         work();
-        let solved = others.into_iter().try_for_each(|h| {
-            h.join()
-                .map_err(|_| Error::Solver("a solver thread panicked".into()))
-        });
+        let panicked = || Error::Solver("a solver thread panicked".into());
+        let solved = others
+            .into_iter()
+            .try_for_each(|h| h.join().map_err(|_| panicked()));
         match helper.join() {
-            Ok(r) => (solved, r),
-            // The helper's own work panicked: that panic is the caller's, as it would be
-            // without threads.
+            Ok((r, true)) => (solved, r),
+            Ok((r, false)) => (Err(panicked()), r),
             Err(p) => std::panic::resume_unwind(p),
         }
     })
