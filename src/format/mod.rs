@@ -287,7 +287,7 @@ impl FileModel {
         // Sections are decoded in the file's numbering, the residual written straight into
         // the new one; the numbering is in no equation, only in the factorisation's rounding.
         let new_of_old = output_order(&mesh.map, n);
-        let (order, parent) = traversal_order(n, &mesh.triangles);
+        let (mut order, parent) = traversal_order(n, &mesh.triangles);
         let q = rest::read(need(b"REST")?, n, &mesh.triangles, &order, &parent)?;
         let (handles, fixed) = ctrl::read(need(b"CTRL")?, n, m, h.fixed_count)?;
         let basis = match (h.basis_kind, find(b"BASS")) {
@@ -318,7 +318,8 @@ impl FileModel {
                     mode: h.mode,
                     cols,
                     triangles: mesh.triangles.clone(),
-                    order: order.clone(),
+                    // The order is not needed again; the renumbering is, below.
+                    order: std::mem::take(&mut order),
                     new_of_old: new_of_old.clone(),
                 }),
             ),
@@ -343,20 +344,6 @@ impl FileModel {
             Some(s) => text::read_clips(s, fc)?,
             None => Vec::new(),
         };
-        // Every dequantised value must be finite and at most 2^64 in magnitude (spec §1), so
-        // no reconstruction overflows: a huge step times a large integer is refused here.
-        let bounded = |what: &str, q: &[i64], step: f64, offset: f64| -> Result<()> {
-            let big = q.iter().map(|x| x.unsigned_abs()).max().unwrap_or(0) as f64;
-            let v = offset.abs() + big * step;
-            if !(v.is_finite() && v <= MAX_VALUE) {
-                return Err(Error::format(
-                    0,
-                    FormatErrorKind::IntegerRange,
-                    format!("{what}: dequantised values reach {v:e}, beyond 2^64"),
-                ));
-            }
-            Ok(())
-        };
         let omax = mesh.origin.iter().fold(0.0f64, |a, o| a.max(o.abs()));
         bounded("MESH/REST positions", &q, mesh.step, omax)?;
         bounded("PARM", &params.q, params.step, 0.0)?;
@@ -364,7 +351,7 @@ impl FileModel {
             bounded("TRAK weights", &w.q, w.step, 0.0)?;
         }
         if let Some(r) = &residual {
-            bounded_residual(r)?;
+            bounded("RESI", &r.q, r.step, 0.0)?;
         }
         if let Some(b) = &basis {
             bounded("BASS", &b.q, b.step, 0.0)?;
@@ -441,20 +428,22 @@ impl PendingResidual {
             &self.order,
             &self.new_of_old,
         )?;
-        bounded_residual(&r)?;
+        bounded("RESI", &r.q, r.step, 0.0)?;
         Ok(r)
     }
 }
 
-/// Every dequantised value must be finite and at most 2^64 in magnitude (spec §1).
-fn bounded_residual(r: &Quantised) -> Result<()> {
-    let big = r.q.iter().map(|x| x.unsigned_abs()).max().unwrap_or(0) as f64;
-    let v = big * r.step;
+/// Every dequantised value must be finite and at most 2^64 in magnitude (spec §1), so no
+/// reconstruction overflows: a huge step times a large integer is refused here. `offset` is
+/// added to every value (the positions' origin).
+fn bounded(what: &str, q: &[i64], step: f64, offset: f64) -> Result<()> {
+    let big = q.iter().map(|x| x.unsigned_abs()).max().unwrap_or(0) as f64;
+    let v = offset.abs() + big * step;
     if !(v.is_finite() && v <= MAX_VALUE) {
         return Err(Error::format(
             0,
             FormatErrorKind::IntegerRange,
-            format!("RESI: dequantised values reach {v:e}, beyond 2^64"),
+            format!("{what}: dequantised values reach {v:e}, beyond 2^64"),
         ));
     }
     Ok(())

@@ -328,52 +328,24 @@ pub fn cotangent_laplacian(s: &Surface) -> SymSparse {
 /// triangle has one: the basis solver writes the identity into constrained rows through
 /// this pattern), all values 0.
 fn edge_pattern(n: usize, triangles: &[[u32; 3]]) -> SymSparse {
-    let mut ptr = vec![1usize; n + 1];
-    ptr[0] = 0;
-    for t in triangles {
-        for &v in t {
-            ptr[v as usize + 1] += 2;
-        }
-    }
+    // The format's neighbour lists (sorted, an edge once per triangle on it) are the same
+    // counting sort; each row gains its diagonal and loses the repeats.
+    let (start, nb) = crate::format::neighbour_lists(n, triangles);
+    let mut ptr = Vec::with_capacity(n + 1);
+    ptr.push(0);
+    let mut idx = Vec::with_capacity(nb.len() + n);
+    let mut row = Vec::new();
     for i in 0..n {
-        ptr[i + 1] += ptr[i];
-    }
-    let mut raw = vec![0u32; ptr[n]];
-    let mut next = ptr.clone();
-    let mut put = |r: u32, c: u32| {
-        raw[next[r as usize]] = c;
-        next[r as usize] += 1;
-    };
-    for i in 0..n as u32 {
-        put(i, i);
-    }
-    for t in triangles {
-        for k in 0..3 {
-            put(t[k], t[(k + 1) % 3]);
-            put(t[k], t[(k + 2) % 3]);
-        }
-    }
-    let mut out = Vec::with_capacity(n + 1);
-    out.push(0);
-    let mut idx = Vec::with_capacity(raw.len());
-    for i in 0..n {
-        let row = &mut raw[ptr[i]..ptr[i + 1]];
+        row.clear();
+        row.extend_from_slice(&nb[start[i]..start[i + 1]]);
+        row.push(i as u32);
         row.sort_unstable();
-        let first = idx.len();
-        for &c in row.iter() {
-            if idx.len() == first || idx.last() != Some(&c) {
-                idx.push(c);
-            }
-        }
-        out.push(idx.len());
+        row.dedup();
+        idx.extend_from_slice(&row);
+        ptr.push(idx.len());
     }
     let val = vec![0.0; idx.len()];
-    SymSparse {
-        n,
-        ptr: out,
-        idx,
-        val,
-    }
+    SymSparse { n, ptr, idx, val }
 }
 
 /// Diagonal of the lumped mass matrix.

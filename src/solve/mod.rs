@@ -210,12 +210,7 @@ impl BasisSolver {
         let role = c.roles(surface)?;
         let n = self.q.n;
         let m = c.handles.len();
-        if p.len() != m * cols {
-            return Err(Error::InvalidArgument(format!(
-                "{} parameter values for {cols} columns of {m}",
-                p.len()
-            )));
-        }
+        check_columns(p, m, cols)?;
         let out = Mutex::new(vec![0.0f64; n * cols]);
         self.solve_blocks(
             &role,
@@ -376,7 +371,7 @@ impl ConstrainedSolver {
     /// positive definite.
     pub fn apply(&self, p: &[f64], cols: usize) -> Result<Vec<f64>> {
         let (n, m) = (self.q.n, self.handles.len());
-        self.check_columns(p, cols)?;
+        check_columns(p, m, cols)?;
         let out = Mutex::new(vec![0.0f64; n * cols]);
         self.solve_blocks(
             cols,
@@ -426,7 +421,7 @@ impl ConstrainedSolver {
         helper_first: impl FnOnce() -> R + Send,
     ) -> (Result<Vec<f64>>, R) {
         let (n, m) = (self.q.n, self.handles.len());
-        if let Err(e) = self.check_columns(p, 3 * k) {
+        if let Err(e) = check_columns(p, m, 3 * k) {
             return (Err(e), helper_first());
         }
         let mut t = vec![0.0f64; k * n * 3];
@@ -471,17 +466,6 @@ impl ConstrainedSolver {
         );
         drop(slabs);
         (solved.map(|()| t), r)
-    }
-
-    fn check_columns(&self, p: &[f64], cols: usize) -> Result<()> {
-        let m = self.handles.len();
-        if p.len() != m * cols {
-            return Err(Error::InvalidArgument(format!(
-                "{} parameter values for {cols} columns of {m}",
-                p.len()
-            )));
-        }
-        Ok(())
     }
 
     /// Right-hand sides of parameter columns `start .. start + nb`: `−Q_UH p`, handle by
@@ -710,6 +694,17 @@ fn factorize(
         )
         .map_err(|e| Error::Solver(format!("Q_UU is not positive definite: {e:?}")))?;
     Ok(lval)
+}
+
+/// `p` must hold `cols` columns of `m` parameter values.
+fn check_columns(p: &[f64], m: usize, cols: usize) -> Result<()> {
+    if p.len() != m * cols {
+        return Err(Error::InvalidArgument(format!(
+            "{} parameter values for {cols} columns of {m}",
+            p.len()
+        )));
+    }
+    Ok(())
 }
 
 /// A poisoned lock's data is still whole here: each writer fills its own rows or slab.
