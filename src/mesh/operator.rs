@@ -94,22 +94,9 @@ impl SymSparse {
 
     /// `self · diag(d) · self`, the product used for `L M⁻¹ L`.
     pub fn sandwich(&self, d: &[f64]) -> SymSparse {
-        let mut ptr = Vec::with_capacity(self.n + 1);
-        ptr.push(0);
-        let (mut idx, mut val) = (Vec::new(), Vec::new());
-        self.sandwich_rows(d, |_, cols, acc| {
-            for &k in cols {
-                idx.push(k);
-                val.push(acc[k as usize]);
-            }
-            ptr.push(idx.len());
-        });
-        SymSparse {
-            n: self.n,
-            ptr,
-            idx,
-            val,
-        }
+        self.sandwich_with(d, 0, |_, cols, acc, val| {
+            val.extend(cols.iter().map(|&k| acc[k as usize]));
+        })
     }
 
     /// `a·self + b·(self · diag(d) · self)`, the same values as
@@ -123,16 +110,11 @@ impl SymSparse {
         let bound: usize = (0..self.n)
             .map(|i| self.row(i).0.iter().map(|&j| len(j)).sum::<usize>())
             .sum();
-        let mut ptr = Vec::with_capacity(self.n + 1);
-        ptr.push(0);
-        let mut idx = Vec::with_capacity(bound);
-        let mut val = Vec::with_capacity(bound);
-        self.sandwich_rows(d, |i, cols, acc| {
+        self.sandwich_with(d, bound, |i, cols, acc, val| {
             let (ci, vi) = self.row(i);
             let mut p = 0;
             for &k in cols {
                 let y = acc[k as usize];
-                idx.push(k);
                 if ci.get(p) == Some(&k) {
                     val.push(a * vi[p] + b * y);
                     p += 1;
@@ -140,20 +122,23 @@ impl SymSparse {
                     val.push(b * y);
                 }
             }
-            ptr.push(idx.len());
-        });
-        SymSparse {
-            n: self.n,
-            ptr,
-            idx,
-            val,
-        }
+        })
     }
 
-    /// Row by row, the columns of `self · diag(d) · self` (sorted) and their values (in an
-    /// accumulator indexed by column), handed to `emit(i, cols, acc)`.
-    fn sandwich_rows(&self, d: &[f64], mut emit: impl FnMut(usize, &[u32], &[f64])) {
+    /// The pattern of `self · diag(d) · self`, row by row with sorted columns, and the values
+    /// `value(i, cols, acc, val)` pushes for row i, one per column (`acc` holds the product's
+    /// entries, indexed by column). `capacity` entries are reserved.
+    fn sandwich_with(
+        &self,
+        d: &[f64],
+        capacity: usize,
+        mut value: impl FnMut(usize, &[u32], &[f64], &mut Vec<f64>),
+    ) -> SymSparse {
         let n = self.n;
+        let mut ptr = Vec::with_capacity(n + 1);
+        ptr.push(0);
+        let mut idx = Vec::with_capacity(capacity);
+        let mut val = Vec::with_capacity(capacity);
         let mut acc = vec![0.0f64; n];
         let mut mark = vec![usize::MAX; n];
         let mut cols: Vec<u32> = Vec::new();
@@ -173,8 +158,12 @@ impl SymSparse {
                 }
             }
             cols.sort_unstable();
-            emit(i, &cols, &acc);
+            idx.extend_from_slice(&cols);
+            value(i, &cols, &acc, &mut val);
+            ptr.push(idx.len());
         }
+        debug_assert_eq!(idx.len(), val.len());
+        SymSparse { n, ptr, idx, val }
     }
 
     /// `a·self + b·other` over the union of patterns (a merge of sorted rows).
