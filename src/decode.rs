@@ -292,43 +292,61 @@ fn rebuild_basis(model: &FileModel, rest: &[f64], limits: &Limits) -> Result<Bas
 }
 
 /// Expressions mode, implicit basis: `D_j = B P_j + R_j` for every target by 3·K direct
-/// solves ([`crate::solve::ConstrainedSolver::apply`]) instead of m basis columns and a
-/// product; K × welded × 3.
+/// solves ([`crate::solve::ConstrainedSolver::add_targets`]) instead of m basis columns and a
+/// product; K × welded × 3. A residual, if any, is decoded column by column beside the
+/// rebuild (a thread of its own with the `parallel` feature) and added where it belongs, so
+/// its integers are never all held at once.
+///
+/// # Errors
+/// RESI's own error first if it fails (the full parse would have stopped there), then the
+/// rebuild's.
 #[cfg(feature = "solver")]
-fn implicit_targets(model: &FileModel, rest: &[f64], limits: &Limits) -> Result<Vec<f64>> {
-    targets_by_solver(&implicit_solver(model, rest, limits)?, model)
-}
-
-/// `D_j = B P_j + R_j`, K × welded × 3, each value written once as its column is solved.
-#[cfg(feature = "solver")]
-fn targets_by_solver(
-    solver: &crate::solve::ConstrainedSolver,
+fn implicit_targets(
     model: &FileModel,
+    rest: &[f64],
+    limits: &Limits,
+    residual: Option<&PendingResidual>,
 ) -> Result<Vec<f64>> {
-    let (m, k) = (model.handles.len(), model.target_count as usize);
+    let (n, m, k) = (
+        model.welded_count(),
+        model.handles.len(),
+        model.target_count as usize,
+    );
     let p = crate::quant::parameter_columns(&model.params.q, model.params.step, m, k);
-    // The residual has the targets' layout.
-    match &model.residual {
-        Some(r) => solver.apply_targets(&p, k, |j| dequantize(r.q[j], r.step)),
-        None => solver.apply_targets(&p, k, |_| 0.0),
-    }
-}
-
-/// `t += R` for targets laid out as the residual (K × welded × 3), on two threads.
-#[cfg(feature = "parallel")]
-fn add_residual(t: &mut [f64], r: &crate::format::Quantised) {
-    let add = |t: &mut [f64], q: &[i64]| {
-        for (x, &q) in t.iter_mut().zip(q) {
-            *x += dequantize(q, r.step);
-        }
+    let mut targets = vec![0.0f64; k * n * 3];
+    let slabs = crate::solve::Slabs::new(&mut targets, n);
+    // RESI's layout is the targets': column j is target j's welded × 3 values.
+    let decode = || {
+        let Some(r) = residual else { return Ok(()) };
+        let add = |j: usize, q: &[i64], step: f64| {
+            slabs.add(j, |i| [0, 1, 2].map(|a| dequantize(q[3 * i + a], step)));
+        };
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| r.decode_columns(add)))
+            .unwrap_or_else(|_| Err(Error::Solver("the residual's decoding panicked".into())))
     };
-    let half = t.len() / 2;
-    let (ta, tb) = t.split_at_mut(half);
-    let (qa, qb) = r.q.split_at(half.min(r.q.len()));
-    std::thread::scope(|sc| {
-        sc.spawn(|| add(tb, qb));
-        add(ta, qa);
+    // RESI decodes on its own thread while this one assembles and factorises `Q_UU`, then
+    // joins the solves.
+    #[cfg(feature = "parallel")]
+    let (solved, decoded) = std::thread::scope(|sc| {
+        let resi = sc.spawn(decode);
+        let joined = || {
+            resi.join()
+                .unwrap_or_else(|_| Err(Error::Solver("the residual's thread panicked".into())))
+        };
+        match implicit_solver(model, rest, limits) {
+            Ok(solver) => solver.add_targets(&p, k, &slabs, joined),
+            Err(e) => (Err(e), joined()),
+        }
     });
+    #[cfg(not(feature = "parallel"))]
+    let (solved, decoded) = match implicit_solver(model, rest, limits) {
+        Ok(solver) => solver.add_targets(&p, k, &slabs, decode),
+        Err(e) => (Err(e), decode()),
+    };
+    decoded?;
+    solved?;
+    drop(slabs);
+    Ok(targets)
 }
 
 /// Targets kept target-major (K × n × 3, so a blend reads only the targets whose weight is
@@ -382,6 +400,11 @@ pub struct Decoder {
     targets: Vec<f64>,
     /// The bounds it was opened with (a lazy basis rebuild stays within them).
     limits: Limits,
+    /// An implicit expressions file's RESI, still coded: its values are in `targets`, and
+    /// [`Decoder::file_model`] decodes its integers again only if asked.
+    residual_source: Option<PendingResidual>,
+    /// The model with that residual, built on the first call of [`Decoder::file_model`].
+    full_model: std::sync::OnceLock<FileModel>,
 }
 
 impl Decoder {
@@ -398,34 +421,31 @@ impl Decoder {
     /// # Errors
     /// Format, checksum, limit, unsupported-version or solver errors; never panics.
     pub fn with_limits(bytes: &[u8], limits: Limits) -> Result<Decoder> {
-        #[cfg(feature = "parallel")]
-        if let Some(d) = Self::open_overlapped(bytes, &limits)? {
+        #[cfg(feature = "solver")]
+        if let Some(d) = Self::open_deferred(bytes, &limits)? {
             return Ok(d);
         }
         let (model, info) = parse(bytes, &limits)?;
         let rest = rest_positions(&model);
         #[cfg(feature = "solver")]
         if model.mode == Mode::Expressions && model.basis_kind == BasisKind::Implicit {
-            let targets = implicit_targets(&model, &rest, &limits)?;
-            return Ok(Decoder {
-                model,
-                info,
-                rest,
-                limits,
-                basis: std::sync::OnceLock::new(),
-                targets,
-            });
+            let targets = implicit_targets(&model, &rest, &limits, None)?;
+            return Ok(Decoder::with_targets(
+                model, info, rest, limits, targets, None,
+            ));
         }
         let basis = model_basis_within(&model, &rest, &limits)?;
         Self::assemble(model, info, rest, basis, limits)
     }
 
-    /// An implicit-basis file with a residual, opened on two threads: every section but
-    /// RESI is parsed first; then one thread decodes RESI (most of a parse's work) while the
-    /// other assembles and factorises the energy matrix, which do not depend on it, and both
-    /// share the solves. `None` for other files.
-    #[cfg(feature = "parallel")]
-    fn open_overlapped(bytes: &[u8], limits: &Limits) -> Result<Option<Decoder>> {
+    /// An implicit-basis file with a residual: every section but RESI is parsed first, then
+    /// RESI is decoded beside the rebuild (with the `parallel` feature, on a thread of its
+    /// own while the other assembles and factorises the energy matrix, which do not depend
+    /// on it). In expressions mode its columns are added into the targets as they are
+    /// decoded and not kept (ICT-FaceKit: 35 MB of integers); [`Decoder::file_model`]
+    /// decodes them again if asked. `None` for other files.
+    #[cfg(feature = "solver")]
+    fn open_deferred(bytes: &[u8], limits: &Limits) -> Result<Option<Decoder>> {
         let (_, entries) = container::read_table(bytes, limits)?;
         let has = |t: &[u8; 4]| entries.iter().any(|e| &e.tag == t);
         if !has(b"RESI") || has(b"BASS") {
@@ -441,42 +461,57 @@ impl Decoder {
             return Ok(None);
         };
         let rest = rest_positions(&model);
-        std::thread::scope(|sc| {
-            let resi = sc.spawn(move || pending.decode());
-            let residual = move || {
-                resi.join()
-                    .map_err(|_| Error::Solver("the residual's thread panicked".into()))?
-            };
-            // A residual that fails to decode is the error, whatever the rebuild said: the
-            // full parse would have stopped there.
-            if (model.mode, model.basis_kind) != (Mode::Expressions, BasisKind::Implicit) {
-                let basis = model_basis_within(&model, &rest, limits);
-                model.residual = Some(residual()?);
-                return Self::assemble(model, info, rest, basis?, *limits).map(Some);
-            }
-            let solver = match implicit_solver(&model, &rest, limits) {
-                Ok(s) => s,
-                Err(e) => {
-                    residual()?;
-                    return Err(e);
-                }
-            };
-            let (m, k) = (model.handles.len(), model.target_count as usize);
-            let p = crate::quant::parameter_columns(&model.params.q, model.params.step, m, k);
-            let (targets, r) = solver.apply_targets_beside(&p, k, residual);
-            let r = r?;
-            let mut targets = targets?;
-            add_residual(&mut targets, &r);
-            model.residual = Some(r);
-            Ok(Some(Decoder {
+        if (model.mode, model.basis_kind) == (Mode::Expressions, BasisKind::Implicit) {
+            let targets = implicit_targets(&model, &rest, limits, Some(&pending))?;
+            return Ok(Some(Decoder::with_targets(
                 model,
                 info,
                 rest,
-                limits: *limits,
-                basis: std::sync::OnceLock::new(),
+                *limits,
                 targets,
-            }))
-        })
+                Some(pending),
+            )));
+        }
+        // Frames mode: every frame reads the residual, which is kept. A residual that fails
+        // to decode is the error, whatever the rebuild said: the full parse stops there.
+        #[cfg(feature = "parallel")]
+        let (basis, residual) = std::thread::scope(|sc| {
+            let resi = sc.spawn(|| pending.decode());
+            let basis = model_basis_within(&model, &rest, limits);
+            let residual = resi
+                .join()
+                .unwrap_or_else(|_| Err(Error::Solver("the residual's thread panicked".into())));
+            (basis, residual)
+        });
+        #[cfg(not(feature = "parallel"))]
+        let (residual, basis) = {
+            let r = pending.decode()?;
+            (Ok::<_, Error>(r), model_basis_within(&model, &rest, limits))
+        };
+        model.residual = Some(residual?);
+        Self::assemble(model, info, rest, basis?, *limits).map(Some)
+    }
+
+    /// An expressions-mode decoder over targets already reconstructed.
+    #[cfg(feature = "solver")]
+    fn with_targets(
+        model: FileModel,
+        info: Info,
+        rest: Vec<f64>,
+        limits: Limits,
+        targets: Vec<f64>,
+        residual_source: Option<PendingResidual>,
+    ) -> Decoder {
+        Decoder {
+            model,
+            info,
+            rest,
+            limits,
+            basis: std::sync::OnceLock::new(),
+            targets,
+            residual_source,
+            full_model: std::sync::OnceLock::new(),
+        }
     }
 
     /// Opens bytes the encoder has just written with the basis it built for them, skipping
@@ -510,6 +545,8 @@ impl Decoder {
                 limits: Limits::default(),
                 basis: std::sync::OnceLock::from(basis),
                 targets,
+                residual_source: None,
+                full_model: std::sync::OnceLock::new(),
             });
         }
         Self::assemble(model, info, rest, basis, Limits::default())
@@ -545,6 +582,8 @@ impl Decoder {
             limits: Limits::default(),
             basis: std::sync::OnceLock::new(),
             targets,
+            residual_source: None,
+            full_model: std::sync::OnceLock::new(),
         })
     }
 
@@ -562,6 +601,8 @@ impl Decoder {
             limits,
             basis: std::sync::OnceLock::from(basis),
             targets: Vec::new(),
+            residual_source: None,
+            full_model: std::sync::OnceLock::new(),
         };
         if d.model.mode == Mode::Expressions {
             let (n, k) = (d.model.welded_count(), d.target_count());
@@ -638,8 +679,19 @@ impl Decoder {
 
     /// The parsed sections as the reader validated them: for conformance tools and the tests
     /// that check the stored integers. Playback and export use the accessors below.
+    ///
+    /// For an implicit expressions file the residual's integers are decoded again on the
+    /// first call (the decoder itself keeps only their sum with `B · P`); they decoded when
+    /// the file was opened, so they decode the same way again.
     pub fn file_model(&self) -> &FileModel {
-        &self.model
+        match &self.residual_source {
+            None => &self.model,
+            Some(r) => self.full_model.get_or_init(|| {
+                let mut m = self.model.clone();
+                m.residual = r.decode().ok();
+                m
+            }),
+        }
     }
 
     /// Output vertex → welded vertex (the file's vertex order onto the welded surface).
@@ -659,7 +711,7 @@ impl Decoder {
 
     /// Whether the file stores a residual (frames mode: then `B · P_f` alone is not frame f).
     pub fn has_residual(&self) -> bool {
-        self.model.residual.is_some()
+        self.info.has_residual
     }
 
     /// Dequantised control-point displacements `P_c` of column c (a frame in frames mode, a

@@ -449,7 +449,15 @@ fn direct_target_solves_match_the_basis_product() {
     };
     let (bytes, _) = fxz::encode::encode(&a, &opts, |_| {}).unwrap();
     let dec = fxz::Decoder::new(&bytes).unwrap();
+    // The decoder keeps RESI coded (its values are in the targets); the model it hands out
+    // decodes the same integers the full parse reads.
     let model = dec.file_model();
+    let (full, _) = fxz::decode::parse(&bytes, &fxz::Limits::default()).unwrap();
+    assert!(
+        dec.has_residual() && model.residual.is_some(),
+        "the test needs a residual"
+    );
+    assert_eq!(model.residual, full.residual);
     let (n, m) = (model.welded_count(), model.handles.len());
     let b = dec.basis().unwrap();
     let mut worst = 0.0f64;

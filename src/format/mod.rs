@@ -419,7 +419,7 @@ impl PendingResidual {
     ///
     /// # Errors
     /// As [`FileModel::from_sections`] for RESI.
-    pub fn decode(self) -> Result<Quantised> {
+    pub fn decode(&self) -> Result<Quantised> {
         let r = resi::read(
             &self.section,
             self.mode,
@@ -431,14 +431,39 @@ impl PendingResidual {
         bounded("RESI", &r.q, r.step, 0.0)?;
         Ok(r)
     }
+
+    /// Decodes the residual column by column without keeping it: `column(c, integers,
+    /// step)` receives column c's welded × 3 integers in the parsed model's numbering (value
+    /// = integer · step), in column order.
+    ///
+    /// # Errors
+    /// As [`PendingResidual::decode`]. The bound on the dequantised values is checked once
+    /// every column is decoded, so on an error the columns passed on must be discarded.
+    pub fn decode_columns(&self, column: impl FnMut(usize, &[i64], f64)) -> Result<()> {
+        let (step, largest) = resi::read_columns(
+            &self.section,
+            self.mode,
+            self.cols,
+            &self.triangles,
+            &self.order,
+            &self.new_of_old,
+            column,
+        )?;
+        bounded_by("RESI", largest, step, 0.0)
+    }
 }
 
 /// Every dequantised value must be finite and at most 2^64 in magnitude (spec §1), so no
 /// reconstruction overflows: a huge step times a large integer is refused here. `offset` is
 /// added to every value (the positions' origin).
 fn bounded(what: &str, q: &[i64], step: f64, offset: f64) -> Result<()> {
-    let big = q.iter().map(|x| x.unsigned_abs()).max().unwrap_or(0) as f64;
-    let v = offset.abs() + big * step;
+    let largest = q.iter().map(|x| x.unsigned_abs()).max().unwrap_or(0);
+    bounded_by(what, largest, step, offset)
+}
+
+/// [`bounded`] for integers whose largest magnitude is `largest`.
+fn bounded_by(what: &str, largest: u64, step: f64, offset: f64) -> Result<()> {
+    let v = offset.abs() + largest as f64 * step;
     if !(v.is_finite() && v <= MAX_VALUE) {
         return Err(Error::format(
             0,

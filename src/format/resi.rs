@@ -61,6 +61,31 @@ pub(super) fn read(
     order: &[u32],
     new_of_old: &[u32],
 ) -> Result<Quantised> {
+    let mut q = Vec::new();
+    let (step, _) = read_columns(rs, mode, cols, triangles, order, new_of_old, |c, col, _| {
+        if c == 0 {
+            // The count was checked against the section's size before the first column.
+            q.reserve_exact(cols * col.len());
+        }
+        q.extend_from_slice(col);
+    })?;
+    Ok(Quantised { step, q })
+}
+
+/// Decodes `RESI` one column at a time: `column(c, integers, step)` receives column c's
+/// `n × 3` integers in the reader's numbering as soon as they are decoded, so a decoder can
+/// add them where they belong without holding every column. Returns the step and the largest
+/// |integer| (for the caller's bound on the dequantised values). On an error some columns
+/// may already have been passed on.
+pub(super) fn read_columns(
+    rs: &SectionIn,
+    mode: Mode,
+    cols: usize,
+    triangles: &[[u32; 3]],
+    order: &[u32],
+    new_of_old: &[u32],
+    mut column: impl FnMut(usize, &[i64], f64),
+) -> Result<(f64, u64)> {
     let n = new_of_old.len();
     let mut r = Reader::new(&rs.payload, rs.offset, "RESI");
     let count = cols * n * 3;
@@ -76,12 +101,17 @@ pub(super) fn read(
     let base = r.offset();
     let mut d = entropy::Decoder::new(r.bytes(r.remaining())?, base)?;
     let mut rc = ResidualCoder::new(n, triangles, order, predictor);
-    let mut q = vec![0i64; count];
+    // This column and, in frames mode, the one before (each is coded relative to it);
+    // `order` is a permutation of the vertices, so every entry of `col` is written in each
+    // column.
     let frames = mode == Mode::Frames;
+    let (mut col, mut prev) = (
+        vec![0i64; 3 * n],
+        vec![0i64; if frames { 3 * n } else { 0 }],
+    );
+    let mut largest = 0u64;
     for c in 0..cols {
-        let (done, rest) = q.split_at_mut(c * n * 3);
-        let col = &mut rest[..n * 3];
-        let prev = (frames && c > 0).then(|| &done[(c - 1) * n * 3..]);
+        let relative = frames && c > 0;
         for &v in order {
             let (pred, g) = rc.predict(v as usize);
             let out = 3 * new_of_old[v as usize] as usize;
@@ -91,17 +121,22 @@ pub(super) fn read(
                 let x = d.int(&mut rc.models[ctx])?;
                 // |pred| and |x| are below 2^53 and |base| below 2^52: no overflow.
                 let y = pred[a] + x;
-                let qv = Some(prev.map_or(0, |p| p[out + a]) + y)
+                let qv = Some(if relative { prev[out + a] } else { 0 } + y)
                     .filter(|x: &i64| x.unsigned_abs() < 1 << 52)
                     .ok_or_else(|| r.fail(K::IntegerRange, "residual integer out of range"))?;
+                largest = largest.max(qv.unsigned_abs());
                 col[out + a] = qv;
                 rc.record(i, x, y);
             }
         }
         rc.next_column();
+        column(c, &col, step);
+        if frames {
+            std::mem::swap(&mut col, &mut prev);
+        }
     }
     d.end()?;
-    Ok(Quantised { step, q })
+    Ok((step, largest))
 }
 
 /// Residual prediction and contexts (spec §4.8). Each value is coded as
@@ -117,8 +152,10 @@ struct ResidualCoder {
     start: Vec<usize>,
     adj: Vec<u32>,
     y: Vec<i64>,
-    cur: Vec<i64>,
-    prev_x: Vec<i64>,
+    /// min(|x|, 2) of this column's and the previous column's x: all the contexts read of
+    /// them (a byte instead of eight keeps the decoder's working set in cache).
+    cur: Vec<u8>,
+    prev_x: Vec<u8>,
     models: Vec<entropy::IntModel>,
 }
 
@@ -239,18 +276,17 @@ impl ResidualCoder {
     /// The model of axis `a`'s x at `v`, given its activity bucket `g`.
     #[inline]
     fn context(&self, v: usize, a: usize, g: usize) -> usize {
-        let mag = |x: i64| x.unsigned_abs().min(2) as usize;
         let sc = if a == 0 {
             3
         } else {
-            mag(self.cur[3 * v + a - 1])
+            usize::from(self.cur[3 * v + a - 1])
         };
-        let tc = mag(self.prev_x[3 * v + a]);
+        let tc = usize::from(self.prev_x[3 * v + a]);
         (tc * 7 + g) * 4 + sc
     }
 
     fn record(&mut self, i: usize, x: i64, y: i64) {
-        self.cur[i] = x;
+        self.cur[i] = x.unsigned_abs().min(2) as u8;
         self.y[i] = y;
     }
 

@@ -384,88 +384,67 @@ impl ConstrainedSolver {
         Ok(out.into_inner().unwrap_or_else(|e| e.into_inner()))
     }
 
-    /// The 3·K columns of `B · P` that are K targets' displacements (column `3j + a` is axis
-    /// `a` of target `j`), laid out target-major, K × n × 3, with `base(index)` added to the
-    /// value at each index of that layout (the decoder adds the residual). Each solving thread
-    /// writes its own targets, so the solved blocks are never copied again.
+    /// Adds the 3·K columns of `B · P` that are K targets' displacements (column `3j + a` is
+    /// axis `a` of target `j`) into `slabs`, K targets of n × 3. `beside` runs on one of the
+    /// solving threads first (with the `parallel` feature a thread of its own, beside the
+    /// factorisation; otherwise after the solves); others may add into the same slabs
+    /// meanwhile (the decoder adds the residual as it decodes RESI). Each value is a sum of
+    /// two terms whichever comes first, so the order does not change it. `beside`'s result
+    /// comes back whatever became of the solves.
     ///
     /// # Errors
-    /// As [`ConstrainedSolver::apply`].
-    pub fn apply_targets(
+    /// As [`ConstrainedSolver::apply`], and [`Error::InvalidArgument`] if `slabs` does not
+    /// hold K targets of this surface's n vertices.
+    pub fn add_targets<R: Send>(
         &self,
         p: &[f64],
         k: usize,
-        base: impl Fn(usize) -> f64 + Sync,
-    ) -> Result<Vec<f64>> {
-        self.targets(p, k, base, || ()).0
-    }
-
-    /// [`ConstrainedSolver::apply_targets`] with nothing added, one solving thread first
-    /// running `helper_first` (with the `parallel` feature a thread of its own, beside the
-    /// factorisation; otherwise after the solves). The decoder decodes RESI there. Its result
-    /// comes back whatever became of the solves.
-    pub fn apply_targets_beside<R: Send>(
-        &self,
-        p: &[f64],
-        k: usize,
-        helper_first: impl FnOnce() -> R + Send,
-    ) -> (Result<Vec<f64>>, R) {
-        self.targets(p, k, |_| 0.0, helper_first)
-    }
-
-    fn targets<R: Send>(
-        &self,
-        p: &[f64],
-        k: usize,
-        base: impl Fn(usize) -> f64 + Sync,
-        helper_first: impl FnOnce() -> R + Send,
-    ) -> (Result<Vec<f64>>, R) {
+        slabs: &Slabs<'_>,
+        beside: impl FnOnce() -> R + Send,
+    ) -> (Result<()>, R) {
         let (n, m) = (self.q.n, self.handles.len());
         if let Err(e) = check_columns(p, m, 3 * k) {
-            return (Err(e), helper_first());
+            return (Err(e), beside());
         }
-        let mut t = vec![0.0f64; k * n * 3];
-        // One slab a target; a block holds whole targets, so each lock is taken by one thread.
-        let slabs: Vec<Mutex<&mut [f64]>> = t.chunks_mut((n * 3).max(1)).map(Mutex::new).collect();
-        let (solved, r) = factor_and_solve(
+        if (slabs.slabs.len(), slabs.n) != (k, n) {
+            let e = Error::InvalidArgument(format!(
+                "{} targets of {} vertices to add {k} targets of {n} into",
+                slabs.slabs.len(),
+                slabs.n
+            ));
+            return (Err(e), beside());
+        }
+        factor_and_solve(
             &self.symbolic,
             (&self.uu_ptr, &self.uu_idx, &self.uu_val),
             parallelism(n),
             (3 * k, 3),
             |start, nb, rhs| self.fill_displaced(p, start, nb, rhs),
             |start, nb, rhs| {
-                let mut mine: Vec<_> = slabs[start / 3..(start + nb) / 3]
-                    .iter()
-                    .map(lock)
-                    .collect();
                 // In tiles of vertices, so the tile's rows of the solution stay in cache while
-                // every target of the block takes its three columns from them.
-                for tile in (0..n).step_by(TAKE_TILE) {
-                    for (g, slab) in mine.iter_mut().enumerate() {
+                // every target of the block takes its three columns from them; a target's lock
+                // is held for one tile, so `beside` never waits long for it.
+                for (tile, first) in (0..n).step_by(TAKE_TILE).enumerate() {
+                    let last = (first + TAKE_TILE).min(n);
+                    for g in 0..nb / 3 {
                         let (j, c) = (start / 3 + g, start + 3 * g);
-                        for i in tile..(tile + TAKE_TILE).min(n) {
-                            let v = match self.role[i] {
-                                Role::Free => {
-                                    let row = &rhs.row(self.free[i] as usize)[3 * g..3 * g + 3];
-                                    [row[0], row[1], row[2]]
-                                }
-                                Role::Handle(h) => {
-                                    let at = |a: usize| p[(c + a) * m + h as usize];
-                                    [at(0), at(1), at(2)]
-                                }
-                                Role::Fixed => [0.0; 3],
-                            };
-                            for (a, v) in v.into_iter().enumerate() {
-                                slab[i * 3 + a] = v + base((j * n + i) * 3 + a);
+                        let value = |i: usize| match self.role[i] {
+                            Role::Free => {
+                                let row = &rhs.row(self.free[i] as usize)[3 * g..3 * g + 3];
+                                [row[0], row[1], row[2]]
                             }
-                        }
+                            Role::Handle(h) => {
+                                let at = |a: usize| p[(c + a) * m + h as usize];
+                                [at(0), at(1), at(2)]
+                            }
+                            Role::Fixed => [0.0; 3],
+                        };
+                        lock(&slabs.slabs[j]).add_tile(tile, first..last, value);
                     }
                 }
             },
-            helper_first,
-        );
-        drop(slabs);
-        (solved.map(|()| t), r)
+            beside,
+        )
     }
 
     /// Right-hand sides of parameter columns `start .. start + nb`: `−Q_UH p`, handle by
@@ -570,6 +549,77 @@ impl ConstrainedSolver {
             || (),
         )
         .0
+    }
+}
+
+/// A target-major output (K × n × 3) that several threads add into: one lock a target, each
+/// held only while one writer adds a tile of vertices or a column.
+pub struct Slabs<'a> {
+    slabs: Vec<Mutex<Slab<'a>>>,
+    n: usize,
+}
+
+/// One target's n × 3 values and which of its tiles of [`TAKE_TILE`] vertices have been
+/// written. The first writer of a tile stores instead of adding: the buffer is fresh (zero
+/// pages), and a read before the first write costs a second page fault per page.
+struct Slab<'a> {
+    values: &'a mut [f64],
+    written: Vec<bool>,
+}
+
+impl<'a> Slabs<'a> {
+    /// `t` (target-major, n × 3 values a target) as slabs of n vertices: `t.len() / (3n)`
+    /// whole targets; a shorter tail is not one. `t`'s contents are discarded: each value
+    /// becomes the sum of what is added to it, the first add storing (so a fresh buffer's
+    /// pages are never read before they are written). [`ConstrainedSolver::add_targets`]
+    /// writes every value of every target.
+    pub fn new(t: &'a mut [f64], n: usize) -> Self {
+        let tiles = n.div_ceil(TAKE_TILE);
+        let slabs = t
+            .chunks_exact_mut((n * 3).max(1))
+            .map(|values| {
+                Mutex::new(Slab {
+                    values,
+                    written: vec![false; tiles],
+                })
+            })
+            .collect();
+        Slabs { slabs, n }
+    }
+
+    /// Adds `value(i)` to vertex i's three values in target j (nothing for a j out of range).
+    pub fn add(&self, j: usize, value: impl Fn(usize) -> [f64; 3]) {
+        if let Some(m) = self.slabs.get(j) {
+            let mut slab = lock(m);
+            for tile in 0..slab.written.len() {
+                let first = tile * TAKE_TILE;
+                slab.add_tile(tile, first..(first + TAKE_TILE).min(self.n), &value);
+            }
+        }
+    }
+}
+
+impl Slab<'_> {
+    /// Adds `value(i)` to the values of each vertex i of `tile` (the vertices `range`), or
+    /// stores it there if the tile was never written.
+    #[inline]
+    fn add_tile(
+        &mut self,
+        tile: usize,
+        range: std::ops::Range<usize>,
+        value: impl Fn(usize) -> [f64; 3],
+    ) {
+        let add = std::mem::replace(&mut self.written[tile], true);
+        for i in range {
+            let (v, x) = (value(i), &mut self.values[3 * i..3 * i + 3]);
+            if add {
+                x[0] += v[0];
+                x[1] += v[1];
+                x[2] += v[2];
+            } else {
+                x.copy_from_slice(&v);
+            }
+        }
     }
 }
 
@@ -804,22 +854,31 @@ mod tests {
                 }
             }
         }
-        // Target-major with a base added, and beside a helper: the same values.
-        let base = |j: usize| j as f64 * 1e-3;
-        let t = solver.apply_targets(&p, k, base).unwrap();
-        let (t2, helped) = solver.apply_targets_beside(&p, k, || 42);
-        let t2 = t2.unwrap();
+        // Target-major, with a helper adding to the same slabs: the same values. The buffer's
+        // contents are discarded, so NaN there must not survive.
+        let mut t = vec![f64::NAN; k * n * 3];
+        let slabs = Slabs::new(&mut t, n);
+        let (solved, helped) = solver.add_targets(&p, k, &slabs, || {
+            for j in 0..k {
+                slabs.add(j, |_| [0.5; 3]);
+            }
+            42
+        });
+        solved.unwrap();
+        drop(slabs);
         assert_eq!(helped, 42);
         for j in 0..k {
             for i in 0..n {
                 for a in 0..3 {
                     let at = (j * n + i) * 3 + a;
                     let v = x[i * 3 * k + 3 * j + a];
-                    assert_eq!(t2[at], v);
-                    assert_eq!(t[at], v + base(at));
+                    assert!((t[at] - (0.5 + v)).abs() <= 1e-12, "{at}: {}", t[at]);
                 }
             }
         }
+        let mut short = vec![0.0; 3 * n];
+        let (solved, ()) = solver.add_targets(&p, k, &Slabs::new(&mut short, n), || ());
+        assert!(matches!(solved, Err(Error::InvalidArgument(_))));
         // The basis: column h is the response to handle h alone.
         let b = solver.basis().unwrap();
         let unit: Vec<f64> = (0..m * m).map(|i| f64::from(i % (m + 1) == 0)).collect();
