@@ -138,7 +138,8 @@ fn parallelism(n: usize) -> Par {
 /// Columns solved together; bounds the dense right-hand side to `n × 256` f64.
 const RHS_BLOCK: usize = 256;
 
-/// Vertices whose solved values [`ConstrainedSolver::apply_targets`] writes out column by column.
+/// Vertices a tile of [`ConstrainedSolver::add_targets`]'s output: the solution's rows one
+/// tile at a time, every target of a block taking its columns from them.
 const TAKE_TILE: usize = 64;
 
 impl BasisSolver {
@@ -329,15 +330,19 @@ impl ConstrainedSolver {
                 nu += 1;
             }
         }
-        // Rows of Q restricted to free columns keep their sorted order.
+        // The lower triangle of Q_UU, column by column: row i of the symmetric Q restricted
+        // to free columns j ≥ i, in its sorted order (free numbers follow vertex order). The
+        // factorisation reads only this triangle, and the ordering's symmetrisation and the
+        // permutation take half the entries they would from both.
         let mut uu_ptr = Vec::with_capacity(nu as usize + 1);
-        let (mut uu_idx, mut uu_val) = (Vec::new(), Vec::new());
+        let cap = q.val.len() / 2 + nu as usize;
+        let (mut uu_idx, mut uu_val) = (Vec::with_capacity(cap), Vec::with_capacity(cap));
         uu_ptr.push(0);
         for i in (0..q.n).filter(|&i| role[i] == Role::Free) {
             let (ci, vi) = q.row(i);
             for (&j, &v) in ci.iter().zip(vi) {
                 let fj = free[j as usize];
-                if fj != u32::MAX {
+                if fj != u32::MAX && j as usize >= i {
                     uu_idx.push(fj as usize);
                     uu_val.push(v);
                 }
@@ -636,9 +641,10 @@ fn analyse(sym: SymbolicSparseColMatRef<'_, usize>) -> Result<SymbolicCholesky<u
 /// against 0.23 s for 3 and 0.25 s for 6 (best of 7 fresh processes each).
 const BLOCKS_PER_THREAD: usize = 1;
 
-/// Factorises the matrix `pattern` (compressed columns, both triangles) under `symbolic` and
-/// solves `total` right-hand sides in blocks of a multiple of `align` columns: `fill` writes a
-/// block, `take` reads its solution (rows in the matrix's numbering for both), each block
+/// Factorises the matrix `pattern` (compressed columns; only its lower triangle is read)
+/// under `symbolic` and solves `total` right-hand sides in blocks of a multiple of `align`
+/// columns: `fill` writes a block, `take` reads its solution (rows in the matrix's numbering
+/// for both), each block
 /// filled, solved and taken by one thread. With the `parallel` feature the blocks are shared
 /// by the machine's cores (at most 8); one of the threads first runs `helper_first`, so work
 /// that the solves do not need can run beside the factorisation, and its result is returned
