@@ -294,7 +294,7 @@ fn rebuild_basis(model: &FileModel, rest: &[f64], limits: &Limits) -> Result<Bas
 /// Expressions mode, implicit basis: `D_j = B P_j + R_j` for every target by 3·K direct
 /// solves ([`crate::solve::ConstrainedSolver::add_targets`]) instead of m basis columns and a
 /// product; K × welded × 3. A residual, if any, is decoded column by column beside the
-/// rebuild (a thread of its own with the `parallel` feature) and added where it belongs, so
+/// rebuild (a thread of its own with the `threads` feature) and added where it belongs, so
 /// its integers are never all held at once.
 ///
 /// # Errors
@@ -326,7 +326,7 @@ fn implicit_targets(
     };
     // RESI decodes on its own thread while this one assembles and factorises `Q_UU`, then
     // joins the solves.
-    #[cfg(feature = "parallel")]
+    #[cfg(feature = "threads")]
     let (solved, decoded) = std::thread::scope(|sc| {
         let resi = sc.spawn(decode);
         let joined = || {
@@ -338,7 +338,7 @@ fn implicit_targets(
             Err(e) => (Err(e), joined()),
         }
     });
-    #[cfg(not(feature = "parallel"))]
+    #[cfg(not(feature = "threads"))]
     let (solved, decoded) = match implicit_solver(model, rest, limits) {
         Ok(solver) => solver.add_targets(&p, k, &slabs, decode),
         Err(e) => (Err(e), decode()),
@@ -439,7 +439,7 @@ impl Decoder {
     }
 
     /// An implicit-basis file with a residual: every section but RESI is parsed first, then
-    /// RESI is decoded beside the rebuild (with the `parallel` feature, on a thread of its
+    /// RESI is decoded beside the rebuild (with the `threads` feature, on a thread of its
     /// own while the other assembles and factorises the energy matrix, which do not depend
     /// on it). In expressions mode its columns are added into the targets as they are
     /// decoded and not kept (ICT-FaceKit: 35 MB of integers); [`Decoder::file_model`]
@@ -474,7 +474,7 @@ impl Decoder {
         }
         // Frames mode: every frame reads the residual, which is kept. A residual that fails
         // to decode is the error, whatever the rebuild said: the full parse stops there.
-        #[cfg(feature = "parallel")]
+        #[cfg(feature = "threads")]
         let (basis, residual) = std::thread::scope(|sc| {
             let resi = sc.spawn(|| pending.decode());
             let basis = model_basis_within(&model, &rest, limits);
@@ -483,7 +483,7 @@ impl Decoder {
                 .unwrap_or_else(|_| Err(Error::Solver("the residual's thread panicked".into())));
             (basis, residual)
         });
-        #[cfg(not(feature = "parallel"))]
+        #[cfg(not(feature = "threads"))]
         let (residual, basis) = {
             let r = pending.decode()?;
             (Ok::<_, Error>(r), model_basis_within(&model, &rest, limits))

@@ -52,7 +52,8 @@ typedef struct FxzDecoder FxzDecoder;
 /**
  * Opens a .fxz file held in memory. The bytes are copied: the caller may free them after the
  * call. On success *out receives a decoder to release with fxz_close; on failure *out is set
- * to NULL (when out is not NULL) and the code is negative.
+ * to NULL (when out is not NULL) and the code is negative. An implicit-basis file is rebuilt
+ * on the machine's cores (at most 8 threads, every one joined before fxz_open returns).
  */
 int32_t fxz_open(const uint8_t *bytes, size_t len, FxzDecoder **out);
 

@@ -391,7 +391,7 @@ impl ConstrainedSolver {
 
     /// Adds the 3·K columns of `B · P` that are K targets' displacements (column `3j + a` is
     /// axis `a` of target `j`) into `slabs`, K targets of n × 3. `beside` runs on one of the
-    /// solving threads first (with the `parallel` feature a thread of its own, beside the
+    /// solving threads first (with the `threads` feature a thread of its own, beside the
     /// factorisation; otherwise after the solves); others may add into the same slabs
     /// meanwhile (the decoder adds the residual as it decodes RESI). Each value is a sum of
     /// two terms whichever comes first, so the order does not change it. `beside`'s result
@@ -535,7 +535,7 @@ impl ConstrainedSolver {
     }
 
     /// Factorises `Q_UU` once and solves `total` right-hand sides in blocks: `fill` writes a
-    /// block, `take` reads its solution (in block order). With the `parallel` feature the
+    /// block, `take` reads its solution (in block order). With the `threads` feature the
     /// blocks are spread over the machine's cores (each block's solve is independent).
     fn solve_blocks(
         &self,
@@ -645,7 +645,7 @@ const BLOCKS_PER_THREAD: usize = 1;
 /// under `symbolic` and solves `total` right-hand sides in blocks of a multiple of `align`
 /// columns: `fill` writes a block, `take` reads its solution (rows in the matrix's numbering
 /// for both), each block
-/// filled, solved and taken by one thread. With the `parallel` feature the blocks are shared
+/// filled, solved and taken by one thread. With the `threads` feature the blocks are shared
 /// by the machine's cores (at most 8); one of the threads first runs `helper_first`, so work
 /// that the solves do not need can run beside the factorisation, and its result is returned
 /// whatever became of the solves.
@@ -768,10 +768,10 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-/// Threads for `total` independent right-hand sides: with the `parallel` feature, the cores
+/// Threads for `total` independent right-hand sides: with the `threads` feature, the cores
 /// (at most 8) when there are enough columns to share; otherwise one.
 fn solve_threads(total: usize) -> usize {
-    #[cfg(feature = "parallel")]
+    #[cfg(feature = "threads")]
     if total >= 32 {
         return std::thread::available_parallelism()
             .map_or(1, |n| n.get())
