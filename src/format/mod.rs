@@ -323,17 +323,16 @@ impl FileModel {
                     new_of_old: new_of_old.clone(),
                 }),
             ),
-            Some(rs) => (
-                Some(resi::read(
-                    rs,
-                    h.mode,
+            Some(rs) => {
+                let at = resi::Layout {
+                    mode: h.mode,
                     cols,
-                    &mesh.triangles,
-                    &order,
-                    &new_of_old,
-                )?),
-                None,
-            ),
+                    triangles: &mesh.triangles,
+                    order: &order,
+                    new_of_old: &new_of_old,
+                };
+                (Some(resi::read(rs, &at)?), None)
+            }
             None => (None, None),
         };
         let names = match find(b"NAME") {
@@ -415,19 +414,22 @@ pub struct PendingResidual {
 }
 
 impl PendingResidual {
+    fn layout(&self) -> resi::Layout<'_> {
+        resi::Layout {
+            mode: self.mode,
+            cols: self.cols,
+            triangles: &self.triangles,
+            order: &self.order,
+            new_of_old: &self.new_of_old,
+        }
+    }
+
     /// Decodes the residual, in the parsed model's numbering.
     ///
     /// # Errors
     /// As [`FileModel::from_sections`] for RESI.
     pub fn decode(&self) -> Result<Quantised> {
-        let r = resi::read(
-            &self.section,
-            self.mode,
-            self.cols,
-            &self.triangles,
-            &self.order,
-            &self.new_of_old,
-        )?;
+        let r = resi::read(&self.section, &self.layout())?;
         bounded("RESI", &r.q, r.step, 0.0)?;
         Ok(r)
     }
@@ -440,15 +442,7 @@ impl PendingResidual {
     /// As [`PendingResidual::decode`]. The bound on the dequantised values is checked once
     /// every column is decoded, so on an error the columns passed on must be discarded.
     pub fn decode_columns(&self, column: impl FnMut(usize, &[i64], f64)) -> Result<()> {
-        let (step, largest) = resi::read_columns(
-            &self.section,
-            self.mode,
-            self.cols,
-            &self.triangles,
-            &self.order,
-            &self.new_of_old,
-            column,
-        )?;
+        let (step, largest) = resi::read_columns(&self.section, &self.layout(), column)?;
         bounded_by("RESI", largest, step, 0.0)
     }
 }

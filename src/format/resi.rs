@@ -51,21 +51,24 @@ pub(super) fn write(model: &FileModel, r: &Quantised, order: &[u32]) -> SectionO
     sec(*b"RESI", true, o, Compression::None)
 }
 
+/// What RESI is decoded against (spec §4.8): the mode, the column count, and the triangles,
+/// traversal order and renumbering in the file's numbering.
+pub(super) struct Layout<'a> {
+    pub mode: Mode,
+    pub cols: usize,
+    pub triangles: &'a [[u32; 3]],
+    pub order: &'a [u32],
+    pub new_of_old: &'a [u32],
+}
+
 /// Reads `RESI`: `cols × n × 3` integers, decoded in the file's numbering and written
 /// straight into the reader's (`new_of_old`).
-pub(super) fn read(
-    rs: &SectionIn,
-    mode: Mode,
-    cols: usize,
-    triangles: &[[u32; 3]],
-    order: &[u32],
-    new_of_old: &[u32],
-) -> Result<Quantised> {
+pub(super) fn read(rs: &SectionIn, at: &Layout<'_>) -> Result<Quantised> {
     let mut q = Vec::new();
-    let (step, _) = read_columns(rs, mode, cols, triangles, order, new_of_old, |c, col, _| {
+    let (step, _) = read_columns(rs, at, |c, col, _| {
         if c == 0 {
             // The count was checked against the section's size before the first column.
-            q.reserve_exact(cols * col.len());
+            q.reserve_exact(at.cols * col.len());
         }
         q.extend_from_slice(col);
     })?;
@@ -79,13 +82,16 @@ pub(super) fn read(
 /// may already have been passed on.
 pub(super) fn read_columns(
     rs: &SectionIn,
-    mode: Mode,
-    cols: usize,
-    triangles: &[[u32; 3]],
-    order: &[u32],
-    new_of_old: &[u32],
+    at: &Layout<'_>,
     mut column: impl FnMut(usize, &[i64], f64),
 ) -> Result<(f64, u64)> {
+    let Layout {
+        mode,
+        cols,
+        triangles,
+        order,
+        new_of_old,
+    } = *at;
     let n = new_of_old.len();
     let mut r = Reader::new(&rs.payload, rs.offset, "RESI");
     let count = cols * n * 3;
