@@ -365,6 +365,12 @@ impl Animation {
 
     /// Bounding-box diagonal over the rest pose and every frame.
     pub fn diagonal(&self) -> f64 {
+        self.diagonal_over(None)
+    }
+
+    /// [`Animation::diagonal`], bounding `frames` (every frame's positions, n × 3 each, as
+    /// `frame_positions` gives them) instead of blending the frames again when given.
+    pub(crate) fn diagonal_over(&self, frames: Option<&[f64]>) -> f64 {
         fn add(b: &mut [[f64; 3]; 2], p: &[f64]) {
             for a in 0..3 {
                 b[0][a] = b[0][a].min(p[a]);
@@ -376,10 +382,20 @@ impl Animation {
         for r in &self.rest {
             add(&mut bounds, r);
         }
-        // Every frame is blended to be bounded (ICT-FaceKit: 335 frames of 55 targets, about
-        // a second on one core), so the frames are split over the cores.
+        if let Some(frames) = frames {
+            for p in frames.chunks_exact(3) {
+                add(&mut bounds, p);
+            }
+        }
+        // Otherwise every frame is blended to be bounded (ICT-FaceKit: 335 frames of 55
+        // targets, about a second on one core), so the frames are split over the cores.
+        let count = if frames.is_some() {
+            0
+        } else {
+            self.frame_count()
+        };
         let parts: Vec<[[f64; 3]; 2]> = std::thread::scope(|sc| {
-            let handles: Vec<_> = frame_blocks(self.frame_count())
+            let handles: Vec<_> = frame_blocks(count)
                 .map(|r| {
                     sc.spawn(move || {
                         let mut b = empty;
@@ -398,13 +414,21 @@ impl Animation {
                 .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
                 .collect()
         });
-        for b in parts {
-            add(&mut bounds, &b[0]);
-            add(&mut bounds, &b[1]);
+        for b in &parts {
+            merge(&mut bounds, b);
         }
         let [lo, hi] = bounds;
         let d = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
         (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+    }
+}
+
+/// Widens `bounds` by the box `part`, which may be empty (a frame block with no frames is
+/// `[+inf, -inf]`: taken as two points, its corners had widened the box to infinity).
+fn merge(bounds: &mut [[f64; 3]; 2], part: &[[f64; 3]; 2]) {
+    for a in 0..3 {
+        bounds[0][a] = bounds[0][a].min(part[0][a]);
+        bounds[1][a] = bounds[1][a].max(part[1][a]);
     }
 }
 
@@ -418,4 +442,31 @@ pub(crate) fn frame_blocks(count: usize) -> impl Iterator<Item = std::ops::Range
         .min(count.max(1));
     let per = count.div_ceil(threads).max(1);
     (0..threads).map(move |t| (t * per).min(count)..((t + 1) * per).min(count))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_empty_frame_block_leaves_the_bounds_alone() {
+        // More cores than frames leave some blocks empty (8 cores, 9 frames: three).
+        assert!(frame_blocks(0).all(|r| r.is_empty()));
+        let mut b = [[-1.0, -2.0, -3.0], [1.0, 2.0, 3.0]];
+        merge(&mut b, &[[f64::INFINITY; 3], [f64::NEG_INFINITY; 3]]);
+        assert_eq!(b, [[-1.0, -2.0, -3.0], [1.0, 2.0, 3.0]]);
+        merge(&mut b, &[[-5.0, 0.0, 0.0], [0.0, 7.0, 0.0]]);
+        assert_eq!(b, [[-5.0, -2.0, -3.0], [1.0, 7.0, 3.0]]);
+    }
+
+    #[test]
+    fn the_diagonal_over_given_frames_is_the_blended_one() {
+        let a = crate::synth::face();
+        let frames: Vec<f64> = (0..a.frame_count())
+            .flat_map(|f| a.frame_positions(f))
+            .collect();
+        assert!(a.frame_count() > 1);
+        assert_eq!(a.diagonal_over(Some(&frames)), a.diagonal());
+        assert!(a.diagonal() > 0.0 && a.diagonal().is_finite());
+    }
 }

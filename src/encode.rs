@@ -302,7 +302,15 @@ fn encode_at(
         }
     }
     prep.d = d;
-    let diag = anim.diagonal();
+    // Every candidate is measured against the same original frames: compute them once when
+    // they fit in 256 MiB (ICT-FaceKit's 335 frames: 215 MB), else per measurement. The
+    // diagonal is bounded on them (blending every frame again took 0.27 s there).
+    let fc = anim.frame_count();
+    progress("original frames");
+    let frames: Option<Vec<f64>> = (fc > 0
+        && fc.saturating_mul(anim.vertex_count()).saturating_mul(24) <= 256 << 20)
+        .then(|| original_frames(anim));
+    let diag = anim.diagonal_over(frames.as_deref());
     if !diag.is_finite() {
         return Err(Error::input(
             anim.source.clone(),
@@ -464,13 +472,6 @@ fn encode_at(
             .collect(),
         (None, None, None) => vec![128],
     };
-    // Every candidate is measured against the same original frames: compute them once when
-    // they fit in 256 MiB (ICT-FaceKit's 335 frames: 215 MB), else per measurement.
-    let fc = anim.frame_count();
-    progress("original frames");
-    let frames: Option<Vec<f64>> = (fc > 0
-        && fc.saturating_mul(anim.vertex_count()).saturating_mul(24) <= 256 << 20)
-        .then(|| original_frames(anim));
     let ctx = Ctx {
         anim,
         frames: frames.as_deref(),
