@@ -382,38 +382,37 @@ impl Animation {
         for r in &self.rest {
             add(&mut bounds, r);
         }
-        if let Some(frames) = frames {
-            for p in frames.chunks_exact(3) {
-                add(&mut bounds, p);
+        let parts: Vec<[[f64; 3]; 2]> = match frames {
+            Some(frames) => {
+                let mut b = empty;
+                for p in frames.chunks_exact(3) {
+                    add(&mut b, p);
+                }
+                vec![b]
             }
-        }
-        // Otherwise every frame is blended to be bounded (ICT-FaceKit: 335 frames of 55
-        // targets, about a second on one core), so the frames are split over the cores.
-        let count = if frames.is_some() {
-            0
-        } else {
-            self.frame_count()
-        };
-        let parts: Vec<[[f64; 3]; 2]> = std::thread::scope(|sc| {
-            let handles: Vec<_> = frame_blocks(count)
-                .map(|r| {
-                    sc.spawn(move || {
-                        let mut b = empty;
-                        for f in r {
-                            for p in self.frame_positions(f).chunks_exact(3) {
-                                add(&mut b, p);
+            // Otherwise every frame is blended to be bounded (ICT-FaceKit: 335 frames of 55
+            // targets, about a second on one core), so the frames are split over the cores.
+            None => std::thread::scope(|sc| {
+                let handles: Vec<_> = frame_blocks(self.frame_count())
+                    .map(|r| {
+                        sc.spawn(move || {
+                            let mut b = empty;
+                            for f in r {
+                                for p in self.frame_positions(f).chunks_exact(3) {
+                                    add(&mut b, p);
+                                }
                             }
-                        }
-                        b
+                            b
+                        })
                     })
-                })
-                .collect();
-            // A part's panic is the caller's, as it would be without threads.
-            handles
-                .into_iter()
-                .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
-                .collect()
-        });
+                    .collect();
+                // A part's panic is the caller's, as it would be without threads.
+                handles
+                    .into_iter()
+                    .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+                    .collect()
+            }),
+        };
         for b in &parts {
             merge(&mut bounds, b);
         }

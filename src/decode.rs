@@ -329,10 +329,7 @@ fn implicit_targets(
     #[cfg(feature = "threads")]
     let (solved, decoded) = std::thread::scope(|sc| {
         let resi = sc.spawn(decode);
-        let joined = || {
-            resi.join()
-                .unwrap_or_else(|_| Err(Error::Solver("the residual's thread panicked".into())))
-        };
+        let joined = || joined_residual(resi);
         match implicit_solver(model, rest, limits) {
             Ok(solver) => solver.add_targets(&p, k, &slabs, joined),
             Err(e) => (Err(e), joined()),
@@ -347,6 +344,14 @@ fn implicit_targets(
     solved?;
     drop(slabs);
     Ok(targets)
+}
+
+/// The result of the thread that decoded RESI; its panic (a bug) is an error, not the
+/// caller's panic.
+#[cfg(feature = "threads")]
+fn joined_residual<T>(h: std::thread::ScopedJoinHandle<'_, Result<T>>) -> Result<T> {
+    h.join()
+        .unwrap_or_else(|_| Err(Error::Solver("the residual's thread panicked".into())))
 }
 
 /// Targets kept target-major (K × n × 3, so a blend reads only the targets whose weight is
@@ -478,15 +483,13 @@ impl Decoder {
         let (basis, residual) = std::thread::scope(|sc| {
             let resi = sc.spawn(|| pending.decode());
             let basis = model_basis_within(&model, &rest, limits);
-            let residual = resi
-                .join()
-                .unwrap_or_else(|_| Err(Error::Solver("the residual's thread panicked".into())));
-            (basis, residual)
+            (basis, joined_residual(resi))
         });
+        // One thread: RESI first, so a bad one costs no rebuild.
         #[cfg(not(feature = "threads"))]
-        let (residual, basis) = {
+        let (basis, residual) = {
             let r = pending.decode()?;
-            (Ok::<_, Error>(r), model_basis_within(&model, &rest, limits))
+            (model_basis_within(&model, &rest, limits), Ok::<_, Error>(r))
         };
         model.residual = Some(residual?);
         Self::assemble(model, info, rest, basis?, *limits).map(Some)
