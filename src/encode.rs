@@ -212,13 +212,11 @@ const BASIS_STEP: f64 = 1.0 / 16384.0;
 
 /// Encodes an animation. `progress` receives short stage descriptions.
 ///
-/// With a budget, the rest positions may take [`REST_SHARE`] of it (the residual, repeated
-/// in every target or frame, the rest); on small inputs (at most [`SMALL_INPUT`] welded
-/// vertices × columns, where a whole encode takes well under a second) a larger share is
-/// also tried and the smaller file kept: where the residual is small, rest positions are
-/// most of the file (synthetic face at 0.3 %: 7,336 → 6,953 bytes; RobotExpressive at 1 %:
-/// 3,791 → 3,503), while on large captured inputs the larger share costs more residual than
-/// it saves (facecap at 0.1 %: +24 %).
+/// With a budget, the rest positions may take [`REST_SHARE_EXPRESSIONS`] of it in
+/// expressions mode and [`REST_SHARE`] in frames mode (the residual's search settles each
+/// vertex within what the rest's error leaves); on small inputs (at most [`SMALL_INPUT`]
+/// welded vertices × columns, where a whole encode takes well under a second) a larger
+/// share is also tried and the smaller file kept.
 ///
 /// # Errors
 /// Geometry, constraint, solver and argument errors, each naming the problem.
@@ -227,24 +225,80 @@ pub fn encode(
     opts: &EncodeOptions,
     mut progress: impl FnMut(&str),
 ) -> Result<(Vec<u8>, EncodeReport)> {
-    let first = encode_at(anim, opts, REST_SHARE, &mut progress)?;
+    let mode = mode_of(anim, opts)?;
+    let share = match mode {
+        Mode::Expressions => REST_SHARE_EXPRESSIONS,
+        Mode::Frames => REST_SHARE,
+    };
+    // Moving corners of collapsed triangles leaves slivers, and a coarse grid makes thin
+    // triangles of its own; where those make Q_UU lose its positive definiteness in floating
+    // point, the grid is refined instead of nudged, then the rest's share is cut.
+    let at = |share: f64, progress: &mut dyn FnMut(&str)| {
+        let mut tries = vec![(share, true), (share, false)];
+        let mut s = share / 4.0;
+        while s >= REST_SHARE / 16.0 {
+            tries.push((s, true));
+            tries.push((s, false));
+            s /= 4.0;
+        }
+        let mut last = None;
+        for (share, nudge) in tries {
+            match encode_at(anim, opts, share, nudge, progress) {
+                Err(Error::Solver(why)) => {
+                    progress(&format!(
+                        "the rest grid at share {share} ({}) failed ({why}); trying a finer one",
+                        if nudge { "nudged" } else { "refined" }
+                    ));
+                    last = Some(Error::Solver(why));
+                }
+                r => return r,
+            }
+        }
+        Err(last.unwrap_or_else(|| Error::Solver("no rest grid to try".into())))
+    };
+    let first = at(share, &mut progress)?;
     let cols = match &anim.content {
         Content::Frames { frames, .. } => frames.len(),
         Content::Targets { deltas, .. } => deltas.len(),
     };
-    if opts.max_error.is_none() || first.1.welded.saturating_mul(cols.max(1)) > SMALL_INPUT {
+    if opts.max_error.is_none()
+        || share >= LARGE_REST_SHARE
+        || first.1.welded.saturating_mul(cols.max(1)) > SMALL_INPUT
+    {
         return Ok(first);
     }
     progress("a larger share of the budget for the rest positions");
-    match encode_at(anim, opts, LARGE_REST_SHARE, &mut progress) {
+    match at(LARGE_REST_SHARE, &mut progress) {
         Ok(second) if second.0.len() < first.0.len() => Ok(second),
         _ => Ok(first),
     }
 }
 
-/// The rest positions' share of the error budget (their error is added once to every
-/// frame): the grid step is `2·share·E/√3`, so the rest's error is at most `share·E`.
+/// The parameter layout an encode uses: frames for a vertex cache, else the option's
+/// (expressions by default).
+fn mode_of(anim: &Animation, opts: &EncodeOptions) -> Result<Mode> {
+    Ok(match (&anim.content, opts.mode) {
+        (Content::Frames { .. }, Some(Mode::Expressions)) => {
+            return Err(Error::InvalidArgument(
+                "a vertex cache has no morph targets: use frames mode".into(),
+            ));
+        }
+        (Content::Frames { .. }, _) => Mode::Frames,
+        (Content::Targets { .. }, Some(m)) => m,
+        (Content::Targets { .. }, None) => Mode::Expressions,
+    })
+}
+
+/// The rest positions' share of the error budget in frames mode (their error is added once
+/// to every frame): the grid step is `2·share·E/√3`, so the rest's error is at most
+/// `share·E`. Measured at 0.1 % and 0.01 % with the residual's search: 1/8 gives the
+/// smaller file on sydney and horse-gallop at 0.01 % (150.2 kB against 162.7 kB at 1/2 on
+/// sydney).
 pub const REST_SHARE: f64 = 0.125;
+
+/// The share in expressions mode. Measured with the residual's search at 0.1 %:
+/// ICT-FaceKit 116.1 kB at 1/2 against 131.1 kB at 1/8, facecap 29.3 kB against 30.7 kB.
+pub const REST_SHARE_EXPRESSIONS: f64 = 0.5;
 
 /// The share also tried on small inputs.
 pub const LARGE_REST_SHARE: f64 = 0.75;
@@ -256,18 +310,10 @@ fn encode_at(
     anim: &Animation,
     opts: &EncodeOptions,
     rest_share: f64,
-    mut progress: impl FnMut(&str),
+    nudge: bool,
+    progress: &mut dyn FnMut(&str),
 ) -> Result<(Vec<u8>, EncodeReport)> {
-    let mode = match (&anim.content, opts.mode) {
-        (Content::Frames { .. }, Some(Mode::Expressions)) => {
-            return Err(Error::InvalidArgument(
-                "a vertex cache has no morph targets: use frames mode".into(),
-            ));
-        }
-        (Content::Frames { .. }, _) => Mode::Frames,
-        (Content::Targets { .. }, Some(m)) => m,
-        (Content::Targets { .. }, None) => Mode::Expressions,
-    };
+    let mode = mode_of(anim, opts)?;
     if let Some(e) = opts.max_error {
         if !(e > 0.0 && e.is_finite()) {
             return Err(Error::InvalidArgument(format!(
@@ -369,11 +415,20 @@ fn encode_at(
     let mut refinements = 0;
     let (pos_q, qsurface) = loop {
         refinements += 1;
-        let q: Vec<i64> = surface
+        let mut q: Vec<i64> = surface
             .positions
             .iter()
             .flat_map(|p| (0..3).map(move |a| quantize(p[a] - origin[a], pos_step)))
             .collect();
+        let nudged = nudge
+            && opts.max_error.is_some()
+            && nudge_collapsed(
+                &mut q,
+                &surface.positions,
+                origin,
+                pos_step,
+                &surface.triangles,
+            );
         let deq: Vec<[f64; 3]> = q
             .chunks_exact(3)
             .map(|c| {
@@ -391,6 +446,11 @@ fn encode_at(
             .iter()
             .all(|t| floored_double_area(t.map(|v| deq[v as usize])).0 > 0.0);
         if ok || pos_step < diag * 1e-12 || refinements > 160 {
+            progress(&format!(
+                "rest grid step {pos_step:.4e} ({} halvings, {} nudged)",
+                refinements - 1,
+                if nudged { "some corners" } else { "none" }
+            ));
             let mut s = surface.clone();
             s.positions = deq;
             break (q, s);
@@ -736,6 +796,60 @@ pub fn measure_between_keys(
     Ok(Some(acc.finish(diag)))
 }
 
+/// Moves one corner of each triangle whose corners all rounded to one grid point to its
+/// second-nearest point on one axis (the corner and axis that move least), so the triangle
+/// keeps an area for the basis (spec §5 rule 1) without a finer grid everywhere. A moved
+/// corner is at most `√(1 + ½) · step` from its position (against `√¾ · step` rounded),
+/// which the residual's measured search accounts for. Returns whether anything moved;
+/// leaves collapsed triangles (for the caller to refine the grid) when rounds run out.
+fn nudge_collapsed(
+    q: &mut [i64],
+    positions: &[[f64; 3]],
+    origin: [f64; 3],
+    step: f64,
+    triangles: &[[u32; 3]],
+) -> bool {
+    let corner = |q: &[i64], v: u32| -> [i64; 3] {
+        let i = 3 * v as usize;
+        [q[i], q[i + 1], q[i + 2]]
+    };
+    let mut moved = vec![false; positions.len()];
+    let mut any = false;
+    for _round in 0..8 {
+        let mut changed = false;
+        for t in triangles {
+            let c0 = corner(q, t[0]);
+            if corner(q, t[1]) != c0 || corner(q, t[2]) != c0 {
+                continue;
+            }
+            // The corner and axis closest to a rounding boundary, an unmoved corner first.
+            let mut best: Option<(bool, f64, u32, usize)> = None;
+            for &v in t {
+                for a in 0..3 {
+                    let x = (positions[v as usize][a] - origin[a]) / step;
+                    let off = (x - q[3 * v as usize + a] as f64).abs();
+                    let key = (moved[v as usize], -off);
+                    if best.is_none_or(|b| key < (b.0, b.1)) {
+                        best = Some((key.0, key.1, v, a));
+                    }
+                }
+            }
+            if let Some((_, _, v, a)) = best {
+                let i = 3 * v as usize + a;
+                let x = (positions[v as usize][a] - origin[a]) / step;
+                q[i] += if x >= q[i] as f64 { 1 } else { -1 };
+                moved[v as usize] = true;
+                changed = true;
+                any = true;
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
+    any
+}
+
 fn lower_corner(p: &[[f64; 3]]) -> [f64; 3] {
     let mut lo = [f64::INFINITY; 3];
     for q in p {
@@ -839,10 +953,32 @@ impl Ctx<'_> {
         for (w, &x) in output_order.iter().enumerate() {
             old_of_new[x as usize] = w;
         }
-        // Measured (ICT-FaceKit at 0.1 %, horse-gallop at 0.1 %): keeping the previous
-        // frame's integer within 0.9 steps makes frames-mode files 9 % smaller at the same
-        // max error; in expressions mode any dead zone beyond rounding costs bytes.
-        let dead = if self.mode == Mode::Frames { 0.9 } else { 0.5 };
+        // With the original frames in memory, the rounded residual is then moved, vertex by
+        // vertex, onto the integers RESI codes cheapest wherever every frame stays within
+        // the budget (`residual::Lattice`; ICT-FaceKit at 0.1 %: 200.7 kB -> 130.9 kB,
+        // horse-gallop 171.7 kB -> 135.3 kB). Without them, frames mode keeps the previous
+        // frame's integer within 0.9 steps (9 % smaller files at the same max error on
+        // ICT-FaceKit and horse-gallop at 0.1 %); in expressions mode any uniform dead zone
+        // beyond rounding costs bytes.
+        let frames_cache = self.frames;
+        let nfile = self.anim.vertex_count();
+        let frame_original = |c: usize, o: usize| -> [f64; 3] {
+            let f = frames_cache.unwrap_or(&[]);
+            std::array::from_fn(|a| f[(c * nfile + o) * 3 + a])
+        };
+        let lattice_rows = self.lattice_rows(&frame_original);
+        let dead = if self.mode == Mode::Frames && lattice_rows.is_none() {
+            0.9
+        } else {
+            0.5
+        };
+        let reach = self
+            .anim
+            .rest
+            .iter()
+            .flatten()
+            .fold(0.0f64, |m, x| m.max(x.abs()))
+            + self.diag;
         loop {
             progress(&format!(
                 "attempt {}: residual step {rstep:.4e}",
@@ -888,6 +1024,34 @@ impl Ctx<'_> {
                             };
                         }
                     }
+                }
+                // The bound leaves room for the decoder's rounding to f32 (at most
+                // √3·2⁻²⁴ of the coordinates' reach); the attempt is measured afterwards
+                // in any case.
+                if let (Some(rows), Some(e)) = (&lattice_rows, budget) {
+                    // Steered toward the predictor RESI usually picks (spec §4.8): the
+                    // neighbours' mean for targets; for frames the previous frame alone
+                    // (horse-gallop at 0.1 %: 135.3 kB against 142.8 kB toward the mean).
+                    let predictor = if self.mode == Mode::Frames { 0 } else { 1 };
+                    let l = crate::residual::Lattice {
+                        step: rstep,
+                        predictor,
+                        triangles: &self.surface.triangles,
+                        rest: &self.qsurface.positions,
+                        prediction: pred,
+                        file_to_welded: &self.surface.file_to_welded,
+                        rows,
+                        bound: e - 2.0 * f64::from(f32::EPSILON) * reach,
+                    };
+                    let st = l.settle(&mut rq);
+                    progress(&format!(
+                        "attempt {}: {} of {} integers off their prediction moved onto it, {} closer; {} steps lowered an error",
+                        attempts + 1,
+                        st.onto,
+                        st.off_prediction,
+                        st.closer,
+                        st.lowered
+                    ));
                 }
                 Some(Quantised { step: rstep, q: rq })
             } else {
@@ -981,6 +1145,57 @@ impl Ctx<'_> {
                 (0.98 * e / err).min(0.99)
             };
             attempts += 1;
+        }
+    }
+
+    /// The rows [`crate::residual::Lattice`] holds every welded vertex to: in expressions
+    /// mode every frame of the track with the decoder's weights, then every target alone;
+    /// in frames mode none are needed (one per frame). `None` when the original frames are
+    /// not held in memory.
+    fn lattice_rows<'b>(
+        &'b self,
+        frame_original: &'b (dyn Fn(usize, usize) -> [f64; 3] + Sync),
+    ) -> Option<crate::residual::Rows<'b>> {
+        self.frames?;
+        match (&self.anim.content, self.mode) {
+            (
+                Content::Targets {
+                    times,
+                    deltas,
+                    weights,
+                    ..
+                },
+                Mode::Expressions,
+            ) => {
+                let cols = deltas.len();
+                let fr = if times.is_empty() { 0 } else { times.len() };
+                let count = fr + cols;
+                let mut decoded = vec![0.0f64; cols * count];
+                let mut original = vec![0.0f64; cols * count];
+                if fr > 0 {
+                    let w = self.weights_q.as_ref()?;
+                    for f in 0..fr {
+                        for c in 0..cols {
+                            decoded[c * count + f] = dequantize(w.q[f * cols + c], w.step);
+                            original[c * count + f] = f64::from(weights[f][c]);
+                        }
+                    }
+                }
+                for c in 0..cols {
+                    decoded[c * count + fr + c] = 1.0;
+                    original[c * count + fr + c] = 1.0;
+                }
+                Some(crate::residual::Rows::Blend {
+                    count,
+                    decoded,
+                    original,
+                    rest: &self.anim.rest,
+                    deltas,
+                })
+            }
+            _ => Some(crate::residual::Rows::Frames {
+                original: frame_original,
+            }),
         }
     }
 
@@ -1184,6 +1399,39 @@ mod tests {
                 f64::from(x)
             })
             .collect()
+    }
+
+    /// Three corners within a tenth of a step of each other round to one point; one of
+    /// them moves one step on one axis, and no coordinate ends more than a step from its
+    /// position.
+    #[test]
+    fn a_collapsed_triangle_gets_one_corner_moved_to_its_second_nearest_point() {
+        let p = [
+            [0.02, 0.01, 0.0],
+            [0.08, 0.0, 0.01],
+            [0.0, 0.09, 0.0],
+            [5.0, 5.0, 5.0],
+        ];
+        let tris = [[0u32, 1, 2], [1, 3, 2]];
+        let step = 1.0;
+        let mut q: Vec<i64> = p
+            .iter()
+            .flat_map(|x| x.iter().map(|&c| quantize(c, step)))
+            .collect();
+        assert_eq!(&q[0..3], &q[3..6]);
+        assert_eq!(&q[0..3], &q[6..9]);
+        assert!(nudge_collapsed(&mut q, &p, [0.0; 3], step, &tris));
+        let c = |v: usize| &q[3 * v..3 * v + 3];
+        assert!(c(0) != c(1) || c(1) != c(2), "still collapsed: {q:?}");
+        let moved: usize = (0..9).filter(|&i| q[i] != 0).count();
+        assert_eq!(moved, 1, "{q:?}");
+        for (i, &x) in q[..9].iter().enumerate() {
+            assert!((x as f64 - p[i / 3][i % 3]).abs() <= 1.0, "{i}: {x}");
+        }
+        // Nothing to do where no triangle collapses.
+        let mut r = q.clone();
+        assert!(!nudge_collapsed(&mut r, &p, [0.0; 3], step, &tris));
+        assert_eq!(r, q);
     }
 
     #[test]

@@ -67,6 +67,8 @@ pub mod quant;
 pub mod render;
 #[cfg(feature = "report")]
 pub mod report;
+#[cfg(feature = "encoder")]
+mod residual;
 #[cfg(feature = "solver")]
 pub mod solve;
 #[cfg(feature = "encoder")]

@@ -19,6 +19,8 @@ mod text;
 mod trak;
 
 pub use error::{FormatError, FormatErrorKind};
+#[cfg(feature = "encoder")]
+pub(crate) use resi::{Earlier, neighbour_mean};
 
 use crate::error::{Error, Result};
 use crate::limits::Limits;

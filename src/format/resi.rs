@@ -153,10 +153,7 @@ pub(super) fn read_columns(
 /// previous column's x at the same place.
 struct ResidualCoder {
     spatial: bool,
-    /// Distinct neighbours of each vertex that come before it in traversal order (CSR over
-    /// `start`): the neighbours decoded before it in every column.
-    start: Vec<usize>,
-    adj: Vec<u32>,
+    earlier: Earlier,
     y: Vec<i64>,
     /// min(|x|, 2) of this column's and the previous column's x: all the contexts read of
     /// them (a byte instead of eight keeps the decoder's working set in cache).
@@ -184,15 +181,23 @@ fn activity(act: u128, k: u128) -> usize {
     }
 }
 
-impl ResidualCoder {
-    fn new(n: usize, triangles: &[[u32; 3]], order: &[u32], predictor: u8) -> Self {
+/// Each vertex's distinct neighbours that come before it in traversal order (spec §4.8: the
+/// neighbours decoded before it in every column), as CSR.
+pub(crate) struct Earlier {
+    start: Vec<usize>,
+    adj: Vec<u32>,
+}
+
+impl Earlier {
+    /// The lists for `n` vertices of `triangles` in traversal order `order`.
+    pub(crate) fn new(n: usize, triangles: &[[u32; 3]], order: &[u32]) -> Earlier {
         let (start, mut adj) = neighbour_lists(n, triangles);
         let mut pos = vec![0u32; n];
         for (k, &v) in order.iter().enumerate() {
             pos[v as usize] = k as u32;
         }
-        // Each (sorted) list deduplicated and cut to the neighbours decoded before the vertex
-        // (earlier in traversal order: the only ones a prediction reads), compacted in place.
+        // Each (sorted) list deduplicated and cut to the neighbours decoded before the vertex,
+        // compacted in place.
         let mut out = 0usize;
         let mut compact = vec![0usize; n + 1];
         for v in 0..n {
@@ -209,10 +214,41 @@ impl ResidualCoder {
             compact[v + 1] = out;
         }
         adj.truncate(out);
-        ResidualCoder {
-            spatial: predictor == 1,
+        Earlier {
             start: compact,
             adj,
+        }
+    }
+
+    /// Vertex `v`'s neighbours decoded before it.
+    #[inline]
+    pub(crate) fn of(&self, v: usize) -> &[u32] {
+        &self.adj[self.start[v]..self.start[v + 1]]
+    }
+}
+
+/// Predictor 1 (spec §4.8) of one axis: the mean of the neighbours' `y`, rounded to nearest
+/// with halves toward +∞; 0 without neighbours. The encoder's reference for the decoder's
+/// two fast paths ([`ResidualCoder::predict`]).
+#[cfg(any(feature = "encoder", test))]
+pub(crate) fn neighbour_mean(ys: impl Iterator<Item = i64>) -> i64 {
+    let (mut s, mut k) = (0i128, 0i128);
+    for y in ys {
+        s += i128::from(y);
+        k += 1;
+    }
+    if k == 0 {
+        0
+    } else {
+        (2 * s + k).div_euclid(2 * k) as i64
+    }
+}
+
+impl ResidualCoder {
+    fn new(n: usize, triangles: &[[u32; 3]], order: &[u32], predictor: u8) -> Self {
+        ResidualCoder {
+            spatial: predictor == 1,
+            earlier: Earlier::new(n, triangles, order),
             y: vec![0; 3 * n],
             cur: vec![0; 3 * n],
             prev_x: vec![0; 3 * n],
@@ -226,7 +262,7 @@ impl ResidualCoder {
     /// which tripled the residual's decoding time); busier vertices take the i128 path.
     #[inline]
     fn predict(&self, v: usize) -> ([i64; 3], [usize; 3]) {
-        let nb = &self.adj[self.start[v]..self.start[v + 1]];
+        let nb = self.earlier.of(v);
         if nb.len() > NARROW_DEGREE {
             return self.predict_wide(v);
         }
@@ -256,7 +292,7 @@ impl ResidualCoder {
 
     fn predict_wide(&self, v: usize) -> ([i64; 3], [usize; 3]) {
         let (mut s, mut act) = ([0i128; 3], [0u128; 3]);
-        let nb = &self.adj[self.start[v]..self.start[v + 1]];
+        let nb = self.earlier.of(v);
         for &w in nb {
             let y = &self.y[3 * w as usize..3 * w as usize + 3];
             for a in 0..3 {
@@ -320,7 +356,7 @@ mod tests {
             let n = k as usize + 1;
             let mut rc = ResidualCoder::new(n, &tris, &order, 1);
             assert_eq!(
-                rc.start[n] - rc.start[n - 1],
+                rc.earlier.of(n - 1).len(),
                 k as usize,
                 "all rim vertices earlier"
             );
@@ -344,6 +380,8 @@ mod tests {
                 let kk = i128::from(k);
                 let mean = (2 * s + kk).div_euclid(2 * kk);
                 assert_eq!(i128::from(pred[a]), mean, "axis {a}");
+                let shared = neighbour_mean((0..k as usize).map(|w| rc.y[3 * w + a]));
+                assert_eq!(shared, pred[a], "the encoder's mean, axis {a}");
             }
             assert_eq!(g[2], 0, "no activity where every neighbour is 0");
         }

@@ -1,0 +1,673 @@
+//! The residual's integers (encoder side): the budget is a maximum, so any lattice point whose
+//! decoded frames stay within it is allowed. Starting from plain rounding, each integer is
+//! moved toward the value the RESI coder codes cheapest (spec §4.8: `x = 0`, the decoder's own
+//! prediction) wherever that keeps every frame of its vertex within the bound.
+//!
+//! The error at a welded vertex depends only on its own integers (the decoder adds the
+//! residual after the basis), so each vertex is settled on its own, in the traversal order
+//! the coder uses: the prediction of a vertex reads only integers already settled, which
+//! are the decoder's.
+
+use crate::format::{Earlier, neighbour_mean, traversal_order};
+use faer::Mat;
+
+/// The frames each welded vertex must meet.
+pub(crate) enum Rows<'a> {
+    /// Expressions mode: `count` rows (frames of the track, targets alone), each blending
+    /// the columns; `decoded[c·count + r]` is the decoder's weight of column c in row r and
+    /// `original[c·count + r]` the source's. Row r of file vertex o is originally
+    /// `rest[o] + Σ_c original[c·count + r] · deltas[c][o]`.
+    Blend {
+        /// Rows.
+        count: usize,
+        /// The decoder's weights, column-major.
+        decoded: Vec<f64>,
+        /// The source's weights, column-major.
+        original: Vec<f64>,
+        /// The source's rest positions (file vertices).
+        rest: &'a [[f64; 3]],
+        /// The source's targets (target × file vertex).
+        deltas: &'a [Vec<[f32; 3]>],
+    },
+    /// Frames mode: row c is frame c (column c at weight 1), originally `original(c, o)`
+    /// for file vertex o.
+    Frames {
+        /// The source's position of file vertex o in frame c.
+        original: &'a (dyn Fn(usize, usize) -> [f64; 3] + Sync),
+    },
+}
+
+/// What the decoder reconstructs at a welded vertex, and what it must stay close to.
+pub(crate) struct Lattice<'a> {
+    /// Residual step.
+    pub step: f64,
+    /// Predictor the integers are steered toward (spec §4.8: 0 none, 1 neighbour mean).
+    pub predictor: u8,
+    /// Welded triangles in the file's numbering (the traversal and the neighbours).
+    pub triangles: &'a [[u32; 3]],
+    /// Dequantised welded rest positions, as the decoder has them.
+    pub rest: &'a [[f64; 3]],
+    /// The basis' part of each column, `B̂ P̂` (welded × 3·columns).
+    pub prediction: &'a Mat<f64>,
+    /// The welded vertex of each file vertex.
+    pub file_to_welded: &'a [u32],
+    /// The rows every vertex must meet.
+    pub rows: &'a Rows<'a>,
+    /// Largest error accepted anywhere. A vertex whose rounded integers exceed it is first
+    /// moved, one integer and one step at a time, to lower its largest error; then no
+    /// integer moves where that would raise its largest error above this bound (or above
+    /// its own, when still higher).
+    pub bound: f64,
+}
+
+/// How much [`Lattice::settle`] moved.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Settled {
+    /// Integers the rounding made that were not already their prediction.
+    pub off_prediction: usize,
+    /// Of those, the ones moved onto it.
+    pub onto: usize,
+    /// Of the rest, the ones moved closer to it.
+    pub closer: usize,
+    /// Steps taken to lower a vertex's largest error below the bound.
+    pub lowered: usize,
+}
+
+/// [`Lattice::blend_vertex`]'s buffers, kept across vertices.
+#[derive(Default)]
+struct Work {
+    e: [Vec<f64>; 3],
+    n2: Vec<f64>,
+}
+
+impl Lattice<'_> {
+    /// Moves the rounded integers `q` (columns × welded × 3, as RESI stores them) toward
+    /// the coder's prediction within [`Lattice::bound`].
+    pub(crate) fn settle(&self, q: &mut [i64]) -> Settled {
+        let n = self.rest.len();
+        let cols = self.prediction.ncols() / 3;
+        debug_assert_eq!(q.len(), cols * n * 3);
+        let (order, _) = traversal_order(n, self.triangles);
+        let earlier = Earlier::new(n, self.triangles, &order);
+        // File vertices of each welded vertex (CSR).
+        let mut start = vec![0usize; n + 1];
+        for &w in self.file_to_welded {
+            start[w as usize + 1] += 1;
+        }
+        for i in 0..n {
+            start[i + 1] += start[i];
+        }
+        let mut fill = start.clone();
+        let mut members = vec![0usize; self.file_to_welded.len()];
+        for (o, &w) in self.file_to_welded.iter().enumerate() {
+            members[fill[w as usize]] = o;
+            fill[w as usize] += 1;
+        }
+        let mut stats = Settled::default();
+        match self.rows {
+            Rows::Blend { count, .. } => {
+                let mut work = Work::default();
+                for &v in &order {
+                    let v = v as usize;
+                    let mem = &members[start[v]..start[v + 1]];
+                    self.blend_vertex(v, mem, *count, &earlier, q, &mut work, &mut stats);
+                }
+            }
+            Rows::Frames { original } => {
+                let mut e = Vec::new();
+                for c in 0..cols {
+                    for &v in &order {
+                        let v = v as usize;
+                        let mem = &members[start[v]..start[v + 1]];
+                        self.frames_vertex(c, v, mem, *original, &earlier, q, &mut e, &mut stats);
+                    }
+                }
+            }
+        }
+        stats
+    }
+
+    /// The coder's prediction of `q[c, v, a]`: its base (the previous column's integer in
+    /// frames mode) plus, with predictor 1, the rounded mean of the neighbours' `y`.
+    fn predicted(
+        &self,
+        q: &[i64],
+        earlier: &Earlier,
+        n: usize,
+        c: usize,
+        v: usize,
+        a: usize,
+    ) -> i64 {
+        let relative = matches!(self.rows, Rows::Frames { .. }) && c > 0;
+        let at = |w: usize| (c * n + w) * 3 + a;
+        let base = |w: usize| if relative { q[at(w) - 3 * n] } else { 0 };
+        let spatial = if self.predictor == 1 {
+            neighbour_mean(
+                earlier
+                    .of(v)
+                    .iter()
+                    .map(|&w| q[at(w as usize)] - base(w as usize)),
+            )
+        } else {
+            0
+        };
+        base(v) + spatial
+    }
+
+    /// One vertex in expressions mode: its error in every row (`count` rows per file vertex
+    /// of `mem`), lowered where it is above the bound, then every integer moved toward its
+    /// prediction as far as the rows allow.
+    #[allow(clippy::too_many_arguments)]
+    fn blend_vertex(
+        &self,
+        v: usize,
+        mem: &[usize],
+        count: usize,
+        earlier: &Earlier,
+        q: &mut [i64],
+        work: &mut Work,
+        stats: &mut Settled,
+    ) {
+        let Rows::Blend {
+            decoded,
+            original,
+            rest,
+            deltas,
+            ..
+        } = self.rows
+        else {
+            return;
+        };
+        let n = self.rest.len();
+        let cols = deltas.len();
+        let s = self.step;
+        // Each row is held twice per file vertex: as decoded (the rest's error included) and
+        // laid on the source's own rest (`fxz decode --template`, the rest's error left
+        // out), so both stay within the bound.
+        let virt: Vec<(usize, [f64; 3])> = mem
+            .iter()
+            .map(|&o| (o, [0.0; 3]))
+            .chain(
+                mem.iter()
+                    .map(|&o| (o, std::array::from_fn(|a| self.rest[v][a] - rest[o][a]))),
+            )
+            .collect();
+        let len = count * virt.len();
+        // Errors per axis and squared norms, row r of copy j at j·count + r. The decoded
+        // row is rest + Σ_c decoded·(B̂P̂ + q·s), the original rest + Σ_c original·Δ.
+        let Work { e, n2 } = work;
+        for x in e.iter_mut() {
+            x.clear();
+            x.resize(len, 0.0);
+        }
+        for (j, &(o, off)) in virt.iter().enumerate() {
+            for a in 0..3 {
+                let ea = &mut e[a][j * count..(j + 1) * count];
+                ea.fill(off[a]);
+                for c in 0..cols {
+                    let t = self.prediction[(v, 3 * c + a)] + q[(c * n + v) * 3 + a] as f64 * s;
+                    let d = f64::from(deltas[c][o][a]);
+                    let (wd, wo) = (
+                        &decoded[c * count..(c + 1) * count],
+                        &original[c * count..(c + 1) * count],
+                    );
+                    for ((x, &u), &w) in ea.iter_mut().zip(wd).zip(wo) {
+                        *x += u * t - w * d;
+                    }
+                }
+            }
+        }
+        n2.clear();
+        n2.extend((0..len).map(|i| e[0][i] * e[0][i] + e[1][i] * e[1][i] + e[2][i] * e[2][i]));
+        let mut worst2 = n2.iter().fold(0.0f64, |m, &x| m.max(x));
+        let bound2 = self.bound * self.bound;
+        let copies = virt.len();
+        // The largest squared norm over the rows after adding `delta` to axis a of column c.
+        let after = |e: &[Vec<f64>; 3], n2: &[f64], c: usize, a: usize, delta: f64| -> f64 {
+            let w = &decoded[c * count..(c + 1) * count];
+            let mut worst = 0.0f64;
+            for j in 0..copies {
+                let (ea, nj) = (
+                    &e[a][j * count..(j + 1) * count],
+                    &n2[j * count..(j + 1) * count],
+                );
+                for ((&x, &m), &u) in ea.iter().zip(nj).zip(w) {
+                    let d = u * delta;
+                    worst = worst.max(m + d * (2.0 * x + d));
+                }
+            }
+            worst
+        };
+        let apply = |e: &mut [Vec<f64>; 3], n2: &mut [f64], c: usize, a: usize, delta: f64| {
+            let w = &decoded[c * count..(c + 1) * count];
+            for j in 0..copies {
+                let r = j * count..(j + 1) * count;
+                for (i, &u) in r.zip(w) {
+                    e[a][i] += u * delta;
+                    n2[i] = e[0][i] * e[0][i] + e[1][i] * e[1][i] + e[2][i] * e[2][i];
+                }
+            }
+        };
+        // Above the bound: one step of one integer at a time, the move that lowers the
+        // largest error most, while one does.
+        let mut moves = 0;
+        while worst2 > bound2 && moves < 4 * cols {
+            let (i, _) = n2
+                .iter()
+                .enumerate()
+                .fold((0, f64::MIN), |b, (i, &x)| if x > b.1 { (i, x) } else { b });
+            let r = i % count;
+            let mut best: Option<(f64, usize, usize, f64)> = None;
+            for c in 0..cols {
+                let u = decoded[c * count + r];
+                if u == 0.0 {
+                    continue;
+                }
+                for a in 0..3 {
+                    let delta = if e[a][i] * u > 0.0 { -s } else { s };
+                    let w2 = after(e, n2, c, a, delta);
+                    if best.is_none_or(|b| w2 < b.0) {
+                        best = Some((w2, c, a, delta));
+                    }
+                }
+            }
+            match best {
+                Some((w2, c, a, delta)) if w2 < worst2 => {
+                    apply(e, n2, c, a, delta);
+                    q[(c * n + v) * 3 + a] += if delta > 0.0 { 1 } else { -1 };
+                    worst2 = w2;
+                    moves += 1;
+                    stats.lowered += 1;
+                }
+                _ => break,
+            }
+        }
+        let lim2 = bound2.max(worst2);
+        // Candidates: integers off their prediction, the nearest first (the cheapest to move).
+        let mut cand: Vec<(i64, usize, usize, i64)> = Vec::new();
+        for c in 0..cols {
+            for a in 0..3 {
+                let p = self.predicted(q, earlier, n, c, v, a);
+                let x0 = q[(c * n + v) * 3 + a] - p;
+                if x0 != 0 {
+                    cand.push((x0.abs(), c, a, p));
+                }
+            }
+        }
+        cand.sort_unstable_by_key(|&(m, c, a, _)| (m, c, a));
+        stats.off_prediction += cand.len();
+        for (m, c, a, p) in cand {
+            let at = (c * n + v) * 3 + a;
+            let sign = (q[at] - p).signum();
+            for t in 0..m {
+                let want = p + sign * t;
+                let delta = (want - q[at]) as f64 * s;
+                if after(e, n2, c, a, delta) <= lim2 {
+                    apply(e, n2, c, a, delta);
+                    q[at] = want;
+                    if t == 0 {
+                        stats.onto += 1;
+                    } else {
+                        stats.closer += 1;
+                    }
+                    break;
+                }
+            }
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn frames_vertex(
+        &self,
+        c: usize,
+        v: usize,
+        mem: &[usize],
+        original: &(dyn Fn(usize, usize) -> [f64; 3] + Sync),
+        earlier: &Earlier,
+        q: &mut [i64],
+        e: &mut Vec<[f64; 3]>,
+        stats: &mut Settled,
+    ) {
+        let n = self.rest.len();
+        let s = self.step;
+        let at = |a: usize| (c * n + v) * 3 + a;
+        let x: [f64; 3] = std::array::from_fn(|a| {
+            self.rest[v][a] + self.prediction[(v, 3 * c + a)] + q[at(a)] as f64 * s
+        });
+        e.clear();
+        for &o in mem {
+            let want = original(c, o);
+            e.push(std::array::from_fn(|a| x[a] - want[a]));
+        }
+        let norm2 = |x: &[f64; 3]| x[0] * x[0] + x[1] * x[1] + x[2] * x[2];
+        let worst = e.iter().map(norm2).fold(0.0f64, f64::max).sqrt();
+        let lim2 = self.bound.max(worst).powi(2);
+        let mut cand: Vec<(i64, usize, i64)> = (0..3)
+            .filter_map(|a| {
+                let p = self.predicted(q, earlier, n, c, v, a);
+                let x0 = q[at(a)] - p;
+                (x0 != 0).then_some((x0.abs(), a, p))
+            })
+            .collect();
+        cand.sort_unstable();
+        stats.off_prediction += cand.len();
+        for (m, a, p) in cand {
+            let sign = (q[at(a)] - p).signum();
+            for t in 0..m {
+                let want = p + sign * t;
+                let delta = (want - q[at(a)]) as f64 * s;
+                let fits = e.iter().all(|x| {
+                    let mut y = *x;
+                    y[a] += delta;
+                    norm2(&y) <= lim2
+                });
+                if fits {
+                    for x in e.iter_mut() {
+                        x[a] += delta;
+                    }
+                    q[at(a)] = want;
+                    if t == 0 {
+                        stats.onto += 1;
+                    } else {
+                        stats.closer += 1;
+                    }
+                    break;
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A deterministic generator in [−1, 1).
+    struct Lcg(u64);
+    impl Lcg {
+        fn next(&mut self) -> f64 {
+            self.0 = self
+                .0
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (self.0 >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+        }
+    }
+
+    /// A k × k grid of vertices, two triangles a cell.
+    fn grid(k: u32) -> (Vec<[f64; 3]>, Vec<[u32; 3]>) {
+        let p = (0..k * k)
+            .map(|i| [f64::from(i % k), f64::from(i / k), 0.0])
+            .collect();
+        let mut t = Vec::new();
+        for y in 0..k - 1 {
+            for x in 0..k - 1 {
+                let i = y * k + x;
+                t.push([i, i + 1, i + k]);
+                t.push([i + 1, i + k + 1, i + k]);
+            }
+        }
+        (p, t)
+    }
+
+    /// Every row's error at every vertex, written out from the definition: rest +
+    /// Σ decoded · (prediction + q·s) against rest + Σ original · Δ.
+    fn blend_errors(
+        rows: &Rows<'_>,
+        rest: &[[f64; 3]],
+        pred: &Mat<f64>,
+        q: &[i64],
+        s: f64,
+    ) -> Vec<Vec<f64>> {
+        let Rows::Blend {
+            count,
+            decoded,
+            original,
+            deltas,
+            ..
+        } = rows
+        else {
+            unreachable!()
+        };
+        let n = rest.len();
+        (0..n)
+            .map(|v| {
+                (0..*count)
+                    .map(|r| {
+                        let mut e2 = 0.0;
+                        for a in 0..3 {
+                            let mut x = 0.0;
+                            for c in 0..deltas.len() {
+                                let t = pred[(v, 3 * c + a)] + q[(c * n + v) * 3 + a] as f64 * s;
+                                x += decoded[c * count + r] * t
+                                    - original[c * count + r] * f64::from(deltas[c][v][a]);
+                            }
+                            e2 += x * x;
+                        }
+                        e2.sqrt()
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// The integers that are not their predictor-1 prediction, from a traversal and
+    /// neighbour lists written out here (breadth-first over sorted triangle neighbours).
+    fn off_prediction(n: usize, tris: &[[u32; 3]], q: &[i64], cols: usize) -> usize {
+        let mut nb = vec![std::collections::BTreeSet::new(); n];
+        for t in tris {
+            for &a in t {
+                for &b in t {
+                    if a != b {
+                        nb[a as usize].insert(b as usize);
+                    }
+                }
+            }
+        }
+        let (mut order, mut seen) = (Vec::new(), vec![false; n]);
+        for s in 0..n {
+            if seen[s] {
+                continue;
+            }
+            seen[s] = true;
+            let mut queue = std::collections::VecDeque::from([s]);
+            while let Some(v) = queue.pop_front() {
+                order.push(v);
+                for &w in &nb[v] {
+                    if !seen[w] {
+                        seen[w] = true;
+                        queue.push_back(w);
+                    }
+                }
+            }
+        }
+        let mut pos = vec![0; n];
+        for (k, &v) in order.iter().enumerate() {
+            pos[v] = k;
+        }
+        let mut off = 0;
+        for c in 0..cols {
+            for v in 0..n {
+                let before: Vec<usize> =
+                    nb[v].iter().copied().filter(|&w| pos[w] < pos[v]).collect();
+                for a in 0..3 {
+                    let k = before.len() as f64;
+                    let p = if before.is_empty() {
+                        0
+                    } else {
+                        let s: i64 = before.iter().map(|&w| q[(c * n + w) * 3 + a]).sum();
+                        (s as f64 / k + 0.5).floor() as i64
+                    };
+                    off += usize::from(q[(c * n + v) * 3 + a] != p);
+                }
+            }
+        }
+        off
+    }
+
+    /// Two targets of 0.4 steps each, played together: rounding gives 0 and 0, so the frame
+    /// is 0.8 steps off, over a bound of 0.65. One of them moved to 1 brings the frame to
+    /// 0.2 and leaves that target alone 0.6 steps off: within the bound.
+    #[test]
+    fn a_vertex_that_rounding_leaves_over_the_bound_is_brought_within_it() {
+        let rest = vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]];
+        let tris = [[0u32, 1, 2]];
+        let deltas = vec![vec![[0.4f32, 0.0, 0.0]; 3]; 2];
+        let count = 3; // the frame, then each target alone
+        let decoded = vec![1.0, 1.0, 0.0, 1.0, 0.0, 1.0];
+        let rows = Rows::Blend {
+            count,
+            decoded: decoded.clone(),
+            original: decoded,
+            rest: &rest,
+            deltas: &deltas,
+        };
+        let pred = Mat::<f64>::zeros(3, 6);
+        let map = [0u32, 1, 2];
+        let l = Lattice {
+            step: 1.0,
+            predictor: 1,
+            triangles: &tris,
+            rest: &rest,
+            prediction: &pred,
+            file_to_welded: &map,
+            rows: &rows,
+            bound: 0.65,
+        };
+        let mut q = vec![0i64; 2 * 3 * 3];
+        let before = blend_errors(&rows, &rest, &pred, &q, 1.0);
+        assert!(
+            before.iter().all(|v| (v[0] - 0.8).abs() < 1e-6),
+            "{before:?}"
+        );
+        let st = l.settle(&mut q);
+        let after = blend_errors(&rows, &rest, &pred, &q, 1.0);
+        for (v, e) in after.iter().enumerate() {
+            for (r, &x) in e.iter().enumerate() {
+                assert!(x <= 0.65 + 1e-12, "vertex {v} row {r}: {x}");
+            }
+        }
+        assert!(st.lowered >= 3, "{st:?}");
+    }
+
+    /// Random targets, weights and a basis prediction on a grid: every row stays within the
+    /// bound (or within the vertex's own rounded error where that is larger), and fewer
+    /// integers are off the decoder's prediction than after rounding.
+    #[test]
+    fn settled_integers_stay_within_the_bound_and_leave_the_prediction_less_often() {
+        let (rest, tris) = grid(6);
+        let n = rest.len();
+        let (cols, frames) = (3usize, 12usize);
+        let mut g = Lcg(7);
+        let deltas: Vec<Vec<[f32; 3]>> = (0..cols)
+            .map(|_| {
+                (0..n)
+                    .map(|_| std::array::from_fn(|_| (0.5 * g.next()) as f32))
+                    .collect()
+            })
+            .collect();
+        let count = frames + cols;
+        let mut original = vec![0.0; cols * count];
+        for c in 0..cols {
+            for f in 0..frames {
+                original[c * count + f] = (0.5 * (g.next() + 1.0) * 100.0).round() / 100.0;
+            }
+            original[c * count + frames + c] = 1.0;
+        }
+        let rows = Rows::Blend {
+            count,
+            decoded: original.clone(),
+            original,
+            rest: &rest,
+            deltas: &deltas,
+        };
+        // A smooth, imperfect fit: the targets plus a small error.
+        let mut pred = Mat::<f64>::zeros(n, 3 * cols);
+        for v in 0..n {
+            for c in 0..cols {
+                for a in 0..3 {
+                    pred[(v, 3 * c + a)] = f64::from(deltas[c][v][a]) + 0.02 * g.next();
+                }
+            }
+        }
+        let s = 0.01;
+        let mut q = vec![0i64; cols * n * 3];
+        for c in 0..cols {
+            for v in 0..n {
+                for a in 0..3 {
+                    q[(c * n + v) * 3 + a] =
+                        ((f64::from(deltas[c][v][a]) - pred[(v, 3 * c + a)]) / s).round() as i64;
+                }
+            }
+        }
+        let rounded = blend_errors(&rows, &rest, &pred, &q, s);
+        let bound = 0.03;
+        let map: Vec<u32> = (0..n as u32).collect();
+        let l = Lattice {
+            step: s,
+            predictor: 1,
+            triangles: &tris,
+            rest: &rest,
+            prediction: &pred,
+            file_to_welded: &map,
+            rows: &rows,
+            bound,
+        };
+        let off_before = off_prediction(n, &tris, &q, cols);
+        let st = l.settle(&mut q);
+        let settled = blend_errors(&rows, &rest, &pred, &q, s);
+        for v in 0..n {
+            let own = rounded[v].iter().copied().fold(bound, f64::max);
+            for (r, &x) in settled[v].iter().enumerate() {
+                assert!(x <= own + 1e-12, "vertex {v} row {r}: {x} > {own}");
+            }
+        }
+        let off_after = off_prediction(n, &tris, &q, cols);
+        assert!(
+            off_after < off_before,
+            "{off_after} of {off_before} off the prediction ({st:?})"
+        );
+    }
+
+    /// Frames mode: each frame within the bound, and a vertex that barely moves keeps the
+    /// previous frame's integer (the cheapest value with predictor 0).
+    #[test]
+    fn a_frame_keeps_the_previous_integer_where_the_bound_allows() {
+        let (rest, tris) = grid(3);
+        let n = rest.len();
+        // Frame 0 moves every vertex by 0.30 on x, frame 1 by 0.34: rounded at step 0.1
+        // they are 3 and 3; 0.30 and 0.36 round to 3 and 4, but 3 in frame 1 is only 0.06
+        // off, within a bound of 0.07.
+        let moves = [0.30, 0.36];
+        let original =
+            |c: usize, o: usize| -> [f64; 3] { [rest[o][0] + moves[c], rest[o][1], rest[o][2]] };
+        let rows = Rows::Frames {
+            original: &original,
+        };
+        let pred = Mat::<f64>::zeros(n, 6);
+        let map: Vec<u32> = (0..n as u32).collect();
+        let l = Lattice {
+            step: 0.1,
+            predictor: 0,
+            triangles: &tris,
+            rest: &rest,
+            prediction: &pred,
+            file_to_welded: &map,
+            rows: &rows,
+            bound: 0.07,
+        };
+        let mut q = vec![0i64; 2 * n * 3];
+        for (c, &m) in moves.iter().enumerate() {
+            for v in 0..n {
+                q[(c * n + v) * 3] = (m / 0.1f64).round() as i64;
+            }
+        }
+        assert_eq!(q[3 * n], 4);
+        l.settle(&mut q);
+        for v in 0..n {
+            assert_eq!(q[(n + v) * 3], 3, "vertex {v} keeps frame 0's integer");
+            let err = (q[(n + v) * 3] as f64 * 0.1 - moves[1]).abs();
+            assert!(err <= 0.07, "{err}");
+        }
+    }
+}
