@@ -694,7 +694,30 @@ fn extra_cases() -> Vec<(&'static str, fxz::io::Animation, EncodeOptions)> {
         max_error: Some(0.002),
         ..Default::default()
     };
+    // A sliver beside the mesh's vertex 5: its third corner 10⁻⁴ off the opposite edge, so
+    // it is thin (§5 rule 1: floored area, least cotangent κ) on any rest grid.
+    let mut d = fxz::synth::mini(true);
+    let m = d.vertex_count() as u32;
+    let r = d.rest[tip];
+    d.rest.push([r[0] + 0.3, r[1], r[2]]);
+    d.rest.push([r[0] + 0.15, r[1] + 1e-4, r[2]]);
+    d.triangles.push([tip as u32, m, m + 1]);
+    if let Content::Frames { frames, .. } = &mut d.content {
+        for f in frames.iter_mut() {
+            let p = f[tip];
+            f.push([p[0] + 0.3, p[1], p[2]]);
+            f.push([p[0] + 0.15, p[1] + 1e-4, p[2]]);
+        }
+    }
+    let thin = EncodeOptions {
+        control_points: Some(4),
+        mode: Some(Mode::Frames),
+        basis: BasisKind::Implicit,
+        max_error: Some(0.002),
+        ..Default::default()
+    };
     vec![
+        ("frames_thin_triangle", d, thin),
         ("expr_seams_step_explicit", a, seams),
         ("frames_barycentric_ks_isolated", b, energy),
         ("expr_no_track", c, no_track),

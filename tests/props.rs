@@ -385,3 +385,61 @@ fn sliver_meshes_encode_at_every_budget() {
         failures.join("\n")
     );
 }
+
+/// Spec §5 rule 1 (the floored area and the least cotangent of a thin triangle): whatever
+/// grid the rest positions land on, the basis is defined. Sliver sheets on grids from a
+/// quarter of their spacing to twice it (a collapsed triangle gets one corner moved one
+/// step, as an encoder must), with every 8th vertex a handle: every `Q_UU` factorises.
+/// Without the least cotangent, 16 of these 192 bases failed with `Q_UU is not positive
+/// definite`.
+#[test]
+fn coarse_rest_grids_of_sliver_sheets_keep_the_basis_defined() {
+    use fxz::mesh::Surface;
+    use fxz::mesh::operator::Energy;
+    use fxz::solve::{Constraints, build_basis};
+    let mut failures = Vec::new();
+    for seed in 0..48 {
+        let a = sliver_sheet(seed);
+        for step in [0.25, 0.5, 1.0, 2.0] {
+            let mut q: Vec<[i64; 3]> = a
+                .rest
+                .iter()
+                .map(|p| p.map(|x| (x / step).round() as i64))
+                .collect();
+            for _ in 0..8 {
+                let mut moved = false;
+                for t in &a.triangles {
+                    let c = q[t[0] as usize];
+                    if q[t[1] as usize] == c && q[t[2] as usize] == c {
+                        q[t[0] as usize][0] += 1;
+                        moved = true;
+                    }
+                }
+                if !moved {
+                    break;
+                }
+            }
+            let n = q.len();
+            let s = Surface {
+                positions: q.iter().map(|c| c.map(|x| x as f64 * step)).collect(),
+                triangles: a.triangles.clone(),
+                file_to_welded: (0..n as u32).collect(),
+                welded_to_file: (0..n as u32).collect(),
+                warnings: Vec::new(),
+            };
+            let c = Constraints {
+                handles: (0..n as u32).step_by(8).collect(),
+                fixed: Vec::new(),
+            };
+            if let Err(e) = build_basis(&s, Energy::default(), &c) {
+                failures.push(format!("seed {seed}, step {step}: {e}"));
+            }
+        }
+    }
+    assert!(
+        failures.is_empty(),
+        "{} of 192 bases failed:\n{}",
+        failures.len(),
+        failures.join("\n")
+    );
+}

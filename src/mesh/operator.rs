@@ -272,6 +272,13 @@ impl Default for Energy {
 /// grid made `Q_UU` lose positive definiteness in floating point.
 pub const THIN_FLOOR: f64 = 1.0 / 1024.0;
 
+/// The least cotangent a corner of a thin triangle keeps, 2⁻⁴ (spec/FORMAT.md §5 rule 1): with
+/// every corner's weight positive, a thin triangle's stiffness is a graph Laplacian that
+/// couples all three of its vertices. Without it, a vertex whose triangles had all collapsed
+/// onto a segment of the rest grid was coupled to nothing and `Q_UU` lost its positive
+/// definiteness (the synthetic face at 1 %, ICT-FaceKit at 1 % on a grid of half the budget).
+pub const THIN_COT_MIN: f64 = 1.0 / 16.0;
+
 /// A triangle's doubled area `D = |(p1 − p0) × (p2 − p0)|`, floored to `σ·ℓ²`
 /// ([`THIN_FLOOR`]), and whether the floor applied.
 pub fn floored_double_area(p: [[f64; 3]; 3]) -> (f64, bool) {
@@ -294,7 +301,7 @@ pub fn cotangent_laplacian(s: &Surface) -> SymSparse {
     // triplets) to the bit, but for the sign of an entry whose every term is −0.
     for tri in &s.triangles {
         let p = tri.map(|v| s.positions[v as usize]);
-        let (d, _) = floored_double_area(p);
+        let (d, thin) = floored_double_area(p);
         for k in 0..3 {
             let i = tri[k] as usize;
             let j = tri[(k + 1) % 3] as usize;
@@ -303,7 +310,14 @@ pub fn cotangent_laplacian(s: &Surface) -> SymSparse {
             // the triangle is thinner than the floor.
             let u = sub(s.positions[i], s.positions[o]);
             let v = sub(s.positions[j], s.positions[o]);
-            let w = 0.5 * dot(u, v) / d;
+            let mut w = 0.5 * dot(u, v) / d;
+            // A thin triangle's angles are the grid's artefacts: every corner keeps at least
+            // THIN_COT_MIN, so all three edges stay coupled (a corner opposite a collapsed
+            // edge would otherwise get weight 0 from it, and a vertex whose triangles are all
+            // such slivers would be decoupled from the surface).
+            if thin {
+                w = w.max(0.5 * THIN_COT_MIN);
+            }
             *l.entry_mut(i, j) += w;
             *l.entry_mut(j, i) += w;
             *l.entry_mut(i, i) -= w;
@@ -413,12 +427,13 @@ mod tests {
         let mut t: Vec<(u32, u32, f64)> = (0..n as u32).map(|i| (i, i, 0.0)).collect();
         for tri in &s.triangles {
             let p = tri.map(|v| s.positions[v as usize]);
-            let (d, _) = floored_double_area(p);
+            let (d, thin) = floored_double_area(p);
             for k in 0..3 {
                 let (i, j, o) = (tri[k], tri[(k + 1) % 3], tri[(k + 2) % 3]);
                 let u = sub(s.positions[i as usize], s.positions[o as usize]);
                 let v = sub(s.positions[j as usize], s.positions[o as usize]);
-                let w = 0.5 * dot(u, v) / d;
+                let cot = dot(u, v) / d;
+                let w = 0.5 * if thin { cot.max(THIN_COT_MIN) } else { cot };
                 t.extend([(i, j, w), (j, i, w), (i, i, -w), (j, j, -w)]);
             }
         }
