@@ -73,12 +73,52 @@ pub(crate) struct Settled {
     pub lowered: usize,
 }
 
-/// [`Lattice::blend_vertex`]'s buffers, kept across vertices.
-#[derive(Default)]
-struct Work {
+/// One vertex's rows in expressions mode ([`Lattice::blend_prepare`]).
+struct Prepared {
+    /// Errors per axis, row r of copy j at `j·count + r`.
     e: [Vec<f64>; 3],
+    /// Their squared norms.
     n2: Vec<f64>,
+    /// Copies of the rows (two per file vertex).
+    copies: usize,
+    /// The largest squared norm.
+    worst2: f64,
+    /// The lowering's steps: column, axis, ±1.
+    moves: Vec<(usize, usize, i64)>,
 }
+
+impl Prepared {
+    /// The largest squared norm over the rows after adding `delta` to axis a of column c.
+    fn after(&self, decoded: &[f64], count: usize, c: usize, a: usize, delta: f64) -> f64 {
+        let w = &decoded[c * count..(c + 1) * count];
+        let mut worst = 0.0f64;
+        for j in 0..self.copies {
+            let r = j * count..(j + 1) * count;
+            for ((&x, &m), &u) in self.e[a][r.clone()].iter().zip(&self.n2[r]).zip(w) {
+                let d = u * delta;
+                worst = worst.max(m + d * (2.0 * x + d));
+            }
+        }
+        worst
+    }
+
+    /// Adds `delta` to axis a of column c in every row.
+    fn apply(&mut self, decoded: &[f64], count: usize, c: usize, a: usize, delta: f64) {
+        let w = &decoded[c * count..(c + 1) * count];
+        let e = &mut self.e;
+        for j in 0..self.copies {
+            let r = j * count..(j + 1) * count;
+            for (i, &u) in r.zip(w) {
+                e[a][i] += u * delta;
+                self.n2[i] = e[0][i] * e[0][i] + e[1][i] * e[1][i] + e[2][i] * e[2][i];
+            }
+        }
+    }
+}
+
+/// Vertices prepared together before they are steered in order: enough to keep every
+/// core busy, few enough that their rows stay small (ICT-FaceKit: 26 kB a vertex).
+const CHUNK: usize = 256;
 
 impl Lattice<'_> {
     /// Moves the rounded integers `q` (columns × welded × 3, as RESI stores them) toward
@@ -106,11 +146,37 @@ impl Lattice<'_> {
         let mut stats = Settled::default();
         match self.rows {
             Rows::Blend { count, .. } => {
-                let mut work = Work::default();
-                for &v in &order {
-                    let v = v as usize;
-                    let mem = &members[start[v]..start[v + 1]];
-                    self.blend_vertex(v, mem, *count, &earlier, q, &mut work, &mut stats);
+                let count = *count;
+                let threads = std::thread::available_parallelism()
+                    .map_or(1, |t| t.get())
+                    .clamp(1, 8);
+                let mem = |v: usize| &members[start[v]..start[v + 1]];
+                for chunk in order.chunks(CHUNK) {
+                    let shared: &[i64] = q;
+                    let prepare = |part: &[u32]| -> Vec<Prepared> {
+                        part.iter()
+                            .map(|&v| self.blend_prepare(v as usize, mem(v as usize), count, shared))
+                            .collect()
+                    };
+                    let prepared: Vec<Prepared> = if threads > 1 {
+                        std::thread::scope(|sc| {
+                            let handles: Vec<_> = chunk
+                                .chunks(chunk.len().div_ceil(threads))
+                                .map(|part| sc.spawn(move || prepare(part)))
+                                .collect();
+                            handles
+                                .into_iter()
+                                .flat_map(|h| {
+                                    h.join().unwrap_or_else(|p| std::panic::resume_unwind(p))
+                                })
+                                .collect()
+                        })
+                    } else {
+                        prepare(chunk)
+                    };
+                    for (&v, p) in chunk.iter().zip(prepared) {
+                        self.blend_steer(v as usize, p, count, &earlier, q, &mut stats);
+                    }
                 }
             }
             Rows::Frames { original } => {
@@ -154,20 +220,11 @@ impl Lattice<'_> {
         base(v) + spatial
     }
 
-    /// One vertex in expressions mode: its error in every row (`count` rows per file vertex
-    /// of `mem`), lowered where it is above the bound, then every integer moved toward its
-    /// prediction as far as the rows allow.
-    #[allow(clippy::too_many_arguments)]
-    fn blend_vertex(
-        &self,
-        v: usize,
-        mem: &[usize],
-        count: usize,
-        earlier: &Earlier,
-        q: &mut [i64],
-        work: &mut Work,
-        stats: &mut Settled,
-    ) {
+    /// One vertex in expressions mode, the part that reads only its own integers (so
+    /// vertices run in parallel): its error in every row (`count` rows for each of two
+    /// copies per file vertex of `mem`), then, where the largest is above the bound, one
+    /// step of one integer at a time, the move that lowers it most, while one does.
+    fn blend_prepare(&self, v: usize, mem: &[usize], count: usize, q: &[i64]) -> Prepared {
         let Rows::Blend {
             decoded,
             original,
@@ -176,7 +233,7 @@ impl Lattice<'_> {
             ..
         } = self.rows
         else {
-            return;
+            unreachable!("blend rows")
         };
         let n = self.rest.len();
         let cols = deltas.len();
@@ -195,64 +252,54 @@ impl Lattice<'_> {
         let len = count * virt.len();
         // Errors per axis and squared norms, row r of copy j at j·count + r. The decoded
         // row is rest + Σ_c decoded·(B̂P̂ + q·s), the original rest + Σ_c original·Δ.
-        let Work { e, n2 } = work;
-        for x in e.iter_mut() {
-            x.clear();
-            x.resize(len, 0.0);
-        }
-        for (j, &(o, off)) in virt.iter().enumerate() {
-            for a in 0..3 {
-                let ea = &mut e[a][j * count..(j + 1) * count];
-                ea.fill(off[a]);
-                for c in 0..cols {
-                    let t = self.prediction[(v, 3 * c + a)] + q[(c * n + v) * 3 + a] as f64 * s;
-                    let d = f64::from(deltas[c][o][a]);
-                    let (wd, wo) = (
-                        &decoded[c * count..(c + 1) * count],
-                        &original[c * count..(c + 1) * count],
-                    );
-                    for ((x, &u), &w) in ea.iter_mut().zip(wd).zip(wo) {
-                        *x += u * t - w * d;
-                    }
-                }
-            }
-        }
-        n2.clear();
-        n2.extend((0..len).map(|i| e[0][i] * e[0][i] + e[1][i] * e[1][i] + e[2][i] * e[2][i]));
-        let mut worst2 = n2.iter().fold(0.0f64, |m, &x| m.max(x));
-        let bound2 = self.bound * self.bound;
-        let copies = virt.len();
-        // The largest squared norm over the rows after adding `delta` to axis a of column c.
-        let after = |e: &[Vec<f64>; 3], n2: &[f64], c: usize, a: usize, delta: f64| -> f64 {
-            let w = &decoded[c * count..(c + 1) * count];
-            let mut worst = 0.0f64;
-            for j in 0..copies {
-                let (ea, nj) = (
-                    &e[a][j * count..(j + 1) * count],
-                    &n2[j * count..(j + 1) * count],
+        // The two copies of a file vertex differ by the rest's error alone: the blend is
+        // summed once (all three axes in one pass over the weights) and the second copy is
+        // the first plus that offset.
+        let mut e: [Vec<f64>; 3] = std::array::from_fn(|_| vec![0.0; len]);
+        let nm = mem.len();
+        for (j, &o) in mem.iter().enumerate() {
+            let rows = j * count..(j + 1) * count;
+            let [e0, e1, e2] = &mut e;
+            let (e0, e1, e2) = (&mut e0[rows.clone()], &mut e1[rows.clone()], &mut e2[rows]);
+            for c in 0..cols {
+                let at = (c * n + v) * 3;
+                let t: [f64; 3] = std::array::from_fn(|a| {
+                    self.prediction[(v, 3 * c + a)] + q[at + a] as f64 * s
+                });
+                let d = deltas[c][o].map(f64::from);
+                let (wd, wo) = (
+                    &decoded[c * count..(c + 1) * count],
+                    &original[c * count..(c + 1) * count],
                 );
-                for ((&x, &m), &u) in ea.iter().zip(nj).zip(w) {
-                    let d = u * delta;
-                    worst = worst.max(m + d * (2.0 * x + d));
+                for (r, (&u, &w)) in wd.iter().zip(wo).enumerate() {
+                    e0[r] += u * t[0] - w * d[0];
+                    e1[r] += u * t[1] - w * d[1];
+                    e2[r] += u * t[2] - w * d[2];
                 }
             }
-            worst
-        };
-        let apply = |e: &mut [Vec<f64>; 3], n2: &mut [f64], c: usize, a: usize, delta: f64| {
-            let w = &decoded[c * count..(c + 1) * count];
-            for j in 0..copies {
-                let r = j * count..(j + 1) * count;
-                for (i, &u) in r.zip(w) {
-                    e[a][i] += u * delta;
-                    n2[i] = e[0][i] * e[0][i] + e[1][i] * e[1][i] + e[2][i] * e[2][i];
+            for (a, ea) in e.iter_mut().enumerate() {
+                let off = virt[nm + j].1[a];
+                let (first, second) = ea.split_at_mut((nm + j) * count);
+                for (y, &x) in second[..count].iter_mut().zip(&first[j * count..(j + 1) * count]) {
+                    *y = x + off;
                 }
             }
+        }
+        let n2: Vec<f64> = (0..len)
+            .map(|i| e[0][i] * e[0][i] + e[1][i] * e[1][i] + e[2][i] * e[2][i])
+            .collect();
+        let worst2 = n2.iter().fold(0.0f64, |m, &x| m.max(x));
+        let mut p = Prepared {
+            e,
+            n2,
+            copies: virt.len(),
+            worst2,
+            moves: Vec::new(),
         };
-        // Above the bound: one step of one integer at a time, the move that lowers the
-        // largest error most, while one does.
-        let mut moves = 0;
-        while worst2 > bound2 && moves < 4 * cols {
-            let (i, _) = n2
+        let bound2 = self.bound * self.bound;
+        while p.worst2 > bound2 && p.moves.len() < 4 * cols {
+            let (i, _) = p
+                .n2
                 .iter()
                 .enumerate()
                 .fold((0, f64::MIN), |b, (i, &x)| if x > b.1 { (i, x) } else { b });
@@ -264,46 +311,69 @@ impl Lattice<'_> {
                     continue;
                 }
                 for a in 0..3 {
-                    let delta = if e[a][i] * u > 0.0 { -s } else { s };
-                    let w2 = after(e, n2, c, a, delta);
+                    let delta = if p.e[a][i] * u > 0.0 { -s } else { s };
+                    let w2 = p.after(decoded, count, c, a, delta);
                     if best.is_none_or(|b| w2 < b.0) {
                         best = Some((w2, c, a, delta));
                     }
                 }
             }
             match best {
-                Some((w2, c, a, delta)) if w2 < worst2 => {
-                    apply(e, n2, c, a, delta);
-                    q[(c * n + v) * 3 + a] += if delta > 0.0 { 1 } else { -1 };
-                    worst2 = w2;
-                    moves += 1;
-                    stats.lowered += 1;
+                Some((w2, c, a, delta)) if w2 < p.worst2 => {
+                    p.apply(decoded, count, c, a, delta);
+                    p.moves.push((c, a, if delta > 0.0 { 1 } else { -1 }));
+                    p.worst2 = w2;
                 }
                 _ => break,
             }
         }
-        let lim2 = bound2.max(worst2);
+        p
+    }
+
+    /// The sequential part of one vertex in expressions mode: its lowering's moves written
+    /// into `q`, then every integer moved toward its prediction (which reads the neighbours
+    /// settled before it) as far as the rows allow.
+    fn blend_steer(
+        &self,
+        v: usize,
+        mut p: Prepared,
+        count: usize,
+        earlier: &Earlier,
+        q: &mut [i64],
+        stats: &mut Settled,
+    ) {
+        let Rows::Blend { decoded, .. } = self.rows else {
+            unreachable!("blend rows")
+        };
+        let n = self.rest.len();
+        let cols = decoded.len() / count.max(1);
+        let s = self.step;
+        for &(c, a, d) in &p.moves {
+            q[(c * n + v) * 3 + a] += d;
+        }
+        stats.lowered += p.moves.len();
+        let lim2 = (self.bound * self.bound).max(p.worst2);
         // Candidates: integers off their prediction, the nearest first (the cheapest to move).
         let mut cand: Vec<(i64, usize, usize, i64)> = Vec::new();
         for c in 0..cols {
             for a in 0..3 {
-                let p = self.predicted(q, earlier, n, c, v, a);
-                let x0 = q[(c * n + v) * 3 + a] - p;
+                let pr = self.predicted(q, earlier, n, c, v, a);
+                let x0 = q[(c * n + v) * 3 + a] - pr;
                 if x0 != 0 {
-                    cand.push((x0.abs(), c, a, p));
+                    cand.push((x0.abs(), c, a, pr));
                 }
             }
         }
         cand.sort_unstable_by_key(|&(m, c, a, _)| (m, c, a));
         stats.off_prediction += cand.len();
-        for (m, c, a, p) in cand {
+        for (m, c, a, pr) in cand {
             let at = (c * n + v) * 3 + a;
-            let sign = (q[at] - p).signum();
+            let sign = (q[at] - pr).signum();
             for t in 0..m {
-                let want = p + sign * t;
+                let want = pr + sign * t;
                 let delta = (want - q[at]) as f64 * s;
-                if after(e, n2, c, a, delta) <= lim2 {
-                    apply(e, n2, c, a, delta);
+                if p.after(decoded, count, c, a, delta) <= lim2 {
+                    p.apply(decoded, count, c, a, delta);
                     q[at] = want;
                     if t == 0 {
                         stats.onto += 1;
