@@ -695,7 +695,7 @@ fn extra_cases() -> Vec<(&'static str, fxz::io::Animation, EncodeOptions)> {
         ..Default::default()
     };
     // A sliver beside the mesh's vertex 5: its third corner 10⁻⁴ off the opposite edge, so
-    // it is thin (§5 rule 1: floored area, least cotangent κ) on any rest grid.
+    // it is thin (§5 rule 1: floored area, κ added to its cotangents) on any rest grid.
     let mut d = fxz::synth::mini(true);
     let m = d.vertex_count() as u32;
     let r = d.rest[tip];

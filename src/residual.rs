@@ -155,7 +155,9 @@ impl Lattice<'_> {
                     let shared: &[i64] = q;
                     let prepare = |part: &[u32]| -> Vec<Prepared> {
                         part.iter()
-                            .map(|&v| self.blend_prepare(v as usize, mem(v as usize), count, shared))
+                            .map(|&v| {
+                                self.blend_prepare(v as usize, mem(v as usize), count, shared)
+                            })
                             .collect()
                     };
                     let prepared: Vec<Prepared> = if threads > 1 {
@@ -263,9 +265,8 @@ impl Lattice<'_> {
             let (e0, e1, e2) = (&mut e0[rows.clone()], &mut e1[rows.clone()], &mut e2[rows]);
             for c in 0..cols {
                 let at = (c * n + v) * 3;
-                let t: [f64; 3] = std::array::from_fn(|a| {
-                    self.prediction[(v, 3 * c + a)] + q[at + a] as f64 * s
-                });
+                let t: [f64; 3] =
+                    std::array::from_fn(|a| self.prediction[(v, 3 * c + a)] + q[at + a] as f64 * s);
                 let d = deltas[c][o].map(f64::from);
                 let (wd, wo) = (
                     &decoded[c * count..(c + 1) * count],
@@ -280,7 +281,10 @@ impl Lattice<'_> {
             for (a, ea) in e.iter_mut().enumerate() {
                 let off = virt[nm + j].1[a];
                 let (first, second) = ea.split_at_mut((nm + j) * count);
-                for (y, &x) in second[..count].iter_mut().zip(&first[j * count..(j + 1) * count]) {
+                for (y, &x) in second[..count]
+                    .iter_mut()
+                    .zip(&first[j * count..(j + 1) * count])
+                {
                     *y = x + off;
                 }
             }
@@ -298,11 +302,10 @@ impl Lattice<'_> {
         };
         let bound2 = self.bound * self.bound;
         while p.worst2 > bound2 && p.moves.len() < 4 * cols {
-            let (i, _) = p
-                .n2
-                .iter()
-                .enumerate()
-                .fold((0, f64::MIN), |b, (i, &x)| if x > b.1 { (i, x) } else { b });
+            let (i, _) =
+                p.n2.iter()
+                    .enumerate()
+                    .fold((0, f64::MIN), |b, (i, &x)| if x > b.1 { (i, x) } else { b });
             let r = i % count;
             let mut best: Option<(f64, usize, usize, f64)> = None;
             for c in 0..cols {

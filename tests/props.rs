@@ -386,11 +386,11 @@ fn sliver_meshes_encode_at_every_budget() {
     );
 }
 
-/// Spec §5 rule 1 (the floored area and the least cotangent of a thin triangle): whatever
+/// Spec §5 rule 1 (a thin triangle's floored area and the κ added to its cotangents): whatever
 /// grid the rest positions land on, the basis is defined. Sliver sheets on grids from a
 /// quarter of their spacing to twice it (a collapsed triangle gets one corner moved one
 /// step, as an encoder must), with every 8th vertex a handle: every `Q_UU` factorises.
-/// Without the least cotangent, 16 of these 192 bases failed with `Q_UU is not positive
+/// Without κ, 16 of these 192 bases failed with `Q_UU is not positive
 /// definite`.
 #[test]
 fn coarse_rest_grids_of_sliver_sheets_keep_the_basis_defined() {

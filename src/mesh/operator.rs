@@ -272,12 +272,16 @@ impl Default for Energy {
 /// grid made `Q_UU` lose positive definiteness in floating point.
 pub const THIN_FLOOR: f64 = 1.0 / 1024.0;
 
-/// The least cotangent a corner of a thin triangle keeps, 2⁻⁴ (spec/FORMAT.md §5 rule 1): with
-/// every corner's weight positive, a thin triangle's stiffness is a graph Laplacian that
-/// couples all three of its vertices. Without it, a vertex whose triangles had all collapsed
-/// onto a segment of the rest grid was coupled to nothing and `Q_UU` lost its positive
-/// definiteness (the synthetic face at 1 %, ICT-FaceKit at 1 % on a grid of half the budget).
-pub const THIN_COT_MIN: f64 = 1.0 / 16.0;
+/// κ = 2⁻⁸, added to the cotangent of every corner of a thin triangle (spec/FORMAT.md §5
+/// rule 1): a collinear triangle's Gram stiffness has rank 1, so a corner whose triangles
+/// had all collapsed onto a segment of the rest grid was coupled to nothing and `Q_UU` lost
+/// its positive definiteness (16 of 192 sliver sheets on coarse grids; the synthetic face and
+/// ICT-FaceKit at 1 % on a grid of half the budget). κ adds a graph Laplacian with positive
+/// weights, which joins all three corners and leaves the stiffness positive semidefinite
+/// with zero row sums. Added rather than a floor on the cotangent: clamping thin triangles'
+/// negative cotangents to +2⁻⁴ cost ICT-FaceKit 2.3 % at 0.1 %; with 2⁻⁸ added it is 116.0 kB
+/// against 116.1 kB without κ.
+pub const THIN_STIFFNESS: f64 = 1.0 / 256.0;
 
 /// A triangle's doubled area `D = |(p1 − p0) × (p2 − p0)|`, floored to `σ·ℓ²`
 /// ([`THIN_FLOOR`]), and whether the floor applied.
@@ -311,12 +315,10 @@ pub fn cotangent_laplacian(s: &Surface) -> SymSparse {
             let u = sub(s.positions[i], s.positions[o]);
             let v = sub(s.positions[j], s.positions[o]);
             let mut w = 0.5 * dot(u, v) / d;
-            // A thin triangle's angles are the grid's artefacts: every corner keeps at least
-            // THIN_COT_MIN, so all three edges stay coupled (a corner opposite a collapsed
-            // edge would otherwise get weight 0 from it, and a vertex whose triangles are all
-            // such slivers would be decoupled from the surface).
+            // A thin triangle's angles are the grid's artefacts; THIN_STIFFNESS keeps all
+            // three of its edges coupled.
             if thin {
-                w = w.max(0.5 * THIN_COT_MIN);
+                w += 0.5 * THIN_STIFFNESS;
             }
             *l.entry_mut(i, j) += w;
             *l.entry_mut(j, i) += w;
@@ -433,7 +435,7 @@ mod tests {
                 let u = sub(s.positions[i as usize], s.positions[o as usize]);
                 let v = sub(s.positions[j as usize], s.positions[o as usize]);
                 let cot = dot(u, v) / d;
-                let w = 0.5 * if thin { cot.max(THIN_COT_MIN) } else { cot };
+                let w = 0.5 * if thin { cot + THIN_STIFFNESS } else { cot };
                 t.extend([(i, j, w), (j, i, w), (i, i, -w), (j, j, -w)]);
             }
         }
