@@ -7,8 +7,9 @@
 //!
 //! Stages (one module each, data flows forward only): `io` (files) → `animation` (what
 //! readers produce) → `mesh` (welded surface, operators) → `solve` (constraints, basis) →
-//! `fit` (least squares, metrics) → [`quant`] → [`format`](mod@format) (sections and bytes) → [`decode`] →
-//! `export` (glb, caches) and `render`. Around them: `landmarks`, `muscle`, `clone`,
+//! `fit` (least squares, metrics) → `residual` (the encoder's residual integers) →
+//! [`quant`] → [`format`](mod@format) (sections and bytes) → [`decode`] → `export` (glb,
+//! caches) and `render`. Around them: `landmarks`, `muscle`, `clone`,
 //! [`blend`] (the paper's sections 5–6), `report` (the CLI's JSON). Features: `solver`,
 //! `encoder`, `io`, `render`, `report`, `cli` (see the README).
 //!
