@@ -1,7 +1,9 @@
 //! The residual's integers (encoder side): the budget is a maximum, so any lattice point whose
-//! decoded frames stay within it is allowed. Starting from plain rounding, each integer is
-//! moved toward the value the RESI coder codes cheapest (spec §4.8: `x = 0`, the decoder's own
-//! prediction) wherever that keeps every frame of its vertex within the bound.
+//! decoded frames stay within it is allowed. Starting from plain rounding, a vertex that some
+//! frame leaves over the bound is first lowered (one integer, one step at a time, the move
+//! that lowers its largest error most); then each integer is moved toward the value the RESI
+//! coder codes cheapest (spec §4.8: `x = 0`, the decoder's own prediction) wherever that
+//! keeps every frame of its vertex within the bound (spec §8 describes the procedure).
 //!
 //! The error at a welded vertex depends only on its own integers (the decoder adds the
 //! residual after the basis), so each vertex is settled on its own, in the traversal order
