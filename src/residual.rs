@@ -352,15 +352,35 @@ impl Lattice<'_> {
         };
         let n = self.rest.len();
         let cols = decoded.len() / count.max(1);
-        let s = self.step;
         for &(c, a, d) in &p.moves {
             q[(c * n + v) * 3 + a] += d;
         }
         stats.lowered += p.moves.len();
         let lim2 = (self.bound * self.bound).max(p.worst2);
-        // Candidates: integers off their prediction, the nearest first (the cheapest to move).
+        self.steer(v, 0..cols, earlier, q, stats, |c, a, delta| {
+            let fits = p.after(decoded, count, c, a, delta) <= lim2;
+            if fits {
+                p.apply(decoded, count, c, a, delta);
+            }
+            fits
+        });
+    }
+
+    /// Moves every integer of vertex v in `cols` that is off its prediction onto it, or as
+    /// close as `try_move(column, axis, delta)` accepts (it applies the move when it does),
+    /// the nearest first (the cheapest to move).
+    fn steer(
+        &self,
+        v: usize,
+        cols: std::ops::Range<usize>,
+        earlier: &Earlier,
+        q: &mut [i64],
+        stats: &mut Settled,
+        mut try_move: impl FnMut(usize, usize, f64) -> bool,
+    ) {
+        let n = self.rest.len();
         let mut cand: Vec<(i64, usize, usize, i64)> = Vec::new();
-        for c in 0..cols {
+        for c in cols {
             for a in 0..3 {
                 let pr = self.predicted(q, earlier, n, c, v, a);
                 let x0 = q[(c * n + v) * 3 + a] - pr;
@@ -376,9 +396,7 @@ impl Lattice<'_> {
             let sign = (q[at] - pr).signum();
             for t in 0..m {
                 let want = pr + sign * t;
-                let delta = (want - q[at]) as f64 * s;
-                if p.after(decoded, count, c, a, delta) <= lim2 {
-                    p.apply(decoded, count, c, a, delta);
+                if try_move(c, a, (want - q[at]) as f64 * self.step) {
                     q[at] = want;
                     if t == 0 {
                         stats.onto += 1;
@@ -417,39 +435,19 @@ impl Lattice<'_> {
         let norm2 = |x: &[f64; 3]| x[0] * x[0] + x[1] * x[1] + x[2] * x[2];
         let worst = e.iter().map(norm2).fold(0.0f64, f64::max).sqrt();
         let lim2 = self.bound.max(worst).powi(2);
-        let mut cand: Vec<(i64, usize, i64)> = (0..3)
-            .filter_map(|a| {
-                let p = self.predicted(q, earlier, n, c, v, a);
-                let x0 = q[at(a)] - p;
-                (x0 != 0).then_some((x0.abs(), a, p))
-            })
-            .collect();
-        cand.sort_unstable();
-        stats.off_prediction += cand.len();
-        for (m, a, p) in cand {
-            let sign = (q[at(a)] - p).signum();
-            for t in 0..m {
-                let want = p + sign * t;
-                let delta = (want - q[at(a)]) as f64 * s;
-                let fits = e.iter().all(|x| {
-                    let mut y = *x;
-                    y[a] += delta;
-                    norm2(&y) <= lim2
-                });
-                if fits {
-                    for x in e.iter_mut() {
-                        x[a] += delta;
-                    }
-                    q[at(a)] = want;
-                    if t == 0 {
-                        stats.onto += 1;
-                    } else {
-                        stats.closer += 1;
-                    }
-                    break;
+        self.steer(v, c..c + 1, earlier, q, stats, |_, a, delta| {
+            let fits = e.iter().all(|x| {
+                let mut y = *x;
+                y[a] += delta;
+                norm2(&y) <= lim2
+            });
+            if fits {
+                for x in e.iter_mut() {
+                    x[a] += delta;
                 }
             }
-        }
+            fits
+        });
     }
 }
 
