@@ -355,6 +355,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "beyond 2^64",
     )?;
     put(
+        "invalid_parm_context",
+        edit(&|r| payload(r, b"PARM", &|p| p[9] = 2)),
+        "invalid_value",
+        "unknown context scheme 2",
+    )?;
+    put(
         "invalid_name_count",
         edit(&|r| payload(r, b"NAME", &|p| p[0] += 1)),
         "invalid_value",

@@ -310,7 +310,7 @@ impl FileModel {
             }
             (BasisKind::Implicit, None) => None,
         };
-        let params = parm::read(need(b"PARM")?, h.mode, cols, m)?;
+        let params = parm::read(need(b"PARM")?, h.mode, cols, &handles, &q)?;
         let (times, weights) = trak::read(need(b"TRAK")?, h.mode, fc, tc)?;
         let (residual, pending) = match find(b"RESI") {
             Some(rs) if defer => (

@@ -1,5 +1,6 @@
 //! `PARM` (spec/FORMAT.md §4.6): the control-point parameters of every column, range coded
-//! with a temporal predictor in frames mode.
+//! with a temporal predictor in frames mode and a spatial one (the nearest earlier control
+//! point on the rest grid) in both modes.
 
 use super::{FileModel, Mode, Quantised, check_symbols, sec};
 use crate::entropy;
@@ -13,34 +14,57 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
     o.extend_from_slice(&model.params.step.to_le_bytes());
     let per = 3 * model.handles.len();
     let q = &model.params.q;
-    let code = |order: u8| {
+    let parent = parents(&model.handles, &model.positions.q);
+    let code = |order: u8, context: u8| {
         let mut enc = entropy::Encoder::new();
         let mut mo = entropy::models(PARM_CONTEXTS);
+        let mut ys = Vec::with_capacity(q.len());
         let mut xs = Vec::with_capacity(q.len());
         for (i, &v) in q.iter().enumerate() {
-            let (pred, ctx) = parm_prediction(order, q, &xs, i, per);
-            enc.int(&mut mo[ctx], v - pred);
-            xs.push(v - pred);
+            let y = v - temporal(order, q, i, per);
+            let (pred, ctx) = spatial(context, &parent, &ys, &xs, i, per);
+            enc.int(&mut mo[ctx], y - pred);
+            ys.push(y);
+            xs.push(y - pred);
         }
         enc.finish()
     };
-    // Frames mode: both temporal predictors are tried and the smaller kept (samba: linear
-    // extrapolation saves 18 %; horse-gallop: the previous frame is 1 % better).
-    let (predictor, stream) = match model.mode {
-        Mode::Expressions => (0u8, code(0)),
-        Mode::Frames => {
-            let (a, b) = (code(1), code(2));
-            if b.len() < a.len() { (2, b) } else { (1, a) }
-        }
+    // Every predictor and context the mode allows is tried and the smallest stream kept.
+    // Frames mode, temporal: samba saves 18 % with linear extrapolation, horse-gallop is 1 %
+    // better with the previous frame. Context: faces' targets are local (a control point's
+    // value is as large as its neighbour's: ICT-FaceKit 10.9 → 8.9 kB at 0.1 %), whole-body
+    // poses and caches are not (three.js Horse 3.2 kB against 3.5 kB with the other).
+    let orders: &[u8] = match model.mode {
+        Mode::Expressions => &[0],
+        Mode::Frames => &[1, 2],
     };
+    let mut best: Option<(u8, u8, Vec<u8>)> = None;
+    for &order in orders {
+        for context in [0u8, 1] {
+            let s = code(order, context);
+            if best.as_ref().is_none_or(|b| s.len() < b.2.len()) {
+                best = Some((order, context, s));
+            }
+        }
+    }
+    let (predictor, context, stream) = best.expect("every mode has a predictor");
     o.push(predictor);
+    o.push(context);
     o.extend_from_slice(&stream);
     sec(*b"PARM", true, o, Compression::None)
 }
 
-/// Reads `PARM`: `cols × m × 3` integers.
-pub(super) fn read(ps: &SectionIn, mode: Mode, cols: usize, m: usize) -> Result<Quantised> {
+/// Reads `PARM`: `cols × m × 3` integers, `handles` being the `m` control points and `rest`
+/// the rest grid's integers (welded × 3, the numbering `handles` use).
+pub(super) fn read(
+    ps: &SectionIn,
+    mode: Mode,
+    cols: usize,
+    handles: &[u32],
+    rest: &[i64],
+) -> Result<Quantised> {
     let mut r = Reader::new(&ps.payload, ps.offset, "PARM");
+    let m = handles.len();
     let count = cols * m * 3;
     let step = r.f64()?;
     if !(step > 0.0) {
@@ -55,46 +79,146 @@ pub(super) fn read(ps: &SectionIn, mode: Mode, cols: usize, m: usize) -> Result<
             )));
         }
     }
+    let context = r.u8()?;
+    if context > 1 {
+        return Err(r.error(format!("unknown context scheme {context}")));
+    }
     check_symbols(&r, count as u64, r.remaining(), "parameter values")?;
+    let parent = parents(handles, rest);
     let base = r.offset();
     let mut d = entropy::Decoder::new(r.bytes(r.remaining())?, base)?;
     let mut mo = entropy::models(PARM_CONTEXTS);
     let mut pq = Vec::with_capacity(count);
+    let mut ys = Vec::with_capacity(count);
     let mut xs = Vec::with_capacity(count);
     for i in 0..count {
-        let (pred, ctx) = parm_prediction(predictor, &pq, &xs, i, 3 * m);
+        let (pred, ctx) = spatial(context, &parent, &ys, &xs, i, 3 * m);
         let x = d.int(&mut mo[ctx])?;
+        let range = || r.fail(K::IntegerRange, "parameter integer out of range");
+        // |x| < 2^52 and every earlier |y| < 2^54, so the sums cannot overflow; the checks
+        // keep that true by construction rather than by argument.
+        let y = pred.checked_add(x).ok_or_else(range)?;
+        let v = temporal(predictor, &pq, i, 3 * m)
+            .checked_add(y)
+            .filter(|v: &i64| v.unsigned_abs() < 1 << 52)
+            .ok_or_else(range)?;
         xs.push(x);
-        let v = pred
-            .checked_add(x)
-            .filter(|x: &i64| x.unsigned_abs() < 1 << 52)
-            .ok_or_else(|| r.fail(K::IntegerRange, "parameter integer out of range"))?;
+        ys.push(y);
         pq.push(v);
     }
     d.end()?;
     Ok(Quantised { step, q: pq })
 }
 
-/// Contexts of PARM (spec §4.6): axis × magnitude of the previous column's coded value.
-const PARM_CONTEXTS: usize = 9;
+/// Models of PARM (spec §4.6): `3·a + t` (context scheme 0, t < 3) or `3·g + a`
+/// (scheme 1, g ≤ 7).
+const PARM_CONTEXTS: usize = 24;
 
-/// PARM's prediction and context for value `i` (spec §4.6), with `per = 3m` values a column:
+/// "No parent": control point 0.
+const ROOT: u32 = u32::MAX;
+
+/// Each control point's parent (spec §4.6): the earlier control point (in CTRL's order)
+/// nearest to it on the rest grid, ties to the earliest; [`ROOT`] for the first. Exact in
+/// integers, so every decoder finds the same parents. O(m²), below the basis' O(n·m).
+fn parents(handles: &[u32], rest: &[i64]) -> Vec<u32> {
+    let at = |k: usize| -> [i128; 3] {
+        let h = handles[k] as usize;
+        std::array::from_fn(|a| i128::from(rest[3 * h + a]))
+    };
+    let points: Vec<[i128; 3]> = (0..handles.len()).map(at).collect();
+    let mut out = Vec::with_capacity(points.len());
+    for (k, p) in points.iter().enumerate() {
+        let mut best: Option<(i128, usize)> = None;
+        for (j, o) in points[..k].iter().enumerate() {
+            let d: i128 = (0..3).map(|a| (p[a] - o[a]) * (p[a] - o[a])).sum();
+            if best.is_none_or(|(b, _)| d < b) {
+                best = Some((d, j));
+            }
+        }
+        out.push(best.map_or(ROOT, |(_, j)| j as u32));
+    }
+    out
+}
+
+/// The temporal prediction of value `i` (spec §4.6), with `per = 3m` values a column:
 /// predictor 0 predicts 0; 1 the same control point and axis one column back; 2 the linear
 /// extrapolation `2·q[i − per] − q[i − 2·per]` (predictor 1 in the second column); every
-/// predictor gives 0 in the first column. The context is `3·a + min(|x[i − per]|, 2)` (0 for
-/// the first column), a the axis and x the coded values.
-fn parm_prediction(order: u8, q: &[i64], xs: &[i64], i: usize, per: usize) -> (i64, usize) {
-    let pred = match order {
+/// predictor gives 0 in the first column.
+fn temporal(order: u8, q: &[i64], i: usize, per: usize) -> i64 {
+    match order {
         2 if i >= 2 * per => 2i64
             .saturating_mul(q[i - per])
             .saturating_sub(q[i - 2 * per]),
         1 | 2 if i >= per => q[i - per],
         _ => 0,
-    };
-    let t = if i >= per {
-        xs[i - per].unsigned_abs().min(2) as usize
+    }
+}
+
+/// The spatial prediction and model of value `i` (spec §4.6): the parent's temporal
+/// difference `y` (0 at the root), and the model `3·a + min(|x[i − per]|, 2)` (scheme 0;
+/// 0 in the first column) or `3·g + a`, g the bit length of the parent's `|y|` capped at
+/// 6, 7 at the root (scheme 1). `ys` and `xs` hold the earlier values' `y` and coded `x`.
+fn spatial(
+    context: u8,
+    parent: &[u32],
+    ys: &[i64],
+    xs: &[i64],
+    i: usize,
+    per: usize,
+) -> (i64, usize) {
+    let a = i % 3;
+    let k = (i % per) / 3;
+    let p = parent[k];
+    let py = (p != ROOT).then(|| ys[i - 3 * (k - p as usize)]);
+    let ctx = if context == 0 {
+        let t = if i >= per {
+            xs[i - per].unsigned_abs().min(2) as usize
+        } else {
+            0
+        };
+        3 * a + t
     } else {
-        0
+        let g = py.map_or(7, |y| {
+            (64 - y.unsigned_abs().leading_zeros()).min(6) as usize
+        });
+        3 * g + a
     };
-    (pred, 3 * (i % 3) + t)
+    (py.unwrap_or(0), ctx)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parents_are_the_nearest_earlier_control_points_ties_to_the_earliest() {
+        // Four control points on a line at x = 0, 10, 4, 7 (vertices 0..3), vertex order
+        // 3, 0, 2, 1 as CTRL lists them: 7 has none, 0's nearest earlier is 7, 4's is 7
+        // (3 against 4), 10's is 7 (3).
+        let rest = [0, 0, 0, 10, 0, 0, 4, 0, 0, 7, 0, 0];
+        assert_eq!(parents(&[3, 0, 2, 1], &rest), vec![ROOT, 0, 0, 0]);
+        // A tie (x = 2 and x = 6 around 4) goes to the earlier of the two.
+        let rest = [2, 0, 0, 6, 0, 0, 4, 0, 0];
+        assert_eq!(parents(&[1, 0, 2], &rest), vec![ROOT, 0, 0]);
+        assert_eq!(parents(&[0, 1, 2], &rest), vec![ROOT, 0, 0]);
+        // Distances are squared in 128 bits: grid integers near 2^52 do not overflow.
+        let big = (1i64 << 52) - 1;
+        let rest = [-big, -big, -big, big, big, big, big - 1, big, big];
+        assert_eq!(parents(&[0, 1, 2], &rest), vec![ROOT, 0, 1]);
+    }
+
+    #[test]
+    fn the_spatial_prediction_reads_the_parents_temporal_difference() {
+        // Two control points, parent of 1 is 0, two columns: the second column's y of
+        // control point 1 is predicted by control point 0's y in the same column and axis.
+        let parent = [ROOT, 0];
+        let ys = [5, 6, 7, -1, -2, -3, 40, 50, 60];
+        let xs = [0; 9];
+        assert_eq!(spatial(0, &parent, &ys, &xs, 9, 6), (40, 0));
+        assert_eq!(spatial(0, &parent, &ys, &xs, 11, 6), (60, 3 * 2));
+        // Scheme 1: the parent's |y| = 60 has bit length 6.
+        assert_eq!(spatial(1, &parent, &ys, &xs, 11, 6).1, 3 * 6 + 2);
+        // The root predicts 0, model 3·7 + a.
+        assert_eq!(spatial(1, &parent, &ys, &xs, 7, 6), (0, 21 + 1));
+    }
 }
