@@ -17,6 +17,7 @@ use crate::format::container::{self, SectionInfo};
 /// The options' mode and basis kinds (the file model's own enums).
 pub use crate::format::{BasisKind, Mode};
 use crate::format::{FileModel, Interpolation, Quantised, Times};
+use crate::limits::Limits;
 use crate::mesh::operator::{Energy, MassKind, floored_double_area, mass_diagonal};
 use crate::mesh::{Surface, WeldOptions};
 use crate::prepare::prepare;
@@ -516,21 +517,33 @@ fn encode_at(
         _ => None,
     };
 
-    let counts: Vec<usize> = match (given.as_ref(), opts.control_points, opts.max_error) {
-        (Some(h), _, _) => vec![h.len()],
-        (None, Some(m), _) => vec![m],
-        // Largest first: the file size is, in every corpus file measured, unimodal in m
-        // with its minimum at or near the top, so the search stops at the first count whose
-        // file is larger than the previous one (two encodes instead of four on facecap and
-        // ICT-FaceKit).
-        // 512 first where the surface is large enough: opening no longer costs per control
-        // point (expressions mode solves for the targets directly), and on ICT-FaceKit at
-        // 0.1 % m = 512 gives 301 kB against 375 kB at 256.
+    // With a budget and no count given, the search starts where the file is smallest on
+    // most corpus files, then doubles the count while the file shrinks, and halves it instead
+    // when the first doubling does not pay: the file size is, in every corpus file
+    // measured, unimodal in m. 512 first where the surface is large enough (opening costs
+    // nothing per control point in expressions mode, which solves for the targets directly).
+    // Going up pays at fine budgets and on small meshes (ICT-FaceKit at 0.1 %: 113.3 kB at
+    // 512, 102.3 kB at 1024; facecap at 0.03 %: 47.9 kB at 256, 43.9 kB at 512; three.js
+    // Horse at 0.1 %: 9.2 kB at 128, 9.0 kB at 256). Counts stay within the decoder's
+    // default limits with room to spare (dense arrays at most half of
+    // `Limits::max_dense_elements`), and below three quarters of the moving vertices.
+    let search = given.is_none() && opts.control_points.is_none() && opts.max_error.is_some();
+    let cap = {
+        let lim = Limits::default();
+        let cols = (d.ncols() / 3).max(1);
+        let dense = (lim.max_dense_elements / 2).saturating_sub((3 * n * cols) as u64);
+        (n.saturating_sub(fixed.len()) * 3 / 4)
+            .min(lim.max_control_points as usize)
+            .min(usize::try_from(dense / n.max(1) as u64).unwrap_or(usize::MAX))
+    };
+    let first = match (given.as_ref(), opts.control_points, opts.max_error) {
+        (Some(h), _, _) => h.len(),
+        (None, Some(m), _) => m,
         (None, None, Some(_)) => [512usize, 256, 128, 64, 32]
             .into_iter()
-            .filter(|&m| m <= n / 8 || (m <= n / 2 && m <= 256) || m == 32)
-            .collect(),
-        (None, None, None) => vec![128],
+            .find(|&m| m <= n / 8 || (m <= n / 2 && m <= 256))
+            .unwrap_or(32),
+        (None, None, None) => 128,
     };
     let ctx = Ctx {
         anim,
@@ -549,7 +562,11 @@ fn encode_at(
     };
     let mut best: Option<(Vec<u8>, usize, f64)> = None;
     let mut trials = Vec::new();
-    for &m in &counts {
+    // Direction of the search: +1 doubling, −1 halving; `improved_up` once a doubling won.
+    let mut up = true;
+    let mut improved_up = false;
+    let mut next = Some(first);
+    while let Some(m) = next {
         progress(&format!("m = {m}: control points and basis"));
         let (c, basis) = match &given {
             Some(h) => {
@@ -597,19 +614,20 @@ fn encode_at(
                 bytes: None,
                 max_error: None,
             });
-            break;
+            next = step_count(search, &mut up, improved_up, first, m, cap, false);
+            continue;
         };
         trials.push(Trial {
             control_points: c.handles.len(),
             bytes: Some(bytes.len()),
             max_error: Some(max_err),
         });
-        let larger = best.as_ref().is_some_and(|b| bytes.len() >= b.0.len());
-        if !larger {
+        let smaller = best.as_ref().is_none_or(|b| bytes.len() < b.0.len());
+        if smaller {
+            improved_up |= up && m > first;
             best = Some((bytes, c.handles.len(), step));
-        } else if counts.len() > 1 {
-            break;
         }
+        next = step_count(search, &mut up, improved_up, first, m, cap, smaller);
     }
     let Some((bytes, m, residual_step)) = best else {
         return Err(Error::InvalidArgument(
@@ -660,6 +678,36 @@ fn encode_at(
         warnings: surface.warnings.iter().map(|w| w.to_string()).collect(),
     };
     Ok((bytes, report))
+}
+
+/// The next control-point count of the encoder's search after count `m` of a search that
+/// began at `first` (`smaller`: m's file is the smallest so far): doubling while that pays
+/// and `cap` allows, then, if no doubling paid, halving from `first` down to 32 while it
+/// pays. `None` ends the search (or when it is off).
+fn step_count(
+    search: bool,
+    up: &mut bool,
+    improved_up: bool,
+    first: usize,
+    m: usize,
+    cap: usize,
+    smaller: bool,
+) -> Option<usize> {
+    if !search {
+        return None;
+    }
+    let down = |from: usize| (from > 32).then_some(from / 2);
+    if *up {
+        if (smaller || m == first) && 2 * m <= cap {
+            return Some(2 * m);
+        }
+        *up = false;
+        if improved_up {
+            return None;
+        }
+        return down(first);
+    }
+    if smaller { down(m) } else { None }
 }
 
 /// Every frame's original positions, frame after frame (n × 3 each), computed on every core
@@ -1377,6 +1425,46 @@ fn decoder_with_basis(bytes: &[u8], basis: &Basis, new_of_old: &[u32]) -> Result
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The counts `step_count` tries for a file whose size is `size(m)`, and the best.
+    fn search(first: usize, cap: usize, size: impl Fn(usize) -> u64) -> (Vec<usize>, usize) {
+        let (mut up, mut improved_up) = (true, false);
+        let (mut tried, mut best) = (Vec::new(), (u64::MAX, 0));
+        let mut next = Some(first);
+        while let Some(m) = next {
+            tried.push(m);
+            let smaller = size(m) < best.0;
+            if smaller {
+                improved_up |= up && m > first;
+                best = (size(m), m);
+            }
+            next = step_count(true, &mut up, improved_up, first, m, cap, smaller);
+        }
+        (tried, best.1)
+    }
+
+    #[test]
+    fn the_count_search_finds_the_minimum_of_a_unimodal_size_either_way() {
+        // |log2(m / best)| as the size: unimodal, minimum at `best`.
+        let at =
+            |best: usize| move |m: usize| (m.ilog2() as i64 - best.ilog2() as i64).unsigned_abs();
+        assert_eq!(search(512, 4096, at(1024)), (vec![512, 1024, 2048], 1024));
+        assert_eq!(search(512, 4096, at(512)), (vec![512, 1024, 256], 512));
+        assert_eq!(
+            search(512, 4096, at(128)),
+            (vec![512, 1024, 256, 128, 64], 128)
+        );
+        assert_eq!(search(128, 4096, at(32)), (vec![128, 256, 64, 32], 32));
+        // The cap stops the doubling, even while it pays.
+        assert_eq!(search(512, 2047, at(4096)), (vec![512, 1024], 1024));
+        assert_eq!(search(512, 1023, at(4096)), (vec![512, 256], 512));
+        // Without the search only the first count is tried.
+        let (mut up, improved) = (true, false);
+        assert_eq!(
+            step_count(false, &mut up, improved, 512, 512, 4096, true),
+            None
+        );
+    }
 
     #[test]
     fn meta_names_the_source_file_without_its_directory() {

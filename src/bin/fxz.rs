@@ -298,8 +298,10 @@ struct EncodeArgs {
     /// to see where a long encode spends its time.
     #[arg(long)]
     timings: bool,
-    /// Number of control points (default: with --max-error, the smallest file found by
-    /// trying 512, 256, 128, 64, 32 in turn until the file grows; without, 128).
+    /// Number of control points (default: with --max-error, the smallest file found by a
+    /// search from 512 (fewer on small meshes) that doubles the count while the file
+    /// shrinks, else halves it down to 32; without --max-error, 128). Larger counts
+    /// encode more slowly.
     #[arg(long)]
     control_points: Option<usize>,
     /// Control points given as a JSON file: {"control_points": [vertex, ...]} or a bare
