@@ -333,10 +333,23 @@ fn encode_at(
     let mut surface = prep.surface;
     // Triangle order and rotation carry no meaning: the connectivity coder's preferred order
     // (a spiral that follows its edge FIFO, rotated onto the FIFO's edge) makes MESH small
-    // (ICT-FaceKit: 31.2 kB against 110.5 kB in v1). Set before the operator is built, so
-    // the encoder's basis is the decoder's.
-    surface.triangles = crate::format::mesh::canonical_order(&surface.triangles);
+    // (ICT-FaceKit: 31.2 kB against 110.5 kB in v1), unless the source's own triangle order
+    // is what numbers its vertices: then that order, rotated onto the FIFO, leaves the map
+    // almost free (the synthetic peer-dev face: 363 bytes against 719; facecap 2,306
+    // against 2,371). Both are coded and the smaller kept. Set before the operator is
+    // built, so the encoder's basis is the decoder's.
     let n = surface.vertex_count();
+    {
+        use crate::format::mesh::{canonical_order, coded_len, fifo_rotated};
+        let spiral = canonical_order(&surface.triangles);
+        let own = fifo_rotated(&surface.triangles, n);
+        let map = &surface.file_to_welded;
+        surface.triangles = if coded_len(&own, map, n) < coded_len(&spiral, map, n) {
+            own
+        } else {
+            spiral
+        };
+    }
     // Welded vertices numbered in that order's first use: each vertex a triangle introduces
     // is then the connectivity coder's "next" one (the output order, and so every output
     // file, is unchanged).

@@ -546,6 +546,48 @@ pub fn canonical_order(triangles: &[[u32; 3]]) -> Vec<[u32; 3]> {
     order
 }
 
+/// `triangles` in their own order, each rotated onto the connectivity coder's edge FIFO where
+/// it shares an edge with it (the most recent such edge), so the coder names it across that
+/// edge. The encoder's alternative to [`canonical_order`] where the output vertices follow the
+/// triangles' first use (the synthetic peer-dev face: its map costs 21 bytes this way, 364 in
+/// the spiral's numbering).
+pub fn fifo_rotated(triangles: &[[u32; 3]], n: usize) -> Vec<[u32; 3]> {
+    let mut st = State::new(n);
+    let mut out = Vec::with_capacity(triangles.len());
+    for &t in triangles {
+        let across = (0..3)
+            .filter_map(|r| {
+                let u = [t[r], t[(r + 1) % 3], t[(r + 2) % 3]];
+                st.edge_of(u[0], u[1]).map(|k| (k, u))
+            })
+            .min_by_key(|x| x.0);
+        let [a, b, c] = across.map_or(t, |x| x.1);
+        if across.is_some() {
+            st.push_edges(&[(b, c), (c, a)]);
+        } else {
+            st.push_edges(&[(a, b), (b, c), (c, a)]);
+        }
+        out.push([a, b, c]);
+    }
+    out
+}
+
+/// Bytes of the range-coded triangles and map when the welded vertices are numbered in the
+/// first use of `triangles` (as the encoder numbers them), `map` being in `triangles`'
+/// numbering.
+pub fn coded_len(triangles: &[[u32; 3]], map: &[u32], n: usize) -> usize {
+    let order = first_use_order(triangles, n);
+    let t: Vec<[u32; 3]> = triangles
+        .iter()
+        .map(|t| t.map(|v| order[v as usize]))
+        .collect();
+    let m: Vec<u32> = map.iter().map(|&w| order[w as usize]).collect();
+    let mut enc = Encoder::new();
+    let mut mo = entropy::models(CONTEXTS);
+    encode(&mut enc, &mut mo, &t, &m, n);
+    enc.finish().len()
+}
+
 /// The `MESH` section of `model`: position step, grid origin, then triangles and map.
 pub(super) fn write(model: &FileModel) -> SectionOut {
     let mut p = Vec::new();
@@ -686,5 +728,38 @@ mod tests {
         // 4, 2, 0 and 5 in first use; 1, 3 and 6 in no triangle, after them in their order.
         let order = first_use_order(&[[4, 2, 0], [2, 4, 5]], 7);
         assert_eq!(order, vec![2, 4, 1, 5, 0, 3, 6]);
+    }
+
+    #[test]
+    fn fifo_rotation_keeps_each_triangle_and_a_row_major_grid_codes_smaller_in_its_own_order() {
+        // A 20 × 20 grid numbered row by row, its triangles listed row by row, the output
+        // vertices in the same order: the source's order names every vertex as it comes.
+        let k = 20u32;
+        let mut tris = Vec::new();
+        for y in 0..k - 1 {
+            for x in 0..k - 1 {
+                let i = y * k + x;
+                tris.push([i, i + 1, i + k]);
+                tris.push([i + 1, i + k + 1, i + k]);
+            }
+        }
+        let n = (k * k) as usize;
+        let own = fifo_rotated(&tris, n);
+        assert_eq!(own.len(), tris.len());
+        for (t, u) in tris.iter().zip(&own) {
+            assert!(
+                (0..3).any(|r| [t[r], t[(r + 1) % 3], t[(r + 2) % 3]] == *u),
+                "{u:?} is not a rotation of {t:?}"
+            );
+        }
+        let map: Vec<u32> = (0..k * k).collect();
+        let (a, b) = (
+            coded_len(&own, &map, n),
+            coded_len(&canonical_order(&tris), &map, n),
+        );
+        assert!(a < b, "own order {a} bytes, spiral {b}");
+        // Each triangle after the first is named across a FIFO edge in its own order: far
+        // below the three explicit vertices of an unrotated list.
+        assert!(a < tris.len() / 2, "{a} bytes for {} triangles", tris.len());
     }
 }
