@@ -575,6 +575,17 @@ fn encode_at(
     };
     let mut best: Option<(Vec<u8>, usize, f64)> = None;
     let mut trials = Vec::new();
+    // The parameter step as a multiple of the residual step. Expressions mode: 1 (0.5 and
+    // 1.5–2 gave larger files on ICT-FaceKit, facecap and Horse). Frames mode: 1/2 keeps the
+    // residual's frame-to-frame prediction clean on some caches (horse-gallop at 0.1 %:
+    // 113.5 kB against 122.6 kB at 1), not on others (sydney 58.5 kB against 56.5 kB,
+    // faerie at 0.03 % 132.9 kB against 129.1 kB), so the search tries both at its first
+    // count and keeps the winner for the others.
+    let mut factors: Vec<f64> = match mode {
+        Mode::Frames if search => vec![0.5, 1.0],
+        Mode::Frames => vec![0.5],
+        Mode::Expressions => vec![1.0],
+    };
     // Direction of the search: +1 doubling, −1 halving; `improved_up` once a doubling won.
     let mut up = true;
     let mut improved_up = false;
@@ -617,11 +628,32 @@ fn encode_at(
             }
         };
         progress(&format!("m = {m}: fit, quantise, residual"));
-        let beat = best.as_ref().map(|b| b.0.len());
-        let Some((bytes, max_err, step)) = ctx.encode_with(&c, &basis, beat, &mut |s| {
-            progress(&format!("m = {m}: {s}"))
-        })?
-        else {
+        let mut result: Option<(Attempted, f64)> = None;
+        for &pk in &factors {
+            let beat = [
+                best.as_ref().map(|b| b.0.len()),
+                result.as_ref().map(|r| r.0.0.len()),
+            ]
+            .into_iter()
+            .flatten()
+            .min();
+            let label = if factors.len() > 1 {
+                format!("m = {m}, parameter step {pk} × the residual's")
+            } else {
+                format!("m = {m}")
+            };
+            if let Some(r) = ctx.encode_with(&c, &basis, beat, pk, &mut |s| {
+                progress(&format!("{label}: {s}"))
+            })? {
+                if result.as_ref().is_none_or(|x| r.0.len() < x.0.0.len()) {
+                    result = Some((r, pk));
+                }
+            }
+        }
+        if let Some((_, pk)) = &result {
+            factors = vec![*pk];
+        }
+        let Some(((bytes, max_err, step), _)) = result else {
             trials.push(Trial {
                 control_points: c.handles.len(),
                 bytes: None,
@@ -951,16 +983,21 @@ struct Ctx<'a> {
     n: usize,
 }
 
+/// A written candidate: its bytes, measured max error and residual step.
+type Attempted = (Vec<u8>, f64, f64);
+
 impl Ctx<'_> {
-    /// Encodes with one constraint set: returns the bytes, the measured max error and the
-    /// residual step, or `None` when the file cannot be smaller than `beat` bytes.
+    /// Encodes with one constraint set and a parameter step of `pk` residual steps: returns
+    /// the bytes, the measured max error and the residual step, or `None` when the file
+    /// cannot be smaller than `beat` bytes.
     fn encode_with(
         &self,
         c: &Constraints,
         basis: &Basis,
         beat: Option<usize>,
+        pk: f64,
         progress: &mut dyn FnMut(&str),
-    ) -> Result<Option<(Vec<u8>, f64, f64)>> {
+    ) -> Result<Option<Attempted>> {
         let n = self.n;
         let m = c.handles.len();
         let (stored_q, bhat) = match self.opts.basis {
@@ -995,10 +1032,6 @@ impl Ctx<'_> {
         // With a residual, P finer than the residual step is wasted bytes; without one, P
         // carries the whole signal at ~1e-6 of the diagonal.
         let mut rstep = budget.map(|e| 2.0 * e / 3f64.sqrt()).unwrap_or(0.0);
-        // Measured on horse-gallop at 0.1 %: in frames mode a parameter step of half the
-        // residual step keeps the residual's frame-to-frame prediction clean (6 % smaller
-        // files); coarser steps cost more residual than they save.
-        let pk = if self.mode == Mode::Frames { 0.5 } else { 1.0 };
         let pstep_for = |rs: f64| {
             if rs > 0.0 {
                 rs * pk
