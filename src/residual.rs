@@ -472,15 +472,7 @@ mod tests {
         let p = (0..k * k)
             .map(|i| [f64::from(i % k), f64::from(i / k), 0.0])
             .collect();
-        let mut t = Vec::new();
-        for y in 0..k - 1 {
-            for x in 0..k - 1 {
-                let i = y * k + x;
-                t.push([i, i + 1, i + k]);
-                t.push([i + 1, i + k + 1, i + k]);
-            }
-        }
-        (p, t)
+        (p, crate::mesh::grid_triangles(k))
     }
 
     /// Every row's error at every vertex, written out from the definition: rest +

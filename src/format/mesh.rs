@@ -735,14 +735,7 @@ mod tests {
         // A 20 × 20 grid numbered row by row, its triangles listed row by row, the output
         // vertices in the same order: the source's order names every vertex as it comes.
         let k = 20u32;
-        let mut tris = Vec::new();
-        for y in 0..k - 1 {
-            for x in 0..k - 1 {
-                let i = y * k + x;
-                tris.push([i, i + 1, i + k]);
-                tris.push([i + 1, i + k + 1, i + k]);
-            }
-        }
+        let tris = crate::mesh::grid_triangles(k);
         let n = (k * k) as usize;
         let own = fifo_rotated(&tris, n);
         assert_eq!(own.len(), tris.len());

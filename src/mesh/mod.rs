@@ -538,3 +538,17 @@ fn weld_map(rest: &[[f64; 3]], motion: &[&[[f32; 3]]], tol: f64) -> Vec<u32> {
     }
     out
 }
+/// The triangles of a k × k grid whose vertices are numbered row by row, two a cell
+/// (`[i, i+1, i+k]`, `[i+1, i+k+1, i+k]`): the test meshes of several modules.
+#[cfg(test)]
+pub(crate) fn grid_triangles(k: u32) -> Vec<[u32; 3]> {
+    let mut t = Vec::new();
+    for y in 0..k - 1 {
+        for x in 0..k - 1 {
+            let i = y * k + x;
+            t.push([i, i + 1, i + k]);
+            t.push([i + 1, i + k + 1, i + k]);
+        }
+    }
+    t
+}

@@ -803,14 +803,7 @@ mod tests {
                 positions.push([x, y, 0.3 * (0.7 * x).sin() * (0.4 * y).cos()]);
             }
         }
-        let mut triangles = Vec::new();
-        for r in 0..k - 1 {
-            for c in 0..k - 1 {
-                let v = r * k + c;
-                triangles.push([v, v + 1, v + k]);
-                triangles.push([v + 1, v + k + 1, v + k]);
-            }
-        }
+        let triangles = crate::mesh::grid_triangles(k);
         let n = positions.len() as u32;
         Surface {
             positions,
