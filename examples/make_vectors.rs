@@ -318,7 +318,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     )?;
     put(
         "invalid_range_start",
-        edit(&|r| payload(r, b"REST", &|p| p[0] = 1)),
+        edit(&|r| payload(r, b"REST", &|p| p[1] = 1)),
         "range_coder",
         "must start with 0",
     )?;
@@ -353,6 +353,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }),
         "integer_range",
         "beyond 2^64",
+    )?;
+    put(
+        "invalid_rest_order",
+        edit(&|r| payload(r, b"REST", &|p| p[0] = 2)),
+        "invalid_value",
+        "unknown order kind 2",
     )?;
     put(
         "invalid_parm_context",

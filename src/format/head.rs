@@ -226,6 +226,9 @@ pub(super) fn charge_memory(h: &Head, has_residual: bool, limits: &Limits) -> Re
         24 * nu * tc,
         40 * 16 * nu,
         mesh::BYTES_PER_VERTEX * nu,
+        // REST's prediction order: neighbour lists (6 entries a triangle), counts, flags,
+        // parents, the order, and its heap (one 8-byte entry per list entry and per root).
+        24 * tri + 48 * tri + 24 * nu,
         // RESI's coder: neighbour lists, positions and three columns of integers.
         if has_residual { 24 * tri + 40 * nu } else { 0 },
     ]

@@ -202,7 +202,7 @@ impl FileModel {
         let mut s = vec![
             head::write(self),
             mesh::write(self),
-            rest::write(self, &order, &parent),
+            rest::write(self),
             ctrl::write(self),
         ];
         if let Some(b) = &self.basis {
@@ -290,7 +290,7 @@ impl FileModel {
         // the new one; the numbering is in no equation, only in the factorisation's rounding.
         let new_of_old = output_order(&mesh.map, n);
         let (mut order, parent) = traversal_order(n, &mesh.triangles);
-        let q = rest::read(need(b"REST")?, n, &mesh.triangles, &order, &parent)?;
+        let q = rest::read(need(b"REST")?, n, &mesh.triangles)?;
         let (handles, fixed) = ctrl::read(need(b"CTRL")?, n, m, h.fixed_count)?;
         let basis = match (h.basis_kind, find(b"BASS")) {
             (BasisKind::Stored, Some(bs)) => Some(bass::read(bs, n, m, &order, &parent)?),
@@ -556,7 +556,7 @@ pub(crate) fn neighbour_lists(n: usize, triangles: &[[u32; 3]]) -> (Vec<usize>, 
     (start, nb)
 }
 
-/// The vertex order used for prediction (spec §4.3) and each vertex's parent in it:
+/// The traversal order of BASS and RESI (spec §4.3) and each vertex's parent in it:
 /// breadth-first over the triangle adjacency, starting from the lowest unvisited vertex,
 /// visiting neighbours in increasing index; the parent of a vertex is the vertex whose visit
 /// enqueued it (`u32::MAX` for the root of each search). Vertices in no triangle are roots
