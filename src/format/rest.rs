@@ -23,11 +23,11 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
     // Both orders are coded and the smaller kept: the prediction order wins on most meshes
     // (ICT-FaceKit at 0.1 %: 29.3 kB against 31.0 kB), the traversal on some
     // (RobotExpressive: 990 bytes against 1,010).
+    let pg = Parallelogram::new(n, &model.triangles);
     let code = |kind: u8| {
         let (order, parent) = order_of(kind, n, &model.triangles);
         let mut enc = entropy::Encoder::new();
         let mut mo = entropy::models(REST_CONTEXTS);
-        let pg = Parallelogram::new(n, &model.triangles);
         let mut decoded = vec![false; n];
         for &v in &order {
             let root = parent[v as usize] == u32::MAX;
