@@ -392,6 +392,10 @@ const BLOCK: usize = 128;
 /// Widest welded range a block blends as one flat slice (a 12 KB stack buffer).
 const SPAN: usize = 512;
 
+/// Keys [`Decoder::decode_range`] blends in one pass over the targets (expressions mode):
+/// 96 KB of sums, within a core's L2 cache.
+const KEYS: usize = 8;
+
 /// An open `.fxz` file, ready to decode frames.
 pub struct Decoder {
     model: FileModel,
@@ -786,6 +790,71 @@ impl Decoder {
         d
     }
 
+    /// [`Decoder::blend_block`] for several keys at once, each target read once for all of
+    /// them: `acc[k · BLOCK + i]` is key k's sum at `ws[i]` (weights `rows[k]`, dequantised
+    /// with `step`), summed exactly as `blend_block` sums it (j order from zero, the key's
+    /// own zero weights skipped), so the floats are the same. `sums` holds
+    /// `KEYS × 3 · SPAN` and `acc` `KEYS × BLOCK` entries.
+    fn blend_keys_block(
+        &self,
+        rows: &[&[i64]],
+        step: f64,
+        ws: &[u32],
+        sums: &mut [f64],
+        acc: &mut [[f64; 3]],
+    ) {
+        let n3 = self.model.welded_count() * 3;
+        let (lo, hi) = ws
+            .iter()
+            .fold((u32::MAX, 0), |(lo, hi), &w| (lo.min(w), hi.max(w)));
+        let span = (hi as usize + 1).saturating_sub(lo as usize);
+        if span <= SPAN {
+            let lo3 = 3 * lo as usize;
+            for k in 0..rows.len() {
+                sums[k * 3 * SPAN..k * 3 * SPAN + 3 * span].fill(0.0);
+            }
+            for j in 0..self.target_count() {
+                let t = &self.targets[j * n3 + lo3..j * n3 + lo3 + 3 * span];
+                for (k, row) in rows.iter().enumerate() {
+                    let x = dequantize(row[j], step);
+                    if x == 0.0 {
+                        continue;
+                    }
+                    let sum = &mut sums[k * 3 * SPAN..k * 3 * SPAN + 3 * span];
+                    for (s, &p) in sum.iter_mut().zip(t) {
+                        *s += x * p;
+                    }
+                }
+            }
+            for k in 0..rows.len() {
+                let sum = &sums[k * 3 * SPAN..];
+                for (d, &w) in acc[k * BLOCK..].iter_mut().zip(ws) {
+                    let at = 3 * (w - lo) as usize;
+                    *d = [sum[at], sum[at + 1], sum[at + 2]];
+                }
+            }
+            return;
+        }
+        for k in 0..rows.len() {
+            acc[k * BLOCK..k * BLOCK + ws.len()].fill([0.0; 3]);
+        }
+        for j in 0..self.target_count() {
+            let t = &self.targets[j * n3..(j + 1) * n3];
+            for (k, row) in rows.iter().enumerate() {
+                let x = dequantize(row[j], step);
+                if x == 0.0 {
+                    continue;
+                }
+                for (d, &w) in acc[k * BLOCK..].iter_mut().zip(ws) {
+                    let p = &t[3 * w as usize..3 * w as usize + 3];
+                    d[0] += x * p[0];
+                    d[1] += x * p[1];
+                    d[2] += x * p[2];
+                }
+            }
+        }
+    }
+
     /// The blend kernel on a block of welded vertices `ws`: `acc[i] = Σ_j weight(j) · D_j[ws[i]]`,
     /// summed in j order from zero, zero weights skipped (their targets are not read).
     #[inline]
@@ -1004,7 +1073,8 @@ impl Decoder {
 
     /// Decodes `count` frames from `start` into `out` (count × vertex_count × 3). In frames
     /// mode vertex by vertex across the frames, so each basis row is read once for all of
-    /// them. The same kernel as [`Decoder::decode_frame`]: the same floats.
+    /// them; in expressions mode eight keys a pass over each block's targets. The same sums
+    /// as [`Decoder::decode_frame`]: the same floats.
     ///
     /// # Errors
     /// As [`Decoder::decode_frame`].
@@ -1022,9 +1092,36 @@ impl Decoder {
             )));
         }
         let b = self.frame_basis()?;
+        if let (None, Some(q)) = (b, &self.model.weights) {
+            // Expressions: a frame is a blend of targets held in memory, KEYS keys a pass
+            // over each block's targets (one frame at a time streamed every target from
+            // memory once a frame: ICT-FaceKit's 55 × 26,511 × 3 floats, 35 MB).
+            let k = self.target_count();
+            let mut sums = vec![0.0f64; KEYS * 3 * SPAN];
+            let mut acc = vec![[0.0f64; 3]; KEYS * BLOCK];
+            for f0 in (0..count).step_by(KEYS) {
+                let keys = KEYS.min(count - f0);
+                let mut rows: [&[i64]; KEYS] = [&[]; KEYS];
+                for (i, r) in rows.iter_mut().enumerate().take(keys) {
+                    let f = start + f0 + i;
+                    *r = &q.q[f * k..(f + 1) * k];
+                }
+                for (ci, ws) in self.model.map.chunks(BLOCK).enumerate() {
+                    self.blend_keys_block(&rows[..keys], q.step, ws, &mut sums, &mut acc);
+                    for i in 0..keys {
+                        let o = &mut out[(f0 + i) * per + 3 * BLOCK * ci..][..3 * ws.len()];
+                        for ((o, &w), d) in o.chunks_exact_mut(3).zip(ws).zip(&acc[i * BLOCK..]) {
+                            let w = w as usize;
+                            for a in 0..3 {
+                                o[a] = (self.rest[3 * w + a] + d[a]) as f32;
+                            }
+                        }
+                    }
+                }
+            }
+            return Ok(());
+        }
         if b.is_none() {
-            // Expressions: a frame is a blend of targets held in memory; frame by frame keeps
-            // the writes contiguous.
             for f in 0..count {
                 self.decode_frame(start + f, &mut out[f * per..(f + 1) * per])?;
             }

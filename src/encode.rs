@@ -725,6 +725,19 @@ fn encode_at(
     Ok((bytes, report))
 }
 
+/// The factor the residual step is multiplied by after attempt `attempts` (from 0) reached
+/// max error `err` over the budget `e`: in proportion to the overshoot, with a margin — a
+/// wide one after the first step (its error is far from linear in the step there), a narrow
+/// one once the step is close (a fixed 10 % cut cost facecap 3 % of its bytes at 0.1 %,
+/// where the step had missed by 1 %).
+fn shrink(attempts: usize, e: f64, err: f64) -> f64 {
+    if attempts == 0 {
+        (0.95 * e / err).min(0.9)
+    } else {
+        (0.98 * e / err).min(0.99)
+    }
+}
+
 /// The next control-point count of the encoder's search after count `m` of a search that
 /// began at `first` (`smaller`: m's file is the smallest so far): doubling while that pays
 /// and `cap` allows, then, if no doubling paid, halving from `first` down to 32 while it
@@ -806,25 +819,41 @@ fn measure_against(
     let stride = stride.max(1);
     let fc = anim.frame_count().div_ceil(stride);
     let from_targets = dec.frame_count() == 0;
+    // Consecutive frames are decoded GROUP at a time (`decode_range` blends them in one pass
+    // over the targets: the same floats, a fraction of the memory traffic).
+    const GROUP: usize = 8;
+    let group = if stride == 1 && !from_targets {
+        GROUP
+    } else {
+        1
+    };
     let range = |samples: std::ops::Range<usize>| -> Result<ErrorAccumulator> {
         let mut acc = accumulator();
-        let mut buf = vec![0.0f32; dec.vertex_count() * 3];
+        let n3 = dec.vertex_count() * 3;
+        let mut buf = vec![0.0f32; n3 * group];
         // One widened copy per thread, not per frame (a fresh 640 kB buffer a frame was a
         // page-fault storm: 1.9 M faults in one ICT-FaceKit encode).
-        let mut dd = vec![0.0f64; buf.len()];
-        for f in samples.map(|k| k * stride) {
+        let mut dd = vec![0.0f64; n3];
+        let (first, end) = (samples.start, samples.end);
+        for k0 in (first..end).step_by(group) {
+            let count = group.min(end - k0);
+            let buf = &mut buf[..n3 * count];
             if from_targets {
-                dec.target_shape(f, &mut buf)?;
+                dec.target_shape(k0 * stride, buf)?;
+            } else if count == 1 {
+                dec.decode_frame(k0 * stride, buf)?;
             } else {
-                dec.decode_frame(f, &mut buf)?;
+                dec.decode_range(k0, count, buf)?;
             }
-            for (d, &x) in dd.iter_mut().zip(&buf) {
-                *d = f64::from(x);
-            }
-            let n3 = dd.len();
-            match cache.and_then(|c| c.get(f * n3..(f + 1) * n3)) {
-                Some(want) => acc.add_frame(want, &dd),
-                None => acc.add_frame(&anim.frame_positions(f), &dd),
+            for (i, frame) in buf.chunks_exact(n3).enumerate() {
+                let f = (k0 + i) * stride;
+                for (d, &x) in dd.iter_mut().zip(frame) {
+                    *d = f64::from(x);
+                }
+                match cache.and_then(|c| c.get(f * n3..(f + 1) * n3)) {
+                    Some(want) => acc.add_frame(want, &dd),
+                    None => acc.add_frame(&anim.frame_positions(f), &dd),
+                }
             }
         }
         Ok(acc)
@@ -1096,6 +1125,20 @@ impl Ctx<'_> {
                     3 * cols,
                 )
             });
+            // The first step (the whole budget to one target's rounding) overshoots wherever
+            // several targets are active, and in every measured file it was rejected: judge
+            // it on every 8th frame (a lower bound of the max, so the next step is no finer
+            // than the full measurement would give), and only a step that passes on the
+            // sample is judged on every frame.
+            let stride = if attempts == 0 && self.anim.frame_count() >= 64 {
+                8
+            } else {
+                1
+            };
+            // The error the measurement below would find over the budget, known from the
+            // lattice search's own rows: such an attempt is neither coded nor measured
+            // (ICT-FaceKit at 0.1 %: three of five).
+            let mut over: Option<(f64, usize)> = None;
             let residual = if let Some(pred) = &pred {
                 let mut rq = vec![0i64; cols * n * 3];
                 for col in 0..cols {
@@ -1138,6 +1181,18 @@ impl Ctx<'_> {
                         bound: e - 2.0 * f64::from(f32::EPSILON) * reach,
                     };
                     let st = l.settle(&mut rq);
+                    // The decoded floats are within half the margin of the search's values,
+                    // so beyond the budget plus the margin the measurement fails too.
+                    let worst = |stride: usize| {
+                        st.worst
+                            .iter()
+                            .step_by(stride)
+                            .fold(0.0f64, |m, &x| m.max(x))
+                    };
+                    over = [stride, 1]
+                        .into_iter()
+                        .map(|s| (worst(s), s))
+                        .find(|&(w, _)| w > e + (e - l.bound));
                     progress(&format!(
                         "attempt {}: {} of {} integers off their prediction moved onto it, {} closer; {} steps lowered an error",
                         attempts + 1,
@@ -1151,6 +1206,17 @@ impl Ctx<'_> {
             } else {
                 None
             };
+            if let Some((err, s)) = over.filter(|_| attempts < 12) {
+                progress(&format!(
+                    "attempt {}: max error {err:.4e} over the budget {:.4e} (every {}): a finer step",
+                    attempts + 1,
+                    budget.unwrap_or(0.0),
+                    if s == 1 { "frame" } else { "8th frame" }
+                ));
+                rstep *= shrink(attempts, budget.unwrap_or(err), err);
+                attempts += 1;
+                continue;
+            }
             let model = self.model(
                 c,
                 stored_q.clone(),
@@ -1186,16 +1252,6 @@ impl Ctx<'_> {
                 }
                 _ => decoder_with_basis(&file, &bhat, &output_order)?,
             };
-            // The first step (the whole budget to one target's rounding) overshoots wherever
-            // several targets are active, and in every measured file it was rejected: judge
-            // it on every 8th frame (a lower bound of the max, so the next step is no finer
-            // than the full measurement would give), and only a step that passes on the
-            // sample is measured on every frame.
-            let stride = if attempts == 0 && self.anim.frame_count() >= 64 {
-                8
-            } else {
-                1
-            };
             let mut err = f64::INFINITY;
             for s in [stride, 1] {
                 progress(&format!(
@@ -1229,15 +1285,7 @@ impl Ctx<'_> {
                 }
                 return Ok(Some((file, err, rstep)));
             }
-            // Shrink the step in proportion to the overshoot, with a margin: a wide one after
-            // the first step (its error is far from linear in the step there), a narrow one
-            // once the step is close (a fixed 10 % cut cost facecap 3 % of its bytes at
-            // 0.1 %, where the step had missed by 1 %).
-            rstep *= if attempts == 0 {
-                (0.95 * e / err).min(0.9)
-            } else {
-                (0.98 * e / err).min(0.99)
-            };
+            rstep *= shrink(attempts, e, err);
             attempts += 1;
         }
     }
@@ -1285,6 +1333,9 @@ impl Ctx<'_> {
                     original,
                     rest: &self.anim.rest,
                     deltas,
+                    // `measure_against` checks the track's frames, or the targets alone
+                    // when the file has no track.
+                    measured: if fr > 0 { fr } else { count },
                 })
             }
             _ => Some(crate::residual::Rows::Frames {

@@ -11,7 +11,8 @@
 //! are the decoder's.
 
 use crate::format::{Earlier, neighbour_mean, traversal_order};
-use faer::Mat;
+use faer::linalg::matmul::matmul;
+use faer::{Accum, Mat, Par};
 
 /// The frames each welded vertex must meet.
 pub(crate) enum Rows<'a> {
@@ -30,6 +31,10 @@ pub(crate) enum Rows<'a> {
         rest: &'a [[f64; 3]],
         /// The source's targets (target × file vertex).
         deltas: &'a [Vec<[f32; 3]>],
+        /// The leading rows the encoder's own measurement of the decoded file checks (the
+        /// track's frames, or the targets when there is no track): [`Settled::worst`] is
+        /// over these rows as decoded.
+        measured: usize,
     },
     /// Frames mode: row c is frame c (column c at weight 1), originally `original(c, o)`
     /// for file vertex o.
@@ -63,7 +68,7 @@ pub(crate) struct Lattice<'a> {
 }
 
 /// How much [`Lattice::settle`] moved.
-#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Default, Clone, PartialEq)]
 pub(crate) struct Settled {
     /// Integers the rounding made that were not already their prediction.
     pub off_prediction: usize,
@@ -73,6 +78,10 @@ pub(crate) struct Settled {
     pub closer: usize,
     /// Steps taken to lower a vertex's largest error below the bound.
     pub lowered: usize,
+    /// The largest error left at any vertex in each measured row (expressions mode: see
+    /// `Rows::Blend::measured`; frames mode: each frame), as decoded: where it is above the
+    /// bound, a decoder measuring those rows finds it too.
+    pub worst: Vec<f64>,
 }
 
 /// One vertex's rows in expressions mode ([`Lattice::blend_prepare`]).
@@ -156,9 +165,14 @@ impl Lattice<'_> {
                 for chunk in order.chunks(CHUNK) {
                     let shared: &[i64] = q;
                     let prepare = |part: &[u32]| -> Vec<Prepared> {
+                        let blended = self.blend_part(part, &mem, count, shared);
+                        let mut first = 0;
                         part.iter()
                             .map(|&v| {
-                                self.blend_prepare(v as usize, mem(v as usize), count, shared)
+                                let mem = mem(v as usize);
+                                let p = self.blend_prepare(v as usize, mem, count, &blended, first);
+                                first += mem.len();
+                                p
                             })
                             .collect()
                     };
@@ -224,15 +238,22 @@ impl Lattice<'_> {
         base(v) + spatial
     }
 
-    /// One vertex in expressions mode, the part that reads only its own integers (so
-    /// vertices run in parallel): its error in every row (`count` rows for each of two
-    /// copies per file vertex of `mem`), then, where the largest is above the bound, one
-    /// step of one integer at a time, the move that lowers it most, while one does.
-    fn blend_prepare(&self, v: usize, mem: &[usize], count: usize, q: &[i64]) -> Prepared {
+    /// The rows' errors before any move at every (welded vertex, file vertex) pair of
+    /// `part` — the vertices in order, each one's file vertices `mem(v)` in order — in two
+    /// matrix products: column `3·p + a` is pair p's axis a, row r its row r, the decoded
+    /// `Σ_c decoded[c, r] · (B̂P̂ + q·s)[c]` minus the original `Σ_c original[c, r] · Δ_c`
+    /// (ICT-FaceKit: 4.3 s of an encode's CPU time as a loop per vertex and column, which
+    /// read every weight once per vertex).
+    fn blend_part<'m>(
+        &self,
+        part: &[u32],
+        mem: &dyn Fn(usize) -> &'m [usize],
+        count: usize,
+        q: &[i64],
+    ) -> Mat<f64> {
         let Rows::Blend {
             decoded,
             original,
-            rest,
             deltas,
             ..
         } = self.rows
@@ -240,6 +261,56 @@ impl Lattice<'_> {
             unreachable!("blend rows")
         };
         let n = self.rest.len();
+        let cols = deltas.len();
+        let s = self.step;
+        let pairs: usize = part.iter().map(|&v| mem(v as usize).len()).sum();
+        let mut t = Mat::<f64>::zeros(cols, 3 * pairs);
+        let mut d = Mat::<f64>::zeros(cols, 3 * pairs);
+        let mut p = 0;
+        for &v in part {
+            let v = v as usize;
+            for &o in mem(v) {
+                for c in 0..cols {
+                    let at = (c * n + v) * 3;
+                    for a in 0..3 {
+                        t[(c, 3 * p + a)] = self.prediction[(v, 3 * c + a)] + q[at + a] as f64 * s;
+                        d[(c, 3 * p + a)] = f64::from(deltas[c][o][a]);
+                    }
+                }
+                p += 1;
+            }
+        }
+        let mut e = Mat::<f64>::zeros(count, 3 * pairs);
+        let u = faer::MatRef::from_column_major_slice(decoded, count, cols);
+        let w = faer::MatRef::from_column_major_slice(original, count, cols);
+        matmul(&mut e, Accum::Replace, u, &t, 1.0, Par::Seq);
+        matmul(&mut e, Accum::Add, w, &d, -1.0, Par::Seq);
+        e
+    }
+
+    /// One vertex in expressions mode, the part that reads only its own integers (so
+    /// vertices run in parallel): its error in every row (`count` rows for each of two
+    /// copies per file vertex of `mem`, the first copies' from `blended`'s columns from
+    /// pair `first` on, see [`Lattice::blend_part`]), then, where the largest is above the
+    /// bound, one step of one integer at a time, the move that lowers it most, while one
+    /// does.
+    fn blend_prepare(
+        &self,
+        v: usize,
+        mem: &[usize],
+        count: usize,
+        blended: &Mat<f64>,
+        first: usize,
+    ) -> Prepared {
+        let Rows::Blend {
+            decoded,
+            rest,
+            deltas,
+            ..
+        } = self.rows
+        else {
+            unreachable!("blend rows")
+        };
         let cols = deltas.len();
         let s = self.step;
         // Each row is held twice per file vertex: as decoded (the rest's error included) and
@@ -261,23 +332,11 @@ impl Lattice<'_> {
         // the first plus that offset.
         let mut e: [Vec<f64>; 3] = std::array::from_fn(|_| vec![0.0; len]);
         let nm = mem.len();
-        for (j, &o) in mem.iter().enumerate() {
-            let rows = j * count..(j + 1) * count;
-            let [e0, e1, e2] = &mut e;
-            let (e0, e1, e2) = (&mut e0[rows.clone()], &mut e1[rows.clone()], &mut e2[rows]);
-            for c in 0..cols {
-                let at = (c * n + v) * 3;
-                let t: [f64; 3] =
-                    std::array::from_fn(|a| self.prediction[(v, 3 * c + a)] + q[at + a] as f64 * s);
-                let d = deltas[c][o].map(f64::from);
-                let (wd, wo) = (
-                    &decoded[c * count..(c + 1) * count],
-                    &original[c * count..(c + 1) * count],
-                );
-                for (r, (&u, &w)) in wd.iter().zip(wo).enumerate() {
-                    e0[r] += u * t[0] - w * d[0];
-                    e1[r] += u * t[1] - w * d[1];
-                    e2[r] += u * t[2] - w * d[2];
+        for j in 0..nm {
+            for (a, ea) in e.iter_mut().enumerate() {
+                let col = blended.col(3 * (first + j) + a);
+                for (y, &x) in ea[j * count..(j + 1) * count].iter_mut().zip(col.iter()) {
+                    *y = x;
                 }
             }
             for (a, ea) in e.iter_mut().enumerate() {
@@ -347,9 +406,13 @@ impl Lattice<'_> {
         q: &mut [i64],
         stats: &mut Settled,
     ) {
-        let Rows::Blend { decoded, .. } = self.rows else {
+        let Rows::Blend {
+            decoded, measured, ..
+        } = self.rows
+        else {
             unreachable!("blend rows")
         };
+        let measured = *measured;
         let n = self.rest.len();
         let cols = decoded.len() / count.max(1);
         for &(c, a, d) in &p.moves {
@@ -364,6 +427,14 @@ impl Lattice<'_> {
             }
             fits
         });
+        // The decoded copies (the rest's error included) are the second half.
+        let measured = measured.min(count);
+        stats.worst.resize(measured, 0.0);
+        for j in p.copies / 2..p.copies {
+            for (w, &x) in stats.worst.iter_mut().zip(&p.n2[j * count..]) {
+                *w = w.max(x.sqrt());
+            }
+        }
     }
 
     /// Moves every integer of vertex v in `cols` that is off its prediction onto it, or as
@@ -448,6 +519,11 @@ impl Lattice<'_> {
             }
             fits
         });
+        let left = e.iter().map(norm2).fold(0.0f64, f64::max).sqrt();
+        if stats.worst.len() <= c {
+            stats.worst.resize(c + 1, 0.0);
+        }
+        stats.worst[c] = stats.worst[c].max(left);
     }
 }
 
@@ -475,11 +551,12 @@ mod tests {
         (p, crate::mesh::grid_triangles(k))
     }
 
-    /// Every row's error at every vertex, written out from the definition: rest +
-    /// Σ decoded · (prediction + q·s) against rest + Σ original · Δ.
+    /// Every row's error at every vertex as decoded, written out from the definition: the
+    /// decoded rest `qrest` + Σ decoded · (prediction + q·s) against the source's rest +
+    /// Σ original · Δ.
     fn blend_errors(
         rows: &Rows<'_>,
-        rest: &[[f64; 3]],
+        qrest: &[[f64; 3]],
         pred: &Mat<f64>,
         q: &[i64],
         s: f64,
@@ -489,19 +566,20 @@ mod tests {
             decoded,
             original,
             deltas,
+            rest,
             ..
         } = rows
         else {
             unreachable!()
         };
-        let n = rest.len();
+        let n = qrest.len();
         (0..n)
             .map(|v| {
                 (0..*count)
                     .map(|r| {
                         let mut e2 = 0.0;
                         for a in 0..3 {
-                            let mut x = 0.0;
+                            let mut x = qrest[v][a] - rest[v][a];
                             for c in 0..deltas.len() {
                                 let t = pred[(v, 3 * c + a)] + q[(c * n + v) * 3 + a] as f64 * s;
                                 x += decoded[c * count + r] * t
@@ -586,6 +664,7 @@ mod tests {
             original: decoded,
             rest: &rest,
             deltas: &deltas,
+            measured: 1,
         };
         let pred = Mat::<f64>::zeros(3, 6);
         let map = [0u32, 1, 2];
@@ -613,6 +692,12 @@ mod tests {
             }
         }
         assert!(st.lowered >= 3, "{st:?}");
+        let frame = after.iter().map(|e| e[0]).fold(0.0, f64::max);
+        assert_eq!(st.worst.len(), 1, "{st:?}");
+        assert!(
+            (st.worst[0] - frame).abs() < 1e-12,
+            "{st:?} against {frame}"
+        );
     }
 
     /// Random targets, weights and a basis prediction on a grid: every row stays within the
@@ -645,6 +730,7 @@ mod tests {
             original,
             rest: &rest,
             deltas: &deltas,
+            measured: frames,
         };
         // A smooth, imperfect fit: the targets plus a small error.
         let mut pred = Mat::<f64>::zeros(n, 3 * cols);
@@ -665,14 +751,24 @@ mod tests {
                 }
             }
         }
-        let rounded = blend_errors(&rows, &rest, &pred, &q, s);
+        // Decoded rest positions off the source's (the rows' two copies then differ).
+        let qrest: Vec<[f64; 3]> = rest
+            .iter()
+            .map(|p| std::array::from_fn(|a| p[a] + 0.004 * g.next()))
+            .collect();
+        // A vertex's own rounded error: the larger of its two copies'.
+        let rounded: Vec<Vec<f64>> = blend_errors(&rows, &qrest, &pred, &q, s)
+            .into_iter()
+            .zip(blend_errors(&rows, &rest, &pred, &q, s))
+            .map(|(a, b)| a.iter().zip(&b).map(|(x, y)| x.max(*y)).collect())
+            .collect();
         let bound = 0.03;
         let map: Vec<u32> = (0..n as u32).collect();
         let l = Lattice {
             step: s,
             predictor: 1,
             triangles: &tris,
-            rest: &rest,
+            rest: &qrest,
             prediction: &pred,
             file_to_welded: &map,
             rows: &rows,
@@ -680,12 +776,18 @@ mod tests {
         };
         let off_before = off_prediction(n, &tris, &q, cols);
         let st = l.settle(&mut q);
-        let settled = blend_errors(&rows, &rest, &pred, &q, s);
+        let settled = blend_errors(&rows, &qrest, &pred, &q, s);
         for v in 0..n {
             let own = rounded[v].iter().copied().fold(bound, f64::max);
             for (r, &x) in settled[v].iter().enumerate() {
                 assert!(x <= own + 1e-12, "vertex {v} row {r}: {x} > {own}");
             }
+        }
+        // The worst it reports in each frame (the measured rows), as the definition gives.
+        assert_eq!(st.worst.len(), frames);
+        for (r, &w) in st.worst.iter().enumerate() {
+            let want = settled.iter().map(|e| e[r]).fold(0.0f64, f64::max);
+            assert!((w - want).abs() < 1e-12, "row {r}: {w} against {want}");
         }
         let off_after = off_prediction(n, &tris, &q, cols);
         assert!(
@@ -728,7 +830,19 @@ mod tests {
             }
         }
         assert_eq!(q[3 * n], 4);
-        l.settle(&mut q);
+        let st = l.settle(&mut q);
+        assert_eq!(st.worst.len(), 2, "{st:?}");
+        for c in 0..2 {
+            let mut worst = 0.0f64;
+            for v in 0..n {
+                let x = q[(c * n + v) * 3] as f64 * 0.1 - moves[c];
+                worst = worst.max(x.abs());
+            }
+            assert!(
+                (st.worst[c] - worst).abs() < 1e-12,
+                "{st:?} against {worst}"
+            );
+        }
         for v in 0..n {
             assert_eq!(q[(n + v) * 3], 3, "vertex {v} keeps frame 0's integer");
             let err = (q[(n + v) * 3] as f64 * 0.1 - moves[1]).abs();

@@ -83,15 +83,20 @@ fn decoder_api_is_consistent() {
         let (bytes, _) = encode(&a, &opts, |_| {}).unwrap();
         let d = Decoder::new(&bytes).unwrap();
         let per = d.vertex_count() * 3;
-        let mut range = vec![0.0f32; per * 5];
-        d.decode_range(3, 5, &mut range).unwrap();
+        // More frames than the decoder blends in one pass (8), and a partial pass after.
+        let count = (d.frame_count() - 3).min(13);
+        assert!(count > 8, "{} frames", d.frame_count());
+        let mut range = vec![0.0f32; per * count];
+        d.decode_range(3, count, &mut range).unwrap();
         let mut one = vec![0.0f32; per];
-        for f in 0..5 {
+        for f in 0..count {
             d.decode_frame(3 + f, &mut one).unwrap();
             for (x, y) in range[f * per..(f + 1) * per].iter().zip(&one) {
-                assert!(
-                    (x - y).abs() <= 1e-5,
-                    "{mode:?}: decode_range differs from decode_frame"
+                assert_eq!(
+                    x.to_bits(),
+                    y.to_bits(),
+                    "{mode:?}: decode_range differs from decode_frame in frame {}",
+                    3 + f
                 );
             }
         }

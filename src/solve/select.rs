@@ -346,7 +346,7 @@ pub fn choose_control_points(
         rounds += 1;
         // Batches grow with the set (a quarter of it, at least 4) so the number of
         // refactorisations stays logarithmic in m.
-        let batch = (have / 4).max(4).min(count - have);
+        let batch = batch_size(have, count);
         let mut blocked = vec![false; n];
         for &h in &c.handles {
             blocked[h as usize] = true;
@@ -384,6 +384,21 @@ pub fn choose_control_points(
     }
 }
 
+/// Points added by a greedy round that has `have` of `count`: a quarter of the set (at least
+/// 4), so the number of refactorisations stays logarithmic in m, and all that remain when
+/// fewer than half a round's would be left, since a last round of a few points costs a whole
+/// basis and fit (ICT-FaceKit, m = 1024: 512, 640, 800, 1024 instead of 512, 640, 800, 1000,
+/// 1024; the encode 1–2 s shorter, its size within ±0.8 % on seven corpus files).
+fn batch_size(have: usize, count: usize) -> usize {
+    let left = count.saturating_sub(have);
+    let batch = (have / 4).max(4).min(left);
+    if left - batch < batch / 2 {
+        left
+    } else {
+        batch
+    }
+}
+
 /// Every vertex of a component that holds none of `handles`. Such a component (eyeballs,
 /// teeth, when the control points sit on the skin) has nothing to drive it, so it is held
 /// fixed as a whole rather than left singular.
@@ -398,4 +413,37 @@ pub fn unconstrained_components(surface: &Surface, handles: &[u32]) -> Vec<u32> 
     (0..comp.len() as u32)
         .filter(|&v| !has[comp[v as usize] as usize])
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::batch_size;
+
+    /// The rounds a selection runs from `start` points to `count`.
+    fn schedule(start: usize, count: usize) -> Vec<usize> {
+        let mut have = start;
+        let mut out = vec![have];
+        while have < count {
+            let b = batch_size(have, count);
+            assert!(b >= 1 && have + b <= count, "{have} + {b} of {count}");
+            have += b;
+            out.push(have);
+        }
+        out
+    }
+
+    #[test]
+    fn rounds_grow_by_a_quarter_and_never_end_on_a_small_one() {
+        assert_eq!(schedule(512, 1024), [512, 640, 800, 1024]);
+        assert_eq!(schedule(256, 512), [256, 320, 400, 512]);
+        // Small sets add at least 4 a round; exactly half a round left is still a round.
+        assert_eq!(schedule(2, 16), [2, 6, 10, 14, 16]);
+        assert_eq!(schedule(2, 15), [2, 6, 10, 15]);
+        // Every schedule ends on the count (`schedule` checks each round stays within it).
+        for count in 1..300 {
+            for start in 1..=count {
+                assert_eq!(*schedule(start, count).last().unwrap(), count);
+            }
+        }
+    }
 }
