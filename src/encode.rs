@@ -576,16 +576,19 @@ fn encode_at(
     let mut best: Option<(Vec<u8>, usize, f64)> = None;
     let mut trials = Vec::new();
     // The parameter step as a multiple of the residual step. Expressions mode: 1 (0.5 and
-    // 1.5–2 gave larger files on ICT-FaceKit, facecap and Horse). Frames mode: 1/2 keeps the
-    // residual's frame-to-frame prediction clean on some caches (horse-gallop at 0.1 %:
-    // 113.5 kB against 122.6 kB at 1), not on others (sydney 58.5 kB against 56.5 kB,
-    // faerie at 0.03 % 132.9 kB against 129.1 kB), so the search tries both at its first
-    // count and keeps the winner for the others.
+    // 1.5–2 gave larger files on ICT-FaceKit at 0.1 %, 1.5 kB against 102.3 kB), and 2 as
+    // well from the first count whose parameters outweigh its residual (`widen`): fine budgets,
+    // where parameters take half the file (three.js Horse at 0.01 %: 19.9 → 19.1 kB; facecap
+    // 66.5 → 65.1 kB). Frames mode: 1/2 keeps the residual's frame-to-frame prediction clean
+    // on some caches (horse-gallop at 0.1 %: 113.5 kB against 122.6 kB at 1), not on others
+    // (sydney 58.5 kB against 56.5 kB, faerie at 0.03 % 132.9 kB against 129.1 kB), so the
+    // search tries both at its first count. The winner is kept for the other counts.
     let mut factors: Vec<f64> = match mode {
         Mode::Frames if search => vec![0.5, 1.0],
         Mode::Frames => vec![0.5],
         Mode::Expressions => vec![1.0],
     };
+    let mut widen = search && mode == Mode::Expressions;
     // Direction of the search: +1 doubling, −1 halving; `improved_up` once a doubling won.
     let mut up = true;
     let mut improved_up = false;
@@ -629,7 +632,9 @@ fn encode_at(
         };
         progress(&format!("m = {m}: fit, quantise, residual"));
         let mut result: Option<(Attempted, f64)> = None;
-        for &pk in &factors {
+        let mut tried = 0;
+        while let Some(&pk) = factors.get(tried) {
+            tried += 1;
             let beat = [
                 best.as_ref().map(|b| b.0.len()),
                 result.as_ref().map(|r| r.0.0.len()),
@@ -645,6 +650,10 @@ fn encode_at(
             if let Some(r) = ctx.encode_with(&c, &basis, beat, pk, &mut |s| {
                 progress(&format!("{label}: {s}"))
             })? {
+                if widen && parameters_outweigh_residual(&r.0) {
+                    factors.push(2.0 * pk);
+                    widen = false;
+                }
                 if result.as_ref().is_none_or(|x| r.0.len() < x.0.0.len()) {
                     result = Some((r, pk));
                 }
@@ -723,6 +732,21 @@ fn encode_at(
         warnings: surface.warnings.iter().map(|w| w.to_string()).collect(),
     };
     Ok((bytes, report))
+}
+
+/// Whether the file's `PARM` section is larger than its `RESI` (an encoder's own file, so
+/// its table reads; `false` if it does not).
+fn parameters_outweigh_residual(file: &[u8]) -> bool {
+    let Ok((_, table)) = container::read_table(file, &crate::limits::Limits::default()) else {
+        return false;
+    };
+    let size = |tag: &[u8; 4]| {
+        table
+            .iter()
+            .find(|e| &e.tag == tag)
+            .map_or(0, |e| e.stored_len)
+    };
+    size(b"PARM") > size(b"RESI")
 }
 
 /// The factor the residual step is multiplied by after attempt `attempts` (from 0) reached
