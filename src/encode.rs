@@ -593,8 +593,8 @@ fn encode_at(
     let mut up = true;
     let mut improved_up = false;
     let mut next = Some(first);
-    while let Some(m) = next {
-        progress(&format!("m = {m}: control points and basis"));
+    // A count's control points (chosen, or given), their basis, and the fit against it.
+    let prepare = |count: usize, report: &mut dyn FnMut(usize, usize)| -> Result<Prepared> {
         let (c, basis) = match &given {
             Some(h) => {
                 let c = Constraints {
@@ -611,11 +611,11 @@ fn encode_at(
                     &d,
                     fixed.clone(),
                     SelectOptions {
-                        count: m,
+                        count,
                         area_weighted: opts.area_weighted,
                         ..Default::default()
                     },
-                    |have, want| progress(&format!("m = {m}: control points {have} of {want}")),
+                    report,
                 )?;
                 // Ascending, so CTRL's deltas are small and positive (ICT-like faces: one
                 // byte a point instead of two). The column order is in no equation, and the
@@ -630,59 +630,88 @@ fn encode_at(
                 (c, sel.basis.with_columns(&order))
             }
         };
-        progress(&format!("m = {m}: fit, quantise, residual"));
-        let mut result: Option<(Attempted, f64)> = None;
-        let mut tried = 0;
-        while let Some(&pk) = factors.get(tried) {
-            tried += 1;
-            let beat = [
-                best.as_ref().map(|b| b.0.len()),
-                result.as_ref().map(|r| r.0.0.len()),
-            ]
-            .into_iter()
-            .flatten()
-            .min();
-            let label = if factors.len() > 1 {
-                format!("m = {m}, parameter step {pk} × the residual's")
-            } else {
-                format!("m = {m}")
-            };
-            if let Some(r) = ctx.encode_with(&c, &basis, beat, pk, &mut |s| {
-                progress(&format!("{label}: {s}"))
-            })? {
-                if widen && parameters_outweigh_residual(&r.0) {
-                    factors.push(2.0 * pk);
-                    widen = false;
+        let fitted = ctx.fit(&basis)?;
+        Ok((c, basis, fitted))
+    };
+    std::thread::scope(|sc| -> Result<()> {
+        let mut ahead: Option<(usize, std::thread::ScopedJoinHandle<'_, Result<Prepared>>)> = None;
+        while let Some(m) = next {
+            progress(&format!("m = {m}: control points, basis and fit"));
+            let (c, basis, fitted) = match ahead.take() {
+                Some((count, h)) if count == m => {
+                    progress(&format!(
+                        "m = {m}: control points chosen and fitted during the previous count's attempts"
+                    ));
+                    h.join().unwrap_or_else(|_| {
+                        Err(Error::Solver("the control-point thread panicked".into()))
+                    })?
                 }
-                if result.as_ref().is_none_or(|x| r.0.len() < x.0.0.len()) {
-                    result = Some((r, pk));
+                _ => prepare(m, &mut |have, want| {
+                    progress(&format!("m = {m}: control points {have} of {want}"))
+                })?,
+            };
+            // The search's next count is certain here (the first doubles when the cap
+            // allows): its control points are chosen and fitted on the side while this
+            // count's attempts run, which keep only part of the machine busy (ICT-FaceKit
+            // at 0.1 %: m = 1024's beside m = 512's attempts, 14.2 → 12.0 s).
+            if search && given.is_none() && m == first && 2 * m <= cap {
+                let count = 2 * m;
+                ahead = Some((count, sc.spawn(move || prepare(count, &mut |_, _| {}))));
+            }
+            let mut result: Option<(Attempted, f64)> = None;
+            let mut tried = 0;
+            while let Some(&pk) = factors.get(tried) {
+                tried += 1;
+                let beat = [
+                    best.as_ref().map(|b| b.0.len()),
+                    result.as_ref().map(|r| r.0.0.len()),
+                ]
+                .into_iter()
+                .flatten()
+                .min();
+                let label = if factors.len() > 1 {
+                    format!("m = {m}, parameter step {pk} × the residual's")
+                } else {
+                    format!("m = {m}")
+                };
+                if let Some(r) = ctx.encode_with(&c, &basis, &fitted, beat, pk, &mut |s| {
+                    progress(&format!("{label}: {s}"))
+                })? {
+                    if widen && parameters_outweigh_residual(&r.0) {
+                        factors.push(2.0 * pk);
+                        widen = false;
+                    }
+                    if result.as_ref().is_none_or(|x| r.0.len() < x.0.0.len()) {
+                        result = Some((r, pk));
+                    }
                 }
             }
-        }
-        if let Some((_, pk)) = &result {
-            factors = vec![*pk];
-        }
-        let Some(((bytes, max_err, step), _)) = result else {
+            if let Some((_, pk)) = &result {
+                factors = vec![*pk];
+            }
+            let Some(((bytes, max_err, step), _)) = result else {
+                trials.push(Trial {
+                    control_points: c.handles.len(),
+                    bytes: None,
+                    max_error: None,
+                });
+                next = step_count(search, &mut up, improved_up, first, m, cap, false);
+                continue;
+            };
             trials.push(Trial {
                 control_points: c.handles.len(),
-                bytes: None,
-                max_error: None,
+                bytes: Some(bytes.len()),
+                max_error: Some(max_err),
             });
-            next = step_count(search, &mut up, improved_up, first, m, cap, false);
-            continue;
-        };
-        trials.push(Trial {
-            control_points: c.handles.len(),
-            bytes: Some(bytes.len()),
-            max_error: Some(max_err),
-        });
-        let smaller = best.as_ref().is_none_or(|b| bytes.len() < b.0.len());
-        if smaller {
-            improved_up |= up && m > first;
-            best = Some((bytes, c.handles.len(), step));
+            let smaller = best.as_ref().is_none_or(|b| bytes.len() < b.0.len());
+            if smaller {
+                improved_up |= up && m > first;
+                best = Some((bytes, c.handles.len(), step));
+            }
+            next = step_count(search, &mut up, improved_up, first, m, cap, smaller);
         }
-        next = step_count(search, &mut up, improved_up, first, m, cap, smaller);
-    }
+        Ok(())
+    })?;
     let Some((bytes, m, residual_step)) = best else {
         return Err(Error::InvalidArgument(
             "no control-point count to try".into(),
@@ -733,6 +762,18 @@ fn encode_at(
     };
     Ok((bytes, report))
 }
+
+/// A count's basis as the decoder has it and the least-squares parameters against it.
+struct Fitted {
+    /// A stored basis: its integers and their dequantised values (`None`: implicit, the
+    /// decoder rebuilds the encoder's basis).
+    stored: Option<(Quantised, Basis)>,
+    /// P, m × 3·columns.
+    p: Mat<f64>,
+}
+
+/// A count ready for its attempts: constraints, basis, fit.
+type Prepared = (Constraints, Basis, Fitted);
 
 /// Whether the file's `PARM` section is larger than its `RESI` (an encoder's own file, so
 /// its table reads; `false` if it does not).
@@ -1043,18 +1084,11 @@ impl Ctx<'_> {
     /// Encodes with one constraint set and a parameter step of `pk` residual steps: returns
     /// the bytes, the measured max error and the residual step, or `None` when the file
     /// cannot be smaller than `beat` bytes.
-    fn encode_with(
-        &self,
-        c: &Constraints,
-        basis: &Basis,
-        beat: Option<usize>,
-        pk: f64,
-        progress: &mut dyn FnMut(&str),
-    ) -> Result<Option<Attempted>> {
-        let n = self.n;
-        let m = c.handles.len();
-        let (stored_q, bhat) = match self.opts.basis {
-            BasisKind::Implicit => (None, basis.clone()),
+    /// The basis as the decoder has it and P fitted against it (the same for every
+    /// parameter step tried at one count).
+    fn fit(&self, basis: &Basis) -> Result<Fitted> {
+        let stored = match self.opts.basis {
+            BasisKind::Implicit => None,
             BasisKind::Stored => {
                 let q: Vec<i64> = basis
                     .data()
@@ -1062,24 +1096,42 @@ impl Ctx<'_> {
                     .map(|&b| quantize(b, BASIS_STEP))
                     .collect();
                 let deq = Basis::from_row_major(
-                    n,
-                    m,
+                    basis.rows(),
+                    basis.cols(),
                     q.iter().map(|&x| dequantize(x, BASIS_STEP)).collect(),
                 );
-                (
-                    Some(Quantised {
+                Some((
+                    Quantised {
                         step: BASIS_STEP,
                         q,
-                    }),
+                    },
                     deq,
-                )
+                ))
             }
         };
         let weights = self
             .opts
             .area_weighted
             .then(|| mass_diagonal(self.qsurface, MassKind::Voronoi));
-        let p = Fitter::new(&bhat, weights.as_deref())?.fit(self.d);
+        let bhat = stored.as_ref().map_or(basis, |s| &s.1);
+        let p = Fitter::new(bhat, weights.as_deref())?.fit(self.d);
+        Ok(Fitted { stored, p })
+    }
+
+    fn encode_with(
+        &self,
+        c: &Constraints,
+        basis: &Basis,
+        fitted: &Fitted,
+        beat: Option<usize>,
+        pk: f64,
+        progress: &mut dyn FnMut(&str),
+    ) -> Result<Option<Attempted>> {
+        let n = self.n;
+        let m = c.handles.len();
+        let stored_q = fitted.stored.as_ref().map(|s| s.0.clone());
+        let bhat = fitted.stored.as_ref().map_or(basis, |s| &s.1);
+        let p = &fitted.p;
         let cols = self.d.ncols() / 3;
         let budget = self.opts.max_error;
         // With a residual, P finer than the residual step is wasted bytes; without one, P
@@ -1252,7 +1304,7 @@ impl Ctx<'_> {
             let sections = model.to_sections();
             let Some(e) = budget else {
                 let bytes = container::write(&sections)?;
-                let dec = decoder_with_basis(&bytes, &bhat, &output_order)?;
+                let dec = decoder_with_basis(&bytes, bhat, &output_order)?;
                 let err = measure_against(
                     self.anim,
                     self.frames,
@@ -1274,7 +1326,7 @@ impl Ctx<'_> {
                 (Some(pred), Mode::Expressions) => {
                     Decoder::with_known_prediction(&file, |i, c| pred[(old_of_new[i], c)])?
                 }
-                _ => decoder_with_basis(&file, &bhat, &output_order)?,
+                _ => decoder_with_basis(&file, bhat, &output_order)?,
             };
             let mut err = f64::INFINITY;
             for s in [stride, 1] {
