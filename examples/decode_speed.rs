@@ -22,6 +22,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         d.decode_frame(f, &mut out)?;
     }
     let clip = t.elapsed().as_secs_f64();
+    // The whole clip in one call (expressions mode blends eight keys a pass over the targets).
+    let mut all = vec![0.0f32; d.vertex_count() * 3 * d.frame_count()];
+    let t = Instant::now();
+    d.decode_range(0, d.frame_count(), &mut all)?;
+    let range = t.elapsed().as_secs_f64();
     let (n, m, k) = (
         d.info().welded_count as f64,
         d.info().control_points as f64,
@@ -30,13 +35,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // Flops per frame: expressions mode blends K targets (2·3·n·K); frames mode is B·P (2·3·n·m).
     let flops = if k > 0.0 { 6.0 * n * k } else { 6.0 * n * m };
     println!(
-        "{path}: open {open:.3} s ({:?} basis), one frame {:.3} ms, clip of {} frames {:.3} s = {:.0} frames/s, {:.2} GFLOP/s",
+        "{path}: open {open:.3} s ({:?} basis), one frame {:.3} ms, clip of {} frames {:.3} s = {:.0} frames/s, {:.2} GFLOP/s; decode_range of the clip {:.3} s",
         d.info().basis_kind,
         one * 1e3,
         d.frame_count(),
         clip,
         d.frame_count() as f64 / clip,
-        flops * d.frame_count() as f64 / clip / 1e9
+        flops * d.frame_count() as f64 / clip / 1e9,
+        range
     );
     Ok(())
 }

@@ -1283,6 +1283,24 @@ impl Ctx<'_> {
                 None
             };
             if let Some((err, s)) = over.filter(|_| attempts < 12) {
+                // The file only grows as the step shrinks (below), so with a file to beat
+                // this step is still coded: no smaller than the best, it ends the count
+                // before its finer steps are searched. Not the first step, whose file is
+                // the count's smallest by far (facecap at 0.03 %: m = 1024 stops at its
+                // second).
+                if let Some(b) = beat.filter(|_| attempts > 0) {
+                    let model = self.model(
+                        c,
+                        stored_q.clone(),
+                        Quantised { step: pstep, q: pq },
+                        residual,
+                        cols,
+                    );
+                    progress(&format!("attempt {}: coding the sections", attempts + 1));
+                    if container::write(&model.to_sections())?.len() >= b {
+                        return Ok(None);
+                    }
+                }
                 progress(&format!(
                     "attempt {}: max error {err:.4e} over the budget {:.4e} (every {}): a finer step",
                     attempts + 1,
