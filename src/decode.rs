@@ -396,6 +396,15 @@ const SPAN: usize = 512;
 /// 96 KB of sums, within a core's L2 cache.
 const KEYS: usize = 8;
 
+/// The lowest welded vertex of a block and the length of the range from it to the highest.
+#[inline]
+fn welded_span(ws: &[u32]) -> (u32, usize) {
+    let (lo, hi) = ws
+        .iter()
+        .fold((u32::MAX, 0), |(lo, hi), &w| (lo.min(w), hi.max(w)));
+    (lo, (hi as usize + 1).saturating_sub(lo as usize))
+}
+
 /// An open `.fxz` file, ready to decode frames.
 pub struct Decoder {
     model: FileModel,
@@ -804,10 +813,7 @@ impl Decoder {
         acc: &mut [[f64; 3]],
     ) {
         let n3 = self.model.welded_count() * 3;
-        let (lo, hi) = ws
-            .iter()
-            .fold((u32::MAX, 0), |(lo, hi), &w| (lo.min(w), hi.max(w)));
-        let span = (hi as usize + 1).saturating_sub(lo as usize);
+        let (lo, span) = welded_span(ws);
         if span <= SPAN {
             let lo3 = 3 * lo as usize;
             for k in 0..rows.len() {
@@ -860,10 +866,7 @@ impl Decoder {
     #[inline]
     fn blend_block(&self, weight: impl Fn(usize) -> f64, ws: &[u32], acc: &mut [[f64; 3]]) {
         let n3 = self.model.welded_count() * 3;
-        let (lo, hi) = ws
-            .iter()
-            .fold((u32::MAX, 0), |(lo, hi), &w| (lo.min(w), hi.max(w)));
-        let span = (hi as usize + 1).saturating_sub(lo as usize);
+        let (lo, span) = welded_span(ws);
         if span <= SPAN {
             // The block's welded vertices lie in a short contiguous range (the usual case:
             // welded vertices are numbered in file order): accumulate the whole range as one

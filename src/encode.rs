@@ -576,7 +576,7 @@ fn encode_at(
     let mut best: Option<(Vec<u8>, usize, f64)> = None;
     let mut trials = Vec::new();
     // The parameter step as a multiple of the residual step. Expressions mode: 1 (0.5 and
-    // 1.5–2 gave larger files on ICT-FaceKit at 0.1 %, 1.5 kB against 102.3 kB), and 2 as
+    // 1.5–2 gave larger files on ICT-FaceKit at 0.1 %: 110.7 kB at 1.5 against 102.3 kB), and 2 as
     // well from the first count whose parameters outweigh its residual (`widen`): fine budgets,
     // where parameters take half the file (three.js Horse at 0.01 %: 19.9 → 19.1 kB; facecap
     // 66.5 → 65.1 kB). Frames mode: 1/2 keeps the residual's frame-to-frame prediction clean
@@ -653,7 +653,7 @@ fn encode_at(
             // The search's next count is certain here (the first doubles when the cap
             // allows): its control points are chosen and fitted on the side while this
             // count's attempts run, which keep only part of the machine busy (ICT-FaceKit
-            // at 0.1 %: m = 1024's beside m = 512's attempts, 14.2 → 12.0 s).
+            // at 0.1 %: m = 1024's beside m = 512's attempts, 14.2 → 12.6 s).
             if search && given.is_none() && m == first && 2 * m <= cap {
                 let count = 2 * m;
                 ahead = Some((count, sc.spawn(move || prepare(count, &mut |_, _| {}))));
@@ -1289,15 +1289,9 @@ impl Ctx<'_> {
                 // the count's smallest by far (facecap at 0.03 %: m = 1024 stops at its
                 // second).
                 if let Some(b) = beat.filter(|_| attempts > 0) {
-                    let model = self.model(
-                        c,
-                        stored_q.clone(),
-                        Quantised { step: pstep, q: pq },
-                        residual,
-                        cols,
-                    );
                     progress(&format!("attempt {}: coding the sections", attempts + 1));
-                    if container::write(&model.to_sections())?.len() >= b {
+                    let params = Quantised { step: pstep, q: pq };
+                    if self.file(c, &stored_q, params, residual, cols)?.len() >= b {
                         return Ok(None);
                     }
                 }
@@ -1311,18 +1305,11 @@ impl Ctx<'_> {
                 attempts += 1;
                 continue;
             }
-            let model = self.model(
-                c,
-                stored_q.clone(),
-                Quantised { step: pstep, q: pq },
-                residual,
-                cols,
-            );
             progress(&format!("attempt {}: coding the sections", attempts + 1));
-            let sections = model.to_sections();
+            let params = Quantised { step: pstep, q: pq };
+            let file = self.file(c, &stored_q, params, residual, cols)?;
             let Some(e) = budget else {
-                let bytes = container::write(&sections)?;
-                let dec = decoder_with_basis(&bytes, bhat, &output_order)?;
+                let dec = decoder_with_basis(&file, bhat, &output_order)?;
                 let err = measure_against(
                     self.anim,
                     self.frames,
@@ -1331,12 +1318,11 @@ impl Ctx<'_> {
                     ErrorAccumulator::max_only,
                     1,
                 )?;
-                return Ok(Some((bytes, err.max, 0.0)));
+                return Ok(Some((file, err.max, 0.0)));
             };
             // The step only shrinks from here and the file only grows with it (in every
             // measurement so far), so an attempt no smaller than the best candidate's file
             // cannot win: stop before measuring it.
-            let file = container::write(&sections)?;
             if beat.is_some_and(|b| file.len() >= b) {
                 return Ok(None);
             }
@@ -1436,6 +1422,19 @@ impl Ctx<'_> {
                 original: frame_original,
             }),
         }
+    }
+
+    /// The file of one attempt: [`Ctx::model`]'s sections, written.
+    fn file(
+        &self,
+        c: &Constraints,
+        stored: &Option<Quantised>,
+        params: Quantised,
+        residual: Option<Quantised>,
+        cols: usize,
+    ) -> Result<Vec<u8>> {
+        let model = self.model(c, stored.clone(), params, residual, cols);
+        container::write(&model.to_sections())
     }
 
     fn model(

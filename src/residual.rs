@@ -242,8 +242,8 @@ impl Lattice<'_> {
     /// `part` — the vertices in order, each one's file vertices `mem(v)` in order — in two
     /// matrix products: column `3·p + a` is pair p's axis a, row r its row r, the decoded
     /// `Σ_c decoded[c, r] · (B̂P̂ + q·s)[c]` minus the original `Σ_c original[c, r] · Δ_c`
-    /// (ICT-FaceKit: 4.3 s of an encode's CPU time as a loop per vertex and column, which
-    /// read every weight once per vertex).
+    /// (the loop per vertex and target it replaces read every weight once per vertex: the
+    /// row preparation went from 20 % to 12 % of an ICT-FaceKit encode's CPU samples).
     fn blend_part<'m>(
         &self,
         part: &[u32],
