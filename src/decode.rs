@@ -799,15 +799,16 @@ impl Decoder {
         d
     }
 
-    /// [`Decoder::blend_block`] for several keys at once, each target read once for all of
-    /// them: `acc[k · BLOCK + i]` is key k's sum at `ws[i]` (weights `rows[k]`, dequantised
-    /// with `step`), summed exactly as `blend_block` sums it (j order from zero, the key's
-    /// own zero weights skipped), so the floats are the same. `sums` holds
-    /// `KEYS × 3 · SPAN` and `acc` `KEYS × BLOCK` entries.
-    fn blend_keys_block(
+    /// The blend kernel on a block of welded vertices `ws`, for `keys` keys at once:
+    /// `acc[k · BLOCK + i] = Σ_j weight(k, j) · D_j[ws[i]]`, summed in j order from zero, each
+    /// key's zero weights skipped, so a key's floats do not depend on the others; each
+    /// target's rows are read once for all the keys. `sums` holds `keys × 3 · SPAN` entries,
+    /// `acc` at least `(keys − 1) · BLOCK + ws.len()`.
+    #[inline]
+    fn blend_block(
         &self,
-        rows: &[&[i64]],
-        step: f64,
+        keys: usize,
+        weight: impl Fn(usize, usize) -> f64,
         ws: &[u32],
         sums: &mut [f64],
         acc: &mut [[f64; 3]],
@@ -815,14 +816,17 @@ impl Decoder {
         let n3 = self.model.welded_count() * 3;
         let (lo, span) = welded_span(ws);
         if span <= SPAN {
+            // The block's welded vertices lie in a short contiguous range (the usual case:
+            // welded vertices are numbered in file order): accumulate the whole range as one
+            // flat slice, which vectorises, then pick the block's vertices from it.
             let lo3 = 3 * lo as usize;
-            for k in 0..rows.len() {
+            for k in 0..keys {
                 sums[k * 3 * SPAN..k * 3 * SPAN + 3 * span].fill(0.0);
             }
             for j in 0..self.target_count() {
                 let t = &self.targets[j * n3 + lo3..j * n3 + lo3 + 3 * span];
-                for (k, row) in rows.iter().enumerate() {
-                    let x = dequantize(row[j], step);
+                for k in 0..keys {
+                    let x = weight(k, j);
                     if x == 0.0 {
                         continue;
                     }
@@ -832,7 +836,7 @@ impl Decoder {
                     }
                 }
             }
-            for k in 0..rows.len() {
+            for k in 0..keys {
                 let sum = &sums[k * 3 * SPAN..];
                 for (d, &w) in acc[k * BLOCK..].iter_mut().zip(ws) {
                     let at = 3 * (w - lo) as usize;
@@ -841,13 +845,13 @@ impl Decoder {
             }
             return;
         }
-        for k in 0..rows.len() {
+        for k in 0..keys {
             acc[k * BLOCK..k * BLOCK + ws.len()].fill([0.0; 3]);
         }
         for j in 0..self.target_count() {
             let t = &self.targets[j * n3..(j + 1) * n3];
-            for (k, row) in rows.iter().enumerate() {
-                let x = dequantize(row[j], step);
+            for k in 0..keys {
+                let x = weight(k, j);
                 if x == 0.0 {
                     continue;
                 }
@@ -861,49 +865,11 @@ impl Decoder {
         }
     }
 
-    /// The blend kernel on a block of welded vertices `ws`: `acc[i] = Σ_j weight(j) · D_j[ws[i]]`,
-    /// summed in j order from zero, zero weights skipped (their targets are not read).
+    /// [`Decoder::blend_block`] for one key, its sums in a 12 KB stack buffer.
     #[inline]
-    fn blend_block(&self, weight: impl Fn(usize) -> f64, ws: &[u32], acc: &mut [[f64; 3]]) {
-        let n3 = self.model.welded_count() * 3;
-        let (lo, span) = welded_span(ws);
-        if span <= SPAN {
-            // The block's welded vertices lie in a short contiguous range (the usual case:
-            // welded vertices are numbered in file order): accumulate the whole range as one
-            // flat slice, which vectorises, then pick the block's vertices from it.
-            let mut sum = [0.0f64; 3 * SPAN];
-            let sum = &mut sum[..3 * span];
-            let lo3 = 3 * lo as usize;
-            for j in 0..self.target_count() {
-                let x = weight(j);
-                if x == 0.0 {
-                    continue;
-                }
-                let t = &self.targets[j * n3 + lo3..j * n3 + lo3 + 3 * span];
-                for (s, &p) in sum.iter_mut().zip(t) {
-                    *s += x * p;
-                }
-            }
-            for (d, &w) in acc.iter_mut().zip(ws) {
-                let at = 3 * (w - lo) as usize;
-                *d = [sum[at], sum[at + 1], sum[at + 2]];
-            }
-            return;
-        }
-        acc.fill([0.0; 3]);
-        for j in 0..self.target_count() {
-            let x = weight(j);
-            if x == 0.0 {
-                continue;
-            }
-            let t = &self.targets[j * n3..(j + 1) * n3];
-            for (d, &w) in acc.iter_mut().zip(ws) {
-                let p = &t[3 * w as usize..3 * w as usize + 3];
-                d[0] += x * p[0];
-                d[1] += x * p[1];
-                d[2] += x * p[2];
-            }
-        }
+    fn blend_one(&self, weight: impl Fn(usize) -> f64, ws: &[u32], acc: &mut [[f64; 3]]) {
+        let mut sums = [0.0f64; 3 * SPAN];
+        self.blend_block(1, |_, j| weight(j), ws, &mut sums, acc);
     }
 
     /// Displacements of key f on a block of welded vertices; `b` is the basis in frames mode.
@@ -918,7 +884,7 @@ impl Decoder {
             (None, Some(q)) => {
                 let k = self.target_count();
                 let row = &q.q[f * k..(f + 1) * k];
-                self.blend_block(|j| dequantize(row[j], q.step), ws, acc);
+                self.blend_one(|j| dequantize(row[j], q.step), ws, acc);
             }
             (None, None) => acc.fill([0.0; 3]),
         }
@@ -1110,7 +1076,13 @@ impl Decoder {
                     *r = &q.q[f * k..(f + 1) * k];
                 }
                 for (ci, ws) in self.model.map.chunks(BLOCK).enumerate() {
-                    self.blend_keys_block(&rows[..keys], q.step, ws, &mut sums, &mut acc);
+                    self.blend_block(
+                        keys,
+                        |i, j| dequantize(rows[i][j], q.step),
+                        ws,
+                        &mut sums,
+                        &mut acc,
+                    );
                     for i in 0..keys {
                         let o = &mut out[(f0 + i) * per + 3 * BLOCK * ci..][..3 * ws.len()];
                         for ((o, &w), d) in o.chunks_exact_mut(3).zip(ws).zip(&acc[i * BLOCK..]) {
@@ -1214,7 +1186,7 @@ impl Decoder {
             )));
         }
         self.write_blocked(out, |ws, acc| {
-            self.blend_block(|i| if i == j { 1.0 } else { 0.0 }, ws, acc)
+            self.blend_one(|i| if i == j { 1.0 } else { 0.0 }, ws, acc)
         });
         Ok(())
     }
@@ -1239,7 +1211,7 @@ impl Decoder {
             )));
         }
         self.write_blocked(out, |ws, acc| {
-            self.blend_block(|j| f64::from(weights[j]), ws, acc)
+            self.blend_one(|j| f64::from(weights[j]), ws, acc)
         });
         Ok(())
     }

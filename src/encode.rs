@@ -1081,9 +1081,6 @@ struct Ctx<'a> {
 type Attempted = (Vec<u8>, f64, f64);
 
 impl Ctx<'_> {
-    /// Encodes with one constraint set and a parameter step of `pk` residual steps: returns
-    /// the bytes, the measured max error and the residual step, or `None` when the file
-    /// cannot be smaller than `beat` bytes.
     /// The basis as the decoder has it and P fitted against it (the same for every
     /// parameter step tried at one count).
     fn fit(&self, basis: &Basis) -> Result<Fitted> {
@@ -1118,6 +1115,9 @@ impl Ctx<'_> {
         Ok(Fitted { stored, p })
     }
 
+    /// Encodes with one constraint set, its basis and fit, and a parameter step of `pk`
+    /// residual steps: returns the bytes, the measured max error and the residual step, or
+    /// `None` when the file cannot be smaller than `beat` bytes.
     fn encode_with(
         &self,
         c: &Constraints,
@@ -1129,7 +1129,7 @@ impl Ctx<'_> {
     ) -> Result<Option<Attempted>> {
         let n = self.n;
         let m = c.handles.len();
-        let stored_q = fitted.stored.as_ref().map(|s| s.0.clone());
+        let stored_q = fitted.stored.as_ref().map(|s| &s.0);
         let bhat = fitted.stored.as_ref().map_or(basis, |s| &s.1);
         let p = &fitted.p;
         let cols = self.d.ncols() / 3;
@@ -1291,7 +1291,7 @@ impl Ctx<'_> {
                 if let Some(b) = beat.filter(|_| attempts > 0) {
                     progress(&format!("attempt {}: coding the sections", attempts + 1));
                     let params = Quantised { step: pstep, q: pq };
-                    if self.file(c, &stored_q, params, residual, cols)?.len() >= b {
+                    if self.file(c, stored_q, params, residual, cols)?.len() >= b {
                         return Ok(None);
                     }
                 }
@@ -1307,7 +1307,7 @@ impl Ctx<'_> {
             }
             progress(&format!("attempt {}: coding the sections", attempts + 1));
             let params = Quantised { step: pstep, q: pq };
-            let file = self.file(c, &stored_q, params, residual, cols)?;
+            let file = self.file(c, stored_q, params, residual, cols)?;
             let Some(e) = budget else {
                 let dec = decoder_with_basis(&file, bhat, &output_order)?;
                 let err = measure_against(
@@ -1428,12 +1428,12 @@ impl Ctx<'_> {
     fn file(
         &self,
         c: &Constraints,
-        stored: &Option<Quantised>,
+        stored: Option<&Quantised>,
         params: Quantised,
         residual: Option<Quantised>,
         cols: usize,
     ) -> Result<Vec<u8>> {
-        let model = self.model(c, stored.clone(), params, residual, cols);
+        let model = self.model(c, stored.cloned(), params, residual, cols);
         container::write(&model.to_sections())
     }
 

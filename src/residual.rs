@@ -313,40 +313,25 @@ impl Lattice<'_> {
         };
         let cols = deltas.len();
         let s = self.step;
-        // Each row is held twice per file vertex: as decoded (the rest's error included) and
-        // laid on the source's own rest (`fxz decode --template`, the rest's error left
-        // out), so both stay within the bound.
-        let virt: Vec<(usize, [f64; 3])> = mem
-            .iter()
-            .map(|&o| (o, [0.0; 3]))
-            .chain(
-                mem.iter()
-                    .map(|&o| (o, std::array::from_fn(|a| self.rest[v][a] - rest[o][a]))),
-            )
-            .collect();
-        let len = count * virt.len();
-        // Errors per axis and squared norms, row r of copy j at j·count + r. The decoded
-        // row is rest + Σ_c decoded·(B̂P̂ + q·s), the original rest + Σ_c original·Δ.
-        // The two copies of a file vertex differ by the rest's error alone: the blend is
-        // summed once (all three axes in one pass over the weights) and the second copy is
-        // the first plus that offset.
-        let mut e: [Vec<f64>; 3] = std::array::from_fn(|_| vec![0.0; len]);
+        // Each row is held twice per file vertex: laid on the source's own rest (`fxz decode
+        // --template`, the rest's error left out; copy j) and as decoded (copy nm + j, the
+        // first plus the rest's error), so both stay within the bound. Errors per axis, row
+        // r of copy j at j·count + r; the first copies are `blended`'s columns.
         let nm = mem.len();
-        for j in 0..nm {
+        let len = 2 * nm * count;
+        let mut e: [Vec<f64>; 3] = std::array::from_fn(|_| vec![0.0; len]);
+        for (j, &o) in mem.iter().enumerate() {
             for (a, ea) in e.iter_mut().enumerate() {
+                let off = self.rest[v][a] - rest[o][a];
                 let col = blended.col(3 * (first + j) + a);
-                for (y, &x) in ea[j * count..(j + 1) * count].iter_mut().zip(col.iter()) {
-                    *y = x;
-                }
-            }
-            for (a, ea) in e.iter_mut().enumerate() {
-                let off = virt[nm + j].1[a];
-                let (first, second) = ea.split_at_mut((nm + j) * count);
-                for (y, &x) in second[..count]
+                let (laid, with_rest) = ea.split_at_mut((nm + j) * count);
+                for ((y, z), &x) in laid[j * count..(j + 1) * count]
                     .iter_mut()
-                    .zip(&first[j * count..(j + 1) * count])
+                    .zip(&mut with_rest[..count])
+                    .zip(col.iter())
                 {
-                    *y = x + off;
+                    *y = x;
+                    *z = x + off;
                 }
             }
         }
@@ -357,7 +342,7 @@ impl Lattice<'_> {
         let mut p = Prepared {
             e,
             n2,
-            copies: virt.len(),
+            copies: 2 * nm,
             worst2,
             moves: Vec::new(),
         };

@@ -202,7 +202,7 @@ impl FileModel {
         let mut s = vec![
             head::write(self),
             mesh::write(self),
-            rest::write(self),
+            rest::write(self, &order, &parent),
             ctrl::write(self),
         ];
         if let Some(b) = &self.basis {
@@ -290,7 +290,7 @@ impl FileModel {
         // the new one; the numbering is in no equation, only in the factorisation's rounding.
         let new_of_old = output_order(&mesh.map, n);
         let (mut order, parent) = traversal_order(n, &mesh.triangles);
-        let q = rest::read(need(b"REST")?, n, &mesh.triangles)?;
+        let q = rest::read(need(b"REST")?, n, &mesh.triangles, &order, &parent)?;
         let (handles, fixed) = ctrl::read(need(b"CTRL")?, n, m, h.fixed_count)?;
         let basis = match (h.basis_kind, find(b"BASS")) {
             (BasisKind::Stored, Some(bs)) => Some(bass::read(bs, n, m, &order, &parent)?),

@@ -2,7 +2,7 @@
 //! the traversal order or their prediction order (the vertex with the most decoded
 //! neighbours next), each predicted from the parallelograms of its decoded neighbours.
 
-use super::{FileModel, check_symbols, neighbour_lists, parent_value, sec, traversal_order};
+use super::{FileModel, check_symbols, neighbour_lists, parent_value, sec};
 use crate::entropy;
 use crate::error::Result;
 use crate::format::FormatErrorKind as K;
@@ -18,20 +18,21 @@ fn position_context(axis: usize, root: bool) -> usize {
     axis + if root { 3 } else { 0 }
 }
 
-pub(super) fn write(model: &FileModel) -> SectionOut {
+/// Writes `REST`; `order` and `parent` are the traversal (spec §4.3), which the caller
+/// holds for BASS and RESI too.
+pub(super) fn write(model: &FileModel, order: &[u32], parent: &[u32]) -> SectionOut {
     let n = model.welded_count();
     // Both orders are coded and the smaller kept: the prediction order wins on most meshes
     // (ICT-FaceKit at 0.1 %: 29.3 kB against 31.0 kB), the traversal on some
     // (RobotExpressive: 990 bytes against 1,010).
     let pg = Parallelogram::new(n, &model.triangles);
-    let code = |kind: u8| {
-        let (order, parent) = order_of(kind, n, &model.triangles);
+    let code = |kind: u8, order: &[u32], parent: &[u32]| {
         let mut enc = entropy::Encoder::new();
         let mut mo = entropy::models(REST_CONTEXTS);
         let mut decoded = vec![false; n];
-        for &v in &order {
+        for &v in order {
             let root = parent[v as usize] == u32::MAX;
-            let pred = pg.predict(&model.triangles, &parent, &decoded, &model.positions.q, v);
+            let pred = pg.predict(&model.triangles, parent, &decoded, &model.positions.q, v);
             for a in 0..3 {
                 let q = model.positions.q[3 * v as usize + a];
                 enc.int(&mut mo[position_context(a, root)], q - pred[a]);
@@ -42,7 +43,11 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
         out.extend_from_slice(&enc.finish());
         out
     };
-    let (a, b) = (code(ORDER_TRAVERSAL), code(ORDER_PREDICTION));
+    let (po, pp) = prediction_order(n, &model.triangles);
+    let (a, b) = (
+        code(ORDER_TRAVERSAL, order, parent),
+        code(ORDER_PREDICTION, &po, &pp),
+    );
     sec(
         *b"REST",
         true,
@@ -55,34 +60,38 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
 const ORDER_TRAVERSAL: u8 = 0;
 const ORDER_PREDICTION: u8 = 1;
 
-/// The order and parents of order kind `kind` (0 or 1).
-fn order_of(kind: u8, n: usize, triangles: &[[u32; 3]]) -> (Vec<u32>, Vec<u32>) {
-    if kind == ORDER_PREDICTION {
-        prediction_order(n, triangles)
-    } else {
-        traversal_order(n, triangles)
-    }
-}
-
-/// Reads `REST`: `3n` grid integers in the file's numbering.
-pub(super) fn read(rs: &SectionIn, n: usize, triangles: &[[u32; 3]]) -> Result<Vec<i64>> {
+/// Reads `REST`: `3n` grid integers in the file's numbering; `order` and `parent` are the
+/// traversal (spec §4.3), which the caller holds for BASS and RESI too.
+pub(super) fn read(
+    rs: &SectionIn,
+    n: usize,
+    triangles: &[[u32; 3]],
+    order: &[u32],
+    parent: &[u32],
+) -> Result<Vec<i64>> {
     let mut r = Reader::new(&rs.payload, rs.offset, "REST");
     let kind = r.u8()?;
     if kind > ORDER_PREDICTION {
         return Err(r.error(format!("unknown order kind {kind}")));
     }
     check_symbols(&r, 3 * n as u64, r.remaining(), "position values")?;
-    let (order, parent) = order_of(kind, n, triangles);
+    let prediction;
+    let (order, parent) = if kind == ORDER_PREDICTION {
+        prediction = prediction_order(n, triangles);
+        (&prediction.0[..], &prediction.1[..])
+    } else {
+        (order, parent)
+    };
     let base = r.offset();
     let mut d = entropy::Decoder::new(r.bytes(r.remaining())?, base)?;
     let mut mo = entropy::models(REST_CONTEXTS);
     let mut q = vec![0i64; 3 * n];
     let pg = Parallelogram::new(n, triangles);
     let mut decoded = vec![false; n];
-    for &v in &order {
+    for &v in order {
         let root = parent[v as usize] == u32::MAX;
         // Decoded positions are below 2^52, so a parallelogram's mean is below 2^54.
-        let pred = pg.predict(triangles, &parent, &decoded, &q, v);
+        let pred = pg.predict(triangles, parent, &decoded, &q, v);
         for a in 0..3 {
             let x = d.int(&mut mo[position_context(a, root)])?;
             q[3 * v as usize + a] = pred[a]
