@@ -9,6 +9,11 @@ decoded output; for vertex caches, the trivial cache codec (`examples/peers.rs t
 B = 4 … 20 bits). The peer's bytes at fxz's measured max error are interpolated log-log between
 neighbouring bit depths ("ext" marks an extrapolation beyond the peer's range).
 
+glTF inputs are also encoded with `fxz encode --reorder` (the file numbers the vertices its
+own way, as gltfpack's output does, so no map from the source's order is stored; `fxz verify`
+matches its vertices to the source's); vertex caches are not, as the trivial codec keeps the
+order.
+
 Run from the repository root: `python3 benches/ratio_table.py [FILES...] > table.md`
 (needs node/npm, zstd, ../shared/corpora; about 15 minutes on 2 cores).
 """
@@ -92,9 +97,9 @@ def peer_at(pts, e):
 def main():
     build()
     files = sys.argv[1:] or [os.path.join(C, f) for f in GLTF + CACHES]
-    print("| input | raw f32 cache B | budget | fxz B | fxz max % (verify) | peer | peer B at same max | fxz / peer |")
-    print("|---|---:|---|---:|---:|---|---:|---:|")
-    worst = None
+    print("| input | raw f32 cache B | budget | fxz B | fxz max % (verify) | fxz --reorder B | its max % (verify) | peer | peer B at fxz's max | fxz / peer | --reorder / peer |")
+    print("|---|---:|---|---:|---:|---:|---:|---|---:|---:|---:|")
+    worst, worst_any = None, None
     for f in files:
         name = os.path.relpath(f, C) if f.startswith(C) else f
         is_cache = f.endswith((".pc2", ".mdd"))
@@ -107,28 +112,53 @@ def main():
                 run(PEERS, "morph-only", f, src)
                 pts, peer = gltfpack_curve(src), "gltfpack -cc + zstd -19"
         except subprocess.CalledProcessError as e:
-            print(f"| {name} | | | peer failed: {e.stderr.strip()[:80]} | | | | |")
+            print(f"| {name} | | | peer failed: {e.stderr.strip()[:80]} | | | | | | | |")
             continue
-        for budget in BUDGETS:
+
+        def fxz(budget, extra):
+            """Bytes, verified max error (of the diagonal), raw f32 cache bytes."""
             out = os.path.join(WORK, "x.fxz")
-            try:
-                rep = json.loads(run(FXZ, "encode", src, out, "--max-error", budget, "--json"))
-            except subprocess.CalledProcessError as e:
-                print(f"| {name} | | {budget} | failed: {e.stderr.strip()[:80]} | | | | |")
-                continue
-            raw = rep.get("raw_f32_bytes", 0)
-            ver = json.loads(run(FXZ, "verify", out, "--against", src, "--json"))["error"]["max_rel"]
-            nbytes = os.path.getsize(out)
+            rep = json.loads(run(FXZ, "encode", src, out, "--max-error", budget, "--json", *extra))
+            ver = json.loads(run(FXZ, "verify", out, "--against", src, "--json"))
+            if ver["reordered"] != bool(extra):
+                raise RuntimeError(f"verify saw reordered = {ver['reordered']}")
+            return os.path.getsize(out), ver["error"]["max_rel"], rep.get("raw_f32_bytes", 0)
+
+        def ratio(nbytes, ver):
             got = peer_at(pts, ver)
             pb, ext, bound = got if len(got) == 3 else (*got, "")
-            ratio = nbytes / pb
+            return nbytes / pb, pb, ext, bound
+
+        for budget in BUDGETS:
+            try:
+                nbytes, ver, raw = fxz(budget, [])
+                re = None if is_cache else fxz(budget, ["--reorder"])
+            except (subprocess.CalledProcessError, RuntimeError) as e:
+                why = e.stderr.strip()[:80] if hasattr(e, "stderr") and e.stderr else str(e)[:80]
+                print(f"| {name} | | {budget} | failed: {why} | | | | | | | |")
+                continue
             held = raw >= 64 * 1024
-            print(f"| {name} | {raw} | {budget} | {nbytes} | {ver*100:.4f} | {peer} | {pb:.0f}{ext} | "
-                  f"{bound}{ratio:.2f}{'' if held else ' (small, not held)'} |", flush=True)
-            if held and bound != "≤ " and (worst is None or ratio > worst[0]):
-                worst = (ratio, name, budget)
+            small = "" if held else " (small, not held)"
+            r, pb, ext, bound = ratio(nbytes, ver)
+            if re:
+                rr, _, _, rbound = ratio(re[0], re[1])
+                re_cols = f"{re[0]} | {re[1]*100:.4f}"
+                re_ratio = f"{rbound}{rr:.2f}{small}"
+            else:
+                rr, rbound = r, bound
+                re_cols, re_ratio = "— | —", "—"
+            print(f"| {name} | {raw} | {budget} | {nbytes} | {ver*100:.4f} | {re_cols} | {peer} | "
+                  f"{pb:.0f}{ext} | {bound}{r:.2f}{small} | {re_ratio} |", flush=True)
+            if held and bound != "≤ " and (worst is None or r > worst[0]):
+                worst = (r, name, budget)
+            best, bb = (rr, rbound) if rr < r else (r, bound)
+            if held and bb != "≤ " and (worst_any is None or best > worst_any[0]):
+                worst_any = (best, name, budget)
     if worst:
-        print(f"\nWorst held row: {worst[1]} at {worst[2]}: fxz / peer = {worst[0]:.2f}.")
+        print(f"\nWorst held row, vertex order kept: {worst[1]} at {worst[2]}: fxz / peer = {worst[0]:.2f}.")
+    if worst_any:
+        print(f"Worst held row, glTF files with --reorder (as gltfpack): {worst_any[1]} at "
+              f"{worst_any[2]}: fxz / peer = {worst_any[0]:.2f}.")
 
 
 if __name__ == "__main__":

@@ -292,6 +292,59 @@ impl Animation {
         }
     }
 
+    /// The same animation with its vertices renumbered: vertex i of the result is vertex
+    /// `source_of[i]` of this one (a permutation of `0 … n−1`), triangles following.
+    ///
+    /// # Panics
+    /// If `source_of` is not a permutation of this animation's vertices (a caller's bug).
+    pub fn reordered(&self, source_of: &[u32]) -> Animation {
+        let n = self.vertex_count();
+        assert_eq!(source_of.len(), n, "a permutation of the vertices");
+        let mut new_of = vec![u32::MAX; n];
+        for (i, &s) in source_of.iter().enumerate() {
+            assert_eq!(
+                new_of[s as usize],
+                u32::MAX,
+                "a permutation of the vertices"
+            );
+            new_of[s as usize] = i as u32;
+        }
+        let pick = |v: &[[f32; 3]]| -> Vec<[f32; 3]> {
+            source_of.iter().map(|&s| v[s as usize]).collect()
+        };
+        let content = match &self.content {
+            Content::Frames { times, frames } => Content::Frames {
+                times: times.clone(),
+                frames: frames.iter().map(|f| pick(f)).collect(),
+            },
+            Content::Targets {
+                names,
+                deltas,
+                times,
+                weights,
+                interpolation,
+                clips,
+            } => Content::Targets {
+                names: names.clone(),
+                deltas: deltas.iter().map(|d| pick(d)).collect(),
+                times: times.clone(),
+                weights: weights.clone(),
+                interpolation: *interpolation,
+                clips: clips.clone(),
+            },
+        };
+        Animation {
+            source: self.source.clone(),
+            rest: source_of.iter().map(|&s| self.rest[s as usize]).collect(),
+            triangles: self
+                .triangles
+                .iter()
+                .map(|t| t.map(|v| new_of[v as usize]))
+                .collect(),
+            content,
+        }
+    }
+
     /// Checks that every number the encoder will use is finite: rest and frame positions,
     /// target deltas, weights and key times (key times also strictly increasing). One
     /// infinite weight would otherwise make the diagonal infinite and every step search

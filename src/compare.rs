@@ -41,46 +41,199 @@ pub fn correspond(
             "correspondence needs a candidate with vertices and a positive radius".into(),
         ));
     }
-    let sig_frames = |a: &Animation| -> Vec<usize> {
-        let f = a.frame_count();
-        let k = f.min(64);
-        (0..k).map(|i| i * f / k.max(1)).collect()
-    };
     // Motion signatures at the reference's sampled frame times (the candidate's sampled at
     // the same times when it has a weight track).
+    let how = sampling(reference, candidate);
+    let csig: Vec<Vec<f64>> = signature_frames(reference)
+        .iter()
+        .map(|&f| displacement_at(candidate, f, frame_time(reference, f), how))
+        .collect::<Result<_>>()?;
+    Ok(matched(
+        reference,
+        &candidate.rest,
+        &csig,
+        radius,
+        Pick::NearestThenMotion,
+    ))
+}
+
+/// The reference frames whose displacements tell vertices apart in [`correspond`] and
+/// [`follow`]: up to 64, evenly spread.
+pub fn signature_frames(reference: &Animation) -> Vec<usize> {
+    let f = reference.frame_count();
+    let k = f.min(64);
+    (0..k).map(|i| i * f / k.max(1)).collect()
+}
+
+/// Matches every reference vertex to the candidate vertex within `radius` (rest pose) that
+/// follows it most closely: the smallest largest distance over the rest pose and the
+/// [`signature_frames`], `signature[i]` being the candidate's displacements (3 per vertex)
+/// at the i-th. This suits a lossy copy of the reference in another vertex order (a file
+/// encoded with `EncodeOptions::reorder`), whose rest grid may move a vertex nearer to
+/// its neighbour's place than to its own, while its motion stays its own. The identity is
+/// kept, as in [`correspond`], when it is within the radius everywhere.
+///
+/// # Errors
+/// [`Error::InvalidArgument`] when the candidate has no vertices, `radius` is not positive
+/// or a signature's length is not three per candidate vertex.
+pub fn follow(
+    reference: &Animation,
+    rest: &[[f64; 3]],
+    signature: &[Vec<f64>],
+    radius: f64,
+) -> Result<Correspondence> {
+    if rest.is_empty() || !(radius > 0.0) || signature.iter().any(|s| s.len() != 3 * rest.len()) {
+        return Err(Error::InvalidArgument(
+            "correspondence needs a candidate with vertices, a positive radius and a displacement per vertex".into(),
+        ));
+    }
+    Ok(matched(reference, rest, signature, radius, Pick::Tracking))
+}
+
+/// Which decoded vertex of `dec` each vertex of `reference` (the file's source) is: the
+/// identity when the file keeps the source's order; otherwise, for each source vertex, the
+/// decoded vertex on the rest grid point its position rounds to (spec §4.2–4.3: the
+/// encoder's own rounding), the one that [`follow`]s it most closely when several share
+/// that point, and [`follow`]'s match within two grid steps where none is there (a corner
+/// the encoder moved off a collapsed triangle, at most √(3/2) steps away). Motion is
+/// compared at the [`signature_frames`], decoded (or the targets, without a track).
+///
+/// # Errors
+/// Decoding errors, and [`Error::InvalidArgument`] for a file without vertices.
+pub fn decoded_correspondence(
+    reference: &Animation,
+    dec: &crate::decode::Decoder,
+) -> Result<Correspondence> {
+    let n3 = 3 * dec.vertex_count();
+    let mut buf = vec![0.0f32; n3];
+    dec.rest_shape(&mut buf)?;
+    let rest: Vec<[f64; 3]> = buf
+        .chunks_exact(3)
+        .map(|p| [f64::from(p[0]), f64::from(p[1]), f64::from(p[2])])
+        .collect();
+    let signature: Vec<Vec<f64>> = signature_frames(reference)
+        .into_iter()
+        .map(|f| {
+            if dec.frame_count() == 0 {
+                dec.target_shape(f, &mut buf)?;
+            } else {
+                dec.decode_frame(f, &mut buf)?;
+            }
+            Ok(buf
+                .iter()
+                .zip(rest.iter().flatten())
+                .map(|(&x, &r)| f64::from(x) - r)
+                .collect())
+        })
+        .collect::<Result<_>>()?;
+    let model = dec.file_model();
+    let step = model.positions.step;
+    let radius = (2.0 * step).max(f64::MIN_POSITIVE);
+    let mut corr = follow(reference, &rest, &signature, radius)?;
+    if corr.map.iter().enumerate().all(|(r, &c)| r as u32 == c) {
+        return Ok(corr);
+    }
+    let grid_point = |p: &[f64; 3]| -> [i64; 3] {
+        std::array::from_fn(|a| crate::quant::quantize(p[a] - model.origin[a], step))
+    };
+    let welded = dec.welded_rest();
+    let mut at: HashMap<[i64; 3], Vec<u32>> = HashMap::new();
+    for (c, &w) in dec.output_map().iter().enumerate() {
+        let w = 3 * w as usize;
+        let p = [welded[w], welded[w + 1], welded[w + 2]];
+        at.entry(grid_point(&p)).or_default().push(c as u32);
+    }
+    let rsig: Vec<Vec<f64>> = signature_frames(reference)
+        .iter()
+        .map(|&f| reference.frame_displacement(f))
+        .collect();
+    let (mut far, mut max_rest) = (0usize, 0.0f64);
+    for (r, p) in reference.rest.iter().enumerate() {
+        let c = match at.get(&grid_point(p)).map(|v| &v[..]) {
+            Some(&[c]) => c,
+            Some(several) => several
+                .iter()
+                .map(|&c| {
+                    (
+                        tracking(reference, r, &rsig, &rest, &signature, c as usize),
+                        c,
+                    )
+                })
+                .min_by(|a, b| a.0.total_cmp(&b.0))
+                .map_or(corr.map[r], |x| x.1),
+            None => corr.map[r],
+        };
+        corr.map[r] = c;
+        let d = (0..3)
+            .map(|a| (p[a] - rest[c as usize][a]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        far += usize::from(d > radius);
+        max_rest = max_rest.max(d);
+    }
+    corr.far = far;
+    corr.max_rest_distance = max_rest;
+    Ok(corr)
+}
+
+/// The largest squared distance between reference vertex r and candidate vertex c over the
+/// rest pose and the signature frames (`rsig`, `csig`: displacements, 3 per vertex).
+fn tracking(
+    reference: &Animation,
+    r: usize,
+    rsig: &[Vec<f64>],
+    crest: &[[f64; 3]],
+    csig: &[Vec<f64>],
+    c: usize,
+) -> f64 {
+    let (p, q) = (&reference.rest[r], &crest[c]);
+    let rest2: f64 = (0..3).map(|k| (p[k] - q[k]).powi(2)).sum();
+    rsig.iter().zip(csig).fold(rest2, |m, (a, b)| {
+        let e: f64 = (0..3)
+            .map(|k| (p[k] + a[3 * r + k] - q[k] - b[3 * c + k]).powi(2))
+            .sum();
+        m.max(e)
+    })
+}
+
+/// How [`matched`] chooses among the candidates within the radius.
+#[derive(Clone, Copy, PartialEq)]
+enum Pick {
+    /// The nearest at rest; motion among those as near (within 1 % of the radius).
+    NearestThenMotion,
+    /// The smallest largest distance over the rest pose and the signature frames.
+    Tracking,
+}
+
+fn matched(
+    reference: &Animation,
+    crest: &[[f64; 3]],
+    csig: &[Vec<f64>],
+    radius: f64,
+    pick: Pick,
+) -> Correspondence {
     let d2 = |a: &[f64; 3], b: &[f64; 3]| (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>();
     // A candidate that keeps the reference's vertex order (same count, every vertex within
     // the radius of its namesake) needs no search: the identity is the correspondence.
-    let same_order_max = (candidate.rest.len() == reference.rest.len()).then(|| {
+    let same_order_max = (crest.len() == reference.rest.len()).then(|| {
         reference
             .rest
             .iter()
-            .zip(&candidate.rest)
+            .zip(crest)
             .map(|(a, b)| d2(a, b).sqrt())
             .fold(0.0, f64::max)
     });
     if let Some(max_rest) = same_order_max.filter(|&d| d <= radius) {
-        return Ok(Correspondence {
+        return Correspondence {
             map: (0..reference.rest.len() as u32).collect(),
             far: 0,
             max_rest_distance: max_rest,
-        });
+        };
     }
-    let how = sampling(reference, candidate);
-    let ref_frames = sig_frames(reference);
-    let ref_times: Vec<f64> = ref_frames
-        .iter()
-        .map(|&f| frame_time(reference, f))
-        .collect();
-    let rsig: Vec<Vec<f64>> = ref_frames
+    let rsig: Vec<Vec<f64>> = signature_frames(reference)
         .iter()
         .map(|&f| reference.frame_displacement(f))
         .collect();
-    let csig: Vec<Vec<f64>> = ref_frames
-        .iter()
-        .zip(&ref_times)
-        .map(|(&f, &t)| displacement_at(candidate, f, t, how))
-        .collect::<Result<_>>()?;
     let key = |p: &[f64; 3]| -> (i64, i64, i64) {
         (
             (p[0] / radius).floor() as i64,
@@ -89,12 +242,12 @@ pub fn correspond(
         )
     };
     let mut grid: HashMap<(i64, i64, i64), Vec<u32>> = HashMap::new();
-    for (i, p) in candidate.rest.iter().enumerate() {
+    for (i, p) in crest.iter().enumerate() {
         grid.entry(key(p)).or_default().push(i as u32);
     }
     let motion = |r: usize, c: usize| -> f64 {
         rsig.iter()
-            .zip(&csig)
+            .zip(csig)
             .map(|(a, b)| {
                 (0..3)
                     .map(|k| (a[3 * r + k] - b[3 * c + k]).powi(2))
@@ -118,7 +271,7 @@ pub fn correspond(
                         continue;
                     };
                     for &c in list {
-                        let rd = d2(p, &candidate.rest[c as usize]).sqrt();
+                        let rd = d2(p, &crest[c as usize]).sqrt();
                         if rd <= radius {
                             near.push((rd, c));
                         }
@@ -126,31 +279,36 @@ pub fn correspond(
                 }
             }
         }
-        let nearest = near.iter().map(|&(d, _)| d).fold(f64::INFINITY, f64::min);
-        let best = near
-            .iter()
-            .filter(|&&(d, _)| d <= nearest + tie)
-            .map(|&(_, c)| (motion(r, c as usize), c))
-            .min_by(|a, b| a.0.total_cmp(&b.0));
+        let best = match pick {
+            Pick::NearestThenMotion => {
+                let nearest = near.iter().map(|&(d, _)| d).fold(f64::INFINITY, f64::min);
+                near.iter()
+                    .filter(|&&(d, _)| d <= nearest + tie)
+                    .map(|&(_, c)| (motion(r, c as usize), c))
+                    .min_by(|a, b| a.0.total_cmp(&b.0))
+            }
+            Pick::Tracking => near
+                .iter()
+                .map(|&(_, c)| (tracking(reference, r, &rsig, crest, csig, c as usize), c))
+                .min_by(|a, b| a.0.total_cmp(&b.0)),
+        };
         let c = match best {
             Some((_, c)) => c,
             None => {
                 far += 1;
-                (0..candidate.rest.len())
-                    .min_by(|&a, &b| {
-                        d2(p, &candidate.rest[a]).total_cmp(&d2(p, &candidate.rest[b]))
-                    })
+                (0..crest.len())
+                    .min_by(|&a, &b| d2(p, &crest[a]).total_cmp(&d2(p, &crest[b])))
                     .unwrap_or(0) as u32
             }
         };
-        max_rest = max_rest.max(d2(p, &candidate.rest[c as usize]).sqrt());
+        max_rest = max_rest.max(d2(p, &crest[c as usize]).sqrt());
         map.push(c);
     }
-    Ok(Correspondence {
+    Correspondence {
         map,
         far,
         max_rest_distance: max_rest,
-    })
+    }
 }
 
 /// How the candidate is evaluated at a reference frame.
@@ -273,4 +431,54 @@ pub fn compare(
         acc.add_frame(&want, &cand);
     }
     Ok(acc.finish(reference.diagonal()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Three vertices on a line, vertex 0 still and vertex 1 moving; the candidate holds
+    /// them in reverse order, its copies of vertices 0 and 1 moved at rest (as a coarse
+    /// rest grid may move them) so that vertex 1's copy is the nearest to vertex 0 and the
+    /// other way round. Nearest-first matching swaps them; following the motion recovers
+    /// the reversal.
+    #[test]
+    fn follow_matches_by_motion_where_the_rest_pose_misleads() {
+        let rest = vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [5.0, 0.0, 0.0]];
+        let frames: Vec<Vec<[f32; 3]>> = (0..4)
+            .map(|f| {
+                let y = f as f32;
+                vec![[0.0, 0.0, 0.0], [1.0, y, 0.0], [5.0, 0.0, 0.0]]
+            })
+            .collect();
+        let reference = Animation {
+            source: "line".into(),
+            rest,
+            triangles: vec![[0, 1, 2]],
+            content: Content::Frames {
+                times: (0..4).map(f64::from).collect(),
+                frames,
+            },
+        };
+        // Candidate vertex c is reference vertex 2 − c.
+        let crest = [[5.0, 0.0, 0.0], [0.45, 0.0, 0.0], [0.6, 0.0, 0.0]];
+        let sig: Vec<Vec<f64>> = signature_frames(&reference)
+            .iter()
+            .map(|&f| {
+                let y = f as f64;
+                vec![0.0, 0.0, 0.0, 0.0, y, 0.0, 0.0, 0.0, 0.0]
+            })
+            .collect();
+        let followed = follow(&reference, &crest, &sig, 1.0).unwrap();
+        assert_eq!(followed.map, vec![2, 1, 0]);
+        assert_eq!(followed.far, 0);
+        let nearest = matched(&reference, &crest, &sig, 1.0, Pick::NearestThenMotion);
+        assert_eq!(
+            nearest.map[..2],
+            [1, 2],
+            "the rest pose alone misleads here"
+        );
+        // A signature of the wrong length is refused.
+        assert!(follow(&reference, &crest, &[vec![0.0; 3]], 1.0).is_err());
+    }
 }

@@ -77,6 +77,13 @@ pub struct EncodeOptions {
     pub area_weighted: bool,
     /// Metres per model unit stored in the header (0: unknown).
     pub metres_per_unit: f64,
+    /// Let the file number its vertices its own way (the connectivity coder's first-use
+    /// order, seam copies beside their welded vertex) instead of the source's: the output
+    /// map then costs almost nothing (ICT-FaceKit: about 18 kB less). The decoded vertices
+    /// come out in that order, as gltfpack's output does; [`EncodeReport::source_vertex`]
+    /// says which source vertex each one is. For files that replace the source's mesh, not
+    /// for files that drive it.
+    pub reorder: bool,
 }
 
 impl Default for EncodeOptions {
@@ -92,6 +99,7 @@ impl Default for EncodeOptions {
             weld: WeldOptions::default(),
             area_weighted: false,
             metres_per_unit: 0.0,
+            reorder: false,
         }
     }
 }
@@ -144,6 +152,9 @@ pub struct EncodeReport {
     pub trials: Vec<Trial>,
     /// Geometry warnings.
     pub warnings: Vec<String>,
+    /// With [`EncodeOptions::reorder`], the source vertex of each decoded vertex (`None`:
+    /// the decoded vertices are the source's, in its order).
+    pub source_vertex: Option<Vec<u32>>,
 }
 
 /// Weight quantisation step, 2^-16: more than 8 bits (facecap's own tracks are 8-bit) and
@@ -340,11 +351,23 @@ fn encode_at(
     // built, so the encoder's basis is the decoder's.
     let n = surface.vertex_count();
     {
-        use crate::format::mesh::{canonical_order, coded_len, fifo_rotated};
+        use crate::format::mesh::{canonical_order, coded_len, fifo_rotated, first_use_order};
         let spiral = canonical_order(&surface.triangles);
         let own = fifo_rotated(&surface.triangles, n);
         let map = &surface.file_to_welded;
-        surface.triangles = if coded_len(&own, map, n) < coded_len(&spiral, map, n) {
+        // Reordered, the output follows each order's own first use, so the map it is
+        // judged with is that sequence.
+        let cost = |tris: &[[u32; 3]]| {
+            if opts.reorder {
+                let first = first_use_order(tris, n);
+                let mut m = map.clone();
+                m.sort_by_key(|&w| first[w as usize]);
+                coded_len(tris, &m, n)
+            } else {
+                coded_len(tris, map, n)
+            }
+        };
+        surface.triangles = if cost(&own) < cost(&spiral) {
             own
         } else {
             spiral
@@ -355,6 +378,40 @@ fn encode_at(
     // file, is unchanged).
     let new_of_old = crate::format::mesh::first_use_order(&surface.triangles, n);
     surface.renumber(&new_of_old);
+    // Reordered, output vertex i is source vertex `source_of[i]`: the source's vertices
+    // sorted by their welded vertex (seam copies in the source's order), so every map
+    // entry is the decoder's cheapest kind (spec §4.2: `lowest`, or `prev` for a copy).
+    let reordered;
+    let (anim, source_of, new_of) = if opts.reorder {
+        let mut source_of: Vec<u32> = (0..anim.vertex_count() as u32).collect();
+        source_of.sort_by_key(|&o| surface.file_to_welded[o as usize]);
+        let mut new_of = vec![0u32; source_of.len()];
+        for (i, &o) in source_of.iter().enumerate() {
+            new_of[o as usize] = i as u32;
+        }
+        surface.file_to_welded = source_of
+            .iter()
+            .map(|&o| surface.file_to_welded[o as usize])
+            .collect();
+        for f in &mut surface.welded_to_file {
+            *f = new_of[*f as usize];
+        }
+        reordered = anim.reordered(&source_of);
+        (&reordered, Some(source_of), Some(new_of))
+    } else {
+        (anim, None, None)
+    };
+    // Vertex indices the caller gave (control points, fixed vertices, landmarks) name the
+    // source's vertices; an index out of range stays out of range for the check below.
+    let given_index = |v: &[u32]| -> Vec<u32> {
+        match &new_of {
+            Some(no) => v
+                .iter()
+                .map(|&x| no.get(x as usize).copied().unwrap_or(x))
+                .collect(),
+            None => v.to_vec(),
+        }
+    };
     let mut d = Mat::<f64>::zeros(n, prep.d.ncols());
     for (w, &x) in new_of_old.iter().enumerate() {
         for c in 0..d.ncols() {
@@ -478,9 +535,9 @@ fn encode_at(
     let mut fixed = match &opts.fixed {
         FixedChoice::Auto(tol) => fixed_static(&qsurface, &d, *tol),
         FixedChoice::None => Vec::new(),
-        FixedChoice::Given(v) => map_file_vertices(&surface, v, "fixed vertex")?,
+        FixedChoice::Given(v) => map_file_vertices(&surface, &given_index(v), "fixed vertex")?,
         FixedChoice::Paper { nose_tip, forehead } => {
-            let w = map_file_vertices(&surface, &[*nose_tip, *forehead], "landmark")?;
+            let w = map_file_vertices(&surface, &given_index(&[*nose_tip, *forehead]), "landmark")?;
             fixed_paper(&qsurface, w[0], w[1])?
         }
     };
@@ -494,7 +551,7 @@ fn encode_at(
     }
     let given = match &opts.handles {
         Some(h) => {
-            let w = map_file_vertices(&surface, h, "control point")?;
+            let w = map_file_vertices(&surface, &given_index(h), "control point")?;
             let is_handle: std::collections::HashSet<u32> = w.iter().copied().collect();
             fixed.retain(|f| !is_handle.contains(f));
             // Given control points (landmarks) usually sit on the face alone. A component with
@@ -759,6 +816,7 @@ fn encode_at(
         eq16_ratio: m as f64 / anim.vertex_count() as f64 + (m as f64 / cols.max(1) as f64) / 3.0,
         trials,
         warnings: surface.warnings.iter().map(|w| w.to_string()).collect(),
+        source_vertex: source_of,
     };
     Ok((bytes, report))
 }
@@ -862,6 +920,43 @@ pub fn measure_decoded(anim: &Animation, dec: &Decoder, diag: f64) -> Result<Err
     measure_against(anim, None, dec, diag, ErrorAccumulator::new, 1)
 }
 
+/// [`measure_decoded`] for a file whose vertices are the input's in another order: input
+/// vertex r is measured against decoded vertex `map[r]` (from
+/// [`crate::compare::follow`], for a file encoded with [`EncodeOptions::reorder`]).
+///
+/// # Errors
+/// If `map` does not have one entry per input vertex, each a decoded vertex.
+pub fn measure_decoded_through(
+    anim: &Animation,
+    dec: &Decoder,
+    diag: f64,
+    map: &[u32],
+) -> Result<ErrorReport> {
+    check_map(anim, dec, map)?;
+    measure_core(anim, None, dec, diag, ErrorAccumulator::new, 1, Some(map))
+}
+
+fn check_map(anim: &Animation, dec: &Decoder, map: &[u32]) -> Result<()> {
+    if map.len() != anim.vertex_count() {
+        return Err(Error::ShapeMismatch {
+            what: "vertex correspondence".into(),
+            expected: anim.vertex_count(),
+            found: map.len(),
+        });
+    }
+    if let Some((r, &c)) = map
+        .iter()
+        .enumerate()
+        .find(|&(_, &c)| c as usize >= dec.vertex_count())
+    {
+        return Err(Error::InvalidArgument(format!(
+            "input vertex {r} corresponds to decoded vertex {c}, beyond the file's {}",
+            dec.vertex_count()
+        )));
+    }
+    Ok(())
+}
+
 /// [`measure_decoded`] with the original frames' positions precomputed (`frames`, all
 /// frames concatenated) or computed per frame (`None`), into `accumulator`'s kind, over
 /// every `stride`-th frame only (1: every frame; a larger stride gives a lower bound of the
@@ -874,7 +969,21 @@ fn measure_against(
     accumulator: fn() -> ErrorAccumulator,
     stride: usize,
 ) -> Result<ErrorReport> {
-    if dec.vertex_count() != anim.vertex_count() {
+    measure_core(anim, cache, dec, diag, accumulator, stride, None)
+}
+
+/// [`measure_against`], input vertex r against decoded vertex `gather[r]` when given (a
+/// checked map), else against decoded vertex r.
+fn measure_core(
+    anim: &Animation,
+    cache: Option<&[f64]>,
+    dec: &Decoder,
+    diag: f64,
+    accumulator: fn() -> ErrorAccumulator,
+    stride: usize,
+    gather: Option<&[u32]>,
+) -> Result<ErrorReport> {
+    if gather.is_none() && dec.vertex_count() != anim.vertex_count() {
         return Err(Error::ShapeMismatch {
             what: "decoded vertices".into(),
             expected: anim.vertex_count(),
@@ -898,7 +1007,7 @@ fn measure_against(
         let mut buf = vec![0.0f32; n3 * group];
         // One widened copy per thread, not per frame (a fresh 640 kB buffer a frame was a
         // page-fault storm: 1.9 M faults in one ICT-FaceKit encode).
-        let mut dd = vec![0.0f64; n3];
+        let mut dd = vec![0.0f64; 3 * anim.vertex_count()];
         let (first, end) = (samples.start, samples.end);
         for k0 in (first..end).step_by(group) {
             let count = group.min(end - k0);
@@ -912,8 +1021,20 @@ fn measure_against(
             }
             for (i, frame) in buf.chunks_exact(n3).enumerate() {
                 let f = (k0 + i) * stride;
-                for (d, &x) in dd.iter_mut().zip(frame) {
-                    *d = f64::from(x);
+                match gather {
+                    Some(map) => {
+                        for (d, &c) in dd.chunks_exact_mut(3).zip(map) {
+                            let c = 3 * c as usize;
+                            for (x, &y) in d.iter_mut().zip(&frame[c..c + 3]) {
+                                *x = f64::from(y);
+                            }
+                        }
+                    }
+                    None => {
+                        for (d, &x) in dd.iter_mut().zip(frame) {
+                            *d = f64::from(x);
+                        }
+                    }
                 }
                 match cache.and_then(|c| c.get(f * n3..(f + 1) * n3)) {
                     Some(want) => acc.add_frame(want, &dd),
@@ -957,13 +1078,36 @@ pub fn measure_between_keys(
     dec: &Decoder,
     diag: f64,
 ) -> Result<Option<ErrorReport>> {
+    between_keys(anim, dec, diag, None)
+}
+
+/// [`measure_between_keys`] through a correspondence, as [`measure_decoded_through`].
+///
+/// # Errors
+/// As [`measure_decoded_through`].
+pub fn measure_between_keys_through(
+    anim: &Animation,
+    dec: &Decoder,
+    diag: f64,
+    map: &[u32],
+) -> Result<Option<ErrorReport>> {
+    check_map(anim, dec, map)?;
+    between_keys(anim, dec, diag, Some(map))
+}
+
+fn between_keys(
+    anim: &Animation,
+    dec: &Decoder,
+    diag: f64,
+    gather: Option<&[u32]>,
+) -> Result<Option<ErrorReport>> {
     let Content::Targets { times, .. } = &anim.content else {
         return Ok(None);
     };
     if times.len() < 2 || dec.frame_count() == 0 {
         return Ok(None);
     }
-    if dec.vertex_count() != anim.vertex_count() {
+    if gather.is_none() && dec.vertex_count() != anim.vertex_count() {
         return Err(Error::ShapeMismatch {
             what: "decoded vertices".into(),
             expected: anim.vertex_count(),
@@ -975,7 +1119,14 @@ pub fn measure_between_keys(
     for w in times.windows(2) {
         let t = 0.5 * (w[0] + w[1]);
         dec.sample(t, &mut buf)?;
-        let got: Vec<f64> = buf.iter().map(|&x| x as f64).collect();
+        let got: Vec<f64> = match gather {
+            Some(map) => map
+                .iter()
+                .flat_map(|&c| (0..3).map(move |a| 3 * c as usize + a))
+                .map(|i| f64::from(buf[i]))
+                .collect(),
+            None => buf.iter().map(|&x| f64::from(x)).collect(),
+        };
         if let Some(want) = anim.positions_at(t) {
             acc.add_frame(&want, &got);
         }

@@ -382,6 +382,9 @@ pub struct VerifyJson {
     pub max_error_requested: Option<f64>,
     /// Whether the worst error is within the bound.
     pub ok: bool,
+    /// Whether the file numbers its vertices its own way (`fxz encode --reorder`), so that
+    /// they were matched to the source's by position and motion.
+    pub reordered: bool,
 }
 
 /// `fxz compare`.

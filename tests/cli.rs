@@ -778,3 +778,52 @@ fn the_cli_is_a_thin_shell_over_the_library() {
         .unwrap_or(0);
     assert!(longest < 150, "a CLI function of {longest} lines");
 }
+
+/// `fxz encode --reorder` writes a smaller file than the source's order costs, and `fxz
+/// verify` measures it by matching vertices (`"reordered": true`), within the budget; a
+/// file that keeps the order is measured vertex by vertex (`false`).
+#[test]
+fn verify_matches_the_vertices_of_a_reordered_file() {
+    let face = fxz::synth::face();
+    let n = face.vertex_count();
+    let gcd = |mut a: usize, mut b: usize| {
+        while b != 0 {
+            (a, b) = (b, a % b);
+        }
+        a
+    };
+    let mul = (7919..).find(|&s| gcd(s, n) == 1).unwrap();
+    let scramble: Vec<u32> = (0..n).map(|i| (i * mul % n) as u32).collect();
+    let input = tmp("scrambled.glb");
+    std::fs::write(
+        &input,
+        fxz::io::glb::from_animation(&face.reordered(&scramble)).unwrap(),
+    )
+    .unwrap();
+    let mut len = Vec::new();
+    for (flag, name) in [(None, "kept.fxz"), (Some("--reorder"), "reordered.fxz")] {
+        let out = tmp(name);
+        let mut args = vec!["--max-error", "0.2%", "--control-points", "64", "-q"];
+        args.extend(flag);
+        encode_ok(&input, &out, &args);
+        len.push(std::fs::metadata(&out).unwrap().len());
+        let r = bin()
+            .arg("verify")
+            .arg(&out)
+            .arg("--against")
+            .arg(&input)
+            .args(["--max-error", "0.2%", "--json"])
+            .output()
+            .unwrap();
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+        assert_eq!(v["reordered"], flag.is_some(), "{name}");
+        assert_eq!(v["ok"], true, "{name}");
+    }
+    assert!(
+        len[1] < len[0],
+        "reordered {} bytes, kept {}",
+        len[1],
+        len[0]
+    );
+}

@@ -586,3 +586,78 @@ fn named_clips_survive_encode_decode_and_the_glb() {
         .collect();
     assert_eq!(names, ["talk", "blink"]);
 }
+
+/// `EncodeOptions::reorder` on a source whose vertex order is neither its triangles' first
+/// use nor the coder's: kept, the order costs a map; reordered, the file is smaller, its map
+/// is the cheapest sequence (non-decreasing), every decoded vertex is within the budget of
+/// the source vertex the report names, and `compare::decoded_correspondence` (what `fxz
+/// verify` uses) finds those vertices without the report.
+#[test]
+fn a_reordered_file_drops_the_map_and_names_each_decoded_vertex_source() {
+    let face = fxz::synth::face();
+    let n = face.vertex_count();
+    let gcd = |mut a: usize, mut b: usize| {
+        while b != 0 {
+            (a, b) = (b, a % b);
+        }
+        a
+    };
+    let mul = (7919..).find(|&s| gcd(s, n) == 1).unwrap();
+    let scramble: Vec<u32> = (0..n).map(|i| (i * mul % n) as u32).collect();
+    let a = face.reordered(&scramble);
+    let budget = 1e-3 * a.diagonal();
+    let run = |reorder: bool| {
+        let opts = EncodeOptions {
+            control_points: Some(64),
+            max_error: Some(budget),
+            reorder,
+            ..Default::default()
+        };
+        let (bytes, rep) = encode(&a, &opts, |_| {}).unwrap();
+        (Decoder::new(&bytes).unwrap(), bytes.len(), rep)
+    };
+    let (kept, kept_len, kept_rep) = run(false);
+    assert!(kept_rep.source_vertex.is_none());
+    assert!(common::true_max_error(&a, &kept) <= budget);
+    let same = fxz::compare::decoded_correspondence(&a, &kept).unwrap();
+    assert!(same.map.iter().enumerate().all(|(r, &c)| r as u32 == c));
+
+    let (re, re_len, re_rep) = run(true);
+    assert!(
+        re_len < kept_len,
+        "reordered {re_len} bytes, kept {kept_len}"
+    );
+    let src = re_rep
+        .source_vertex
+        .expect("a reordered file names its sources");
+    let mut sorted = src.clone();
+    sorted.sort_unstable();
+    assert_eq!(sorted, (0..n as u32).collect::<Vec<_>>());
+    assert!(re.output_map().windows(2).all(|w| w[0] <= w[1]));
+    // Decoded vertex i against source vertex src[i].
+    let t = common::true_max_error(&a.reordered(&src), &re);
+    assert!(
+        t <= budget,
+        "true max error {t} exceeds the budget {budget}"
+    );
+    let mut truth = vec![0u32; n];
+    for (i, &s) in src.iter().enumerate() {
+        truth[s as usize] = i as u32;
+    }
+    let found = fxz::compare::decoded_correspondence(&a, &re).unwrap();
+    let welded = re.output_map();
+    let agree = found
+        .map
+        .iter()
+        .zip(&truth)
+        .filter(|&(&c, &t)| welded[c as usize] == welded[t as usize])
+        .count();
+    assert!(
+        agree * 100 >= 99 * n,
+        "{agree} of {n} vertices matched to their own decoded vertex"
+    );
+    let through = fxz::encode::measure_decoded_through(&a, &re, a.diagonal(), &found.map).unwrap();
+    assert!(through.max <= budget);
+    let exact = fxz::encode::measure_decoded_through(&a, &re, a.diagonal(), &truth).unwrap();
+    assert!((exact.max - t).abs() <= 1e-12 * t.max(1.0));
+}

@@ -327,6 +327,14 @@ struct EncodeArgs {
     /// How the basis reaches the decoder.
     #[arg(long, value_enum, default_value = "implicit")]
     basis: BasisArg,
+    /// Let the file number the vertices its own way instead of keeping the source's order,
+    /// as gltfpack does: the map from the source's order is no longer stored (ICT-FaceKit
+    /// at 0.1 %: about 18 kB, a sixth of the file). For a file whose decoded mesh replaces
+    /// the source's (`fxz decode out.fxz anim.glb`), not one that drives the source's own
+    /// mesh (UVs, skin and other attributes stay in the source's order). `fxz verify`
+    /// matches such a file's vertices to the source's by position and motion.
+    #[arg(long)]
+    reorder: bool,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
@@ -850,6 +858,7 @@ struct BatchSettings {
     max_error: String,
     mode: ModeArg,
     basis: BasisArg,
+    reorder: bool,
 }
 
 impl BatchSettings {
@@ -901,6 +910,7 @@ impl BatchSettings {
                 BasisArg::Implicit => BasisKind::Implicit,
                 BasisArg::Stored => BasisKind::Stored,
             },
+            reorder: self.reorder,
             ..Default::default()
         })
     }
@@ -1126,6 +1136,7 @@ fn encode_command(a: EncodeArgs) -> Result<ExitCode, Error> {
         max_error: a.max_error,
         mode: a.mode,
         basis: a.basis,
+        reorder: a.reorder,
     };
     if let Some(dir) = a.out_dir {
         if a.landmarks.is_some() {
@@ -1409,8 +1420,20 @@ fn verify_command(a: VerifyArgs) -> Result<ExitCode, Error> {
     let dec = Decoder::new(&bytes).map_err(|e| in_file(&a.input, e))?;
     let anim = fxz::io::read(&a.against, a.rest.as_deref())?;
     let diag = anim.diagonal();
-    let err = fxz::encode::measure_decoded(&anim, &dec, diag)?;
-    let between = fxz::encode::measure_between_keys(&anim, &dec, diag)?;
+    let corr = fxz::compare::decoded_correspondence(&anim, &dec)?;
+    let reordered = corr.map.iter().enumerate().any(|(r, &c)| r as u32 != c)
+        || dec.vertex_count() != anim.vertex_count();
+    let (err, between) = if reordered {
+        (
+            fxz::encode::measure_decoded_through(&anim, &dec, diag, &corr.map)?,
+            fxz::encode::measure_between_keys_through(&anim, &dec, diag, &corr.map)?,
+        )
+    } else {
+        (
+            fxz::encode::measure_decoded(&anim, &dec, diag)?,
+            fxz::encode::measure_between_keys(&anim, &dec, diag)?,
+        )
+    };
     let limit = a
         .max_error
         .as_deref()
@@ -1422,9 +1445,16 @@ fn verify_command(a: VerifyArgs) -> Result<ExitCode, Error> {
         between_keys: between.as_ref().map(Into::into),
         max_error_requested: limit,
         ok: limit.is_none_or(|l| worst <= l),
+        reordered,
     };
     emit_report!("verify", body, a.json)?;
     if !a.json {
+        if reordered {
+            say!(
+                "vertices   the file numbers them its own way (encoded with --reorder): each source vertex measured against the decoded vertex that follows it ({} beyond twice the rest grid's step)",
+                corr.far
+            );
+        }
         print_error(&err);
         if let Some(b) = &between {
             say!(
