@@ -48,55 +48,139 @@ pub fn correspond(
         .iter()
         .map(|&f| displacement_at(candidate, f, frame_time(reference, f), how))
         .collect::<Result<_>>()?;
-    Ok(matched(
-        reference,
-        &candidate.rest,
-        &csig,
-        radius,
-        Pick::NearestThenMotion,
-    ))
+    Ok(matched(reference, &candidate.rest, &csig, radius))
 }
 
-/// The reference frames whose displacements tell vertices apart in [`correspond`] and
-/// [`follow`]: up to 64, evenly spread.
+/// The reference frames whose displacements tell vertices apart in [`correspond`]: up to
+/// 64, evenly spread.
 pub fn signature_frames(reference: &Animation) -> Vec<usize> {
     let f = reference.frame_count();
     let k = f.min(64);
     (0..k).map(|i| i * f / k.max(1)).collect()
 }
 
-/// Matches every reference vertex to the candidate vertex within `radius` (rest pose) that
-/// follows it most closely: the smallest largest distance over the rest pose and the
-/// [`signature_frames`], `signature[i]` being the candidate's displacements (3 per vertex)
-/// at the i-th. This suits a lossy copy of the reference in another vertex order (a file
-/// encoded with `EncodeOptions::reorder`), whose rest grid may move a vertex nearer to
-/// its neighbour's place than to its own, while its motion stays its own. The identity is
-/// kept, as in [`correspond`], when it is within the radius everywhere.
+/// Matches every reference vertex to the candidate vertex that follows it most closely
+/// over the whole animation: of the candidate vertices within `radius` of it at rest
+/// (`rest`), the one whose largest distance from it over the rest pose and every reference
+/// frame is smallest; the nearest anywhere when none is that near (counted in `far`).
+/// `frame(f, out)` writes the candidate's positions at reference frame f (3 per candidate
+/// vertex). This suits a lossy copy of the reference in another vertex order (a file encoded
+/// with `EncodeOptions::reorder`), whose rest grid may put a vertex nearer its neighbour's
+/// place than its own while its motion stays its own: the match is never further from a
+/// reference vertex, over the animation, than its true copy when that copy is within the
+/// radius at rest. Vertices that stay closer to each other than that may be matched either
+/// way. The identity is kept, as in [`correspond`], when it is within the radius everywhere.
 ///
 /// # Errors
-/// [`Error::InvalidArgument`] when the candidate has no vertices, `radius` is not positive
-/// or a signature's length is not three per candidate vertex.
+/// [`Error::InvalidArgument`] when the candidate has no vertices or `radius` is not
+/// positive; `frame`'s errors.
 pub fn follow(
     reference: &Animation,
     rest: &[[f64; 3]],
-    signature: &[Vec<f64>],
+    mut frame: impl FnMut(usize, &mut [f32]) -> Result<()>,
     radius: f64,
 ) -> Result<Correspondence> {
-    if rest.is_empty() || !(radius > 0.0) || signature.iter().any(|s| s.len() != 3 * rest.len()) {
+    if rest.is_empty() || !(radius > 0.0) {
         return Err(Error::InvalidArgument(
-            "correspondence needs a candidate with vertices, a positive radius and a displacement per vertex".into(),
+            "correspondence needs a candidate with vertices and a positive radius".into(),
         ));
     }
-    Ok(matched(reference, rest, signature, radius, Pick::Tracking))
+    let d2 = |a: &[f64; 3], b: &[f64; 3]| (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>();
+    let n = reference.rest.len();
+    if rest.len() == n
+        && reference
+            .rest
+            .iter()
+            .zip(rest)
+            .all(|(a, b)| d2(a, b) <= radius * radius)
+    {
+        return Ok(Correspondence {
+            map: (0..n as u32).collect(),
+            far: 0,
+            max_rest_distance: reference
+                .rest
+                .iter()
+                .zip(rest)
+                .map(|(a, b)| d2(a, b).sqrt())
+                .fold(0.0, f64::max),
+        });
+    }
+    let key =
+        |p: &[f64; 3]| -> [i64; 3] { std::array::from_fn(|k| (p[k] / radius).floor() as i64) };
+    let mut grid: HashMap<[i64; 3], Vec<u32>> = HashMap::new();
+    for (i, p) in rest.iter().enumerate() {
+        grid.entry(key(p)).or_default().push(i as u32);
+    }
+    // Each reference vertex's candidates (CSR) and their largest squared distance so far.
+    let mut start = Vec::with_capacity(n + 1);
+    let mut cand: Vec<u32> = Vec::new();
+    let mut far = 0;
+    start.push(0);
+    for p in &reference.rest {
+        let [x, y, z] = key(p);
+        let before = cand.len();
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for dz in -1..=1 {
+                    if let Some(list) = grid.get(&[x + dx, y + dy, z + dz]) {
+                        cand.extend(
+                            list.iter()
+                                .filter(|&&c| d2(p, &rest[c as usize]) <= radius * radius),
+                        );
+                    }
+                }
+            }
+        }
+        if cand.len() == before {
+            far += 1;
+            let nearest = (0..rest.len())
+                .min_by(|&a, &b| d2(p, &rest[a]).total_cmp(&d2(p, &rest[b])))
+                .unwrap_or(0);
+            cand.push(nearest as u32);
+        }
+        start.push(cand.len());
+    }
+    let mut worst: Vec<f64> = (0..n)
+        .flat_map(|r| cand[start[r]..start[r + 1]].iter().map(move |&c| (r, c)))
+        .map(|(r, c)| d2(&reference.rest[r], &rest[c as usize]))
+        .collect();
+    let mut buf = vec![0.0f32; 3 * rest.len()];
+    for f in 0..reference.frame_count() {
+        frame(f, &mut buf)?;
+        let want = reference.frame_positions(f);
+        for r in 0..n {
+            let p = &want[3 * r..3 * r + 3];
+            for i in start[r]..start[r + 1] {
+                let c = 3 * cand[i] as usize;
+                let e: f64 = (0..3).map(|k| (p[k] - f64::from(buf[c + k])).powi(2)).sum();
+                worst[i] = worst[i].max(e);
+            }
+        }
+    }
+    let map: Vec<u32> = (0..n)
+        .map(|r| {
+            (start[r]..start[r + 1])
+                .min_by(|&a, &b| worst[a].total_cmp(&worst[b]))
+                .map_or(0, |i| cand[i])
+        })
+        .collect();
+    let max_rest_distance = map
+        .iter()
+        .zip(&reference.rest)
+        .map(|(&c, p)| d2(p, &rest[c as usize]).sqrt())
+        .fold(0.0, f64::max);
+    Ok(Correspondence {
+        map,
+        far,
+        max_rest_distance,
+    })
 }
 
 /// Which decoded vertex of `dec` each vertex of `reference` (the file's source) is: the
-/// identity when the file keeps the source's order; otherwise, for each source vertex, the
-/// decoded vertex on the rest grid point its position rounds to (spec §4.2–4.3: the
-/// encoder's own rounding), the one that [`follow`]s it most closely when several share
-/// that point, and [`follow`]'s match within two grid steps where none is there (a corner
-/// the encoder moved off a collapsed triangle, at most √(3/2) steps away). Motion is
-/// compared at the [`signature_frames`], decoded (or the targets, without a track).
+/// identity when the file keeps the source's order, else [`follow`] within twice the rest
+/// grid's step (every decoded rest position is within √(3/2) steps of its source's: spec
+/// §4.2–4.3 and the encoder's notes, §8), over every decoded frame (or target, without a
+/// track).
 ///
 /// # Errors
 /// Decoding errors, and [`Error::InvalidArgument`] for a file without vertices.
@@ -104,113 +188,34 @@ pub fn decoded_correspondence(
     reference: &Animation,
     dec: &crate::decode::Decoder,
 ) -> Result<Correspondence> {
-    let n3 = 3 * dec.vertex_count();
-    let mut buf = vec![0.0f32; n3];
+    let mut buf = vec![0.0f32; 3 * dec.vertex_count()];
     dec.rest_shape(&mut buf)?;
     let rest: Vec<[f64; 3]> = buf
         .chunks_exact(3)
         .map(|p| [f64::from(p[0]), f64::from(p[1]), f64::from(p[2])])
         .collect();
-    let signature: Vec<Vec<f64>> = signature_frames(reference)
-        .into_iter()
-        .map(|f| {
+    let radius = (2.0 * dec.file_model().positions.step).max(f64::MIN_POSITIVE);
+    follow(
+        reference,
+        &rest,
+        |f, out| {
             if dec.frame_count() == 0 {
-                dec.target_shape(f, &mut buf)?;
+                dec.target_shape(f, out)
             } else {
-                dec.decode_frame(f, &mut buf)?;
+                dec.decode_frame(f, out)
             }
-            Ok(buf
-                .iter()
-                .zip(rest.iter().flatten())
-                .map(|(&x, &r)| f64::from(x) - r)
-                .collect())
-        })
-        .collect::<Result<_>>()?;
-    let model = dec.file_model();
-    let step = model.positions.step;
-    let radius = (2.0 * step).max(f64::MIN_POSITIVE);
-    let mut corr = follow(reference, &rest, &signature, radius)?;
-    if corr.map.iter().enumerate().all(|(r, &c)| r as u32 == c) {
-        return Ok(corr);
-    }
-    let grid_point = |p: &[f64; 3]| -> [i64; 3] {
-        std::array::from_fn(|a| crate::quant::quantize(p[a] - model.origin[a], step))
-    };
-    let welded = dec.welded_rest();
-    let mut at: HashMap<[i64; 3], Vec<u32>> = HashMap::new();
-    for (c, &w) in dec.output_map().iter().enumerate() {
-        let w = 3 * w as usize;
-        let p = [welded[w], welded[w + 1], welded[w + 2]];
-        at.entry(grid_point(&p)).or_default().push(c as u32);
-    }
-    let rsig: Vec<Vec<f64>> = signature_frames(reference)
-        .iter()
-        .map(|&f| reference.frame_displacement(f))
-        .collect();
-    let (mut far, mut max_rest) = (0usize, 0.0f64);
-    for (r, p) in reference.rest.iter().enumerate() {
-        let c = match at.get(&grid_point(p)).map(|v| &v[..]) {
-            Some(&[c]) => c,
-            Some(several) => several
-                .iter()
-                .map(|&c| {
-                    (
-                        tracking(reference, r, &rsig, &rest, &signature, c as usize),
-                        c,
-                    )
-                })
-                .min_by(|a, b| a.0.total_cmp(&b.0))
-                .map_or(corr.map[r], |x| x.1),
-            None => corr.map[r],
-        };
-        corr.map[r] = c;
-        let d = (0..3)
-            .map(|a| (p[a] - rest[c as usize][a]).powi(2))
-            .sum::<f64>()
-            .sqrt();
-        far += usize::from(d > radius);
-        max_rest = max_rest.max(d);
-    }
-    corr.far = far;
-    corr.max_rest_distance = max_rest;
-    Ok(corr)
+        },
+        radius,
+    )
 }
 
-/// The largest squared distance between reference vertex r and candidate vertex c over the
-/// rest pose and the signature frames (`rsig`, `csig`: displacements, 3 per vertex).
-fn tracking(
-    reference: &Animation,
-    r: usize,
-    rsig: &[Vec<f64>],
-    crest: &[[f64; 3]],
-    csig: &[Vec<f64>],
-    c: usize,
-) -> f64 {
-    let (p, q) = (&reference.rest[r], &crest[c]);
-    let rest2: f64 = (0..3).map(|k| (p[k] - q[k]).powi(2)).sum();
-    rsig.iter().zip(csig).fold(rest2, |m, (a, b)| {
-        let e: f64 = (0..3)
-            .map(|k| (p[k] + a[3 * r + k] - q[k] - b[3 * c + k]).powi(2))
-            .sum();
-        m.max(e)
-    })
-}
-
-/// How [`matched`] chooses among the candidates within the radius.
-#[derive(Clone, Copy, PartialEq)]
-enum Pick {
-    /// The nearest at rest; motion among those as near (within 1 % of the radius).
-    NearestThenMotion,
-    /// The smallest largest distance over the rest pose and the signature frames.
-    Tracking,
-}
-
+/// The correspondence of [`correspond`], `csig` being the candidate's displacements at the
+/// [`signature_frames`].
 fn matched(
     reference: &Animation,
     crest: &[[f64; 3]],
     csig: &[Vec<f64>],
     radius: f64,
-    pick: Pick,
 ) -> Correspondence {
     let d2 = |a: &[f64; 3], b: &[f64; 3]| (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>();
     // A candidate that keeps the reference's vertex order (same count, every vertex within
@@ -279,19 +284,12 @@ fn matched(
                 }
             }
         }
-        let best = match pick {
-            Pick::NearestThenMotion => {
-                let nearest = near.iter().map(|&(d, _)| d).fold(f64::INFINITY, f64::min);
-                near.iter()
-                    .filter(|&&(d, _)| d <= nearest + tie)
-                    .map(|&(_, c)| (motion(r, c as usize), c))
-                    .min_by(|a, b| a.0.total_cmp(&b.0))
-            }
-            Pick::Tracking => near
-                .iter()
-                .map(|&(_, c)| (tracking(reference, r, &rsig, crest, csig, c as usize), c))
-                .min_by(|a, b| a.0.total_cmp(&b.0)),
-        };
+        let nearest = near.iter().map(|&(d, _)| d).fold(f64::INFINITY, f64::min);
+        let best = near
+            .iter()
+            .filter(|&&(d, _)| d <= nearest + tie)
+            .map(|&(_, c)| (motion(r, c as usize), c))
+            .min_by(|a, b| a.0.total_cmp(&b.0));
         let c = match best {
             Some((_, c)) => c,
             None => {
@@ -462,23 +460,28 @@ mod tests {
         };
         // Candidate vertex c is reference vertex 2 − c.
         let crest = [[5.0, 0.0, 0.0], [0.45, 0.0, 0.0], [0.6, 0.0, 0.0]];
-        let sig: Vec<Vec<f64>> = signature_frames(&reference)
-            .iter()
-            .map(|&f| {
-                let y = f as f64;
-                vec![0.0, 0.0, 0.0, 0.0, y, 0.0, 0.0, 0.0, 0.0]
-            })
-            .collect();
-        let followed = follow(&reference, &crest, &sig, 1.0).unwrap();
+        let frame = |f: usize, out: &mut [f32]| -> Result<()> {
+            let y = f as f32;
+            out.copy_from_slice(&[5.0, 0.0, 0.0, 0.45, y, 0.0, 0.6, 0.0, 0.0]);
+            Ok(())
+        };
+        let followed = follow(&reference, &crest, frame, 1.0).unwrap();
         assert_eq!(followed.map, vec![2, 1, 0]);
         assert_eq!(followed.far, 0);
-        let nearest = matched(&reference, &crest, &sig, 1.0, Pick::NearestThenMotion);
+        let sig: Vec<Vec<f64>> = signature_frames(&reference)
+            .iter()
+            .map(|&f| vec![0.0, 0.0, 0.0, 0.0, f as f64, 0.0, 0.0, 0.0, 0.0])
+            .collect();
+        let nearest = matched(&reference, &crest, &sig, 1.0);
         assert_eq!(
             nearest.map[..2],
             [1, 2],
             "the rest pose alone misleads here"
         );
-        // A signature of the wrong length is refused.
-        assert!(follow(&reference, &crest, &[vec![0.0; 3]], 1.0).is_err());
+        // A frame that fails fails the match.
+        let failing = |_: usize, _: &mut [f32]| -> Result<()> {
+            Err(Error::InvalidArgument("no frame".into()))
+        };
+        assert!(follow(&reference, &crest, failing, 1.0).is_err());
     }
 }
