@@ -120,8 +120,10 @@ def main():
             out = os.path.join(WORK, "x.fxz")
             rep = json.loads(run(FXZ, "encode", src, out, "--max-error", budget, "--json", *extra))
             ver = json.loads(run(FXZ, "verify", out, "--against", src, "--json"))
-            if ver["reordered"] != bool(extra):
-                raise RuntimeError(f"verify saw reordered = {ver['reordered']}")
+            # A reordered file may keep the source's order (SimpleMorph's already is the
+            # coder's); one encoded without --reorder must.
+            if ver["reordered"] and not extra:
+                raise RuntimeError("verify saw a file in another order than the source's")
             return os.path.getsize(out), ver["error"]["max_rel"], rep.get("raw_f32_bytes", 0)
 
         def ratio(nbytes, ver):
