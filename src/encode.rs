@@ -783,6 +783,7 @@ fn encode_at(
         diag,
         ErrorAccumulator::new,
         1,
+        None,
     )?;
     if let Some(e) = opts.max_error {
         if error.max > e {
@@ -917,7 +918,7 @@ fn original_frames(anim: &Animation) -> Vec<f64> {
 /// # Errors
 /// If the decoder and the input disagree in vertex count.
 pub fn measure_decoded(anim: &Animation, dec: &Decoder, diag: f64) -> Result<ErrorReport> {
-    measure_against(anim, None, dec, diag, ErrorAccumulator::new, 1)
+    measure_against(anim, None, dec, diag, ErrorAccumulator::new, 1, None)
 }
 
 /// [`measure_decoded`] for a file whose vertices are the input's in another order: input
@@ -933,7 +934,7 @@ pub fn measure_decoded_through(
     map: &[u32],
 ) -> Result<ErrorReport> {
     check_map(anim, dec, map)?;
-    measure_core(anim, None, dec, diag, ErrorAccumulator::new, 1, Some(map))
+    measure_against(anim, None, dec, diag, ErrorAccumulator::new, 1, Some(map))
 }
 
 fn check_map(anim: &Animation, dec: &Decoder, map: &[u32]) -> Result<()> {
@@ -960,21 +961,9 @@ fn check_map(anim: &Animation, dec: &Decoder, map: &[u32]) -> Result<()> {
 /// [`measure_decoded`] with the original frames' positions precomputed (`frames`, all
 /// frames concatenated) or computed per frame (`None`), into `accumulator`'s kind, over
 /// every `stride`-th frame only (1: every frame; a larger stride gives a lower bound of the
-/// max).
+/// max); input vertex r against decoded vertex `gather[r]` when given (a checked map), else
+/// against decoded vertex r.
 fn measure_against(
-    anim: &Animation,
-    cache: Option<&[f64]>,
-    dec: &Decoder,
-    diag: f64,
-    accumulator: fn() -> ErrorAccumulator,
-    stride: usize,
-) -> Result<ErrorReport> {
-    measure_core(anim, cache, dec, diag, accumulator, stride, None)
-}
-
-/// [`measure_against`], input vertex r against decoded vertex `gather[r]` when given (a
-/// checked map), else against decoded vertex r.
-fn measure_core(
     anim: &Animation,
     cache: Option<&[f64]>,
     dec: &Decoder,
@@ -1468,6 +1457,7 @@ impl Ctx<'_> {
                     self.diag,
                     ErrorAccumulator::max_only,
                     1,
+                    None,
                 )?;
                 return Ok(Some((file, err.max, 0.0)));
             };
@@ -1501,6 +1491,7 @@ impl Ctx<'_> {
                     self.diag,
                     ErrorAccumulator::max_only,
                     s,
+                    None,
                 )?
                 .max;
                 if err > e || s == 1 {

@@ -784,20 +784,10 @@ fn the_cli_is_a_thin_shell_over_the_library() {
 /// file that keeps the order is measured vertex by vertex (`false`).
 #[test]
 fn verify_matches_the_vertices_of_a_reordered_file() {
-    let face = fxz::synth::face();
-    let n = face.vertex_count();
-    let gcd = |mut a: usize, mut b: usize| {
-        while b != 0 {
-            (a, b) = (b, a % b);
-        }
-        a
-    };
-    let mul = (7919..).find(|&s| gcd(s, n) == 1).unwrap();
-    let scramble: Vec<u32> = (0..n).map(|i| (i * mul % n) as u32).collect();
     let input = tmp("scrambled.glb");
     std::fs::write(
         &input,
-        fxz::io::glb::from_animation(&face.reordered(&scramble)).unwrap(),
+        fxz::io::glb::from_animation(&common::scrambled_face()).unwrap(),
     )
     .unwrap();
     let mut len = Vec::new();

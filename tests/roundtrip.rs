@@ -594,17 +594,8 @@ fn named_clips_survive_encode_decode_and_the_glb() {
 /// verify` uses) finds those vertices without the report.
 #[test]
 fn a_reordered_file_drops_the_map_and_names_each_decoded_vertex_source() {
-    let face = fxz::synth::face();
-    let n = face.vertex_count();
-    let gcd = |mut a: usize, mut b: usize| {
-        while b != 0 {
-            (a, b) = (b, a % b);
-        }
-        a
-    };
-    let mul = (7919..).find(|&s| gcd(s, n) == 1).unwrap();
-    let scramble: Vec<u32> = (0..n).map(|i| (i * mul % n) as u32).collect();
-    let a = face.reordered(&scramble);
+    let a = common::scrambled_face();
+    let n = a.vertex_count();
     let budget = 1e-3 * a.diagonal();
     let run = |reorder: bool| {
         let opts = EncodeOptions {

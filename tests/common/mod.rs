@@ -78,3 +78,20 @@ pub fn true_max_error(a: &fxz::io::Animation, d: &fxz::Decoder) -> f64 {
     }
     worst
 }
+
+/// The synthetic face with its vertices in a fixed scrambled order (vertex i is the face's
+/// vertex `i · k mod n`, k the first number from 7919 coprime with n): an order that is
+/// neither its triangles' first use nor the connectivity coder's, so keeping it costs a map.
+pub fn scrambled_face() -> fxz::io::Animation {
+    let face = fxz::synth::face();
+    let n = face.vertex_count();
+    let gcd = |mut a: usize, mut b: usize| {
+        while b != 0 {
+            (a, b) = (b, a % b);
+        }
+        a
+    };
+    let k = (7919..).find(|&s| gcd(s, n) == 1).unwrap();
+    let order: Vec<u32> = (0..n).map(|i| (i * k % n) as u32).collect();
+    face.reordered(&order)
+}
