@@ -646,6 +646,11 @@ fn encode_at(
         Mode::Expressions => vec![1.0],
     };
     let mut widen = search && mode == Mode::Expressions;
+    // Frames mode, after 1/2 and 1 at the first count: 2 as well where the better file's
+    // residual outweighs its parameters (fine budgets: faerie at 0.03 % 129.1 → 125.7 kB,
+    // sydney at 0.01 % 147.3 → 145.2 kB; at 0.3 % faerie's parameters outweigh its residual,
+    // and 2 gave 49.5 kB against 40.8 kB).
+    let mut widen_frames = search && mode == Mode::Frames;
     // Direction of the search: +1 doubling, −1 halving; `improved_up` once a doubling won.
     let mut up = true;
     let mut improved_up = false;
@@ -734,12 +739,24 @@ fn encode_at(
                 if let Some(r) = ctx.encode_with(&c, &basis, &fitted, beat, pk, &mut |s| {
                     progress(&format!("{label}: {s}"))
                 })? {
-                    if widen && parameters_outweigh_residual(&r.0) {
+                    if widen && {
+                        let (parm, resi) = parameter_and_residual_bytes(&r.0);
+                        parm > resi
+                    } {
                         factors.push(2.0 * pk);
                         widen = false;
                     }
                     if result.as_ref().is_none_or(|x| r.0.len() < x.0.0.len()) {
                         result = Some((r, pk));
+                    }
+                }
+                if widen_frames && tried == 2 {
+                    widen_frames = false;
+                    if let Some(((b, _, _), _)) = &result {
+                        let (parm, resi) = parameter_and_residual_bytes(b);
+                        if resi > parm {
+                            factors.push(2.0);
+                        }
                     }
                 }
             }
@@ -834,11 +851,11 @@ struct Fitted {
 /// A count ready for its attempts: constraints, basis, fit.
 type Prepared = (Constraints, Basis, Fitted);
 
-/// Whether the file's `PARM` section is larger than its `RESI` (an encoder's own file, so
-/// its table reads; `false` if it does not).
-fn parameters_outweigh_residual(file: &[u8]) -> bool {
+/// The stored sizes of the file's `PARM` and `RESI` sections (an encoder's own file, so its
+/// table reads; 0 for a section it lacks or a table that does not read).
+fn parameter_and_residual_bytes(file: &[u8]) -> (u64, u64) {
     let Ok((_, table)) = container::read_table(file, &crate::limits::Limits::default()) else {
-        return false;
+        return (0, 0);
     };
     let size = |tag: &[u8; 4]| {
         table
@@ -846,7 +863,7 @@ fn parameters_outweigh_residual(file: &[u8]) -> bool {
             .find(|e| &e.tag == tag)
             .map_or(0, |e| e.stored_len)
     };
-    size(b"PARM") > size(b"RESI")
+    (size(b"PARM"), size(b"RESI"))
 }
 
 /// The factor the residual step is multiplied by after attempt `attempts` (from 0) reached
