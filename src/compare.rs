@@ -61,8 +61,9 @@ pub fn signature_frames(reference: &Animation) -> Vec<usize> {
 
 /// Matches every reference vertex to the candidate vertex that follows it most closely
 /// over the whole animation: of the candidate vertices within `radius` of it at rest
-/// (`rest`), the one whose largest distance from it over the rest pose and every reference
-/// frame is smallest; the nearest anywhere when none is that near (counted in `far`).
+/// (`rest`; the [`FOLLOW_CANDIDATES`] nearest of them), the one whose largest distance from
+/// it over the rest pose and every reference frame is smallest; the nearest anywhere when
+/// none is that near (counted in `far`).
 /// `frame(f, out)` writes the candidate's positions at reference frame f (3 per candidate
 /// vertex). This suits a lossy copy of the reference in another vertex order (a file encoded
 /// with `EncodeOptions::reorder`), whose rest grid may put a vertex nearer its neighbour's
@@ -111,26 +112,37 @@ pub fn follow(
     for (i, p) in rest.iter().enumerate() {
         grid.entry(key(p)).or_default().push(i as u32);
     }
-    // Each reference vertex's candidates (CSR) and their largest squared distance so far.
+    // Each reference vertex's candidates (CSR) and their largest squared distance so far: the
+    // `FOLLOW_CANDIDATES` nearest within the radius, so that a radius as wide as the mesh (a
+    // file's rest grid step is whatever the file says) costs memory in proportion to the
+    // vertices, not their square.
     let mut start = Vec::with_capacity(n + 1);
     let mut cand: Vec<u32> = Vec::new();
     let mut far = 0;
+    let mut near: Vec<(f64, u32)> = Vec::new();
     start.push(0);
     for p in &reference.rest {
         let [x, y, z] = key(p);
         let before = cand.len();
+        near.clear();
         for dx in -1..=1 {
             for dy in -1..=1 {
                 for dz in -1..=1 {
                     if let Some(list) = grid.get(&[x + dx, y + dy, z + dz]) {
-                        cand.extend(
+                        near.extend(
                             list.iter()
-                                .filter(|&&c| d2(p, &rest[c as usize]) <= radius * radius),
+                                .map(|&c| (d2(p, &rest[c as usize]), c))
+                                .filter(|&(d, _)| d <= radius * radius),
                         );
                     }
                 }
             }
         }
+        if near.len() > FOLLOW_CANDIDATES {
+            near.select_nth_unstable_by(FOLLOW_CANDIDATES, |a, b| a.0.total_cmp(&b.0));
+            near.truncate(FOLLOW_CANDIDATES);
+        }
+        cand.extend(near.iter().map(|&(_, c)| c));
         if cand.len() == before {
             far += 1;
             let nearest = (0..rest.len())
@@ -175,6 +187,9 @@ pub fn follow(
         max_rest_distance,
     })
 }
+
+/// The most candidates [`follow`] weighs for one reference vertex (the nearest at rest).
+pub const FOLLOW_CANDIDATES: usize = 32;
 
 /// Which decoded vertex of `dec` each vertex of `reference` (the file's source) is: the
 /// identity when the file keeps the source's order, else [`follow`] within twice the rest
