@@ -793,9 +793,29 @@ fn verify_matches_the_vertices_of_a_reordered_file() {
     let mut len = Vec::new();
     for (flag, name) in [(None, "kept.fxz"), (Some("--reorder"), "reordered.fxz")] {
         let out = tmp(name);
+        let order = tmp("order.json");
         let mut args = vec!["--max-error", "0.2%", "--control-points", "64", "-q"];
         args.extend(flag);
+        if flag.is_some() {
+            args.extend(["--order-out", order.to_str().unwrap()]);
+        }
         encode_ok(&input, &out, &args);
+        if flag.is_some() {
+            // The order written is the library's own report of the same encode, one source
+            // vertex per decoded vertex.
+            let v: serde_json::Value =
+                serde_json::from_slice(&std::fs::read(&order).unwrap()).unwrap();
+            let written: Vec<u32> = serde_json::from_value(v["source_vertex"].clone()).unwrap();
+            let a = fxz::io::read(&input, None).unwrap();
+            let opts = fxz::encode::EncodeOptions {
+                control_points: Some(64),
+                max_error: Some(2e-3 * a.diagonal()),
+                reorder: true,
+                ..Default::default()
+            };
+            let (_, rep) = fxz::encode::encode(&a, &opts, |_| {}).unwrap();
+            assert_eq!(Some(written), rep.source_vertex);
+        }
         len.push(std::fs::metadata(&out).unwrap().len());
         let r = bin()
             .arg("verify")

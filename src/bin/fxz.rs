@@ -335,6 +335,11 @@ struct EncodeArgs {
     /// matches such a file's vertices to the source's by position and motion.
     #[arg(long)]
     reorder: bool,
+    /// With --reorder: write which source vertex each decoded vertex is, as JSON
+    /// {"source_vertex": [...]}, one index per decoded vertex, so that the source's other
+    /// attributes (UVs, normals, skin weights) can be put in the file's order.
+    #[arg(long, value_name = "FILE", requires = "reorder")]
+    order_out: Option<PathBuf>,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
@@ -1139,6 +1144,11 @@ fn encode_command(a: EncodeArgs) -> Result<ExitCode, Error> {
         reorder: a.reorder,
     };
     if let Some(dir) = a.out_dir {
+        if a.order_out.is_some() {
+            return Err(Error::InvalidArgument(
+                "--order-out names one file's vertex order: encode that file on its own".into(),
+            ));
+        }
         if a.landmarks.is_some() {
             return Err(Error::InvalidArgument(
                 "--landmarks names one file's vertices: encode that file on its own".into(),
@@ -1173,6 +1183,17 @@ fn encode_command(a: EncodeArgs) -> Result<ExitCode, Error> {
         eprintln!("{:8.3} s  done", start.elapsed().as_secs_f64());
     }
     pb.finish_and_clear();
+    if let Some(path) = &a.order_out {
+        // The identity when the encoder kept the order (a reordered file may coincide with
+        // the source's order).
+        let order: Vec<u32> = report
+            .source_vertex
+            .clone()
+            .unwrap_or_else(|| (0..anim.vertex_count() as u32).collect());
+        let json = serde_json::to_vec(&serde_json::json!({ "source_vertex": order }))
+            .map_err(|e| Error::InvalidArgument(format!("vertex order: {e}")))?;
+        write_atomic(path, &json, &[&a.input.input, &a.output])?;
+    }
     write_atomic(&a.output, &bytes, &[&a.input.input])?;
     let input_bytes = input_size(&a.input.input);
     for w in report.warnings.iter().take(5) {
