@@ -535,3 +535,19 @@ impl AnalyzeJson {
         }
     }
 }
+
+/// `fxz encode --order-out`: which source vertex each decoded vertex of a reordered file is
+/// ([`crate::encode::EncodeReport::source_vertex`]).
+#[derive(Serialize)]
+pub struct VertexOrderJson<'a> {
+    /// The source vertex of decoded vertex i, at i.
+    pub source_vertex: &'a [u32],
+}
+
+impl VertexOrderJson<'_> {
+    /// The JSON text, `{"source_vertex": [...]}`.
+    pub fn to_text(&self) -> String {
+        // A slice of integers cannot fail to serialise.
+        serde_json::to_string(self).unwrap_or_default()
+    }
+}

@@ -1190,9 +1190,11 @@ fn encode_command(a: EncodeArgs) -> Result<ExitCode, Error> {
             .source_vertex
             .clone()
             .unwrap_or_else(|| (0..anim.vertex_count() as u32).collect());
-        let json = serde_json::to_vec(&serde_json::json!({ "source_vertex": order }))
-            .map_err(|e| Error::InvalidArgument(format!("vertex order: {e}")))?;
-        write_atomic(path, &json, &[&a.input.input, &a.output])?;
+        let json = fxz::report::VertexOrderJson {
+            source_vertex: &order,
+        }
+        .to_text();
+        write_atomic(path, json.as_bytes(), &[&a.input.input, &a.output])?;
     }
     write_atomic(&a.output, &bytes, &[&a.input.input])?;
     let input_bytes = input_size(&a.input.input);
