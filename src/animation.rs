@@ -312,27 +312,15 @@ impl Animation {
         let pick = |v: &[[f32; 3]]| -> Vec<[f32; 3]> {
             source_of.iter().map(|&s| v[s as usize]).collect()
         };
-        let content = match &self.content {
-            Content::Frames { times, frames } => Content::Frames {
-                times: times.clone(),
-                frames: frames.iter().map(|f| pick(f)).collect(),
-            },
-            Content::Targets {
-                names,
-                deltas,
-                times,
-                weights,
-                interpolation,
-                clips,
-            } => Content::Targets {
-                names: names.clone(),
-                deltas: deltas.iter().map(|d| pick(d)).collect(),
-                times: times.clone(),
-                weights: weights.clone(),
-                interpolation: *interpolation,
-                clips: clips.clone(),
-            },
+        // Only the per-vertex arrays change; names, times, weights and clips are kept.
+        let mut content = self.content.clone();
+        let per_vertex = match &mut content {
+            Content::Frames { frames, .. } => frames,
+            Content::Targets { deltas, .. } => deltas,
         };
+        for v in per_vertex {
+            *v = pick(v);
+        }
         Animation {
             source: self.source.clone(),
             rest: source_of.iter().map(|&s| self.rest[s as usize]).collect(),

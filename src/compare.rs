@@ -53,7 +53,7 @@ pub fn correspond(
 
 /// The reference frames whose displacements tell vertices apart in [`correspond`]: up to
 /// 64, evenly spread.
-pub fn signature_frames(reference: &Animation) -> Vec<usize> {
+fn signature_frames(reference: &Animation) -> Vec<usize> {
     let f = reference.frame_count();
     let k = f.min(64);
     (0..k).map(|i| i * f / k.max(1)).collect()
@@ -86,76 +86,36 @@ pub fn follow(
             "correspondence needs a candidate with vertices and a positive radius".into(),
         ));
     }
-    let d2 = |a: &[f64; 3], b: &[f64; 3]| (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>();
+    if let Some(identity) = same_order(reference, rest, radius) {
+        return Ok(identity);
+    }
     let n = reference.rest.len();
-    if rest.len() == n
-        && reference
-            .rest
-            .iter()
-            .zip(rest)
-            .all(|(a, b)| d2(a, b) <= radius * radius)
-    {
-        return Ok(Correspondence {
-            map: (0..n as u32).collect(),
-            far: 0,
-            max_rest_distance: reference
-                .rest
-                .iter()
-                .zip(rest)
-                .map(|(a, b)| d2(a, b).sqrt())
-                .fold(0.0, f64::max),
-        });
-    }
-    let key =
-        |p: &[f64; 3]| -> [i64; 3] { std::array::from_fn(|k| (p[k] / radius).floor() as i64) };
-    let mut grid: HashMap<[i64; 3], Vec<u32>> = HashMap::new();
-    for (i, p) in rest.iter().enumerate() {
-        grid.entry(key(p)).or_default().push(i as u32);
-    }
+    let grid = RestGrid::new(rest, radius);
     // Each reference vertex's candidates (CSR) and their largest squared distance so far: the
     // `FOLLOW_CANDIDATES` nearest within the radius, so that a radius as wide as the mesh (a
     // file's rest grid step is whatever the file says) costs memory in proportion to the
     // vertices, not their square.
     let mut start = Vec::with_capacity(n + 1);
     let mut cand: Vec<u32> = Vec::new();
+    let mut worst: Vec<f64> = Vec::new();
     let mut far = 0;
     let mut near: Vec<(f64, u32)> = Vec::new();
     start.push(0);
     for p in &reference.rest {
-        let [x, y, z] = key(p);
-        let before = cand.len();
-        near.clear();
-        for dx in -1..=1 {
-            for dy in -1..=1 {
-                for dz in -1..=1 {
-                    if let Some(list) = grid.get(&[x + dx, y + dy, z + dz]) {
-                        near.extend(
-                            list.iter()
-                                .map(|&c| (d2(p, &rest[c as usize]), c))
-                                .filter(|&(d, _)| d <= radius * radius),
-                        );
-                    }
-                }
-            }
-        }
+        grid.within(p, &mut near);
         if near.len() > FOLLOW_CANDIDATES {
             near.select_nth_unstable_by(FOLLOW_CANDIDATES, |a, b| a.0.total_cmp(&b.0));
             near.truncate(FOLLOW_CANDIDATES);
         }
-        cand.extend(near.iter().map(|&(_, c)| c));
-        if cand.len() == before {
+        if near.is_empty() {
             far += 1;
-            let nearest = (0..rest.len())
-                .min_by(|&a, &b| d2(p, &rest[a]).total_cmp(&d2(p, &rest[b])))
-                .unwrap_or(0);
-            cand.push(nearest as u32);
+            let c = grid.nearest(p);
+            near.push((dist2(p, &rest[c as usize]), c));
         }
+        cand.extend(near.iter().map(|&(_, c)| c));
+        worst.extend(near.iter().map(|&(d, _)| d));
         start.push(cand.len());
     }
-    let mut worst: Vec<f64> = (0..n)
-        .flat_map(|r| cand[start[r]..start[r + 1]].iter().map(move |&c| (r, c)))
-        .map(|(r, c)| d2(&reference.rest[r], &rest[c as usize]))
-        .collect();
     let mut buf = vec![0.0f32; 3 * rest.len()];
     for f in 0..reference.frame_count() {
         frame(f, &mut buf)?;
@@ -179,7 +139,7 @@ pub fn follow(
     let max_rest_distance = map
         .iter()
         .zip(&reference.rest)
-        .map(|(&c, p)| d2(p, &rest[c as usize]).sqrt())
+        .map(|(&c, p)| dist2(p, &rest[c as usize]).sqrt())
         .fold(0.0, f64::max);
     Ok(Correspondence {
         map,
@@ -232,39 +192,14 @@ fn matched(
     csig: &[Vec<f64>],
     radius: f64,
 ) -> Correspondence {
-    let d2 = |a: &[f64; 3], b: &[f64; 3]| (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>();
-    // A candidate that keeps the reference's vertex order (same count, every vertex within
-    // the radius of its namesake) needs no search: the identity is the correspondence.
-    let same_order_max = (crest.len() == reference.rest.len()).then(|| {
-        reference
-            .rest
-            .iter()
-            .zip(crest)
-            .map(|(a, b)| d2(a, b).sqrt())
-            .fold(0.0, f64::max)
-    });
-    if let Some(max_rest) = same_order_max.filter(|&d| d <= radius) {
-        return Correspondence {
-            map: (0..reference.rest.len() as u32).collect(),
-            far: 0,
-            max_rest_distance: max_rest,
-        };
+    if let Some(identity) = same_order(reference, crest, radius) {
+        return identity;
     }
     let rsig: Vec<Vec<f64>> = signature_frames(reference)
         .iter()
         .map(|&f| reference.frame_displacement(f))
         .collect();
-    let key = |p: &[f64; 3]| -> (i64, i64, i64) {
-        (
-            (p[0] / radius).floor() as i64,
-            (p[1] / radius).floor() as i64,
-            (p[2] / radius).floor() as i64,
-        )
-    };
-    let mut grid: HashMap<(i64, i64, i64), Vec<u32>> = HashMap::new();
-    for (i, p) in crest.iter().enumerate() {
-        grid.entry(key(p)).or_default().push(i as u32);
-    }
+    let grid = RestGrid::new(crest, radius);
     let motion = |r: usize, c: usize| -> f64 {
         rsig.iter()
             .zip(csig)
@@ -282,22 +217,9 @@ fn matched(
     let (mut far, mut max_rest) = (0usize, 0.0f64);
     let mut near: Vec<(f64, u32)> = Vec::new();
     for (r, p) in reference.rest.iter().enumerate() {
-        let (x, y, z) = key(p);
-        near.clear();
-        for dx in -1..=1 {
-            for dy in -1..=1 {
-                for dz in -1..=1 {
-                    let Some(list) = grid.get(&(x + dx, y + dy, z + dz)) else {
-                        continue;
-                    };
-                    for &c in list {
-                        let rd = d2(p, &crest[c as usize]).sqrt();
-                        if rd <= radius {
-                            near.push((rd, c));
-                        }
-                    }
-                }
-            }
+        grid.within(p, &mut near);
+        for x in &mut near {
+            x.0 = x.0.sqrt();
         }
         let nearest = near.iter().map(|&(d, _)| d).fold(f64::INFINITY, f64::min);
         let best = near
@@ -309,12 +231,10 @@ fn matched(
             Some((_, c)) => c,
             None => {
                 far += 1;
-                (0..crest.len())
-                    .min_by(|&a, &b| d2(p, &crest[a]).total_cmp(&d2(p, &crest[b])))
-                    .unwrap_or(0) as u32
+                grid.nearest(p)
             }
         };
-        max_rest = max_rest.max(d2(p, &crest[c as usize]).sqrt());
+        max_rest = max_rest.max(dist2(p, &crest[c as usize]).sqrt());
         map.push(c);
     }
     Correspondence {
@@ -444,6 +364,86 @@ pub fn compare(
         acc.add_frame(&want, &cand);
     }
     Ok(acc.finish(reference.diagonal()))
+}
+
+fn dist2(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    (0..3).map(|k| (a[k] - b[k]).powi(2)).sum()
+}
+
+/// The identity, when `rest` has the reference's vertex count and every vertex lies within
+/// `radius` of its namesake: a candidate that keeps the reference's order needs no search.
+fn same_order(reference: &Animation, rest: &[[f64; 3]], radius: f64) -> Option<Correspondence> {
+    if rest.len() != reference.rest.len() {
+        return None;
+    }
+    let max_rest = reference
+        .rest
+        .iter()
+        .zip(rest)
+        .map(|(a, b)| dist2(a, b).sqrt())
+        .fold(0.0, f64::max);
+    (max_rest <= radius).then(|| Correspondence {
+        map: (0..rest.len() as u32).collect(),
+        far: 0,
+        max_rest_distance: max_rest,
+    })
+}
+
+/// Candidate rest positions bucketed in cubes of the search radius, so that the candidates
+/// within the radius of a point are in its cube's 27.
+struct RestGrid<'a> {
+    rest: &'a [[f64; 3]],
+    radius: f64,
+    cells: HashMap<[i64; 3], Vec<u32>>,
+}
+
+impl<'a> RestGrid<'a> {
+    fn new(rest: &'a [[f64; 3]], radius: f64) -> Self {
+        let mut cells: HashMap<[i64; 3], Vec<u32>> = HashMap::new();
+        for (i, p) in rest.iter().enumerate() {
+            cells
+                .entry(Self::key(p, radius))
+                .or_default()
+                .push(i as u32);
+        }
+        RestGrid {
+            rest,
+            radius,
+            cells,
+        }
+    }
+
+    fn key(p: &[f64; 3], radius: f64) -> [i64; 3] {
+        std::array::from_fn(|k| (p[k] / radius).floor() as i64)
+    }
+
+    /// Every candidate within the radius of `p`, as (squared distance, candidate), into `out`
+    /// (cleared first).
+    fn within(&self, p: &[f64; 3], out: &mut Vec<(f64, u32)>) {
+        out.clear();
+        let [x, y, z] = Self::key(p, self.radius);
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for dz in -1..=1 {
+                    let Some(list) = self.cells.get(&[x + dx, y + dy, z + dz]) else {
+                        continue;
+                    };
+                    out.extend(
+                        list.iter()
+                            .map(|&c| (dist2(p, &self.rest[c as usize]), c))
+                            .filter(|&(d, _)| d.sqrt() <= self.radius),
+                    );
+                }
+            }
+        }
+    }
+
+    /// The nearest candidate anywhere (0 when there is none).
+    fn nearest(&self, p: &[f64; 3]) -> u32 {
+        (0..self.rest.len())
+            .min_by(|&a, &b| dist2(p, &self.rest[a]).total_cmp(&dist2(p, &self.rest[b])))
+            .unwrap_or(0) as u32
+    }
 }
 
 #[cfg(test)]

@@ -722,7 +722,7 @@ fn encode_at(
             }
             let mut result: Option<(Attempted, f64)> = None;
             // Frames mode: the better of 1/2 and 1, for the counts after a first won by 2.
-            let mut runner_up: Option<(usize, f64)> = None;
+            let mut runner_up: Option<f64> = None;
             let mut tried = 0;
             while let Some(&pk) = factors.get(tried) {
                 tried += 1;
@@ -754,7 +754,7 @@ fn encode_at(
                 }
                 if widen_frames && tried == 2 {
                     widen_frames = false;
-                    runner_up = result.as_ref().map(|r| (r.0.0.len(), r.1));
+                    runner_up = result.as_ref().map(|r| r.1);
                     if let Some(((b, _, _), _)) = &result {
                         let (parm, resi) = parameter_and_residual_bytes(b);
                         if resi > parm {
@@ -768,7 +768,7 @@ fn encode_at(
                 // at 0.03 %: 2 at m = 512, then 191.8 kB at m = 1024 against 186.3 kB with 1/2
                 // or 1), so the better of those is tried there too.
                 factors = match runner_up {
-                    Some((_, other)) if *pk == 2.0 => vec![*pk, other],
+                    Some(other) if *pk == 2.0 => vec![*pk, other],
                     _ => vec![*pk],
                 };
             }
