@@ -1,8 +1,8 @@
 //! The adaptive binary range coder of container 2 (spec/FORMAT.md §1.2): the LZMA range
-//! coder (32-bit range, carry propagation through a cached byte) with 15-bit probabilities
-//! adapted by 1/32 per bit (LZMA's 11 bits floor a near-certain bit at 0.022 bits, which
-//! the residual's millions of zeros paid), and the adaptive Exp-Golomb binarisation of integers on top of
-//! it. Integer arithmetic only, so every conforming decoder reproduces the encoder's bits.
+//! coder (32-bit range, carry propagation through a cached byte) driven by adaptive bits
+//! that each keep a fast and a slow probability estimate with a warm-up count, and the
+//! adaptive Exp-Golomb binarisation of integers on top of it. Integer arithmetic only, so
+//! every conforming decoder reproduces the encoder's bits.
 //!
 //! This module owns the bit-exact coding; which context a value is coded in is each
 //! section's business ([`crate::format`]).
@@ -10,31 +10,73 @@
 use crate::error::{Error, Result};
 use crate::format::FormatErrorKind;
 
-/// Probability scale: a probability is `p / 2^15` that the next bit is 0.
+/// Coding precision: the coder multiplies by a probability of `p / 2^15` that the next bit
+/// is 0.
 const PROB_BITS: u32 = 15;
-const PROB_ONE: u16 = 1 << PROB_BITS;
-const MOVE_BITS: u32 = 5;
+/// A bit's two estimates hold 4 more bits than the coder uses, so the slow one still moves
+/// where it is near 0 or 1 (at 15 bits, a shift of 8 stops 2⁻⁷ short of certainty).
+const STATE_BITS: u32 = PROB_BITS + 4;
+const STATE_ONE: u32 = 1 << STATE_BITS;
+/// The fast and the slow estimate's adaptation shifts once warmed up.
+const FAST_SHIFT: u32 = 3;
+const SLOW_SHIFT: u32 = 8;
+/// A count saturates at `u8::MAX`; from 254 on both shifts are at their limits
+/// (⌊log₂(254 + 2)⌋ = 8).
+#[cfg(test)]
+const COUNT_MAX: u8 = u8::MAX;
+/// The coding probability stays within these (so every coded bit costs at least 0.0014
+/// bits, which bounds the symbols a stream of L bytes can hold, spec §1.2).
+const PROB_MIN: u32 = 31;
+const PROB_MAX: u32 = (1 << PROB_BITS) - 31;
 const TOP: u32 = 1 << 24;
 /// Largest Exp-Golomb bucket: magnitudes are below 2^52 (spec §1), so `e ≤ 51`.
 pub const MAX_BUCKET: usize = 52;
 
-/// One adaptive bit probability, initially 1/2.
+/// One adaptive bit (spec §1.2): a fast and a slow estimate of the probability that the
+/// next bit is 0, each ×2¹⁹, and the count of bits coded so far. Both estimates adapt at
+/// a rate of 1/2^⌊log₂(count + 2)⌋ until they reach their own limits (1/8 and 1/256), so
+/// a fresh context learns as fast as a frequency count (the small files' many contexts
+/// are mostly fresh) and a busy one settles on its long-run rate; the coder uses their
+/// mean. Measured against one estimate adapted by 1/32 (the coder until 2026-12-18):
+/// RobotExpressive at 0.3 % 2,380 → 2,175 bytes, ICT-FaceKit at 0.1 % 81,364 → 79,619,
+/// horse-gallop at 0.03 % 214,265 → 210,932.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Bit(u16);
+pub struct Bit {
+    fast: u32,
+    slow: u32,
+    count: u8,
+}
 
 impl Default for Bit {
     fn default() -> Self {
-        Bit(PROB_ONE / 2)
+        Bit {
+            fast: STATE_ONE / 2,
+            slow: STATE_ONE / 2,
+            count: 0,
+        }
     }
 }
 
 impl Bit {
+    /// The probability ×2¹⁵ the coder uses.
+    #[inline(always)]
+    fn p(&self) -> u32 {
+        ((self.fast + self.slow) >> (STATE_BITS - PROB_BITS + 1)).clamp(PROB_MIN, PROB_MAX)
+    }
+
+    #[inline(always)]
     fn update(&mut self, bit: bool) {
+        // ⌊log₂(count + 2)⌋ (count ≤ 255, so the sum fits in 9 bits).
+        let warm = 31 - (u32::from(self.count) + 2).leading_zeros();
+        let (f, s) = (warm.min(FAST_SHIFT), warm.min(SLOW_SHIFT));
         if bit {
-            self.0 -= self.0 >> MOVE_BITS;
+            self.fast -= self.fast >> f;
+            self.slow -= self.slow >> s;
         } else {
-            self.0 += (PROB_ONE - self.0) >> MOVE_BITS;
+            self.fast += (STATE_ONE - self.fast) >> f;
+            self.slow += (STATE_ONE - self.slow) >> s;
         }
+        self.count = self.count.saturating_add(1);
     }
 }
 
@@ -129,7 +171,7 @@ impl Encoder {
 
     /// Codes one bit with an adaptive probability.
     pub fn bit(&mut self, p: &mut Bit, bit: bool) {
-        let bound = (self.range >> PROB_BITS) * u32::from(p.0);
+        let bound = (self.range >> PROB_BITS) * p.p();
         if bit {
             self.low += u64::from(bound);
             self.range -= bound;
@@ -279,7 +321,7 @@ impl<'a> Decoder<'a> {
 
     #[inline(always)]
     fn raw_bit(&mut self, p: &mut Bit) -> bool {
-        let bound = (self.range >> PROB_BITS) * u32::from(p.0);
+        let bound = (self.range >> PROB_BITS) * p.p();
         let bit = if self.code < bound {
             self.range = bound;
             false
@@ -463,8 +505,8 @@ mod tests {
 
     #[test]
     fn skewed_bits_cost_their_entropy() {
-        // 10,000 bits with P(1) = 1/16: entropy 0.337 bits each, 421 bytes. An adaptive
-        // coder must come within a few percent (and far below 1 bit a symbol).
+        // 10,000 bits with P(1) = 1/16: entropy 0.337 bits each, 421 bytes. The slow
+        // estimate must bring the coder within a few percent (and far below 1 bit a symbol).
         let mut enc = Encoder::new();
         let mut p = Bit::default();
         let mut x = 12345u32;
@@ -478,7 +520,35 @@ mod tests {
         let q = ones as f64 / 10_000.0;
         let h = -(q * q.log2() + (1.0 - q) * (1.0 - q).log2()) * 10_000.0 / 8.0;
         let n = enc.finish().len() as f64;
-        assert!(n < h * 1.08 + 8.0, "{n} bytes vs entropy {h:.0}");
+        assert!(n < h * 1.03 + 8.0, "{n} bytes vs entropy {h:.0}");
+    }
+
+    #[test]
+    fn a_fresh_bit_learns_like_a_count_and_a_settled_one_stays_in_range() {
+        // One 0 from fresh moves both estimates half way (shift ⌊log₂ 2⌋ = 1): 3/4.
+        let mut p = Bit::default();
+        p.update(false);
+        assert_eq!((p.fast, p.slow, p.count), (393_216, 393_216, 1));
+        assert_eq!(p.p(), 24_576);
+        // 40 zeros from fresh cost what a frequency count pays (about ½·log₂ 40 + 1 =
+        // 3.7 bits), not the ~18 bits of an estimate adapted by 1/32 from the start.
+        let mut p = Bit::default();
+        let mut bits = 0.0;
+        for _ in 0..40 {
+            bits -= (f64::from(p.p()) / f64::from(1u32 << PROB_BITS)).log2();
+            p.update(false);
+        }
+        assert!(bits < 5.0, "{bits} bits for 40 zeros");
+        // Long runs reach the clamp and never leave the state's range.
+        for bit in [false, true] {
+            let mut p = Bit::default();
+            for _ in 0..5_000 {
+                p.update(bit);
+                assert!((1..STATE_ONE).contains(&p.fast) && (1..STATE_ONE).contains(&p.slow));
+            }
+            assert_eq!(p.p(), if bit { PROB_MIN } else { PROB_MAX });
+            assert_eq!(p.count, COUNT_MAX);
+        }
     }
 
     #[test]
