@@ -99,18 +99,58 @@ struct Prepared {
 }
 
 impl Prepared {
-    /// The largest squared norm over the rows after adding `delta` to axis a of column c.
-    fn after(&self, decoded: &[f64], count: usize, c: usize, a: usize, delta: f64) -> f64 {
+    /// The largest squared norm over the rows after adding `delta` to axis a of column c,
+    /// or, once some row's is above `stop`, that row's (a value above `stop`, which is all
+    /// the callers ask then: most candidate moves are refused, and a refusal is usually
+    /// known from the first rows).
+    fn after(
+        &self,
+        decoded: &[f64],
+        count: usize,
+        c: usize,
+        a: usize,
+        delta: f64,
+        stop: f64,
+    ) -> f64 {
+        // The search's hottest loop (every candidate move of every vertex). A maximum is
+        // exact in any order, so it runs in LANES independent lanes (one running maximum
+        // serialises every comparison) and is checked against `stop` every BLOCK rows.
+        const LANES: usize = 8;
+        const BLOCK: usize = 8 * LANES;
         let w = &decoded[c * count..(c + 1) * count];
-        let mut worst = 0.0f64;
+        let mut lanes = [0.0f64; LANES];
+        let most = |lanes: &[f64; LANES]| lanes.iter().fold(0.0f64, |a, &b| a.max(b));
         for j in 0..self.copies {
             let r = j * count..(j + 1) * count;
-            for ((&x, &m), &u) in self.e[a][r.clone()].iter().zip(&self.n2[r]).zip(w) {
-                let d = u * delta;
-                worst = worst.max(m + d * (2.0 * x + d));
+            let (x, m) = (&self.e[a][r.clone()], &self.n2[r]);
+            for ((x, m), u) in x.chunks(BLOCK).zip(m.chunks(BLOCK)).zip(w.chunks(BLOCK)) {
+                let (xc, mc, uc) = (
+                    x.chunks_exact(LANES),
+                    m.chunks_exact(LANES),
+                    u.chunks_exact(LANES),
+                );
+                let tail = xc
+                    .remainder()
+                    .iter()
+                    .zip(mc.remainder())
+                    .zip(uc.remainder());
+                for ((x, m), u) in xc.zip(mc).zip(uc) {
+                    for l in 0..LANES {
+                        let d = u[l] * delta;
+                        lanes[l] = lanes[l].max(m[l] + d * (2.0 * x[l] + d));
+                    }
+                }
+                for ((&x, &m), &u) in tail {
+                    let d = u * delta;
+                    lanes[0] = lanes[0].max(m + d * (2.0 * x + d));
+                }
+                let worst = most(&lanes);
+                if worst > stop {
+                    return worst;
+                }
             }
         }
-        worst
+        most(&lanes)
     }
 
     /// Adds `delta` to axis a of column c in every row.
@@ -361,7 +401,10 @@ impl Lattice<'_> {
                 }
                 for a in 0..3 {
                     let delta = if p.e[a][i] * u > 0.0 { -s } else { s };
-                    let w2 = p.after(decoded, count, c, a, delta);
+                    // A move no better than the best so far (or than no move) is refused
+                    // whatever its exact value.
+                    let stop = best.map_or(p.worst2, |b| b.0);
+                    let w2 = p.after(decoded, count, c, a, delta, stop);
                     if best.is_none_or(|b| w2 < b.0) {
                         best = Some((w2, c, a, delta));
                     }
@@ -406,7 +449,7 @@ impl Lattice<'_> {
         stats.lowered += p.moves.len();
         let lim2 = (self.bound * self.bound).max(p.worst2);
         self.steer(v, 0..cols, earlier, q, stats, |c, a, delta| {
-            let fits = p.after(decoded, count, c, a, delta) <= lim2;
+            let fits = p.after(decoded, count, c, a, delta, lim2) <= lim2;
             if fits {
                 p.apply(decoded, count, c, a, delta);
             }
@@ -525,6 +568,47 @@ mod tests {
                 .wrapping_mul(6364136223846793005)
                 .wrapping_add(1442695040888963407);
             (self.0 >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+        }
+    }
+
+    #[test]
+    fn a_moves_largest_error_is_the_rows_maximum_or_a_value_over_the_stop() {
+        // Odd row counts leave a tail after the lanes and the blocks; the naive maximum
+        // over every row of every copy is the reference.
+        let mut g = Lcg(7);
+        for count in [1usize, 5, 8, 63, 64, 65, 390] {
+            let copies = 4;
+            let cols = 3;
+            let e: [Vec<f64>; 3] =
+                std::array::from_fn(|_| (0..copies * count).map(|_| g.next()).collect());
+            let n2: Vec<f64> = (0..copies * count)
+                .map(|i| e[0][i] * e[0][i] + e[1][i] * e[1][i] + e[2][i] * e[2][i])
+                .collect();
+            let decoded: Vec<f64> = (0..cols * count).map(|_| g.next()).collect();
+            let p = Prepared {
+                e,
+                n2,
+                copies,
+                worst2: 0.0,
+                moves: Vec::new(),
+            };
+            for (c, a, delta) in [(0, 0, 0.3), (1, 2, -0.7), (2, 1, 0.05)] {
+                let naive = (0..copies * count)
+                    .map(|i| {
+                        let d = decoded[c * count + i % count] * delta;
+                        p.n2[i] + d * (2.0 * p.e[a][i] + d)
+                    })
+                    .fold(0.0f64, f64::max);
+                assert_eq!(p.after(&decoded, count, c, a, delta, f64::INFINITY), naive);
+                for stop in [0.5 * naive, 0.999 * naive, naive, 2.0 * naive] {
+                    let got = p.after(&decoded, count, c, a, delta, stop);
+                    if naive > stop {
+                        assert!(got > stop && got <= naive, "{got} for stop {stop}");
+                    } else {
+                        assert_eq!(got, naive);
+                    }
+                }
+            }
         }
     }
 
