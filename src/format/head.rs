@@ -231,6 +231,9 @@ pub(super) fn charge_memory(h: &Head, has_residual: bool, limits: &Limits) -> Re
         24 * tri + 48 * tri + 24 * nu,
         // RESI's coder: neighbour lists, positions and three columns of integers.
         if has_residual { 24 * tri + 40 * nu } else { 0 },
+        // The range coders' integer models: TRAK's one a target and the other sections'
+        // fixed sets (MESH 21, REST, PARM 24, RESI 84; fewer than 256 in all).
+        (tc + 256) * std::mem::size_of::<crate::entropy::IntModel>() as u64,
     ]
     .iter()
     .fold(0u64, |a, &b| a.saturating_add(b));
