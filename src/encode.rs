@@ -1381,6 +1381,9 @@ impl Ctx<'_> {
             // lattice search's own rows: such an attempt is neither coded nor measured
             // (ICT-FaceKit at 0.1 %: three of five).
             let mut over: Option<(f64, usize)> = None;
+            // The largest error of every measured frame, known from the search's rows to
+            // be within the budget as decoded: then the measurement is skipped.
+            let mut within: Option<f64> = None;
             let residual = if let Some(pred) = &pred {
                 let mut rq = vec![0i64; cols * n * 3];
                 for col in 0..cols {
@@ -1435,6 +1438,10 @@ impl Ctx<'_> {
                         .into_iter()
                         .map(|s| (worst(s), s))
                         .find(|&(w, _)| w > e + (e - l.bound));
+                    // And within the bound, the measurement passes too (the decoded floats
+                    // are within half the margin of the search's values): ICT-FaceKit at
+                    // 0.1 % skips two measurements of every frame, 0.7 s.
+                    within = Some(worst(1)).filter(|&w| w <= l.bound);
                     progress(&format!(
                         "attempt {}: {} of {} integers off their prediction moved onto it, {} closer; {} steps lowered an error",
                         attempts + 1,
@@ -1492,6 +1499,9 @@ impl Ctx<'_> {
             // cannot win: stop before measuring it.
             if beat.is_some_and(|b| file.len() >= b) {
                 return Ok(None);
+            }
+            if let Some(w) = within {
+                return Ok(Some((file, w, rstep)));
             }
             let dec = match (&pred, self.mode) {
                 (Some(pred), Mode::Expressions) => {
