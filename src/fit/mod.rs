@@ -26,10 +26,12 @@ enum Factor {
     Qr(Mat<f64>, Mat<f64>),
 }
 
-/// A factorised least-squares problem for one basis.
-pub struct Fitter {
-    /// `A = W^½ B`, n × m row-major (kept for the Gram path's `Aᵀ W^½ D`).
-    a: Vec<f64>,
+/// A factorised least-squares problem for one basis (which it borrows when the fit is
+/// unweighted).
+pub struct Fitter<'b> {
+    /// `A = W^½ B`, n × m row-major (kept for the Gram path's `Aᵀ W^½ D`): the basis itself
+    /// when unweighted (a copy was 219 MB and a fifth of a second at ICT-FaceKit's m = 1024).
+    a: std::borrow::Cow<'b, [f64]>,
     rows: usize,
     factor: Factor,
     /// `√a_i`, or `None` for the unweighted fit.
@@ -47,7 +49,7 @@ fn parallelism() -> faer::Par {
     }
 }
 
-impl Fitter {
+impl<'b> Fitter<'b> {
     /// Factorises the problem for `B`. `weights` are per-vertex `a_i` (e.g. the mass
     /// diagonal) or `None` for the paper's unweighted fit.
     ///
@@ -60,7 +62,7 @@ impl Fitter {
     /// # Errors
     /// [`Error::ShapeMismatch`] for a weight vector of the wrong length,
     /// [`Error::Solver`] when B is rank deficient (a zero diagonal in R).
-    pub fn new(basis: &Basis, weights: Option<&[f64]>) -> Result<Fitter> {
+    pub fn new(basis: &'b Basis, weights: Option<&[f64]>) -> Result<Fitter<'b>> {
         let (n, m) = (basis.rows(), basis.cols());
         if let Some(w) = weights {
             if w.len() != n {
@@ -75,8 +77,8 @@ impl Fitter {
             weights.map(|w| w.iter().map(|&a| a.max(0.0).sqrt()).collect());
         // Scaled row by row into a row-major copy, read through a transposed view: reading
         // B column by column (4 kB strides on ICT-FaceKit) cost more than the Gram product.
-        let a_rows: Vec<f64> = match &sqrt_w {
-            None => basis.data().to_vec(),
+        let a_rows: std::borrow::Cow<'b, [f64]> = match &sqrt_w {
+            None => std::borrow::Cow::Borrowed(basis.data()),
             Some(s) => basis
                 .data()
                 .chunks_exact(m.max(1))
