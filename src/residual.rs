@@ -99,18 +99,18 @@ struct Prepared {
 }
 
 impl Prepared {
-    /// The largest squared norm over the rows after adding `delta` to axis a of column c,
-    /// or, once some row's is above `stop`, that row's (a value above `stop`, which is all
-    /// the callers ask then: most candidate moves are refused, and a refusal is usually
-    /// known from the first rows).
+    /// The largest squared norm over the rows after the move `(c, a, delta)` (adding
+    /// `delta` to axis a of column c), or, once some row's is above `stop`, that row's (a
+    /// value above `stop`, which is all the callers ask then: most candidate moves are
+    /// refused, and a refusal is usually known from the first rows; row `first`, when
+    /// given, is read first).
     fn after(
         &self,
         decoded: &[f64],
         count: usize,
-        c: usize,
-        a: usize,
-        delta: f64,
+        (c, a, delta): (usize, usize, f64),
         stop: f64,
+        first: Option<usize>,
     ) -> f64 {
         // The search's hottest loop (every candidate move of every vertex). A maximum is
         // exact in any order, so it runs in LANES independent lanes (one running maximum
@@ -118,6 +118,15 @@ impl Prepared {
         const LANES: usize = 8;
         const BLOCK: usize = 8 * LANES;
         let w = &decoded[c * count..(c + 1) * count];
+        // The row most likely over `stop` first (the lowering's worst row): a move that
+        // leaves it over is refused without reading the others.
+        if let Some(i) = first {
+            let d = w[i % count] * delta;
+            let v = self.n2[i] + d * (2.0 * self.e[a][i] + d);
+            if v > stop {
+                return v;
+            }
+        }
         let mut lanes = [0.0f64; LANES];
         let most = |lanes: &[f64; LANES]| lanes.iter().fold(0.0f64, |a, &b| a.max(b));
         for j in 0..self.copies {
@@ -156,13 +165,15 @@ impl Prepared {
     /// Adds `delta` to axis a of column c in every row.
     fn apply(&mut self, decoded: &[f64], count: usize, c: usize, a: usize, delta: f64) {
         let w = &decoded[c * count..(c + 1) * count];
-        let e = &mut self.e;
-        for j in 0..self.copies {
-            let r = j * count..(j + 1) * count;
-            for (i, &u) in r.zip(w) {
-                e[a][i] += u * delta;
-                self.n2[i] = e[0][i] * e[0][i] + e[1][i] * e[1][i] + e[2][i] * e[2][i];
-            }
+        let len = self.copies * count;
+        // Two passes over slices (they vectorise; indexing every array per row did not),
+        // the same values: each norm still reads the updated axis.
+        for (x, &u) in self.e[a][..len].iter_mut().zip(w.iter().cycle()) {
+            *x += u * delta;
+        }
+        let [e0, e1, e2] = &self.e;
+        for (((m, &x0), &x1), &x2) in self.n2[..len].iter_mut().zip(e0).zip(e1).zip(e2) {
+            *m = x0 * x0 + x1 * x1 + x2 * x2;
         }
     }
 }
@@ -404,7 +415,7 @@ impl Lattice<'_> {
                     // A move no better than the best so far (or than no move) is refused
                     // whatever its exact value.
                     let stop = best.map_or(p.worst2, |b| b.0);
-                    let w2 = p.after(decoded, count, c, a, delta, stop);
+                    let w2 = p.after(decoded, count, (c, a, delta), stop, Some(i));
                     if best.is_none_or(|b| w2 < b.0) {
                         best = Some((w2, c, a, delta));
                     }
@@ -449,7 +460,7 @@ impl Lattice<'_> {
         stats.lowered += p.moves.len();
         let lim2 = (self.bound * self.bound).max(p.worst2);
         self.steer(v, 0..cols, earlier, q, stats, |c, a, delta| {
-            let fits = p.after(decoded, count, c, a, delta, lim2) <= lim2;
+            let fits = p.after(decoded, count, (c, a, delta), lim2, None) <= lim2;
             if fits {
                 p.apply(decoded, count, c, a, delta);
             }
@@ -599,9 +610,15 @@ mod tests {
                         p.n2[i] + d * (2.0 * p.e[a][i] + d)
                     })
                     .fold(0.0f64, f64::max);
-                assert_eq!(p.after(&decoded, count, c, a, delta, f64::INFINITY), naive);
-                for stop in [0.5 * naive, 0.999 * naive, naive, 2.0 * naive] {
-                    let got = p.after(&decoded, count, c, a, delta, stop);
+                assert_eq!(
+                    p.after(&decoded, count, (c, a, delta), f64::INFINITY, None),
+                    naive
+                );
+                for (stop, first) in [0.5, 0.999, 1.0, 2.0]
+                    .into_iter()
+                    .flat_map(|k| [(k * naive, None), (k * naive, Some(count / 2))])
+                {
+                    let got = p.after(&decoded, count, (c, a, delta), stop, first);
                     if naive > stop {
                         assert!(got > stop && got <= naive, "{got} for stop {stop}");
                     } else {
