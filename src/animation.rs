@@ -135,18 +135,7 @@ impl Animation {
                         }
                     }
                 } else {
-                    for (k, d) in deltas.iter().enumerate() {
-                        let w = weights[f][k] as f64;
-                        if w == 0.0 {
-                            continue;
-                        }
-                        // Flat, so the loop vectorises: the same sums as vertex by vertex,
-                        // in half the time (ICT-FaceKit's encode blends every frame twice,
-                        // for the diagonal and the frames it holds: 1.4 → 0.7 s of CPU).
-                        for (o, &x) in out.iter_mut().zip(d.as_flattened()) {
-                            *o += w * f64::from(x);
-                        }
-                    }
+                    add_blend(&mut out, deltas, weights[f].iter().map(|&w| f64::from(w)));
                 }
             }
         }
@@ -172,16 +161,7 @@ impl Animation {
         }
         let w = weights_at(times, weights, t, *interpolation);
         let mut out: Vec<f64> = self.rest.iter().flatten().copied().collect();
-        for (d, &wk) in deltas.iter().zip(&w) {
-            if wk == 0.0 {
-                continue;
-            }
-            for (i, x) in d.iter().enumerate() {
-                for a in 0..3 {
-                    out[3 * i + a] += wk * x[a] as f64;
-                }
-            }
-        }
+        add_blend(&mut out, deltas, w);
         Some(out)
     }
 
@@ -476,6 +456,21 @@ fn merge(bounds: &mut [[f64; 3]; 2], part: &[[f64; 3]; 2]) {
 /// `count` frames split into contiguous blocks, one per core (at most 8): how every
 /// frame-parallel pass of the library shares the work. Always at least one block, which may
 /// be empty.
+/// Adds `Σ_k w_k · Δ_k` to `out` (n × 3 row-major), target by target in their order,
+/// skipping zero weights. Each target is read as one flat slice, so the loop vectorises:
+/// the same sums as vertex by vertex, in half the time (ICT-FaceKit's encode blends every
+/// frame twice, for the diagonal and the frames it holds: 1.4 → 0.7 s of CPU).
+fn add_blend(out: &mut [f64], deltas: &[Vec<[f32; 3]>], weights: impl IntoIterator<Item = f64>) {
+    for (d, w) in deltas.iter().zip(weights) {
+        if w == 0.0 {
+            continue;
+        }
+        for (o, &x) in out.iter_mut().zip(d.as_flattened()) {
+            *o += w * f64::from(x);
+        }
+    }
+}
+
 pub(crate) fn frame_blocks(count: usize) -> impl Iterator<Item = std::ops::Range<usize>> {
     let threads = std::thread::available_parallelism()
         .map_or(1, |t| t.get())

@@ -741,12 +741,12 @@ fn encode_at(
                 if let Some(r) = ctx.encode_with(&c, &basis, &fitted, beat, pk, &mut |s| {
                     progress(&format!("{label}: {s}"))
                 })? {
-                    if widen && {
+                    if widen {
                         let (parm, resi) = parameter_and_residual_bytes(&r.0);
-                        parm > resi
-                    } {
-                        factors.push(2.0 * pk);
-                        widen = false;
+                        if parm > resi {
+                            factors.push(2.0 * pk);
+                            widen = false;
+                        }
                     }
                     if result.as_ref().is_none_or(|x| r.0.len() < x.0.0.len()) {
                         result = Some((r, pk));
@@ -1434,14 +1434,14 @@ impl Ctx<'_> {
                             .step_by(stride)
                             .fold(0.0f64, |m, &x| m.max(x))
                     };
-                    over = [stride, 1]
+                    let all = worst(1);
+                    over = [(worst(stride), stride), (all, 1)]
                         .into_iter()
-                        .map(|s| (worst(s), s))
                         .find(|&(w, _)| w > e + (e - l.bound));
                     // And within the bound, the measurement passes too (the decoded floats
                     // are within half the margin of the search's values): ICT-FaceKit at
                     // 0.1 % skips two measurements of every frame, 0.7 s.
-                    within = Some(worst(1)).filter(|&w| w <= l.bound);
+                    within = Some(all).filter(|&w| w <= l.bound);
                     progress(&format!(
                         "attempt {}: {} of {} integers off their prediction moved onto it, {} closer; {} steps lowered an error",
                         attempts + 1,

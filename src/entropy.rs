@@ -20,10 +20,6 @@ const STATE_ONE: u32 = 1 << STATE_BITS;
 /// The fast and the slow estimate's adaptation shifts once warmed up.
 const FAST_SHIFT: u32 = 3;
 const SLOW_SHIFT: u32 = 8;
-/// A count saturates at `u8::MAX`; from 254 on both shifts are at their limits
-/// (⌊log₂(254 + 2)⌋ = 8).
-#[cfg(test)]
-const COUNT_MAX: u8 = u8::MAX;
 /// The coding probability stays within these (so every coded bit costs at least 0.0014
 /// bits, which bounds the symbols a stream of L bytes can hold, spec §1.2).
 const PROB_MIN: u32 = 31;
@@ -44,6 +40,7 @@ pub const MAX_BUCKET: usize = 52;
 pub struct Bit {
     fast: u32,
     slow: u32,
+    /// Saturates at 255; from 254 on both shifts are at their limits (⌊log₂ 256⌋ = 8).
     count: u8,
 }
 
@@ -547,7 +544,7 @@ mod tests {
                 assert!((1..STATE_ONE).contains(&p.fast) && (1..STATE_ONE).contains(&p.slow));
             }
             assert_eq!(p.p(), if bit { PROB_MIN } else { PROB_MAX });
-            assert_eq!(p.count, COUNT_MAX);
+            assert_eq!(p.count, u8::MAX);
         }
     }
 

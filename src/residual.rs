@@ -162,8 +162,8 @@ impl Prepared {
         most(&lanes)
     }
 
-    /// Adds `delta` to axis a of column c in every row.
-    fn apply(&mut self, decoded: &[f64], count: usize, c: usize, a: usize, delta: f64) {
+    /// Makes the move `(c, a, delta)`: adds `delta` to axis a of column c in every row.
+    fn apply(&mut self, decoded: &[f64], count: usize, (c, a, delta): (usize, usize, f64)) {
         let w = &decoded[c * count..(c + 1) * count];
         let len = self.copies * count;
         // Two passes over slices (they vectorise; indexing every array per row did not),
@@ -423,7 +423,7 @@ impl Lattice<'_> {
             }
             match best {
                 Some((w2, c, a, delta)) if w2 < p.worst2 => {
-                    p.apply(decoded, count, c, a, delta);
+                    p.apply(decoded, count, (c, a, delta));
                     p.moves.push((c, a, if delta > 0.0 { 1 } else { -1 }));
                     p.worst2 = w2;
                 }
@@ -462,7 +462,7 @@ impl Lattice<'_> {
         self.steer(v, 0..cols, earlier, q, stats, |c, a, delta| {
             let fits = p.after(decoded, count, (c, a, delta), lim2, None) <= lim2;
             if fits {
-                p.apply(decoded, count, c, a, delta);
+                p.apply(decoded, count, (c, a, delta));
             }
             fits
         });

@@ -1186,12 +1186,16 @@ fn encode_command(a: EncodeArgs) -> Result<ExitCode, Error> {
     if let Some(path) = &a.order_out {
         // The identity when the encoder kept the order (a reordered file may coincide with
         // the source's order).
-        let order: Vec<u32> = report
-            .source_vertex
-            .clone()
-            .unwrap_or_else(|| (0..anim.vertex_count() as u32).collect());
+        let identity: Vec<u32>;
+        let order = match &report.source_vertex {
+            Some(order) => order,
+            None => {
+                identity = (0..anim.vertex_count() as u32).collect();
+                &identity
+            }
+        };
         let json = fxz::report::VertexOrderJson {
-            source_vertex: &order,
+            source_vertex: order,
         }
         .to_text();
         write_atomic(path, json.as_bytes(), &[&a.input.input, &a.output])?;
