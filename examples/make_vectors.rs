@@ -65,7 +65,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .collect();
     all.extend(extra_cases());
     for (name, anim, opts) in all {
-        let (bytes, _) = encode(&anim, &opts, |_| {})?;
+        let (bytes, rep) = encode(&anim, &opts, |_| {})?;
+        if name.contains("lattice") {
+            assert_eq!(rep.mode, Mode::Lattice, "{name} is a lattice-mode vector");
+        }
         // Drop the metadata (it names the encoder version) so vectors stay byte-stable.
         let bytes = strip_meta(&bytes)?;
         std::fs::write(dir.join(format!("{name}.fxz")), &bytes)?;
@@ -603,6 +606,91 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "undefined_basis",
         "has no control point or fixed vertex",
     )?;
+    // §4.1 and §4.12: lattice mode's MUSTs, on the lattice vector.
+    let lat = std::fs::read(dir.join("frames_lattice.fxz"))?;
+    let lat_plain = raw_sections(&lat)?;
+    let lat_edit = |f: &dyn Fn(&mut Vec<Raw>)| {
+        let mut r = lat_plain.clone();
+        f(&mut r);
+        raw_file(&r)
+    };
+    put(
+        "invalid_latt_step",
+        lat_edit(&|r| {
+            payload(r, b"LATT", &|p| {
+                p[4..8].copy_from_slice(&0f32.to_le_bytes())
+            })
+        }),
+        "invalid_value",
+        "lattice step 0 must be positive",
+    )?;
+    put(
+        "invalid_latt_predictor",
+        lat_edit(&|r| {
+            let frames = 5;
+            payload(r, b"LATT", &|p| p[24 * frames] = 2)
+        }),
+        "invalid_value",
+        "unknown lattice predictor 2",
+    )?;
+    put(
+        "invalid_latt_base",
+        lat_edit(&|r| {
+            payload(r, b"LATT", &|p| {
+                p[0..4].copy_from_slice(&1e30f32.to_le_bytes())
+            })
+        }),
+        "integer_range",
+        "leaves the lattice's range",
+    )?;
+    put(
+        "invalid_latt_not_finite",
+        lat_edit(&|r| {
+            payload(r, b"LATT", &|p| {
+                p[0..4].copy_from_slice(&f32::NAN.to_le_bytes())
+            })
+        }),
+        "not_finite",
+        "LATT: value is not finite",
+    )?;
+    put(
+        "invalid_latt_control_points",
+        lat_edit(&|r| {
+            payload(r, b"HEAD", &|p| {
+                p[16..20].copy_from_slice(&1u32.to_le_bytes())
+            })
+        }),
+        "invalid_value",
+        "lattice mode with 1 control points",
+    )?;
+    let ctrl = plain
+        .iter()
+        .find(|x| &x.tag == b"CTRL")
+        .cloned()
+        .expect("CTRL");
+    put(
+        "invalid_latt_with_ctrl",
+        lat_edit(&|r| r.push(ctrl.clone())),
+        "missing_section",
+        "a lattice-mode file with a 'CTRL' section",
+    )?;
+    put(
+        "invalid_latt_missing",
+        lat_edit(&|r| r.retain(|x| &x.tag != b"LATT")),
+        "missing_section",
+        "required section 'LATT' is missing",
+    )?;
+    let latt = lat_plain
+        .iter()
+        .find(|x| &x.tag == b"LATT")
+        .cloned()
+        .expect("LATT");
+    put(
+        "invalid_latt_in_basis_file",
+        edit(&|r| r.push(latt.clone())),
+        "missing_section",
+        "a basis file with a 'LATT' section",
+    )?;
     std::fs::write(
         dir.join("invalid.json"),
         serde_json::to_string_pretty(&invalid)?,
@@ -728,7 +816,15 @@ fn extra_cases() -> Vec<(&'static str, fxz::io::Animation, EncodeOptions)> {
         max_error: Some(0.002),
         ..Default::default()
     };
+    // A cache quantised frame by frame to 8 bits over each frame's bounding box (MD2): under
+    // a fine budget the encoder writes it in lattice mode (§4.12).
+    let lattice = fxz::synth::per_frame_quantised(&fxz::synth::mini(true), 255);
+    let lossless = EncodeOptions {
+        max_error: Some(1e-4),
+        ..Default::default()
+    };
     vec![
+        ("frames_lattice", lattice, lossless),
         ("frames_thin_triangle", d, thin),
         ("expr_seams_step_explicit", a, seams),
         ("frames_barycentric_ks_isolated", b, energy),

@@ -198,6 +198,10 @@ pub fn model_basis(model: &FileModel, rest: &[f64]) -> Result<Basis> {
 pub fn model_basis_within(model: &FileModel, rest: &[f64], limits: &Limits) -> Result<Basis> {
     let n = model.welded_count();
     let m = model.handles.len();
+    if model.mode == Mode::Lattice {
+        // No control points: the basis has no columns.
+        return Ok(Basis::from_row_major(n, 0, Vec::new()));
+    }
     match (&model.basis, model.basis_kind) {
         (Some(b), BasisKind::Stored) => Ok(Basis::from_row_major(
             n,
@@ -405,6 +409,21 @@ fn welded_span(ws: &[u32]) -> (u32, usize) {
     (lo, (hi as usize + 1).saturating_sub(lo as usize))
 }
 
+/// Lattice mode (spec §6): frame f at welded vertex w is `o_f + s_f · k_f[w]` per axis, kept
+/// as its displacement from the rest position (F × welded × 3) so that every mode's frame is
+/// `rest + displacement`.
+fn lattice_displacements(l: &crate::format::Lattices, rest: &[f64]) -> Vec<f64> {
+    let n3 = rest.len();
+    let mut d = Vec::with_capacity(l.k.len());
+    for (f, k) in l.k.chunks_exact(n3.max(1)).enumerate() {
+        for (i, (&k, &r)) in k.iter().zip(rest).enumerate() {
+            let a = i % 3;
+            d.push(crate::format::lattice_point(l.origin[f][a], l.step[f][a], k) - r);
+        }
+    }
+    d
+}
+
 /// An open `.fxz` file, ready to decode frames.
 pub struct Decoder {
     model: FileModel,
@@ -414,7 +433,8 @@ pub struct Decoder {
     /// are solved for directly and `B` is rebuilt only if a caller asks for it.
     basis: std::sync::OnceLock<Basis>,
     /// Expressions mode: reconstructed target displacements, K × welded × 3 (a blend reads
-    /// only the targets whose weight is not zero).
+    /// only the targets whose weight is not zero). Lattice mode: every frame's displacement
+    /// from the rest positions, F × welded × 3 (`o + s · k − rest`).
     targets: Vec<f64>,
     /// The bounds it was opened with (a lazy basis rebuild stays within them).
     limits: Limits,
@@ -445,6 +465,19 @@ impl Decoder {
         }
         let (model, info) = parse(bytes, &limits)?;
         let rest = rest_positions(&model);
+        if let Some(l) = &model.lattice {
+            let targets = lattice_displacements(l, &rest);
+            return Ok(Decoder {
+                model,
+                info,
+                rest,
+                limits,
+                basis: std::sync::OnceLock::new(),
+                targets,
+                residual_source: None,
+                full_model: std::sync::OnceLock::new(),
+            });
+        }
         #[cfg(feature = "solver")]
         if model.mode == Mode::Expressions && model.basis_kind == BasisKind::Implicit {
             let targets = implicit_targets(&model, &rest, &limits, None)?;
@@ -875,6 +908,15 @@ impl Decoder {
     /// Displacements of key f on a block of welded vertices; `b` is the basis in frames mode.
     #[inline]
     fn key_block(&self, b: Option<&Basis>, f: usize, ws: &[u32], acc: &mut [[f64; 3]]) {
+        if self.model.mode == Mode::Lattice {
+            let n3 = self.model.welded_count() * 3;
+            let frame = &self.targets[f * n3..(f + 1) * n3];
+            for (d, &w) in acc.iter_mut().zip(ws) {
+                let w = 3 * w as usize;
+                *d = [frame[w], frame[w + 1], frame[w + 2]];
+            }
+            return;
+        }
         match (b, &self.model.weights) {
             (Some(b), _) => {
                 for (d, &w) in acc.iter_mut().zip(ws) {
@@ -894,7 +936,7 @@ impl Decoder {
     fn frame_basis(&self) -> Result<Option<&Basis>> {
         match self.model.mode {
             Mode::Frames => self.basis().map(Some),
-            Mode::Expressions => Ok(None),
+            Mode::Expressions | Mode::Lattice => Ok(None),
         }
     }
 
@@ -950,8 +992,11 @@ impl Decoder {
     }
 
     /// Expressions mode: reconstructed displacement of target j on the welded surface
-    /// (welded × 3), or `None` out of range / in frames mode.
+    /// (welded × 3), or `None` out of range / in the other modes.
     pub fn welded_target(&self, j: usize) -> Option<&[f64]> {
+        if self.model.mode != Mode::Expressions {
+            return None;
+        }
         let n3 = self.model.welded_count() * 3;
         self.targets.get(j * n3..(j + 1) * n3)
     }

@@ -230,6 +230,10 @@ const BASIS_STEP: f64 = 1.0 / 16384.0;
 /// welded vertices × columns, where a whole encode takes well under a second) a larger
 /// share is also tried and the smaller file kept.
 ///
+/// A vertex cache with a budget whose every frame lies on a coarse lattice of its own (MD2)
+/// is also written in lattice mode (spec §4.12), which reproduces those positions exactly,
+/// and the smaller file is kept.
+///
 /// # Errors
 /// Geometry, constraint, solver and argument errors, each naming the problem.
 pub fn encode(
@@ -237,10 +241,88 @@ pub fn encode(
     opts: &EncodeOptions,
     mut progress: impl FnMut(&str),
 ) -> Result<(Vec<u8>, EncodeReport)> {
+    let best = encode_with_basis(anim, opts, &mut progress)?;
+    let Some(budget) = opts.max_error else {
+        return Ok(best);
+    };
+    if mode_of(anim, opts)? != Mode::Frames {
+        return Ok(best);
+    }
+    let Some(source) = crate::lattice::detect(anim) else {
+        return Ok(best);
+    };
+    progress("every frame lies on a lattice of its own: the lattice-mode file");
+    let model = {
+        let (_, entries) = container::read_table(&best.0, &Limits::default())?;
+        let sections = entries
+            .iter()
+            .map(|e| container::load(&best.0, e))
+            .collect::<Result<Vec<_>>>()?;
+        FileModel::from_sections_as_numbered(&sections, &Limits::default())?
+    };
+    let (bytes, report) = best;
+    let lm = crate::lattice::lattice_model(
+        &model,
+        &source,
+        anim.vertex_count(),
+        report.source_vertex.as_deref(),
+    );
+    let lattice = container::write(&lm.to_sections())?;
+    if lattice.len() >= bytes.len() {
+        return Ok((bytes, report));
+    }
+    let dec = Decoder::new(&lattice)?;
+    let gather = report.source_vertex.as_ref().map(|s| {
+        let mut g = vec![0u32; s.len()];
+        for (o, &r) in s.iter().enumerate() {
+            g[r as usize] = o as u32;
+        }
+        g
+    });
+    let error = measure_against(
+        anim,
+        None,
+        &dec,
+        report.error.diagonal,
+        ErrorAccumulator::new,
+        1,
+        gather.as_deref(),
+    )?;
+    if error.max > budget {
+        return Ok((bytes, report));
+    }
+    let mut trials = report.trials.clone();
+    trials.push(Trial {
+        control_points: 0,
+        bytes: Some(lattice.len()),
+        max_error: Some(error.max),
+    });
+    let report = EncodeReport {
+        fixed: 0,
+        control_points: 0,
+        mode: Mode::Lattice,
+        basis: BasisKind::Implicit,
+        error,
+        residual_step: 0.0,
+        sections: dec.info().sections.clone(),
+        file_bytes: lattice.len(),
+        eq16_ratio: 0.0,
+        trials,
+        ..report
+    };
+    Ok((lattice, report))
+}
+
+/// [`encode`] with a basis (frames or expressions mode).
+fn encode_with_basis(
+    anim: &Animation,
+    opts: &EncodeOptions,
+    mut progress: impl FnMut(&str),
+) -> Result<(Vec<u8>, EncodeReport)> {
     let mode = mode_of(anim, opts)?;
     let share = match mode {
         Mode::Expressions => REST_SHARE_EXPRESSIONS,
-        Mode::Frames => REST_SHARE,
+        Mode::Frames | Mode::Lattice => REST_SHARE,
     };
     // Moving corners of collapsed triangles leaves slivers, and a coarse grid makes thin
     // triangles of its own; where those make Q_UU lose its positive definiteness in floating
@@ -293,6 +375,11 @@ fn mode_of(anim: &Animation, opts: &EncodeOptions) -> Result<Mode> {
         (Content::Frames { .. }, Some(Mode::Expressions)) => {
             return Err(Error::InvalidArgument(
                 "a vertex cache has no morph targets: use frames mode".into(),
+            ));
+        }
+        (_, Some(Mode::Lattice)) => {
+            return Err(Error::InvalidArgument(
+                "lattice mode is the encoder's own choice for caches quantised frame by frame: ask for frames mode".into(),
             ));
         }
         (Content::Frames { .. }, _) => Mode::Frames,
@@ -642,7 +729,7 @@ fn encode_at(
     // search tries both at its first count. The winner is kept for the other counts.
     let mut factors: Vec<f64> = match mode {
         Mode::Frames if search => vec![0.5, 1.0],
-        Mode::Frames => vec![0.5],
+        Mode::Frames | Mode::Lattice => vec![0.5],
         Mode::Expressions => vec![1.0],
     };
     let mut widen = search && mode == Mode::Expressions;
@@ -1646,7 +1733,7 @@ impl Ctx<'_> {
                         interpolation,
                         ..
                     },
-                    Mode::Frames,
+                    Mode::Frames | Mode::Lattice,
                 ) => (Vec::new(), 0, cols as u32, times_of(times), *interpolation),
                 (Content::Frames { times, .. }, _) => (
                     Vec::new(),
@@ -1700,6 +1787,7 @@ impl Ctx<'_> {
                 None
             },
             residual,
+            lattice: None,
             names,
             meta: Some(meta),
             clips: match &self.anim.content {

@@ -54,6 +54,8 @@ pub mod format;
 pub mod io;
 #[cfg(feature = "encoder")]
 pub mod landmarks;
+#[cfg(feature = "encoder")]
+pub mod lattice;
 pub mod limits;
 #[cfg(feature = "solver")]
 pub mod mesh;

@@ -148,6 +148,19 @@ impl<'a> Reader<'a> {
         }
         Ok(v)
     }
+    /// Little-endian IEEE binary32; NaN and infinities are rejected.
+    pub fn f32(&mut self) -> Result<f32> {
+        let at = self.offset();
+        let v = f32::from_bits(self.u32()?);
+        if !v.is_finite() {
+            return Err(Error::format(
+                at,
+                FormatErrorKind::NotFinite,
+                format!("{}: value is not finite", self.what),
+            ));
+        }
+        Ok(v)
+    }
     /// Unsigned LEB128 varint of at most 10 bytes.
     pub fn varint(&mut self) -> Result<u64> {
         let mut v = 0u64;

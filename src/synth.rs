@@ -295,3 +295,39 @@ pub fn mini(frames: bool) -> Animation {
         ..anim
     }
 }
+
+/// A vertex cache with every frame quantised as MD2 stores it: each axis on `levels` steps
+/// over that frame's own bounding box (`byte · scale + translate` in binary32), the kind of
+/// source lattice mode (spec §4.12) reproduces exactly. Other content is returned unchanged.
+pub fn per_frame_quantised(anim: &Animation, levels: u32) -> Animation {
+    let Content::Frames { times, frames } = &anim.content else {
+        return anim.clone();
+    };
+    let top = levels.max(1) as f32;
+    let frames = frames
+        .iter()
+        .map(|f| {
+            let mut lo = [f32::INFINITY; 3];
+            let mut hi = [f32::NEG_INFINITY; 3];
+            for p in f {
+                for a in 0..3 {
+                    lo[a] = lo[a].min(p[a]);
+                    hi[a] = hi[a].max(p[a]);
+                }
+            }
+            let scale: [f32; 3] = std::array::from_fn(|a| (hi[a] - lo[a]).max(1e-6) / top);
+            f.iter()
+                .map(|p| {
+                    std::array::from_fn(|a| ((p[a] - lo[a]) / scale[a]).round() * scale[a] + lo[a])
+                })
+                .collect()
+        })
+        .collect();
+    Animation {
+        content: Content::Frames {
+            times: times.clone(),
+            frames,
+        },
+        ..anim.clone()
+    }
+}

@@ -84,6 +84,7 @@ fn vectors() -> Vec<(String, Vec<u8>)> {
         "expr_stored",
         "frames_implicit",
         "frames_stored_residual",
+        "frames_lattice",
     ] {
         v.push((
             name.to_string(),

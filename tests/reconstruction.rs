@@ -62,6 +62,28 @@ fn files() -> Vec<(String, Vec<u8>)> {
             out.push((format!("{mode:?} {basis:?}"), bytes));
         }
     }
+    // The face's frames quantised to 8 bits per frame (MD2): lattice mode at a fine budget.
+    let frames: Vec<Vec<[f32; 3]>> = (0..a.frame_count())
+        .map(|f| {
+            a.frame_positions(f)
+                .chunks_exact(3)
+                .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32])
+                .collect()
+        })
+        .collect();
+    let times = (0..frames.len()).map(|f| f as f64 / 30.0).collect();
+    let cache = fxz::io::Animation {
+        content: fxz::io::Content::Frames { times, frames },
+        ..a
+    };
+    let cache = fxz::synth::per_frame_quantised(&cache, 255);
+    let opts = EncodeOptions {
+        max_error: Some(1e-4 * diag),
+        ..Default::default()
+    };
+    let (bytes, rep) = encode(&cache, &opts, |_| {}).unwrap();
+    assert_eq!(rep.mode, Mode::Lattice);
+    out.push(("Lattice".into(), bytes));
     out
 }
 
@@ -137,6 +159,13 @@ fn every_path_is_spec_section_6_to_the_bit() {
                 for a in 0..3 {
                     let disp = match model.mode {
                         Mode::Frames => col(f, w, a),
+                        // §6: o + s · k per axis, from the binary32 lattice of frame f.
+                        Mode::Lattice => {
+                            let l = model.lattice.as_ref().unwrap();
+                            f64::from(l.origin[f][a])
+                                + f64::from(l.step[f][a]) * l.k[(f * n + w) * 3 + a] as f64
+                                - rest[3 * w + a]
+                        }
                         Mode::Expressions => {
                             let k = d.target_count();
                             let wq = model.weights.as_ref().unwrap();

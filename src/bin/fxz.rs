@@ -111,7 +111,10 @@ macro_rules! emit_report {
 enum ModeArg {
     /// Morph targets → expressions mode; vertex caches → frames mode.
     Auto,
-    /// One parameter set per frame.
+    /// One parameter set per frame. Under --max-error a cache whose every frame lies on a
+    /// coarse lattice of its own (converted from MD2, which stores bytes × a per-frame scale)
+    /// is also written in lattice mode, which reproduces those positions exactly, and the
+    /// smaller file is kept (`fxz info` shows the mode).
     Frames,
     /// One parameter set per morph target plus the weight tracks.
     Expressions,

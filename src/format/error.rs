@@ -50,7 +50,7 @@ pub enum FormatErrorKind {
     Truncated,
     /// Bytes are left over after a section's last field (§3 step 8).
     UnconsumedBytes,
-    /// An `f64` field is NaN or infinite (§1).
+    /// An `f64` or `f32` field is NaN or infinite (§1).
     NotFinite,
     /// A varint longer than 10 bytes or beyond 64 bits (§1).
     Varint,

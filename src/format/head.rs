@@ -40,7 +40,7 @@ impl Head {
     /// Parameter columns C: frames in frames mode, targets in expressions mode.
     pub fn cols(&self) -> usize {
         match self.mode {
-            Mode::Frames => self.frame_count as usize,
+            Mode::Frames | Mode::Lattice => self.frame_count as usize,
             Mode::Expressions => self.target_count as usize,
         }
     }
@@ -51,6 +51,7 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
     h.push(match model.mode {
         Mode::Frames => 0,
         Mode::Expressions => 1,
+        Mode::Lattice => 2,
     });
     h.push(match model.basis_kind {
         BasisKind::Implicit => 0,
@@ -84,6 +85,7 @@ pub(super) fn read(hs: &SectionIn, limits: &Limits) -> Result<Head> {
     let mode = match r.u8()? {
         0 => Mode::Frames,
         1 => Mode::Expressions,
+        2 => Mode::Lattice,
         x => return Err(r.error(format!("unknown mode {x}"))),
     };
     let basis_kind = match r.u8()? {
@@ -141,7 +143,14 @@ pub(super) fn read(hs: &SectionIn, limits: &Limits) -> Result<Head> {
             "diagonal {diagonal} must be positive and metres per unit {metres_per_unit} not negative"
         )));
     }
-    if m == 0 || m > welded {
+    if mode == Mode::Lattice {
+        // No basis: no control points, no fixed vertices, nothing stored for one.
+        if m != 0 || fixed_count != 0 || basis_kind != BasisKind::Implicit {
+            return Err(bad(format!(
+                "lattice mode with {m} control points, {fixed_count} fixed vertices or a stored basis"
+            )));
+        }
+    } else if m == 0 || m > welded {
         return Err(bad(format!(
             "control point count {m} must be in 1..={welded}"
         )));
@@ -155,11 +164,11 @@ pub(super) fn read(hs: &SectionIn, limits: &Limits) -> Result<Head> {
         return Err(bad("no triangles".into()));
     }
     match mode {
-        Mode::Frames if target_count != 0 => {
-            return Err(bad("frames mode with targets".into()));
+        Mode::Frames | Mode::Lattice if target_count != 0 => {
+            return Err(bad("frames or lattice mode with targets".into()));
         }
-        Mode::Frames if frame_count == 0 => {
-            return Err(bad("frames mode without frames".into()));
+        Mode::Frames | Mode::Lattice if frame_count == 0 => {
+            return Err(bad("frames or lattice mode without frames".into()));
         }
         Mode::Expressions if target_count == 0 => {
             return Err(bad("expressions mode without targets".into()));
@@ -231,6 +240,13 @@ pub(super) fn charge_memory(h: &Head, has_residual: bool, limits: &Limits) -> Re
         24 * tri + 48 * tri + 24 * nu,
         // RESI's coder: neighbour lists, positions and three columns of integers.
         if has_residual { 24 * tri + 40 * nu } else { 0 },
+        // Lattice mode: LATT's integers are counted above (as a residual's); its coder, the
+        // lattices and the decoder's f64 displacements of every frame besides.
+        if h.mode == Mode::Lattice {
+            24 * tri + 40 * nu + 24 * fc + 24 * cu * nu
+        } else {
+            0
+        },
         // The range coders' integer models: TRAK's one a target and the other sections'
         // fixed sets (MESH 21, REST, PARM 24, RESI 84; fewer than 256 in all).
         (tc + 256) * std::mem::size_of::<crate::entropy::IntModel>() as u64,

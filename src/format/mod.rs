@@ -11,6 +11,7 @@ pub mod container;
 mod ctrl;
 mod error;
 mod head;
+mod latt;
 pub mod mesh;
 mod parm;
 mod resi;
@@ -19,6 +20,7 @@ mod text;
 mod trak;
 
 pub use error::{FormatError, FormatErrorKind};
+pub use latt::{Lattices, lattice_base, lattice_point};
 #[cfg(feature = "encoder")]
 pub(crate) use resi::{Earlier, neighbour_mean};
 
@@ -34,6 +36,9 @@ pub enum Mode {
     Frames,
     /// One parameter set per morph target, plus weight tracks (paper eq. 7). Code 1.
     Expressions,
+    /// Every frame's positions on a lattice of its own, without a basis (`LATT`, spec
+    /// §4.12): lossless for caches whose source quantised each frame (MD2). Code 2.
+    Lattice,
 }
 
 /// How the basis reaches the decoder.
@@ -152,6 +157,8 @@ pub struct FileModel {
     /// Named clips of the track (`CLIP`, optional): name and first key, keys increasing
     /// from 0. Empty: one unnamed clip.
     pub clips: Vec<(String, u32)>,
+    /// Lattice mode's frames (`LATT`); `None` in the other modes.
+    pub lattice: Option<Lattices>,
 }
 
 impl FileModel {
@@ -183,6 +190,16 @@ impl FileModel {
         }
     }
 
+    /// Dequantised rest positions (welded × 3): `o_a + q · s` in binary64 (spec §1).
+    pub fn rest_dequantised(&self) -> Vec<f64> {
+        let s = self.positions.step;
+        self.positions
+            .q
+            .chunks_exact(3)
+            .flat_map(|q| (0..3).map(move |a| self.origin[a] + crate::quant::dequantize(q[a], s)))
+            .collect()
+    }
+
     /// Welded vertex count.
     pub fn welded_count(&self) -> usize {
         self.positions.q.len() / 3
@@ -191,7 +208,7 @@ impl FileModel {
     /// Columns of parameters (targets or frames).
     pub fn columns(&self) -> usize {
         match self.mode {
-            Mode::Frames => self.frame_count as usize,
+            Mode::Frames | Mode::Lattice => self.frame_count as usize,
             Mode::Expressions => self.target_count as usize,
         }
     }
@@ -203,8 +220,15 @@ impl FileModel {
             head::write(self),
             mesh::write(self),
             rest::write(self, &order, &parent),
-            ctrl::write(self),
         ];
+        if let Some(l) = &self.lattice {
+            let rest = self.rest_dequantised();
+            s.push(trak::write(self));
+            s.push(latt::write(self, l, &order, &rest));
+            s.extend(text::write(self));
+            return s;
+        }
+        s.push(ctrl::write(self));
         if let Some(b) = &self.basis {
             s.push(bass::write(b, self.handles.len(), &order, &parent));
         }
@@ -225,7 +249,17 @@ impl FileModel {
     /// [`Error::Format`] naming the section, byte offset and [`FormatErrorKind`],
     /// [`Error::LimitExceeded`].
     pub fn from_sections(sections: &[SectionIn], limits: &Limits) -> Result<FileModel> {
-        Self::read_sections(sections, limits, false).map(|(m, _)| m)
+        Self::read_sections(sections, limits, false, false).map(|(m, _)| m)
+    }
+
+    /// [`FileModel::from_sections`] keeping the file's own numbering of welded vertices: the
+    /// encoder rewrites its own file in another mode without moving what it chose.
+    #[cfg(feature = "encoder")]
+    pub(crate) fn from_sections_as_numbered(
+        sections: &[SectionIn],
+        limits: &Limits,
+    ) -> Result<FileModel> {
+        Self::read_sections(sections, limits, false, true).map(|(m, _)| m)
     }
 
     /// [`FileModel::from_sections`] with the residual left to decode: the model's `residual`
@@ -241,13 +275,14 @@ impl FileModel {
         sections: &[SectionIn],
         limits: &Limits,
     ) -> Result<(FileModel, Option<PendingResidual>)> {
-        Self::read_sections(sections, limits, true)
+        Self::read_sections(sections, limits, true, false)
     }
 
     fn read_sections(
         sections: &[SectionIn],
         limits: &Limits,
         defer: bool,
+        as_numbered: bool,
     ) -> Result<(FileModel, Option<PendingResidual>)> {
         let find = |t: &[u8; 4]| sections.iter().find(|s| &s.tag == t);
         for s in sections {
@@ -288,9 +323,105 @@ impl FileModel {
         // numbered by its encoder in connectivity order: a frame in 1.5 ms instead of 2.6).
         // Sections are decoded in the file's numbering, the residual written straight into
         // the new one; the numbering is in no equation, only in the factorisation's rounding.
-        let new_of_old = output_order(&mesh.map, n);
+        let new_of_old = if as_numbered {
+            (0..n as u32).collect()
+        } else {
+            output_order(&mesh.map, n)
+        };
         let (mut order, parent) = traversal_order(n, &mesh.triangles);
         let q = rest::read(need(b"REST")?, n, &mesh.triangles, &order, &parent)?;
+        let omax = mesh.origin.iter().fold(0.0f64, |a, o| a.max(o.abs()));
+        bounded("MESH/REST positions", &q, mesh.step, omax)?;
+        let lattice_mode = h.mode == Mode::Lattice;
+        // Sections a mode must not have (§4's table).
+        let banned: &[&[u8; 4]] = if lattice_mode {
+            &[b"CTRL", b"BASS", b"PARM", b"RESI"]
+        } else {
+            &[b"LATT"]
+        };
+        if let Some(s) = banned.iter().find_map(|t| find(t)) {
+            return Err(Error::format(
+                s.offset,
+                FormatErrorKind::MissingSection,
+                format!(
+                    "a {} file with a '{}' section",
+                    if lattice_mode {
+                        "lattice-mode"
+                    } else {
+                        "basis"
+                    },
+                    tag_str(&s.tag)
+                ),
+            ));
+        }
+        if lattice_mode {
+            let (times, _) = trak::read(need(b"TRAK")?, h.mode, fc, tc)?;
+            let rest: Vec<f64> = q
+                .chunks_exact(3)
+                .flat_map(|r| {
+                    (0..3).map(move |a| mesh.origin[a] + crate::quant::dequantize(r[a], mesh.step))
+                })
+                .collect();
+            let l = latt::read(
+                need(b"LATT")?,
+                fc,
+                &mesh.triangles,
+                &order,
+                &rest,
+                &new_of_old,
+            )?;
+            for (f, (o, s)) in l.origin.iter().zip(&l.step).enumerate() {
+                let col = &l.k[f * n * 3..(f + 1) * n * 3];
+                for a in 0..3 {
+                    let largest = col
+                        .iter()
+                        .skip(a)
+                        .step_by(3)
+                        .map(|x| x.unsigned_abs())
+                        .max();
+                    bounded_by(
+                        "LATT",
+                        largest.unwrap_or(0),
+                        f64::from(s[a]),
+                        f64::from(o[a]),
+                    )?;
+                }
+            }
+            let tail = read_tail(&find, fc, tc, &times)?;
+            let mut model = FileModel {
+                mode: h.mode,
+                basis_kind: h.basis_kind,
+                mass: h.mass,
+                interpolation: h.interpolation,
+                vertex_count: h.vertex_count,
+                ks: h.ks,
+                kb: h.kb,
+                diagonal: h.diagonal,
+                metres_per_unit: h.metres_per_unit,
+                origin: mesh.origin,
+                positions: Quantised { step: mesh.step, q },
+                triangles: mesh.triangles,
+                map: mesh.map,
+                handles: Vec::new(),
+                fixed: Vec::new(),
+                basis: None,
+                params: Quantised {
+                    step: 1.0,
+                    q: Vec::new(),
+                },
+                target_count: h.target_count,
+                frame_count: h.frame_count,
+                times,
+                weights: None,
+                residual: None,
+                names: tail.0,
+                meta: tail.2,
+                clips: tail.1,
+                lattice: Some(l),
+            };
+            model.renumber_except_residual(&new_of_old);
+            return Ok((model, None));
+        }
         let (handles, fixed) = ctrl::read(need(b"CTRL")?, n, m, h.fixed_count)?;
         let basis = match (h.basis_kind, find(b"BASS")) {
             (BasisKind::Stored, Some(bs)) => Some(bass::read(bs, n, m, &order, &parent)?),
@@ -337,16 +468,6 @@ impl FileModel {
             }
             None => (None, None),
         };
-        let names = match find(b"NAME") {
-            Some(s) => text::read_names(s, tc)?,
-            None => Vec::new(),
-        };
-        let clips = match find(b"CLIP") {
-            Some(s) => text::read_clips(s, fc)?,
-            None => Vec::new(),
-        };
-        let omax = mesh.origin.iter().fold(0.0f64, |a, o| a.max(o.abs()));
-        bounded("MESH/REST positions", &q, mesh.step, omax)?;
         bounded("PARM", &params.q, params.step, 0.0)?;
         if let Some(w) = &weights {
             bounded("TRAK weights", &w.q, w.step, 0.0)?;
@@ -357,18 +478,7 @@ impl FileModel {
         if let Some(b) = &basis {
             bounded("BASS", &b.q, b.step, 0.0)?;
         }
-        let last = times.at(fc.saturating_sub(1));
-        if !(times.at(0).is_finite() && last.is_finite() && last.abs() <= MAX_VALUE) {
-            return Err(Error::format(
-                0,
-                FormatErrorKind::IntegerRange,
-                "TRAK: key times are not finite",
-            ));
-        }
-        let meta = match find(b"META") {
-            Some(s) => Some(text::read_meta(s)?),
-            None => None,
-        };
+        let (names, clips, meta) = read_tail(&find, fc, tc, &times)?;
         let mut model = FileModel {
             mode: h.mode,
             basis_kind: h.basis_kind,
@@ -395,10 +505,44 @@ impl FileModel {
             names,
             meta,
             clips,
+            lattice: None,
         };
         model.renumber_except_residual(&new_of_old);
         Ok((model, pending))
     }
+}
+
+/// What every mode's reader ends with: the optional text sections (names, clips, metadata)
+/// and the key times' bound.
+type Tail = (Vec<String>, Vec<(String, u32)>, Option<String>);
+
+fn read_tail<'s>(
+    find: &dyn Fn(&[u8; 4]) -> Option<&'s SectionIn>,
+    fc: usize,
+    tc: usize,
+    times: &Times,
+) -> Result<Tail> {
+    let names = match find(b"NAME") {
+        Some(s) => text::read_names(s, tc)?,
+        None => Vec::new(),
+    };
+    let clips = match find(b"CLIP") {
+        Some(s) => text::read_clips(s, fc)?,
+        None => Vec::new(),
+    };
+    let last = times.at(fc.saturating_sub(1));
+    if !(times.at(0).is_finite() && last.is_finite() && last.abs() <= MAX_VALUE) {
+        return Err(Error::format(
+            0,
+            FormatErrorKind::IntegerRange,
+            "TRAK: key times are not finite",
+        ));
+    }
+    let meta = match find(b"META") {
+        Some(s) => Some(text::read_meta(s)?),
+        None => None,
+    };
+    Ok((names, clips, meta))
 }
 
 /// A file's residual, checked by the container but not yet decoded
@@ -471,9 +615,9 @@ fn bounded_by(what: &str, largest: u64, step: f64, offset: f64) -> Result<()> {
 }
 
 /// The section tags this reader knows (spec §4).
-const KNOWN: [&[u8; 4]; 11] = [
-    b"HEAD", b"MESH", b"REST", b"CTRL", b"BASS", b"PARM", b"TRAK", b"RESI", b"NAME", b"CLIP",
-    b"META",
+const KNOWN: [&[u8; 4]; 12] = [
+    b"HEAD", b"MESH", b"REST", b"CTRL", b"BASS", b"PARM", b"TRAK", b"RESI", b"LATT", b"NAME",
+    b"CLIP", b"META",
 ];
 
 fn sec(tag: [u8; 4], required: bool, payload: Vec<u8>, compression: Compression) -> SectionOut {

@@ -36,7 +36,7 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
     // poses and caches are not (three.js Horse 3.2 kB against 3.5 kB with the other).
     let orders: &[u8] = match model.mode {
         Mode::Expressions => &[0],
-        Mode::Frames => &[1, 2],
+        Mode::Frames | Mode::Lattice => &[1, 2],
     };
     let mut best: Option<(u8, u8, Vec<u8>)> = None;
     for &order in orders {

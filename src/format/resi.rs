@@ -151,7 +151,7 @@ pub(super) fn read_columns(
 /// of `y` over the vertex's neighbours decoded before it in this column. Its context combines
 /// the neighbours' mean |y| (7 buckets), the magnitude of the previous axis's x and that of the
 /// previous column's x at the same place.
-struct ResidualCoder {
+pub(super) struct ResidualCoder {
     spatial: bool,
     earlier: Earlier,
     y: Vec<i64>,
@@ -159,7 +159,7 @@ struct ResidualCoder {
     /// them (a byte instead of eight keeps the decoder's working set in cache).
     cur: Vec<u8>,
     prev_x: Vec<u8>,
-    models: Vec<entropy::IntModel>,
+    pub(super) models: Vec<entropy::IntModel>,
 }
 
 /// Contexts of the RESI stream (spec §4.8): 3 previous-column × 7 activity × 4 previous-axis.
@@ -245,7 +245,7 @@ pub(crate) fn neighbour_mean(ys: impl Iterator<Item = i64>) -> i64 {
 }
 
 impl ResidualCoder {
-    fn new(n: usize, triangles: &[[u32; 3]], order: &[u32], predictor: u8) -> Self {
+    pub(super) fn new(n: usize, triangles: &[[u32; 3]], order: &[u32], predictor: u8) -> Self {
         ResidualCoder {
             spatial: predictor == 1,
             earlier: Earlier::new(n, triangles, order),
@@ -261,7 +261,7 @@ impl ResidualCoder {
     /// [`NARROW_DEGREE`] neighbours the sums fit in i64 (exact, and without i128's division,
     /// which tripled the residual's decoding time); busier vertices take the i128 path.
     #[inline]
-    fn predict(&self, v: usize) -> ([i64; 3], [usize; 3]) {
+    pub(super) fn predict(&self, v: usize) -> ([i64; 3], [usize; 3]) {
         let nb = self.earlier.of(v);
         if nb.len() > NARROW_DEGREE {
             return self.predict_wide(v);
@@ -317,7 +317,7 @@ impl ResidualCoder {
 
     /// The model of axis `a`'s x at `v`, given its activity bucket `g`.
     #[inline]
-    fn context(&self, v: usize, a: usize, g: usize) -> usize {
+    pub(super) fn context(&self, v: usize, a: usize, g: usize) -> usize {
         let sc = if a == 0 {
             3
         } else {
@@ -327,12 +327,12 @@ impl ResidualCoder {
         (tc * 7 + g) * 4 + sc
     }
 
-    fn record(&mut self, i: usize, x: i64, y: i64) {
+    pub(super) fn record(&mut self, i: usize, x: i64, y: i64) {
         self.cur[i] = x.unsigned_abs().min(2) as u8;
         self.y[i] = y;
     }
 
-    fn next_column(&mut self) {
+    pub(super) fn next_column(&mut self) {
         std::mem::swap(&mut self.cur, &mut self.prev_x);
     }
 }
