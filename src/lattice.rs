@@ -61,6 +61,10 @@ fn axis_lattice(x: &[f32], tol: f64) -> Option<(f32, f32, Vec<i64>)> {
     })
 }
 
+/// The lattice file's rest grid, in frame 0's finest lattice steps (measured on sydney and
+/// faerie at 0.01 %: 2 and 8 within 0.1 % of 4, the basis file's grid 0.8 % larger).
+const REST_LATTICE_STEPS: f64 = 4.0;
+
 /// Most lattice steps the smallest gap between an axis's coordinates is tried as.
 const MAX_GAP_STEPS: usize = 64;
 
@@ -122,7 +126,22 @@ pub fn lattice_model(
             }
         }
     }
+    // The rest positions only predict the first frame here: on a grid of four of frame 0's
+    // finest lattice steps they cost a third of the basis file's and the first frame little
+    // more (sydney at 0.01 %: REST 1,453 → 609 bytes, LATT 74,245 → 74,445; faerie alike).
+    let f0 = source.step.first().copied().unwrap_or([1.0; 3]);
+    let step = REST_LATTICE_STEPS * f64::from(f0[0].min(f0[1]).min(f0[2]));
+    let positions = Quantised {
+        step,
+        q: model
+            .rest_dequantised()
+            .iter()
+            .enumerate()
+            .map(|(i, &x)| crate::quant::quantize(x - model.origin[i % 3], step))
+            .collect(),
+    };
     FileModel {
+        positions,
         mode: Mode::Lattice,
         handles: Vec::new(),
         fixed: Vec::new(),
