@@ -33,6 +33,10 @@ pub struct Fitter<'b> {
     /// when unweighted (a copy was 219 MB and a fifth of a second at ICT-FaceKit's m = 1024).
     a: std::borrow::Cow<'b, [f64]>,
     rows: usize,
+    /// Maximal runs `start..end` of rows of `A` that are not all zero: the Gram path's
+    /// products read only these (a fixed vertex's row is zero: ICT-FaceKit's 6,954 of
+    /// 26,511).
+    runs: Vec<(usize, usize)>,
     factor: Factor,
     /// `√a_i`, or `None` for the unweighted fit.
     sqrt_w: Option<Vec<f64>>,
@@ -87,7 +91,8 @@ impl<'b> Fitter<'b> {
                 .collect(),
         };
         let a = faer::MatRef::from_row_major_slice(&a_rows, n, m);
-        let factor = match gram_factor(a) {
+        let runs = nonzero_runs(&a_rows, n, m);
+        let factor = match gram_factor(a, &runs) {
             Some(l) => Factor::Gram(l),
             None => {
                 let qr = a.qr();
@@ -107,6 +112,7 @@ impl<'b> Fitter<'b> {
         Ok(Fitter {
             a: a_rows,
             rows: n,
+            runs,
             factor,
             sqrt_w,
         })
@@ -114,16 +120,31 @@ impl<'b> Fitter<'b> {
 
     /// Fits the columns of `d` (n × k): returns P (m × k).
     pub fn fit(&self, d: &Mat<f64>) -> Mat<f64> {
-        let lhs = match &self.factor {
-            Factor::Gram(l) => faer::MatRef::from_row_major_slice(&self.a, self.rows, l.nrows()),
-            Factor::Qr(q, _) => q.as_ref(),
-        };
-        let mut rhs = match &self.sqrt_w {
-            None => lhs.transpose() * d,
+        let weighted;
+        let d = match &self.sqrt_w {
+            None => d,
             Some(s) => {
-                let wd = Mat::from_fn(d.nrows(), d.ncols(), |i, j| d[(i, j)] * s[i]);
-                lhs.transpose() * &wd
+                weighted = Mat::from_fn(d.nrows(), d.ncols(), |i, j| d[(i, j)] * s[i]);
+                &weighted
             }
+        };
+        let mut rhs = match &self.factor {
+            Factor::Gram(l) => {
+                let a = faer::MatRef::from_row_major_slice(&self.a, self.rows, l.nrows());
+                let mut rhs = Mat::<f64>::zeros(l.nrows(), d.ncols());
+                for &(s, e) in &self.runs {
+                    faer::linalg::matmul::matmul(
+                        rhs.as_mut(),
+                        faer::Accum::Add,
+                        a.subrows(s, e - s).transpose(),
+                        d.as_ref().subrows(s, e - s),
+                        1.0,
+                        parallelism(),
+                    );
+                }
+                rhs
+            }
+            Factor::Qr(q, _) => q.transpose() * d,
         };
         match &self.factor {
             Factor::Gram(l) => {
@@ -140,20 +161,24 @@ impl<'b> Fitter<'b> {
 
 /// The Cholesky factor of `Aᵀ A`, or `None` when it fails or its diagonal spreads more than
 /// [`GRAM_DIAGONAL_RATIO`] (then the QR path keeps the digits the Gram matrix would lose).
-fn gram_factor(a: faer::MatRef<'_, f64>) -> Option<Mat<f64>> {
+fn gram_factor(a: faer::MatRef<'_, f64>, runs: &[(usize, usize)]) -> Option<Mat<f64>> {
     let m = a.ncols();
     let mut g = Mat::<f64>::zeros(m, m);
-    matmul(
-        g.as_mut(),
-        BlockStructure::TriangularLower,
-        faer::Accum::Replace,
-        a.transpose(),
-        BlockStructure::Rectangular,
-        a,
-        BlockStructure::Rectangular,
-        1.0,
-        parallelism(),
-    );
+    // Zero rows add nothing: only the runs of other rows are multiplied.
+    for &(s, e) in runs {
+        let r = a.subrows(s, e - s);
+        matmul(
+            g.as_mut(),
+            BlockStructure::TriangularLower,
+            faer::Accum::Add,
+            r.transpose(),
+            BlockStructure::Rectangular,
+            r,
+            BlockStructure::Rectangular,
+            1.0,
+            parallelism(),
+        );
+    }
     for j in 0..m {
         for i in 0..j {
             g[(i, j)] = g[(j, i)];
@@ -166,6 +191,26 @@ fn gram_factor(a: faer::MatRef<'_, f64>) -> Option<Mat<f64>> {
     let min = diag.iter().copied().fold(f64::INFINITY, f64::min);
     (m == 0 || (max.is_finite() && min > GRAM_DIAGONAL_RATIO * max)).then_some(l)
 }
+
+/// Maximal runs of the rows of a row-major n × m matrix that are not all zero. Runs closer
+/// than [`RUN_GAP`] rows are joined: a product per run costs a pass over the m × m output,
+/// which a few zero rows do not repay.
+fn nonzero_runs(a: &[f64], n: usize, m: usize) -> Vec<(usize, usize)> {
+    let mut runs: Vec<(usize, usize)> = Vec::new();
+    for i in 0..n {
+        if a[i * m..(i + 1) * m].iter().all(|&x| x == 0.0) {
+            continue;
+        }
+        match runs.last_mut() {
+            Some(r) if i - r.1 < RUN_GAP => r.1 = i + 1,
+            _ => runs.push((i, i + 1)),
+        }
+    }
+    runs
+}
+
+/// Zero rows fewer than this between two runs are multiplied rather than skipped.
+const RUN_GAP: usize = 64;
 
 /// `B` as a faer matrix (n × m).
 pub fn basis_mat(basis: &Basis) -> Mat<f64> {
@@ -212,7 +257,45 @@ mod tests {
         assert!(matches!(f.factor, Factor::Qr(..)));
         assert!(recovery_error(&b) < 1e-6, "{}", recovery_error(&b));
         // The Gram path on the same basis is what the fallback avoids.
-        let g = gram_factor(basis_mat(&b).as_ref());
+        let g = gram_factor(basis_mat(&b).as_ref(), &[(0, b.rows())]);
         assert!(g.is_none());
+    }
+
+    #[test]
+    fn zero_rows_are_skipped_and_change_nothing() {
+        // The basis of 200 rows with zero rows spliced in: a long block (skipped as its own
+        // gap) and short ones (joined into the runs around them).
+        let b = near_collinear(200, 0.5);
+        let mut data = Vec::new();
+        let mut rows = 0;
+        for i in 0..200 {
+            let zeros = match i {
+                50 => RUN_GAP + 30,
+                120 | 121 => 3,
+                _ => 0,
+            };
+            data.extend(std::iter::repeat_n(0.0, 3 * zeros));
+            data.extend_from_slice(b.row(i));
+            rows += zeros + 1;
+        }
+        let z = Basis::from_row_major(rows, 3, data);
+        let runs = nonzero_runs(z.data(), rows, 3);
+        assert_eq!(runs, vec![(0, 50), (50 + RUN_GAP + 30, rows)]);
+        // The same fit as the basis without them, for data that is anything on the zero rows.
+        let p_true = Mat::from_fn(3, 2, |k, a| [0.5, -1.25, 2.0][k] + a as f64);
+        let dz = Mat::from_fn(rows, 2, |i, a| {
+            let r = z.row(i);
+            if r.iter().all(|&x| x == 0.0) {
+                7.0 + a as f64
+            } else {
+                (0..3).map(|k| r[k] * p_true[(k, a)]).sum()
+            }
+        });
+        let p = Fitter::new(&z, None).unwrap().fit(&dz);
+        for k in 0..3 {
+            for a in 0..2 {
+                assert!((p[(k, a)] - p_true[(k, a)]).abs() < 1e-10);
+            }
+        }
     }
 }

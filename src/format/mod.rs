@@ -216,27 +216,42 @@ impl FileModel {
     /// Serialises into sections, in the order the spec prescribes.
     pub fn to_sections(&self) -> Vec<SectionOut> {
         let (order, parent) = traversal_order(self.welded_count(), &self.triangles);
-        let mut s = vec![
-            head::write(self),
-            mesh::write(self),
-            rest::write(self, &order, &parent),
-        ];
-        if let Some(l) = &self.lattice {
-            let rest = self.rest_dequantised();
+        let (order, parent) = (&order, &parent);
+        // The range-coded sections are independent of each other: with the `threads` feature
+        // the large ones are coded side by side (each codes its variants and keeps the
+        // smallest), the same bytes as one after another.
+        let mesh = || mesh::write(self);
+        let rest = || rest::write(self, order, parent);
+        let body = || -> Vec<SectionOut> {
+            if let Some(l) = &self.lattice {
+                let rest = self.rest_dequantised();
+                return vec![trak::write(self), latt::write(self, l, order, &rest)];
+            }
+            let mut s = vec![ctrl::write(self)];
+            if let Some(b) = &self.basis {
+                s.push(bass::write(b, self.handles.len(), order, parent));
+            }
+            s.push(parm::write(self));
             s.push(trak::write(self));
-            s.push(latt::write(self, l, &order, &rest));
-            s.extend(text::write(self));
-            return s;
-        }
-        s.push(ctrl::write(self));
-        if let Some(b) = &self.basis {
-            s.push(bass::write(b, self.handles.len(), &order, &parent));
-        }
-        s.push(parm::write(self));
-        s.push(trak::write(self));
-        if let Some(r) = &self.residual {
-            s.push(resi::write(self, r, &order));
-        }
+            if let Some(r) = &self.residual {
+                s.push(resi::write(self, r, order));
+            }
+            s
+        };
+        #[cfg(feature = "threads")]
+        let (mesh, rest, body) = std::thread::scope(|sc| {
+            let m = sc.spawn(mesh);
+            let r = sc.spawn(rest);
+            let b = body();
+            let join = |h: std::thread::ScopedJoinHandle<'_, SectionOut>| {
+                h.join().unwrap_or_else(|p| std::panic::resume_unwind(p))
+            };
+            (join(m), join(r), b)
+        });
+        #[cfg(not(feature = "threads"))]
+        let (mesh, rest, body) = (mesh(), rest(), body());
+        let mut s = vec![head::write(self), mesh, rest];
+        s.extend(body);
         s.extend(text::write(self));
         s
     }
