@@ -88,6 +88,45 @@ impl Basis {
     #[cfg(feature = "solver")]
     pub fn times(&self, p: &[f64], cols: usize) -> faer::Mat<f64> {
         let bm = faer::MatRef::from_row_major_slice(&self.data, self.n, self.m);
-        bm * faer::MatRef::from_column_major_slice(p, self.m, cols)
+        let p = faer::MatRef::from_column_major_slice(p, self.m, cols);
+        // Fixed vertices' rows are zero, and so is their product.
+        let mut out = faer::Mat::<f64>::zeros(self.n, cols);
+        for (s, e) in self.nonzero_runs() {
+            faer::linalg::matmul::matmul(
+                out.as_mut().subrows_mut(s, e - s),
+                faer::Accum::Replace,
+                bm.subrows(s, e - s),
+                p,
+                1.0,
+                faer::get_global_parallelism(),
+            );
+        }
+        out
+    }
+
+    /// Maximal runs `start..end` of the rows that are not all zero (see [`nonzero_runs`]).
+    pub fn nonzero_runs(&self) -> Vec<(usize, usize)> {
+        nonzero_runs(&self.data, self.n, self.m)
     }
 }
+
+/// Maximal runs `start..end` of the rows of a row-major n × m matrix that are not all zero
+/// (a fixed vertex's row of the basis is zero), runs fewer than [`RUN_GAP`] zero rows apart
+/// joined: a product per run costs a pass over its output, which a few zero rows do not
+/// repay.
+pub fn nonzero_runs(data: &[f64], n: usize, m: usize) -> Vec<(usize, usize)> {
+    let mut runs: Vec<(usize, usize)> = Vec::new();
+    for i in 0..n {
+        if data[i * m..(i + 1) * m].iter().all(|&x| x == 0.0) {
+            continue;
+        }
+        match runs.last_mut() {
+            Some(r) if i - r.1 < RUN_GAP => r.1 = i + 1,
+            _ => runs.push((i, i + 1)),
+        }
+    }
+    runs
+}
+
+/// Zero rows fewer than this between two runs are multiplied rather than skipped.
+pub const RUN_GAP: usize = 64;

@@ -91,7 +91,7 @@ impl<'b> Fitter<'b> {
                 .collect(),
         };
         let a = faer::MatRef::from_row_major_slice(&a_rows, n, m);
-        let runs = nonzero_runs(&a_rows, n, m);
+        let runs = crate::basis::nonzero_runs(&a_rows, n, m);
         let factor = match gram_factor(a, &runs) {
             Some(l) => Factor::Gram(l),
             None => {
@@ -192,26 +192,6 @@ fn gram_factor(a: faer::MatRef<'_, f64>, runs: &[(usize, usize)]) -> Option<Mat<
     (m == 0 || (max.is_finite() && min > GRAM_DIAGONAL_RATIO * max)).then_some(l)
 }
 
-/// Maximal runs of the rows of a row-major n × m matrix that are not all zero. Runs closer
-/// than [`RUN_GAP`] rows are joined: a product per run costs a pass over the m × m output,
-/// which a few zero rows do not repay.
-fn nonzero_runs(a: &[f64], n: usize, m: usize) -> Vec<(usize, usize)> {
-    let mut runs: Vec<(usize, usize)> = Vec::new();
-    for i in 0..n {
-        if a[i * m..(i + 1) * m].iter().all(|&x| x == 0.0) {
-            continue;
-        }
-        match runs.last_mut() {
-            Some(r) if i - r.1 < RUN_GAP => r.1 = i + 1,
-            _ => runs.push((i, i + 1)),
-        }
-    }
-    runs
-}
-
-/// Zero rows fewer than this between two runs are multiplied rather than skipped.
-const RUN_GAP: usize = 64;
-
 /// `B` as a faer matrix (n × m).
 pub fn basis_mat(basis: &Basis) -> Mat<f64> {
     Mat::from_fn(basis.rows(), basis.cols(), |i, k| basis.get(i, k))
@@ -270,7 +250,7 @@ mod tests {
         let mut rows = 0;
         for i in 0..200 {
             let zeros = match i {
-                50 => RUN_GAP + 30,
+                50 => crate::basis::RUN_GAP + 30,
                 120 | 121 => 3,
                 _ => 0,
             };
@@ -279,8 +259,8 @@ mod tests {
             rows += zeros + 1;
         }
         let z = Basis::from_row_major(rows, 3, data);
-        let runs = nonzero_runs(z.data(), rows, 3);
-        assert_eq!(runs, vec![(0, 50), (50 + RUN_GAP + 30, rows)]);
+        let runs = z.nonzero_runs();
+        assert_eq!(runs, vec![(0, 50), (50 + crate::basis::RUN_GAP + 30, rows)]);
         // The same fit as the basis without them, for data that is anything on the zero rows.
         let p_true = Mat::from_fn(3, 2, |k, a| [0.5, -1.25, 2.0][k] + a as f64);
         let dz = Mat::from_fn(rows, 2, |i, a| {

@@ -324,7 +324,19 @@ pub fn choose_control_points(
         let fitter = Fitter::new(&basis, weights.as_deref())?;
         let p = fitter.fit(d);
         // B read in place (row-major): a column-major copy of it cost as much as the product.
-        let r = d - faer::MatRef::from_row_major_slice(basis.data(), n, basis.cols()) * &p;
+        let bm = faer::MatRef::from_row_major_slice(basis.data(), n, basis.cols());
+        let mut r = d.clone();
+        // A fixed vertex's row of B is zero: its residual is its data.
+        for (s, e) in basis.nonzero_runs() {
+            faer::linalg::matmul::matmul(
+                r.as_mut().subrows_mut(s, e - s),
+                faer::Accum::Add,
+                bm.subrows(s, e - s),
+                &p,
+                -1.0,
+                faer::get_global_parallelism(),
+            );
+        }
         let mut res = vec![0.0f64; n];
         let mut total = 0.0;
         for j in 0..r.ncols() {
