@@ -69,6 +69,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         if name.contains("lattice") {
             assert_eq!(rep.mode, Mode::Lattice, "{name} is a lattice-mode vector");
         }
+        if name == "expr_motion_targets" {
+            let (m, _) = fxz::decode::parse(&bytes, &fxz::Limits::default())?;
+            let s = fxz::format::container::read_all(&bytes, &fxz::Limits::default())?;
+            let parm = s.iter().find(|x| &x.tag == b"PARM").expect("PARM");
+            assert!(parm.payload[8] > 0, "{name}: PARM's temporal predictor");
+            assert!(m.residual.is_some(), "{name} has a residual");
+        }
         // Drop the metadata (it names the encoder version) so vectors stay byte-stable.
         let bytes = strip_meta(&bytes)?;
         std::fs::write(dir.join(format!("{name}.fxz")), &bytes)?;
@@ -356,6 +363,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }),
         "integer_range",
         "beyond 2^64",
+    )?;
+    put(
+        "invalid_parm_predictor",
+        edit(&|r| payload(r, b"PARM", &|p| p[8] = 3)),
+        "invalid_value",
+        "predictor 3 is not valid in Expressions mode",
+    )?;
+    put(
+        "invalid_resi_predictor",
+        edit(&|r| payload(r, b"RESI", &|p| p[8] = 4)),
+        "invalid_value",
+        "unknown residual predictor 4 in Expressions mode",
     )?;
     put(
         "invalid_rest_order",
@@ -823,7 +842,46 @@ fn extra_cases() -> Vec<(&'static str, fxz::io::Animation, EncodeOptions)> {
         max_error: Some(1e-4),
         ..Default::default()
     };
+    // Targets that are frames of one motion (three.js Horse's gallop poses): each is coded
+    // relative to the one before (PARM and RESI's temporal predictors in expressions mode).
+    let cache = fxz::synth::mini(true);
+    let motion = match &cache.content {
+        Content::Frames { frames, .. } => {
+            let deltas: Vec<Vec<[f32; 3]>> = frames
+                .iter()
+                .map(|f| {
+                    f.iter()
+                        .zip(&cache.rest)
+                        .map(|(p, r)| std::array::from_fn(|a| (f64::from(p[a]) - r[a]) as f32))
+                        .collect()
+                })
+                .collect();
+            let k = deltas.len();
+            fxz::io::Animation {
+                content: Content::Targets {
+                    names: (0..k).map(|j| format!("pose_{j}")).collect(),
+                    deltas,
+                    times: (0..k).map(|f| f as f64 * 0.1).collect(),
+                    weights: (0..k)
+                        .map(|f| (0..k).map(|j| if j == f { 1.0 } else { 0.0 }).collect())
+                        .collect(),
+                    interpolation: Interpolation::Linear,
+                    clips: Vec::new(),
+                },
+                ..cache.clone()
+            }
+        }
+        Content::Targets { .. } => unreachable!("a cache"),
+    };
+    let poses = EncodeOptions {
+        control_points: Some(4),
+        mode: Some(Mode::Expressions),
+        basis: BasisKind::Implicit,
+        max_error: Some(0.002),
+        ..Default::default()
+    };
     vec![
+        ("expr_motion_targets", motion, poses),
         ("frames_lattice", lattice, lossless),
         ("frames_thin_triangle", d, thin),
         ("expr_seams_step_explicit", a, seams),

@@ -85,6 +85,7 @@ fn vectors() -> Vec<(String, Vec<u8>)> {
         "frames_implicit",
         "frames_stored_residual",
         "frames_lattice",
+        "expr_motion_targets",
     ] {
         v.push((
             name.to_string(),

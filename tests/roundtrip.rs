@@ -652,3 +652,49 @@ fn a_reordered_file_drops_the_map_and_names_each_decoded_vertex_source() {
     let exact = fxz::encode::measure_decoded_through(&a, &re, a.diagonal(), &truth).unwrap();
     assert!((exact.max - t).abs() <= 1e-12 * t.max(1.0));
 }
+
+/// Targets that are frames of one motion (as three.js Horse's gallop poses) have their
+/// parameters coded relative to the previous target (PARM's temporal predictors in
+/// expressions mode, spec §4.6), and decode within the budget.
+#[test]
+fn targets_that_are_frames_of_one_motion_use_the_temporal_predictors() {
+    use fxz::io::Content;
+    let cache = fxz::synth::face();
+    let k = 12;
+    let deltas: Vec<Vec<[f32; 3]>> = (0..k)
+        .map(|f| {
+            let p = cache.frame_positions(f * 7);
+            p.chunks_exact(3)
+                .zip(&cache.rest)
+                .map(|(p, r)| std::array::from_fn(|a| (p[a] - r[a]) as f32))
+                .collect()
+        })
+        .collect();
+    let a = fxz::io::Animation {
+        content: Content::Targets {
+            names: (0..k).map(|j| format!("pose_{j}")).collect(),
+            deltas,
+            times: (0..k).map(|f| f as f64 / 30.0).collect(),
+            weights: (0..k)
+                .map(|f| (0..k).map(|j| if j == f { 1.0 } else { 0.0 }).collect())
+                .collect(),
+            interpolation: fxz::io::Interpolation::Linear,
+            clips: Vec::new(),
+        },
+        ..cache
+    };
+    let budget = 2e-4 * a.diagonal();
+    let opts = EncodeOptions {
+        max_error: Some(budget),
+        ..Default::default()
+    };
+    let (bytes, _) = encode(&a, &opts, |_| {}).unwrap();
+    let secs = fxz::format::container::read_all(&bytes, &fxz::Limits::default()).unwrap();
+    let byte = |tag: &[u8; 4]| secs.iter().find(|s| &s.tag == tag).unwrap().payload[8];
+    assert!(byte(b"PARM") > 0, "PARM's predictor");
+    // RESI's temporal predictors win where the residual is correlated from pose to pose
+    // (`expr_motion_targets.fxz` uses predictor 2); here any of the four may.
+    assert!(byte(b"RESI") <= 3, "RESI's predictor");
+    let d = Decoder::new(&bytes).unwrap();
+    assert!(common::true_max_error(&a, &d) <= budget);
+}

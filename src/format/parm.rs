@@ -34,7 +34,16 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
     // better with the previous frame. Context: faces' targets are local (a control point's
     // value is as large as its neighbour's: ICT-FaceKit 10.9 → 8.9 kB at 0.1 %), whole-body
     // poses and caches are not (three.js Horse 3.2 kB against 3.5 kB with the other).
+    // Expressions mode: the temporal predictors too where the targets differ less from the
+    // previous target than from zero (frames of one motion as targets: three.js Horse at
+    // 0.03 % 7.4 → 5.9 kB), not for a face's blendshapes.
+    let (mut plain, mut delta) = (0u128, 0u128);
+    for i in per..q.len() {
+        plain += u128::from(q[i].unsigned_abs());
+        delta += u128::from(q[i].abs_diff(q[i - per]));
+    }
     let orders: &[u8] = match model.mode {
+        Mode::Expressions if delta < plain => &[0, 1, 2],
         Mode::Expressions => &[0],
         Mode::Frames | Mode::Lattice => &[1, 2],
     };
@@ -72,7 +81,7 @@ pub(super) fn read(
     }
     let predictor = r.u8()?;
     match (mode, predictor) {
-        (Mode::Expressions, 0) | (Mode::Frames, 1 | 2) => {}
+        (Mode::Expressions, 0..=2) | (Mode::Frames, 1 | 2) => {}
         _ => {
             return Err(r.error(format!(
                 "predictor {predictor} is not valid in {mode:?} mode"

@@ -13,7 +13,8 @@ pub(super) fn write(model: &FileModel, r: &Quantised, order: &[u32]) -> SectionO
     let n = model.welded_count();
     let frames = model.mode == Mode::Frames;
     let stream = |predictor: u8| {
-        let mut rc = ResidualCoder::new(n, &model.triangles, order, predictor);
+        let temporal = frames || predictor >= 2;
+        let mut rc = ResidualCoder::new(n, &model.triangles, order, predictor & 1);
         let mut enc = entropy::Encoder::new();
         for c in 0..model.columns() {
             let col = &r.q[c * n * 3..(c + 1) * n * 3];
@@ -21,7 +22,7 @@ pub(super) fn write(model: &FileModel, r: &Quantised, order: &[u32]) -> SectionO
                 let (pred, g) = rc.predict(v as usize);
                 for a in 0..3 {
                     let i = 3 * v as usize + a;
-                    let base = if frames && c > 0 {
+                    let base = if temporal && c > 0 {
                         r.q[(c - 1) * n * 3 + i]
                     } else {
                         0
@@ -38,16 +39,33 @@ pub(super) fn write(model: &FileModel, r: &Quantised, order: &[u32]) -> SectionO
     };
     // Both coded, the smaller kept: a third smaller with spatial prediction on ICT-FaceKit
     // and facecap, 10 % larger on three.js Horse's targets.
-    let (none, spatial) = (stream(0), stream(1));
+    // Targets that are frames of one motion (three.js Horse: 15 gallop poses) differ less
+    // from the previous target than from zero; a face's blendshapes do not, and their streams
+    // (ICT-FaceKit: 4.4 M values) are only coded relative to the previous column when its
+    // differences are the smaller in sum.
+    let per = 3 * n;
+    let (mut plain, mut delta) = (0u128, 0u128);
+    for c in 1..model.columns() {
+        for i in 0..per {
+            let (x, y) = (r.q[c * per + i], r.q[(c - 1) * per + i]);
+            plain += u128::from(x.unsigned_abs());
+            delta += u128::from(x.abs_diff(y));
+        }
+    }
+    let predictors: &[u8] = if frames || delta >= plain {
+        &[0, 1]
+    } else {
+        &[0, 1, 2, 3]
+    };
+    let (predictor, stream) = predictors
+        .iter()
+        .map(|&p| (p, stream(p)))
+        .min_by_key(|(_, s)| s.len())
+        .expect("a predictor");
     let mut o = Vec::new();
     o.extend_from_slice(&r.step.to_le_bytes());
-    if spatial.len() < none.len() {
-        o.push(1);
-        o.extend_from_slice(&spatial);
-    } else {
-        o.push(0);
-        o.extend_from_slice(&none);
-    }
+    o.push(predictor);
+    o.extend_from_slice(&stream);
     sec(*b"RESI", true, o, Compression::None)
 }
 
@@ -100,17 +118,19 @@ pub(super) fn read_columns(
         return Err(r.error("residual step must be positive"));
     }
     let predictor = r.u8()?;
-    if predictor > 1 {
-        return Err(r.error(format!("unknown residual predictor {predictor}")));
+    if predictor > if mode == Mode::Frames { 1 } else { 3 } {
+        return Err(r.error(format!(
+            "unknown residual predictor {predictor} in {mode:?} mode"
+        )));
     }
     check_symbols(&r, count as u64, r.remaining(), "residual values")?;
     let base = r.offset();
     let mut d = entropy::Decoder::new(r.bytes(r.remaining())?, base)?;
-    let mut rc = ResidualCoder::new(n, triangles, order, predictor);
-    // This column and, in frames mode, the one before (each is coded relative to it);
-    // `order` is a permutation of the vertices, so every entry of `col` is written in each
-    // column.
-    let frames = mode == Mode::Frames;
+    let mut rc = ResidualCoder::new(n, triangles, order, predictor & 1);
+    // This column and, in frames mode or with a temporal predictor, the one before (each is
+    // coded relative to it); `order` is a permutation of the vertices, so every entry of
+    // `col` is written in each column.
+    let frames = mode == Mode::Frames || predictor >= 2;
     let (mut col, mut prev) = (
         vec![0i64; 3 * n],
         vec![0i64; if frames { 3 * n } else { 0 }],
