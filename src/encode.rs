@@ -1751,10 +1751,16 @@ impl Ctx<'_> {
                 || self.anim.source.clone(),
                 |f| f.to_string_lossy().into_owned(),
             );
+        // The budget to four significant digits: informational, and the 17 of a binary64
+        // were a tenth of the smallest files' metadata.
+        let max_error = self.opts.max_error.map(|e| {
+            let scale = 10f64.powi(3 - e.abs().log10().floor() as i32);
+            (e * scale).round() / scale
+        });
         let meta = serde_json::json!({
             "encoder": concat!("fxz ", env!("CARGO_PKG_VERSION")),
             "source": source,
-            "max_error": self.opts.max_error,
+            "max_error": max_error,
         })
         .to_string();
         FileModel {
@@ -1931,6 +1937,14 @@ mod tests {
         let v: serde_json::Value = serde_json::from_str(&meta).unwrap();
         assert_eq!(v["source"], "take_07.glb", "{meta}");
         assert!(!meta.contains("private"), "{meta}");
+        // The budget to four significant digits.
+        let opts = EncodeOptions {
+            max_error: Some(0.012416260420329924),
+            ..Default::default()
+        };
+        let (bytes, _) = encode(&a, &opts, |_| {}).unwrap();
+        let meta = Decoder::new(&bytes).unwrap().info().meta.clone().unwrap();
+        assert!(meta.contains(r#""max_error":0.01242"#), "{meta}");
     }
 
     /// Times as an exporter that adds an f32 step writes them (Khronos AnimatedMorphSphere).
