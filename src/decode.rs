@@ -466,17 +466,10 @@ impl Decoder {
         let (model, info) = parse(bytes, &limits)?;
         let rest = rest_positions(&model);
         if let Some(l) = &model.lattice {
-            let targets = lattice_displacements(l, &rest);
-            return Ok(Decoder {
-                model,
-                info,
-                rest,
-                limits,
-                basis: std::sync::OnceLock::new(),
-                targets,
-                residual_source: None,
-                full_model: std::sync::OnceLock::new(),
-            });
+            let frames = lattice_displacements(l, &rest);
+            return Ok(Decoder::with_targets(
+                model, info, rest, limits, frames, None,
+            ));
         }
         #[cfg(feature = "solver")]
         if model.mode == Mode::Expressions && model.basis_kind == BasisKind::Implicit {
@@ -541,8 +534,8 @@ impl Decoder {
         Self::assemble(model, info, rest, basis?, *limits).map(Some)
     }
 
-    /// An expressions-mode decoder over targets already reconstructed.
-    #[cfg(feature = "solver")]
+    /// A decoder over displacements already reconstructed (expressions mode's targets,
+    /// lattice mode's frames), with no basis built.
     fn with_targets(
         model: FileModel,
         info: Info,

@@ -10,26 +10,6 @@ use fxz::encode::{EncodeOptions, encode};
 use fxz::format::Mode;
 use fxz::io::{Animation, Content};
 
-/// The synthetic face's weight animation as a cache, every frame quantised to 8 bits over
-/// its own bounding box.
-fn md2_like_face() -> Animation {
-    let a = fxz::synth::face();
-    let frames: Vec<Vec<[f32; 3]>> = (0..a.frame_count())
-        .map(|f| {
-            a.frame_positions(f)
-                .chunks_exact(3)
-                .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32])
-                .collect()
-        })
-        .collect();
-    let times = (0..frames.len()).map(|f| f as f64 / 30.0).collect();
-    let cache = Animation {
-        content: Content::Frames { times, frames },
-        ..a
-    };
-    fxz::synth::per_frame_quantised(&cache, 255)
-}
-
 fn source_frames(a: &Animation) -> &[Vec<[f32; 3]>] {
     match &a.content {
         Content::Frames { frames, .. } => frames,
@@ -39,7 +19,7 @@ fn source_frames(a: &Animation) -> &[Vec<[f32; 3]>] {
 
 #[test]
 fn a_cache_quantised_frame_by_frame_is_written_in_lattice_mode_and_decodes_to_its_source() {
-    let a = md2_like_face();
+    let a = common::md2_like_face();
     let diag = a.diagonal();
     let budget = 1e-4 * diag;
     let opts = EncodeOptions {
@@ -95,7 +75,7 @@ fn float_caches_and_targets_are_not_taken_for_lattices() {
 
 #[test]
 fn a_lattice_file_reads_back_the_integers_it_was_written_with() {
-    let a = md2_like_face();
+    let a = common::md2_like_face();
     let opts = EncodeOptions {
         max_error: Some(1e-4 * a.diagonal()),
         ..Default::default()

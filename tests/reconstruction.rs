@@ -3,6 +3,8 @@
 //! every other, and those floats are spec §6's `rest + B·P + R` evaluated here independently
 //! from the stored integers.
 
+mod common;
+
 use fxz::Decoder;
 use fxz::encode::{BasisKind, EncodeOptions, Mode, encode};
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -63,20 +65,7 @@ fn files() -> Vec<(String, Vec<u8>)> {
         }
     }
     // The face's frames quantised to 8 bits per frame (MD2): lattice mode at a fine budget.
-    let frames: Vec<Vec<[f32; 3]>> = (0..a.frame_count())
-        .map(|f| {
-            a.frame_positions(f)
-                .chunks_exact(3)
-                .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32])
-                .collect()
-        })
-        .collect();
-    let times = (0..frames.len()).map(|f| f as f64 / 30.0).collect();
-    let cache = fxz::io::Animation {
-        content: fxz::io::Content::Frames { times, frames },
-        ..a
-    };
-    let cache = fxz::synth::per_frame_quantised(&cache, 255);
+    let cache = common::md2_like_face();
     let opts = EncodeOptions {
         max_error: Some(1e-4 * diag),
         ..Default::default()

@@ -402,21 +402,7 @@ impl FileModel {
                     )?;
                 }
             }
-            let tail = read_tail(&find, fc, tc, &times)?;
-            let mut model = FileModel {
-                mode: h.mode,
-                basis_kind: h.basis_kind,
-                mass: h.mass,
-                interpolation: h.interpolation,
-                vertex_count: h.vertex_count,
-                ks: h.ks,
-                kb: h.kb,
-                diagonal: h.diagonal,
-                metres_per_unit: h.metres_per_unit,
-                origin: mesh.origin,
-                positions: Quantised { step: mesh.step, q },
-                triangles: mesh.triangles,
-                map: mesh.map,
+            let body = Body {
                 handles: Vec::new(),
                 fixed: Vec::new(),
                 basis: None,
@@ -424,18 +410,13 @@ impl FileModel {
                     step: 1.0,
                     q: Vec::new(),
                 },
-                target_count: h.target_count,
-                frame_count: h.frame_count,
-                times,
                 weights: None,
                 residual: None,
-                names: tail.0,
-                meta: tail.2,
-                clips: tail.1,
                 lattice: Some(l),
+                text: read_tail(&find, fc, tc, &times)?,
+                times,
             };
-            model.renumber_except_residual(&new_of_old);
-            return Ok((model, None));
+            return Ok((assemble(&h, mesh, q, body, &new_of_old), None));
         }
         let (handles, fixed) = ctrl::read(need(b"CTRL")?, n, m, h.fixed_count)?;
         let basis = match (h.basis_kind, find(b"BASS")) {
@@ -493,38 +474,74 @@ impl FileModel {
         if let Some(b) = &basis {
             bounded("BASS", &b.q, b.step, 0.0)?;
         }
-        let (names, clips, meta) = read_tail(&find, fc, tc, &times)?;
-        let mut model = FileModel {
-            mode: h.mode,
-            basis_kind: h.basis_kind,
-            mass: h.mass,
-            interpolation: h.interpolation,
-            vertex_count: h.vertex_count,
-            ks: h.ks,
-            kb: h.kb,
-            diagonal: h.diagonal,
-            metres_per_unit: h.metres_per_unit,
-            origin: mesh.origin,
-            positions: Quantised { step: mesh.step, q },
-            triangles: mesh.triangles,
-            map: mesh.map,
+        let body = Body {
             handles,
             fixed,
             basis,
             params,
-            target_count: h.target_count,
-            frame_count: h.frame_count,
-            times,
             weights,
             residual,
-            names,
-            meta,
-            clips,
             lattice: None,
+            text: read_tail(&find, fc, tc, &times)?,
+            times,
         };
-        model.renumber_except_residual(&new_of_old);
-        Ok((model, pending))
+        Ok((assemble(&h, mesh, q, body, &new_of_old), pending))
     }
+}
+
+/// What a mode's sections carry besides `HEAD`, `MESH` and `REST`.
+struct Body {
+    handles: Vec<u32>,
+    fixed: Vec<u32>,
+    basis: Option<Quantised>,
+    params: Quantised,
+    times: Times,
+    weights: Option<Quantised>,
+    residual: Option<Quantised>,
+    lattice: Option<Lattices>,
+    text: Tail,
+}
+
+/// The model of a parsed file, renumbered as [`FileModel::from_sections`] says (`q` the rest
+/// integers in the file's numbering).
+fn assemble(
+    h: &head::Head,
+    mesh: mesh::Mesh,
+    q: Vec<i64>,
+    b: Body,
+    new_of_old: &[u32],
+) -> FileModel {
+    let (names, clips, meta) = b.text;
+    let mut model = FileModel {
+        mode: h.mode,
+        basis_kind: h.basis_kind,
+        mass: h.mass,
+        interpolation: h.interpolation,
+        vertex_count: h.vertex_count,
+        ks: h.ks,
+        kb: h.kb,
+        diagonal: h.diagonal,
+        metres_per_unit: h.metres_per_unit,
+        origin: mesh.origin,
+        positions: Quantised { step: mesh.step, q },
+        triangles: mesh.triangles,
+        map: mesh.map,
+        handles: b.handles,
+        fixed: b.fixed,
+        basis: b.basis,
+        params: b.params,
+        target_count: h.target_count,
+        frame_count: h.frame_count,
+        times: b.times,
+        weights: b.weights,
+        residual: b.residual,
+        names,
+        meta,
+        clips,
+        lattice: b.lattice,
+    };
+    model.renumber_except_residual(new_of_old);
+    model
 }
 
 /// What every mode's reader ends with: the optional text sections (names, clips, metadata)

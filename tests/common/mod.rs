@@ -95,3 +95,24 @@ pub fn scrambled_face() -> fxz::io::Animation {
     let order: Vec<u32> = (0..n).map(|i| (i * k % n) as u32).collect();
     face.reordered(&order)
 }
+
+/// The synthetic face's weight animation as a vertex cache (30 fps), every frame quantised
+/// to 8 bits over its own bounding box as MD2 stores it: what lattice mode (spec §4.12)
+/// reproduces exactly.
+pub fn md2_like_face() -> fxz::io::Animation {
+    let a = fxz::synth::face();
+    let frames: Vec<Vec<[f32; 3]>> = (0..a.frame_count())
+        .map(|f| {
+            a.frame_positions(f)
+                .chunks_exact(3)
+                .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32])
+                .collect()
+        })
+        .collect();
+    let times = (0..frames.len()).map(|f| f as f64 / 30.0).collect();
+    let cache = fxz::io::Animation {
+        content: fxz::io::Content::Frames { times, frames },
+        ..a
+    };
+    fxz::synth::per_frame_quantised(&cache, 255)
+}
