@@ -107,7 +107,7 @@ impl Default for EncodeOptions {
 /// One candidate the encoder tried.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Trial {
-    /// Control points.
+    /// Control points (0: the lattice-mode file, spec §4.12).
     pub control_points: usize,
     /// File size, bytes; `None` when the search stopped this count before measuring an
     /// attempt whose file was already no smaller than the best one (a finer step only adds

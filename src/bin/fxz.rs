@@ -842,6 +842,10 @@ fn print_report(r: &EncodeReport, input_bytes: u64, out: &Path) {
     if r.trials.len() > 1 {
         for t in &r.trials {
             match (t.bytes, t.max_error) {
+                // The lattice-mode file (no control points, spec §4.12).
+                (Some(b), Some(e)) if t.control_points == 0 => {
+                    say!("tried      lattice: {:>9} bytes, max error {:.4e}", b, e)
+                }
                 (Some(b), Some(e)) => say!(
                     "tried      m = {:>4}: {:>9} bytes, max error {:.4e}",
                     t.control_points,
