@@ -36,7 +36,7 @@ class Decoder:
     frame_count = property(lambda self: self._d.frame_count, doc="Keys of the track.")
     target_count = property(lambda self: self._d.target_count, doc="Morph targets.")
     triangle_count = property(lambda self: self._d.triangle_count, doc="Triangles.")
-    mode = property(lambda self: self._d.mode, doc='"expressions" or "frames".')
+    mode = property(lambda self: self._d.mode, doc='"expressions", "frames" or "lattice".')
     interpolation = property(lambda self: self._d.interpolation, doc='"linear" or "step".')
     target_names = property(lambda self: self._d.target_names, doc="Target names.")
     clips = property(lambda self: self._d.clips, doc="Named clips: (name, start, end).")

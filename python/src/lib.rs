@@ -128,12 +128,13 @@ impl Decoder {
         self.inner.info().triangle_count
     }
 
-    /// "expressions" or "frames".
+    /// "expressions", "frames" or "lattice" (a cache stored on its frames' own lattices).
     #[getter]
     fn mode(&self) -> &'static str {
         match self.inner.info().mode {
             fxz::format::Mode::Expressions => "expressions",
             fxz::format::Mode::Frames => "frames",
+            fxz::format::Mode::Lattice => "lattice",
         }
     }
 
