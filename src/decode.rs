@@ -171,13 +171,7 @@ pub fn read_info(bytes: &[u8], limits: &Limits) -> Result<Info> {
 
 /// Dequantised rest positions (welded × 3).
 pub fn rest_positions(model: &FileModel) -> Vec<f64> {
-    let s = model.positions.step;
-    model
-        .positions
-        .q
-        .chunks_exact(3)
-        .flat_map(|q| (0..3).map(move |a| model.origin[a] + dequantize(q[a], s)))
-        .collect()
+    model.rest_dequantised()
 }
 
 /// Builds the decoder's basis for a model (spec §5).

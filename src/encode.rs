@@ -252,14 +252,8 @@ pub fn encode(
         return Ok(best);
     };
     progress("every frame lies on a lattice of its own: the lattice-mode file");
-    let model = {
-        let (_, entries) = container::read_table(&best.0, &Limits::default())?;
-        let sections = entries
-            .iter()
-            .map(|e| container::load(&best.0, e))
-            .collect::<Result<Vec<_>>>()?;
-        FileModel::from_sections_as_numbered(&sections, &Limits::default())?
-    };
+    let sections = container::read_all(&best.0, &Limits::default())?;
+    let model = FileModel::from_sections_as_numbered(&sections, &Limits::default())?;
     let (bytes, report) = best;
     let lm = crate::lattice::lattice_model(
         &model,
@@ -272,22 +266,18 @@ pub fn encode(
         return Ok((bytes, report));
     }
     let dec = Decoder::new(&lattice)?;
-    let gather = report.source_vertex.as_ref().map(|s| {
-        let mut g = vec![0u32; s.len()];
-        for (o, &r) in s.iter().enumerate() {
-            g[r as usize] = o as u32;
+    let diag = report.error.diagonal;
+    let error = match &report.source_vertex {
+        // Source vertex r is decoded vertex o where `source_vertex[o] = r`.
+        Some(s) => {
+            let mut map = vec![0u32; s.len()];
+            for (o, &r) in s.iter().enumerate() {
+                map[r as usize] = o as u32;
+            }
+            measure_decoded_through(anim, &dec, diag, &map)?
         }
-        g
-    });
-    let error = measure_against(
-        anim,
-        None,
-        &dec,
-        report.error.diagonal,
-        ErrorAccumulator::new,
-        1,
-        gather.as_deref(),
-    )?;
+        None => measure_decoded(anim, &dec, diag)?,
+    };
     if error.max > budget {
         return Ok((bytes, report));
     }

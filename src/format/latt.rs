@@ -6,8 +6,8 @@
 //! and coded with RESI's models (§4.8). Only binary64 subtraction, multiplication, division
 //! and floor enter the prediction, so every decoder computes the same integers.
 
-use super::resi::ResidualCoder;
-use super::{FileModel, check_symbols, sec};
+use super::resi::{ResidualCoder, code_columns, smallest};
+use super::{FileModel, bounded_by, check_symbols, sec};
 use crate::entropy;
 use crate::error::Result;
 use crate::format::FormatErrorKind as K;
@@ -42,35 +42,25 @@ pub fn lattice_base(x: f64, o: f32, s: f32) -> Option<i64> {
 
 pub(super) fn write(model: &FileModel, l: &Lattices, order: &[u32], rest: &[f64]) -> SectionOut {
     let n = model.welded_count();
+    let per = 3 * n;
     let frames = l.origin.len();
+    let base = |f: usize, i: usize| {
+        let a = i % 3;
+        let prev = match f {
+            0 => rest[i],
+            _ => lattice_point(l.origin[f - 1][a], l.step[f - 1][a], l.k[(f - 1) * per + i]),
+        };
+        // The encoder keeps its integers within what the reader accepts.
+        lattice_base(prev, l.origin[f][a], l.step[f][a]).unwrap_or(0)
+    };
     let stream = |predictor: u8| {
-        let mut rc = ResidualCoder::new(n, &model.triangles, order, predictor);
-        let mut enc = entropy::Encoder::new();
-        for f in 0..frames {
-            for &v in order {
-                let (pred, g) = rc.predict(v as usize);
-                for a in 0..3 {
-                    let i = 3 * v as usize + a;
-                    let prev = if f == 0 {
-                        rest[i]
-                    } else {
-                        lattice_point(
-                            l.origin[f - 1][a],
-                            l.step[f - 1][a],
-                            l.k[(f - 1) * n * 3 + i],
-                        )
-                    };
-                    // The encoder keeps its integers within what the reader accepts.
-                    let base = lattice_base(prev, l.origin[f][a], l.step[f][a]).unwrap_or(0);
-                    let y = l.k[f * n * 3 + i] - base;
-                    let ctx = rc.context(v as usize, a, g[a]);
-                    enc.int(&mut rc.models[ctx], y - pred[a]);
-                    rc.record(i, y - pred[a], y);
-                }
-            }
-            rc.next_column();
-        }
-        enc.finish()
+        code_columns(
+            (n, &model.triangles, order),
+            predictor,
+            frames,
+            base,
+            |f, i| l.k[f * per + i],
+        )
     };
     let mut o = Vec::with_capacity(24 * frames + 1);
     for f in 0..frames {
@@ -80,14 +70,9 @@ pub(super) fn write(model: &FileModel, l: &Lattices, order: &[u32], rest: &[f64]
         }
     }
     // As RESI: both predictors coded, the smaller kept.
-    let (none, spatial) = (stream(0), stream(1));
-    if spatial.len() < none.len() {
-        o.push(1);
-        o.extend_from_slice(&spatial);
-    } else {
-        o.push(0);
-        o.extend_from_slice(&none);
-    }
+    let (predictor, stream) = smallest(&[0, 1], stream);
+    o.push(predictor);
+    o.extend_from_slice(&stream);
     // The lattices' floats are most of the section's raw bytes that the range coder does not
     // touch; zstd is kept only where it pays (the container stores whichever is smaller).
     sec(*b"LATT", true, o, Compression::Zstd)
@@ -167,6 +152,17 @@ pub(super) fn read(
             }
         }
         rc.next_column();
+        // Every dequantised value within 2^64 (spec §1).
+        for a in 0..3 {
+            let largest = col
+                .iter()
+                .skip(a)
+                .step_by(3)
+                .map(|x| x.unsigned_abs())
+                .max();
+            let (o, s) = (f64::from(origin[f][a]), f64::from(step[f][a]));
+            bounded_by("LATT", largest.unwrap_or(0), s, o)?;
+        }
         k.extend_from_slice(&col);
     }
     d.end()?;

@@ -192,12 +192,7 @@ impl FileModel {
 
     /// Dequantised rest positions (welded × 3): `o_a + q · s` in binary64 (spec §1).
     pub fn rest_dequantised(&self) -> Vec<f64> {
-        let s = self.positions.step;
-        self.positions
-            .q
-            .chunks_exact(3)
-            .flat_map(|q| (0..3).map(move |a| self.origin[a] + crate::quant::dequantize(q[a], s)))
-            .collect()
+        rest_values(self.origin, self.positions.step, &self.positions.q)
     }
 
     /// Welded vertex count.
@@ -371,12 +366,7 @@ impl FileModel {
         }
         if lattice_mode {
             let (times, _) = trak::read(need(b"TRAK")?, h.mode, fc, tc)?;
-            let rest: Vec<f64> = q
-                .chunks_exact(3)
-                .flat_map(|r| {
-                    (0..3).map(move |a| mesh.origin[a] + crate::quant::dequantize(r[a], mesh.step))
-                })
-                .collect();
+            let rest = rest_values(mesh.origin, mesh.step, &q);
             let l = latt::read(
                 need(b"LATT")?,
                 fc,
@@ -385,23 +375,6 @@ impl FileModel {
                 &rest,
                 &new_of_old,
             )?;
-            for (f, (o, s)) in l.origin.iter().zip(&l.step).enumerate() {
-                let col = &l.k[f * n * 3..(f + 1) * n * 3];
-                for a in 0..3 {
-                    let largest = col
-                        .iter()
-                        .skip(a)
-                        .step_by(3)
-                        .map(|x| x.unsigned_abs())
-                        .max();
-                    bounded_by(
-                        "LATT",
-                        largest.unwrap_or(0),
-                        f64::from(s[a]),
-                        f64::from(o[a]),
-                    )?;
-                }
-            }
             let body = Body {
                 handles: Vec::new(),
                 fixed: Vec::new(),
@@ -487,6 +460,25 @@ impl FileModel {
         };
         Ok((assemble(&h, mesh, q, body, &new_of_old), pending))
     }
+}
+
+/// Rest positions `o_a + q · s` (binary64, spec §1) of rest integers `q` (welded × 3).
+fn rest_values(origin: [f64; 3], step: f64, q: &[i64]) -> Vec<f64> {
+    q.chunks_exact(3)
+        .flat_map(|r| (0..3).map(move |a| origin[a] + crate::quant::dequantize(r[a], step)))
+        .collect()
+}
+
+/// Whether columns of `per` integers (`q` holds them back to back) differ less from the
+/// column before than from zero, in sum: then a temporal predictor is worth coding (the
+/// reference encoder's test for expressions mode's, spec §4.6 and §4.8).
+fn closer_to_previous(q: &[i64], per: usize) -> bool {
+    let (mut plain, mut delta) = (0u128, 0u128);
+    for i in per..q.len() {
+        plain += u128::from(q[i].unsigned_abs());
+        delta += u128::from(q[i].abs_diff(q[i - per]));
+    }
+    delta < plain
 }
 
 /// What a mode's sections carry besides `HEAD`, `MESH` and `REST`.

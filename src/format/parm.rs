@@ -2,7 +2,7 @@
 //! with a temporal predictor in frames mode and a spatial one (the nearest earlier control
 //! point on the rest grid) in both modes.
 
-use super::{FileModel, Mode, Quantised, check_symbols, sec};
+use super::{FileModel, Mode, Quantised, check_symbols, closer_to_previous, sec};
 use crate::entropy;
 use crate::error::Result;
 use crate::format::FormatErrorKind as K;
@@ -37,13 +37,8 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
     // Expressions mode: the temporal predictors too where the targets differ less from the
     // previous target than from zero (frames of one motion as targets: three.js Horse at
     // 0.03 % 7.4 → 5.9 kB), not for a face's blendshapes.
-    let (mut plain, mut delta) = (0u128, 0u128);
-    for i in per..q.len() {
-        plain += u128::from(q[i].unsigned_abs());
-        delta += u128::from(q[i].abs_diff(q[i - per]));
-    }
     let orders: &[u8] = match model.mode {
-        Mode::Expressions if delta < plain => &[0, 1, 2],
+        Mode::Expressions if closer_to_previous(q, per) => &[0, 1, 2],
         Mode::Expressions => &[0],
         Mode::Frames | Mode::Lattice => &[1, 2],
     };

@@ -2,7 +2,7 @@
 //! traversal order, each predicted from its decoded neighbours (predictor 1) and coded in
 //! contexts of their activity; in frames mode relative to the previous column.
 
-use super::{FileModel, Mode, Quantised, check_symbols, neighbour_lists, sec};
+use super::{FileModel, Mode, Quantised, check_symbols, closer_to_previous, neighbour_lists, sec};
 use crate::entropy;
 use crate::error::Result;
 use crate::format::FormatErrorKind as K;
@@ -11,62 +11,79 @@ use crate::quant::Reader;
 
 pub(super) fn write(model: &FileModel, r: &Quantised, order: &[u32]) -> SectionOut {
     let n = model.welded_count();
+    let per = 3 * n;
     let frames = model.mode == Mode::Frames;
     let stream = |predictor: u8| {
         let temporal = frames || predictor >= 2;
-        let mut rc = ResidualCoder::new(n, &model.triangles, order, predictor & 1);
-        let mut enc = entropy::Encoder::new();
-        for c in 0..model.columns() {
-            let col = &r.q[c * n * 3..(c + 1) * n * 3];
-            for &v in order {
-                let (pred, g) = rc.predict(v as usize);
-                for a in 0..3 {
-                    let i = 3 * v as usize + a;
-                    let base = if temporal && c > 0 {
-                        r.q[(c - 1) * n * 3 + i]
-                    } else {
-                        0
-                    };
-                    let y = col[i] - base;
-                    let ctx = rc.context(v as usize, a, g[a]);
-                    enc.int(&mut rc.models[ctx], y - pred[a]);
-                    rc.record(i, y - pred[a], y);
+        code_columns(
+            (n, &model.triangles, order),
+            predictor & 1,
+            model.columns(),
+            |c, i| {
+                if temporal && c > 0 {
+                    r.q[(c - 1) * per + i]
+                } else {
+                    0
                 }
-            }
-            rc.next_column();
-        }
-        enc.finish()
+            },
+            |c, i| r.q[c * per + i],
+        )
     };
     // Both coded, the smaller kept: a third smaller with spatial prediction on ICT-FaceKit
-    // and facecap, 10 % larger on three.js Horse's targets.
-    // Targets that are frames of one motion (three.js Horse: 15 gallop poses) differ less
-    // from the previous target than from zero; a face's blendshapes do not, and their streams
-    // (ICT-FaceKit: 4.4 M values) are only coded relative to the previous column when its
-    // differences are the smaller in sum.
-    let per = 3 * n;
-    let (mut plain, mut delta) = (0u128, 0u128);
-    for c in 1..model.columns() {
-        for i in 0..per {
-            let (x, y) = (r.q[c * per + i], r.q[(c - 1) * per + i]);
-            plain += u128::from(x.unsigned_abs());
-            delta += u128::from(x.abs_diff(y));
-        }
-    }
-    let predictors: &[u8] = if frames || delta >= plain {
+    // and facecap, 10 % larger on three.js Horse's targets. Targets that are frames of one
+    // motion (three.js Horse: 15 gallop poses) differ less from the previous target than
+    // from zero; a face's blendshapes do not, and their streams (ICT-FaceKit: 4.4 M values)
+    // are only coded relative to the previous column when that test passes.
+    let predictors: &[u8] = if frames || !closer_to_previous(&r.q, per) {
         &[0, 1]
     } else {
         &[0, 1, 2, 3]
     };
-    let (predictor, stream) = predictors
-        .iter()
-        .map(|&p| (p, stream(p)))
-        .min_by_key(|(_, s)| s.len())
-        .expect("a predictor");
+    let (predictor, stream) = smallest(predictors, stream);
     let mut o = Vec::new();
     o.extend_from_slice(&r.step.to_le_bytes());
     o.push(predictor);
     o.extend_from_slice(&stream);
     sec(*b"RESI", true, o, Compression::None)
+}
+
+/// Codes `cols` columns of `n × 3` integers (n, triangles and traversal order in `mesh`) with
+/// RESI's prediction and models (spec §4.8; LATT's too, §4.12): the value at index
+/// `i = 3·v + a` of column c is `value(c, i)`, coded relative to `base(c, i)` and, with
+/// `spatial` 1, to the neighbours' mean.
+pub(super) fn code_columns(
+    (n, triangles, order): (usize, &[[u32; 3]], &[u32]),
+    spatial: u8,
+    cols: usize,
+    base: impl Fn(usize, usize) -> i64,
+    value: impl Fn(usize, usize) -> i64,
+) -> Vec<u8> {
+    let mut rc = ResidualCoder::new(n, triangles, order, spatial);
+    let mut enc = entropy::Encoder::new();
+    for c in 0..cols {
+        for &v in order {
+            let (pred, g) = rc.predict(v as usize);
+            for a in 0..3 {
+                let i = 3 * v as usize + a;
+                let y = value(c, i) - base(c, i);
+                let ctx = rc.context(v as usize, a, g[a]);
+                enc.int(&mut rc.models[ctx], y - pred[a]);
+                rc.record(i, y - pred[a], y);
+            }
+        }
+        rc.next_column();
+    }
+    enc.finish()
+}
+
+/// The shortest of the streams `stream(p)` over the predictors `predictors`, the first on a
+/// tie, with its predictor.
+pub(super) fn smallest(predictors: &[u8], stream: impl Fn(u8) -> Vec<u8>) -> (u8, Vec<u8>) {
+    predictors
+        .iter()
+        .map(|&p| (p, stream(p)))
+        .min_by_key(|(_, s)| s.len())
+        .expect("at least one predictor")
 }
 
 /// What RESI is decoded against (spec §4.8): the mode, the column count, and the triangles,
