@@ -16,7 +16,7 @@ use faer::linalg::triangular_solve::{
 /// Smallest ratio of the Cholesky factor's diagonal to its largest entry accepted for the
 /// normal equations. Below it `cond(B) ≳ 10⁵`, the Gram matrix squares that, and fewer than
 /// six digits of P would survive: the QR path is taken instead.
-const GRAM_DIAGONAL_RATIO: f64 = 1e-5;
+pub(crate) const GRAM_DIAGONAL_RATIO: f64 = 1e-5;
 
 /// How a [`Fitter`] solves: the Gram factor, or the thin QR.
 enum Factor {
@@ -116,6 +116,15 @@ impl<'b> Fitter<'b> {
             factor,
             sqrt_w,
         })
+    }
+
+    /// `L` with `L Lᵀ = Aᵀ A` when the fit solves the normal equations (`None` on the QR
+    /// path): a caller that grows the basis extends it instead of factorising again.
+    pub(crate) fn gram_factor(&self) -> Option<&Mat<f64>> {
+        match &self.factor {
+            Factor::Gram(l) => Some(l),
+            Factor::Qr(..) => None,
+        }
     }
 
     /// Fits the columns of `d` (n × k): returns P (m × k).

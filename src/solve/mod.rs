@@ -191,7 +191,20 @@ impl BasisSolver {
     /// [`Error::Constraint`] for invalid constraints (see [`Constraints`]),
     /// [`Error::Solver`] if `Q_UU` is not positive definite.
     pub fn basis(&self, surface: &Surface, c: &Constraints) -> Result<Basis> {
-        ConstrainedSolver::with_matrix(surface, self.q.clone(), c)?.basis()
+        self.constrained(surface, c)?.basis()
+    }
+
+    /// The decoder's solver for one constraint set (as [`BasisSolver::basis`] builds it),
+    /// kept for further solves with the same `Q_UU` ([`ConstrainedSolver::green`]).
+    ///
+    /// # Errors
+    /// As [`BasisSolver::basis`] (the factorisation's own at each solve).
+    pub(crate) fn constrained(
+        &self,
+        surface: &Surface,
+        c: &Constraints,
+    ) -> Result<ConstrainedSolver> {
+        ConstrainedSolver::with_matrix(surface, self.q.clone(), c)
     }
 
     /// `B · P` for `cols` parameter columns without forming `B`: each column is one solve
@@ -494,6 +507,56 @@ impl ConstrainedSolver {
         )?;
         let out = out.into_inner().unwrap_or_else(|e| e.into_inner());
         Ok(Basis::from_row_major(n, m, out))
+    }
+
+    /// Green's functions of `Q_UU` at free vertices: column j (of an n × |vertices|
+    /// row-major output) solves `Q_UU x = e_v` for v = `vertices[j]`, divided by its value at
+    /// v (1 there, 0 at every handle and fixed vertex). Together with B's columns they span
+    /// the basis of the handle set grown by `vertices`: that basis' functions satisfy
+    /// `(Q x)_i = 0` on the remaining free vertices, as B's and these do, and the dimensions
+    /// agree. So a greedy selection can fit against a grown set with one solve a new point,
+    /// against the set's size in solves for its basis.
+    ///
+    /// # Errors
+    /// [`Error::Constraint`] for a vertex that is not free; [`Error::Solver`] if `Q_UU` is
+    /// not positive definite.
+    pub(crate) fn green(&self, vertices: &[u32]) -> Result<Vec<f64>> {
+        let (n, k) = (self.q.n, vertices.len());
+        let mut at = Vec::with_capacity(k);
+        for &v in vertices {
+            match self.free.get(v as usize) {
+                Some(&f) if f != u32::MAX => at.push(f as usize),
+                _ => {
+                    return Err(Error::Constraint(format!(
+                        "vertex {v} is not free under this constraint set"
+                    )));
+                }
+            }
+        }
+        let out = Mutex::new(vec![0.0f64; n * k]);
+        self.solve_blocks(
+            k,
+            1,
+            |start, nb, rhs| {
+                for (jc, &f) in at[start..start + nb].iter().enumerate() {
+                    rhs.row_mut(f)[jc] = 1.0;
+                }
+            },
+            |start, nb, rhs| self.write_rows(&out, (k, start, nb), rhs, |_, _| 0.0),
+        )?;
+        let mut out = out.into_inner().unwrap_or_else(|e| e.into_inner());
+        // Q_UU is positive definite, so each function's value at its own vertex is positive.
+        let peak: Vec<f64> = vertices
+            .iter()
+            .enumerate()
+            .map(|(j, &v)| out[v as usize * k + j])
+            .collect();
+        for row in out.chunks_exact_mut(k.max(1)) {
+            for (x, &p) in row.iter_mut().zip(&peak) {
+                *x /= p;
+            }
+        }
+        Ok(out)
     }
 
     /// Columns `start .. start + nb` of a row-major n × `width` output from a solved block:
@@ -878,6 +941,56 @@ mod tests {
         let mut short = vec![0.0; 3 * n];
         let (solved, ()) = solver.add_targets(&p, k, &Slabs::new(&mut short, n), || ());
         assert!(matches!(solved, Err(Error::InvalidArgument(_))));
+        // Green's functions at free vertices: (Q x)_i = 0 on every other free vertex, 1 at
+        // their own, 0 on constrained ones; with B they span the grown set's basis.
+        let extra = [64u32, 300, 555];
+        let g = solver.green(&extra).unwrap();
+        let ne = extra.len();
+        for (j, &v) in extra.iter().enumerate() {
+            assert!((g[v as usize * ne + j] - 1.0).abs() <= 1e-12);
+            for i in 0..n {
+                let (ci, vi) = q.row(i);
+                let r: f64 = ci
+                    .iter()
+                    .zip(vi)
+                    .map(|(&jj, &val)| val * g[jj as usize * ne + j])
+                    .sum();
+                match role[i] {
+                    Role::Free if i == v as usize => assert!(r > 0.0, "{r}"),
+                    Role::Free => assert!(r.abs() <= 1e-9 * scale, "green {j} row {i}: {r}"),
+                    _ => assert_eq!(g[i * ne + j], 0.0),
+                }
+            }
+        }
+        assert!(matches!(solver.green(&[30]), Err(Error::Constraint(_))));
+        assert!(matches!(solver.green(&[0]), Err(Error::Constraint(_))));
+        let bigger = Constraints {
+            handles: c.handles.iter().chain(&extra).copied().collect(),
+            fixed: c.fixed.clone(),
+        };
+        let b2 = ConstrainedSolver::new(&s, energy, &bigger)
+            .unwrap()
+            .basis()
+            .unwrap();
+        let (m2, b1) = (bigger.handles.len(), solver.basis().unwrap());
+        let a = faer::Mat::<f64>::from_fn(n, m + ne, |i, k| {
+            if k < m {
+                b1.get(i, k)
+            } else {
+                g[i * ne + k - m]
+            }
+        });
+        let target = faer::Mat::<f64>::from_fn(n, m2, |i, k| b2.get(i, k));
+        let coef = faer::prelude::SolveLstsq::solve_lstsq(&a.qr(), &target);
+        let fit = &a * &coef;
+        for i in 0..n {
+            for k in 0..m2 {
+                assert!(
+                    (fit[(i, k)] - b2.get(i, k)).abs() <= 1e-9,
+                    "B2[{i},{k}] is not in the span"
+                );
+            }
+        }
         // The basis: column h is the response to handle h alone.
         let b = solver.basis().unwrap();
         let unit: Vec<f64> = (0..m * m).map(|i| f64::from(i % (m + 1) == 0)).collect();

@@ -7,7 +7,7 @@
 //! apart), refit, until the count (or an error target) is met. The symbolic factorisation is
 //! reused across rounds ([`BasisSolver`]). Everything is deterministic.
 
-use super::{BasisSolver, Constraints};
+use super::{BasisSolver, ConstrainedSolver, Constraints};
 use crate::basis::Basis;
 use crate::error::{Error, Result};
 use crate::fit::Fitter;
@@ -309,34 +309,71 @@ pub fn choose_control_points(
         .sum();
     let geo = Geodesic::new(surface);
     let mut rounds = 0;
+    // From the first round on (unweighted fits whose Gram factor held), the span of the
+    // basis grown by each round's points and the residual against it: a round then costs a
+    // solve a new point instead of its whole set's basis and Gram matrix (ICT-FaceKit,
+    // m = 1024: 288 solves for the rounds of 640 and 800 points instead of 1,440).
+    let mut grown: Option<(ConstrainedSolver, Span)> = None;
+    let mut added: Vec<u32> = Vec::new();
     loop {
         progress(c.handles.len(), count);
-        let basis = solver.basis(surface, &c)?;
         let have = c.handles.len();
         let done = have >= count;
         if done && opts.target_rms_rel.is_none() {
+            // The span is not needed for the set's basis: its memory is freed first.
+            drop(grown);
             return Ok(Selection {
+                basis: solver.basis(surface, &c)?,
                 constraints: c,
-                basis,
                 rounds,
             });
         }
-        let fitter = Fitter::new(&basis, weights.as_deref())?;
-        let p = fitter.fit(d);
-        // B read in place (row-major): a column-major copy of it cost as much as the product.
-        let bm = faer::MatRef::from_row_major_slice(basis.data(), n, basis.cols());
-        let mut r = d.clone();
-        // A fixed vertex's row of B is zero: its residual is its data.
-        for (s, e) in basis.nonzero_runs() {
-            faer::linalg::matmul::matmul(
-                r.as_mut().subrows_mut(s, e - s),
-                faer::Accum::Add,
-                bm.subrows(s, e - s),
-                &p,
-                -1.0,
-                faer::get_global_parallelism(),
-            );
-        }
+        let extended = match &mut grown {
+            Some((cs, span)) if !added.is_empty() => span.extend(cs.green(&added)?, added.len()),
+            _ => false,
+        };
+        // This round's basis when it was solved (a grown span is not one): the selection
+        // returns it if the round ends it.
+        let mut exact: Option<Basis> = None;
+        let (_, span) = match grown {
+            Some(ref mut g) if extended => g,
+            _ => {
+                let cs = solver.constrained(surface, &c)?;
+                let basis = cs.basis()?;
+                let fitter = Fitter::new(&basis, weights.as_deref())?;
+                let p = fitter.fit(d);
+                // B read in place (row-major): a column-major copy of it cost as much as
+                // the product.
+                let bm = faer::MatRef::from_row_major_slice(basis.data(), n, basis.cols());
+                let mut r = d.clone();
+                // A fixed vertex's row of B is zero: its residual is its data.
+                for (s, e) in basis.nonzero_runs() {
+                    faer::linalg::matmul::matmul(
+                        r.as_mut().subrows_mut(s, e - s),
+                        faer::Accum::Add,
+                        bm.subrows(s, e - s),
+                        &p,
+                        -1.0,
+                        faer::get_global_parallelism(),
+                    );
+                }
+                // The span grows only from an unweighted Gram fit; it then holds the basis.
+                let l = match &weights {
+                    None => fitter.gram_factor().cloned(),
+                    Some(_) => None,
+                };
+                drop(fitter);
+                let span = match l {
+                    Some(l) => Span::new(n, Some((basis, l)), r),
+                    None => {
+                        exact = Some(basis);
+                        Span::new(n, None, r)
+                    }
+                };
+                grown.insert((cs, span))
+            }
+        };
+        let r = &span.r;
         let mut res = vec![0.0f64; n];
         let mut total = 0.0;
         for j in 0..r.ncols() {
@@ -348,12 +385,23 @@ pub fn choose_control_points(
         }
         let frames = (d.ncols() / 3).max(1);
         let rms_rel = (total / (n * frames) as f64).sqrt() / diag.max(f64::MIN_POSITIVE);
-        if done || opts.target_rms_rel.is_some_and(|t| rms_rel <= t) {
-            return Ok(Selection {
+        let finish = |c: Constraints,
+                      exact: Option<Basis>,
+                      grown: Option<(ConstrainedSolver, Span)>,
+                      rounds: usize|
+         -> Result<Selection> {
+            let basis = match exact.or_else(|| grown.and_then(|(_, s)| s.into_basis())) {
+                Some(b) => b,
+                None => solver.basis(surface, &c)?,
+            };
+            Ok(Selection {
                 constraints: c,
                 basis,
                 rounds,
-            });
+            })
+        };
+        if done || opts.target_rms_rel.is_some_and(|t| rms_rel <= t) {
+            return finish(c, exact, grown, rounds);
         }
         rounds += 1;
         // Batches grow with the set (a quarter of it, at least 4) so the number of
@@ -372,27 +420,149 @@ pub fn choose_control_points(
         order.sort_by(|&a, &b| res[b as usize].total_cmp(&res[a as usize]).then(a.cmp(&b)));
         // Keep new points apart: half the mean spacing of the final set.
         let radius = 0.5 * (total_area / count as f64).sqrt();
-        let mut added = 0;
+        added.clear();
         for v in order {
-            if added == batch {
+            if added.len() == batch {
                 break;
             }
             if blocked[v as usize] {
                 continue;
             }
             c.handles.push(v);
-            added += 1;
+            added.push(v);
             for w in geo.ball(v, radius) {
                 blocked[w as usize] = true;
             }
         }
-        if added == 0 {
-            return Ok(Selection {
-                constraints: c,
-                basis,
-                rounds,
-            });
+        if added.is_empty() {
+            return finish(c, exact, grown, rounds);
         }
+    }
+}
+
+/// The residual of the least-squares fit of the data against a span that grows block by
+/// block: the basis of the selection's first handle set, then each round's Green's
+/// functions of that set's `Q_UU` ([`ConstrainedSolver::green`]), which with it span the
+/// basis of the grown set. The fit is the Gram path's ([`Fitter`]), extended by a block
+/// Cholesky step.
+struct Span {
+    n: usize,
+    /// The spanning columns in blocks (the first the basis of the first handle set), each
+    /// with its runs of non-zero rows.
+    blocks: Vec<(Basis, Vec<(usize, usize)>)>,
+    /// `L Lᵀ = Aᵀ A` over every block's columns (`None`: the span does not grow).
+    l: Option<Mat<f64>>,
+    /// `D − A (Aᵀ A)⁻¹ Aᵀ D`.
+    r: Mat<f64>,
+}
+
+impl Span {
+    /// The span of one block with its Gram factor (`None`: a span that does not grow)
+    /// and the data's residual against it.
+    fn new(n: usize, first: Option<(Basis, Mat<f64>)>, r: Mat<f64>) -> Span {
+        let (blocks, l) = match first {
+            Some((b, l)) => {
+                let runs = b.nonzero_runs();
+                (vec![(b, runs)], Some(l))
+            }
+            None => (Vec::new(), None),
+        };
+        Span { n, blocks, l, r }
+    }
+
+    /// The basis the span began with, if it never grew (then it is the set's basis).
+    fn into_basis(self) -> Option<Basis> {
+        let mut blocks = self.blocks;
+        (blocks.len() == 1).then(|| blocks.swap_remove(0).0)
+    }
+
+    /// Adds the columns `c` (n × k, row-major) and projects them out of the residual.
+    /// `false` (the span unchanged) when the grown Gram matrix is not
+    /// safely positive definite: its factor's diagonal spreads more than the fit allows
+    /// ([`crate::fit::GRAM_DIAGONAL_RATIO`]); the caller then solves the set's basis.
+    fn extend(&mut self, c: Vec<f64>, k: usize) -> bool {
+        use faer::linalg::triangular_solve::{
+            solve_lower_triangular_in_place, solve_upper_triangular_in_place,
+        };
+        use faer::{Accum, MatRef, Par};
+        let Some(l0) = &self.l else {
+            return false;
+        };
+        let (n, m) = (self.n, l0.nrows());
+        let par = faer::get_global_parallelism();
+        let cr = MatRef::from_row_major_slice(&c, n, k);
+        // S = Aᵀ C, then Z = L⁻¹ S (the new rows of the factor, transposed) and Y = L⁻ᵀ Z
+        // (C's projection onto the span is A Y).
+        let mut z = Mat::<f64>::zeros(m, k);
+        let mut off = 0;
+        for (a, runs) in &self.blocks {
+            let (am, w) = (
+                MatRef::from_row_major_slice(a.data(), n, a.cols()),
+                &a.cols(),
+            );
+            for &(s, e) in runs {
+                faer::linalg::matmul::matmul(
+                    z.as_mut().subrows_mut(off, *w),
+                    Accum::Add,
+                    am.subrows(s, e - s).transpose(),
+                    cr.subrows(s, e - s),
+                    1.0,
+                    par,
+                );
+            }
+            off += w;
+        }
+        solve_lower_triangular_in_place(l0.as_ref(), z.as_mut(), Par::Seq);
+        let mut y = z.clone();
+        solve_upper_triangular_in_place(l0.transpose(), y.as_mut(), Par::Seq);
+        // C⊥ = C − A Y, and the new diagonal block of the factor from C⊥ᵀ C⊥ (= Cᵀ C − Zᵀ Z,
+        // without its cancellation).
+        let mut cp = cr.to_owned();
+        off = 0;
+        for (a, runs) in &self.blocks {
+            let (am, w) = (
+                MatRef::from_row_major_slice(a.data(), n, a.cols()),
+                &a.cols(),
+            );
+            for &(s, e) in runs {
+                faer::linalg::matmul::matmul(
+                    cp.as_mut().subrows_mut(s, e - s),
+                    Accum::Add,
+                    am.subrows(s, e - s),
+                    y.as_ref().subrows(off, *w),
+                    -1.0,
+                    par,
+                );
+            }
+            off += w;
+        }
+        let g = cp.transpose() * &cp;
+        let Ok(llt) = g.llt(faer::Side::Lower) else {
+            return false;
+        };
+        let l22 = llt.L().to_owned();
+        let diag = |l: &Mat<f64>| (0..l.nrows()).map(|i| l[(i, i)].abs()).collect::<Vec<_>>();
+        let max = diag(l0).into_iter().chain(diag(&l22)).fold(0.0, f64::max);
+        let min = diag(&l22).into_iter().fold(f64::INFINITY, f64::min);
+        if !(max.is_finite() && min > crate::fit::GRAM_DIAGONAL_RATIO * max) {
+            return false;
+        }
+        // The residual loses its part along C⊥: R −= C⊥ (C⊥ᵀ C⊥)⁻¹ C⊥ᵀ R.
+        let mut t = cp.transpose() * &self.r;
+        solve_lower_triangular_in_place(l22.as_ref(), t.as_mut(), Par::Seq);
+        solve_upper_triangular_in_place(l22.transpose(), t.as_mut(), Par::Seq);
+        faer::linalg::matmul::matmul(self.r.as_mut(), Accum::Add, &cp, &t, -1.0, par);
+        let mut l = Mat::<f64>::zeros(m + k, m + k);
+        l.as_mut().submatrix_mut(0, 0, m, m).copy_from(l0);
+        l.as_mut()
+            .submatrix_mut(m, 0, k, m)
+            .copy_from(z.transpose());
+        l.as_mut().submatrix_mut(m, m, k, k).copy_from(&l22);
+        self.l = Some(l);
+        let c = Basis::from_row_major(n, k, c);
+        let runs = c.nonzero_runs();
+        self.blocks.push((c, runs));
+        true
     }
 }
 
@@ -429,7 +599,79 @@ pub fn unconstrained_components(surface: &Surface, handles: &[u32]) -> Vec<u32> 
 
 #[cfg(test)]
 mod tests {
-    use super::batch_size;
+    use super::{Span, batch_size};
+    use crate::fit::Fitter;
+    use crate::mesh::Surface;
+    use crate::mesh::operator::{Energy, MassKind};
+    use crate::solve::{BasisSolver, Constraints};
+    use faer::Mat;
+
+    /// The residual a grown span keeps is the one a fit against the grown set's own basis
+    /// leaves (the span's algebra checked against the solver and fitter it replaces).
+    #[test]
+    fn a_grown_span_leaves_the_residual_of_the_grown_sets_basis() {
+        let k = 20u32;
+        let mut positions = Vec::new();
+        for r in 0..k {
+            for c in 0..k {
+                let (x, y) = (f64::from(c), f64::from(r));
+                positions.push([x, y, 0.2 * (0.5 * x).cos() * (0.3 * y).sin()]);
+            }
+        }
+        let n = positions.len();
+        let s = Surface {
+            positions,
+            triangles: crate::mesh::grid_triangles(k),
+            file_to_welded: (0..n as u32).collect(),
+            welded_to_file: (0..n as u32).collect(),
+            warnings: Vec::new(),
+        };
+        let energy = Energy {
+            ks: 0.0,
+            kb: 1.0,
+            mass: MassKind::Voronoi,
+        };
+        let solver = BasisSolver::new(&s, energy).unwrap();
+        let d = Mat::<f64>::from_fn(n, 6, |i, j| {
+            let (x, y) = ((i % 20) as f64, (i / 20) as f64);
+            ((0.3 + 0.1 * j as f64) * x).sin() * (0.2 * y).cos() + 0.01 * (i * j % 7) as f64
+        });
+        let residual_of = |c: &Constraints| {
+            let b = solver.basis(&s, c).unwrap();
+            let p = Fitter::new(&b, None).unwrap().fit(&d);
+            let bm = Mat::<f64>::from_fn(n, b.cols(), |i, k| b.get(i, k));
+            &d - &bm * &p
+        };
+        let mut c = Constraints {
+            handles: vec![21, 150, 278, 390],
+            fixed: (0..20).collect(),
+        };
+        let cs = solver.constrained(&s, &c).unwrap();
+        let b0 = cs.basis().unwrap();
+        let l = Fitter::new(&b0, None)
+            .unwrap()
+            .gram_factor()
+            .unwrap()
+            .clone();
+        let mut span = Span::new(n, Some((b0, l)), residual_of(&c));
+        for round in [vec![45u32, 199], vec![333, 87, 260]] {
+            assert!(span.extend(cs.green(&round).unwrap(), round.len()));
+            c.handles.extend(&round);
+            let want = residual_of(&c);
+            let scale = want.norm_max();
+            assert!(scale > 1e-3, "the data is not already in the span");
+            for i in 0..n {
+                for j in 0..6 {
+                    let (a, b) = (span.r[(i, j)], want[(i, j)]);
+                    assert!((a - b).abs() <= 1e-8 * scale, "{i},{j}: {a} against {b}");
+                }
+            }
+        }
+        // A column already in the span cannot extend it.
+        let again = cs.green(&[45]).unwrap();
+        assert!(!span.extend(again, 1));
+        assert!(span.into_basis().is_none());
+    }
 
     /// The rounds a selection runs from `start` points to `count`.
     fn schedule(start: usize, count: usize) -> Vec<usize> {
