@@ -41,16 +41,26 @@ impl Basis {
 
     /// The basis with its columns reordered: column `k` of the result is column `order[k]`
     /// of `self` (the encoder sorts its control points after choosing them, and the columns
-    /// follow them rather than being solved again).
+    /// follow them rather than being solved again). In place, a row at a time: a copy was
+    /// 220 MB of fresh pages at ICT-FaceKit's m = 1024.
     ///
     /// # Panics
-    /// If an index is out of range (a programming error, never file data).
-    pub fn with_columns(&self, order: &[usize]) -> Basis {
-        let mut data = Vec::with_capacity(self.n * order.len());
-        for row in self.data.chunks_exact(self.m.max(1)).take(self.n) {
-            data.extend(order.iter().map(|&k| row[k]));
+    /// If `order` is longer than the basis is wide or an index is out of range (a
+    /// programming error, never file data).
+    pub fn into_columns(mut self, order: &[usize]) -> Basis {
+        let (m, k) = (self.m, order.len());
+        assert!(k <= m, "{k} columns taken from {m}");
+        let mut row = vec![0.0f64; m];
+        // Row i's new values go to i·k.., at or before its old place i·m..: rows before it
+        // are done, so only its own values need the copy.
+        for i in 0..self.n {
+            row.copy_from_slice(&self.data[i * m..(i + 1) * m]);
+            for (x, &c) in self.data[i * k..(i + 1) * k].iter_mut().zip(order) {
+                *x = row[c];
+            }
         }
-        Basis::from_row_major(self.n, order.len(), data)
+        self.data.truncate(self.n * k);
+        Basis::from_row_major(self.n, k, self.data)
     }
 
     /// Row i of `B · P`, `Σ_k B[i,k] · p(k)` summed in k order: the one reconstruction
@@ -130,3 +140,23 @@ pub fn nonzero_runs(data: &[f64], n: usize, m: usize) -> Vec<(usize, usize)> {
 
 /// Zero rows fewer than this between two runs are multiplied rather than skipped.
 pub const RUN_GAP: usize = 64;
+
+#[cfg(test)]
+mod tests {
+    use super::Basis;
+
+    #[test]
+    fn columns_are_taken_in_the_given_order_in_place() {
+        let (n, m) = (5, 4);
+        let b = Basis::from_row_major(n, m, (0..n * m).map(|x| x as f64 * 1.5).collect());
+        for order in [vec![3, 0, 2, 1], vec![1, 3], vec![2, 2, 0], vec![]] {
+            let r = b.clone().into_columns(&order);
+            assert_eq!((r.rows(), r.cols()), (n, order.len()));
+            for i in 0..n {
+                for (k, &c) in order.iter().enumerate() {
+                    assert_eq!(r.get(i, k), b.get(i, c), "row {i}, column {k}");
+                }
+            }
+        }
+    }
+}

@@ -766,7 +766,7 @@ fn encode_at(
                     handles: order.iter().map(|&k| h[k]).collect(),
                     fixed: sel.constraints.fixed,
                 };
-                (c, sel.basis.with_columns(&order))
+                (c, sel.basis.into_columns(&order))
             }
         };
         let fitted = ctx.fit(&basis)?;
