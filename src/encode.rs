@@ -692,6 +692,17 @@ fn encode_at(
             .unwrap_or(32),
         (None, None, None) => 128,
     };
+    // Where the search can double only once (2·first ≤ cap < 4·first), it tries the same
+    // counts from the top in expressions mode: the doubled count, then the first, then
+    // halving while that pays — as doubling from the first would, but the count that usually
+    // wins comes first, and with its file to beat the other's attempts stop once they cannot
+    // (ICT-FaceKit at 0.1 %: m = 512 stops after two of its three attempts). Frames mode
+    // keeps the smaller count first: its first count also tries two parameter steps.
+    let first = if search && mode == Mode::Expressions && 2 * first <= cap && 4 * first > cap {
+        2 * first
+    } else {
+        first
+    };
     let ctx = Ctx {
         anim,
         frames: frames.as_deref(),
@@ -789,12 +800,15 @@ fn encode_at(
                     progress(&format!("m = {m}: control points {have} of {want}"))
                 })?,
             };
-            // The search's next count is certain here (the first doubles when the cap
-            // allows): its control points are chosen and fitted on the side while this
-            // count's attempts run, which keep only part of the machine busy (ICT-FaceKit
-            // at 0.1 %: m = 1024's beside m = 512's attempts, 14.2 → 12.6 s).
-            if search && given.is_none() && m == first && 2 * m <= cap {
-                let count = 2 * m;
+            // After the first count the search's next is certain whatever its file (the
+            // doubled count where the cap allows, else the first halved): its control points
+            // are chosen and fitted on the side while this count's attempts run, which keep
+            // only part of the machine busy (ICT-FaceKit at 0.1 %: m = 1024's beside
+            // m = 512's attempts, 14.2 → 12.6 s).
+            let certain = (2 * m <= cap)
+                .then_some(2 * m)
+                .or((m > 32).then_some(m / 2));
+            if let (true, true, Some(count)) = (search && given.is_none(), m == first, certain) {
                 ahead = Some((count, sc.spawn(move || prepare(count, &mut |_, _| {}))));
             }
             let mut result: Option<(Attempted, f64)> = None;
@@ -951,6 +965,12 @@ fn parameter_and_residual_bytes(file: &[u8]) -> (u64, u64) {
     };
     (size(b"PARM"), size(b"RESI"))
 }
+
+/// How much larger than the best file a step over the budget must code for its count to
+/// stop there: a finer step's file was up to 3.4 % smaller than it (see `Ctx::encode_with`),
+/// while a count that cannot win was 4–20 % larger at that step (ICT-FaceKit's m = 512
+/// against m = 1024 at 0.3 %–0.01 %).
+const OVER_MARGIN: f64 = 1.04;
 
 /// The factor the residual step is multiplied by after attempt `attempts` (from 0) reached
 /// max error `err` over the budget `e`: in proportion to the overshoot, with a margin — a
@@ -1533,17 +1553,29 @@ impl Ctx<'_> {
                 None
             };
             if let Some((err, s)) = over.filter(|_| attempts < 12) {
-                // The file only grows as the step shrinks (below), so with a file to beat
-                // this step is still coded: no smaller than the best, it ends the count
-                // before its finer steps are searched. Not the first step, whose file is
-                // the count's smallest by far (facecap at 0.03 %: m = 1024 stops at its
-                // second).
+                // The file grows as the step shrinks (below), so with a file to beat this
+                // step is still coded: clearly larger than the best, it ends the count before
+                // its finer steps are searched. Not the first step, whose file is the
+                // count's smallest by far (facecap at 0.03 %: m = 1024 stops at its second).
+                // Clearly: a step over the budget leaves vertices that the search moved off
+                // their prediction to lower their error, so the next step's file can be a
+                // little smaller (ICT-FaceKit at m = 512: 40,725 then 39,391 bytes at 1 %,
+                // 90,929 then 90,719 at 0.1 %).
                 if let Some(b) = beat.filter(|_| attempts > 0) {
                     progress(&format!("attempt {}: coding the sections", attempts + 1));
                     let params = Quantised { step: pstep, q: pq };
-                    if self.file(c, stored_q, params, residual, cols)?.len() >= b {
+                    let len = self.file(c, stored_q, params, residual, cols)?.len();
+                    if len as f64 >= OVER_MARGIN * b as f64 {
+                        progress(&format!(
+                            "attempt {}: {len} bytes over the budget, clearly more than the best file's {b}: the count stops",
+                            attempts + 1
+                        ));
                         return Ok(None);
                     }
+                    progress(&format!(
+                        "attempt {}: {len} bytes over the budget, the best file {b}",
+                        attempts + 1
+                    ));
                 }
                 progress(&format!(
                     "attempt {}: max error {err:.4e} over the budget {:.4e} (every {}): a finer step",
@@ -1574,7 +1606,12 @@ impl Ctx<'_> {
             // The step only shrinks from here and the file only grows with it (in every
             // measurement so far), so an attempt no smaller than the best candidate's file
             // cannot win: stop before measuring it.
-            if beat.is_some_and(|b| file.len() >= b) {
+            if let Some(b) = beat.filter(|&b| file.len() >= b) {
+                progress(&format!(
+                    "attempt {}: {} bytes, no smaller than the best file's {b}: the count stops",
+                    attempts + 1,
+                    file.len()
+                ));
                 return Ok(None);
             }
             if let Some(w) = within {

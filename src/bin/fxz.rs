@@ -303,8 +303,8 @@ struct EncodeArgs {
     timings: bool,
     /// Number of control points (default: with --max-error, the smallest file found by a
     /// search from 512 (fewer on small meshes) that doubles the count while the file
-    /// shrinks, else halves it down to 32; without --max-error, 128). Larger counts
-    /// encode more slowly.
+    /// shrinks, else halves it down to 32 — from the top when it can double only once, in
+    /// expressions mode; without --max-error, 128). Larger counts encode more slowly.
     #[arg(long)]
     control_points: Option<usize>,
     /// Control points given as a JSON file: {"control_points": [vertex, ...]} or a bare
