@@ -783,12 +783,42 @@ fn encode_at(
         let fitted = ctx.fit(&basis)?;
         Ok((c, basis, fitted))
     };
-    std::thread::scope(|sc| -> Result<()> {
+    // The best file as a decoder opens it, and its error measured on every frame.
+    let verify = |bytes: &[u8]| -> Result<(Decoder, ErrorReport)> {
+        let dec = Decoder::new(bytes)?;
+        let error = measure_against(
+            anim,
+            frames.as_deref(),
+            &dec,
+            diag,
+            ErrorAccumulator::new,
+            1,
+            None,
+        )?;
+        Ok((dec, error))
+    };
+    let verified = std::thread::scope(|sc| -> Result<Option<(Decoder, ErrorReport)>> {
+        // The best file so far, verified on another thread while the next count's attempts
+        // run (they leave part of the machine idle; ICT-FaceKit at 0.1 %: 0.45 s), with its
+        // bytes to tell whether it stayed the best.
+        let mut verifying: Option<(Vec<u8>, std::thread::ScopedJoinHandle<'_, _>)> = None;
         let mut ahead: Option<(usize, std::thread::ScopedJoinHandle<'_, Result<Prepared>>)> = None;
         while let Some(m) = next {
+            // After the first count the search's next is certain whatever its file (the
+            // doubled count where the cap allows, else the first halved): its control points
+            // are chosen and fitted on another thread from the start, beside the first
+            // count's selection and attempts, which keep only part of the machine busy
+            // (ICT-FaceKit at 0.1 %: m = 1024's beside m = 512's attempts, 14.2 → 12.6 s;
+            // m = 512's beside m = 1024's selection too, ... s).
+            let certain = (2 * m <= cap)
+                .then_some(2 * m)
+                .or((m > 32).then_some(m / 2));
+            if let (true, true, Some(count)) = (search && given.is_none(), m == first, certain) {
+                ahead = Some((count, sc.spawn(move || prepare(count, &mut |_, _| {}))));
+            }
             progress(&format!("m = {m}: control points, basis and fit"));
-            let (c, basis, fitted) = match ahead.take() {
-                Some((count, h)) if count == m => {
+            let (c, basis, fitted) = match ahead.take_if(|(count, _)| *count == m) {
+                Some((_, h)) => {
                     progress(&format!(
                         "m = {m}: control points chosen and fitted during the previous count's attempts"
                     ));
@@ -796,21 +826,10 @@ fn encode_at(
                         Err(Error::Solver("the control-point thread panicked".into()))
                     })?
                 }
-                _ => prepare(m, &mut |have, want| {
+                None => prepare(m, &mut |have, want| {
                     progress(&format!("m = {m}: control points {have} of {want}"))
                 })?,
             };
-            // After the first count the search's next is certain whatever its file (the
-            // doubled count where the cap allows, else the first halved): its control points
-            // are chosen and fitted on the side while this count's attempts run, which keep
-            // only part of the machine busy (ICT-FaceKit at 0.1 %: m = 1024's beside
-            // m = 512's attempts, 14.2 → 12.6 s).
-            let certain = (2 * m <= cap)
-                .then_some(2 * m)
-                .or((m > 32).then_some(m / 2));
-            if let (true, true, Some(count)) = (search && given.is_none(), m == first, certain) {
-                ahead = Some((count, sc.spawn(move || prepare(count, &mut |_, _| {}))));
-            }
             let mut result: Option<(Attempted, f64)> = None;
             // Frames mode: the better of 1/2 and 1, for the counts after a first won by 2.
             let mut runner_up: Option<f64> = None;
@@ -883,25 +902,36 @@ fn encode_at(
                 best = Some((bytes, c.handles.len(), step));
             }
             next = step_count(search, &mut up, improved_up, first, m, cap, smaller);
+            if let (true, Some(_), Some((b, _, _))) = (smaller, next, &best) {
+                progress(&format!(
+                    "m = {m}: measuring the decoded file beside the next count's attempts"
+                ));
+                let file = b.clone();
+                let h = sc.spawn(move || verify(&file));
+                // A file it replaces is still measured to the end (joined with the scope).
+                verifying = Some((b.clone(), h));
+            }
         }
-        Ok(())
+        match (verifying, &best) {
+            (Some((b, h)), Some((bytes, _, _))) if b == *bytes => h
+                .join()
+                .unwrap_or_else(|_| Err(Error::Solver("the measuring thread panicked".into())))
+                .map(Some),
+            _ => Ok(None),
+        }
     })?;
     let Some((bytes, m, residual_step)) = best else {
         return Err(Error::InvalidArgument(
             "no control-point count to try".into(),
         ));
     };
-    progress("measuring the decoded file");
-    let dec = Decoder::new(&bytes)?;
-    let error = measure_against(
-        anim,
-        frames.as_deref(),
-        &dec,
-        diag,
-        ErrorAccumulator::new,
-        1,
-        None,
-    )?;
+    let (dec, error) = match verified {
+        Some(v) => v,
+        None => {
+            progress("measuring the decoded file");
+            verify(&bytes)?
+        }
+    };
     if let Some(e) = opts.max_error {
         if error.max > e {
             return Err(Error::Solver(format!(
@@ -968,8 +998,8 @@ fn parameter_and_residual_bytes(file: &[u8]) -> (u64, u64) {
 
 /// How much larger than the best file a step over the budget must code for its count to
 /// stop there: a finer step's file was up to 3.4 % smaller than it (see `Ctx::encode_with`),
-/// while a count that cannot win was 4–20 % larger at that step (ICT-FaceKit's m = 512
-/// against m = 1024 at 0.3 %–0.01 %).
+/// while a count that cannot win was 11–15 % larger at its first step (ICT-FaceKit's m = 512
+/// against m = 1024 at 0.3 % and 0.1 %).
 const OVER_MARGIN: f64 = 1.04;
 
 /// The factor the residual step is multiplied by after attempt `attempts` (from 0) reached
@@ -1553,15 +1583,15 @@ impl Ctx<'_> {
                 None
             };
             if let Some((err, s)) = over.filter(|_| attempts < 12) {
-                // The file grows as the step shrinks (below), so with a file to beat this
-                // step is still coded: clearly larger than the best, it ends the count before
-                // its finer steps are searched. Not the first step, whose file is the
-                // count's smallest by far (facecap at 0.03 %: m = 1024 stops at its second).
-                // Clearly: a step over the budget leaves vertices that the search moved off
-                // their prediction to lower their error, so the next step's file can be a
-                // little smaller (ICT-FaceKit at m = 512: 40,725 then 39,391 bytes at 1 %,
-                // 90,929 then 90,719 at 0.1 %).
-                if let Some(b) = beat.filter(|_| attempts > 0) {
+                // The file mostly grows as the step shrinks (below), so with a file to beat
+                // this step is still coded: clearly larger than the best, it ends the count
+                // before its finer steps are searched. Clearly: a step over the budget
+                // leaves vertices that the search moved off their prediction to lower their
+                // error, so a finer step's file can be a little smaller (ICT-FaceKit at
+                // m = 512: 40,618, 40,725 then 39,391 bytes at 1 %; 91,284, 90,929 then
+                // 90,719 at 0.1 %), and at fine budgets the first step's file is the count's
+                // smallest by far (167,767 then 192,444 at 0.03 %).
+                if let Some(b) = beat {
                     progress(&format!("attempt {}: coding the sections", attempts + 1));
                     let params = Quantised { step: pstep, q: pq };
                     let len = self.file(c, stored_q, params, residual, cols)?.len();

@@ -213,38 +213,72 @@ impl Lattice<'_> {
                     .map_or(1, |t| t.get())
                     .clamp(1, 8);
                 let mem = |v: usize| &members[start[v]..start[v + 1]];
-                for chunk in order.chunks(CHUNK) {
-                    let shared: &[i64] = q;
-                    let prepare = |part: &[u32]| -> Vec<Prepared> {
-                        let blended = self.blend_part(part, &mem, count, shared);
-                        let mut first = 0;
-                        part.iter()
-                            .map(|&v| {
-                                let mem = mem(v as usize);
-                                let p = self.blend_prepare(v as usize, mem, count, &blended, first);
-                                first += mem.len();
-                                p
-                            })
-                            .collect()
-                    };
-                    let prepared: Vec<Prepared> = if threads > 1 {
-                        std::thread::scope(|sc| {
-                            let handles: Vec<_> = chunk
-                                .chunks(chunk.len().div_ceil(threads))
-                                .map(|part| sc.spawn(move || prepare(part)))
-                                .collect();
-                            handles
-                                .into_iter()
-                                .flat_map(|h| {
-                                    h.join().unwrap_or_else(|p| std::panic::resume_unwind(p))
-                                })
-                                .collect()
+                // A chunk's preparation reads only its own vertices' integers, which no
+                // other vertex's steering writes: each chunk is prepared from a copy of them
+                // while the chunk before it is steered (the same moves; ICT-FaceKit: the
+                // steering, one vertex after the other, had left a core idle).
+                let gather = |chunk: &[u32], q: &[i64]| -> Vec<i64> {
+                    let mut local = Vec::with_capacity(chunk.len() * cols * 3);
+                    for &v in chunk {
+                        for c in 0..cols {
+                            let at = (c * n + v as usize) * 3;
+                            local.extend_from_slice(&q[at..at + 3]);
+                        }
+                    }
+                    local
+                };
+                let prepare_part = |part: &[u32], local: &[i64]| -> Vec<Prepared> {
+                    let blended = self.blend_part(part, &mem, count, local);
+                    let mut first = 0;
+                    part.iter()
+                        .map(|&v| {
+                            let mem = mem(v as usize);
+                            let p = self.blend_prepare(v as usize, mem, count, &blended, first);
+                            first += mem.len();
+                            p
                         })
-                    } else {
-                        prepare(chunk)
+                        .collect()
+                };
+                let prepare = |chunk: &[u32], local: &[i64]| -> Vec<Prepared> {
+                    if threads == 1 {
+                        return prepare_part(chunk, local);
+                    }
+                    let per = chunk.len().div_ceil(threads);
+                    std::thread::scope(|sc| {
+                        let handles: Vec<_> = chunk
+                            .chunks(per)
+                            .zip(local.chunks(per * cols * 3))
+                            .map(|(part, l)| sc.spawn(move || prepare_part(part, l)))
+                            .collect();
+                        handles
+                            .into_iter()
+                            .flat_map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
+                            .collect()
+                    })
+                };
+                let chunks: Vec<&[u32]> = order.chunks(CHUNK).collect();
+                let mut prepared = chunks
+                    .first()
+                    .map_or_else(Vec::new, |c| prepare(c, &gather(c, q)));
+                for (i, chunk) in chunks.iter().enumerate() {
+                    let this = std::mem::take(&mut prepared);
+                    let next = chunks.get(i + 1).map(|c| (*c, gather(c, q)));
+                    let steer = |q: &mut [i64], stats: &mut Settled| {
+                        for (&v, p) in chunk.iter().zip(this) {
+                            self.blend_steer(v as usize, p, count, &earlier, q, stats);
+                        }
                     };
-                    for (&v, p) in chunk.iter().zip(prepared) {
-                        self.blend_steer(v as usize, p, count, &earlier, q, &mut stats);
+                    match next {
+                        Some((c, local)) if threads > 1 => std::thread::scope(|sc| {
+                            let h = sc.spawn(move || prepare(c, &local));
+                            steer(q, &mut stats);
+                            prepared = h.join().unwrap_or_else(|p| std::panic::resume_unwind(p));
+                        }),
+                        Some((c, local)) => {
+                            steer(q, &mut stats);
+                            prepared = prepare(c, &local);
+                        }
+                        None => steer(q, &mut stats),
                     }
                 }
             }
@@ -295,12 +329,13 @@ impl Lattice<'_> {
     /// `Σ_c decoded[c, r] · (B̂P̂ + q·s)[c]` minus the original `Σ_c original[c, r] · Δ_c`
     /// (the loop per vertex and target it replaces read every weight once per vertex: the
     /// row preparation went from 20 % to 12 % of an ICT-FaceKit encode's CPU samples).
+    /// `local` holds the part's integers: vertex by vertex, column by column, x y z.
     fn blend_part<'m>(
         &self,
         part: &[u32],
         mem: &dyn Fn(usize) -> &'m [usize],
         count: usize,
-        q: &[i64],
+        local: &[i64],
     ) -> Mat<f64> {
         let Rows::Blend {
             decoded,
@@ -311,20 +346,20 @@ impl Lattice<'_> {
         else {
             unreachable!("blend rows")
         };
-        let n = self.rest.len();
         let cols = deltas.len();
         let s = self.step;
         let pairs: usize = part.iter().map(|&v| mem(v as usize).len()).sum();
         let mut t = Mat::<f64>::zeros(cols, 3 * pairs);
         let mut d = Mat::<f64>::zeros(cols, 3 * pairs);
         let mut p = 0;
-        for &v in part {
+        for (j, &v) in part.iter().enumerate() {
             let v = v as usize;
             for &o in mem(v) {
                 for c in 0..cols {
-                    let at = (c * n + v) * 3;
+                    let at = (j * cols + c) * 3;
                     for a in 0..3 {
-                        t[(c, 3 * p + a)] = self.prediction[(v, 3 * c + a)] + q[at + a] as f64 * s;
+                        t[(c, 3 * p + a)] =
+                            self.prediction[(v, 3 * c + a)] + local[at + a] as f64 * s;
                         d[(c, 3 * p + a)] = f64::from(deltas[c][o][a]);
                     }
                 }
