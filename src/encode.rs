@@ -1986,6 +1986,27 @@ mod tests {
     }
 
     #[test]
+    fn a_search_that_can_double_once_finds_the_same_counts_from_the_top() {
+        // encode_at starts from 2·first when 2·first ≤ cap < 4·first: the same counts are
+        // tried (in another order) and the same one wins, wherever the minimum is.
+        let at =
+            |best: usize| move |m: usize| (m.ilog2() as i64 - best.ilog2() as i64).unsigned_abs();
+        for (first, cap) in [(512, 1024), (512, 1500), (512, 2047), (128, 370)] {
+            for best in [16, 32, 64, 128, 256, 512, 1024, 2048, 4096] {
+                let (mut a, wa) = search(first, cap, at(best));
+                let (mut b, wb) = search(2 * first, cap, at(best));
+                a.sort_unstable();
+                b.sort_unstable();
+                assert_eq!(
+                    (a, wa),
+                    (b, wb),
+                    "first {first}, cap {cap}, minimum at {best}"
+                );
+            }
+        }
+    }
+
+    #[test]
     fn meta_names_the_source_file_without_its_directory() {
         let mut a = crate::synth::mini(true);
         a.source = "/home/someone/private/shots/take_07.glb".into();
