@@ -826,7 +826,14 @@ mod tests {
     /// integers are off the decoder's prediction than after rounding.
     #[test]
     fn settled_integers_stay_within_the_bound_and_leave_the_prediction_less_often() {
-        let (rest, tris) = grid(6);
+        // One chunk of vertices, and three (each prepared while the one before is steered).
+        for k in [6, 24] {
+            settle_within_the_bound(k);
+        }
+    }
+
+    fn settle_within_the_bound(k: u32) {
+        let (rest, tris) = grid(k);
         let n = rest.len();
         let (cols, frames) = (3usize, 12usize);
         let mut g = Lcg(7);

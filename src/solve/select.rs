@@ -476,6 +476,21 @@ impl Span {
         (blocks.len() == 1).then(|| blocks.swap_remove(0).0)
     }
 
+    /// Each block as a matrix (n × its width), with the index of its first column among
+    /// all the span's and its runs of non-zero rows.
+    fn columns(&self) -> impl Iterator<Item = (faer::MatRef<'_, f64>, usize, &[(usize, usize)])> {
+        let n = self.n;
+        self.blocks.iter().scan(0, move |off, (a, runs)| {
+            let first = *off;
+            *off += a.cols();
+            Some((
+                faer::MatRef::from_row_major_slice(a.data(), n, a.cols()),
+                first,
+                runs.as_slice(),
+            ))
+        })
+    }
+
     /// Adds the columns `c` (n × k, row-major) and projects them out of the residual.
     /// `false` (the span unchanged) when the grown Gram matrix is not
     /// safely positive definite: its factor's diagonal spreads more than the fit allows
@@ -494,15 +509,10 @@ impl Span {
         // S = Aᵀ C, then Z = L⁻¹ S (the new rows of the factor, transposed) and Y = L⁻ᵀ Z
         // (C's projection onto the span is A Y).
         let mut z = Mat::<f64>::zeros(m, k);
-        let mut off = 0;
-        for (a, runs) in &self.blocks {
-            let (am, w) = (
-                MatRef::from_row_major_slice(a.data(), n, a.cols()),
-                &a.cols(),
-            );
+        for (am, off, runs) in self.columns() {
             for &(s, e) in runs {
                 faer::linalg::matmul::matmul(
-                    z.as_mut().subrows_mut(off, *w),
+                    z.as_mut().subrows_mut(off, am.ncols()),
                     Accum::Add,
                     am.subrows(s, e - s).transpose(),
                     cr.subrows(s, e - s),
@@ -510,7 +520,6 @@ impl Span {
                     par,
                 );
             }
-            off += w;
         }
         solve_lower_triangular_in_place(l0.as_ref(), z.as_mut(), Par::Seq);
         let mut y = z.clone();
@@ -518,23 +527,17 @@ impl Span {
         // C⊥ = C − A Y, and the new diagonal block of the factor from C⊥ᵀ C⊥ (= Cᵀ C − Zᵀ Z,
         // without its cancellation).
         let mut cp = cr.to_owned();
-        off = 0;
-        for (a, runs) in &self.blocks {
-            let (am, w) = (
-                MatRef::from_row_major_slice(a.data(), n, a.cols()),
-                &a.cols(),
-            );
+        for (am, off, runs) in self.columns() {
             for &(s, e) in runs {
                 faer::linalg::matmul::matmul(
                     cp.as_mut().subrows_mut(s, e - s),
                     Accum::Add,
                     am.subrows(s, e - s),
-                    y.as_ref().subrows(off, *w),
+                    y.as_ref().subrows(off, am.ncols()),
                     -1.0,
                     par,
                 );
             }
-            off += w;
         }
         let g = cp.transpose() * &cp;
         let Ok(llt) = g.llt(faer::Side::Lower) else {
