@@ -800,8 +800,8 @@ fn encode_at(
     let verified = std::thread::scope(|sc| -> Result<Option<(Decoder, ErrorReport)>> {
         // The best file so far, verified on another thread while the next count's attempts
         // run (they leave part of the machine idle; ICT-FaceKit at 0.1 %: 0.45 s), with its
-        // bytes to tell whether it stayed the best.
-        let mut verifying: Option<(Vec<u8>, std::thread::ScopedJoinHandle<'_, _>)> = None;
+        // length to tell whether it stayed the best (a new best is always shorter).
+        let mut verifying: Option<(usize, std::thread::ScopedJoinHandle<'_, _>)> = None;
         let mut ahead: Option<(usize, std::thread::ScopedJoinHandle<'_, Result<Prepared>>)> = None;
         while let Some(m) = next {
             // After the first count the search's next is certain whatever its file (the
@@ -809,12 +809,13 @@ fn encode_at(
             // are chosen and fitted on another thread from the start, beside the first
             // count's selection and attempts, which keep only part of the machine busy
             // (ICT-FaceKit at 0.1 %: m = 1024's beside m = 512's attempts, 14.2 → 12.6 s;
-            // m = 512's beside m = 1024's selection too, ... s).
-            let certain = (2 * m <= cap)
-                .then_some(2 * m)
-                .or((m > 32).then_some(m / 2));
-            if let (true, true, Some(count)) = (search && given.is_none(), m == first, certain) {
-                ahead = Some((count, sc.spawn(move || prepare(count, &mut |_, _| {}))));
+            // from the start rather than after the selection, no change measured within the
+            // runs' noise, 6.6 s either way).
+            if given.is_none() && m == first {
+                let mut up = up;
+                if let Some(count) = step_count(search, &mut up, improved_up, first, m, cap, true) {
+                    ahead = Some((count, sc.spawn(move || prepare(count, &mut |_, _| {}))));
+                }
             }
             progress(&format!("m = {m}: control points, basis and fit"));
             let (c, basis, fitted) = match ahead.take_if(|(count, _)| *count == m) {
@@ -907,13 +908,12 @@ fn encode_at(
                     "m = {m}: measuring the decoded file beside the next count's attempts"
                 ));
                 let file = b.clone();
-                let h = sc.spawn(move || verify(&file));
                 // A file it replaces is still measured to the end (joined with the scope).
-                verifying = Some((b.clone(), h));
+                verifying = Some((b.len(), sc.spawn(move || verify(&file))));
             }
         }
         match (verifying, &best) {
-            (Some((b, h)), Some((bytes, _, _))) if b == *bytes => h
+            (Some((len, h)), Some((bytes, _, _))) if len == bytes.len() => h
                 .join()
                 .unwrap_or_else(|_| Err(Error::Solver("the measuring thread panicked".into())))
                 .map(Some),

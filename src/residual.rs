@@ -269,15 +269,11 @@ impl Lattice<'_> {
                         }
                     };
                     match next {
-                        Some((c, local)) if threads > 1 => std::thread::scope(|sc| {
+                        Some((c, local)) => std::thread::scope(|sc| {
                             let h = sc.spawn(move || prepare(c, &local));
                             steer(q, &mut stats);
                             prepared = h.join().unwrap_or_else(|p| std::panic::resume_unwind(p));
                         }),
-                        Some((c, local)) => {
-                            steer(q, &mut stats);
-                            prepared = prepare(c, &local);
-                        }
                         None => steer(q, &mut stats),
                     }
                 }

@@ -509,8 +509,8 @@ impl ConstrainedSolver {
         Ok(Basis::from_row_major(n, m, out))
     }
 
-    /// Green's functions of `Q_UU` at free vertices: column j (of an n × |vertices|
-    /// row-major output) solves `Q_UU x = e_v` for v = `vertices[j]`, divided by its value at
+    /// Green's functions of `Q_UU` at free vertices: column j (of an n × |vertices| matrix)
+    /// solves `Q_UU x = e_v` for v = `vertices[j]`, divided by its value at
     /// v (1 there, 0 at every handle and fixed vertex). Together with B's columns they span
     /// the basis of the handle set grown by `vertices`: that basis' functions satisfy
     /// `(Q x)_i = 0` on the remaining free vertices, as B's and these do, and the dimensions
@@ -520,7 +520,8 @@ impl ConstrainedSolver {
     /// # Errors
     /// [`Error::Constraint`] for a vertex that is not free; [`Error::Solver`] if `Q_UU` is
     /// not positive definite.
-    pub(crate) fn green(&self, vertices: &[u32]) -> Result<Vec<f64>> {
+    #[cfg(feature = "encoder")]
+    pub(crate) fn green(&self, vertices: &[u32]) -> Result<Basis> {
         let (n, k) = (self.q.n, vertices.len());
         let mut at = Vec::with_capacity(k);
         for &v in vertices {
@@ -556,7 +557,7 @@ impl ConstrainedSolver {
                 *x /= p;
             }
         }
-        Ok(out)
+        Ok(Basis::from_row_major(n, k, out))
     }
 
     /// Columns `start .. start + nb` of a row-major n × `width` output from a solved block:
@@ -858,7 +859,7 @@ mod tests {
     use crate::mesh::operator::MassKind;
 
     /// A bumpy `k × k` grid, so the energy's rows differ and the factor has wide supernodes.
-    fn grid(k: u32) -> Surface {
+    pub(super) fn grid(k: u32) -> Surface {
         let mut positions = Vec::new();
         for r in 0..k {
             for c in 0..k {
@@ -941,54 +942,54 @@ mod tests {
         let mut short = vec![0.0; 3 * n];
         let (solved, ()) = solver.add_targets(&p, k, &Slabs::new(&mut short, n), || ());
         assert!(matches!(solved, Err(Error::InvalidArgument(_))));
-        // Green's functions at free vertices: (Q x)_i = 0 on every other free vertex, 1 at
-        // their own, 0 on constrained ones; with B they span the grown set's basis.
-        let extra = [64u32, 300, 555];
-        let g = solver.green(&extra).unwrap();
-        let ne = extra.len();
-        for (j, &v) in extra.iter().enumerate() {
-            assert!((g[v as usize * ne + j] - 1.0).abs() <= 1e-12);
-            for i in 0..n {
-                let (ci, vi) = q.row(i);
-                let r: f64 = ci
-                    .iter()
-                    .zip(vi)
-                    .map(|(&jj, &val)| val * g[jj as usize * ne + j])
-                    .sum();
-                match role[i] {
-                    Role::Free if i == v as usize => assert!(r > 0.0, "{r}"),
-                    Role::Free => assert!(r.abs() <= 1e-9 * scale, "green {j} row {i}: {r}"),
-                    _ => assert_eq!(g[i * ne + j], 0.0),
+        // (The encoder's selection is their only user.)
+        #[cfg(feature = "encoder")]
+        {
+            // Green's functions at free vertices: (Q x)_i = 0 on every other free vertex, 1 at
+            // their own, 0 on constrained ones; with B they span the grown set's basis.
+            let extra = [64u32, 300, 555];
+            let g = solver.green(&extra).unwrap();
+            let ne = extra.len();
+            for (j, &v) in extra.iter().enumerate() {
+                assert!((g.get(v as usize, j) - 1.0).abs() <= 1e-12);
+                for i in 0..n {
+                    let (ci, vi) = q.row(i);
+                    let r: f64 = ci
+                        .iter()
+                        .zip(vi)
+                        .map(|(&jj, &val)| val * g.get(jj as usize, j))
+                        .sum();
+                    match role[i] {
+                        Role::Free if i == v as usize => assert!(r > 0.0, "{r}"),
+                        Role::Free => assert!(r.abs() <= 1e-9 * scale, "green {j} row {i}: {r}"),
+                        _ => assert_eq!(g.get(i, j), 0.0),
+                    }
                 }
             }
-        }
-        assert!(matches!(solver.green(&[30]), Err(Error::Constraint(_))));
-        assert!(matches!(solver.green(&[0]), Err(Error::Constraint(_))));
-        let bigger = Constraints {
-            handles: c.handles.iter().chain(&extra).copied().collect(),
-            fixed: c.fixed.clone(),
-        };
-        let b2 = ConstrainedSolver::new(&s, energy, &bigger)
-            .unwrap()
-            .basis()
-            .unwrap();
-        let (m2, b1) = (bigger.handles.len(), solver.basis().unwrap());
-        let a = faer::Mat::<f64>::from_fn(n, m + ne, |i, k| {
-            if k < m {
-                b1.get(i, k)
-            } else {
-                g[i * ne + k - m]
-            }
-        });
-        let target = faer::Mat::<f64>::from_fn(n, m2, |i, k| b2.get(i, k));
-        let coef = faer::prelude::SolveLstsq::solve_lstsq(&a.qr(), &target);
-        let fit = &a * &coef;
-        for i in 0..n {
-            for k in 0..m2 {
-                assert!(
-                    (fit[(i, k)] - b2.get(i, k)).abs() <= 1e-9,
-                    "B2[{i},{k}] is not in the span"
-                );
+            assert!(matches!(solver.green(&[30]), Err(Error::Constraint(_))));
+            assert!(matches!(solver.green(&[0]), Err(Error::Constraint(_))));
+            let bigger = Constraints {
+                handles: c.handles.iter().chain(&extra).copied().collect(),
+                fixed: c.fixed.clone(),
+            };
+            let b2 = ConstrainedSolver::new(&s, energy, &bigger)
+                .unwrap()
+                .basis()
+                .unwrap();
+            let (m2, b1) = (bigger.handles.len(), solver.basis().unwrap());
+            let a = faer::Mat::<f64>::from_fn(n, m + ne, |i, k| {
+                if k < m { b1.get(i, k) } else { g.get(i, k - m) }
+            });
+            let target = faer::Mat::<f64>::from_fn(n, m2, |i, k| b2.get(i, k));
+            let coef = faer::prelude::SolveLstsq::solve_lstsq(&a.qr(), &target);
+            let fit = &a * &coef;
+            for i in 0..n {
+                for k in 0..m2 {
+                    assert!(
+                        (fit[(i, k)] - b2.get(i, k)).abs() <= 1e-9,
+                        "B2[{i},{k}] is not in the span"
+                    );
+                }
             }
         }
         // The basis: column h is the response to handle h alone.

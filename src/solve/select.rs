@@ -315,6 +315,18 @@ pub fn choose_control_points(
     // m = 1024: 288 solves for the rounds of 640 and 800 points instead of 1,440).
     let mut grown: Option<(ConstrainedSolver, Span)> = None;
     let mut added: Vec<u32> = Vec::new();
+    // The selection's end: the set's basis is the span's if it never grew, else solved.
+    let finish = |c: Constraints, grown: Option<(ConstrainedSolver, Span)>, rounds: usize| {
+        let basis = match grown.and_then(|(_, s)| s.into_basis()) {
+            Some(b) => b,
+            None => solver.basis(surface, &c)?,
+        };
+        Ok(Selection {
+            constraints: c,
+            basis,
+            rounds,
+        })
+    };
     loop {
         progress(c.handles.len(), count);
         let have = c.handles.len();
@@ -329,12 +341,9 @@ pub fn choose_control_points(
             });
         }
         let extended = match &mut grown {
-            Some((cs, span)) if !added.is_empty() => span.extend(cs.green(&added)?, added.len()),
+            Some((cs, span)) if !added.is_empty() => span.extend(cs.green(&added)?),
             _ => false,
         };
-        // This round's basis when it was solved (a grown span is not one): the selection
-        // returns it if the round ends it.
-        let mut exact: Option<Basis> = None;
         let (_, span) = match grown {
             Some(ref mut g) if extended => g,
             _ => {
@@ -357,20 +366,13 @@ pub fn choose_control_points(
                         faer::get_global_parallelism(),
                     );
                 }
-                // The span grows only from an unweighted Gram fit; it then holds the basis.
+                // The span grows only from an unweighted Gram fit.
                 let l = match &weights {
                     None => fitter.gram_factor().cloned(),
                     Some(_) => None,
                 };
                 drop(fitter);
-                let span = match l {
-                    Some(l) => Span::new(n, Some((basis, l)), r),
-                    None => {
-                        exact = Some(basis);
-                        Span::new(n, None, r)
-                    }
-                };
-                grown.insert((cs, span))
+                grown.insert((cs, Span::new(n, basis, l, r)))
             }
         };
         let r = &span.r;
@@ -385,23 +387,8 @@ pub fn choose_control_points(
         }
         let frames = (d.ncols() / 3).max(1);
         let rms_rel = (total / (n * frames) as f64).sqrt() / diag.max(f64::MIN_POSITIVE);
-        let finish = |c: Constraints,
-                      exact: Option<Basis>,
-                      grown: Option<(ConstrainedSolver, Span)>,
-                      rounds: usize|
-         -> Result<Selection> {
-            let basis = match exact.or_else(|| grown.and_then(|(_, s)| s.into_basis())) {
-                Some(b) => b,
-                None => solver.basis(surface, &c)?,
-            };
-            Ok(Selection {
-                constraints: c,
-                basis,
-                rounds,
-            })
-        };
         if done || opts.target_rms_rel.is_some_and(|t| rms_rel <= t) {
-            return finish(c, exact, grown, rounds);
+            return finish(c, grown, rounds);
         }
         rounds += 1;
         // Batches grow with the set (a quarter of it, at least 4) so the number of
@@ -435,7 +422,7 @@ pub fn choose_control_points(
             }
         }
         if added.is_empty() {
-            return finish(c, exact, grown, rounds);
+            return finish(c, grown, rounds);
         }
     }
 }
@@ -447,8 +434,8 @@ pub fn choose_control_points(
 /// Cholesky step.
 struct Span {
     n: usize,
-    /// The spanning columns in blocks (the first the basis of the first handle set), each
-    /// with its runs of non-zero rows.
+    /// The spanning columns in blocks (the first the basis of the first handle set, also
+    /// when the span does not grow), each with its runs of non-zero rows.
     blocks: Vec<(Basis, Vec<(usize, usize)>)>,
     /// `L Lᵀ = Aᵀ A` over every block's columns (`None`: the span does not grow).
     l: Option<Mat<f64>>,
@@ -457,17 +444,16 @@ struct Span {
 }
 
 impl Span {
-    /// The span of one block with its Gram factor (`None`: a span that does not grow)
-    /// and the data's residual against it.
-    fn new(n: usize, first: Option<(Basis, Mat<f64>)>, r: Mat<f64>) -> Span {
-        let (blocks, l) = match first {
-            Some((b, l)) => {
-                let runs = b.nonzero_runs();
-                (vec![(b, runs)], Some(l))
-            }
-            None => (Vec::new(), None),
-        };
-        Span { n, blocks, l, r }
+    /// The span of a handle set's basis with its Gram factor (`None`: a span that does
+    /// not grow) and the data's residual against it.
+    fn new(n: usize, basis: Basis, l: Option<Mat<f64>>, r: Mat<f64>) -> Span {
+        let runs = basis.nonzero_runs();
+        Span {
+            n,
+            blocks: vec![(basis, runs)],
+            l,
+            r,
+        }
     }
 
     /// The basis the span began with, if it never grew (then it is the set's basis).
@@ -491,11 +477,11 @@ impl Span {
         })
     }
 
-    /// Adds the columns `c` (n × k, row-major) and projects them out of the residual.
+    /// Adds the columns `c` (n × k) and projects them out of the residual.
     /// `false` (the span unchanged) when the grown Gram matrix is not
     /// safely positive definite: its factor's diagonal spreads more than the fit allows
     /// ([`crate::fit::GRAM_DIAGONAL_RATIO`]); the caller then solves the set's basis.
-    fn extend(&mut self, c: Vec<f64>, k: usize) -> bool {
+    fn extend(&mut self, c: Basis) -> bool {
         use faer::linalg::triangular_solve::{
             solve_lower_triangular_in_place, solve_upper_triangular_in_place,
         };
@@ -503,9 +489,9 @@ impl Span {
         let Some(l0) = &self.l else {
             return false;
         };
-        let (n, m) = (self.n, l0.nrows());
+        let (n, m, k) = (self.n, l0.nrows(), c.cols());
         let par = faer::get_global_parallelism();
-        let cr = MatRef::from_row_major_slice(&c, n, k);
+        let cr = MatRef::from_row_major_slice(c.data(), n, k);
         // S = Aᵀ C, then Z = L⁻¹ S (the new rows of the factor, transposed) and Y = L⁻ᵀ Z
         // (C's projection onto the span is A Y).
         let mut z = Mat::<f64>::zeros(m, k);
@@ -562,7 +548,6 @@ impl Span {
             .copy_from(z.transpose());
         l.as_mut().submatrix_mut(m, m, k, k).copy_from(&l22);
         self.l = Some(l);
-        let c = Basis::from_row_major(n, k, c);
         let runs = c.nonzero_runs();
         self.blocks.push((c, runs));
         true
@@ -604,7 +589,6 @@ pub fn unconstrained_components(surface: &Surface, handles: &[u32]) -> Vec<u32> 
 mod tests {
     use super::{Span, batch_size};
     use crate::fit::Fitter;
-    use crate::mesh::Surface;
     use crate::mesh::operator::{Energy, MassKind};
     use crate::solve::{BasisSolver, Constraints};
     use faer::Mat;
@@ -613,22 +597,8 @@ mod tests {
     /// leaves (the span's algebra checked against the solver and fitter it replaces).
     #[test]
     fn a_grown_span_leaves_the_residual_of_the_grown_sets_basis() {
-        let k = 20u32;
-        let mut positions = Vec::new();
-        for r in 0..k {
-            for c in 0..k {
-                let (x, y) = (f64::from(c), f64::from(r));
-                positions.push([x, y, 0.2 * (0.5 * x).cos() * (0.3 * y).sin()]);
-            }
-        }
-        let n = positions.len();
-        let s = Surface {
-            positions,
-            triangles: crate::mesh::grid_triangles(k),
-            file_to_welded: (0..n as u32).collect(),
-            welded_to_file: (0..n as u32).collect(),
-            warnings: Vec::new(),
-        };
+        let s = crate::solve::tests::grid(20);
+        let n = s.vertex_count();
         let energy = Energy {
             ks: 0.0,
             kb: 1.0,
@@ -651,14 +621,10 @@ mod tests {
         };
         let cs = solver.constrained(&s, &c).unwrap();
         let b0 = cs.basis().unwrap();
-        let l = Fitter::new(&b0, None)
-            .unwrap()
-            .gram_factor()
-            .unwrap()
-            .clone();
-        let mut span = Span::new(n, Some((b0, l)), residual_of(&c));
+        let l = Fitter::new(&b0, None).unwrap().gram_factor().cloned();
+        let mut span = Span::new(n, b0, l, residual_of(&c));
         for round in [vec![45u32, 199], vec![333, 87, 260]] {
-            assert!(span.extend(cs.green(&round).unwrap(), round.len()));
+            assert!(span.extend(cs.green(&round).unwrap()));
             c.handles.extend(&round);
             let want = residual_of(&c);
             let scale = want.norm_max();
@@ -672,7 +638,7 @@ mod tests {
         }
         // A column already in the span cannot extend it.
         let again = cs.green(&[45]).unwrap();
-        assert!(!span.extend(again, 1));
+        assert!(!span.extend(again));
         assert!(span.into_basis().is_none());
     }
 
