@@ -384,9 +384,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     )?;
     put(
         "invalid_parm_context",
-        edit(&|r| payload(r, b"PARM", &|p| p[9] = 2)),
+        edit(&|r| payload(r, b"PARM", &|p| p[9] = 3)),
         "invalid_value",
-        "unknown context scheme 2",
+        "unknown context scheme 3",
     )?;
     put(
         "invalid_name_count",

@@ -108,6 +108,131 @@ impl Default for IntModel {
     }
 }
 
+/// One adaptive bit of an [`IntModel`], named so that mixed coding can take the same bit
+/// of several models.
+#[derive(Debug, Clone, Copy)]
+enum Slot {
+    Zero,
+    Sign,
+    Unary(usize),
+    Bucket(usize),
+    Lead(usize),
+}
+
+impl Slot {
+    /// The mixer's weight vector for this bit (spec §1.2: zero 0, sign 1, unary 2 … 5,
+    /// bucket tree 6, leading mantissa bit 7).
+    #[inline(always)]
+    fn role(self) -> usize {
+        match self {
+            Slot::Zero => 0,
+            Slot::Sign => 1,
+            Slot::Unary(i) => 2 + i,
+            Slot::Bucket(_) => 6,
+            Slot::Lead(_) => 7,
+        }
+    }
+}
+
+impl IntModel {
+    #[inline(always)]
+    fn slot(&mut self, s: Slot) -> &mut Bit {
+        match s {
+            Slot::Zero => &mut self.zero,
+            Slot::Sign => &mut self.sign,
+            Slot::Unary(i) => &mut self.unary[i],
+            Slot::Bucket(i) => &mut self.bucket[i],
+            Slot::Lead(i) => &mut self.lead[i],
+        }
+    }
+}
+
+/// Weight vectors of mixed coding ([`Encoder::int_mixed`]): one per bit role, with 16
+/// fractional bits. Each starts at 1/N per model, so a fresh mixer averages the models'
+/// stretched probabilities.
+#[derive(Debug, Clone)]
+pub struct Weights<const N: usize>([[i32; N]; ROLES]);
+
+impl<const N: usize> Default for Weights<N> {
+    fn default() -> Self {
+        Weights([[(65536 / N) as i32; N]; ROLES])
+    }
+}
+
+/// Bit roles of mixed coding, each with its own weights.
+const ROLES: usize = 8;
+/// Weights learn by `s · err / 2^13` a bit.
+const MIX_SHIFT: u32 = 13;
+/// Weights stay within ±16 (so the dot product of three fits easily in i64 and no
+/// stream can drive them to overflow).
+const WEIGHT_LIMIT: i32 = 1 << 20;
+
+/// squash(d) = 4096 / (1 + e^(−d/256)), from 33 points 128 apart and linear interpolation
+/// between them (lpaq1's table): integer only, so every decoder computes the same value.
+/// Defined for |d| ≤ 2047, where it runs from 1 to 4094.
+const fn squash(d: i32) -> i32 {
+    const T: [i32; 33] = [
+        1, 2, 3, 6, 10, 16, 27, 45, 73, 120, 194, 310, 488, 747, 1101, 1546, 2047, 2549, 2994,
+        3348, 3607, 3785, 3901, 3975, 4022, 4050, 4068, 4079, 4085, 4089, 4092, 4093, 4094,
+    ];
+    let w = d & 127;
+    let i = ((d >> 7) + 16) as usize;
+    (T[i] * (128 - w) + T[i + 1] * w + 64) >> 7
+}
+
+/// stretch(p), p < 4096: the least d in −2047 … 2047 with squash(d) ≥ p, or 2047 if none
+/// (the inverse of [`squash`] on its range).
+const STRETCH: [i16; 4096] = {
+    let mut t = [2047i16; 4096];
+    let mut next = 0usize;
+    let mut d = -2047i32;
+    while d <= 2047 {
+        let v = squash(d) as usize;
+        while next <= v {
+            t[next] = d as i16;
+            next += 1;
+        }
+        d += 1;
+    }
+    t
+};
+
+/// The mixed probability ×2¹² that the next bit is 0, and each model's stretched input.
+#[inline(always)]
+fn mix<const N: usize>(ms: &mut [&mut IntModel; N], w: &[i32; N], slot: Slot) -> (i32, [i32; N]) {
+    let mut s = [0i32; N];
+    let mut dot = 0i64;
+    for j in 0..N {
+        s[j] = i32::from(STRETCH[(ms[j].slot(slot).p() >> 3) as usize]);
+        dot += i64::from(w[j]) * i64::from(s[j]);
+    }
+    (squash((dot >> 16).clamp(-2047, 2047) as i32), s)
+}
+
+/// After coding `bit` at mixed probability `p`: the weights move along the gradient of
+/// the bit's cost, and every model's bit adapts as it would alone.
+#[inline(always)]
+fn learn<const N: usize>(
+    ms: &mut [&mut IntModel; N],
+    w: &mut [i32; N],
+    slot: Slot,
+    (p, s): (i32, [i32; N]),
+    bit: bool,
+) {
+    let err = if bit { 0 } else { 4096 } - p;
+    for j in 0..N {
+        w[j] = (w[j] + ((s[j] * err + (1 << (MIX_SHIFT - 1))) >> MIX_SHIFT))
+            .clamp(-WEIGHT_LIMIT, WEIGHT_LIMIT);
+        ms[j].slot(slot).update(bit);
+    }
+}
+
+/// The coding probability ×2¹⁵ of a mixed probability ×2¹².
+#[inline(always)]
+fn coding(p: i32) -> u32 {
+    ((p as u32) << 3).clamp(PROB_MIN, PROB_MAX)
+}
+
 /// A set of integer contexts, created fresh (every probability 1/2) for each stream.
 pub fn models(count: usize) -> Vec<IntModel> {
     vec![IntModel::default(); count]
@@ -225,6 +350,67 @@ impl Encoder {
         }
         if e > 0 {
             self.bit(&mut m.lead[e], (u >> (e - 1)) & 1 == 1);
+            for i in (0..e - 1).rev() {
+                self.direct((u >> i) & 1 == 1);
+            }
+        }
+    }
+
+    fn mixed_bit<const N: usize>(
+        &mut self,
+        ms: &mut [&mut IntModel; N],
+        w: &mut Weights<N>,
+        slot: Slot,
+        bit: bool,
+    ) {
+        let w = &mut w.0[slot.role()];
+        let m = mix(ms, w, slot);
+        let bound = (self.range >> PROB_BITS) * coding(m.0);
+        if bit {
+            self.low += u64::from(bound);
+            self.range -= bound;
+        } else {
+            self.range = bound;
+        }
+        learn(ms, w, slot, m, bit);
+        self.normalize();
+    }
+
+    /// Codes a signed integer (`|v| < 2^52`) in N models at once (spec §1.2, mixed
+    /// integers): each adaptive bit is coded at the logistic mix of the N models' own
+    /// probabilities for it, with weights `w` learnt as the stream goes, and every model
+    /// adapts. Mixing a detailed context with coarser ones codes a value at whichever
+    /// predicts it better where it is coded (1.5–3 % off `PARM` and `RESI`).
+    pub fn int_mixed<const N: usize>(
+        &mut self,
+        ms: &mut [&mut IntModel; N],
+        w: &mut Weights<N>,
+        v: i64,
+    ) {
+        debug_assert!(v.unsigned_abs() < 1 << 52);
+        self.mixed_bit(ms, w, Slot::Zero, v != 0);
+        if v == 0 {
+            return;
+        }
+        self.mixed_bit(ms, w, Slot::Sign, v < 0);
+        let u = v.unsigned_abs();
+        let e = 63 - u.leading_zeros() as usize;
+        for i in 0..UNARY {
+            self.mixed_bit(ms, w, Slot::Unary(i), e > i);
+            if e == i {
+                break;
+            }
+        }
+        if e >= UNARY {
+            let mut node = 1;
+            for i in (0..BUCKET_BITS).rev() {
+                let b = ((e - UNARY) >> i) & 1 == 1;
+                self.mixed_bit(ms, w, Slot::Bucket(node), b);
+                node = 2 * node + usize::from(b);
+            }
+        }
+        if e > 0 {
+            self.mixed_bit(ms, w, Slot::Lead(e), (u >> (e - 1)) & 1 == 1);
             for i in (0..e - 1).rev() {
                 self.direct((u >> i) & 1 == 1);
             }
@@ -400,6 +586,12 @@ impl<'a> Decoder<'a> {
             }
             e = UNARY + node - (1 << BUCKET_BITS);
         }
+        self.mantissa(e, |d| d.raw_bit(&mut m.lead[e]))
+    }
+
+    /// The magnitude of bucket `e`: its leading mantissa bit from `lead`, the rest direct.
+    #[inline(always)]
+    fn mantissa(&mut self, e: usize, lead: impl FnOnce(&mut Self) -> bool) -> Result<u64> {
         if e >= MAX_BUCKET {
             // A stream that ran out reads zeros, which never form this bucket by
             // themselves; report the shortage first if that is what happened.
@@ -412,12 +604,63 @@ impl<'a> Decoder<'a> {
         }
         let mut u = 1u64;
         if e > 0 {
-            u = (u << 1) | u64::from(self.raw_bit(&mut m.lead[e]));
+            u = (u << 1) | u64::from(lead(self));
             for _ in 0..e - 1 {
                 u = (u << 1) | u64::from(self.raw_direct());
             }
         }
         Ok(u)
+    }
+
+    #[inline(always)]
+    fn mixed_bit<const N: usize>(
+        &mut self,
+        ms: &mut [&mut IntModel; N],
+        w: &mut Weights<N>,
+        slot: Slot,
+    ) -> bool {
+        let w = &mut w.0[slot.role()];
+        let m = mix(ms, w, slot);
+        let bound = (self.range >> PROB_BITS) * coding(m.0);
+        let bit = if self.code < bound {
+            self.range = bound;
+            false
+        } else {
+            self.code -= bound;
+            self.range -= bound;
+            true
+        };
+        learn(ms, w, slot, m, bit);
+        self.normalize();
+        bit
+    }
+
+    /// Decodes a signed integer coded by [`Encoder::int_mixed`].
+    ///
+    /// # Errors
+    /// The stream ends early, or the magnitude is 2^52 or more.
+    pub fn int_mixed<const N: usize>(
+        &mut self,
+        ms: &mut [&mut IntModel; N],
+        w: &mut Weights<N>,
+    ) -> Result<i64> {
+        if !self.mixed_bit(ms, w, Slot::Zero) {
+            return self.checked(0);
+        }
+        let neg = self.mixed_bit(ms, w, Slot::Sign);
+        let mut e = 0;
+        while e < UNARY && self.mixed_bit(ms, w, Slot::Unary(e)) {
+            e += 1;
+        }
+        if e == UNARY {
+            let mut node = 1;
+            for _ in 0..BUCKET_BITS {
+                node = 2 * node + usize::from(self.mixed_bit(ms, w, Slot::Bucket(node)));
+            }
+            e = UNARY + node - (1 << BUCKET_BITS);
+        }
+        let u = self.mantissa(e, |d| d.mixed_bit(ms, w, Slot::Lead(e)))? as i64;
+        self.checked(if neg { -u } else { u })
     }
 
     /// Absolute file offset of the next byte to read (for error messages).
@@ -565,6 +808,160 @@ mod tests {
             for _ in 0..200 {
                 if d.int(&mut m[0]).is_err() {
                     break;
+                }
+            }
+        }
+    }
+    #[test]
+    fn squash_follows_the_logistic_and_stretch_inverts_it() {
+        // The closed form 4096 / (1 + e^(−d/256)): the 33-point table with linear
+        // interpolation stays within 14/4096 of it everywhere, and within 11/256 of d in
+        // the logit domain while |d| ≤ 1024 (beyond, the table's integers are the limit).
+        for d in -2047..=2047 {
+            let exact = 4096.0 / (1.0 + (-f64::from(d) / 256.0).exp());
+            let got = f64::from(squash(d));
+            assert!((got - exact).abs() <= 14.0, "{d}: {got} against {exact}");
+            if d.abs() <= 1024 {
+                let logit = 256.0 * (got / (4096.0 - got)).ln();
+                assert!((logit - f64::from(d)).abs() <= 11.0, "{d}: logit {logit}");
+            }
+            if d > -2047 {
+                assert!(squash(d) >= squash(d - 1), "monotone at {d}");
+            }
+            // stretch is the least d reaching squash(d): stretch(squash(d)) ≤ d, and it
+            // maps back onto the same probability.
+            let back = i32::from(STRETCH[squash(d) as usize]);
+            assert!(back <= d && squash(back) == squash(d), "{d}");
+        }
+        assert_eq!((squash(-2047), squash(0), squash(2047)), (1, 2047, 4094));
+        assert_eq!((STRETCH[0], STRETCH[4095]), (-2047, 2047));
+        // Symmetric to a step: a probability and its complement stretch to opposite values.
+        for p in 1..4095 {
+            let (a, b) = (i32::from(STRETCH[p]), i32::from(STRETCH[4095 - p]));
+            assert!((a + b).abs() <= 128, "{p}: {a} {b}");
+        }
+    }
+
+    #[test]
+    fn mixed_integers_round_trip_in_one_two_and_three_models() {
+        let vals: Vec<i64> = (0..4000i64)
+            .map(|i| match i % 6 {
+                0 => 0,
+                1 => (i * 7919) % 2001 - 1000,
+                2 => -(1i64 << 51) + i,
+                3 => (1i64 << 52) - 1 - i,
+                4 => i % 3 - 1,
+                _ => (i * i) % 29,
+            })
+            .collect();
+        fn run<const N: usize>(vals: &[i64]) {
+            let ctx = |i: usize, j: usize| (i * (j + 1)) % 5;
+            let mut enc = Encoder::new();
+            let mut mo: Vec<Vec<IntModel>> = (0..N).map(|_| models(5)).collect();
+            let mut w = Weights::<N>::default();
+            for (i, &v) in vals.iter().enumerate() {
+                let mut it = mo.iter_mut().enumerate();
+                let ms: [&mut IntModel; N] = std::array::from_fn(|_| {
+                    let (j, m) = it.next().unwrap();
+                    &mut m[ctx(i, j)]
+                });
+                let mut ms = ms;
+                enc.int_mixed(&mut ms, &mut w, v);
+                enc.direct(i % 7 == 0);
+            }
+            let bytes = enc.finish();
+            let mut dec = Decoder::new(&bytes, 0).unwrap();
+            let mut mo: Vec<Vec<IntModel>> = (0..N).map(|_| models(5)).collect();
+            let mut w = Weights::<N>::default();
+            for (i, &v) in vals.iter().enumerate() {
+                let mut it = mo.iter_mut().enumerate();
+                let mut ms: [&mut IntModel; N] = std::array::from_fn(|_| {
+                    let (j, m) = it.next().unwrap();
+                    &mut m[ctx(i, j)]
+                });
+                assert_eq!(
+                    dec.int_mixed(&mut ms, &mut w).unwrap(),
+                    v,
+                    "N = {N}, value {i}"
+                );
+                assert_eq!(dec.direct().unwrap(), i % 7 == 0);
+            }
+            dec.end().unwrap();
+        }
+        run::<1>(&vals);
+        run::<2>(&vals);
+        run::<3>(&vals);
+    }
+
+    #[test]
+    fn the_mixer_learns_to_trust_the_model_that_predicts() {
+        // Zeros and ones whose probability depends on a hidden state s (P(1) = 1/32 or
+        // 1/2): one model sees s, the other codes everything in one context. The mix must
+        // cost about what the informed model alone costs, and clearly less than the blind
+        // one.
+        let mut x = 99u32;
+        let data: Vec<(usize, i64)> = (0..20_000)
+            .map(|i| {
+                x = x.wrapping_mul(1_103_515_245).wrapping_add(12345);
+                let s = (i / 50) % 2;
+                let one = if s == 0 {
+                    (x >> 16).is_multiple_of(32)
+                } else {
+                    (x >> 16).is_multiple_of(2)
+                };
+                (s, i64::from(one))
+            })
+            .collect();
+        let alone = |informed: bool| {
+            let mut enc = Encoder::new();
+            let mut m = models(2);
+            for &(s, v) in &data {
+                enc.int(&mut m[if informed { s } else { 0 }], v);
+            }
+            enc.finish().len()
+        };
+        let mut enc = Encoder::new();
+        let (mut a, mut b) = (models(2), models(1));
+        let mut w = Weights::<2>::default();
+        for &(s, v) in &data {
+            enc.int_mixed(&mut [&mut b[0], &mut a[s]], &mut w, v);
+        }
+        let mixed = enc.finish().len();
+        let (good, blind) = (alone(true), alone(false));
+        assert!(
+            mixed as f64 <= good as f64 * 1.03,
+            "mixed {mixed}, informed {good}"
+        );
+        assert!(
+            (mixed as f64) < blind as f64 * 0.9,
+            "mixed {mixed}, blind {blind}"
+        );
+        // The informed model's weight grew past the blind one's.
+        assert!(w.0[0][1] > w.0[0][0], "{:?}", w.0[0]);
+    }
+
+    #[test]
+    fn hostile_streams_never_panic_in_mixed_integers() {
+        for seed in 0..200u32 {
+            let mut x = seed.wrapping_mul(2_654_435_761) | 1;
+            let data: Vec<u8> = std::iter::once(0)
+                .chain((0..60).map(|_| {
+                    x ^= x << 13;
+                    x ^= x >> 17;
+                    x ^= x << 5;
+                    x as u8
+                }))
+                .collect();
+            let mut d = Decoder::new(&data, 0).unwrap();
+            let (mut a, mut b, mut c) = (models(1), models(1), models(1));
+            let mut w = Weights::<3>::default();
+            for _ in 0..300 {
+                match d.int_mixed(&mut [&mut a[0], &mut b[0], &mut c[0]], &mut w) {
+                    Ok(v) => assert!(v.unsigned_abs() < 1 << 52),
+                    Err(_) => break,
+                }
+                for row in &w.0 {
+                    assert!(row.iter().all(|x| x.abs() <= WEIGHT_LIMIT));
                 }
             }
         }

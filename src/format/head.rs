@@ -238,17 +238,19 @@ pub(super) fn charge_memory(h: &Head, has_residual: bool, limits: &Limits) -> Re
         // REST's prediction order: neighbour lists (6 entries a triangle), counts, flags,
         // parents, the order, and its heap (one 8-byte entry per list entry and per root).
         24 * tri + 48 * tri + 24 * nu,
-        // RESI's coder: neighbour lists, positions and three columns of integers.
-        if has_residual { 24 * tri + 40 * nu } else { 0 },
+        // RESI's coder: two sets of neighbour lists, positions and three columns of
+        // integers.
+        if has_residual { 48 * tri + 48 * nu } else { 0 },
         // Lattice mode: LATT's integers are counted above (as a residual's); its coder, the
         // lattices and the decoder's f64 displacements of every frame besides.
         if h.mode == Mode::Lattice {
-            24 * tri + 40 * nu + 24 * fc + 24 * cu * nu
+            48 * tri + 48 * nu + 24 * fc + 24 * cu * nu
         } else {
             0
         },
         // The range coders' integer models: TRAK's one a target and the other sections'
-        // fixed sets (MESH 21, REST, PARM 24, RESI 84; fewer than 256 in all).
+        // fixed sets (MESH 21, REST 6, PARM 33, RESI 156; fewer than 256 in all; the
+        // mixers' weights are a few hundred bytes).
         (tc + 256) * std::mem::size_of::<crate::entropy::IntModel>() as u64,
     ]
     .iter()

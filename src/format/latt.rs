@@ -126,7 +126,7 @@ pub(super) fn read(
     for f in 0..frames {
         let prev = f.checked_sub(1).map(|p| &k[p * n * 3..(p + 1) * n * 3]);
         for &v in order {
-            let (pred, g) = rc.predict(v as usize);
+            let near = rc.predict(v as usize);
             let out = 3 * new_of_old[v as usize] as usize;
             for a in 0..3 {
                 let i = 3 * v as usize + a;
@@ -140,10 +140,9 @@ pub(super) fn read(
                         format!("frame {f}: the prediction leaves the lattice's range"),
                     )
                 })?;
-                let ctx = rc.context(v as usize, a, g[a]);
-                let x = d.int(&mut rc.models[ctx])?;
+                let x = rc.decode(&mut d, v as usize, a, &near)?;
                 // |pred|, |x| < 2^53 and |base| < 2^52: no overflow.
-                let y = pred[a] + x;
+                let y = near.pred[a] + x;
                 let kv = Some(base + y)
                     .filter(|x: &i64| x.unsigned_abs() < 1 << 52)
                     .ok_or_else(|| r.fail(K::IntegerRange, "lattice integer out of range"))?;

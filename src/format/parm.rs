@@ -17,13 +17,13 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
     let parent = parents(&model.handles, &model.positions.q);
     let code = |order: u8, context: u8| {
         let mut enc = entropy::Encoder::new();
-        let mut mo = entropy::models(PARM_CONTEXTS);
+        let mut mo = Models::default();
         let mut ys = Vec::with_capacity(q.len());
         let mut xs = Vec::with_capacity(q.len());
         for (i, &v) in q.iter().enumerate() {
             let y = v - temporal(order, q, i, per);
-            let (pred, ctx) = spatial(context, &parent, &ys, &xs, i, per);
-            enc.int(&mut mo[ctx], y - pred);
+            let (pred, ctx) = spatial(&parent, &ys, &xs, i, per);
+            mo.encode(&mut enc, context, ctx, y - pred);
             ys.push(y);
             xs.push(y - pred);
         }
@@ -44,7 +44,7 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
     };
     let mut best: Option<(u8, u8, Vec<u8>)> = None;
     for &order in orders {
-        for context in [0u8, 1] {
+        for context in 0..SCHEMES {
             let s = code(order, context);
             if best.as_ref().is_none_or(|b| s.len() < b.2.len()) {
                 best = Some((order, context, s));
@@ -84,20 +84,20 @@ pub(super) fn read(
         }
     }
     let context = r.u8()?;
-    if context > 1 {
+    if context >= SCHEMES {
         return Err(r.error(format!("unknown context scheme {context}")));
     }
     check_symbols(&r, count as u64, r.remaining(), "parameter values")?;
     let parent = parents(handles, rest);
     let base = r.offset();
     let mut d = entropy::Decoder::new(r.bytes(r.remaining())?, base)?;
-    let mut mo = entropy::models(PARM_CONTEXTS);
+    let mut mo = Models::default();
     let mut pq = Vec::with_capacity(count);
     let mut ys = Vec::with_capacity(count);
     let mut xs = Vec::with_capacity(count);
     for i in 0..count {
-        let (pred, ctx) = spatial(context, &parent, &ys, &xs, i, 3 * m);
-        let x = d.int(&mut mo[ctx])?;
+        let (pred, ctx) = spatial(&parent, &ys, &xs, i, 3 * m);
+        let x = mo.decode(&mut d, context, ctx)?;
         let range = || r.fail(K::IntegerRange, "parameter integer out of range");
         // |x| < 2^52 and every earlier |y| < 2^54, so the sums cannot overflow; the checks
         // keep that true by construction rather than by argument.
@@ -114,9 +114,57 @@ pub(super) fn read(
     Ok(Quantised { step, q: pq })
 }
 
-/// Models of PARM (spec §4.6): `3·a + t` (context scheme 0, t < 3) or `3·g + a`
-/// (scheme 1, g ≤ 7).
-const PARM_CONTEXTS: usize = 24;
+/// Context schemes of PARM (spec §4.6): 0 and 1 code each value in one model, 2 mixes
+/// the two.
+const SCHEMES: u8 = 3;
+
+/// PARM's models (spec §4.6): scheme 0's `3·a + t` (t < 3), scheme 1's `3·g + a`
+/// (g ≤ 7), and the weights that mix them in scheme 2.
+struct Models {
+    temporal: Vec<entropy::IntModel>,
+    parent: Vec<entropy::IntModel>,
+    weights: entropy::Weights<2>,
+}
+
+impl Default for Models {
+    fn default() -> Self {
+        Models {
+            temporal: entropy::models(9),
+            parent: entropy::models(24),
+            weights: entropy::Weights::default(),
+        }
+    }
+}
+
+impl Models {
+    fn encode(&mut self, enc: &mut entropy::Encoder, scheme: u8, (t, g): (usize, usize), x: i64) {
+        match scheme {
+            0 => enc.int(&mut self.temporal[t], x),
+            1 => enc.int(&mut self.parent[g], x),
+            _ => enc.int_mixed(
+                &mut [&mut self.parent[g], &mut self.temporal[t]],
+                &mut self.weights,
+                x,
+            ),
+        }
+    }
+
+    fn decode(
+        &mut self,
+        d: &mut entropy::Decoder,
+        scheme: u8,
+        (t, g): (usize, usize),
+    ) -> Result<i64> {
+        match scheme {
+            0 => d.int(&mut self.temporal[t]),
+            1 => d.int(&mut self.parent[g]),
+            _ => d.int_mixed(
+                &mut [&mut self.parent[g], &mut self.temporal[t]],
+                &mut self.weights,
+            ),
+        }
+    }
+}
 
 /// "No parent": control point 0.
 const ROOT: u32 = u32::MAX;
@@ -158,36 +206,24 @@ fn temporal(order: u8, q: &[i64], i: usize, per: usize) -> i64 {
     }
 }
 
-/// The spatial prediction and model of value `i` (spec §4.6): the parent's temporal
-/// difference `y` (0 at the root), and the model `3·a + min(|x[i − per]|, 2)` (scheme 0;
-/// 0 in the first column) or `3·g + a`, g the bit length of the parent's `|y|` capped at
-/// 6, 7 at the root (scheme 1). `ys` and `xs` hold the earlier values' `y` and coded `x`.
-fn spatial(
-    context: u8,
-    parent: &[u32],
-    ys: &[i64],
-    xs: &[i64],
-    i: usize,
-    per: usize,
-) -> (i64, usize) {
+/// The spatial prediction and models of value `i` (spec §4.6): the parent's temporal
+/// difference `y` (0 at the root), scheme 0's model `3·a + min(|x[i − per]|, 2)` (0 in the
+/// first column) and scheme 1's `3·g + a`, g the bit length of the parent's `|y|` capped
+/// at 6, 7 at the root. `ys` and `xs` hold the earlier values' `y` and coded `x`.
+fn spatial(parent: &[u32], ys: &[i64], xs: &[i64], i: usize, per: usize) -> (i64, (usize, usize)) {
     let a = i % 3;
     let k = (i % per) / 3;
     let p = parent[k];
     let py = (p != ROOT).then(|| ys[i - 3 * (k - p as usize)]);
-    let ctx = if context == 0 {
-        let t = if i >= per {
-            xs[i - per].unsigned_abs().min(2) as usize
-        } else {
-            0
-        };
-        3 * a + t
+    let t = if i >= per {
+        xs[i - per].unsigned_abs().min(2) as usize
     } else {
-        let g = py.map_or(7, |y| {
-            (64 - y.unsigned_abs().leading_zeros()).min(6) as usize
-        });
-        3 * g + a
+        0
     };
-    (py.unwrap_or(0), ctx)
+    let g = py.map_or(7, |y| {
+        (64 - y.unsigned_abs().leading_zeros()).min(6) as usize
+    });
+    (py.unwrap_or(0), (3 * a + t, 3 * g + a))
 }
 
 #[cfg(test)]
@@ -218,11 +254,14 @@ mod tests {
         let parent = [ROOT, 0];
         let ys = [5, 6, 7, -1, -2, -3, 40, 50, 60];
         let xs = [0; 9];
-        assert_eq!(spatial(0, &parent, &ys, &xs, 9, 6), (40, 0));
-        assert_eq!(spatial(0, &parent, &ys, &xs, 11, 6), (60, 3 * 2));
+        assert_eq!(spatial(&parent, &ys, &xs, 9, 6).0, 40);
+        assert_eq!(spatial(&parent, &ys, &xs, 9, 6).1.0, 0);
+        assert_eq!(spatial(&parent, &ys, &xs, 11, 6).0, 60);
+        assert_eq!(spatial(&parent, &ys, &xs, 11, 6).1.0, 3 * 2);
         // Scheme 1: the parent's |y| = 60 has bit length 6.
-        assert_eq!(spatial(1, &parent, &ys, &xs, 11, 6).1, 3 * 6 + 2);
+        assert_eq!(spatial(&parent, &ys, &xs, 11, 6).1.1, 3 * 6 + 2);
         // The root predicts 0, model 3·7 + a.
-        assert_eq!(spatial(1, &parent, &ys, &xs, 7, 6), (0, 21 + 1));
+        assert_eq!(spatial(&parent, &ys, &xs, 7, 6).0, 0);
+        assert_eq!(spatial(&parent, &ys, &xs, 7, 6).1.1, 21 + 1);
     }
 }

@@ -62,13 +62,13 @@ pub(super) fn code_columns(
     let mut enc = entropy::Encoder::new();
     for c in 0..cols {
         for &v in order {
-            let (pred, g) = rc.predict(v as usize);
+            let near = rc.predict(v as usize);
             for a in 0..3 {
                 let i = 3 * v as usize + a;
                 let y = value(c, i) - base(c, i);
-                let ctx = rc.context(v as usize, a, g[a]);
-                enc.int(&mut rc.models[ctx], y - pred[a]);
-                rc.record(i, y - pred[a], y);
+                let x = y - near.pred[a];
+                rc.encode(&mut enc, v as usize, a, &near, x);
+                rc.record(i, x, y);
             }
         }
         rc.next_column();
@@ -156,14 +156,13 @@ pub(super) fn read_columns(
     for c in 0..cols {
         let relative = frames && c > 0;
         for &v in order {
-            let (pred, g) = rc.predict(v as usize);
+            let near = rc.predict(v as usize);
             let out = 3 * new_of_old[v as usize] as usize;
             for a in 0..3 {
                 let i = 3 * v as usize + a;
-                let ctx = rc.context(v as usize, a, g[a]);
-                let x = d.int(&mut rc.models[ctx])?;
+                let x = rc.decode(&mut d, v as usize, a, &near)?;
                 // |pred| and |x| are below 2^53 and |base| below 2^52: no overflow.
-                let y = pred[a] + x;
+                let y = near.pred[a] + x;
                 let qv = Some(if relative { prev[out + a] } else { 0 } + y)
                     .filter(|x: &i64| x.unsigned_abs() < 1 << 52)
                     .ok_or_else(|| r.fail(K::IntegerRange, "residual integer out of range"))?;
@@ -185,22 +184,45 @@ pub(super) fn read_columns(
 /// Residual prediction and contexts (spec §4.8). Each value is coded as
 /// `x = y − pred` with `y = q − base`, `base` the previous column's integer in frames mode
 /// (0 in the first column and in expressions mode) and `pred` (predictor 1) the rounded mean
-/// of `y` over the vertex's neighbours decoded before it in this column. Its context combines
-/// the neighbours' mean |y| (7 buckets), the magnitude of the previous axis's x and that of the
-/// previous column's x at the same place.
+/// of `y` over the vertex's neighbours decoded before it in this column. It is coded in three
+/// models mixed (spec §1.2): one that combines the neighbours' mean |y| (7 buckets), the
+/// magnitude of the previous axis's x and that of the previous column's x at the same place;
+/// one of the neighbours' mean |y| in 12 finer buckets; one of the previous column's |x| over
+/// every neighbour, decoded or not.
 pub(super) struct ResidualCoder {
     spatial: bool,
     earlier: Earlier,
+    around: Earlier,
     y: Vec<i64>,
-    /// min(|x|, 2) of this column's and the previous column's x: all the contexts read of
+    /// min(|x|, 255) of this column's and the previous column's x: all the contexts read of
     /// them (a byte instead of eight keeps the decoder's working set in cache).
     cur: Vec<u8>,
     prev_x: Vec<u8>,
-    pub(super) models: Vec<entropy::IntModel>,
+    models: Vec<entropy::IntModel>,
+    fine: Vec<entropy::IntModel>,
+    previous: Vec<entropy::IntModel>,
+    /// The mixer's weights, one set for each activity bucket of the first model.
+    weights: [entropy::Weights<3>; 7],
 }
 
-/// Contexts of the RESI stream (spec §4.8): 3 previous-column × 7 activity × 4 previous-axis.
+/// Contexts of the RESI stream's first model (spec §4.8): 3 previous-column × 7 activity ×
+/// 4 previous-axis.
 const RESI_CONTEXTS: usize = 84;
+/// Contexts of its second and third models: 3 axes × 12 buckets.
+const BUCKETED: usize = 36;
+
+/// What a vertex's neighbours say about its three values (spec §4.8): the prediction of
+/// each axis' `y` and the buckets that choose its models.
+pub(super) struct Near {
+    /// Predictor 1's rounded mean (0 with predictor 0 or no decoded neighbour).
+    pub pred: [i64; 3],
+    /// The activity bucket `g` of the decoded neighbours' |y|.
+    g: [usize; 3],
+    /// The finer bucket `h` of the same.
+    h: [usize; 3],
+    /// The bucket `e` of the previous column's |x| over every neighbour.
+    e: [usize; 3],
+}
 
 /// Most neighbours whose sums [`ResidualCoder::predict`] takes in i64: 511 · 2^53 · 2 + 511
 /// is below 2^63.
@@ -218,8 +240,16 @@ fn activity(act: u128, k: u128) -> usize {
     }
 }
 
+/// The 12-way bucket of a sum over k values (spec §4.8): 11 for k = 0, else the bit length
+/// of ⌊4·sum / k⌋ capped at 10.
+fn bucket(sum: u128, k: u128) -> usize {
+    (4 * sum)
+        .checked_div(k)
+        .map_or(11, |r| ((128 - r.leading_zeros()) as usize).min(10))
+}
+
 /// Each vertex's distinct neighbours that come before it in traversal order (spec §4.8: the
-/// neighbours decoded before it in every column), as CSR.
+/// neighbours decoded before it in every column), or all of them, as CSR.
 pub(crate) struct Earlier {
     start: Vec<usize>,
     adj: Vec<u32>,
@@ -228,13 +258,22 @@ pub(crate) struct Earlier {
 impl Earlier {
     /// The lists for `n` vertices of `triangles` in traversal order `order`.
     pub(crate) fn new(n: usize, triangles: &[[u32; 3]], order: &[u32]) -> Earlier {
-        let (start, mut adj) = neighbour_lists(n, triangles);
         let mut pos = vec![0u32; n];
         for (k, &v) in order.iter().enumerate() {
             pos[v as usize] = k as u32;
         }
-        // Each (sorted) list deduplicated and cut to the neighbours decoded before the vertex,
-        // compacted in place.
+        Self::keeping(n, triangles, |v, w| pos[w] < pos[v])
+    }
+
+    /// Every vertex's distinct neighbours.
+    fn all(n: usize, triangles: &[[u32; 3]]) -> Earlier {
+        Self::keeping(n, triangles, |_, _| true)
+    }
+
+    /// Each vertex v's distinct neighbours w with `keep(v, w)`.
+    fn keeping(n: usize, triangles: &[[u32; 3]], keep: impl Fn(usize, usize) -> bool) -> Earlier {
+        let (start, mut adj) = neighbour_lists(n, triangles);
+        // Each (sorted) list deduplicated and cut to the neighbours kept, compacted in place.
         let mut out = 0usize;
         let mut compact = vec![0usize; n + 1];
         for v in 0..n {
@@ -242,7 +281,7 @@ impl Earlier {
             let mut prev = u32::MAX;
             for k in s0..s1 {
                 let w = adj[k];
-                if w != prev && pos[w as usize] < pos[v] {
+                if w != prev && keep(v, w as usize) {
                     adj[out] = w;
                     out += 1;
                 }
@@ -257,7 +296,7 @@ impl Earlier {
         }
     }
 
-    /// Vertex `v`'s neighbours decoded before it.
+    /// Vertex `v`'s neighbours decoded before it (or all of them, for [`Earlier::all`]).
     #[inline]
     pub(crate) fn of(&self, v: usize) -> &[u32] {
         &self.adj[self.start[v]..self.start[v + 1]]
@@ -286,48 +325,76 @@ impl ResidualCoder {
         ResidualCoder {
             spatial: predictor == 1,
             earlier: Earlier::new(n, triangles, order),
+            around: Earlier::all(n, triangles),
             y: vec![0; 3 * n],
             cur: vec![0; 3 * n],
             prev_x: vec![0; 3 * n],
             models: entropy::models(RESI_CONTEXTS),
+            fine: entropy::models(BUCKETED),
+            previous: entropy::models(BUCKETED),
+            weights: Default::default(),
         }
     }
 
-    /// The predictions of `y[v, 0..3]` and their activity buckets (one pass over the
-    /// neighbours for the three axes). Every |y| is below 2^53, so with at most
-    /// [`NARROW_DEGREE`] neighbours the sums fit in i64 (exact, and without i128's division,
-    /// which tripled the residual's decoding time); busier vertices take the i128 path.
+    /// The predictions of `y[v, 0..3]` and their models' buckets (one pass over the
+    /// decoded neighbours for the three axes, one over all). Every |y| is below 2^53, so
+    /// with at most [`NARROW_DEGREE`] neighbours the sums fit in i64 (exact, and without
+    /// i128's division, which tripled the residual's decoding time); busier vertices take
+    /// the i128 path.
     #[inline]
-    pub(super) fn predict(&self, v: usize) -> ([i64; 3], [usize; 3]) {
+    pub(super) fn predict(&self, v: usize) -> Near {
         let nb = self.earlier.of(v);
-        if nb.len() > NARROW_DEGREE {
-            return self.predict_wide(v);
-        }
-        let (mut s, mut act) = ([0i64; 3], [0u64; 3]);
-        for &w in nb {
-            let y = &self.y[3 * w as usize..3 * w as usize + 3];
-            for a in 0..3 {
-                s[a] += y[a];
-                act[a] += y[a].unsigned_abs();
-            }
-        }
-        let k = nb.len() as i64;
-        let mut pred = [0i64; 3];
-        let mut g = [6usize; 3];
-        if k > 0 {
-            for a in 0..3 {
-                // Most neighbourhoods sum to 0, whose rounded mean is 0: the division (a third
-                // of this function's time) is skipped there.
-                if self.spatial && s[a] != 0 {
-                    pred[a] = (2 * s[a] + k).div_euclid(2 * k);
+        let mut near = if nb.len() > NARROW_DEGREE {
+            self.predict_wide(v)
+        } else {
+            let (mut s, mut act) = ([0i64; 3], [0u64; 3]);
+            for &w in nb {
+                let y = &self.y[3 * w as usize..3 * w as usize + 3];
+                for a in 0..3 {
+                    s[a] += y[a];
+                    act[a] += y[a].unsigned_abs();
                 }
-                g[a] = activity(u128::from(act[a]), k as u128);
+            }
+            let k = nb.len() as i64;
+            let mut near = Near {
+                pred: [0; 3],
+                g: [6; 3],
+                h: [11; 3],
+                e: [0; 3],
+            };
+            if k > 0 {
+                for a in 0..3 {
+                    // Most neighbourhoods sum to 0, whose rounded mean is 0: the division (a
+                    // third of this function's time) is skipped there.
+                    if self.spatial && s[a] != 0 {
+                        near.pred[a] = (2 * s[a] + k).div_euclid(2 * k);
+                    }
+                    near.g[a] = activity(u128::from(act[a]), k as u128);
+                    near.h[a] = if act[a] == 0 {
+                        0
+                    } else {
+                        // 4·act < 2^64 (act < 511 · 2^53).
+                        ((64 - (4 * act[a] / k as u64).leading_zeros()) as usize).min(10)
+                    };
+                }
+            }
+            near
+        };
+        let all = self.around.of(v);
+        let mut sum = [0u64; 3];
+        for &w in all {
+            let x = &self.prev_x[3 * w as usize..3 * w as usize + 3];
+            for a in 0..3 {
+                sum[a] += u64::from(x[a]);
             }
         }
-        (pred, g)
+        for a in 0..3 {
+            near.e[a] = bucket(u128::from(sum[a]), all.len() as u128);
+        }
+        near
     }
 
-    fn predict_wide(&self, v: usize) -> ([i64; 3], [usize; 3]) {
+    fn predict_wide(&self, v: usize) -> Near {
         let (mut s, mut act) = ([0i128; 3], [0u128; 3]);
         let nb = self.earlier.of(v);
         for &w in nb {
@@ -338,34 +405,89 @@ impl ResidualCoder {
             }
         }
         let k = nb.len() as i128;
-        let mut pred = [0i64; 3];
-        let mut g = [6usize; 3];
+        let mut near = Near {
+            pred: [0; 3],
+            g: [6; 3],
+            h: [11; 3],
+            e: [0; 3],
+        };
         if k > 0 {
             for a in 0..3 {
                 // The mean of values below 2^53 in magnitude fits in i64.
                 if self.spatial {
-                    pred[a] = (2 * s[a] + k).div_euclid(2 * k) as i64;
+                    near.pred[a] = (2 * s[a] + k).div_euclid(2 * k) as i64;
                 }
-                g[a] = activity(act[a], k as u128);
+                near.g[a] = activity(act[a], k as u128);
+                near.h[a] = bucket(act[a], k as u128);
             }
         }
-        (pred, g)
+        near
     }
 
-    /// The model of axis `a`'s x at `v`, given its activity bucket `g`.
-    #[inline]
-    pub(super) fn context(&self, v: usize, a: usize, g: usize) -> usize {
+    /// The three models of axis `a`'s x at `v` and the mixer's weight set (spec §4.8).
+    #[inline(always)]
+    fn contexts(&self, v: usize, a: usize, near: &Near) -> [usize; 4] {
         let sc = if a == 0 {
             3
         } else {
-            usize::from(self.cur[3 * v + a - 1])
+            usize::from(self.cur[3 * v + a - 1].min(2))
         };
-        let tc = usize::from(self.prev_x[3 * v + a]);
-        (tc * 7 + g) * 4 + sc
+        let tc = usize::from(self.prev_x[3 * v + a].min(2));
+        let g = near.g[a];
+        [
+            (tc * 7 + g) * 4 + sc,
+            12 * a + near.h[a],
+            12 * a + near.e[a],
+            g,
+        ]
+    }
+
+    /// Codes axis `a`'s `x` at `v`.
+    pub(super) fn encode(
+        &mut self,
+        enc: &mut entropy::Encoder,
+        v: usize,
+        a: usize,
+        near: &Near,
+        x: i64,
+    ) {
+        let [c0, c1, c2, set] = self.contexts(v, a, near);
+        enc.int_mixed(
+            &mut [
+                &mut self.models[c0],
+                &mut self.fine[c1],
+                &mut self.previous[c2],
+            ],
+            &mut self.weights[set],
+            x,
+        );
+    }
+
+    /// Decodes axis `a`'s `x` at `v`.
+    ///
+    /// # Errors
+    /// As [`entropy::Decoder::int_mixed`].
+    #[inline]
+    pub(super) fn decode(
+        &mut self,
+        d: &mut entropy::Decoder,
+        v: usize,
+        a: usize,
+        near: &Near,
+    ) -> Result<i64> {
+        let [c0, c1, c2, set] = self.contexts(v, a, near);
+        d.int_mixed(
+            &mut [
+                &mut self.models[c0],
+                &mut self.fine[c1],
+                &mut self.previous[c2],
+            ],
+            &mut self.weights[set],
+        )
     }
 
     pub(super) fn record(&mut self, i: usize, x: i64, y: i64) {
-        self.cur[i] = x.unsigned_abs().min(2) as u8;
+        self.cur[i] = x.unsigned_abs().min(255) as u8;
         self.y[i] = y;
     }
 
@@ -405,9 +527,10 @@ mod tests {
                 rc.y[3 * w + 1] = (w as i64 % 5) - 2;
                 rc.y[3 * w + 2] = 0;
             }
-            let (pred, g) = rc.predict(n - 1);
-            let (wide, gw) = rc.predict_wide(n - 1);
-            assert_eq!((pred, g), (wide, gw));
+            let near = rc.predict(n - 1);
+            let wide = rc.predict_wide(n - 1);
+            assert_eq!((near.pred, near.g, near.h), (wide.pred, wide.g, wide.h));
+            let (pred, g) = (near.pred, near.g);
             // Against the definition, in i128 written out here.
             for a in 0..3 {
                 let ys: Vec<i128> = (0..k as usize)
