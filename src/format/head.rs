@@ -236,8 +236,9 @@ pub(super) fn charge_memory(h: &Head, has_residual: bool, limits: &Limits) -> Re
         40 * 16 * nu,
         mesh::BYTES_PER_VERTEX * nu,
         // REST's prediction order: neighbour lists (6 entries a triangle), counts, flags,
-        // parents, the order, and its heap (one 8-byte entry per list entry and per root).
-        24 * tri + 48 * tri + 24 * nu,
+        // parents, the order, and its heap (one 8-byte entry per list entry and per root);
+        // its coder's |x| of every value (24 bytes a vertex).
+        24 * tri + 48 * tri + 48 * nu,
         // RESI's coder: two sets of neighbour lists, positions and three columns of
         // integers.
         if has_residual { 48 * tri + 48 * nu } else { 0 },
@@ -249,9 +250,9 @@ pub(super) fn charge_memory(h: &Head, has_residual: bool, limits: &Limits) -> Re
             0
         },
         // The range coders' integer models: TRAK's one a target and the other sections'
-        // fixed sets (MESH 21, REST 6, PARM 33, RESI 156; fewer than 256 in all; the
+        // fixed sets (MESH 21, REST 132, PARM 33, RESI 156; fewer than 400 in all; the
         // mixers' weights are a few hundred bytes).
-        (tc + 256) * std::mem::size_of::<crate::entropy::IntModel>() as u64,
+        (tc + 400) * std::mem::size_of::<crate::entropy::IntModel>() as u64,
     ]
     .iter()
     .fold(0u64, |a, &b| a.saturating_add(b));

@@ -242,7 +242,7 @@ fn activity(act: u128, k: u128) -> usize {
 
 /// The 12-way bucket of a sum over k values (spec §4.8): 11 for k = 0, else the bit length
 /// of ⌊4·sum / k⌋ capped at 10.
-fn bucket(sum: u128, k: u128) -> usize {
+pub(super) fn bucket(sum: u128, k: u128) -> usize {
     (4 * sum)
         .checked_div(k)
         .map_or(11, |r| ((128 - r.leading_zeros()) as usize).min(10))

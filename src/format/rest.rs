@@ -11,11 +11,93 @@ use crate::quant::Reader;
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
-/// Contexts of the REST stream (spec §4.3): positions by axis, for non-roots and roots.
-const REST_CONTEXTS: usize = 6;
+/// The bucket of a parallelogram prediction's spread (spec §4.3): 29 without a
+/// parallelogram, 28 with one; for k ≥ 2 the spread `u` (largest minus smallest
+/// parallelogram) in half-octaves: `u` for u ≤ 1, else `2·b − 2` plus the bit below the
+/// leading one, `b` the bit length, capped at 27.
+fn spread_bucket(k: usize, u: u64) -> usize {
+    match k {
+        0 => 29,
+        1 => 28,
+        _ => {
+            let b = (64 - u.leading_zeros()) as usize;
+            if b <= 1 {
+                b
+            } else {
+                (2 * b - 2 + usize::from((u >> (b - 2)) & 1 == 1)).min(27)
+            }
+        }
+    }
+}
 
-fn position_context(axis: usize, root: bool) -> usize {
-    axis + if root { 3 } else { 0 }
+/// REST's models and mixer, and the magnitudes its contexts read (spec §4.3): by axis for
+/// vertices with a parent and for roots (6); by axis and the spread of the vertex's
+/// parallelograms (3 × 30); by axis and the decoded neighbours' mean |x| (3 × 12). Each
+/// value is coded in the three mixed (§1.2).
+struct RestCoder {
+    roots: Vec<entropy::IntModel>,
+    spread: Vec<entropy::IntModel>,
+    around: Vec<entropy::IntModel>,
+    weights: entropy::Weights<3>,
+    /// |x| of every value coded so far (0 for the rest).
+    coded: Vec<u64>,
+}
+
+impl RestCoder {
+    fn new(n: usize) -> Self {
+        RestCoder {
+            roots: entropy::models(6),
+            spread: entropy::models(90),
+            around: entropy::models(36),
+            weights: entropy::Weights::default(),
+            coded: vec![0; 3 * n],
+        }
+    }
+
+    /// The three models of axis `a` at `v` (spec §4.3): by root, by spread, by the decoded
+    /// neighbours' mean |x| (`bucket` of §4.8 over v's neighbour-list entries decoded).
+    fn contexts(
+        &self,
+        pg: &Parallelogram,
+        triangles: &[[u32; 3]],
+        decoded: &[bool],
+        (v, a, root): (u32, usize, bool),
+        guess: &Guess,
+    ) -> [usize; 3] {
+        let (mut sum, mut k) = (0u128, 0u128);
+        for w in pg.neighbours(triangles, v) {
+            if decoded[w as usize] {
+                sum += u128::from(self.coded[3 * w as usize + a]);
+                k += 1;
+            }
+        }
+        [
+            a + if root { 3 } else { 0 },
+            30 * a + spread_bucket(guess.k, guess.spread[a]),
+            12 * a + super::resi::bucket(sum, k),
+        ]
+    }
+
+    fn encode(&mut self, enc: &mut entropy::Encoder, c: [usize; 3], i: usize, x: i64) {
+        let ms = [
+            &mut self.roots[c[0]],
+            &mut self.spread[c[1]],
+            &mut self.around[c[2]],
+        ];
+        enc.int_mixed(&mut { ms }, &mut self.weights, x);
+        self.coded[i] = x.unsigned_abs();
+    }
+
+    fn decode(&mut self, d: &mut entropy::Decoder, c: [usize; 3], i: usize) -> Result<i64> {
+        let ms = [
+            &mut self.roots[c[0]],
+            &mut self.spread[c[1]],
+            &mut self.around[c[2]],
+        ];
+        let x = d.int_mixed(&mut { ms }, &mut self.weights)?;
+        self.coded[i] = x.unsigned_abs();
+        Ok(x)
+    }
 }
 
 /// Writes `REST`; `order` and `parent` are the traversal (spec §4.3), which the caller
@@ -26,16 +108,18 @@ pub(super) fn write(model: &FileModel, order: &[u32], parent: &[u32]) -> Section
     // (ICT-FaceKit at 0.1 %: 29.3 kB against 31.0 kB), the traversal on some
     // (RobotExpressive: 990 bytes against 1,010).
     let pg = Parallelogram::new(n, &model.triangles);
+    let tris = &model.triangles;
     let code = |kind: u8, order: &[u32], parent: &[u32]| {
         let mut enc = entropy::Encoder::new();
-        let mut mo = entropy::models(REST_CONTEXTS);
+        let mut rc = RestCoder::new(n);
         let mut decoded = vec![false; n];
         for &v in order {
             let root = parent[v as usize] == u32::MAX;
-            let pred = pg.predict(&model.triangles, parent, &decoded, &model.positions.q, v);
+            let guess = pg.predict(tris, parent, &decoded, &model.positions.q, v);
             for a in 0..3 {
-                let q = model.positions.q[3 * v as usize + a];
-                enc.int(&mut mo[position_context(a, root)], q - pred[a]);
+                let i = 3 * v as usize + a;
+                let c = rc.contexts(&pg, tris, &decoded, (v, a, root), &guess);
+                rc.encode(&mut enc, c, i, model.positions.q[i] - guess.pred[a]);
             }
             decoded[v as usize] = true;
         }
@@ -84,17 +168,19 @@ pub(super) fn read(
     };
     let base = r.offset();
     let mut d = entropy::Decoder::new(r.bytes(r.remaining())?, base)?;
-    let mut mo = entropy::models(REST_CONTEXTS);
+    let mut rc = RestCoder::new(n);
     let mut q = vec![0i64; 3 * n];
     let pg = Parallelogram::new(n, triangles);
     let mut decoded = vec![false; n];
     for &v in order {
         let root = parent[v as usize] == u32::MAX;
         // Decoded positions are below 2^52, so a parallelogram's mean is below 2^54.
-        let pred = pg.predict(triangles, parent, &decoded, &q, v);
+        let guess = pg.predict(triangles, parent, &decoded, &q, v);
         for a in 0..3 {
-            let x = d.int(&mut mo[position_context(a, root)])?;
-            q[3 * v as usize + a] = pred[a]
+            let i = 3 * v as usize + a;
+            let c = rc.contexts(&pg, triangles, &decoded, (v, a, root), &guess);
+            let x = rc.decode(&mut d, c, i)?;
+            q[i] = guess.pred[a]
                 .checked_add(x)
                 .filter(|x| x.unsigned_abs() < 1 << 52)
                 .ok_or_else(|| r.fail(K::IntegerRange, "position integer out of range"))?;
@@ -179,6 +265,18 @@ impl Parallelogram {
         Parallelogram { start, tris }
     }
 
+    /// Vertex `v`'s neighbour-list entries (spec §4.3): the other two vertices of each
+    /// triangle containing it, duplicates included.
+    fn neighbours<'a>(
+        &'a self,
+        triangles: &'a [[u32; 3]],
+        v: u32,
+    ) -> impl Iterator<Item = u32> + 'a {
+        self.tris[self.start[v as usize]..self.start[v as usize + 1]]
+            .iter()
+            .flat_map(move |&t| triangles[t as usize].into_iter().filter(move |&w| w != v))
+    }
+
     fn predict(
         &self,
         triangles: &[[u32; 3]],
@@ -186,8 +284,9 @@ impl Parallelogram {
         decoded: &[bool],
         q: &[i64],
         v: u32,
-    ) -> [i64; 3] {
+    ) -> Guess {
         let mut sum = [0i128; 3];
+        let (mut lo, mut hi) = ([i128::MAX; 3], [i128::MIN; 3]);
         let mut k = 0i128;
         let vi = v as usize;
         for &t in &self.tris[self.start[vi]..self.start[vi + 1]] {
@@ -211,22 +310,62 @@ impl Parallelogram {
                     continue;
                 }
                 for x in 0..3 {
-                    sum[x] += i128::from(q[3 * ai + x]) + i128::from(q[3 * b as usize + x])
+                    let p = i128::from(q[3 * ai + x]) + i128::from(q[3 * b as usize + x])
                         - i128::from(q[3 * c as usize + x]);
+                    sum[x] += p;
+                    lo[x] = lo[x].min(p);
+                    hi[x] = hi[x].max(p);
                 }
                 k += 1;
             }
         }
         if k == 0 {
-            return [0, 1, 2].map(|x| parent_value(parent, v, |u| q[3 * u + x]));
+            return Guess {
+                pred: [0, 1, 2].map(|x| parent_value(parent, v, |u| q[3 * u + x])),
+                k: 0,
+                spread: [0; 3],
+            };
         }
-        sum.map(|s| (2 * s + k).div_euclid(2 * k) as i64)
+        Guess {
+            pred: sum.map(|s| (2 * s + k).div_euclid(2 * k) as i64),
+            k: k as usize,
+            // Parallelograms of positions below 2^52 lie within 2^54 of 0.
+            spread: [0, 1, 2].map(|x| (hi[x] - lo[x]) as u64),
+        }
     }
+}
+
+/// A vertex's predicted position, from how many parallelograms, and how far they disagree
+/// on each axis (spec §4.3).
+struct Guess {
+    pred: [i64; 3],
+    k: usize,
+    spread: [u64; 3],
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn spreads_fall_in_half_octaves() {
+        // Without parallelograms and with one, their own buckets.
+        assert_eq!((spread_bucket(0, 99), spread_bucket(1, 99)), (29, 28));
+        // u = 0, 1 as they are; then 2b − 2 plus the bit below the leading one:
+        // 2 → 2, 3 → 3, 4..5 → 4, 6..7 → 5, 8..11 → 6, 12..15 → 7.
+        let got: Vec<usize> = (0..16).map(|u| spread_bucket(2, u)).collect();
+        assert_eq!(got, [0, 1, 2, 3, 4, 4, 5, 5, 6, 6, 6, 6, 7, 7, 7, 7]);
+        // Every bucket below the cap is one half-octave: [2^(b−1), 1.5·2^(b−1)) and
+        // [1.5·2^(b−1), 2^b).
+        for b in 2..15u32 {
+            let lo = 1u64 << (b - 1);
+            assert_eq!(spread_bucket(3, lo), 2 * b as usize - 2);
+            assert_eq!(spread_bucket(3, lo + lo / 2 - 1), 2 * b as usize - 2);
+            assert_eq!(spread_bucket(3, lo + lo / 2), 2 * b as usize - 1);
+        }
+        assert_eq!(spread_bucket(2, 1 << 14), 27);
+        assert_eq!(spread_bucket(2, u64::MAX), 27);
+    }
 
     #[test]
     fn the_prediction_order_takes_the_vertex_with_the_most_decoded_neighbours_next() {
