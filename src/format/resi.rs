@@ -78,10 +78,28 @@ pub(super) fn code_columns(
 
 /// The shortest of the streams `stream(p)` over the predictors `predictors`, the first on a
 /// tie, with its predictor.
-pub(super) fn smallest(predictors: &[u8], stream: impl Fn(u8) -> Vec<u8>) -> (u8, Vec<u8>) {
-    predictors
-        .iter()
-        .map(|&p| (p, stream(p)))
+pub(super) fn smallest(predictors: &[u8], stream: impl Fn(u8) -> Vec<u8> + Sync) -> (u8, Vec<u8>) {
+    // Each predictor's stream on a thread of its own: ICT-FaceKit's residual (4.4 M values
+    // through three mixed models) takes about 0.2 s a stream.
+    #[cfg(feature = "threads")]
+    let streams: Vec<(u8, Vec<u8>)> = std::thread::scope(|sc| {
+        let stream = &stream;
+        let rest: Vec<_> = predictors[1..]
+            .iter()
+            .map(|&p| sc.spawn(move || (p, stream(p))))
+            .collect();
+        let first = (predictors[0], stream(predictors[0]));
+        std::iter::once(first)
+            .chain(
+                rest.into_iter()
+                    .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e))),
+            )
+            .collect()
+    });
+    #[cfg(not(feature = "threads"))]
+    let streams: Vec<(u8, Vec<u8>)> = predictors.iter().map(|&p| (p, stream(p))).collect();
+    streams
+        .into_iter()
         .min_by_key(|(_, s)| s.len())
         .expect("at least one predictor")
 }
