@@ -6,7 +6,7 @@ use fxz::encode::{EncodeOptions, encode};
 use fxz::entropy::{Encoder, IntModel, models};
 use fxz::format::mesh::{
     ACROSS_KIND, CONTEXTS, EXPLICIT, MAP_EXPLICIT, MAP_KIND, MAP_NEIGHBOUR, NEIGHBOUR, THREE_KIND,
-    TRIANGLE_KIND, VERTEX_FIFO,
+    TRIANGLE_KIND, VERTEX_FIFO, map_kind,
 };
 use fxz::format::{BasisKind, Mode};
 use serde_json::json;
@@ -574,8 +574,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         mesh_edit(&base, &|e, mo, n, t| {
             triangles_then(e, mo, n, t);
             e.uint(&mut mo[MAP_KIND], 0);
-            for _ in 1..n {
-                e.uint(&mut mo[MAP_KIND], 2);
+            // Output vertex i follows i − 1 repeats.
+            for i in 1..n {
+                e.uint(&mut mo[map_kind(i - 1)], 2);
             }
         }),
         "invalid_value",

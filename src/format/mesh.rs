@@ -46,14 +46,28 @@ pub const NEIGHBOUR: usize = 13;
 pub const VERTEX_FIFO: usize = 16;
 /// The explicit-index model.
 pub const EXPLICIT: usize = 17;
-/// The map-kind model.
+/// The map-kind model of an output vertex that follows a change of welded vertex (or is
+/// the first); after r ≥ 1 repeats of the previous one, [`MAP_REPEAT`]` + min(r, 7) − 1`.
 pub const MAP_KIND: usize = 18;
 /// The map's neighbour-position model.
 pub const MAP_NEIGHBOUR: usize = 19;
 /// The map's explicit-index model.
 pub const MAP_EXPLICIT: usize = 20;
-/// Models the coder uses (spec §4.2's C0 … C20, in the order of the constants above).
-pub const CONTEXTS: usize = 21;
+/// First of the seven map-kind models chosen by the run of repeats before the output vertex
+/// (1 … 7 or more): welded vertices split at seams repeat a few times each, and the run's
+/// models learn how often (AnimatedMorphSphere with `--reorder`: the map of 1,876 output
+/// vertices onto 482 welded ones, 3 repeats each for most, 240 → 60 bytes).
+pub const MAP_REPEAT: usize = 21;
+/// Models the coder uses (spec §4.2's C0 … C27, in the order of the constants above).
+pub const CONTEXTS: usize = 28;
+
+/// The map-kind model after `run` repeats of the previous welded vertex (spec §4.2).
+pub fn map_kind(run: usize) -> usize {
+    match run {
+        0 => MAP_KIND,
+        r => MAP_REPEAT + r.min(7) - 1,
+    }
+}
 
 /// Bytes per welded vertex the coder's state needs (adjacency, counts, map flags), for the
 /// reader's memory budget.
@@ -326,19 +340,22 @@ pub fn encode(
     let mut named = vec![false; n];
     let mut lowest = 0usize;
     let mut prev: Option<u32> = None;
+    let mut run = 0;
     for &z in map {
+        let kind = map_kind(run);
+        run = if prev == Some(z) { run + 1 } else { 0 };
         if z as usize == lowest {
-            enc.uint(&mut m[MAP_KIND], 0);
+            enc.uint(&mut m[kind], 0);
         } else if prev == Some(z) {
-            enc.uint(&mut m[MAP_KIND], 2);
+            enc.uint(&mut m[kind], 2);
         } else if let Some(j) = prev.and_then(|p| {
             let list = Candidates::unnamed_first(&st.adj, p, &named);
             list.get().iter().position(|&x| x == z)
         }) {
-            enc.uint(&mut m[MAP_KIND], 1);
+            enc.uint(&mut m[kind], 1);
             enc.uint(&mut m[MAP_NEIGHBOUR], j as u64);
         } else {
-            enc.uint(&mut m[MAP_KIND], 3);
+            enc.uint(&mut m[kind], 3);
             enc.int(
                 &mut m[MAP_EXPLICIT],
                 i64::from(z) - prev.map_or(0, |p| i64::from(p) + 1),
@@ -405,6 +422,7 @@ pub fn decode(
     let mut named = vec![false; n];
     let mut lowest = 0usize;
     let mut prev: Option<u32> = None;
+    let mut run = 0;
     for o in 0..outputs {
         let at = d.position();
         let bad = |what: &str| {
@@ -414,7 +432,7 @@ pub fn decode(
                 format!("MESH: output vertex {o}: {what}"),
             )
         };
-        let z = match d.uint(&mut m[MAP_KIND])? {
+        let z = match d.uint(&mut m[map_kind(run)])? {
             0 if lowest < n => lowest as u32,
             0 => return Err(bad("every welded vertex is already named")),
             1 => {
@@ -440,6 +458,7 @@ pub fn decode(
         while lowest < n && named[lowest] {
             lowest += 1;
         }
+        run = if prev == Some(z) { run + 1 } else { 0 };
         map.push(z);
         prev = Some(z);
     }
