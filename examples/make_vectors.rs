@@ -3,10 +3,10 @@
 //! invalid files with the error each must produce. Run: `cargo run --example make_vectors`.
 
 use fxz::encode::{EncodeOptions, encode};
-use fxz::entropy::{Encoder, IntModel, models};
+use fxz::entropy::{Encoder, IntModel, Weights, models};
 use fxz::format::mesh::{
     ACROSS_KIND, CONTEXTS, EXPLICIT, MAP_EXPLICIT, MAP_KIND, MAP_NEIGHBOUR, NEIGHBOUR, THREE_KIND,
-    TRIANGLE_KIND, VERTEX_FIFO, map_kind,
+    TRIANGLE_KIND, TRIANGLE_VALENCE, VALENCE, VERTEX_FIFO, map_kind, valence,
 };
 use fxz::format::{BasisKind, Mode};
 use serde_json::json;
@@ -431,15 +431,26 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         x.raw_len = x.stored.len() as u64;
         raw_file(&r)
     };
-    // The triangle-kind model at the start and after a triangle of three (pk = 1, pt = 2).
+    // The triangle kind at the start: models C5 (pk = 1, pt = 2) and the valence model of
+    // an empty edge FIFO, in a fresh mixer.
     const FIRST: usize = TRIANGLE_KIND + 5;
+    let first = |e: &mut Encoder, mo: &mut [IntModel], k: u64| {
+        let (lo, hi) = mo.split_at_mut(VALENCE);
+        let mut w = Weights::<2>::default();
+        e.uint_mixed(
+            &mut [&mut lo[FIRST], &mut hi[TRIANGLE_VALENCE + 81 - VALENCE]],
+            &mut w,
+            k,
+        );
+        w
+    };
     let triangles_then = |e: &mut Encoder, mo: &mut [IntModel], n: usize, t: &[[u32; 3]]| {
         fxz::format::mesh::encode(e, mo, t, &[], n);
     };
     put(
         "invalid_mesh_vertex_kind",
         mesh_edit(&base, &|e, mo, _, _| {
-            e.uint(&mut mo[FIRST], 0);
+            first(e, mo, 0);
             e.uint(&mut mo[THREE_KIND], 4);
         }),
         "invalid_value",
@@ -448,7 +459,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     put(
         "invalid_mesh_vertex_range",
         mesh_edit(&base, &|e, mo, n, _| {
-            e.uint(&mut mo[FIRST], 0);
+            first(e, mo, 0);
             e.uint(&mut mo[THREE_KIND], 3);
             e.int(&mut mo[EXPLICIT], n as i64 + 5);
         }),
@@ -457,14 +468,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     )?;
     put(
         "invalid_mesh_edge_fifo",
-        mesh_edit(&base, &|e, mo, _, _| e.uint(&mut mo[FIRST], 5)),
+        mesh_edit(&base, &|e, mo, _, _| {
+            first(e, mo, 5);
+        }),
         "invalid_value",
         "edge FIFO position beyond its entries",
     )?;
     put(
         "invalid_mesh_vertex_fifo",
         mesh_edit(&base, &|e, mo, _, _| {
-            e.uint(&mut mo[FIRST], 0);
+            first(e, mo, 0);
             e.uint(&mut mo[THREE_KIND], 2);
             e.uint(&mut mo[VERTEX_FIFO], 7);
         }),
@@ -474,7 +487,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     put(
         "invalid_mesh_repeated_vertex",
         mesh_edit(&base, &|e, mo, _, _| {
-            e.uint(&mut mo[FIRST], 0);
+            first(e, mo, 0);
             e.uint(&mut mo[THREE_KIND], 0);
             e.uint(&mut mo[THREE_KIND], 2);
             e.uint(&mut mo[VERTEX_FIFO], 0);
@@ -486,13 +499,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     put(
         "invalid_mesh_edge_neighbour",
         mesh_edit(&base, &|e, mo, _, _| {
-            e.uint(&mut mo[FIRST], 0);
+            let mut w = first(e, mo, 0);
             for _ in 0..3 {
                 e.uint(&mut mo[THREE_KIND], 0);
             }
-            // After a triangle of three (pk = 1, pt = 2), across FIFO edge 0 (tk = 0).
-            e.uint(&mut mo[FIRST], 1);
-            e.uint(&mut mo[ACROSS_KIND + 1], 1);
+            // After the triangle (0, 1, 2) the edge FIFO's first entry is (2, 0), and each
+            // vertex has met 2 neighbours: valence model 9·2 + 2. Across that edge (a = 0,
+            // b = 2; pk = 1, tk = 0), the vertex kind in C7 mixed with the same valence's.
+            let v = valence(2, 2);
+            let (lo, hi) = mo.split_at_mut(VALENCE);
+            e.uint_mixed(
+                &mut [&mut lo[FIRST], &mut hi[TRIANGLE_VALENCE + v - VALENCE]],
+                &mut w,
+                1,
+            );
+            let mut across = Weights::<2>::default();
+            e.uint_mixed(&mut [&mut lo[ACROSS_KIND + 1], &mut hi[v]], &mut across, 1);
             e.uint(&mut mo[NEIGHBOUR], 9);
         }),
         "invalid_value",
@@ -501,22 +523,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     put(
         "invalid_mesh_next_beyond",
         mesh_edit(&base, &|e, mo, n, _| {
-            // A fan: one new triangle, then every edge triangle takes the next vertex, one
-            // more than there are.
-            // After the first edge triangle (pk = 0, pt = 0) the models are C0 and C6.
-            e.uint(&mut mo[FIRST], 0);
-            for _ in 0..3 {
-                e.uint(&mut mo[THREE_KIND], 0);
-            }
-            for i in 3..=n {
-                let (t, v) = if i == 3 {
-                    (FIRST, ACROSS_KIND + 1)
-                } else {
-                    (TRIANGLE_KIND, ACROSS_KIND)
-                };
-                e.uint(&mut mo[t], 1);
-                e.uint(&mut mo[v], 0);
-            }
+            // A fan around vertex 0 in which every edge triangle takes the next vertex, one
+            // more than there are: the reference coder codes it as given.
+            let fan: Vec<[u32; 3]> = std::iter::once([0, 1, 2])
+                .chain((3..=n as u32).map(|i| [0, i - 1, i]))
+                .collect();
+            fxz::format::mesh::encode(e, mo, &fan, &[], n + 1);
         }),
         "invalid_value",
         "beyond the 30 vertices",

@@ -393,7 +393,30 @@ impl Encoder {
             return;
         }
         self.mixed_bit(ms, w, Slot::Sign, v < 0);
-        let u = v.unsigned_abs();
+        self.mixed_magnitude(ms, w, v.unsigned_abs());
+    }
+
+    /// Codes an unsigned integer (`u < 2^52`) in N models at once: [`Encoder::int_mixed`]
+    /// without the sign bit.
+    pub fn uint_mixed<const N: usize>(
+        &mut self,
+        ms: &mut [&mut IntModel; N],
+        w: &mut Weights<N>,
+        u: u64,
+    ) {
+        debug_assert!(u < 1 << 52);
+        self.mixed_bit(ms, w, Slot::Zero, u != 0);
+        if u != 0 {
+            self.mixed_magnitude(ms, w, u);
+        }
+    }
+
+    fn mixed_magnitude<const N: usize>(
+        &mut self,
+        ms: &mut [&mut IntModel; N],
+        w: &mut Weights<N>,
+        u: u64,
+    ) {
         let e = 63 - u.leading_zeros() as usize;
         for i in 0..UNARY {
             self.mixed_bit(ms, w, Slot::Unary(i), e > i);
@@ -648,6 +671,31 @@ impl<'a> Decoder<'a> {
             return self.checked(0);
         }
         let neg = self.mixed_bit(ms, w, Slot::Sign);
+        let u = self.mixed_magnitude(ms, w)? as i64;
+        self.checked(if neg { -u } else { u })
+    }
+
+    /// Decodes an unsigned integer coded by [`Encoder::uint_mixed`].
+    ///
+    /// # Errors
+    /// As [`Decoder::int_mixed`].
+    pub fn uint_mixed<const N: usize>(
+        &mut self,
+        ms: &mut [&mut IntModel; N],
+        w: &mut Weights<N>,
+    ) -> Result<u64> {
+        if !self.mixed_bit(ms, w, Slot::Zero) {
+            return self.checked(0);
+        }
+        let u = self.mixed_magnitude(ms, w)?;
+        self.checked(u)
+    }
+
+    fn mixed_magnitude<const N: usize>(
+        &mut self,
+        ms: &mut [&mut IntModel; N],
+        w: &mut Weights<N>,
+    ) -> Result<u64> {
         let mut e = 0;
         while e < UNARY && self.mixed_bit(ms, w, Slot::Unary(e)) {
             e += 1;
@@ -659,8 +707,7 @@ impl<'a> Decoder<'a> {
             }
             e = UNARY + node - (1 << BUCKET_BITS);
         }
-        let u = self.mantissa(e, |d| d.mixed_bit(ms, w, Slot::Lead(e)))? as i64;
-        self.checked(if neg { -u } else { u })
+        self.mantissa(e, |d| d.mixed_bit(ms, w, Slot::Lead(e)))
     }
 
     /// Absolute file offset of the next byte to read (for error messages).

@@ -19,7 +19,7 @@
 
 use super::head::Head;
 use super::{FileModel, check_symbols, sec};
-use crate::entropy::{self, Decoder, Encoder, IntModel};
+use crate::entropy::{self, Decoder, Encoder, IntModel, Weights};
 use crate::error::{Error, Result};
 use crate::format::FormatErrorKind as K;
 use crate::format::container::{Compression, SectionIn, SectionOut};
@@ -58,8 +58,22 @@ pub const MAP_EXPLICIT: usize = 20;
 /// models learn how often (AnimatedMorphSphere with `--reorder`: the map of 1,876 output
 /// vertices onto 482 welded ones, 3 repeats each for most, 240 → 60 bytes).
 pub const MAP_REPEAT: usize = 21;
-/// Models the coder uses (spec §4.2's C0 … C27, in the order of the constants above).
-pub const CONTEXTS: usize = 28;
+/// First of the 81 models mixed with a vertex-across-an-edge kind's, chosen by
+/// [`valence`] of the edge's two vertices (`b`, `a`): in a spiral, a fan closes when its
+/// centre has all its neighbours, so how many each has met tells a new vertex from a
+/// closing one (ICT-FaceKit's triangles: 9 % fewer bytes).
+pub const VALENCE: usize = 28;
+/// First of the 82 models mixed with a triangle kind's: [`valence`] of the edge FIFO's
+/// first entry, or the 82nd when the FIFO is empty.
+pub const TRIANGLE_VALENCE: usize = VALENCE + 81;
+/// Models the coder uses (spec §4.2's C0 … C190, in the order of the constants above).
+pub const CONTEXTS: usize = TRIANGLE_VALENCE + 82;
+
+/// The offset of the valence model for vertices that have met `p` and `q` neighbours
+/// (spec §4.2): `9·min(p, 8) + min(q, 8)`.
+pub fn valence(p: usize, q: usize) -> usize {
+    9 * p.min(8) + q.min(8)
+}
 
 /// The map-kind model after `run` repeats of the previous welded vertex (spec §4.2).
 pub fn map_kind(run: usize) -> usize {
@@ -86,6 +100,11 @@ impl Adjacency {
             list: vec![0; n * ADJ],
             len: vec![0; n],
         }
+    }
+
+    /// How many neighbours `v` has met (at most [`ADJ`]).
+    fn count(&self, v: u32) -> usize {
+        usize::from(self.len[v as usize])
     }
 
     fn of(&self, v: u32) -> &[u32] {
@@ -159,6 +178,13 @@ impl Candidates {
     }
 }
 
+/// The kind models of a vertex in a triangle of three.
+const THREE: KindModels = KindModels {
+    kind: THREE_KIND,
+    neighbour: NEIGHBOUR,
+    valence: None,
+};
+
 /// The coder's state, identical on both sides. `pk` and `pt` describe the previous
 /// triangle and choose the next one's models, as [`TRIANGLE_KIND`] says.
 #[derive(Debug)]
@@ -170,6 +196,18 @@ struct State {
     adj: Adjacency,
     pk: usize,
     pt: usize,
+    /// The mixers of the triangle kind and of the kind of a vertex across an edge.
+    triangle_mix: Weights<2>,
+    across_mix: Weights<2>,
+}
+
+/// How a vertex's kind is coded: in one model, or (across an edge) mixed with the model of
+/// the edge's valences.
+#[derive(Debug, Clone, Copy)]
+struct KindModels {
+    kind: usize,
+    neighbour: usize,
+    valence: Option<usize>,
 }
 
 impl State {
@@ -182,6 +220,8 @@ impl State {
             adj: Adjacency::new(n),
             pk: 1,
             pt: 2,
+            triangle_mix: Weights::default(),
+            across_mix: Weights::default(),
         }
     }
 
@@ -208,27 +248,36 @@ impl State {
         &mut self,
         enc: &mut Encoder,
         m: &mut [IntModel],
-        (kind, neighbour): (usize, usize),
+        km: KindModels,
         cand: &Candidates,
         z: u32,
     ) -> u64 {
-        let k = if u64::from(z) == self.next {
-            enc.uint(&mut m[kind], 0);
-            self.next += 1;
-            0
+        let (k, j) = if u64::from(z) == self.next {
+            (0, 0)
         } else if let Some(j) = cand.get().iter().position(|&x| x == z) {
-            enc.uint(&mut m[kind], 1);
-            enc.uint(&mut m[neighbour], j as u64);
-            1
-        } else if let Some(k) = self.verts.iter().position(|&v| v == z) {
-            enc.uint(&mut m[kind], 2);
-            enc.uint(&mut m[VERTEX_FIFO], k as u64);
-            2
+            (1, j)
+        } else if let Some(j) = self.verts.iter().position(|&v| v == z) {
+            (2, j)
         } else {
-            enc.uint(&mut m[kind], 3);
-            enc.int(&mut m[EXPLICIT], i64::from(z) - self.last);
-            3
+            (3, 0)
         };
+        match km.valence {
+            None => enc.uint(&mut m[km.kind], k),
+            Some(v) => {
+                let (lo, hi) = m.split_at_mut(VALENCE);
+                enc.uint_mixed(
+                    &mut [&mut lo[km.kind], &mut hi[v - VALENCE]],
+                    &mut self.across_mix,
+                    k,
+                );
+            }
+        }
+        match k {
+            0 => self.next += 1,
+            1 => enc.uint(&mut m[km.neighbour], j as u64),
+            2 => enc.uint(&mut m[VERTEX_FIFO], j as u64),
+            _ => enc.int(&mut m[EXPLICIT], i64::from(z) - self.last),
+        }
         self.last = i64::from(z);
         self.touch(z);
         k
@@ -238,11 +287,22 @@ impl State {
         &mut self,
         d: &mut Decoder<'_>,
         m: &mut [IntModel],
-        (kind, neighbour): (usize, usize),
+        km: KindModels,
         cand: &Candidates,
         n: usize,
     ) -> std::result::Result<(u32, u64), String> {
-        let k = d.uint(&mut m[kind]).map_err(|e| e.to_string())?;
+        let neighbour = km.neighbour;
+        let k = match km.valence {
+            None => d.uint(&mut m[km.kind]),
+            Some(v) => {
+                let (lo, hi) = m.split_at_mut(VALENCE);
+                d.uint_mixed(
+                    &mut [&mut lo[km.kind], &mut hi[v - VALENCE]],
+                    &mut self.across_mix,
+                )
+            }
+        }
+        .map_err(|e| e.to_string())?;
         let z = match k {
             0 => {
                 let z = self.next;
@@ -282,15 +342,44 @@ impl State {
         Ok((z, k))
     }
 
-    /// The models of the next triangle's kind.
-    fn triangle_model(&self) -> usize {
-        TRIANGLE_KIND + 3 * self.pk + self.pt
+    /// The two models of the next triangle's kind: by the previous triangle, and by the
+    /// valences of the edge FIFO's first entry.
+    fn triangle_models(&self) -> (usize, usize) {
+        let v = match self.edges.front() {
+            Some(&(p, q)) => valence(self.adj.count(p), self.adj.count(q)),
+            None => 81,
+        };
+        (TRIANGLE_KIND + 3 * self.pk + self.pt, TRIANGLE_VALENCE + v)
     }
 
-    /// The models of a vertex across FIFO edge kind `k` (≥ 1), and its neighbour position.
-    fn across_models(&self, k: u64) -> (usize, usize) {
+    fn encode_triangle_kind(&mut self, enc: &mut Encoder, m: &mut [IntModel], k: u64) {
+        let (t, v) = self.triangle_models();
+        let (lo, hi) = m.split_at_mut(VALENCE);
+        enc.uint_mixed(
+            &mut [&mut lo[t], &mut hi[v - VALENCE]],
+            &mut self.triangle_mix,
+            k,
+        );
+    }
+
+    fn decode_triangle_kind(&mut self, d: &mut Decoder<'_>, m: &mut [IntModel]) -> Result<u64> {
+        let (t, v) = self.triangle_models();
+        let (lo, hi) = m.split_at_mut(VALENCE);
+        d.uint_mixed(
+            &mut [&mut lo[t], &mut hi[v - VALENCE]],
+            &mut self.triangle_mix,
+        )
+    }
+
+    /// The models of a vertex across FIFO edge kind `k` (≥ 1) from `a` to `b`: its kind
+    /// (mixed with the valence model of b and a) and its neighbour position.
+    fn across_models(&self, k: u64, a: u32, b: u32) -> KindModels {
         let tk = (k - 1).min(2) as usize;
-        (ACROSS_KIND + 2 * tk + self.pk, NEIGHBOUR + tk)
+        KindModels {
+            kind: ACROSS_KIND + 2 * tk + self.pk,
+            neighbour: NEIGHBOUR + tk,
+            valence: Some(VALENCE + valence(self.adj.count(b), self.adj.count(a))),
+        }
     }
 
     /// After a triangle across edge kind `k` whose vertex had kind `vk` (or, with `k = 0`, a
@@ -319,17 +408,17 @@ pub fn encode(
         match st.edge_of(a, b) {
             Some(k) => {
                 let k = 1 + k as u64;
-                enc.uint(&mut m[st.triangle_model()], k);
+                st.encode_triangle_kind(enc, m, k);
                 let cand = Candidates::across(&st.adj, a, b);
                 st.last = i64::from(b);
-                let vk = st.encode_vertex(enc, m, st.across_models(k), &cand, c);
+                let vk = st.encode_vertex(enc, m, st.across_models(k, a, b), &cand, c);
                 st.push_edges(&[(b, c), (c, a)]);
                 st.after(k, vk);
             }
             None => {
-                enc.uint(&mut m[st.triangle_model()], 0);
+                st.encode_triangle_kind(enc, m, 0);
                 for z in [a, b, c] {
-                    st.encode_vertex(enc, m, (THREE_KIND, NEIGHBOUR), &Candidates::none(), z);
+                    st.encode_vertex(enc, m, THREE, &Candidates::none(), z);
                 }
                 st.push_edges(&[(a, b), (b, c), (c, a)]);
                 st.after(0, 0);
@@ -388,10 +477,10 @@ pub fn decode(
         let bad = |what: String| {
             Error::format(at, K::InvalidValue, format!("MESH: triangle {t}: {what}"))
         };
-        let kind = d.uint(&mut m[st.triangle_model()])?;
+        let kind = st.decode_triangle_kind(d, m)?;
         let tri = if kind == 0 {
             let none = Candidates::none();
-            let three = (THREE_KIND, NEIGHBOUR);
+            let three = THREE;
             let (a, _) = st.decode_vertex(d, m, three, &none, n).map_err(bad)?;
             let (b, _) = st.decode_vertex(d, m, three, &none, n).map_err(bad)?;
             let (c, _) = st.decode_vertex(d, m, three, &none, n).map_err(bad)?;
@@ -406,7 +495,7 @@ pub fn decode(
             let (a, b) = (q, p);
             let cand = Candidates::across(&st.adj, a, b);
             st.last = i64::from(b);
-            let models = st.across_models(kind);
+            let models = st.across_models(kind, a, b);
             let (c, vk) = st.decode_vertex(d, m, models, &cand, n).map_err(bad)?;
             st.push_edges(&[(b, c), (c, a)]);
             st.after(kind, vk);
