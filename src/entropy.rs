@@ -890,7 +890,7 @@ mod tests {
     }
 
     #[test]
-    fn mixed_integers_round_trip_in_one_two_and_three_models() {
+    fn mixed_integers_signed_and_unsigned_round_trip_in_one_two_and_three_models() {
         let vals: Vec<i64> = (0..4000i64)
             .map(|i| match i % 6 {
                 0 => 0,
@@ -914,6 +914,7 @@ mod tests {
                 });
                 let mut ms = ms;
                 enc.int_mixed(&mut ms, &mut w, v);
+                enc.uint_mixed(&mut ms, &mut w, v.unsigned_abs());
                 enc.direct(i % 7 == 0);
             }
             let bytes = enc.finish();
@@ -931,6 +932,7 @@ mod tests {
                     v,
                     "N = {N}, value {i}"
                 );
+                assert_eq!(dec.uint_mixed(&mut ms, &mut w).unwrap(), v.unsigned_abs());
                 assert_eq!(dec.direct().unwrap(), i % 7 == 0);
             }
             dec.end().unwrap();
