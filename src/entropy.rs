@@ -838,18 +838,22 @@ mod tests {
         }
     }
 
+    /// A stream that starts as the coder requires (a 0 byte), then `len` xorshift bytes.
+    fn noise(mut x: u32, len: usize) -> Vec<u8> {
+        std::iter::once(0)
+            .chain((0..len).map(|_| {
+                x ^= x << 13;
+                x ^= x >> 17;
+                x ^= x << 5;
+                x as u8
+            }))
+            .collect()
+    }
+
     #[test]
     fn hostile_streams_never_panic() {
         for seed in 0..200u32 {
-            let mut x = seed.wrapping_mul(2_654_435_761);
-            let data: Vec<u8> = std::iter::once(0)
-                .chain((0..40).map(|_| {
-                    x ^= x << 13;
-                    x ^= x >> 17;
-                    x ^= x << 5;
-                    x as u8
-                }))
-                .collect();
+            let data = noise(seed.wrapping_mul(2_654_435_761), 40);
             let mut d = Decoder::new(&data, 0).unwrap();
             let mut m = models(1);
             for _ in 0..200 {
@@ -992,15 +996,7 @@ mod tests {
     #[test]
     fn hostile_streams_never_panic_in_mixed_integers() {
         for seed in 0..200u32 {
-            let mut x = seed.wrapping_mul(2_654_435_761) | 1;
-            let data: Vec<u8> = std::iter::once(0)
-                .chain((0..60).map(|_| {
-                    x ^= x << 13;
-                    x ^= x >> 17;
-                    x ^= x << 5;
-                    x as u8
-                }))
-                .collect();
+            let data = noise(seed.wrapping_mul(2_654_435_761) | 1, 60);
             let mut d = Decoder::new(&data, 0).unwrap();
             let (mut a, mut b, mut c) = (models(1), models(1), models(1));
             let mut w = Weights::<3>::default();

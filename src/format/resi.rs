@@ -242,6 +242,15 @@ pub(super) struct Near {
     e: [usize; 3],
 }
 
+/// What no decoded neighbour says: no prediction, the buckets of k = 0 (and the previous
+/// column's, filled in after).
+const ALONE: Near = Near {
+    pred: [0; 3],
+    g: [6; 3],
+    h: [11; 3],
+    e: [0; 3],
+};
+
 /// Most neighbours whose sums [`ResidualCoder::predict`] takes in i64: 511 · 2^53 · 2 + 511
 /// is below 2^63.
 const NARROW_DEGREE: usize = 511;
@@ -374,12 +383,7 @@ impl ResidualCoder {
                 }
             }
             let k = nb.len() as i64;
-            let mut near = Near {
-                pred: [0; 3],
-                g: [6; 3],
-                h: [11; 3],
-                e: [0; 3],
-            };
+            let mut near = ALONE;
             if k > 0 {
                 for a in 0..3 {
                     // Most neighbourhoods sum to 0, whose rounded mean is 0: the division (a
@@ -423,12 +427,7 @@ impl ResidualCoder {
             }
         }
         let k = nb.len() as i128;
-        let mut near = Near {
-            pred: [0; 3],
-            g: [6; 3],
-            h: [11; 3],
-            e: [0; 3],
-        };
+        let mut near = ALONE;
         if k > 0 {
             for a in 0..3 {
                 // The mean of values below 2^53 in magnitude fits in i64.
