@@ -332,10 +332,17 @@ impl Encoder {
     }
 
     fn magnitude(&mut self, m: &mut IntModel, u: u64) {
+        self.binarise(u, |e, slot, b| e.bit(m.slot(slot), b));
+    }
+
+    /// Codes magnitude `u` (1 ≤ u < 2^52, spec §1.2): its bucket in unary, then (from 4) in
+    /// the bit tree, then the mantissa, every adaptive bit through `bit`, the rest direct.
+    #[inline(always)]
+    fn binarise(&mut self, u: u64, mut bit: impl FnMut(&mut Self, Slot, bool)) {
         debug_assert!((1..1 << 52).contains(&u));
         let e = 63 - u.leading_zeros() as usize;
         for i in 0..UNARY {
-            self.bit(&mut m.unary[i], e > i);
+            bit(self, Slot::Unary(i), e > i);
             if e == i {
                 break;
             }
@@ -344,12 +351,12 @@ impl Encoder {
             let mut node = 1;
             for i in (0..BUCKET_BITS).rev() {
                 let b = ((e - UNARY) >> i) & 1 == 1;
-                self.bit(&mut m.bucket[node], b);
+                bit(self, Slot::Bucket(node), b);
                 node = 2 * node + usize::from(b);
             }
         }
         if e > 0 {
-            self.bit(&mut m.lead[e], (u >> (e - 1)) & 1 == 1);
+            bit(self, Slot::Lead(e), (u >> (e - 1)) & 1 == 1);
             for i in (0..e - 1).rev() {
                 self.direct((u >> i) & 1 == 1);
             }
@@ -417,27 +424,7 @@ impl Encoder {
         w: &mut Weights<N>,
         u: u64,
     ) {
-        let e = 63 - u.leading_zeros() as usize;
-        for i in 0..UNARY {
-            self.mixed_bit(ms, w, Slot::Unary(i), e > i);
-            if e == i {
-                break;
-            }
-        }
-        if e >= UNARY {
-            let mut node = 1;
-            for i in (0..BUCKET_BITS).rev() {
-                let b = ((e - UNARY) >> i) & 1 == 1;
-                self.mixed_bit(ms, w, Slot::Bucket(node), b);
-                node = 2 * node + usize::from(b);
-            }
-        }
-        if e > 0 {
-            self.mixed_bit(ms, w, Slot::Lead(e), (u >> (e - 1)) & 1 == 1);
-            for i in (0..e - 1).rev() {
-                self.direct((u >> i) & 1 == 1);
-            }
-        }
+        self.binarise(u, |e, slot, b| e.mixed_bit(ms, w, slot, b));
     }
 
     /// Flushes the coder and returns the stream.
@@ -598,18 +585,25 @@ impl<'a> Decoder<'a> {
     }
 
     fn magnitude(&mut self, m: &mut IntModel) -> Result<u64> {
+        self.unbinarise(|d, slot| d.raw_bit(m.slot(slot)))
+    }
+
+    /// Decodes a magnitude coded by [`Encoder`]'s binarisation, every adaptive bit through
+    /// `bit`.
+    #[inline(always)]
+    fn unbinarise(&mut self, mut bit: impl FnMut(&mut Self, Slot) -> bool) -> Result<u64> {
         let mut e = 0;
-        while e < UNARY && self.raw_bit(&mut m.unary[e]) {
+        while e < UNARY && bit(self, Slot::Unary(e)) {
             e += 1;
         }
         if e == UNARY {
             let mut node = 1;
             for _ in 0..BUCKET_BITS {
-                node = 2 * node + usize::from(self.raw_bit(&mut m.bucket[node]));
+                node = 2 * node + usize::from(bit(self, Slot::Bucket(node)));
             }
             e = UNARY + node - (1 << BUCKET_BITS);
         }
-        self.mantissa(e, |d| d.raw_bit(&mut m.lead[e]))
+        self.mantissa(e, |d| bit(d, Slot::Lead(e)))
     }
 
     /// The magnitude of bucket `e`: its leading mantissa bit from `lead`, the rest direct.
@@ -696,18 +690,7 @@ impl<'a> Decoder<'a> {
         ms: &mut [&mut IntModel; N],
         w: &mut Weights<N>,
     ) -> Result<u64> {
-        let mut e = 0;
-        while e < UNARY && self.mixed_bit(ms, w, Slot::Unary(e)) {
-            e += 1;
-        }
-        if e == UNARY {
-            let mut node = 1;
-            for _ in 0..BUCKET_BITS {
-                node = 2 * node + usize::from(self.mixed_bit(ms, w, Slot::Bucket(node)));
-            }
-            e = UNARY + node - (1 << BUCKET_BITS);
-        }
-        self.mantissa(e, |d| d.mixed_bit(ms, w, Slot::Lead(e)))
+        self.unbinarise(|d, slot| d.mixed_bit(ms, w, slot))
     }
 
     /// Absolute file offset of the next byte to read (for error messages).
