@@ -728,19 +728,25 @@ impl<'a> Decoder<'a> {
 mod tests {
     use super::*;
 
-    #[test]
-    fn round_trip_of_mixed_symbols() {
-        let vals: Vec<i64> = (0..5000i64)
+    /// Zeros, ±1, small and mid-sized values of both signs, and magnitudes up to the
+    /// format's 2⁵² − 1.
+    fn values(count: i64) -> Vec<i64> {
+        (0..count)
             .map(|i| match i % 7 {
                 0 => 0,
-                1 => (i * 7919) % 1000 - 500,
+                1 => (i * 7919) % 2001 - 1000,
                 2 => -(1i64 << 51) + i,
-                3 => (1i64 << 51) - 1 - i,
+                3 => (1i64 << 52) - 1 - i,
                 4 => 1,
                 5 => -1,
                 _ => (i * i) % 97,
             })
-            .collect();
+            .collect()
+    }
+
+    #[test]
+    fn round_trip_of_mixed_symbols() {
+        let vals = values(5000);
         let mut enc = Encoder::new();
         let mut m = models(3);
         for (i, &v) in vals.iter().enumerate() {
@@ -878,16 +884,7 @@ mod tests {
 
     #[test]
     fn mixed_integers_signed_and_unsigned_round_trip_in_one_two_and_three_models() {
-        let vals: Vec<i64> = (0..4000i64)
-            .map(|i| match i % 6 {
-                0 => 0,
-                1 => (i * 7919) % 2001 - 1000,
-                2 => -(1i64 << 51) + i,
-                3 => (1i64 << 52) - 1 - i,
-                4 => i % 3 - 1,
-                _ => (i * i) % 29,
-            })
-            .collect();
+        let vals = values(4000);
         fn run<const N: usize>(vals: &[i64]) {
             let ctx = |i: usize, j: usize| (i * (j + 1)) % 5;
             let mut enc = Encoder::new();
