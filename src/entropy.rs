@@ -293,15 +293,21 @@ impl Encoder {
 
     /// Codes one bit with an adaptive probability.
     pub fn bit(&mut self, p: &mut Bit, bit: bool) {
-        let bound = (self.range >> PROB_BITS) * p.p();
+        self.split(p.p(), bit);
+        p.update(bit);
+        self.normalize();
+    }
+
+    /// Narrows the range to `bit` at coding probability `p` (×2¹⁵ that it is 0).
+    #[inline(always)]
+    fn split(&mut self, p: u32, bit: bool) {
+        let bound = (self.range >> PROB_BITS) * p;
         if bit {
             self.low += u64::from(bound);
             self.range -= bound;
         } else {
             self.range = bound;
         }
-        p.update(bit);
-        self.normalize();
     }
 
     /// Codes one bit with probability exactly 1/2.
@@ -372,13 +378,7 @@ impl Encoder {
     ) {
         let w = &mut w.0[slot.role()];
         let m = mix(ms, w, slot);
-        let bound = (self.range >> PROB_BITS) * coding(m.0);
-        if bit {
-            self.low += u64::from(bound);
-            self.range -= bound;
-        } else {
-            self.range = bound;
-        }
+        self.split(coding(m.0), bit);
         learn(ms, w, slot, m, bit);
         self.normalize();
     }
@@ -512,17 +512,23 @@ impl<'a> Decoder<'a> {
         Ok(v)
     }
 
+    /// The bit at coding probability `p` (×2¹⁵ that it is 0), before normalising.
     #[inline(always)]
-    fn raw_bit(&mut self, p: &mut Bit) -> bool {
-        let bound = (self.range >> PROB_BITS) * p.p();
-        let bit = if self.code < bound {
+    fn decide(&mut self, p: u32) -> bool {
+        let bound = (self.range >> PROB_BITS) * p;
+        if self.code < bound {
             self.range = bound;
             false
         } else {
             self.code -= bound;
             self.range -= bound;
             true
-        };
+        }
+    }
+
+    #[inline(always)]
+    fn raw_bit(&mut self, p: &mut Bit) -> bool {
+        let bit = self.decide(p.p());
         p.update(bit);
         self.normalize();
         bit
@@ -638,15 +644,7 @@ impl<'a> Decoder<'a> {
     ) -> bool {
         let w = &mut w.0[slot.role()];
         let m = mix(ms, w, slot);
-        let bound = (self.range >> PROB_BITS) * coding(m.0);
-        let bit = if self.code < bound {
-            self.range = bound;
-            false
-        } else {
-            self.code -= bound;
-            self.range -= bound;
-            true
-        };
+        let bit = self.decide(coding(m.0));
         learn(ms, w, slot, m, bit);
         self.normalize();
         bit
