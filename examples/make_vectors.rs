@@ -5,8 +5,8 @@
 use fxz::encode::{EncodeOptions, encode};
 use fxz::entropy::{Encoder, IntModel, Weights, models};
 use fxz::format::mesh::{
-    ACROSS_KIND, CONTEXTS, EXPLICIT, MAP_EXPLICIT, MAP_KIND, MAP_NEIGHBOUR, NEIGHBOUR, THREE_KIND,
-    TRIANGLE_KIND, TRIANGLE_VALENCE, VALENCE, VERTEX_FIFO, map_kind, valence,
+    ACROSS_KIND, CONTEXTS, EXPLICIT, MAP_EXPLICIT, MAP_KIND, MAP_NEIGHBOUR, NEIGHBOUR, NO_EDGE,
+    THREE_KIND, TRIANGLE_KIND, TRIANGLE_VALENCE, VALENCE, VERTEX_FIFO, map_kind, valence,
 };
 use fxz::format::{BasisKind, Mode};
 use serde_json::json;
@@ -438,7 +438,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let (lo, hi) = mo.split_at_mut(VALENCE);
         let mut w = Weights::<2>::default();
         e.uint_mixed(
-            &mut [&mut lo[FIRST], &mut hi[TRIANGLE_VALENCE + 81 - VALENCE]],
+            &mut [
+                &mut lo[FIRST],
+                &mut hi[TRIANGLE_VALENCE + NO_EDGE - VALENCE],
+            ],
             &mut w,
             k,
         );

@@ -56,18 +56,27 @@ pub const MAP_EXPLICIT: usize = 20;
 /// First of the seven map-kind models chosen by the run of repeats before the output vertex
 /// (1 … 7 or more): welded vertices split at seams repeat a few times each, and the run's
 /// models learn how often (AnimatedMorphSphere with `--reorder`: the map of 1,876 output
-/// vertices onto 482 welded ones, 3 repeats each for most, 240 → 60 bytes).
+/// vertices onto 482 welded ones, 3 repeats each for most; `MESH` 357 → 186 bytes).
 pub const MAP_REPEAT: usize = 21;
 /// First of the 81 models mixed with a vertex-across-an-edge kind's, chosen by
 /// [`valence`] of the edge's two vertices (`b`, `a`): in a spiral, a fan closes when its
 /// centre has all its neighbours, so how many each has met tells a new vertex from a
 /// closing one (ICT-FaceKit's triangles: 9 % fewer bytes).
 pub const VALENCE: usize = 28;
+/// [`valence`]'s values are below this; a triangle kind after an empty edge FIFO takes it.
+pub const NO_EDGE: usize = 81;
 /// First of the 82 models mixed with a triangle kind's: [`valence`] of the edge FIFO's
-/// first entry, or the 82nd when the FIFO is empty.
-pub const TRIANGLE_VALENCE: usize = VALENCE + 81;
+/// first entry, or [`NO_EDGE`] when the FIFO is empty.
+pub const TRIANGLE_VALENCE: usize = VALENCE + NO_EDGE;
 /// Models the coder uses (spec §4.2's C0 … C190, in the order of the constants above).
-pub const CONTEXTS: usize = TRIANGLE_VALENCE + 82;
+pub const CONTEXTS: usize = TRIANGLE_VALENCE + NO_EDGE + 1;
+
+/// The kind model `kind` (below [`VALENCE`]) and the valence model `valence` (from it),
+/// in the order they are mixed (spec §4.2).
+fn mixed_pair(m: &mut [IntModel], kind: usize, valence: usize) -> [&mut IntModel; 2] {
+    let (lo, hi) = m.split_at_mut(VALENCE);
+    [&mut lo[kind], &mut hi[valence - VALENCE]]
+}
 
 /// The offset of the valence model for vertices that have met `p` and `q` neighbours
 /// (spec §4.2): `9·min(p, 8) + min(q, 8)`.
@@ -263,14 +272,7 @@ impl State {
         };
         match km.valence {
             None => enc.uint(&mut m[km.kind], k),
-            Some(v) => {
-                let (lo, hi) = m.split_at_mut(VALENCE);
-                enc.uint_mixed(
-                    &mut [&mut lo[km.kind], &mut hi[v - VALENCE]],
-                    &mut self.across_mix,
-                    k,
-                );
-            }
+            Some(v) => enc.uint_mixed(&mut mixed_pair(m, km.kind, v), &mut self.across_mix, k),
         }
         match k {
             0 => self.next += 1,
@@ -294,13 +296,7 @@ impl State {
         let neighbour = km.neighbour;
         let k = match km.valence {
             None => d.uint(&mut m[km.kind]),
-            Some(v) => {
-                let (lo, hi) = m.split_at_mut(VALENCE);
-                d.uint_mixed(
-                    &mut [&mut lo[km.kind], &mut hi[v - VALENCE]],
-                    &mut self.across_mix,
-                )
-            }
+            Some(v) => d.uint_mixed(&mut mixed_pair(m, km.kind, v), &mut self.across_mix),
         }
         .map_err(|e| e.to_string())?;
         let z = match k {
@@ -347,28 +343,19 @@ impl State {
     fn triangle_models(&self) -> (usize, usize) {
         let v = match self.edges.front() {
             Some(&(p, q)) => valence(self.adj.count(p), self.adj.count(q)),
-            None => 81,
+            None => NO_EDGE,
         };
         (TRIANGLE_KIND + 3 * self.pk + self.pt, TRIANGLE_VALENCE + v)
     }
 
     fn encode_triangle_kind(&mut self, enc: &mut Encoder, m: &mut [IntModel], k: u64) {
         let (t, v) = self.triangle_models();
-        let (lo, hi) = m.split_at_mut(VALENCE);
-        enc.uint_mixed(
-            &mut [&mut lo[t], &mut hi[v - VALENCE]],
-            &mut self.triangle_mix,
-            k,
-        );
+        enc.uint_mixed(&mut mixed_pair(m, t, v), &mut self.triangle_mix, k);
     }
 
     fn decode_triangle_kind(&mut self, d: &mut Decoder<'_>, m: &mut [IntModel]) -> Result<u64> {
         let (t, v) = self.triangle_models();
-        let (lo, hi) = m.split_at_mut(VALENCE);
-        d.uint_mixed(
-            &mut [&mut lo[t], &mut hi[v - VALENCE]],
-            &mut self.triangle_mix,
-        )
+        d.uint_mixed(&mut mixed_pair(m, t, v), &mut self.triangle_mix)
     }
 
     /// The models of a vertex across FIFO edge kind `k` (≥ 1) from `a` to `b`: its kind

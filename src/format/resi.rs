@@ -284,22 +284,28 @@ pub(crate) struct Earlier {
 
 impl Earlier {
     /// The lists for `n` vertices of `triangles` in traversal order `order`.
+    #[cfg(feature = "encoder")]
     pub(crate) fn new(n: usize, triangles: &[[u32; 3]], order: &[u32]) -> Earlier {
-        let mut pos = vec![0u32; n];
+        Self::before(neighbour_lists(n, triangles), order)
+    }
+
+    /// The lists of neighbours decoded before each vertex in `order`, cut from
+    /// [`neighbour_lists`]' `lists`.
+    fn before(lists: (Vec<usize>, Vec<u32>), order: &[u32]) -> Earlier {
+        let mut pos = vec![0u32; lists.0.len() - 1];
         for (k, &v) in order.iter().enumerate() {
             pos[v as usize] = k as u32;
         }
-        Self::keeping(n, triangles, |v, w| pos[w] < pos[v])
+        Self::keeping(lists, |v, w| pos[w] < pos[v])
     }
 
-    /// Every vertex's distinct neighbours.
-    fn all(n: usize, triangles: &[[u32; 3]]) -> Earlier {
-        Self::keeping(n, triangles, |_, _| true)
-    }
-
-    /// Each vertex v's distinct neighbours w with `keep(v, w)`.
-    fn keeping(n: usize, triangles: &[[u32; 3]], keep: impl Fn(usize, usize) -> bool) -> Earlier {
-        let (start, mut adj) = neighbour_lists(n, triangles);
+    /// Each vertex v's distinct neighbours w with `keep(v, w)`, cut from
+    /// [`neighbour_lists`]' `(start, adj)`.
+    fn keeping(
+        (start, mut adj): (Vec<usize>, Vec<u32>),
+        keep: impl Fn(usize, usize) -> bool,
+    ) -> Earlier {
+        let n = start.len() - 1;
         // Each (sorted) list deduplicated and cut to the neighbours kept, compacted in place.
         let mut out = 0usize;
         let mut compact = vec![0usize; n + 1];
@@ -323,7 +329,8 @@ impl Earlier {
         }
     }
 
-    /// Vertex `v`'s neighbours decoded before it (or all of them, for [`Earlier::all`]).
+    /// Vertex `v`'s neighbours decoded before it (or all of them, for `ResidualCoder`'s
+    /// `around`).
     #[inline]
     pub(crate) fn of(&self, v: usize) -> &[u32] {
         &self.adj[self.start[v]..self.start[v + 1]]
@@ -349,10 +356,12 @@ pub(crate) fn neighbour_mean(ys: impl Iterator<Item = i64>) -> i64 {
 
 impl ResidualCoder {
     pub(super) fn new(n: usize, triangles: &[[u32; 3]], order: &[u32], predictor: u8) -> Self {
+        // The decoded-before lists and the full ones are cut from the same lists.
+        let lists = neighbour_lists(n, triangles);
         ResidualCoder {
             spatial: predictor == 1,
-            earlier: Earlier::new(n, triangles, order),
-            around: Earlier::all(n, triangles),
+            earlier: Earlier::before(lists.clone(), order),
+            around: Earlier::keeping(lists, |_, _| true),
             y: vec![0; 3 * n],
             cur: vec![0; 3 * n],
             prev_x: vec![0; 3 * n],

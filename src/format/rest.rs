@@ -54,47 +54,57 @@ impl RestCoder {
         }
     }
 
-    /// The three models of axis `a` at `v` (spec §4.3): by root, by spread, by the decoded
-    /// neighbours' mean |x| (`bucket` of §4.8 over v's neighbour-list entries decoded).
+    /// The three models of each axis at `v` (spec §4.3): by root, by spread, by the decoded
+    /// neighbours' mean |x| (`bucket` of §4.8 over v's neighbour-list entries decoded). One
+    /// walk over the neighbours serves the three axes: an axis' models read only other
+    /// vertices' values.
     fn contexts(
         &self,
         pg: &Parallelogram,
         triangles: &[[u32; 3]],
         decoded: &[bool],
-        (v, a, root): (u32, usize, bool),
+        (v, root): (u32, bool),
         guess: &Guess,
-    ) -> [usize; 3] {
-        let (mut sum, mut k) = (0u128, 0u128);
+    ) -> [[usize; 3]; 3] {
+        let (mut sum, mut k) = ([0u128; 3], 0u128);
         for w in pg.neighbours(triangles, v) {
             if decoded[w as usize] {
-                sum += u128::from(self.coded[3 * w as usize + a]);
+                for (a, s) in sum.iter_mut().enumerate() {
+                    *s += u128::from(self.coded[3 * w as usize + a]);
+                }
                 k += 1;
             }
         }
-        [
-            a + if root { 3 } else { 0 },
-            30 * a + spread_bucket(guess.k, guess.spread[a]),
-            12 * a + super::resi::bucket(sum, k),
-        ]
+        std::array::from_fn(|a| {
+            [
+                a + if root { 3 } else { 0 },
+                30 * a + spread_bucket(guess.k, guess.spread[a]),
+                12 * a + super::resi::bucket(sum[a], k),
+            ]
+        })
+    }
+
+    /// The three models `c` names, in the order they are mixed, and the mixer.
+    fn models(&mut self, c: [usize; 3]) -> ([&mut entropy::IntModel; 3], &mut entropy::Weights<3>) {
+        (
+            [
+                &mut self.roots[c[0]],
+                &mut self.spread[c[1]],
+                &mut self.around[c[2]],
+            ],
+            &mut self.weights,
+        )
     }
 
     fn encode(&mut self, enc: &mut entropy::Encoder, c: [usize; 3], i: usize, x: i64) {
-        let ms = [
-            &mut self.roots[c[0]],
-            &mut self.spread[c[1]],
-            &mut self.around[c[2]],
-        ];
-        enc.int_mixed(&mut { ms }, &mut self.weights, x);
+        let (mut ms, w) = self.models(c);
+        enc.int_mixed(&mut ms, w, x);
         self.coded[i] = x.unsigned_abs();
     }
 
     fn decode(&mut self, d: &mut entropy::Decoder, c: [usize; 3], i: usize) -> Result<i64> {
-        let ms = [
-            &mut self.roots[c[0]],
-            &mut self.spread[c[1]],
-            &mut self.around[c[2]],
-        ];
-        let x = d.int_mixed(&mut { ms }, &mut self.weights)?;
+        let (mut ms, w) = self.models(c);
+        let x = d.int_mixed(&mut ms, w)?;
         self.coded[i] = x.unsigned_abs();
         Ok(x)
     }
@@ -116,9 +126,9 @@ pub(super) fn write(model: &FileModel, order: &[u32], parent: &[u32]) -> Section
         for &v in order {
             let root = parent[v as usize] == u32::MAX;
             let guess = pg.predict(tris, parent, &decoded, &model.positions.q, v);
-            for a in 0..3 {
+            let cs = rc.contexts(&pg, tris, &decoded, (v, root), &guess);
+            for (a, c) in cs.into_iter().enumerate() {
                 let i = 3 * v as usize + a;
-                let c = rc.contexts(&pg, tris, &decoded, (v, a, root), &guess);
                 rc.encode(&mut enc, c, i, model.positions.q[i] - guess.pred[a]);
             }
             decoded[v as usize] = true;
@@ -176,9 +186,9 @@ pub(super) fn read(
         let root = parent[v as usize] == u32::MAX;
         // Decoded positions are below 2^52, so a parallelogram's mean is below 2^54.
         let guess = pg.predict(triangles, parent, &decoded, &q, v);
-        for a in 0..3 {
+        let cs = rc.contexts(&pg, triangles, &decoded, (v, root), &guess);
+        for (a, c) in cs.into_iter().enumerate() {
             let i = 3 * v as usize + a;
-            let c = rc.contexts(&pg, triangles, &decoded, (v, a, root), &guess);
             let x = rc.decode(&mut d, c, i)?;
             q[i] = guess.pred[a]
                 .checked_add(x)
