@@ -69,6 +69,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         if name.contains("lattice") {
             assert_eq!(rep.mode, Mode::Lattice, "{name} is a lattice-mode vector");
         }
+        if name == "frames_ctrl_roles" {
+            let s = fxz::format::container::read_all(&bytes, &fxz::Limits::default())?;
+            let ctrl = s.iter().find(|x| &x.tag == b"CTRL").expect("CTRL");
+            assert_eq!(ctrl.payload[0], 1, "{name}: CTRL's roles (kind 1)");
+        }
         if name == "expr_motion_targets" {
             let (m, _) = fxz::decode::parse(&bytes, &fxz::Limits::default())?;
             let s = fxz::format::container::read_all(&bytes, &fxz::Limits::default())?;
@@ -310,11 +315,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "missing_section",
         "without a 'BASS' section",
     )?;
+    // The base's CTRL is kind 0 (lists): byte 0 the kind, then the first handle's delta.
     put(
         "invalid_varint",
         edit(&|r| {
             payload(r, b"CTRL", &|p| {
-                p.splice(0..1, [0x80u8; 9].into_iter().chain([0x02]));
+                assert_eq!(p[0], 0, "the base's CTRL lists its control points");
+                p.splice(1..2, [0x80u8; 9].into_iter().chain([0x02]));
             })
         }),
         "varint",
@@ -322,9 +329,38 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     )?;
     put(
         "invalid_ctrl_repeat",
-        edit(&|r| payload(r, b"CTRL", &|p| p[1] = 0)),
+        edit(&|r| payload(r, b"CTRL", &|p| p[2] = 0)),
         "invalid_value",
         "repeats vertex",
+    )?;
+    put(
+        "invalid_ctrl_kind",
+        edit(&|r| payload(r, b"CTRL", &|p| p[0] = 2)),
+        "invalid_value",
+        "unknown kind 2",
+    )?;
+    // §4.4 kind 1: the roles MUST name HEAD's m control points and nF fixed vertices. HEAD's
+    // nF (payload bytes 20..24) edited by one either way.
+    let roles = raw_sections(&std::fs::read(dir.join("frames_ctrl_roles.fxz"))?)?;
+    let fixed_count = |delta: i32| {
+        let mut r = roles.clone();
+        payload(&mut r, b"HEAD", &|p| {
+            let nf = i32::from_le_bytes([p[20], p[21], p[22], p[23]]) + delta;
+            p[20..24].copy_from_slice(&nf.to_le_bytes());
+        });
+        raw_file(&r)
+    };
+    put(
+        "invalid_ctrl_roles_extra",
+        fixed_count(-1),
+        "invalid_value",
+        "one fixed vertex more than HEAD's",
+    )?;
+    put(
+        "invalid_ctrl_roles_missing",
+        fixed_count(1),
+        "invalid_value",
+        "HEAD says",
     )?;
     put(
         "invalid_range_start",
@@ -896,7 +932,19 @@ fn extra_cases() -> Vec<(&'static str, fxz::io::Animation, EncodeOptions)> {
         max_error: Some(0.002),
         ..Default::default()
     };
+    // Many control points and a fixed border: CTRL's roles (§4.4 kind 1) are smaller than
+    // its lists.
+    let border: Vec<u32> = (0..30).filter(|v| v / 6 == 0 || v / 6 == 4).collect();
+    let roles = EncodeOptions {
+        control_points: Some(10),
+        fixed: fxz::encode::FixedChoice::Given(border),
+        mode: Some(Mode::Frames),
+        basis: BasisKind::Implicit,
+        max_error: Some(0.002),
+        ..Default::default()
+    };
     vec![
+        ("frames_ctrl_roles", fxz::synth::mini(true), roles),
         ("expr_motion_targets", motion, poses),
         ("frames_lattice", lattice, lossless),
         ("frames_thin_triangle", d, thin),

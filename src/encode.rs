@@ -767,9 +767,9 @@ fn encode_at(
                     },
                     report,
                 )?;
-                // Ascending, so CTRL's deltas are small and positive (ICT-like faces: one
-                // byte a point instead of two). The column order is in no equation, and the
-                // selection's basis follows it instead of being solved again.
+                // Ascending, so CTRL can code each vertex's role (§4.4 kind 1; as lists, the
+                // deltas would be small and positive). The column order is in no equation,
+                // and the selection's basis follows it instead of being solved again.
                 let h = &sel.constraints.handles;
                 let mut order: Vec<usize> = (0..h.len()).collect();
                 order.sort_unstable_by_key(|&k| h[k]);

@@ -303,12 +303,13 @@ fn huge_steps_and_gaps_are_format_errors_not_overflows() {
     });
     let e = Decoder::new(&f).err().expect("refused").to_string();
     assert!(e.contains("beyond 2^64"), "{e}");
-    // A fixed-vertex gap of i64::MAX (CTRL: four 1-byte handle deltas, then the gaps): the
-    // running sum overflows, which must be an error in debug builds too.
+    // A fixed-vertex gap of i64::MAX (CTRL kind 0: the kind byte, four 1-byte handle deltas,
+    // then the gaps): the running sum overflows, which must be an error in debug builds too.
     let f = with_payload("frames_implicit", b"CTRL", |p| {
+        assert_eq!(p[0], 0, "frames_implicit's CTRL lists its control points");
         let mut v = vec![0xffu8; 8];
         v.push(0x7f);
-        p.splice(4..5, v);
+        p.splice(5..6, v);
     });
     let e = Decoder::new(&f).err().expect("refused").to_string();
     assert!(e.contains("fixed vertex 0"), "{e}");

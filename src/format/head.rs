@@ -239,6 +239,8 @@ pub(super) fn charge_memory(h: &Head, has_residual: bool, limits: &Limits) -> Re
         // parents, the order, and its heap (one 8-byte entry per list entry and per root);
         // its coder's |x| of every value (24 bytes a vertex).
         24 * tri + 48 * tri + 48 * nu,
+        // CTRL's roles (kind 1): neighbour lists and a role a vertex.
+        24 * tri + 9 * nu,
         // RESI's coder: two sets of neighbour lists, positions and three columns of
         // integers.
         if has_residual { 48 * tri + 48 * nu } else { 0 },

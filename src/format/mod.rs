@@ -391,7 +391,7 @@ impl FileModel {
             };
             return Ok((assemble(&h, mesh, q, body, &new_of_old), None));
         }
-        let (handles, fixed) = ctrl::read(need(b"CTRL")?, n, m, h.fixed_count)?;
+        let (handles, fixed) = ctrl::read(need(b"CTRL")?, n, &mesh.triangles, m, h.fixed_count)?;
         let basis = match (h.basis_kind, find(b"BASS")) {
             (BasisKind::Stored, Some(bs)) => Some(bass::read(bs, n, m, &order, &parent)?),
             (BasisKind::Stored, None) => {
