@@ -79,6 +79,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let s = fxz::format::container::read_all(&bytes, &fxz::Limits::default())?;
             let parm = s.iter().find(|x| &x.tag == b"PARM").expect("PARM");
             assert!(parm.payload[8] > 0, "{name}: PARM's temporal predictor");
+            let trak = s.iter().find(|x| &x.tag == b"TRAK").expect("TRAK");
+            assert_eq!(
+                (trak.payload[0], trak.payload[26]),
+                (0, 1),
+                "{name}: uniform times, weight context scheme 1"
+            );
             assert!(m.residual.is_some(), "{name} has a residual");
         }
         // Drop the metadata (it names the encoder version) so vectors stay byte-stable.
@@ -389,6 +395,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         edit(&|r| payload(r, b"TRAK", &|p| p[0] = 9)),
         "invalid_value",
         "unknown time kind 9",
+    )?;
+    // §4.7: uniform times (kind 0, two f64), the weight step, the predictor, then the
+    // weight context scheme at byte 26.
+    put(
+        "invalid_trak_weight_scheme",
+        edit(&|r| {
+            payload(r, b"TRAK", &|p| {
+                assert_eq!(p[0], 0, "the base's key times are uniform");
+                p[26] = 2;
+            })
+        }),
+        "invalid_value",
+        "unknown weight context scheme 2",
     )?;
     put(
         "invalid_parm_range",

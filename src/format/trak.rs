@@ -1,6 +1,7 @@
 //! `TRAK` (spec/FORMAT.md §4.7): key times (uniform, explicit or on a grid with gaps) and,
 //! in expressions mode, the weight tracks.
 
+use super::resi::bucket;
 use super::{FileModel, Mode, Quantised, Times, check_symbols, sec};
 use crate::entropy;
 use crate::error::Result;
@@ -36,8 +37,8 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
     if gaps.is_some() || model.weights.is_some() {
         let k = model.target_count as usize;
         // Both weight predictors (previous key; linear extrapolation, which smooth
-        // authored curves favour), the smaller stream kept.
-        let stream = |pred: u8| {
+        // authored curves favour) and both context schemes, the smallest stream kept.
+        let stream = |pred: u8, scheme: u8| {
             let mut enc = entropy::Encoder::new();
             let mut mo = entropy::models(k + 1);
             if let Some(g) = &gaps {
@@ -46,23 +47,35 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
                 }
             }
             if let Some(w) = &model.weights {
+                let mut wc = WeightCoder::new(k);
                 for (i, &q) in w.q.iter().enumerate() {
-                    enc.int(&mut mo[i % k], q - weight_prediction(&w.q, i, k, pred));
+                    let x = q - weight_prediction(&w.q, i, k, pred);
+                    let j = i % k;
+                    if scheme == 0 {
+                        enc.int(&mut mo[j], x);
+                    } else {
+                        let (mut ms, mix) = wc.models(&mut mo, j);
+                        enc.int_mixed(&mut ms, mix, x);
+                    }
+                    wc.coded(j, x);
                 }
             }
             enc.finish()
         };
         if model.weights.is_some() {
-            let (a, b) = (stream(0), stream(1));
-            let (pred, best) = if b.len() < a.len() {
-                (1u8, b)
-            } else {
-                (0u8, a)
-            };
+            let mut best: Option<(u8, u8, Vec<u8>)> = None;
+            for (pred, scheme) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                let s = stream(pred, scheme);
+                if best.as_ref().is_none_or(|b| s.len() < b.2.len()) {
+                    best = Some((pred, scheme, s));
+                }
+            }
+            let (pred, scheme, best) = best.expect("four streams");
             o.push(pred);
+            o.push(scheme);
             o.extend_from_slice(&best);
         } else {
-            o.extend_from_slice(&stream(0));
+            o.extend_from_slice(&stream(0, 0));
         }
     }
     sec(*b"TRAK", true, o, Compression::None)
@@ -122,13 +135,17 @@ pub(super) fn read(
     } else {
         None
     };
-    let wpred = if wstep.is_some() {
-        match r.u8()? {
+    let (wpred, scheme) = if wstep.is_some() {
+        let p = match r.u8()? {
             p @ (0 | 1) => p,
             p => return Err(r.error(format!("unknown weight predictor {p}"))),
+        };
+        match r.u8()? {
+            c @ (0 | 1) => (p, c),
+            c => return Err(r.error(format!("unknown weight context scheme {c}"))),
         }
     } else {
-        0
+        (0, 0)
     };
     let mut weights = None;
     let grid = matches!(times, Times::Grid { .. });
@@ -164,8 +181,16 @@ pub(super) fn read(
         }
         if let Some(step) = wstep {
             let mut q = Vec::with_capacity(count);
+            let mut wc = WeightCoder::new(tc);
             for i in 0..count {
-                let x = d.int(&mut mo[i % tc])?;
+                let j = i % tc;
+                let x = if scheme == 0 {
+                    d.int(&mut mo[j])?
+                } else {
+                    let (mut ms, mix) = wc.models(&mut mo, j);
+                    d.int_mixed(&mut ms, mix)?
+                };
+                wc.coded(j, x);
                 // Every stored |q| < 2^52, so the prediction cannot overflow.
                 let prev = weight_prediction(&q, i, tc, wpred);
                 let v = prev
@@ -192,5 +217,55 @@ fn weight_prediction(q: &[i64], i: usize, k: usize, pred: u8) -> i64 {
         2 * q[i - k] - q[i - 2 * k]
     } else {
         q[i - k]
+    }
+}
+
+/// The models of weight context scheme 1 beside each target's own (spec §4.7): by the bit
+/// length of the same target's value at the previous key (`R_0 … R_12`), and by the mean
+/// |x| of this key's earlier targets (`A_0 … A_11`, §4.8's bucket): a captured face moves
+/// many targets at once, and a target that just moved keeps moving.
+struct WeightCoder {
+    previous: Vec<entropy::IntModel>,
+    key: Vec<entropy::IntModel>,
+    mix: entropy::Weights<3>,
+    /// |x| of each target at the previous key (`None` before the first key is done).
+    last: Vec<Option<u64>>,
+    /// This key's |x| so far, summed over its earlier targets.
+    sum: u128,
+}
+
+impl WeightCoder {
+    fn new(k: usize) -> Self {
+        WeightCoder {
+            previous: entropy::models(13),
+            key: entropy::models(12),
+            mix: entropy::Weights::default(),
+            last: vec![None; k],
+            sum: 0,
+        }
+    }
+
+    /// Target j's three models (its own is `own[j]`) and the mixer.
+    fn models<'a>(
+        &'a mut self,
+        own: &'a mut [entropy::IntModel],
+        j: usize,
+    ) -> ([&'a mut entropy::IntModel; 3], &'a mut entropy::Weights<3>) {
+        let r = self.last[j].map_or(12, |u| ((64 - u.leading_zeros()) as usize).min(11));
+        let a = bucket(self.sum, j as u128);
+        (
+            [&mut own[j], &mut self.previous[r], &mut self.key[a]],
+            &mut self.mix,
+        )
+    }
+
+    /// Records target j's coded value; the last target of a key starts the next.
+    fn coded(&mut self, j: usize, x: i64) {
+        self.last[j] = Some(x.unsigned_abs());
+        self.sum = if j + 1 == self.last.len() {
+            0
+        } else {
+            self.sum + u128::from(x.unsigned_abs())
+        };
     }
 }
