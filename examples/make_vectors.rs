@@ -285,7 +285,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     )?;
     put(
         "invalid_head_truncated",
-        edit(&|r| payload(r, b"HEAD", &|p| p.truncate(60))),
+        edit(&|r| payload(r, b"HEAD", &|p| p.truncate(p.len() - 4))),
         "truncated",
         "more bytes",
     )?;
@@ -293,7 +293,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "invalid_head_nan",
         edit(&|r| {
             payload(r, b"HEAD", &|p| {
-                p[48..56].copy_from_slice(&f64::NAN.to_le_bytes())
+                // The diagonal: the third of the four closing f64.
+                let at = p.len() - 16;
+                p[at..at + 8].copy_from_slice(&f64::NAN.to_le_bytes())
             })
         }),
         "not_finite",
@@ -307,13 +309,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     )?;
     put(
         "invalid_head_counts",
-        edit(&|r| {
-            payload(r, b"HEAD", &|p| {
-                p[8..12].copy_from_slice(&0u32.to_le_bytes())
-            })
-        }),
+        edit(&|r| payload(r, b"HEAD", &|p| *p = head_with(p, 1, 0))),
         "invalid_value",
         "welded vertex count 0",
+    )?;
+    put(
+        "invalid_head_count_range",
+        edit(&|r| payload(r, b"HEAD", &|p| *p = head_with(p, 0, 1 << 32))),
+        "invalid_value",
+        "V = 4294967296 is not below 2^32",
     )?;
     put(
         "invalid_stored_without_bass",
@@ -346,13 +350,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "unknown kind 2",
     )?;
     // §4.4 kind 1: the roles MUST name HEAD's m control points and nF fixed vertices. HEAD's
-    // nF (payload bytes 20..24) edited by one either way.
+    // nF edited by one either way.
     let roles = raw_sections(&std::fs::read(dir.join("frames_ctrl_roles.fxz"))?)?;
-    let fixed_count = |delta: i32| {
+    let fixed_count = |delta: i64| {
         let mut r = roles.clone();
         payload(&mut r, b"HEAD", &|p| {
-            let nf = i32::from_le_bytes([p[20], p[21], p[22], p[23]]) + delta;
-            p[20..24].copy_from_slice(&nf.to_le_bytes());
+            let nf = head_count(p, 4).checked_add_signed(delta).unwrap();
+            *p = head_with(p, 4, nf);
         });
         raw_file(&r)
     };
@@ -745,11 +749,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     )?;
     put(
         "invalid_latt_control_points",
-        lat_edit(&|r| {
-            payload(r, b"HEAD", &|p| {
-                p[16..20].copy_from_slice(&1u32.to_le_bytes())
-            })
-        }),
+        lat_edit(&|r| payload(r, b"HEAD", &|p| *p = head_with(p, 3, 1))),
         "invalid_value",
         "lattice mode with 1 control points",
     )?;
@@ -971,6 +971,31 @@ fn extra_cases() -> Vec<(&'static str, fxz::io::Animation, EncodeOptions)> {
         ("frames_barycentric_ks_isolated", b, energy),
         ("expr_no_track", c, no_track),
     ]
+}
+
+/// HEAD's counts (spec §4.1: V, n, T, m, nF, K, F, varints after the four code bytes) and
+/// the offset of the bytes after them.
+fn head_counts(p: &[u8]) -> ([u64; 7], usize) {
+    let mut r = fxz::quant::Reader::new(p, 0, "HEAD");
+    r.bytes(4).expect("HEAD's codes");
+    let c = std::array::from_fn(|_| r.varint().expect("a HEAD count"));
+    (c, r.offset() as usize)
+}
+
+fn head_count(p: &[u8], field: usize) -> u64 {
+    head_counts(p).0[field]
+}
+
+/// HEAD's payload with count `field` (0 V … 6 F) set to `value`, every other field kept.
+fn head_with(p: &[u8], field: usize, value: u64) -> Vec<u8> {
+    let (mut c, end) = head_counts(p);
+    c[field] = value;
+    let mut out = p[..4].to_vec();
+    for v in c {
+        fxz::quant::put_varint(&mut out, v);
+    }
+    out.extend_from_slice(&p[end..]);
+    out
 }
 
 fn crc32(f: &[f32]) -> u32 {

@@ -170,21 +170,22 @@ fn hostile_counts_are_rejected_before_allocation() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let (_, bytes) = vectors().remove(0);
     let secs = read_all(&bytes, &Limits::default()).unwrap();
-    // HEAD offsets: vertex_count at 4, welded at 8, triangles at 12, m at 16, frames at 28.
-    for (offset, value) in [
-        (4usize, u32::MAX),
-        (8, 3_999_999),
-        (12, 7_999_999),
-        (16, 4096),
-        (28, 999_999),
-        (24, 4096),
+    // HEAD's counts (spec §4.1): V 0, n 1, T 2, m 3, nF 4, K 5, F 6.
+    for (field, value) in [
+        (0usize, u64::from(u32::MAX)),
+        (1, 3_999_999),
+        (2, 7_999_999),
+        (3, 4096),
+        (6, 999_999),
+        (5, 4096),
+        (0, 1 << 32),
     ] {
         let out: Vec<SectionOut> = secs
             .iter()
             .map(|x| {
                 let mut p = x.payload.clone();
                 if &x.tag == b"HEAD" {
-                    p[offset..offset + 4].copy_from_slice(&value.to_le_bytes());
+                    p = head_with(&p, field, value);
                 }
                 SectionOut {
                     tag: x.tag,
@@ -197,7 +198,7 @@ fn hostile_counts_are_rejected_before_allocation() {
         let file = write(&out).unwrap();
         assert!(
             !try_decode(&file),
-            "HEAD field at {offset} = {value} was accepted"
+            "HEAD count {field} = {value} was accepted"
         );
     }
 }
@@ -241,8 +242,7 @@ fn the_memory_budget_is_charged_before_allocation() {
     // them exceed the default 1 GiB budget.
     let name = vectors().remove(0).0;
     let file = with_payload(&name, b"HEAD", |p| {
-        p[4..8].copy_from_slice(&2_000_000u32.to_le_bytes());
-        p[8..12].copy_from_slice(&2_000_000u32.to_le_bytes());
+        *p = head_with(&head_with(p, 0, 2_000_000), 1, 2_000_000);
     });
     let before = CURRENT.load(Ordering::Relaxed);
     PEAK.store(before, Ordering::Relaxed);
@@ -284,6 +284,21 @@ fn rewrite(
 }
 
 /// The named vector with the payload of section `tag` edited.
+/// HEAD's payload with count `field` (0 V … 6 F, varints after four code bytes; spec §4.1)
+/// set to `value`, every other field kept.
+fn head_with(p: &[u8], field: usize, value: u64) -> Vec<u8> {
+    let mut r = fxz::quant::Reader::new(p, 0, "HEAD");
+    r.bytes(4).unwrap();
+    let mut c: [u64; 7] = std::array::from_fn(|_| r.varint().unwrap());
+    c[field] = value;
+    let mut out = p[..4].to_vec();
+    for v in c {
+        fxz::quant::put_varint(&mut out, v);
+    }
+    out.extend_from_slice(&p[r.offset() as usize..]);
+    out
+}
+
 fn with_payload(name: &str, tag: &[u8; 4], edit: impl Fn(&mut Vec<u8>)) -> Vec<u8> {
     let bytes = vectors().into_iter().find(|(n, _)| n == name).unwrap().1;
     let secs = read_all(&bytes, &Limits::default()).unwrap();

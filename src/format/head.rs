@@ -1,4 +1,4 @@
-//! `HEAD` (spec/FORMAT.md §4.1): modes, counts and energy weights, fixed 64 bytes. Every
+//! `HEAD` (spec/FORMAT.md §4.1): modes, counts (varints) and energy weights. Every
 //! other section is read against the [`Head`] it yields, and the memory an open will
 //! allocate is charged against the [`Limits`] here, before any of it.
 
@@ -8,10 +8,11 @@ use crate::format::FormatErrorKind as K;
 use crate::format::container::{Compression, SectionIn, SectionOut};
 use crate::format::mesh;
 use crate::limits::Limits;
-use crate::quant::Reader;
+use crate::quant::{Reader, put_varint};
 
-/// Payload length of `HEAD`.
-pub(super) const HEAD_LEN: usize = 64;
+/// The longest `HEAD` payload: four code bytes, seven counts of at most five varint bytes
+/// (each below 2³²), four `f64`.
+const HEAD_MAX: usize = 4 + 7 * 5 + 32;
 
 /// What `HEAD` says, validated.
 #[derive(Debug, Clone, Copy)]
@@ -47,7 +48,7 @@ impl Head {
 }
 
 pub(super) fn write(model: &FileModel) -> SectionOut {
-    let mut h = Vec::with_capacity(HEAD_LEN);
+    let mut h = Vec::with_capacity(HEAD_MAX);
     h.push(match model.mode {
         Mode::Frames => 0,
         Mode::Expressions => 1,
@@ -71,7 +72,7 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
         model.target_count,
         model.frame_count,
     ] {
-        h.extend_from_slice(&v.to_le_bytes());
+        put_varint(&mut h, u64::from(v));
     }
     for v in [model.ks, model.kb, model.diagonal, model.metres_per_unit] {
         h.extend_from_slice(&v.to_le_bytes());
@@ -102,13 +103,24 @@ pub(super) fn read(hs: &SectionIn, limits: &Limits) -> Result<Head> {
         1 => Interpolation::Linear,
         x => return Err(r.error(format!("unknown interpolation {x}"))),
     };
-    let vertex_count = r.u32()?;
-    let welded = r.u32()?;
-    let tri_count = r.u32()?;
-    let m = r.u32()?;
-    let fixed_count = r.u32()?;
-    let target_count = r.u32()?;
-    let frame_count = r.u32()?;
+    let mut count = |what: &str| -> Result<u32> {
+        let at = r.offset();
+        let v = r.varint()?;
+        u32::try_from(v).map_err(|_| {
+            Error::format(
+                at,
+                K::InvalidValue,
+                format!("HEAD: {what} = {v} is not below 2^32"),
+            )
+        })
+    };
+    let vertex_count = count("V")?;
+    let welded = count("n")?;
+    let tri_count = count("T")?;
+    let m = count("m")?;
+    let fixed_count = count("nF")?;
+    let target_count = count("K")?;
+    let frame_count = count("F")?;
     let ks = r.f64()?;
     let kb = r.f64()?;
     let diagonal = r.f64()?;
