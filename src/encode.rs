@@ -227,8 +227,8 @@ const BASIS_STEP: f64 = 1.0 / 16384.0;
 /// With a budget, the rest positions may take [`REST_SHARE_EXPRESSIONS`] of it in
 /// expressions mode and [`REST_SHARE`] in frames mode (the residual's search settles each
 /// vertex within what the rest's error leaves); on small inputs (at most [`SMALL_INPUT`]
-/// welded vertices × columns, where a whole encode takes well under a second) a larger
-/// share is also tried and the smaller file kept.
+/// welded vertices × columns, where a whole encode takes well under a second) the larger
+/// shares [`LARGE_REST_SHARES`] are also tried and the smallest file kept.
 ///
 /// A vertex cache with a budget whose every frame lies on a coarse lattice of its own (MD2)
 /// is also written in lattice mode (spec §4.12), which reproduces those positions exactly,
@@ -346,16 +346,23 @@ fn encode_with_basis(
         Content::Targets { deltas, .. } => deltas.len(),
     };
     if opts.max_error.is_none()
-        || share >= LARGE_REST_SHARE
+        || share >= LARGE_REST_SHARES[0]
         || first.1.welded.saturating_mul(cols.max(1)) > SMALL_INPUT
     {
         return Ok(first);
     }
-    progress("a larger share of the budget for the rest positions");
-    match at(LARGE_REST_SHARE, &mut progress) {
-        Ok(second) if second.0.len() < first.0.len() => Ok(second),
-        _ => Ok(first),
+    let mut best = first;
+    for share in LARGE_REST_SHARES {
+        progress(&format!(
+            "a larger share of the budget for the rest positions: {share}"
+        ));
+        if let Ok(next) = at(share, &mut progress) {
+            if next.0.len() < best.0.len() {
+                best = next;
+            }
+        }
     }
+    Ok(best)
 }
 
 /// The parameter layout an encode uses: frames for a vertex cache, else the option's
@@ -389,8 +396,12 @@ pub const REST_SHARE: f64 = 0.125;
 /// ICT-FaceKit 116.1 kB at 1/2 against 131.1 kB at 1/8, facecap 29.3 kB against 30.7 kB.
 pub const REST_SHARE_EXPRESSIONS: f64 = 0.5;
 
-/// The share also tried on small inputs.
-pub const LARGE_REST_SHARE: f64 = 0.75;
+/// The shares also tried on small inputs, the smallest file kept. Meshes this small carry
+/// few vertices per target, so their rest positions are a large part of the file, and the
+/// residual's search holds each vertex within what the rest's actual error leaves
+/// (RobotExpressive at 0.1 %: 2,314 bytes with 0.75 alone, 2,265 with these; the synthetic
+/// face at 0.01 %: 5,211 → 4,971; 0.98 as well gained 0.3 % more).
+pub const LARGE_REST_SHARES: [f64; 3] = [0.75, 0.9, 0.95];
 
 /// Welded vertices × columns up to which [`encode`] tries both rest shares.
 pub const SMALL_INPUT: usize = 50_000;
