@@ -264,7 +264,7 @@ pub(super) fn charge_memory(h: &Head, has_residual: bool, limits: &Limits) -> Re
             0
         },
         // The range coders' integer models: TRAK's one a target and the other sections'
-        // fixed sets (MESH 191, REST 132, PARM 33, RESI 156, TRAK 25; fewer than 600 in all; the
+        // fixed sets (MESH 191, REST 132, PARM 48, RESI 156, TRAK 25, CTRL's 48 bits; fewer than 600 in all; the
         // mixers' weights are a few hundred bytes).
         (tc + 600) * std::mem::size_of::<crate::entropy::IntModel>() as u64,
     ]

@@ -115,15 +115,17 @@ pub(super) fn read(
 }
 
 /// Context schemes of PARM (spec §4.6): 0 and 1 code each value in one model, 2 mixes
-/// the two.
+/// the two with a third by the control point's earlier axes.
 const SCHEMES: u8 = 3;
 
 /// PARM's models (spec §4.6): scheme 0's `3·a + t` (t < 3), scheme 1's `3·g + a`
-/// (g ≤ 7), and the weights that mix them in scheme 2.
+/// (g ≤ 7), and scheme 2's third set, by the control point's axes coded before this one in
+/// the column (15), with the weights that mix the three.
 struct Models {
     temporal: Vec<entropy::IntModel>,
     parent: Vec<entropy::IntModel>,
-    weights: entropy::Weights<2>,
+    axes: Vec<entropy::IntModel>,
+    weights: entropy::Weights<3>,
 }
 
 impl Default for Models {
@@ -131,39 +133,52 @@ impl Default for Models {
         Models {
             temporal: entropy::models(9),
             parent: entropy::models(24),
+            axes: entropy::models(15),
             weights: entropy::Weights::default(),
         }
     }
 }
 
 impl Models {
-    fn encode(&mut self, enc: &mut entropy::Encoder, scheme: u8, (t, g): (usize, usize), x: i64) {
+    fn encode(&mut self, enc: &mut entropy::Encoder, scheme: u8, c: Contexts, x: i64) {
         match scheme {
-            0 => enc.int(&mut self.temporal[t], x),
-            1 => enc.int(&mut self.parent[g], x),
+            0 => enc.int(&mut self.temporal[c.t], x),
+            1 => enc.int(&mut self.parent[c.g], x),
             _ => enc.int_mixed(
-                &mut [&mut self.parent[g], &mut self.temporal[t]],
+                &mut [
+                    &mut self.parent[c.g],
+                    &mut self.temporal[c.t],
+                    &mut self.axes[c.j],
+                ],
                 &mut self.weights,
                 x,
             ),
         }
     }
 
-    fn decode(
-        &mut self,
-        d: &mut entropy::Decoder,
-        scheme: u8,
-        (t, g): (usize, usize),
-    ) -> Result<i64> {
+    fn decode(&mut self, d: &mut entropy::Decoder, scheme: u8, c: Contexts) -> Result<i64> {
         match scheme {
-            0 => d.int(&mut self.temporal[t]),
-            1 => d.int(&mut self.parent[g]),
+            0 => d.int(&mut self.temporal[c.t]),
+            1 => d.int(&mut self.parent[c.g]),
             _ => d.int_mixed(
-                &mut [&mut self.parent[g], &mut self.temporal[t]],
+                &mut [
+                    &mut self.parent[c.g],
+                    &mut self.temporal[c.t],
+                    &mut self.axes[c.j],
+                ],
                 &mut self.weights,
             ),
         }
     }
+}
+
+/// The model indices of one value (spec §4.6): `t` in scheme 0's set, `g` in scheme 1's,
+/// `j` in scheme 2's third.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Contexts {
+    t: usize,
+    g: usize,
+    j: usize,
 }
 
 /// "No parent": control point 0.
@@ -208,9 +223,11 @@ fn temporal(order: u8, q: &[i64], i: usize, per: usize) -> i64 {
 
 /// The spatial prediction and models of value `i` (spec §4.6): the parent's temporal
 /// difference `y` (0 at the root), scheme 0's model `3·a + min(|x[i − per]|, 2)` (0 in the
-/// first column) and scheme 1's `3·g + a`, g the bit length of the parent's `|y|` capped
-/// at 6, 7 at the root. `ys` and `xs` hold the earlier values' `y` and coded `x`.
-fn spatial(parent: &[u32], ys: &[i64], xs: &[i64], i: usize, per: usize) -> (i64, (usize, usize)) {
+/// first column), scheme 1's `3·g + a`, g the bit length of the parent's `|y|` capped at 6,
+/// 7 at the root, and scheme 2's third, 0 for a = 0, else `1 + 7·(a − 1) + ` the bit length
+/// of the control point's earlier axes' summed |x| in this column, capped at 6. `ys` and
+/// `xs` hold the earlier values' `y` and coded `x`.
+fn spatial(parent: &[u32], ys: &[i64], xs: &[i64], i: usize, per: usize) -> (i64, Contexts) {
     let a = i % 3;
     let k = (i % per) / 3;
     let p = parent[k];
@@ -223,7 +240,20 @@ fn spatial(parent: &[u32], ys: &[i64], xs: &[i64], i: usize, per: usize) -> (i64
     let g = py.map_or(7, |y| {
         (64 - y.unsigned_abs().leading_zeros()).min(6) as usize
     });
-    (py.unwrap_or(0), (3 * a + t, 3 * g + a))
+    let j = if a == 0 {
+        0
+    } else {
+        let sum: u64 = xs[i - a..i].iter().map(|x| x.unsigned_abs()).sum();
+        1 + 7 * (a - 1) + ((64 - sum.leading_zeros()) as usize).min(6)
+    };
+    (
+        py.unwrap_or(0),
+        Contexts {
+            t: 3 * a + t,
+            g: 3 * g + a,
+            j,
+        },
+    )
 }
 
 #[cfg(test)]
@@ -253,15 +283,23 @@ mod tests {
         // control point 1 is predicted by control point 0's y in the same column and axis.
         let parent = [ROOT, 0];
         let ys = [5, 6, 7, -1, -2, -3, 40, 50, 60];
-        let xs = [0; 9];
+        let xs = [0; 12];
         assert_eq!(spatial(&parent, &ys, &xs, 9, 6).0, 40);
-        assert_eq!(spatial(&parent, &ys, &xs, 9, 6).1.0, 0);
+        assert_eq!(spatial(&parent, &ys, &xs, 9, 6).1.t, 0);
         assert_eq!(spatial(&parent, &ys, &xs, 11, 6).0, 60);
-        assert_eq!(spatial(&parent, &ys, &xs, 11, 6).1.0, 3 * 2);
+        assert_eq!(spatial(&parent, &ys, &xs, 11, 6).1.t, 3 * 2);
         // Scheme 1: the parent's |y| = 60 has bit length 6.
-        assert_eq!(spatial(&parent, &ys, &xs, 11, 6).1.1, 3 * 6 + 2);
+        assert_eq!(spatial(&parent, &ys, &xs, 11, 6).1.g, 3 * 6 + 2);
+        // Scheme 2's third model: the control point's earlier axes in this column, 5 then
+        // 5 + 3 (bit lengths 3 and 4), after axis 0's own model 0.
+        let xs = [0, 0, 0, 0, 0, 0, 0, 0, 0, 5, -3, 7];
+        let ys12 = [0; 12];
+        let js: Vec<usize> = (9..12)
+            .map(|i| spatial(&parent, &ys12, &xs, i, 6).1.j)
+            .collect();
+        assert_eq!(js, [0, 1 + 3, 1 + 7 + 4]);
         // The root predicts 0, model 3·7 + a.
         assert_eq!(spatial(&parent, &ys, &xs, 7, 6).0, 0);
-        assert_eq!(spatial(&parent, &ys, &xs, 7, 6).1.1, 21 + 1);
+        assert_eq!(spatial(&parent, &ys, &xs, 7, 6).1.g, 21 + 1);
     }
 }
