@@ -119,10 +119,11 @@ pub(super) fn read(
 const SCHEMES: u8 = 3;
 
 /// PARM's models (spec §4.6): scheme 0's `3·a + t` (t < 3), scheme 1's `3·g + a`
-/// (g ≤ 7), and scheme 2's third set, by the control point's axes coded before this one in
-/// the column (15), with the weights that mix the three.
+/// (g ≤ 7), and scheme 2's `9·a + f` (f ≤ 8) and third set, by the control point's axes
+/// coded before this one in the column (15), with the weights that mix scheme 2's three.
 struct Models {
     temporal: Vec<entropy::IntModel>,
+    fine: Vec<entropy::IntModel>,
     parent: Vec<entropy::IntModel>,
     axes: Vec<entropy::IntModel>,
     weights: entropy::Weights<3>,
@@ -132,6 +133,7 @@ impl Default for Models {
     fn default() -> Self {
         Models {
             temporal: entropy::models(9),
+            fine: entropy::models(27),
             parent: entropy::models(24),
             axes: entropy::models(15),
             weights: entropy::Weights::default(),
@@ -147,7 +149,7 @@ impl Models {
             _ => enc.int_mixed(
                 &mut [
                     &mut self.parent[c.g],
-                    &mut self.temporal[c.t],
+                    &mut self.fine[c.f],
                     &mut self.axes[c.j],
                 ],
                 &mut self.weights,
@@ -163,7 +165,7 @@ impl Models {
             _ => d.int_mixed(
                 &mut [
                     &mut self.parent[c.g],
-                    &mut self.temporal[c.t],
+                    &mut self.fine[c.f],
                     &mut self.axes[c.j],
                 ],
                 &mut self.weights,
@@ -173,12 +175,13 @@ impl Models {
 }
 
 /// The model indices of one value (spec §4.6): `t` in scheme 0's set, `g` in scheme 1's,
-/// `j` in scheme 2's third.
+/// `f` and `j` in scheme 2's others.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct Contexts {
     t: usize,
     g: usize,
     j: usize,
+    f: usize,
 }
 
 /// "No parent": control point 0.
@@ -224,7 +227,8 @@ fn temporal(order: u8, q: &[i64], i: usize, per: usize) -> i64 {
 /// The spatial prediction and models of value `i` (spec §4.6): the parent's temporal
 /// difference `y` (0 at the root), scheme 0's model `3·a + min(|x[i − per]|, 2)` (0 in the
 /// first column), scheme 1's `3·g + a`, g the bit length of the parent's `|y|` capped at 6,
-/// 7 at the root, and scheme 2's third, 0 for a = 0, else `1 + 7·(a − 1) + ` the bit length
+/// 7 at the root, scheme 2's `9·a + ` the bit length of `|x[i − per]|` capped at 7 (8 in the
+/// first column), and its third, 0 for a = 0, else `1 + 7·(a − 1) + ` the bit length
 /// of the control point's earlier axes' summed |x| in this column, capped at 6. `ys` and
 /// `xs` hold the earlier values' `y` and coded `x`.
 fn spatial(parent: &[u32], ys: &[i64], xs: &[i64], i: usize, per: usize) -> (i64, Contexts) {
@@ -232,11 +236,12 @@ fn spatial(parent: &[u32], ys: &[i64], xs: &[i64], i: usize, per: usize) -> (i64
     let k = (i % per) / 3;
     let p = parent[k];
     let py = (p != ROOT).then(|| ys[i - 3 * (k - p as usize)]);
-    let t = if i >= per {
-        xs[i - per].unsigned_abs().min(2) as usize
-    } else {
-        0
-    };
+    let before = (i >= per).then(|| xs[i - per].unsigned_abs());
+    let t = before.map_or(0, |x| x.min(2) as usize);
+    // Scheme 2's temporal model reads the previous column's |x| in octaves: at fine budgets
+    // most values are larger than scheme 0's cap of 2 (horse-gallop at 0.01 %: 5.8 bits a
+    // value; 2.5 % off its PARM).
+    let f = before.map_or(8, |x| ((64 - x.leading_zeros()) as usize).min(7));
     let g = py.map_or(7, |y| {
         (64 - y.unsigned_abs().leading_zeros()).min(6) as usize
     });
@@ -252,6 +257,7 @@ fn spatial(parent: &[u32], ys: &[i64], xs: &[i64], i: usize, per: usize) -> (i64
             t: 3 * a + t,
             g: 3 * g + a,
             j,
+            f: 9 * a + f,
         },
     )
 }
