@@ -23,8 +23,8 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
     let (handles, fixed) = (&model.handles[..], &model.fixed[..]);
     let lists = write_lists(handles, fixed);
     // Kind 1 lists control points in increasing index, so it can only carry such a column
-    // order. On the corpora it is about half of kind 0 (AnimatedMorphSphere at 0.3 %: 64
-    // against 115 bytes; ICT-FaceKit at 0.1 %: 535 against 1,132), but a handful of
+    // order. On the corpora it is about half of kind 0 (AnimatedMorphSphere at 0.3 %: 62
+    // against 103 bytes; ICT-FaceKit at 0.1 %: 817 against 1,133), but a handful of
     // scattered points is smaller as lists.
     if handles.windows(2).all(|w| w[0] < w[1]) {
         let roles = write_roles(model.welded_count(), &model.triangles, handles, fixed);
