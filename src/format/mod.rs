@@ -688,6 +688,11 @@ fn check_symbols(r: &Reader<'_>, count: u64, bytes: usize, what: &str) -> Result
     Ok(())
 }
 
+/// The contexts' `min(bitlen(u), cap)` (spec §4.6–§4.8): 0 for 0, else ⌊log₂ u⌋ + 1.
+fn bitlen(u: u64, cap: usize) -> usize {
+    ((u64::BITS - u.leading_zeros()) as usize).min(cap)
+}
+
 /// The prediction of vertex `v`'s value: its traversal parent's, or 0 for a root.
 pub(crate) fn parent_value(parent: &[u32], v: u32, value: impl Fn(usize) -> i64) -> i64 {
     match parent[v as usize] {

@@ -2,7 +2,7 @@
 //! with a temporal predictor in frames mode and a spatial one (the nearest earlier control
 //! point on the rest grid) in both modes.
 
-use super::{FileModel, Mode, Quantised, check_symbols, closer_to_previous, sec};
+use super::{FileModel, Mode, Quantised, bitlen, check_symbols, closer_to_previous, sec};
 use crate::entropy;
 use crate::error::Result;
 use crate::format::FormatErrorKind as K;
@@ -241,15 +241,13 @@ fn spatial(parent: &[u32], ys: &[i64], xs: &[i64], i: usize, per: usize) -> (i64
     // Scheme 2's temporal model reads the previous column's |x| in octaves: at fine budgets
     // most values are larger than scheme 0's cap of 2 (horse-gallop at 0.01 %: 5.8 bits a
     // value; 2.5 % off its PARM).
-    let f = before.map_or(8, |x| ((64 - x.leading_zeros()) as usize).min(7));
-    let g = py.map_or(7, |y| {
-        (64 - y.unsigned_abs().leading_zeros()).min(6) as usize
-    });
+    let f = before.map_or(8, |x| bitlen(x, 7));
+    let g = py.map_or(7, |y| bitlen(y.unsigned_abs(), 6));
     let j = if a == 0 {
         0
     } else {
         let sum: u64 = xs[i - a..i].iter().map(|x| x.unsigned_abs()).sum();
-        1 + 7 * (a - 1) + ((64 - sum.leading_zeros()) as usize).min(6)
+        1 + 7 * (a - 1) + bitlen(sum, 6)
     };
     (
         py.unwrap_or(0),

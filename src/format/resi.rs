@@ -2,7 +2,9 @@
 //! traversal order, each predicted from its decoded neighbours (predictor 1) and coded in
 //! contexts of their activity; in frames mode relative to the previous column.
 
-use super::{FileModel, Mode, Quantised, check_symbols, closer_to_previous, neighbour_lists, sec};
+use super::{
+    FileModel, Mode, Quantised, bitlen, check_symbols, closer_to_previous, neighbour_lists, sec,
+};
 use crate::entropy;
 use crate::error::Result;
 use crate::format::FormatErrorKind as K;
@@ -401,11 +403,12 @@ impl ResidualCoder {
                         near.pred[a] = (2 * s[a] + k).div_euclid(2 * k);
                     }
                     near.g[a] = activity(u128::from(act[a]), k as u128);
+                    // `bucket` in u64, its division skipped where nothing moved (most
+                    // vertices); 4·act < 2^64 (act < 511 · 2^53).
                     near.h[a] = if act[a] == 0 {
                         0
                     } else {
-                        // 4·act < 2^64 (act < 511 · 2^53).
-                        ((64 - (4 * act[a] / k as u64).leading_zeros()) as usize).min(10)
+                        bitlen(4 * act[a] / k as u64, 10)
                     };
                 }
             }

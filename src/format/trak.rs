@@ -2,7 +2,7 @@
 //! in expressions mode, the weight tracks.
 
 use super::resi::bucket;
-use super::{FileModel, Mode, Quantised, Times, check_symbols, sec};
+use super::{FileModel, Mode, Quantised, Times, bitlen, check_symbols, sec};
 use crate::entropy;
 use crate::error::Result;
 use crate::format::FormatErrorKind as K;
@@ -251,7 +251,7 @@ impl WeightCoder {
         own: &'a mut [entropy::IntModel],
         j: usize,
     ) -> ([&'a mut entropy::IntModel; 3], &'a mut entropy::Weights<3>) {
-        let r = self.last[j].map_or(12, |u| ((64 - u.leading_zeros()) as usize).min(11));
+        let r = self.last[j].map_or(12, |u| bitlen(u, 11));
         let a = bucket(self.sum, j as u128);
         (
             [&mut own[j], &mut self.previous[r], &mut self.key[a]],
