@@ -9,8 +9,9 @@ decoded output; for vertex caches, the trivial cache codec (`examples/peers.rs t
 B = 4 … 20 bits). The peer's bytes at fxz's measured max error are interpolated log-log between
 neighbouring bit depths ("ext" marks an extrapolation beyond the peer's range).
 
-glTF inputs are also encoded with `fxz encode --reorder` (the file numbers the vertices its
-own way, as gltfpack's output does, so no map from the source's order is stored; `fxz verify`
+glTF inputs are also encoded with `fxz encode --reorder --merge-copies` (the file numbers the
+vertices its own way and decodes one vertex per distinct trajectory, as gltfpack's output of
+the position-only morph glb does, so no map from the source's order is stored; `fxz verify`
 matches its vertices to the source's); vertex caches are not, as the trivial codec keeps the
 order.
 
@@ -97,7 +98,7 @@ def peer_at(pts, e):
 def main():
     build()
     files = sys.argv[1:] or [os.path.join(C, f) for f in GLTF + CACHES]
-    print("| input | raw f32 cache B | budget | fxz B | fxz max % (verify) | fxz --reorder B | its max % (verify) | peer | peer B at fxz's max | fxz / peer | --reorder / peer |")
+    print("| input | raw f32 cache B | budget | fxz B | fxz max % (verify) | fxz --reorder --merge-copies B | its max % (verify) | peer | peer B at fxz's max | fxz / peer | --reorder / peer |")
     print("|---|---:|---|---:|---:|---:|---:|---|---:|---:|---:|")
     worst, worst_any = None, None
     for f in files:
@@ -134,7 +135,7 @@ def main():
         for budget in BUDGETS:
             try:
                 nbytes, ver, raw = fxz(budget, [])
-                re = None if is_cache else fxz(budget, ["--reorder"])
+                re = None if is_cache else fxz(budget, ["--reorder", "--merge-copies"])
             except (subprocess.CalledProcessError, RuntimeError) as e:
                 why = e.stderr.strip()[:80] if hasattr(e, "stderr") and e.stderr else str(e)[:80]
                 print(f"| {name} | | {budget} | failed: {why} | | | | | | | |")
@@ -159,7 +160,7 @@ def main():
     if worst:
         print(f"\nWorst held row, vertex order kept: {worst[1]} at {worst[2]}: fxz / peer = {worst[0]:.2f}.")
     if worst_any:
-        print(f"Worst held row, glTF files with --reorder (as gltfpack): {worst_any[1]} at "
+        print(f"Worst held row, glTF files with --reorder --merge-copies (as gltfpack): {worst_any[1]} at "
               f"{worst_any[2]}: fxz / peer = {worst_any[0]:.2f}.")
 
 

@@ -290,6 +290,18 @@ impl Animation {
             );
             new_of[s as usize] = i as u32;
         }
+        self.remapped(source_of, &new_of)
+    }
+
+    /// The animation on the vertices `source_of` (new vertex i is vertex `source_of[i]`),
+    /// every vertex v's triangles moved to new vertex `new_of[v]`: a permutation, or a
+    /// subset where the vertices left out move exactly as the ones they are moved to (the
+    /// copies that welding merges).
+    ///
+    /// # Panics
+    /// If an index is out of range.
+    pub fn remapped(&self, source_of: &[u32], new_of: &[u32]) -> Animation {
+        assert_eq!(new_of.len(), self.vertex_count(), "a new vertex for each");
         let pick = |v: &[[f32; 3]]| -> Vec<[f32; 3]> {
             source_of.iter().map(|&s| v[s as usize]).collect()
         };

@@ -84,6 +84,11 @@ pub struct EncodeOptions {
     /// says which source vertex each one is. For files that replace the source's mesh, not
     /// for files that drive it.
     pub reorder: bool,
+    /// With [`EncodeOptions::reorder`]: one decoded vertex per welded vertex, the copies
+    /// that welding merged (seams of UVs or normals, which the file does not carry) left
+    /// out, as gltfpack merges a position-only mesh's duplicates (RobotExpressive: 1,742
+    /// vertices, 511 welded). [`EncodeReport::decoded_vertex`] names each source vertex's.
+    pub merge_copies: bool,
 }
 
 impl Default for EncodeOptions {
@@ -100,6 +105,7 @@ impl Default for EncodeOptions {
             area_weighted: false,
             metres_per_unit: 0.0,
             reorder: false,
+            merge_copies: false,
         }
     }
 }
@@ -155,6 +161,9 @@ pub struct EncodeReport {
     /// With [`EncodeOptions::reorder`], the source vertex of each decoded vertex (`None`:
     /// the decoded vertices are the source's, in its order).
     pub source_vertex: Option<Vec<u32>>,
+    /// With [`EncodeOptions::reorder`], the decoded vertex of each source vertex (with
+    /// [`EncodeOptions::merge_copies`] several source vertices can share one).
+    pub decoded_vertex: Option<Vec<u32>>,
 }
 
 /// Weight quantisation step, 2^-16: more than 8 bits (facecap's own tracks are 8-bit) and
@@ -267,15 +276,8 @@ pub fn encode(
     }
     let dec = Decoder::new(&lattice)?;
     let diag = report.error.diagonal;
-    let error = match &report.source_vertex {
-        // Source vertex r is decoded vertex o where `source_vertex[o] = r`.
-        Some(s) => {
-            let mut map = vec![0u32; s.len()];
-            for (o, &r) in s.iter().enumerate() {
-                map[r as usize] = o as u32;
-            }
-            measure_decoded_through(anim, &dec, diag, &map)?
-        }
+    let error = match &report.decoded_vertex {
+        Some(map) => measure_decoded_through(anim, &dec, diag, map)?,
         None => measure_decoded(anim, &dec, diag)?,
     };
     if error.max > budget {
@@ -448,7 +450,11 @@ fn encode_at(
         let cost = |tris: &[[u32; 3]]| {
             if opts.reorder {
                 let first = first_use_order(tris, n);
-                let mut m = map.clone();
+                let mut m = if opts.merge_copies {
+                    (0..n as u32).collect()
+                } else {
+                    map.clone()
+                };
                 m.sort_by_key(|&w| first[w as usize]);
                 coded_len(tris, &m, n)
             } else {
@@ -469,22 +475,34 @@ fn encode_at(
     // Reordered, output vertex i is source vertex `source_of[i]`: the source's vertices
     // sorted by their welded vertex (seam copies in the source's order), so every map
     // entry is the decoder's cheapest kind (spec §4.2: `lowest`, or `prev` for a copy).
+    // With the copies merged, output vertex i is welded vertex i (its first source vertex)
+    // and the map is the identity.
+    let source_vertices = anim.vertex_count();
     let reordered;
     let (anim, source_of, new_of) = if opts.reorder {
-        let mut source_of: Vec<u32> = (0..anim.vertex_count() as u32).collect();
-        source_of.sort_by_key(|&o| surface.file_to_welded[o as usize]);
-        let mut new_of = vec![0u32; source_of.len()];
-        for (i, &o) in source_of.iter().enumerate() {
-            new_of[o as usize] = i as u32;
-        }
-        surface.file_to_welded = source_of
-            .iter()
-            .map(|&o| surface.file_to_welded[o as usize])
-            .collect();
-        for f in &mut surface.welded_to_file {
-            *f = new_of[*f as usize];
-        }
-        reordered = anim.reordered(&source_of);
+        let (source_of, new_of) = if opts.merge_copies {
+            let new_of = surface.file_to_welded.clone();
+            let n = surface.vertex_count() as u32;
+            surface.file_to_welded = (0..n).collect();
+            let source_of = std::mem::replace(&mut surface.welded_to_file, (0..n).collect());
+            (source_of, new_of)
+        } else {
+            let mut source_of: Vec<u32> = (0..anim.vertex_count() as u32).collect();
+            source_of.sort_by_key(|&o| surface.file_to_welded[o as usize]);
+            let mut new_of = vec![0u32; source_of.len()];
+            for (i, &o) in source_of.iter().enumerate() {
+                new_of[o as usize] = i as u32;
+            }
+            surface.file_to_welded = source_of
+                .iter()
+                .map(|&o| surface.file_to_welded[o as usize])
+                .collect();
+            for f in &mut surface.welded_to_file {
+                *f = new_of[*f as usize];
+            }
+            (source_of, new_of)
+        };
+        reordered = anim.remapped(&source_of, &new_of);
         (&reordered, Some(source_of), Some(new_of))
     } else {
         (anim, None, None)
@@ -959,7 +977,7 @@ fn encode_at(
     };
     let frames_for_raw = anim.frame_count().max(1);
     let report = EncodeReport {
-        vertices: anim.vertex_count(),
+        vertices: source_vertices,
         welded: n,
         fixed: info.fixed_count,
         control_points: m,
@@ -971,11 +989,12 @@ fn encode_at(
         residual_step,
         sections: info.sections.clone(),
         file_bytes: bytes.len(),
-        raw_f32_bytes: frames_for_raw * anim.vertex_count() * 12,
-        eq16_ratio: m as f64 / anim.vertex_count() as f64 + (m as f64 / cols.max(1) as f64) / 3.0,
+        raw_f32_bytes: frames_for_raw * source_vertices * 12,
+        eq16_ratio: m as f64 / source_vertices as f64 + (m as f64 / cols.max(1) as f64) / 3.0,
         trials,
         warnings: surface.warnings.iter().map(|w| w.to_string()).collect(),
         source_vertex: source_of,
+        decoded_vertex: new_of,
     };
     Ok((bytes, report))
 }

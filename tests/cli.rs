@@ -837,3 +837,64 @@ fn verify_matches_the_vertices_of_a_reordered_file() {
         len[0]
     );
 }
+
+/// `fxz encode --reorder --merge-copies`: the decoded mesh has one vertex per welded vertex
+/// (`fxz info`), `--order-out` names one source vertex for each, and `fxz verify` measures
+/// the file within its budget; without `--reorder` the flag is refused by name.
+#[test]
+fn merged_copies_are_verified_and_need_reorder() {
+    let input = tmp("merge.glb");
+    std::fs::write(
+        &input,
+        fxz::io::glb::from_animation(&common::scrambled_face()).unwrap(),
+    )
+    .unwrap();
+    let out = tmp("merged.fxz");
+    let order = tmp("merged-order.json");
+    let r = bin()
+        .arg("encode")
+        .arg(&input)
+        .arg(&out)
+        .args(["--max-error", "0.2%", "--merge-copies", "-q"])
+        .output()
+        .unwrap();
+    assert!(!r.status.success());
+    assert!(
+        String::from_utf8_lossy(&r.stderr).contains("--reorder"),
+        "{}",
+        String::from_utf8_lossy(&r.stderr)
+    );
+    assert!(!out.exists(), "nothing written for a refused command");
+    encode_ok(
+        &input,
+        &out,
+        &[
+            "--max-error",
+            "0.2%",
+            "--control-points",
+            "64",
+            "--reorder",
+            "--merge-copies",
+            "--order-out",
+            order.to_str().unwrap(),
+            "-q",
+        ],
+    );
+    let dec = fxz::Decoder::new(&std::fs::read(&out).unwrap()).unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&order).unwrap()).unwrap();
+    let written: Vec<u32> = serde_json::from_value(v["source_vertex"].clone()).unwrap();
+    assert_eq!(written.len(), dec.vertex_count());
+    assert!(dec.vertex_count() < common::scrambled_face().vertex_count());
+    let r = bin()
+        .arg("verify")
+        .arg(&out)
+        .arg("--against")
+        .arg(&input)
+        .args(["--max-error", "0.2%", "--json"])
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    assert_eq!(v["reordered"], true);
+    assert_eq!(v["ok"], true);
+}

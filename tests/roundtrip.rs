@@ -653,6 +653,65 @@ fn a_reordered_file_drops_the_map_and_names_each_decoded_vertex_source() {
     assert!((exact.max - t).abs() <= 1e-12 * t.max(1.0));
 }
 
+/// `EncodeOptions::merge_copies`: the synthetic face's seam copies (3,185 vertices, 3,073
+/// welded) are decoded as one vertex each, the file is smaller than the reordered file that
+/// keeps them, and every source vertex, measured by the tests' own loop against the decoded
+/// vertex the report names for it, is within the budget.
+#[test]
+fn merged_copies_decode_one_vertex_per_welded_vertex_within_the_budget() {
+    let a = common::scrambled_face();
+    let n = a.vertex_count();
+    let budget = 1e-3 * a.diagonal();
+    let run = |merge_copies: bool| {
+        let opts = EncodeOptions {
+            control_points: Some(64),
+            max_error: Some(budget),
+            reorder: true,
+            merge_copies,
+            ..Default::default()
+        };
+        let (bytes, rep) = encode(&a, &opts, |_| {}).unwrap();
+        (Decoder::new(&bytes).unwrap(), bytes.len(), rep)
+    };
+    let (_, kept_len, kept_rep) = run(false);
+    let (dec, len, rep) = run(true);
+    assert!(rep.welded < n, "the face has seam copies");
+    assert_eq!(kept_rep.vertices, n);
+    assert_eq!(rep.vertices, n, "the report counts the source's vertices");
+    assert_eq!(dec.vertex_count(), rep.welded);
+    assert!(len < kept_len, "merged {len} bytes, copies kept {kept_len}");
+    let src = rep
+        .source_vertex
+        .expect("decoded vertices name their sources");
+    let of = rep
+        .decoded_vertex
+        .expect("source vertices name their decoded ones");
+    assert_eq!((src.len(), of.len()), (rep.welded, n));
+    for (i, &s) in src.iter().enumerate() {
+        assert_eq!(
+            of[s as usize] as usize, i,
+            "decoded vertex {i}'s source {s}"
+        );
+    }
+    let mut worst = 0.0f64;
+    let mut buf = vec![0.0f32; dec.vertex_count() * 3];
+    for f in 0..a.frame_count() {
+        dec.decode_frame(f, &mut buf).unwrap();
+        let want = a.frame_positions(f);
+        for (r, p) in want.chunks_exact(3).enumerate() {
+            let q = &buf[3 * of[r] as usize..3 * of[r] as usize + 3];
+            let e2: f64 = (0..3).map(|k| (p[k] - f64::from(q[k])).powi(2)).sum();
+            worst = worst.max(e2.sqrt());
+        }
+    }
+    assert!(
+        worst <= budget,
+        "true max error {worst} over the budget {budget}"
+    );
+    let through = fxz::encode::measure_decoded_through(&a, &dec, a.diagonal(), &of).unwrap();
+    assert!((through.max - worst).abs() <= 1e-12 * worst.max(1.0));
+}
+
 /// Targets that are frames of one motion (as three.js Horse's gallop poses) have their
 /// parameters coded relative to the previous target (PARM's temporal predictors in
 /// expressions mode, spec §4.6), and decode within the budget.

@@ -338,6 +338,13 @@ struct EncodeArgs {
     /// matches such a file's vertices to the source's by position and motion.
     #[arg(long)]
     reorder: bool,
+    /// With --reorder: one decoded vertex per distinct trajectory. The copies of a vertex
+    /// that a source keeps for its UV or normal seams move exactly alike, and the file
+    /// carries positions only, so they are merged, as gltfpack merges a position-only
+    /// mesh's duplicates (RobotExpressive: 1,742 vertices decoded as 511, MESH 95 bytes
+    /// smaller). Leave it off when --order-out is to carry the seams' UVs.
+    #[arg(long, requires = "reorder")]
+    merge_copies: bool,
     /// With --reorder: write which source vertex each decoded vertex is, as JSON
     /// {"source_vertex": [...]}, one index per decoded vertex, so that the source's other
     /// attributes (UVs, normals, skin weights) can be put in the file's order.
@@ -871,6 +878,7 @@ struct BatchSettings {
     mode: ModeArg,
     basis: BasisArg,
     reorder: bool,
+    merge_copies: bool,
 }
 
 impl BatchSettings {
@@ -923,6 +931,7 @@ impl BatchSettings {
                 BasisArg::Stored => BasisKind::Stored,
             },
             reorder: self.reorder,
+            merge_copies: self.merge_copies,
             ..Default::default()
         })
     }
@@ -1149,6 +1158,7 @@ fn encode_command(a: EncodeArgs) -> Result<ExitCode, Error> {
         mode: a.mode,
         basis: a.basis,
         reorder: a.reorder,
+        merge_copies: a.merge_copies,
     };
     if let Some(dir) = a.out_dir {
         if a.order_out.is_some() {
