@@ -747,7 +747,9 @@ fn encode_at(
         diag,
         n,
     };
-    let mut best: Option<(Vec<u8>, usize, f64)> = None;
+    // The best file so far: its bytes, control points, residual step, constraints and
+    // parameter step factor (the last two to code it again, below).
+    let mut best: Option<(Vec<u8>, usize, f64, Constraints, f64)> = None;
     let mut trials = Vec::new();
     // The parameter step as a multiple of the residual step. Expressions mode: 1 (0.5 and
     // 1.5–2 gave larger files on ICT-FaceKit at 0.1 %: 110.7 kB at 1.5 against 102.3 kB), and 2 as
@@ -912,7 +914,7 @@ fn encode_at(
                     _ => vec![*pk],
                 };
             }
-            let Some(((bytes, max_err, step), _)) = result else {
+            let Some(((bytes, max_err, step), pk)) = result else {
                 trials.push(Trial {
                     control_points: c.handles.len(),
                     bytes: None,
@@ -929,10 +931,10 @@ fn encode_at(
             let smaller = best.as_ref().is_none_or(|b| bytes.len() < b.0.len());
             if smaller {
                 improved_up |= up && m > first;
-                best = Some((bytes, c.handles.len(), step));
+                best = Some((bytes, c.handles.len(), step, c, pk));
             }
             next = step_count(search, &mut up, improved_up, first, m, cap, smaller);
-            if let (true, Some(_), Some((b, _, _))) = (smaller, next, &best) {
+            if let (true, Some(_), Some((b, ..))) = (smaller, next, &best) {
                 progress(&format!(
                     "m = {m}: measuring the decoded file beside the next count's attempts"
                 ));
@@ -942,19 +944,19 @@ fn encode_at(
             }
         }
         match (verifying, &best) {
-            (Some((len, h)), Some((bytes, _, _))) if len == bytes.len() => h
+            (Some((len, h)), Some((bytes, ..))) if len == bytes.len() => h
                 .join()
                 .unwrap_or_else(|_| Err(Error::Solver("the measuring thread panicked".into())))
                 .map(Some),
             _ => Ok(None),
         }
     })?;
-    let Some((bytes, m, residual_step)) = best else {
+    let Some((mut bytes, m, mut residual_step, c, pk)) = best else {
         return Err(Error::InvalidArgument(
             "no control-point count to try".into(),
         ));
     };
-    let (dec, error) = match verified {
+    let (mut dec, mut error) = match verified {
         Some(v) => v,
         None => {
             progress("measuring the decoded file");
@@ -962,6 +964,39 @@ fn encode_at(
         }
     };
     if let Some(e) = opts.max_error {
+        // The decoder solves for its basis its own way (a fresh factorisation, its vertices
+        // in output order), and where slivers make the system ill-conditioned its basis
+        // differs from the encoder's by more than the budget's margin (chickenCrossing at
+        // 0.1 %, its collapsed corners nudged: 1.9078e-2 against the budget 1.9069e-2). In
+        // frames mode the decoder reconstructs through that basis, so the count is coded
+        // again with it, read back from the file the decoder opened: its measurement is
+        // then the decoder's own (a smaller file than the finer rest grid this fell back on
+        // before, 118,708 bytes there).
+        if error.max > e && mode == Mode::Frames && opts.basis == BasisKind::Implicit {
+            progress(&format!(
+                "the decoder's own basis gives max error {:.4e}, over the budget {e:.4e}: m = {m} again with that basis",
+                error.max
+            ));
+            let output_order = crate::format::output_order(&surface.file_to_welded, n);
+            let b = dec.basis()?;
+            let rows = output_order
+                .iter()
+                .flat_map(|&x| b.row(x as usize).iter().copied())
+                .collect();
+            let basis = Basis::from_row_major(n, b.cols(), rows);
+            let fitted = ctx.fit(&basis)?;
+            if let Some((file, _, step)) =
+                ctx.encode_with(&c, &basis, &fitted, None, pk, &mut |s| {
+                    progress(&format!("m = {m}, the decoder's basis: {s}"))
+                })?
+            {
+                (dec, error) = verify(&file)?;
+                (bytes, residual_step) = (file, step);
+                if let Some(t) = trials.iter_mut().rev().find(|t| t.control_points == m) {
+                    (t.bytes, t.max_error) = (Some(bytes.len()), Some(error.max));
+                }
+            }
+        }
         if error.max > e {
             return Err(Error::Solver(format!(
                 "the decoder's own basis gives max error {:.4e}, over the budget {e:.4e}, though the encoder's met it: please report this file",

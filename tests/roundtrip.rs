@@ -757,3 +757,37 @@ fn targets_that_are_frames_of_one_motion_use_the_temporal_predictors() {
     let d = Decoder::new(&bytes).unwrap();
     assert!(common::true_max_error(&a, &d) <= budget);
 }
+
+/// chickenCrossing at 0.1 % (its collapsed corners nudged into slivers): the decoder's own
+/// basis differs from the encoder's by more than the budget's margin, so the encoder codes
+/// the count again with the decoder's basis instead of falling back on a finer rest grid
+/// (which made the file 10 % larger), and a fresh decoder measures the file within the
+/// budget by the tests' own loop.
+#[test]
+fn a_decoder_basis_off_the_encoders_recodes_the_count_not_the_rest_grid() {
+    let Some(shared) = common::shared() else {
+        return;
+    };
+    let a = fxz::io::read(&shared.join("corpora/sequences/chickenCrossing.pc2"), None).unwrap();
+    let budget = 1e-3 * a.diagonal();
+    let opts = EncodeOptions {
+        max_error: Some(budget),
+        ..Default::default()
+    };
+    let mut said = Vec::new();
+    let (bytes, rep) = encode(&a, &opts, |s| said.push(s.to_string())).unwrap();
+    let finer = said.iter().find(|s| s.contains("trying a finer one"));
+    assert!(finer.is_none(), "fell back on a finer grid: {finer:?}");
+    assert!(
+        said.iter().any(|s| s.contains("again with that basis")),
+        "the encoder's basis met the decoder's: this test no longer exercises the recode"
+    );
+    let dec = Decoder::new(&bytes).unwrap();
+    let t = common::true_max_error(&a, &dec);
+    assert!(t <= budget, "true max error {t} over the budget {budget}");
+    assert!(
+        (rep.error.max - t).abs() <= 1e-9 * budget,
+        "the report's max error {} against the decoder's {t}",
+        rep.error.max
+    );
+}
