@@ -31,6 +31,21 @@ fn synth_glb(nan: bool, targets: bool) -> Vec<u8> {
 }
 
 /// Runs `fxz encode IN OUT ARGS…`, which must succeed.
+/// `fxz verify FILE --against SOURCE --max-error BUDGET --json`, which must succeed: its
+/// report.
+fn verify_json(file: &Path, source: &Path, budget: &str) -> serde_json::Value {
+    let r = bin()
+        .arg("verify")
+        .arg(file)
+        .arg("--against")
+        .arg(source)
+        .args(["--max-error", budget, "--json"])
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    serde_json::from_slice(&r.stdout).unwrap()
+}
+
 fn encode_ok(input: &Path, out: &Path, args: &[&str]) {
     let r = bin()
         .arg("encode")
@@ -193,16 +208,7 @@ fn readme_main_command_on_the_embedded_default() {
         "max error {max_rel} of the diagonal exceeds 0.1 %"
     );
     // verify measures the same error independently of encode's report.
-    let r = bin()
-        .arg("verify")
-        .arg(&out)
-        .arg("--against")
-        .arg(&input)
-        .args(["--max-error", "0.1%", "--json"])
-        .output()
-        .unwrap();
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    let v: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    let v = verify_json(&out, &input, "0.1%");
     assert_eq!(v["error"]["max"], rep["error"]["max"]);
     // decode writes a glb that fxz's own reader loads with the same frames.
     let glb = tmp("decoded.glb");
@@ -817,16 +823,7 @@ fn verify_matches_the_vertices_of_a_reordered_file() {
             assert_eq!(Some(written), rep.source_vertex);
         }
         len.push(std::fs::metadata(&out).unwrap().len());
-        let r = bin()
-            .arg("verify")
-            .arg(&out)
-            .arg("--against")
-            .arg(&input)
-            .args(["--max-error", "0.2%", "--json"])
-            .output()
-            .unwrap();
-        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-        let v: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+        let v = verify_json(&out, &input, "0.2%");
         assert_eq!(v["reordered"], flag.is_some(), "{name}");
         assert_eq!(v["ok"], true, "{name}");
     }
@@ -885,16 +882,7 @@ fn merged_copies_are_verified_and_need_reorder() {
     let written: Vec<u32> = serde_json::from_value(v["source_vertex"].clone()).unwrap();
     assert_eq!(written.len(), dec.vertex_count());
     assert!(dec.vertex_count() < common::scrambled_face().vertex_count());
-    let r = bin()
-        .arg("verify")
-        .arg(&out)
-        .arg("--against")
-        .arg(&input)
-        .args(["--max-error", "0.2%", "--json"])
-        .output()
-        .unwrap();
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    let v: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    let v = verify_json(&out, &input, "0.2%");
     assert_eq!(v["reordered"], true);
     assert_eq!(v["ok"], true);
 }
