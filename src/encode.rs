@@ -481,9 +481,8 @@ fn encode_at(
     let reordered;
     let (anim, source_of, new_of) = if opts.reorder {
         let (source_of, new_of) = if opts.merge_copies {
-            let new_of = surface.file_to_welded.clone();
             let n = surface.vertex_count() as u32;
-            surface.file_to_welded = (0..n).collect();
+            let new_of = std::mem::replace(&mut surface.file_to_welded, (0..n).collect());
             let source_of = std::mem::replace(&mut surface.welded_to_file, (0..n).collect());
             (source_of, new_of)
         } else {

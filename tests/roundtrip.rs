@@ -587,6 +587,24 @@ fn named_clips_survive_encode_decode_and_the_glb() {
     assert_eq!(names, ["talk", "blink"]);
 }
 
+/// The scrambled face encoded at 0.1 % with 64 control points, reordered or not and with its
+/// copies merged or not: the decoder, the file's length and the report.
+fn scrambled_encode(
+    a: &fxz::io::Animation,
+    reorder: bool,
+    merge_copies: bool,
+) -> (Decoder, usize, fxz::encode::EncodeReport) {
+    let opts = EncodeOptions {
+        control_points: Some(64),
+        max_error: Some(1e-3 * a.diagonal()),
+        reorder,
+        merge_copies,
+        ..Default::default()
+    };
+    let (bytes, rep) = encode(a, &opts, |_| {}).unwrap();
+    (Decoder::new(&bytes).unwrap(), bytes.len(), rep)
+}
+
 /// `EncodeOptions::reorder` on a source whose vertex order is neither its triangles' first
 /// use nor the coder's: kept, the order costs a map; reordered, the file is smaller, its map
 /// is the cheapest sequence (non-decreasing), every decoded vertex is within the budget of
@@ -597,16 +615,7 @@ fn a_reordered_file_drops_the_map_and_names_each_decoded_vertex_source() {
     let a = common::scrambled_face();
     let n = a.vertex_count();
     let budget = 1e-3 * a.diagonal();
-    let run = |reorder: bool| {
-        let opts = EncodeOptions {
-            control_points: Some(64),
-            max_error: Some(budget),
-            reorder,
-            ..Default::default()
-        };
-        let (bytes, rep) = encode(&a, &opts, |_| {}).unwrap();
-        (Decoder::new(&bytes).unwrap(), bytes.len(), rep)
-    };
+    let run = |reorder: bool| scrambled_encode(&a, reorder, false);
     let (kept, kept_len, kept_rep) = run(false);
     assert!(kept_rep.source_vertex.is_none());
     assert!(common::true_max_error(&a, &kept) <= budget);
@@ -662,17 +671,7 @@ fn merged_copies_decode_one_vertex_per_welded_vertex_within_the_budget() {
     let a = common::scrambled_face();
     let n = a.vertex_count();
     let budget = 1e-3 * a.diagonal();
-    let run = |merge_copies: bool| {
-        let opts = EncodeOptions {
-            control_points: Some(64),
-            max_error: Some(budget),
-            reorder: true,
-            merge_copies,
-            ..Default::default()
-        };
-        let (bytes, rep) = encode(&a, &opts, |_| {}).unwrap();
-        (Decoder::new(&bytes).unwrap(), bytes.len(), rep)
-    };
+    let run = |merge_copies: bool| scrambled_encode(&a, true, merge_copies);
     let (_, kept_len, kept_rep) = run(false);
     let (dec, len, rep) = run(true);
     assert!(rep.welded < n, "the face has seam copies");
@@ -693,17 +692,7 @@ fn merged_copies_decode_one_vertex_per_welded_vertex_within_the_budget() {
             "decoded vertex {i}'s source {s}"
         );
     }
-    let mut worst = 0.0f64;
-    let mut buf = vec![0.0f32; dec.vertex_count() * 3];
-    for f in 0..a.frame_count() {
-        dec.decode_frame(f, &mut buf).unwrap();
-        let want = a.frame_positions(f);
-        for (r, p) in want.chunks_exact(3).enumerate() {
-            let q = &buf[3 * of[r] as usize..3 * of[r] as usize + 3];
-            let e2: f64 = (0..3).map(|k| (p[k] - f64::from(q[k])).powi(2)).sum();
-            worst = worst.max(e2.sqrt());
-        }
-    }
+    let worst = common::true_max_error_through(&a, &dec, &of);
     assert!(
         worst <= budget,
         "true max error {worst} over the budget {budget}"

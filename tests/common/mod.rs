@@ -66,12 +66,19 @@ pub fn reference_surface(dir: &std::path::Path) -> fxz::mesh::Surface {
 /// The decoder's max error against the input over every frame, measured by the tests' own
 /// loop (not the encoder's report).
 pub fn true_max_error(a: &fxz::io::Animation, d: &fxz::Decoder) -> f64 {
+    let same: Vec<u32> = (0..a.vertex_count() as u32).collect();
+    true_max_error_through(a, d, &same)
+}
+
+/// [`true_max_error`] with input vertex r measured against decoded vertex `of[r]`.
+pub fn true_max_error_through(a: &fxz::io::Animation, d: &fxz::Decoder, of: &[u32]) -> f64 {
     let mut worst = 0.0f64;
     let mut buf = vec![0.0f32; d.vertex_count() * 3];
     for f in 0..a.frame_count() {
         d.decode_frame(f, &mut buf).unwrap();
         let want = a.frame_positions(f);
-        for (p, q) in want.chunks_exact(3).zip(buf.chunks_exact(3)) {
+        for (p, &o) in want.chunks_exact(3).zip(of) {
+            let q = &buf[3 * o as usize..3 * o as usize + 3];
             let e2: f64 = (0..3).map(|k| (p[k] - f64::from(q[k])).powi(2)).sum();
             worst = worst.max(e2.sqrt());
         }
