@@ -726,11 +726,8 @@ fn encode_at(
     // wins comes first, and with its file to beat the other's attempts stop once they cannot
     // (ICT-FaceKit at 0.1 %: m = 512 stops after two of its three attempts). Frames mode
     // keeps the smaller count first: its first count also tries two parameter steps.
-    let first = if search && mode == Mode::Expressions && 2 * first <= cap && 4 * first > cap {
-        2 * first
-    } else {
-        first
-    };
+    let from_top = search && mode == Mode::Expressions && 2 * first <= cap && 4 * first > cap;
+    let first = if from_top { 2 * first } else { first };
     let ctx = Ctx {
         anim,
         frames: frames.as_deref(),
@@ -841,7 +838,11 @@ fn encode_at(
             // (ICT-FaceKit at 0.1 %: m = 1024's beside m = 512's attempts, 14.2 → 12.6 s;
             // from the start rather than after the selection, no change measured within the
             // runs' noise, 6.6 s either way).
-            if given.is_none() && m == first {
+            // From the top the halved count is tried only where the top's file says it
+            // can win (below), so it is not prepared ahead: beside the top count's
+            // selection and attempts it took half the machine (ICT-FaceKit at 0.1 %,
+            // where it never wins: 9.5–10.5 s against 6.3 s with the top count alone).
+            if given.is_none() && m == first && !from_top {
                 let mut up = up;
                 if let Some(count) = step_count(search, &mut up, improved_up, first, m, cap, true) {
                     ahead = Some((count, sc.spawn(move || prepare(count, &mut |_, _| {}))));
@@ -883,7 +884,7 @@ fn encode_at(
                     progress(&format!("{label}: {s}"))
                 })? {
                     if widen {
-                        let (parm, resi) = parameter_and_residual_bytes(&r.0);
+                        let [_, parm, resi] = section_bytes(&r.0);
                         if parm > resi {
                             factors.push(2.0 * pk);
                             widen = false;
@@ -897,7 +898,7 @@ fn encode_at(
                     widen_frames = false;
                     runner_up = result.as_ref().map(|r| r.1);
                     if let Some(((b, _, _), _)) = &result {
-                        let (parm, resi) = parameter_and_residual_bytes(b);
+                        let [_, parm, resi] = section_bytes(b);
                         if resi > parm {
                             factors.push(2.0);
                         }
@@ -933,6 +934,23 @@ fn encode_at(
                 best = Some((bytes, c.handles.len(), step, c, pk));
             }
             next = step_count(search, &mut up, improved_up, first, m, cap, smaller);
+            // Halving roughly halves `CTRL` and `PARM` and grows `RESI`: where the top's
+            // `RESI` outweighs the other two, the residual is no longer mostly zero and the
+            // halved count's grew by more than they saved in every measurement (ICT-FaceKit,
+            // m = 512 against 1024: `RESI` +50 % at 0.3 %, +88 % at 0.1 %, +45–57 % at 0.03
+            // and 0.01 %; it wins only at 1 %, +11 %, where `CTRL` + `PARM` are 3,316 bytes
+            // against `RESI`'s 2,646; three.js Horse, m = 128 against 256, never has `RESI`
+            // the larger). `PARM` alone against `RESI` would have skipped ICT-FaceKit's 1 %.
+            if let (true, Some((b, ..))) = (from_top && m == first, &best) {
+                let [ctrl, parm, resi] = section_bytes(b);
+                if resi > ctrl + parm {
+                    progress(&format!(
+                        "m = {m}: RESI {resi} bytes outweighs CTRL + PARM {}: no smaller count is tried",
+                        ctrl + parm
+                    ));
+                    next = None;
+                }
+            }
             if let (true, Some(_), Some((b, ..))) = (smaller, next, &best) {
                 progress(&format!(
                     "m = {m}: measuring the decoded file beside the next count's attempts"
@@ -1045,19 +1063,18 @@ struct Fitted {
 /// A count ready for its attempts: constraints, basis, fit.
 type Prepared = (Constraints, Basis, Fitted);
 
-/// The stored sizes of the file's `PARM` and `RESI` sections (an encoder's own file, so its
-/// table reads; 0 for a section it lacks or a table that does not read).
-fn parameter_and_residual_bytes(file: &[u8]) -> (u64, u64) {
+/// The stored sizes of the file's `CTRL`, `PARM` and `RESI` sections (an encoder's own
+/// file, so its table reads; 0 for a section it lacks or a table that does not read).
+fn section_bytes(file: &[u8]) -> [u64; 3] {
     let Ok((_, table)) = container::read_table(file, &crate::limits::Limits::default()) else {
-        return (0, 0);
+        return [0; 3];
     };
-    let size = |tag: &[u8; 4]| {
+    [b"CTRL", b"PARM", b"RESI"].map(|tag| {
         table
             .iter()
             .find(|e| &e.tag == tag)
             .map_or(0, |e| e.stored_len)
-    };
-    (size(b"PARM"), size(b"RESI"))
+    })
 }
 
 /// How much larger than the best file a step over the budget must code for its count to
@@ -1616,31 +1633,49 @@ impl Ctx<'_> {
                         rows,
                         bound: e - 2.0 * f64::from(f32::EPSILON) * reach,
                     };
-                    let st = l.settle(&mut rq);
                     // The decoded floats are within half the margin of the search's values,
                     // so beyond the budget plus the margin the measurement fails too.
-                    let worst = |stride: usize| {
-                        st.worst
-                            .iter()
-                            .step_by(stride)
-                            .fold(0.0f64, |m, &x| m.max(x))
+                    let over_of = |worst: &[f64]| {
+                        let at = |stride: usize| {
+                            worst.iter().step_by(stride).fold(0.0f64, |m, &x| m.max(x))
+                        };
+                        [(at(stride), stride), (at(1), 1)]
+                            .into_iter()
+                            .find(|&(w, _)| w > e + (e - l.bound))
                     };
-                    let all = worst(1);
-                    over = [(worst(stride), stride), (all, 1)]
-                        .into_iter()
-                        .find(|&(w, _)| w > e + (e - l.bound));
-                    // And within the bound, the measurement passes too (the decoded floats
-                    // are within half the margin of the search's values): ICT-FaceKit at
-                    // 0.1 % skips two measurements of every frame, 0.7 s.
-                    within = Some(all).filter(|&w| w <= l.bound);
-                    progress(&format!(
-                        "attempt {}: {} of {} integers off their prediction moved onto it, {} closer; {} steps lowered an error",
-                        attempts + 1,
-                        st.onto,
-                        st.off_prediction,
-                        st.closer,
-                        st.lowered
-                    ));
+                    // A count's first step without a file to beat is rejected in every
+                    // measured file, and nothing is coded from a rejected step: where the
+                    // lowering alone leaves it over, the steering is not run (ICT-FaceKit at
+                    // 0.1 %: 1.0 → 0.5 s).
+                    let probed = if attempts == 0 && beat.is_none() {
+                        l.lowered_worst(&rq).and_then(|w| over_of(&w))
+                    } else {
+                        None
+                    };
+                    if let Some(o) = probed {
+                        progress(&format!(
+                            "attempt {}: the lowering alone leaves max error {:.4e}",
+                            attempts + 1,
+                            o.0
+                        ));
+                        over = Some(o);
+                    } else {
+                        let st = l.settle(&mut rq);
+                        let all = st.worst.iter().fold(0.0f64, |m, &x| m.max(x));
+                        over = over_of(&st.worst);
+                        // And within the bound, the measurement passes too (the decoded
+                        // floats are within half the margin of the search's values):
+                        // ICT-FaceKit at 0.1 % skips two measurements of every frame, 0.7 s.
+                        within = Some(all).filter(|&w| w <= l.bound);
+                        progress(&format!(
+                            "attempt {}: {} of {} integers off their prediction moved onto it, {} closer; {} steps lowered an error",
+                            attempts + 1,
+                            st.onto,
+                            st.off_prediction,
+                            st.closer,
+                            st.lowered
+                        ));
+                    }
                 }
                 Some(Quantised { step: rstep, q: rq })
             } else {

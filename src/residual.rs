@@ -292,6 +292,89 @@ impl Lattice<'_> {
         stats
     }
 
+    /// Expressions mode: the largest error each measured row keeps at any vertex after
+    /// [`Lattice::settle`]'s lowering alone, without its steering (`None` for frames rows).
+    ///
+    /// An estimate of [`Settled::worst`] that reads no neighbour, so every vertex runs on
+    /// every core and the sequential steering is skipped: a cheap judge of a step that
+    /// will fail. The steering never raises a vertex's largest error (over all its rows)
+    /// above the bound or above what the lowering left; it can lower it, where it moves an
+    /// integer several steps at once, and it can raise a measured row up to that largest
+    /// error. ICT-FaceKit's first step on every 8th frame: 7.78e-2 here against the
+    /// settled 6.84e-2 at 0.1 %, 2.20e-2 against 2.27e-2 at 0.03 %.
+    pub(crate) fn lowered_worst(&self, q: &[i64]) -> Option<Vec<f64>> {
+        let Rows::Blend {
+            count, measured, ..
+        } = self.rows
+        else {
+            return None;
+        };
+        let (count, measured) = (*count, (*measured).min(*count));
+        let n = self.rest.len();
+        let cols = self.prediction.ncols() / 3;
+        let mut start = vec![0usize; n + 1];
+        for &w in self.file_to_welded {
+            start[w as usize + 1] += 1;
+        }
+        for i in 0..n {
+            start[i + 1] += start[i];
+        }
+        let mut fill = start.clone();
+        let mut members = vec![0usize; self.file_to_welded.len()];
+        for (o, &w) in self.file_to_welded.iter().enumerate() {
+            members[fill[w as usize]] = o;
+            fill[w as usize] += 1;
+        }
+        let mem = |v: usize| &members[start[v]..start[v + 1]];
+        let vertices: Vec<u32> = (0..n as u32).collect();
+        let part_worst = |part: &[u32]| -> Vec<f64> {
+            let mut worst = vec![0.0f64; measured];
+            for chunk in part.chunks(CHUNK) {
+                let mut local = Vec::with_capacity(chunk.len() * cols * 3);
+                for &v in chunk {
+                    for c in 0..cols {
+                        let at = (c * n + v as usize) * 3;
+                        local.extend_from_slice(&q[at..at + 3]);
+                    }
+                }
+                let blended = self.blend_part(chunk, &mem, count, &local);
+                let mut first = 0;
+                for &v in chunk {
+                    let m = mem(v as usize);
+                    let p = self.blend_prepare(v as usize, m, count, &blended, first);
+                    first += m.len();
+                    // The decoded copies (the rest's error included), as `blend_steer` reads.
+                    for j in p.copies / 2..p.copies {
+                        for (w, &x) in worst.iter_mut().zip(&p.n2[j * count..]) {
+                            *w = w.max(x);
+                        }
+                    }
+                }
+            }
+            worst
+        };
+        let threads = std::thread::available_parallelism()
+            .map_or(1, |t| t.get())
+            .clamp(1, 8);
+        let per = n.div_ceil(threads).max(1);
+        let worst = std::thread::scope(|sc| {
+            let handles: Vec<_> = vertices
+                .chunks(per)
+                .map(|part| sc.spawn(move || part_worst(part)))
+                .collect();
+            handles
+                .into_iter()
+                .fold(vec![0.0f64; measured], |mut all, h| {
+                    let w = h.join().unwrap_or_else(|p| std::panic::resume_unwind(p));
+                    for (a, b) in all.iter_mut().zip(w) {
+                        *a = a.max(b);
+                    }
+                    all
+                })
+        });
+        Some(worst.into_iter().map(f64::sqrt).collect())
+    }
+
     /// The coder's prediction of `q[c, v, a]`: its base (the previous column's integer in
     /// frames mode) plus, with predictor 1, the rounded mean of the neighbours' `y`.
     fn predicted(
@@ -899,7 +982,35 @@ mod tests {
             bound,
         };
         let off_before = off_prediction(n, &tris, &q, cols);
+        // The lowering alone: no measured row is worse than rounding left its worst vertex
+        // (the lowering only takes moves that lower a vertex's largest error), and with a
+        // bound nothing is over, it is exactly rounding's own rows as decoded.
+        let lowered = l.lowered_worst(&q).expect("blend rows");
+        assert_eq!(lowered.len(), frames);
+        let rounded_max = rounded.iter().flatten().copied().fold(0.0f64, f64::max);
+        assert!(
+            lowered.iter().all(|&w| w <= rounded_max + 1e-12),
+            "{lowered:?}"
+        );
+        let loose = Lattice {
+            bound: 2.0 * rounded_max,
+            ..l
+        };
+        let as_rounded = blend_errors(&rows, &qrest, &pred, &q, s);
+        for (r, &w) in loose
+            .lowered_worst(&q)
+            .expect("blend rows")
+            .iter()
+            .enumerate()
+        {
+            let want = as_rounded.iter().map(|e| e[r]).fold(0.0f64, f64::max);
+            assert!((w - want).abs() < 1e-12, "row {r}: {w} against {want}");
+        }
         let st = l.settle(&mut q);
+        // Where the lowering brought every vertex within the bound, so did the settle.
+        if lowered.iter().all(|&w| w <= bound) {
+            assert!(st.worst.iter().all(|&w| w <= bound + 1e-12), "{st:?}");
+        }
         let settled = blend_errors(&rows, &qrest, &pred, &q, s);
         for v in 0..n {
             let own = rounded[v].iter().copied().fold(bound, f64::max);

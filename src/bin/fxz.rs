@@ -304,7 +304,9 @@ struct EncodeArgs {
     /// Number of control points (default: with --max-error, the smallest file found by a
     /// search from 512 (fewer on small meshes) that doubles the count while the file
     /// shrinks, else halves it down to 32 — from the top when it can double only once, in
-    /// expressions mode; without --max-error, 128). Larger counts encode more slowly.
+    /// expressions mode, halving from there only where the top's residual does not
+    /// outweigh its parameters; without --max-error, 128). Larger counts encode more
+    /// slowly.
     #[arg(long)]
     control_points: Option<usize>,
     /// Control points given as a JSON file: {"control_points": [vertex, ...]} or a bare
