@@ -1632,6 +1632,7 @@ impl Ctx<'_> {
                         file_to_welded: &self.surface.file_to_welded,
                         rows,
                         bound: e - 2.0 * f64::from(f32::EPSILON) * reach,
+                        pairs: attempts > 0,
                     };
                     // The decoded floats are within half the margin of the search's values,
                     // so beyond the budget plus the margin the measurement fails too.

@@ -1,7 +1,7 @@
 //! The residual's integers (encoder side): the budget is a maximum, so any lattice point whose
 //! decoded frames stay within it is allowed. Starting from plain rounding, a vertex that some
 //! frame leaves over the bound is first lowered (one integer, one step at a time, the move
-//! that lowers its largest error most); then each integer is moved toward the value the RESI
+//! that lowers its largest error most, or two at once where no single move does); then each integer is moved toward the value the RESI
 //! coder codes cheapest (spec §4.8: `x = 0`, the decoder's own prediction) wherever that
 //! keeps every frame of its vertex within the bound (spec §8 describes the procedure).
 //!
@@ -65,7 +65,19 @@ pub(crate) struct Lattice<'a> {
     /// integer moves where that would raise its largest error above this bound (or above
     /// its own, when still higher).
     pub bound: f64,
+    /// Expressions mode: where no single move lowers a vertex's largest error and it is
+    /// still over the bound, also try two moves at once ([`PAIR_FIRSTS`]). Worth it on a
+    /// step close to passing, where a few vertices are left stuck (ICT-FaceKit at 0.03 %:
+    /// 14 of 26,511 after the second step's lowering), not on a first step that leaves
+    /// thousands over.
+    pub pairs: bool,
 }
+
+/// The first moves a stuck vertex's pair search tries (those leaving the smallest largest
+/// error), each followed by every second move. With pairs on every step after the first,
+/// ICT-FaceKit at 0.01 % passed at its second step instead of its third, 283,445 → 274,808
+/// bytes, and at 0.03 % its second instead of its fourth, 147,101 → 145,687.
+const PAIR_FIRSTS: usize = 8;
 
 /// How much [`Lattice::settle`] moved.
 #[derive(Debug, Default, Clone, PartialEq)]
@@ -84,7 +96,11 @@ pub(crate) struct Settled {
     pub worst: Vec<f64>,
 }
 
+/// A move of the lowering: column, axis, and the change of the residual's value (± one step).
+type Move = (usize, usize, f64);
+
 /// One vertex's rows in expressions mode ([`Lattice::blend_prepare`]).
+#[derive(Clone)]
 struct Prepared {
     /// Errors per axis, row r of copy j at `j·count + r`.
     e: [Vec<f64>; 3],
@@ -535,16 +551,67 @@ impl Lattice<'_> {
                     }
                 }
             }
-            match best {
-                Some((w2, c, a, delta)) if w2 < p.worst2 => {
-                    p.apply(decoded, count, (c, a, delta));
-                    p.moves.push((c, a, if delta > 0.0 { 1 } else { -1 }));
-                    p.worst2 = w2;
-                }
-                _ => break,
+            let step = match best {
+                Some((w2, c, a, delta)) if w2 < p.worst2 => Some((w2, vec![(c, a, delta)])),
+                _ if self.pairs => self.pair_lowering(&p, count, r, cols),
+                _ => None,
+            };
+            let Some((w2, moves)) = step else { break };
+            for (c, a, delta) in moves {
+                p.apply(decoded, count, (c, a, delta));
+                p.moves.push((c, a, if delta > 0.0 { 1 } else { -1 }));
             }
+            p.worst2 = w2;
         }
         p
+    }
+
+    /// Two moves that together lower the largest error of a vertex that no single move
+    /// lowers (its worst row is `r`): each of the [`PAIR_FIRSTS`] moves of an integer active
+    /// in row r that leave the smallest largest error, then the best second move of any
+    /// integer after it. `None` when no pair lowers it.
+    fn pair_lowering(
+        &self,
+        p: &Prepared,
+        count: usize,
+        r: usize,
+        cols: usize,
+    ) -> Option<(f64, Vec<Move>)> {
+        let Rows::Blend { decoded, .. } = self.rows else {
+            return None;
+        };
+        let s = self.step;
+        let mut firsts: Vec<(f64, usize, usize, f64)> = Vec::new();
+        for c in (0..cols).filter(|&c| decoded[c * count + r] != 0.0) {
+            for a in 0..3 {
+                for delta in [-s, s] {
+                    let w2 = p.after(decoded, count, (c, a, delta), f64::INFINITY, None);
+                    firsts.push((w2, c, a, delta));
+                }
+            }
+        }
+        // Ties in the order tried, so the search is the same on every machine.
+        firsts.sort_by(|x, y| x.0.total_cmp(&y.0));
+        let mut pair: Option<(f64, Vec<Move>)> = None;
+        for &(_, c1, a1, d1) in firsts.iter().take(PAIR_FIRSTS) {
+            let mut q = p.clone();
+            q.apply(decoded, count, (c1, a1, d1));
+            for c in 0..cols {
+                for a in 0..3 {
+                    for delta in [-s, s] {
+                        if c == c1 && a == a1 && delta == -d1 {
+                            continue;
+                        }
+                        let stop = pair.as_ref().map_or(p.worst2, |b| b.0);
+                        let w2 = q.after(decoded, count, (c, a, delta), stop, None);
+                        if w2 < stop {
+                            pair = Some((w2, vec![(c1, a1, d1), (c, a, delta)]));
+                        }
+                    }
+                }
+            }
+        }
+        pair
     }
 
     /// The sequential part of one vertex in expressions mode: its lowering's moves written
@@ -877,6 +944,7 @@ mod tests {
             file_to_welded: &map,
             rows: &rows,
             bound: 0.65,
+            pairs: false,
         };
         let mut q = vec![0i64; 2 * 3 * 3];
         let before = blend_errors(&rows, &rest, &pred, &q, 1.0);
@@ -900,6 +968,67 @@ mod tests {
         );
     }
 
+    /// Three targets whose rounding leaves errors −0.43, 0.46 and 0.29 steps, played in two
+    /// frames with weights (0, 1, ½) and (½, 1, 0): the first frame is 0.605 steps off, over
+    /// a bound of 0.6, and every single move of one integer by one step leaves some row at
+    /// least that far off. The pair (first +1, second −1) brings every row within 0.57.
+    #[test]
+    fn a_vertex_no_single_move_lowers_is_lowered_by_a_pair() {
+        let rest = vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]];
+        let tris = [[0u32, 1, 2]];
+        let errors = [-0.43f32, 0.46, 0.29];
+        // Error = Σ w (prediction + q·s − Δ) with prediction 0 and q 0: Δ = −error.
+        let deltas: Vec<Vec<[f32; 3]>> = errors.iter().map(|&e| vec![[-e, 0.0, 0.0]; 3]).collect();
+        let count = 5; // two frames, then each target alone
+        let frames = [[0.0, 1.0, 0.5], [0.5, 1.0, 0.0]];
+        let mut weights = vec![0.0; 3 * count];
+        for c in 0..3 {
+            for (f, w) in frames.iter().enumerate() {
+                weights[c * count + f] = w[c];
+            }
+            weights[c * count + 2 + c] = 1.0;
+        }
+        let rows = Rows::Blend {
+            count,
+            decoded: weights.clone(),
+            original: weights,
+            rest: &rest,
+            deltas: &deltas,
+            measured: 2,
+        };
+        let pred = Mat::<f64>::zeros(3, 9);
+        let map = [0u32, 1, 2];
+        let single = Lattice {
+            step: 1.0,
+            predictor: 0,
+            triangles: &tris,
+            rest: &rest,
+            prediction: &pred,
+            file_to_welded: &map,
+            rows: &rows,
+            bound: 0.6,
+            pairs: false,
+        };
+        let q = vec![0i64; 3 * 3 * 3];
+        let stuck = single.lowered_worst(&q).expect("blend rows");
+        assert!((stuck[0] - 0.605).abs() < 1e-6, "{stuck:?}");
+        let paired = Lattice {
+            pairs: true,
+            ..single
+        };
+        let mut q = q;
+        let st = paired.settle(&mut q);
+        for (v, e) in blend_errors(&rows, &rest, &pred, &q, 1.0)
+            .iter()
+            .enumerate()
+        {
+            for (r, &x) in e.iter().enumerate() {
+                assert!(x <= 0.6 + 1e-6, "vertex {v} row {r}: {x} ({q:?})");
+            }
+        }
+        assert!(st.lowered >= 2 * 3, "{st:?}");
+    }
+
     /// Random targets, weights and a basis prediction on a grid: every row stays within the
     /// bound (or within the vertex's own rounded error where that is larger), and fewer
     /// integers are off the decoder's prediction than after rounding.
@@ -907,11 +1036,13 @@ mod tests {
     fn settled_integers_stay_within_the_bound_and_leave_the_prediction_less_often() {
         // One chunk of vertices, and three (each prepared while the one before is steered).
         for k in [6, 24] {
-            settle_within_the_bound(k);
+            for pairs in [false, true] {
+                settle_within_the_bound(k, pairs);
+            }
         }
     }
 
-    fn settle_within_the_bound(k: u32) {
+    fn settle_within_the_bound(k: u32, pairs: bool) {
         let (rest, tris) = grid(k);
         let n = rest.len();
         let (cols, frames) = (3usize, 12usize);
@@ -980,6 +1111,7 @@ mod tests {
             file_to_welded: &map,
             rows: &rows,
             bound,
+            pairs,
         };
         let off_before = off_prediction(n, &tris, &q, cols);
         // The lowering alone: no measured row is worse than rounding left its worst vertex
@@ -1057,6 +1189,7 @@ mod tests {
             file_to_welded: &map,
             rows: &rows,
             bound: 0.07,
+            pairs: false,
         };
         let mut q = vec![0i64; 2 * n * 3];
         for (c, &m) in moves.iter().enumerate() {
