@@ -198,16 +198,24 @@ impl Prepared {
 /// core busy, few enough that their rows stay small (ICT-FaceKit: 26 kB a vertex).
 const CHUNK: usize = 256;
 
+/// The integers of the welded vertices `chunk` from `q` (columns × `n` welded × 3): vertex by
+/// vertex, column by column, x y z.
+fn gather(chunk: &[u32], q: &[i64], n: usize, cols: usize) -> Vec<i64> {
+    let mut local = Vec::with_capacity(chunk.len() * cols * 3);
+    for &v in chunk {
+        for c in 0..cols {
+            let at = (c * n + v as usize) * 3;
+            local.extend_from_slice(&q[at..at + 3]);
+        }
+    }
+    local
+}
+
 impl Lattice<'_> {
-    /// Moves the rounded integers `q` (columns × welded × 3, as RESI stores them) toward
-    /// the coder's prediction within [`Lattice::bound`].
-    pub(crate) fn settle(&self, q: &mut [i64]) -> Settled {
+    /// The file vertices of each welded vertex (CSR): welded vertex v's are
+    /// `members[start[v]..start[v + 1]]`, in file order.
+    fn members(&self) -> (Vec<usize>, Vec<usize>) {
         let n = self.rest.len();
-        let cols = self.prediction.ncols() / 3;
-        debug_assert_eq!(q.len(), cols * n * 3);
-        let (order, _) = traversal_order(n, self.triangles);
-        let earlier = Earlier::new(n, self.triangles, &order);
-        // File vertices of each welded vertex (CSR).
         let mut start = vec![0usize; n + 1];
         for &w in self.file_to_welded {
             start[w as usize + 1] += 1;
@@ -221,6 +229,18 @@ impl Lattice<'_> {
             members[fill[w as usize]] = o;
             fill[w as usize] += 1;
         }
+        (start, members)
+    }
+
+    /// Moves the rounded integers `q` (columns × welded × 3, as RESI stores them) toward
+    /// the coder's prediction within [`Lattice::bound`].
+    pub(crate) fn settle(&self, q: &mut [i64]) -> Settled {
+        let n = self.rest.len();
+        let cols = self.prediction.ncols() / 3;
+        debug_assert_eq!(q.len(), cols * n * 3);
+        let (order, _) = traversal_order(n, self.triangles);
+        let earlier = Earlier::new(n, self.triangles, &order);
+        let (start, members) = self.members();
         let mut stats = Settled::default();
         match self.rows {
             Rows::Blend { count, .. } => {
@@ -233,16 +253,7 @@ impl Lattice<'_> {
                 // other vertex's steering writes: each chunk is prepared from a copy of them
                 // while the chunk before it is steered (the same moves; ICT-FaceKit: the
                 // steering, one vertex after the other, had left a core idle).
-                let gather = |chunk: &[u32], q: &[i64]| -> Vec<i64> {
-                    let mut local = Vec::with_capacity(chunk.len() * cols * 3);
-                    for &v in chunk {
-                        for c in 0..cols {
-                            let at = (c * n + v as usize) * 3;
-                            local.extend_from_slice(&q[at..at + 3]);
-                        }
-                    }
-                    local
-                };
+                let gather = |chunk: &[u32], q: &[i64]| gather(chunk, q, n, cols);
                 let prepare_part = |part: &[u32], local: &[i64]| -> Vec<Prepared> {
                     let blended = self.blend_part(part, &mem, count, local);
                     let mut first = 0;
@@ -328,31 +339,13 @@ impl Lattice<'_> {
         let (count, measured) = (*count, (*measured).min(*count));
         let n = self.rest.len();
         let cols = self.prediction.ncols() / 3;
-        let mut start = vec![0usize; n + 1];
-        for &w in self.file_to_welded {
-            start[w as usize + 1] += 1;
-        }
-        for i in 0..n {
-            start[i + 1] += start[i];
-        }
-        let mut fill = start.clone();
-        let mut members = vec![0usize; self.file_to_welded.len()];
-        for (o, &w) in self.file_to_welded.iter().enumerate() {
-            members[fill[w as usize]] = o;
-            fill[w as usize] += 1;
-        }
+        let (start, members) = self.members();
         let mem = |v: usize| &members[start[v]..start[v + 1]];
         let vertices: Vec<u32> = (0..n as u32).collect();
         let part_worst = |part: &[u32]| -> Vec<f64> {
             let mut worst = vec![0.0f64; measured];
             for chunk in part.chunks(CHUNK) {
-                let mut local = Vec::with_capacity(chunk.len() * cols * 3);
-                for &v in chunk {
-                    for c in 0..cols {
-                        let at = (c * n + v as usize) * 3;
-                        local.extend_from_slice(&q[at..at + 3]);
-                    }
-                }
+                let local = gather(chunk, q, n, cols);
                 let blended = self.blend_part(chunk, &mem, count, &local);
                 let mut first = 0;
                 for &v in chunk {
