@@ -1077,6 +1077,10 @@ fn section_bytes(file: &[u8]) -> [u64; 3] {
     })
 }
 
+/// The finer step tried after a passing one where the residual is the file's smaller part
+/// (`Ctx::encode_with`).
+const FINER_STEP: f64 = 0.8;
+
 /// How much larger than the best file a step over the budget must code for its count to
 /// stop there: a finer step's file was up to 3.4 % smaller than it (see `Ctx::encode_with`),
 /// while a count that cannot win was 11–15 % larger at its first step (ICT-FaceKit's m = 512
@@ -1519,6 +1523,13 @@ impl Ctx<'_> {
             }
         };
         let mut attempts = 0;
+        // Expressions mode, where a passing step's `RESI` does not outweigh its `CTRL` +
+        // `PARM` (coarse budgets): that file, kept while one step FINER_STEP as fine is
+        // tried, which leaves the search more integers within the bound to move onto the
+        // prediction (ICT-FaceKit at 1 %, m = 1024: 35,727 bytes at the passing step
+        // 4.09e-1, 35,176 at 3.2e-1; at 0.1 %, where `RESI` is the larger, finer steps only
+        // grew the file: 72,359, 72,930, 73,513 bytes at 3.19e-2, 2.9e-2, 2.6e-2).
+        let mut passed: Option<Attempted> = None;
         // The measured decoder numbers welded vertices in output order; the encoder's rows
         // are found through the inverse, once per count.
         let output_order = crate::format::output_order(&self.surface.file_to_welded, n);
@@ -1682,6 +1693,9 @@ impl Ctx<'_> {
             } else {
                 None
             };
+            if over.is_some() && passed.is_some() {
+                return Ok(passed);
+            }
             if let Some((err, s)) = over.filter(|_| attempts < 12) {
                 // The file mostly grows as the step shrinks (below), so with a file to beat
                 // this step is still coded: clearly larger than the best, it ends the count
@@ -1736,6 +1750,9 @@ impl Ctx<'_> {
             // The step only shrinks from here and the file only grows with it (in every
             // measurement so far), so an attempt no smaller than the best candidate's file
             // cannot win: stop before measuring it.
+            if passed.as_ref().is_some_and(|p| file.len() >= p.0.len()) {
+                return Ok(passed);
+            }
             if let Some(b) = beat.filter(|&b| file.len() >= b) {
                 progress(&format!(
                     "attempt {}: {} bytes, no smaller than the best file's {b}: the count stops",
@@ -1745,6 +1762,12 @@ impl Ctx<'_> {
                 return Ok(None);
             }
             if let Some(w) = within {
+                if passed.is_none() && self.finer_may_pay(&file) {
+                    passed = Some((file, w, rstep));
+                    rstep *= FINER_STEP;
+                    attempts += 1;
+                    continue;
+                }
                 return Ok(Some((file, w, rstep)));
             }
             let dec = match (&pred, self.mode) {
@@ -1785,11 +1808,27 @@ impl Ctx<'_> {
                         "could not meet max error {e:.3e} (reached {err:.3e}); the budget is below what float32 output can represent"
                     )));
                 }
+                if passed.is_none() && self.finer_may_pay(&file) {
+                    passed = Some((file, err, rstep));
+                    rstep *= FINER_STEP;
+                    attempts += 1;
+                    continue;
+                }
                 return Ok(Some((file, err, rstep)));
+            }
+            if passed.is_some() {
+                return Ok(passed);
             }
             rstep *= shrink(attempts, e, err);
             attempts += 1;
         }
+    }
+
+    /// Whether a passing file of this count is worth one finer step: expressions mode,
+    /// its `RESI` no larger than its `CTRL` + `PARM`.
+    fn finer_may_pay(&self, file: &[u8]) -> bool {
+        let [ctrl, parm, resi] = section_bytes(file);
+        self.mode == Mode::Expressions && resi <= ctrl + parm
     }
 
     /// The rows [`crate::residual::Lattice`] holds every welded vertex to: in expressions
