@@ -942,11 +942,9 @@ fn encode_at(
             // against `RESI`'s 2,646; three.js Horse, m = 128 against 256, never has `RESI`
             // the larger). `PARM` alone against `RESI` would have skipped ICT-FaceKit's 1 %.
             if let (true, Some((b, ..))) = (from_top && m == first, &best) {
-                let [ctrl, parm, resi] = section_bytes(b);
-                if resi > ctrl + parm {
+                if let Some((resi, rest)) = residual_outweighs_parameters(b) {
                     progress(&format!(
-                        "m = {m}: RESI {resi} bytes outweighs CTRL + PARM {}: no smaller count is tried",
-                        ctrl + parm
+                        "m = {m}: RESI {resi} bytes outweighs CTRL + PARM {rest}: no smaller count is tried"
                     ));
                     next = None;
                 }
@@ -1075,6 +1073,14 @@ fn section_bytes(file: &[u8]) -> [u64; 3] {
             .find(|e| &e.tag == tag)
             .map_or(0, |e| e.stored_len)
     })
+}
+
+/// `RESI`'s stored bytes and `CTRL` + `PARM`'s, where the first is the larger: the residual
+/// is then no longer mostly zero, which decides both whether a halved count is tried from
+/// the top and whether a passing step is followed by a finer one.
+fn residual_outweighs_parameters(file: &[u8]) -> Option<(u64, u64)> {
+    let [ctrl, parm, resi] = section_bytes(file);
+    (resi > ctrl + parm).then_some((resi, ctrl + parm))
 }
 
 /// The finer step tried after a passing one where the residual is the file's smaller part
@@ -1761,74 +1767,69 @@ impl Ctx<'_> {
                 ));
                 return Ok(None);
             }
-            if let Some(w) = within {
-                if passed.is_none() && self.finer_may_pay(&file) {
-                    passed = Some((file, w, rstep));
-                    rstep *= FINER_STEP;
-                    attempts += 1;
-                    continue;
-                }
-                return Ok(Some((file, w, rstep)));
-            }
-            let dec = match (&pred, self.mode) {
-                (Some(pred), Mode::Expressions) => {
-                    Decoder::with_known_prediction(&file, |i, c| pred[(old_of_new[i], c)])?
-                }
-                _ => decoder_with_basis(&file, bhat, &output_order)?,
-            };
-            let mut err = f64::INFINITY;
-            for s in [stride, 1] {
-                progress(&format!(
-                    "attempt {}: measuring {}",
-                    attempts + 1,
-                    if s == 1 {
-                        "every frame"
-                    } else {
-                        "every 8th frame"
+            // Known within the budget from the search's rows, or measured.
+            let err = match within {
+                Some(w) => w,
+                None => {
+                    let dec = match (&pred, self.mode) {
+                        (Some(pred), Mode::Expressions) => {
+                            Decoder::with_known_prediction(&file, |i, c| pred[(old_of_new[i], c)])?
+                        }
+                        _ => decoder_with_basis(&file, bhat, &output_order)?,
+                    };
+                    let mut err = f64::INFINITY;
+                    for s in [stride, 1] {
+                        progress(&format!(
+                            "attempt {}: measuring {}",
+                            attempts + 1,
+                            if s == 1 {
+                                "every frame"
+                            } else {
+                                "every 8th frame"
+                            }
+                        ));
+                        err = measure_against(
+                            self.anim,
+                            self.frames,
+                            &dec,
+                            self.diag,
+                            ErrorAccumulator::max_only,
+                            s,
+                            None,
+                        )?
+                        .max;
+                        if err > e || s == 1 {
+                            break;
+                        }
                     }
-                ));
-                err = measure_against(
-                    self.anim,
-                    self.frames,
-                    &dec,
-                    self.diag,
-                    ErrorAccumulator::max_only,
-                    s,
-                    None,
-                )?
-                .max;
-                if err > e || s == 1 {
-                    break;
+                    err
                 }
-            }
+            };
             // A pass is always the full measurement's; a failure may be the sample's.
-            if err <= e || attempts >= 12 {
-                if err > e {
-                    return Err(Error::InvalidArgument(format!(
-                        "could not meet max error {e:.3e} (reached {err:.3e}); the budget is below what float32 output can represent"
-                    )));
+            if err > e && attempts < 12 {
+                if passed.is_some() {
+                    return Ok(passed);
                 }
-                if passed.is_none() && self.finer_may_pay(&file) {
-                    passed = Some((file, err, rstep));
-                    rstep *= FINER_STEP;
-                    attempts += 1;
-                    continue;
-                }
-                return Ok(Some((file, err, rstep)));
+                rstep *= shrink(attempts, e, err);
+                attempts += 1;
+                continue;
             }
-            if passed.is_some() {
-                return Ok(passed);
+            if err > e {
+                return Err(Error::InvalidArgument(format!(
+                    "could not meet max error {e:.3e} (reached {err:.3e}); the budget is below what float32 output can represent"
+                )));
             }
-            rstep *= shrink(attempts, e, err);
-            attempts += 1;
+            if passed.is_none()
+                && self.mode == Mode::Expressions
+                && residual_outweighs_parameters(&file).is_none()
+            {
+                passed = Some((file, err, rstep));
+                rstep *= FINER_STEP;
+                attempts += 1;
+                continue;
+            }
+            return Ok(Some((file, err, rstep)));
         }
-    }
-
-    /// Whether a passing file of this count is worth one finer step: expressions mode,
-    /// its `RESI` no larger than its `CTRL` + `PARM`.
-    fn finer_may_pay(&self, file: &[u8]) -> bool {
-        let [ctrl, parm, resi] = section_bytes(file);
-        self.mode == Mode::Expressions && resi <= ctrl + parm
     }
 
     /// The rows [`crate::residual::Lattice`] holds every welded vertex to: in expressions

@@ -1,8 +1,8 @@
 //! The residual's integers (encoder side): the budget is a maximum, so any lattice point whose
 //! decoded frames stay within it is allowed. Starting from plain rounding, a vertex that some
 //! frame leaves over the bound is first lowered (one integer, one step at a time, the move
-//! that lowers its largest error most, or two at once where no single move does); then each integer is moved toward the value the RESI
-//! coder codes cheapest (spec §4.8: `x = 0`, the decoder's own prediction) wherever that
+//! that lowers its largest error most, or two at once where no single move does); then each
+//! integer is moved toward the value the RESI coder codes cheapest (spec §4.8: `x = 0`, the decoder's own prediction) wherever that
 //! keeps every frame of its vertex within the bound (spec §8 describes the procedure).
 //!
 //! The error at a welded vertex depends only on its own integers (the decoder adds the
@@ -198,6 +198,13 @@ impl Prepared {
 /// core busy, few enough that their rows stay small (ICT-FaceKit: 26 kB a vertex).
 const CHUNK: usize = 256;
 
+/// Threads a search spreads its vertices over: the machine's cores, at most 8.
+fn threads() -> usize {
+    std::thread::available_parallelism()
+        .map_or(1, |t| t.get())
+        .clamp(1, 8)
+}
+
 /// The integers of the welded vertices `chunk` from `q` (columns × `n` welded × 3): vertex by
 /// vertex, column by column, x y z.
 fn gather(chunk: &[u32], q: &[i64], n: usize, cols: usize) -> Vec<i64> {
@@ -245,9 +252,7 @@ impl Lattice<'_> {
         match self.rows {
             Rows::Blend { count, .. } => {
                 let count = *count;
-                let threads = std::thread::available_parallelism()
-                    .map_or(1, |t| t.get())
-                    .clamp(1, 8);
+                let threads = threads();
                 let mem = |v: usize| &members[start[v]..start[v + 1]];
                 // A chunk's preparation reads only its own vertices' integers, which no
                 // other vertex's steering writes: each chunk is prepared from a copy of them
@@ -362,9 +367,7 @@ impl Lattice<'_> {
             }
             worst
         };
-        let threads = std::thread::available_parallelism()
-            .map_or(1, |t| t.get())
-            .clamp(1, 8);
+        let threads = threads();
         let per = n.div_ceil(threads).max(1);
         let worst = std::thread::scope(|sc| {
             let handles: Vec<_> = vertices
