@@ -176,6 +176,64 @@ impl Animation {
         d
     }
 
+    /// Positions of `count` frames from `start` into `out` (count × n × 3, row-major per
+    /// frame): the same floats as [`Animation::frame_positions`] of each, in one pass over
+    /// the targets for a tile of vertices and [`BLEND_FRAMES`] frames at a time. Frame by
+    /// frame, every target streamed the frame's whole displacement through memory once
+    /// (ICT-FaceKit: 55 passes over 640 kB a frame).
+    ///
+    /// The frames must be in range and `out` sized for them (the encoder's callers size it).
+    pub(crate) fn frame_positions_into(&self, start: usize, count: usize, out: &mut [f64]) {
+        let n3 = 3 * self.vertex_count();
+        assert!(start + count <= self.frame_count() && out.len() == count * n3);
+        let rest = self.rest.as_flattened();
+        let (deltas, weights) = match &self.content {
+            Content::Targets {
+                deltas,
+                times,
+                weights,
+                ..
+            } if !times.is_empty() => (deltas, weights),
+            _ => {
+                for (i, o) in out.chunks_exact_mut(n3.max(1)).enumerate() {
+                    o.copy_from_slice(&self.frame_positions(start + i));
+                }
+                return;
+            }
+        };
+        // Per frame and coordinate the sum runs over the targets in order from zero, zero
+        // weights skipped, then the rest is added: `frame_positions`' order, so the floats
+        // are the same.
+        for f0 in (0..count).step_by(BLEND_FRAMES) {
+            let group = BLEND_FRAMES.min(count - f0);
+            for e0 in (0..n3).step_by(BLEND_TILE) {
+                let e1 = (e0 + BLEND_TILE).min(n3);
+                for g in 0..group {
+                    out[(f0 + g) * n3 + e0..(f0 + g) * n3 + e1].fill(0.0);
+                }
+                for (j, d) in deltas.iter().enumerate() {
+                    let d = &d.as_flattened()[e0..e1];
+                    for g in 0..group {
+                        let w = f64::from(weights[start + f0 + g][j]);
+                        if w == 0.0 {
+                            continue;
+                        }
+                        let o = &mut out[(f0 + g) * n3 + e0..(f0 + g) * n3 + e1];
+                        for (o, &x) in o.iter_mut().zip(d) {
+                            *o += w * f64::from(x);
+                        }
+                    }
+                }
+                for g in 0..group {
+                    let o = &mut out[(f0 + g) * n3 + e0..(f0 + g) * n3 + e1];
+                    for (o, &r) in o.iter_mut().zip(&rest[e0..e1]) {
+                        *o += r;
+                    }
+                }
+            }
+        }
+    }
+
     /// Sets the frame rate: a vertex cache's frames get times `f / fps` (replacing the
     /// file's own timing); a weight track is resampled at `fps` from its first to its last
     /// key with its own interpolation (linear between keys, or held for STEP).
@@ -472,6 +530,12 @@ fn merge(bounds: &mut [[f64; 3]; 2], part: &[[f64; 3]; 2]) {
 /// skipping zero weights. Each target is read as one flat slice, so the loop vectorises:
 /// the same sums as vertex by vertex, in half the time (ICT-FaceKit's encode blends every
 /// frame twice, for the diagonal and the frames it holds: 1.4 → 0.7 s of CPU).
+/// Frames [`Animation::frame_positions_into`] blends in one pass over the targets.
+const BLEND_FRAMES: usize = 8;
+/// Coordinates of a tile (512 vertices): the tile's sums of every frame of a pass stay in
+/// cache while each target's tile is read once.
+const BLEND_TILE: usize = 1536;
+
 fn add_blend(out: &mut [f64], deltas: &[Vec<[f32; 3]>], weights: impl IntoIterator<Item = f64>) {
     for (d, w) in deltas.iter().zip(weights) {
         if w == 0.0 {
@@ -505,6 +569,40 @@ mod tests {
         assert_eq!(b, [[-1.0, -2.0, -3.0], [1.0, 2.0, 3.0]]);
         merge(&mut b, &[[-5.0, 0.0, 0.0], [0.0, 7.0, 0.0]]);
         assert_eq!(b, [[-5.0, -2.0, -3.0], [1.0, 7.0, 3.0]]);
+    }
+
+    #[test]
+    fn frames_blended_in_tiles_are_the_frame_by_frame_floats() {
+        let a = crate::synth::face();
+        let n3 = 3 * a.vertex_count();
+        let Content::Targets { weights, .. } = &a.content else {
+            panic!("the synthetic face has targets")
+        };
+        // Several passes and tiles, a partial last one of each, and skipped zero weights.
+        assert!(a.frame_count() > 2 * BLEND_FRAMES + 1 && n3 > 2 * BLEND_TILE);
+        assert!(!n3.is_multiple_of(BLEND_TILE));
+        let w = weights.iter().flatten();
+        assert!(w.clone().any(|&x| x == 0.0) && w.clone().any(|&x| x != 0.0));
+        for (start, count) in [(0, a.frame_count()), (3, 2 * BLEND_FRAMES + 3), (1, 1)] {
+            let mut out = vec![f64::NAN; count * n3];
+            a.frame_positions_into(start, count, &mut out);
+            for (i, got) in out.chunks_exact(n3).enumerate() {
+                let want = a.frame_positions(start + i);
+                assert!(
+                    got.iter()
+                        .zip(&want)
+                        .all(|(g, w)| g.to_bits() == w.to_bits()),
+                    "frame {} of {start}+{count} differs",
+                    start + i
+                );
+            }
+        }
+        // A cache takes its frames as they are.
+        let c = crate::synth::mini(true);
+        let mut out = vec![0.0; 2 * 3 * c.vertex_count()];
+        c.frame_positions_into(1, 2, &mut out);
+        let want: Vec<f64> = (1..3).flat_map(|f| c.frame_positions(f)).collect();
+        assert_eq!(out, want);
     }
 
     #[test]

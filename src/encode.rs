@@ -1146,11 +1146,7 @@ fn original_frames(anim: &Animation) -> Vec<f64> {
         for r in crate::animation::frame_blocks(fc) {
             let (chunk, tail) = std::mem::take(&mut rest).split_at_mut(r.len() * n3);
             rest = tail;
-            s.spawn(move || {
-                for (f, x) in r.zip(chunk.chunks_exact_mut(n3.max(1))) {
-                    x.copy_from_slice(&anim.frame_positions(f));
-                }
-            });
+            s.spawn(move || anim.frame_positions_into(r.start, r.len(), chunk));
         }
     });
     out
