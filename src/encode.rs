@@ -197,11 +197,17 @@ fn weight_step(weights: &[Vec<f32>]) -> f64 {
 }
 
 /// The weight grid under a budget: rounding every weight by at most s/2 moves a vertex by
-/// at most `s/2 · Σ_j |D_j[v]|`; the coarsest power of two that keeps that within an eighth
-/// of the budget (the rest is the fit's and the residual's, whose search measures the
-/// decoded file, weights included) is used when it is coarser than `exact` (the lossless
-/// grid of [`weight_step`]), but never coarser than 1/256. Without a budget, `exact`.
-fn budget_weight_step(exact: f64, deltas: &[Vec<[f32; 3]>], budget: Option<f64>) -> f64 {
+/// at most `s/2 · Σ_j |D_j[v]|`; the coarsest power of two that keeps that within
+/// `grid.share` of the budget (the rest is the fit's and the residual's, whose search
+/// measures the decoded file, weights included) is used when it is coarser than `exact`
+/// (the lossless grid of [`weight_step`]), but never coarser than `grid.coarsest`. Without
+/// a budget, `exact`.
+fn budget_weight_step(
+    exact: f64,
+    deltas: &[Vec<[f32; 3]>],
+    budget: Option<f64>,
+    grid: WeightGrid,
+) -> f64 {
     let Some(e) = budget else { return exact };
     let n = deltas.first().map_or(0, Vec::len);
     let mut reach = 0.0f64;
@@ -218,14 +224,40 @@ fn budget_weight_step(exact: f64, deltas: &[Vec<[f32; 3]>], budget: Option<f64>)
     if !(reach > 0.0) {
         return exact;
     }
-    let allowed = e / (4.0 * reach);
-    let pow2 = 2f64.powi(allowed.log2().floor().clamp(-16.0, -8.0) as i32);
+    let allowed = 2.0 * grid.share * e / reach;
+    let pow2 = 2f64.powi(allowed.log2().floor().clamp(-16.0, grid.coarsest) as i32);
     if pow2 > exact && allowed >= pow2 {
         pow2
     } else {
         exact
     }
 }
+
+/// How much of the budget [`budget_weight_step`] gives the weights' worst case, and the
+/// coarsest grid it may choose (log₂).
+#[derive(Clone, Copy)]
+struct WeightGrid {
+    share: f64,
+    coarsest: f64,
+}
+
+/// The weight grid of every encode: an eighth of the budget, at most 1/256.
+const WEIGHTS: WeightGrid = WeightGrid {
+    share: 0.125,
+    coarsest: -8.0,
+};
+
+/// The coarser grid also tried where a count's weights (`TRAK`) outweigh its residual: half
+/// the budget, at most 1/16. The bound is a worst case (every target's rounding adding up at
+/// the vertex that moves most), which coarse budgets leave far from the error the decoded
+/// file measures (`--reorder --merge-copies` on the morph-only glb: facecap at 1 % 10,081 →
+/// 8,386 bytes, ICT-FaceKit 35,050 → 33,305, the synthetic face at 1 % and 0.3 % 1,916 →
+/// 1,812 and 2,162 → 2,069); at fine budgets it lost (the synthetic face at 0.03 % 3,553 →
+/// 3,573, AnimatedMorphSphere at 0.1 % 2,001 → 2,086), so it is kept only where smaller.
+const COARSE_WEIGHTS: WeightGrid = WeightGrid {
+    share: 0.5,
+    coarsest: -4.0,
+};
 
 /// Stored-basis step, 2^-14 (B lies in about [−0.4, 1.6]); its error is absorbed by the
 /// residual when there is one.
@@ -672,25 +704,32 @@ fn encode_at(
         None => None,
     };
 
-    let weights_q: Option<Quantised> = match (&anim.content, mode) {
-        (
-            Content::Targets {
-                weights, deltas, ..
-            },
-            Mode::Expressions,
-        ) => {
-            let step = budget_weight_step(weight_step(weights), deltas, opts.max_error);
-            Some(Quantised {
-                step,
-                q: weights
-                    .iter()
-                    .flatten()
-                    .map(|&w| quantize(w as f64, step))
-                    .collect(),
-            })
+    let weights_on = |grid: WeightGrid| -> Option<Quantised> {
+        match (&anim.content, mode) {
+            (
+                Content::Targets {
+                    weights, deltas, ..
+                },
+                Mode::Expressions,
+            ) => {
+                let step = budget_weight_step(weight_step(weights), deltas, opts.max_error, grid);
+                Some(Quantised {
+                    step,
+                    q: weights
+                        .iter()
+                        .flatten()
+                        .map(|&w| quantize(w as f64, step))
+                        .collect(),
+                })
+            }
+            _ => None,
         }
-        _ => None,
     };
+    let weights_q = weights_on(WEIGHTS);
+    // The coarser grid, where it differs (a lossless grid coarser than both, or no budget,
+    // leaves one choice).
+    let coarse_weights =
+        weights_on(COARSE_WEIGHTS).filter(|c| weights_q.as_ref().is_some_and(|w| w.step != c.step));
 
     // With a budget and no count given, the search starts where the file is smallest on
     // most corpus files, then doubles the count while the file shrinks, and halves it instead
@@ -743,6 +782,14 @@ fn encode_at(
         diag,
         n,
     };
+    // The coarser weight grid's context, tried at the first count whose weights outweigh
+    // its residual ([`COARSE_WEIGHTS`]); the counts after that one use the grid that won.
+    let coarse_ctx = coarse_weights.as_ref().map(|_| Ctx {
+        weights_q: &coarse_weights,
+        ..ctx
+    });
+    let mut weights_decided = coarse_ctx.is_none();
+    let mut coarse_won = false;
     // The best file so far: its bytes, control points, residual step, constraints and
     // parameter step factor (the last two to code it again, below).
     let mut best: Option<(Vec<u8>, usize, f64, Constraints, f64)> = None;
@@ -880,11 +927,15 @@ fn encode_at(
                 } else {
                     format!("m = {m}")
                 };
-                if let Some(r) = ctx.encode_with(&c, &basis, &fitted, beat, pk, &mut |s| {
+                let cx = match (&coarse_ctx, coarse_won) {
+                    (Some(cc), true) => cc,
+                    _ => &ctx,
+                };
+                if let Some(r) = cx.encode_with(&c, &basis, &fitted, beat, pk, &mut |s| {
                     progress(&format!("{label}: {s}"))
                 })? {
                     if widen {
-                        let [_, parm, resi] = section_bytes(&r.0);
+                        let [_, parm, resi, _] = section_bytes(&r.0);
                         if parm > resi {
                             factors.push(2.0 * pk);
                             widen = false;
@@ -898,9 +949,37 @@ fn encode_at(
                     widen_frames = false;
                     runner_up = result.as_ref().map(|r| r.1);
                     if let Some(((b, _, _), _)) = &result {
-                        let [_, parm, resi] = section_bytes(b);
+                        let [_, parm, resi, _] = section_bytes(b);
                         if resi > parm {
                             factors.push(2.0);
+                        }
+                    }
+                }
+            }
+            // Where this count's weights outweigh its residual, the coarser weight grid is
+            // coded too at its best parameter step, and the smaller file kept.
+            if let (false, Some(cc), Some(((b, ..), pk))) = (weights_decided, &coarse_ctx, &result)
+            {
+                let [_, _, resi, trak] = section_bytes(b);
+                if trak >= resi {
+                    weights_decided = true;
+                    let pk = *pk;
+                    let beat = best.as_ref().map_or(b.len(), |x| x.0.len().min(b.len()));
+                    progress(&format!(
+                        "m = {m}: TRAK {trak} bytes outweighs RESI {resi}: the weights on a coarser grid too"
+                    ));
+                    if let Some(r) =
+                        cc.encode_with(&c, &basis, &fitted, Some(beat), pk, &mut |s| {
+                            progress(&format!("m = {m}, coarser weights: {s}"))
+                        })?
+                    {
+                        if r.0.len() < beat {
+                            progress(&format!(
+                                "m = {m}: the coarser weight grid wins, {} bytes against {beat}",
+                                r.0.len()
+                            ));
+                            result = Some((r, pk));
+                            coarse_won = true;
                         }
                     }
                 }
@@ -1061,13 +1140,13 @@ struct Fitted {
 /// A count ready for its attempts: constraints, basis, fit.
 type Prepared = (Constraints, Basis, Fitted);
 
-/// The stored sizes of the file's `CTRL`, `PARM` and `RESI` sections (an encoder's own
+/// The stored sizes of the file's `CTRL`, `PARM`, `RESI` and `TRAK` sections (an encoder's own
 /// file, so its table reads; 0 for a section it lacks or a table that does not read).
-fn section_bytes(file: &[u8]) -> [u64; 3] {
+fn section_bytes(file: &[u8]) -> [u64; 4] {
     let Ok((_, table)) = container::read_table(file, &crate::limits::Limits::default()) else {
-        return [0; 3];
+        return [0; 4];
     };
-    [b"CTRL", b"PARM", b"RESI"].map(|tag| {
+    [b"CTRL", b"PARM", b"RESI", b"TRAK"].map(|tag| {
         table
             .iter()
             .find(|e| &e.tag == tag)
@@ -1079,7 +1158,7 @@ fn section_bytes(file: &[u8]) -> [u64; 3] {
 /// is then no longer mostly zero, which decides both whether a halved count is tried from
 /// the top and whether a passing step is followed by a finer one.
 fn residual_outweighs_parameters(file: &[u8]) -> Option<(u64, u64)> {
-    let [ctrl, parm, resi] = section_bytes(file);
+    let [ctrl, parm, resi, _] = section_bytes(file);
     (resi > ctrl + parm).then_some((resi, ctrl + parm))
 }
 
@@ -1440,6 +1519,7 @@ fn map_file_vertices(s: &Surface, v: &[u32], what: &str) -> Result<Vec<u32>> {
         .collect()
 }
 
+#[derive(Clone, Copy)]
 struct Ctx<'a> {
     anim: &'a Animation,
     /// The original frames' positions, all frames concatenated (when they fit).
@@ -2080,6 +2160,44 @@ fn decoder_with_basis(bytes: &[u8], basis: &Basis, new_of_old: &[u32]) -> Result
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_weight_grid_is_the_coarsest_power_of_two_within_its_share_of_the_budget() {
+        // Two targets, |D| = 3 and 4 at vertex 0 (reach 7), smaller elsewhere.
+        let deltas = vec![
+            vec![[3.0, 0.0, 0.0], [1.0, 0.0, 0.0]],
+            vec![[0.0, 4.0, 0.0], [0.0, 0.0, 1.0]],
+        ];
+        let exact = 1.0 / 65536.0;
+        let step = |e: f64, g: WeightGrid| budget_weight_step(exact, &deltas, Some(e), g);
+        // s/2 · 7 ≤ share · e: s ≤ 2 · share · e / 7, floored to a power of two.
+        for e in [0.01, 0.07, 0.3] {
+            for g in [WEIGHTS, COARSE_WEIGHTS] {
+                let s = step(e, g);
+                let allowed = 2.0 * g.share * e / 7.0;
+                assert!(s.log2().fract() == 0.0, "{s} is a power of two");
+                assert!(s <= allowed && (2.0 * s > allowed || s == g.coarsest.exp2()));
+                assert!(s <= g.coarsest.exp2());
+            }
+            // Four times the share: four times the step, where neither grid is capped.
+            if step(e, WEIGHTS) < 1.0 / 256.0 {
+                assert_eq!(step(e, COARSE_WEIGHTS), 4.0 * step(e, WEIGHTS));
+            }
+        }
+        assert!(step(0.01, WEIGHTS) < 1.0 / 256.0 && step(0.3, WEIGHTS) == 1.0 / 256.0);
+        // The caps: 1/256 and 1/16 however large the budget.
+        assert_eq!(step(100.0, WEIGHTS), 1.0 / 256.0);
+        assert_eq!(step(100.0, COARSE_WEIGHTS), 1.0 / 16.0);
+        // A lossless grid coarser than the budget's is kept, and so is any without a budget.
+        assert_eq!(
+            budget_weight_step(0.5, &deltas, Some(0.01), COARSE_WEIGHTS),
+            0.5
+        );
+        assert_eq!(
+            budget_weight_step(exact, &deltas, None, COARSE_WEIGHTS),
+            exact
+        );
+    }
 
     /// The counts `step_count` tries for a file whose size is `size(m)`, and the best.
     fn search(first: usize, cap: usize, size: impl Fn(usize) -> u64) -> (Vec<usize>, usize) {

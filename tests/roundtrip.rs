@@ -44,6 +44,28 @@ fn synthetic_face_every_mode_and_basis() {
 }
 
 #[test]
+fn a_coarse_budget_puts_the_weights_on_the_coarser_grid_and_stays_within_it() {
+    // At 0.3 % the synthetic face's weights outweigh its residual, and the coarser grid
+    // (half the budget for the weights' worst case, at most 1/16) codes the smaller file.
+    let a = fxz::synth::face();
+    let e = 3e-3 * a.diagonal();
+    let o = EncodeOptions {
+        max_error: Some(e),
+        ..Default::default()
+    };
+    let (bytes, _) = encode(&a, &o, |_| {}).unwrap();
+    let (model, _) = fxz::decode::parse(&bytes, &Default::default()).unwrap();
+    let step = model.weights.as_ref().unwrap().step;
+    assert!(
+        step > 1.0 / 256.0,
+        "weight step {step}, the default grid's at most 1/256"
+    );
+    let d = Decoder::new(&bytes).unwrap();
+    let err = fxz::encode::measure_decoded(&a, &d, a.diagonal()).unwrap();
+    assert!(err.max <= e, "max error {} over the budget {e}", err.max);
+}
+
+#[test]
 fn tighter_budget_costs_bytes_and_the_basis_alone_is_coarse() {
     let a = fxz::synth::face();
     let diag = a.diagonal();
