@@ -474,8 +474,16 @@ fn encode_at(
     let n = surface.vertex_count();
     {
         use crate::format::mesh::{canonical_order, coded_len, fifo_rotated, first_use_order};
-        let spiral = canonical_order(&surface.triangles);
-        let own = fifo_rotated(&surface.triangles, n);
+        // The two orders, and below their costs, side by side (ICT-FaceKit: 0.2 s and 0.1 s
+        // one after the other).
+        let (spiral, own) = std::thread::scope(|sc| {
+            let own = sc.spawn(|| fifo_rotated(&surface.triangles, n));
+            let spiral = canonical_order(&surface.triangles);
+            (
+                spiral,
+                own.join().unwrap_or_else(|p| std::panic::resume_unwind(p)),
+            )
+        });
         let map = &surface.file_to_welded;
         // Reordered, the output follows each order's own first use, so the map it is
         // judged with is that sequence.
@@ -493,11 +501,15 @@ fn encode_at(
                 coded_len(tris, map, n)
             }
         };
-        surface.triangles = if cost(&own) < cost(&spiral) {
-            own
-        } else {
-            spiral
-        };
+        let (own_cost, spiral_cost) = std::thread::scope(|sc| {
+            let o = sc.spawn(|| cost(&own));
+            let sp = cost(&spiral);
+            (
+                o.join().unwrap_or_else(|p| std::panic::resume_unwind(p)),
+                sp,
+            )
+        });
+        surface.triangles = if own_cost < spiral_cost { own } else { spiral };
     }
     // Welded vertices numbered in that order's first use: each vertex a triangle introduces
     // is then the connectivity coder's "next" one (the output order, and so every output
