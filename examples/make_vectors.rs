@@ -413,6 +413,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "invalid_value",
         "unknown weight context scheme 2",
     )?;
+    // The weight predictor at byte 25: 0 … 3 are defined.
+    put(
+        "invalid_trak_weight_predictor",
+        edit(&|r| {
+            payload(r, b"TRAK", &|p| {
+                assert_eq!(p[0], 0, "the base's key times are uniform");
+                p[25] = 4;
+            })
+        }),
+        "invalid_value",
+        "unknown weight predictor 4",
+    )?;
     put(
         "invalid_parm_range",
         edit(&|r| {

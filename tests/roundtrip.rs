@@ -66,6 +66,26 @@ fn a_coarse_budget_puts_the_weights_on_the_coarser_grid_and_stays_within_it() {
 }
 
 #[test]
+fn smooth_authored_weights_take_a_higher_order_predictor_and_decode_within_the_budget() {
+    // The synthetic face's weights are sinusoids: at a fine budget (a fine weight grid) the
+    // encoder's smallest TRAK stream extrapolates them at order 2 or 3 (spec §4.7).
+    let a = fxz::synth::face();
+    let e = 1e-4 * a.diagonal();
+    let o = EncodeOptions {
+        max_error: Some(e),
+        ..Default::default()
+    };
+    let (bytes, _) = encode(&a, &o, |_| {}).unwrap();
+    let s = fxz::format::container::read_all(&bytes, &Default::default()).unwrap();
+    let trak = &s.iter().find(|x| &x.tag == b"TRAK").unwrap().payload;
+    assert_eq!(trak[0], 0, "uniform key times: the predictor is byte 25");
+    assert!(trak[25] >= 2, "weight predictor {}", trak[25]);
+    let d = Decoder::new(&bytes).unwrap();
+    let err = fxz::encode::measure_decoded(&a, &d, a.diagonal()).unwrap();
+    assert!(err.max <= e, "max error {} over the budget {e}", err.max);
+}
+
+#[test]
 fn tighter_budget_costs_bytes_and_the_basis_alone_is_coarse() {
     let a = fxz::synth::face();
     let diag = a.diagonal();

@@ -36,8 +36,9 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
     }
     if gaps.is_some() || model.weights.is_some() {
         let k = model.target_count as usize;
-        // Both weight predictors (previous key; linear extrapolation, which smooth
-        // authored curves favour) and both context schemes, the smallest stream kept.
+        // Every weight predictor (the previous key for captured tracks; extrapolation of
+        // order 1 to 3 for authored curves, which baked splines make piecewise cubic) and
+        // both context schemes, the smallest stream kept.
         let stream = |pred: u8, scheme: u8| {
             let mut enc = entropy::Encoder::new();
             let mut mo = entropy::models(k + 1);
@@ -64,13 +65,15 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
         };
         if model.weights.is_some() {
             let mut best: Option<(u8, u8, Vec<u8>)> = None;
-            for (pred, scheme) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
-                let s = stream(pred, scheme);
-                if best.as_ref().is_none_or(|b| s.len() < b.2.len()) {
-                    best = Some((pred, scheme, s));
+            for scheme in 0..2 {
+                for pred in 0..WEIGHT_PREDICTORS {
+                    let s = stream(pred, scheme);
+                    if best.as_ref().is_none_or(|b| s.len() < b.2.len()) {
+                        best = Some((pred, scheme, s));
+                    }
                 }
             }
-            let (pred, scheme, best) = best.expect("four streams");
+            let (pred, scheme, best) = best.expect("eight streams");
             o.push(pred);
             o.push(scheme);
             o.extend_from_slice(&best);
@@ -137,7 +140,7 @@ pub(super) fn read(
     };
     let (wpred, scheme) = if wstep.is_some() {
         let p = match r.u8()? {
-            p @ (0 | 1) => p,
+            p if p < WEIGHT_PREDICTORS => p,
             p => return Err(r.error(format!("unknown weight predictor {p}"))),
         };
         match r.u8()? {
@@ -207,17 +210,23 @@ pub(super) fn read(
     Ok((times, weights))
 }
 
-/// The prediction of weight integer `i` (key `i / k`, target `i % k`) from the keys before
-/// it (spec §4.7): 0 for the first key; predictor 0 the previous key; predictor 1 linear
-/// extrapolation `2·q[f−1] − q[f−2]` from the third key on (the previous key for the second).
+/// Weight predictors (spec §4.7): 0 the previous key, 1 … 3 polynomial extrapolation of
+/// that order.
+const WEIGHT_PREDICTORS: u8 = 4;
+
+/// The prediction of weight integer `i` (key `f = i / k`, target `i % k`) from the keys
+/// before it (spec §4.7): 0 for the first key; else the extrapolation of order
+/// `r = min(pred, f − 1)` through the last `r + 1` keys, `Σ_{t=1}^{r+1} (−1)^{t+1} C(r+1, t)
+/// q[f−t]` (the previous key for r = 0, `2·q[f−1] − q[f−2]` for r = 1). Every stored
+/// |q| < 2^52, so the sum stays below 15·2^52.
 fn weight_prediction(q: &[i64], i: usize, k: usize, pred: u8) -> i64 {
-    if i < k {
-        0
-    } else if pred == 1 && i >= 2 * k {
-        2 * q[i - k] - q[i - 2 * k]
-    } else {
-        q[i - k]
+    const BINOMIAL: [[i64; 4]; 4] = [[1, 0, 0, 0], [2, -1, 0, 0], [3, -3, 1, 0], [4, -6, 4, -1]];
+    let f = i / k;
+    if f == 0 {
+        return 0;
     }
+    let r = usize::from(pred).min(f - 1).min(3);
+    (0..=r).map(|t| BINOMIAL[r][t] * q[i - (t + 1) * k]).sum()
 }
 
 /// The models of weight context scheme 1 beside each target's own (spec §4.7): by the bit
@@ -267,5 +276,49 @@ impl WeightCoder {
         } else {
             self.sum + u128::from(x.unsigned_abs())
         };
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn weight_predictors_extrapolate_polynomials_of_their_order_exactly() {
+        // Two targets a key: a cubic and a quadratic in the key index.
+        let cubic = |f: i64| 7 - 3 * f + 2 * f * f + f * f * f;
+        let quadratic = |f: i64| -5 + 4 * f - 3 * f * f;
+        let q: Vec<i64> = (0..8).flat_map(|f| [cubic(f), quadratic(f)]).collect();
+        let k = 2;
+        for i in 0..q.len() {
+            let f = i / k;
+            let at = |p: u8| weight_prediction(&q, i, k, p);
+            if f == 0 {
+                assert!((0..WEIGHT_PREDICTORS).all(|p| at(p) == 0));
+                continue;
+            }
+            // Every predictor starts as the previous key, and order r needs r + 1 keys.
+            assert_eq!(at(0), q[i - k]);
+            for p in 1..WEIGHT_PREDICTORS {
+                let r = usize::from(p).min(f - 1);
+                assert_eq!(
+                    at(p),
+                    weight_prediction(&q, i, k, r as u8),
+                    "order {r} at key {f}"
+                );
+            }
+            if f >= 4 {
+                assert_eq!(at(3), q[i], "cubic extrapolation at key {f}");
+            }
+            if f >= 3 && i % k == 1 {
+                assert_eq!(at(2), q[i], "quadratic extrapolation at key {f}");
+            }
+            if f >= 2 {
+                // Linear extrapolation, the 2·q[f−1] − q[f−2] of the format before it.
+                assert_eq!(at(1), 2 * q[i - k] - q[i - 2 * k]);
+            }
+        }
+        // A cubic is not predicted exactly by order 2.
+        assert_ne!(weight_prediction(&q, 8, k, 2), q[8]);
     }
 }
