@@ -43,46 +43,44 @@ fn synthetic_face_every_mode_and_basis() {
     }
 }
 
-#[test]
-fn a_coarse_budget_puts_the_weights_on_the_coarser_grid_and_stays_within_it() {
-    // At 0.3 % the synthetic face's weights outweigh its residual, and the coarser grid
-    // (half the budget for the weights' worst case, at most 1/16) codes the smaller file.
+/// The synthetic face encoded at `rel` of its diagonal, its file's max error measured by a
+/// fresh decoder and held to that budget.
+fn synthetic_face_within(rel: f64) -> Vec<u8> {
     let a = fxz::synth::face();
-    let e = 3e-3 * a.diagonal();
+    let e = rel * a.diagonal();
     let o = EncodeOptions {
         max_error: Some(e),
         ..Default::default()
     };
     let (bytes, _) = encode(&a, &o, |_| {}).unwrap();
+    let d = Decoder::new(&bytes).unwrap();
+    let err = fxz::encode::measure_decoded(&a, &d, a.diagonal()).unwrap();
+    assert!(err.max <= e, "max error {} over the budget {e}", err.max);
+    bytes
+}
+
+#[test]
+fn a_coarse_budget_puts_the_weights_on_the_coarser_grid_and_stays_within_it() {
+    // At 0.3 % the synthetic face's weights outweigh its residual, and the coarser grid
+    // (half the budget for the weights' worst case, at most 1/16) codes the smaller file.
+    let bytes = synthetic_face_within(3e-3);
     let (model, _) = fxz::decode::parse(&bytes, &Default::default()).unwrap();
     let step = model.weights.as_ref().unwrap().step;
     assert!(
         step > 1.0 / 256.0,
         "weight step {step}, the default grid's at most 1/256"
     );
-    let d = Decoder::new(&bytes).unwrap();
-    let err = fxz::encode::measure_decoded(&a, &d, a.diagonal()).unwrap();
-    assert!(err.max <= e, "max error {} over the budget {e}", err.max);
 }
 
 #[test]
 fn smooth_authored_weights_take_a_higher_order_predictor_and_decode_within_the_budget() {
     // The synthetic face's weights are sinusoids: at a fine budget (a fine weight grid) the
     // encoder's smallest TRAK stream extrapolates them at order 2 or 3 (spec §4.7).
-    let a = fxz::synth::face();
-    let e = 1e-4 * a.diagonal();
-    let o = EncodeOptions {
-        max_error: Some(e),
-        ..Default::default()
-    };
-    let (bytes, _) = encode(&a, &o, |_| {}).unwrap();
+    let bytes = synthetic_face_within(1e-4);
     let s = fxz::format::container::read_all(&bytes, &Default::default()).unwrap();
     let trak = &s.iter().find(|x| &x.tag == b"TRAK").unwrap().payload;
     assert_eq!(trak[0], 0, "uniform key times: the predictor is byte 25");
     assert!(trak[25] >= 2, "weight predictor {}", trak[25]);
-    let d = Decoder::new(&bytes).unwrap();
-    let err = fxz::encode::measure_decoded(&a, &d, a.diagonal()).unwrap();
-    assert!(err.max <= e, "max error {} over the budget {e}", err.max);
 }
 
 #[test]
