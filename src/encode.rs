@@ -259,6 +259,21 @@ const COARSE_WEIGHTS: WeightGrid = WeightGrid {
     coarsest: -4.0,
 };
 
+/// `a()` and `b()` at once, `b` on another thread.
+fn side_by_side<A: Send, B: Send>(
+    a: impl FnOnce() -> A + Send,
+    b: impl FnOnce() -> B + Send,
+) -> (A, B) {
+    std::thread::scope(|sc| {
+        let hb = sc.spawn(b);
+        let ra = a();
+        (
+            ra,
+            hb.join().unwrap_or_else(|p| std::panic::resume_unwind(p)),
+        )
+    })
+}
+
 /// Stored-basis step, 2^-14 (B lies in about [−0.4, 1.6]); its error is absorbed by the
 /// residual when there is one.
 const BASIS_STEP: f64 = 1.0 / 16384.0;
@@ -476,14 +491,10 @@ fn encode_at(
         use crate::format::mesh::{canonical_order, coded_len, fifo_rotated, first_use_order};
         // The two orders, and below their costs, side by side (ICT-FaceKit: 0.2 s and 0.1 s
         // one after the other).
-        let (spiral, own) = std::thread::scope(|sc| {
-            let own = sc.spawn(|| fifo_rotated(&surface.triangles, n));
-            let spiral = canonical_order(&surface.triangles);
-            (
-                spiral,
-                own.join().unwrap_or_else(|p| std::panic::resume_unwind(p)),
-            )
-        });
+        let (spiral, own) = side_by_side(
+            || canonical_order(&surface.triangles),
+            || fifo_rotated(&surface.triangles, n),
+        );
         let map = &surface.file_to_welded;
         // Reordered, the output follows each order's own first use, so the map it is
         // judged with is that sequence.
@@ -501,14 +512,7 @@ fn encode_at(
                 coded_len(tris, map, n)
             }
         };
-        let (own_cost, spiral_cost) = std::thread::scope(|sc| {
-            let o = sc.spawn(|| cost(&own));
-            let sp = cost(&spiral);
-            (
-                o.join().unwrap_or_else(|p| std::panic::resume_unwind(p)),
-                sp,
-            )
-        });
+        let (own_cost, spiral_cost) = side_by_side(|| cost(&own), || cost(&spiral));
         surface.triangles = if own_cost < spiral_cost { own } else { spiral };
     }
     // Welded vertices numbered in that order's first use: each vertex a triangle introduces
@@ -716,26 +720,26 @@ fn encode_at(
         None => None,
     };
 
+    let tracks = match (&anim.content, mode) {
+        (
+            Content::Targets {
+                weights, deltas, ..
+            },
+            Mode::Expressions,
+        ) => Some((weights, deltas, weight_step(weights))),
+        _ => None,
+    };
     let weights_on = |grid: WeightGrid| -> Option<Quantised> {
-        match (&anim.content, mode) {
-            (
-                Content::Targets {
-                    weights, deltas, ..
-                },
-                Mode::Expressions,
-            ) => {
-                let step = budget_weight_step(weight_step(weights), deltas, opts.max_error, grid);
-                Some(Quantised {
-                    step,
-                    q: weights
-                        .iter()
-                        .flatten()
-                        .map(|&w| quantize(w as f64, step))
-                        .collect(),
-                })
-            }
-            _ => None,
-        }
+        let (weights, deltas, exact) = tracks?;
+        let step = budget_weight_step(exact, deltas, opts.max_error, grid);
+        Some(Quantised {
+            step,
+            q: weights
+                .iter()
+                .flatten()
+                .map(|&w| quantize(w as f64, step))
+                .collect(),
+        })
     };
     let weights_q = weights_on(WEIGHTS);
     // The coarser grid, where it differs (a lossless grid coarser than both, or no budget,
@@ -800,8 +804,9 @@ fn encode_at(
         weights_q: &coarse_weights,
         ..ctx
     });
-    let mut weights_decided = coarse_ctx.is_none();
-    let mut coarse_won = false;
+    // Until it is tried, the coarser grid's context; then none, and `chosen` the winner's.
+    let mut coarse_pending = coarse_ctx.as_ref();
+    let mut chosen = &ctx;
     // The best file so far: its bytes, control points, residual step, constraints and
     // parameter step factor (the last two to code it again, below).
     let mut best: Option<(Vec<u8>, usize, f64, Constraints, f64)> = None;
@@ -939,11 +944,7 @@ fn encode_at(
                 } else {
                     format!("m = {m}")
                 };
-                let cx = match (&coarse_ctx, coarse_won) {
-                    (Some(cc), true) => cc,
-                    _ => &ctx,
-                };
-                if let Some(r) = cx.encode_with(&c, &basis, &fitted, beat, pk, &mut |s| {
+                if let Some(r) = chosen.encode_with(&c, &basis, &fitted, beat, pk, &mut |s| {
                     progress(&format!("{label}: {s}"))
                 })? {
                     if widen {
@@ -970,11 +971,10 @@ fn encode_at(
             }
             // Where this count's weights outweigh its residual, the coarser weight grid is
             // coded too at its best parameter step, and the smaller file kept.
-            if let (false, Some(cc), Some(((b, ..), pk))) = (weights_decided, &coarse_ctx, &result)
-            {
+            if let (Some(cc), Some(((b, ..), pk))) = (coarse_pending, &result) {
                 let [_, _, resi, trak] = section_bytes(b);
                 if trak >= resi {
-                    weights_decided = true;
+                    coarse_pending = None;
                     let pk = *pk;
                     let beat = best.as_ref().map_or(b.len(), |x| x.0.len().min(b.len()));
                     progress(&format!(
@@ -991,7 +991,7 @@ fn encode_at(
                                 r.0.len()
                             ));
                             result = Some((r, pk));
-                            coarse_won = true;
+                            chosen = cc;
                         }
                     }
                 }
@@ -1553,6 +1553,12 @@ struct Ctx<'a> {
 type Attempted = (Vec<u8>, f64, f64);
 
 impl Ctx<'_> {
+    /// The largest error of `dec` over every `stride`-th frame, nothing else accumulated.
+    fn max_error(&self, dec: &Decoder, stride: usize) -> Result<f64> {
+        let acc = ErrorAccumulator::max_only;
+        Ok(measure_against(self.anim, self.frames, dec, self.diag, acc, stride, None)?.max)
+    }
+
     /// The basis as the decoder has it and P fitted against it (the same for every
     /// parameter step tried at one count).
     fn fit(&self, basis: &Basis) -> Result<Fitted> {
@@ -1830,16 +1836,7 @@ impl Ctx<'_> {
             let file = self.file(c, stored_q, params, residual, cols)?;
             let Some(e) = budget else {
                 let dec = decoder_with_basis(&file, bhat, &output_order)?;
-                let err = measure_against(
-                    self.anim,
-                    self.frames,
-                    &dec,
-                    self.diag,
-                    ErrorAccumulator::max_only,
-                    1,
-                    None,
-                )?;
-                return Ok(Some((file, err.max, 0.0)));
+                return Ok(Some((file, self.max_error(&dec, 1)?, 0.0)));
             };
             // The step only shrinks from here and the file only grows with it (in every
             // measurement so far), so an attempt no smaller than the best candidate's file
@@ -1876,16 +1873,7 @@ impl Ctx<'_> {
                                 "every 8th frame"
                             }
                         ));
-                        err = measure_against(
-                            self.anim,
-                            self.frames,
-                            &dec,
-                            self.diag,
-                            ErrorAccumulator::max_only,
-                            s,
-                            None,
-                        )?
-                        .max;
+                        err = self.max_error(&dec, s)?;
                         if err > e || s == 1 {
                             break;
                         }
