@@ -46,6 +46,21 @@ pub enum FixedChoice {
     },
 }
 
+impl EncodeOptions {
+    /// The bound in model units for an animation whose diagonal is `diagonal` (see
+    /// [`crate::Animation::diagonal`]): [`EncodeOptions::max_error`], or
+    /// [`EncodeOptions::max_error_of_diagonal`] times the diagonal, or `None`.
+    pub fn budget(&self, diagonal: f64) -> Option<f64> {
+        self.max_error
+            .or(self.max_error_of_diagonal.map(|r| r * diagonal))
+    }
+
+    /// Whether the options set a bound, in either form.
+    fn has_budget(&self) -> bool {
+        self.max_error.is_some() || self.max_error_of_diagonal.is_some()
+    }
+}
+
 impl FixedChoice {
     /// Vertices that never move by more than the encoder's default tolerance.
     pub fn auto() -> FixedChoice {
@@ -65,8 +80,14 @@ pub struct EncodeOptions {
     pub fixed: FixedChoice,
     /// Energy.
     pub energy: Energy,
-    /// Largest allowed per-vertex error (model units); `None` writes no residual.
+    /// Largest allowed per-vertex error (model units); `None` writes no residual (unless
+    /// [`EncodeOptions::max_error_of_diagonal`] gives it).
     pub max_error: Option<f64>,
+    /// The same bound as a fraction of the bounding-box diagonal over the rest pose and
+    /// every frame (`1e-3` for 0.1 %), instead of [`EncodeOptions::max_error`]: the encoder
+    /// bounds the frames it blends anyway, where a caller would blend them all once more
+    /// just to learn the diagonal (ICT-FaceKit: 0.3 s of a 6 s encode).
+    pub max_error_of_diagonal: Option<f64>,
     /// Parameter layout; `None`: expressions for morph targets, frames for caches.
     pub mode: Option<Mode>,
     /// Basis transport.
@@ -99,6 +120,7 @@ impl Default for EncodeOptions {
             fixed: FixedChoice::Auto(DEFAULT_FIXED_TOLERANCE),
             energy: Energy::default(),
             max_error: None,
+            max_error_of_diagonal: None,
             mode: None,
             basis: BasisKind::Implicit,
             weld: WeldOptions::default(),
@@ -298,7 +320,7 @@ pub fn encode(
     mut progress: impl FnMut(&str),
 ) -> Result<(Vec<u8>, EncodeReport)> {
     let best = encode_with_basis(anim, opts, &mut progress)?;
-    let Some(budget) = opts.max_error else {
+    let Some(budget) = opts.budget(best.1.error.diagonal) else {
         return Ok(best);
     };
     if mode_of(anim, opts)? != Mode::Frames {
@@ -394,7 +416,7 @@ fn encode_with_basis(
         Content::Frames { frames, .. } => frames.len(),
         Content::Targets { deltas, .. } => deltas.len(),
     };
-    if opts.max_error.is_none()
+    if !opts.has_budget()
         || share >= LARGE_REST_SHARES[0]
         || first.1.welded.saturating_mul(cols.max(1)) > SMALL_INPUT
     {
@@ -463,11 +485,24 @@ fn encode_at(
     progress: &mut dyn FnMut(&str),
 ) -> Result<(Vec<u8>, EncodeReport)> {
     let mode = mode_of(anim, opts)?;
-    if let Some(e) = opts.max_error {
-        if !(e > 0.0 && e.is_finite()) {
-            return Err(Error::InvalidArgument(format!(
-                "max error must be positive, got {e}"
-            )));
+    if opts.max_error.is_some() && opts.max_error_of_diagonal.is_some() {
+        return Err(Error::InvalidArgument(
+            "give the max error in model units or as a fraction of the diagonal, not both".into(),
+        ));
+    }
+    for (e, what) in [
+        (opts.max_error, "max error"),
+        (
+            opts.max_error_of_diagonal,
+            "max error (fraction of the diagonal)",
+        ),
+    ] {
+        if let Some(e) = e {
+            if !(e > 0.0 && e.is_finite()) {
+                return Err(Error::InvalidArgument(format!(
+                    "{what} must be positive, got {e}"
+                )));
+            }
         }
     }
     if opts.control_points == Some(0) {
@@ -587,6 +622,19 @@ fn encode_at(
             format!("the animation's extent overflows ({diag})"),
         ));
     }
+    // From here on the bound is in model units.
+    let resolved;
+    let opts = match opts.max_error_of_diagonal {
+        Some(r) => {
+            resolved = EncodeOptions {
+                max_error: Some(r * diag),
+                max_error_of_diagonal: None,
+                ..opts.clone()
+            };
+            &resolved
+        }
+        None => opts,
+    };
     // Decoded positions are f32: a bound finer than their rounding cannot be met, and
     // chasing it only overflows the parameter integers.
     if let Some(e) = opts.max_error {

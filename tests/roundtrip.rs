@@ -60,6 +60,35 @@ fn synthetic_face_within(rel: f64) -> Vec<u8> {
 }
 
 #[test]
+fn a_budget_as_a_fraction_of_the_diagonal_is_that_fraction_of_the_animations_diagonal() {
+    let a = fxz::synth::face();
+    let rel = 3e-3;
+    let of_diagonal = EncodeOptions {
+        max_error_of_diagonal: Some(rel),
+        ..Default::default()
+    };
+    let (bytes, report) = encode(&a, &of_diagonal, |_| {}).unwrap();
+    // The diagonal the encoder bounded on its own blended frames is the animation's.
+    assert_eq!(report.error.diagonal, a.diagonal());
+    assert_eq!(of_diagonal.budget(a.diagonal()), Some(rel * a.diagonal()));
+    let absolute = EncodeOptions {
+        max_error: Some(rel * a.diagonal()),
+        ..Default::default()
+    };
+    assert!(bytes == encode(&a, &absolute, |_| {}).unwrap().0);
+    let both = EncodeOptions {
+        max_error: Some(1.0),
+        ..of_diagonal.clone()
+    };
+    assert!(encode(&a, &both, |_| {}).is_err());
+    let negative = EncodeOptions {
+        max_error_of_diagonal: Some(-rel),
+        ..Default::default()
+    };
+    assert!(encode(&a, &negative, |_| {}).is_err());
+}
+
+#[test]
 fn a_coarse_budget_puts_the_weights_on_the_coarser_grid_and_stays_within_it() {
     // At 0.3 % the synthetic face's weights outweigh its residual, and the coarser grid
     // (half the budget for the weights' worst case, at most 1/16) codes the smaller file.

@@ -610,6 +610,19 @@ fn energy(e: &EnergyArgs) -> Result<Energy, Error> {
     })
 }
 
+/// "0.01" (absolute) or "0.05%" (of the diagonal) as the encoder takes it: a percentage
+/// stays a fraction of the diagonal, which the encoder bounds on the frames it blends anyway
+/// (the CLI blending them all first cost ICT-FaceKit's encode 0.3 s).
+fn parse_budget(s: &str) -> Result<(Option<f64>, Option<f64>), Error> {
+    // A percentage is parsed against a unit diagonal: the fraction itself.
+    let v = parse_error(s, 1.0)?;
+    Ok(if s.ends_with('%') {
+        (None, Some(v))
+    } else {
+        (Some(v), None)
+    })
+}
+
 /// "0.01" (absolute) or "0.05%" (of the diagonal).
 fn parse_error(s: &str, diag: f64) -> Result<f64, Error> {
     let bad = || {
@@ -886,12 +899,7 @@ struct BatchSettings {
 impl BatchSettings {
     /// The encoder's options for one file of diagonal `diag`; `single` allows the
     /// `--fixed` choices that name one file's vertices.
-    fn options(
-        &self,
-        diag: f64,
-        handles: Option<Vec<u32>>,
-        single: bool,
-    ) -> Result<EncodeOptions, Error> {
+    fn options(&self, handles: Option<Vec<u32>>, single: bool) -> Result<EncodeOptions, Error> {
         let fixed = match self.fixed.as_str() {
             "auto" => FixedChoice::auto(),
             "none" => FixedChoice::None,
@@ -914,15 +922,17 @@ impl BatchSettings {
             }
             s => FixedChoice::Given(fxz::landmarks::read_indices(Path::new(s), "fixed")?),
         };
+        let (max_error, max_error_of_diagonal) = match self.max_error.as_str() {
+            "none" | "paper" => (None, None),
+            s => parse_budget(s)?,
+        };
         Ok(EncodeOptions {
             control_points: self.control_points,
             handles,
             fixed,
             energy: self.energy,
-            max_error: match self.max_error.as_str() {
-                "none" | "paper" => None,
-                s => Some(parse_error(s, diag)?),
-            },
+            max_error,
+            max_error_of_diagonal,
             mode: match self.mode {
                 ModeArg::Auto => None,
                 ModeArg::Frames => Some(Mode::Frames),
@@ -1127,7 +1137,7 @@ fn encode_file(
         fps: template.fps,
     };
     let anim = args.read()?;
-    let opts = settings.options(anim.diagonal(), None, false)?;
+    let opts = settings.options(None, false)?;
     let (bytes, report) = encode(&anim, &opts, |_| {})?;
     write_atomic(output, &bytes, &[input])?;
     Ok((input_size(input), report))
@@ -1190,7 +1200,7 @@ fn encode_command(a: EncodeArgs) -> Result<ExitCode, Error> {
         .as_deref()
         .map(|p| Landmarks::read(p).map(|l| l.control_points))
         .transpose()?;
-    let opts = settings.options(anim.diagonal(), handles, true)?;
+    let opts = settings.options(handles, true)?;
     let start = std::time::Instant::now();
     let (bytes, report) = encode(&anim, &opts, |s| {
         if a.timings {
@@ -1228,7 +1238,7 @@ fn encode_command(a: EncodeArgs) -> Result<ExitCode, Error> {
         &report,
         a.output.display().to_string(),
         input_bytes,
-        opts.max_error,
+        opts.budget(report.error.diagonal),
     );
     emit_report!("encode", body, a.json)?;
     if !a.json {
@@ -1254,10 +1264,11 @@ fn pack_command(a: PackArgs) -> Result<ExitCode, Error> {
         times.clear();
         weights.clear();
     }
-    let diag = anim.diagonal();
+    let (max_error, max_error_of_diagonal) = parse_budget(&a.max_error)?;
     let opts = EncodeOptions {
         control_points: a.control_points,
-        max_error: Some(parse_error(&a.max_error, diag)?),
+        max_error,
+        max_error_of_diagonal,
         mode: Some(Mode::Expressions),
         ..Default::default()
     };
@@ -1280,7 +1291,7 @@ fn pack_command(a: PackArgs) -> Result<ExitCode, Error> {
         fxz_bytes.len(),
         fxz::io::gltf::FXZ_EXTENSION,
         report.error.max,
-        100.0 * report.error.max / diag.max(f64::MIN_POSITIVE)
+        100.0 * report.error.max / report.error.diagonal.max(f64::MIN_POSITIVE)
     );
     Ok(ExitCode::SUCCESS)
 }
