@@ -96,6 +96,22 @@ pub(crate) struct Settled {
     pub worst: Vec<f64>,
 }
 
+impl Settled {
+    /// Adds another part's counts, and its rows' largest errors where they are larger.
+    fn merge(&mut self, o: Settled) {
+        self.off_prediction += o.off_prediction;
+        self.onto += o.onto;
+        self.closer += o.closer;
+        self.lowered += o.lowered;
+        if self.worst.len() < o.worst.len() {
+            self.worst.resize(o.worst.len(), 0.0);
+        }
+        for (w, x) in self.worst.iter_mut().zip(o.worst) {
+            *w = w.max(x);
+        }
+    }
+}
+
 /// A move of the lowering: column, axis, and the change of the residual's value (± one step).
 type Move = (usize, usize, f64);
 
@@ -198,6 +214,43 @@ impl Prepared {
 /// core busy, few enough that their rows stay small (ICT-FaceKit: 26 kB a vertex).
 const CHUNK: usize = 256;
 
+/// Where to split the traversal `order` in two for [`Lattice::settle`]: the position between
+/// 40 % and 60 % of it that the fewest later vertices' earlier neighbours straddle (each such
+/// vertex steers against a rounded neighbour), the first on a tie.
+fn quiet_split(order: &[u32], earlier: &Earlier) -> usize {
+    let n = order.len();
+    let mut pos = vec![0usize; n];
+    for (k, &v) in order.iter().enumerate() {
+        pos[v as usize] = k;
+    }
+    // Vertex v at position p, its earliest earlier neighbour at e < p, is cut by every
+    // split k with e < k ≤ p: +1 from e + 1, −1 after p.
+    let mut diff = vec![0i64; n + 2];
+    for (k, &v) in order.iter().enumerate() {
+        if let Some(e) = earlier
+            .of(v as usize)
+            .iter()
+            .map(|&w| pos[w as usize])
+            .min()
+        {
+            if e < k {
+                diff[e + 1] += 1;
+                diff[k + 1] -= 1;
+            }
+        }
+    }
+    let (lo, hi) = (2 * n / 5, 3 * n / 5);
+    let mut cut = 0i64;
+    let mut best = (i64::MAX, n / 2);
+    for (k, d) in diff.iter().enumerate().take(hi + 1) {
+        cut += d;
+        if k >= lo && cut < best.0 {
+            best = (cut, k);
+        }
+    }
+    best.1
+}
+
 /// Threads a search spreads its vertices over: the machine's cores, at most 8.
 fn threads() -> usize {
     std::thread::available_parallelism()
@@ -252,63 +305,38 @@ impl Lattice<'_> {
         match self.rows {
             Rows::Blend { count, .. } => {
                 let count = *count;
-                let threads = threads();
-                let mem = |v: usize| &members[start[v]..start[v + 1]];
-                // A chunk's preparation reads only its own vertices' integers, which no
-                // other vertex's steering writes: each chunk is prepared from a copy of them
-                // while the chunk before it is steered (the same moves; ICT-FaceKit: the
-                // steering, one vertex after the other, had left a core idle).
-                let gather = |chunk: &[u32], q: &[i64]| gather(chunk, q, n, cols);
-                let prepare_part = |part: &[u32], local: &[i64]| -> Vec<Prepared> {
-                    let blended = self.blend_part(part, &mem, count, local);
-                    let mut first = 0;
-                    part.iter()
-                        .map(|&v| {
-                            let mem = mem(v as usize);
-                            let p = self.blend_prepare(v as usize, mem, count, &blended, first);
-                            first += mem.len();
-                            p
-                        })
-                        .collect()
+                // The traversal's two halves are steered side by side, the second on a
+                // copy of the rounded integers: a vertex reads only earlier neighbours, so
+                // the first half's moves are the sequential ones, and the second's differ
+                // only where a vertex's earlier neighbour lies in the first half (it reads
+                // that neighbour's rounded integer, not its settled one). Always two, on one
+                // core too, so the bytes do not depend on the machine (ICT-FaceKit at 0.1 %:
+                // the steering, one vertex after the other, was 0.63 s of the 0.78 s search).
+                let half = quiet_split(&order, &earlier);
+                let (first, second) = order.split_at(half);
+                let mut copy = q.to_vec();
+                let part_threads = threads().div_ceil(2);
+                let steer_part = |part: &[u32], q: &mut [i64]| {
+                    self.blend_settle_part(part, count, part_threads, &start, &members, &earlier, q)
                 };
-                let prepare = |chunk: &[u32], local: &[i64]| -> Vec<Prepared> {
-                    if threads == 1 {
-                        return prepare_part(chunk, local);
-                    }
-                    let per = chunk.len().div_ceil(threads);
+                let (a, b) = if threads() > 1 {
                     std::thread::scope(|sc| {
-                        let handles: Vec<_> = chunk
-                            .chunks(per)
-                            .zip(local.chunks(per * cols * 3))
-                            .map(|(part, l)| sc.spawn(move || prepare_part(part, l)))
-                            .collect();
-                        handles
-                            .into_iter()
-                            .flat_map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
-                            .collect()
+                        let h = sc.spawn(|| steer_part(second, &mut copy));
+                        let a = steer_part(first, q);
+                        (a, h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
                     })
+                } else {
+                    let b = steer_part(second, &mut copy);
+                    (steer_part(first, q), b)
                 };
-                let chunks: Vec<&[u32]> = order.chunks(CHUNK).collect();
-                let mut prepared = chunks
-                    .first()
-                    .map_or_else(Vec::new, |c| prepare(c, &gather(c, q)));
-                for (i, chunk) in chunks.iter().enumerate() {
-                    let this = std::mem::take(&mut prepared);
-                    let next = chunks.get(i + 1).map(|c| (*c, gather(c, q)));
-                    let steer = |q: &mut [i64], stats: &mut Settled| {
-                        for (&v, p) in chunk.iter().zip(this) {
-                            self.blend_steer(v as usize, p, count, &earlier, q, stats);
-                        }
-                    };
-                    match next {
-                        Some((c, local)) => std::thread::scope(|sc| {
-                            let h = sc.spawn(move || prepare(c, &local));
-                            steer(q, &mut stats);
-                            prepared = h.join().unwrap_or_else(|p| std::panic::resume_unwind(p));
-                        }),
-                        None => steer(q, &mut stats),
+                for &v in second {
+                    for c in 0..cols {
+                        let at = (c * n + v as usize) * 3;
+                        q[at..at + 3].copy_from_slice(&copy[at..at + 3]);
                     }
                 }
+                stats = a;
+                stats.merge(b);
             }
             Rows::Frames { original } => {
                 let mut e = Vec::new();
@@ -653,6 +681,82 @@ impl Lattice<'_> {
         }
     }
 
+    /// [`Lattice::settle`] in expressions mode over the vertices `part` (in traversal
+    /// order), writing only their integers in `q`: each chunk of [`CHUNK`] vertices is
+    /// prepared (on `threads` threads) from a copy of its integers while the chunk before it
+    /// is steered, which reads its own and earlier vertices' integers.
+    #[allow(clippy::too_many_arguments)]
+    fn blend_settle_part(
+        &self,
+        part: &[u32],
+        count: usize,
+        threads: usize,
+        start: &[usize],
+        members: &[usize],
+        earlier: &Earlier,
+        q: &mut [i64],
+    ) -> Settled {
+        let n = self.rest.len();
+        let cols = self.prediction.ncols() / 3;
+        let mut stats = Settled::default();
+        let mem = |v: usize| &members[start[v]..start[v + 1]];
+        // A chunk's preparation reads only its own vertices' integers, which no other
+        // vertex's steering writes: each chunk is prepared from a copy of them while the
+        // chunk before it is steered (the same moves).
+        let gather = |chunk: &[u32], q: &[i64]| gather(chunk, q, n, cols);
+        let prepare_part = |part: &[u32], local: &[i64]| -> Vec<Prepared> {
+            let blended = self.blend_part(part, &mem, count, local);
+            let mut first = 0;
+            part.iter()
+                .map(|&v| {
+                    let mem = mem(v as usize);
+                    let p = self.blend_prepare(v as usize, mem, count, &blended, first);
+                    first += mem.len();
+                    p
+                })
+                .collect()
+        };
+        let prepare = |chunk: &[u32], local: &[i64]| -> Vec<Prepared> {
+            if threads <= 1 {
+                return prepare_part(chunk, local);
+            }
+            let per = chunk.len().div_ceil(threads);
+            std::thread::scope(|sc| {
+                let handles: Vec<_> = chunk
+                    .chunks(per)
+                    .zip(local.chunks(per * cols * 3))
+                    .map(|(part, l)| sc.spawn(move || prepare_part(part, l)))
+                    .collect();
+                handles
+                    .into_iter()
+                    .flat_map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
+                    .collect()
+            })
+        };
+        let chunks: Vec<&[u32]> = part.chunks(CHUNK).collect();
+        let mut prepared = chunks
+            .first()
+            .map_or_else(Vec::new, |c| prepare(c, &gather(c, q)));
+        for (i, chunk) in chunks.iter().enumerate() {
+            let this = std::mem::take(&mut prepared);
+            let next = chunks.get(i + 1).map(|c| (*c, gather(c, q)));
+            let steer = |q: &mut [i64], stats: &mut Settled| {
+                for (&v, p) in chunk.iter().zip(this) {
+                    self.blend_steer(v as usize, p, count, earlier, q, stats);
+                }
+            };
+            match next {
+                Some((c, local)) => std::thread::scope(|sc| {
+                    let h = sc.spawn(move || prepare(c, &local));
+                    steer(q, &mut stats);
+                    prepared = h.join().unwrap_or_else(|p| std::panic::resume_unwind(p));
+                }),
+                None => steer(q, &mut stats),
+            }
+        }
+        stats
+    }
+
     /// Moves every integer of vertex v in `cols` that is off its prediction onto it, or as
     /// close as `try_move(column, axis, delta)` accepts (it applies the move when it does),
     /// the nearest first (the cheapest to move).
@@ -757,6 +861,61 @@ mod tests {
                 .wrapping_add(1442695040888963407);
             (self.0 >> 11) as f64 / (1u64 << 52) as f64 - 1.0
         }
+    }
+
+    /// A strip of `len` vertices (triangles i, i+1, i+2) from vertex `first`.
+    fn strip(first: u32, len: u32) -> Vec<[u32; 3]> {
+        (0..len - 2)
+            .map(|i| [first + i, first + i + 1, first + i + 2])
+            .collect()
+    }
+
+    /// Later vertices whose earliest earlier neighbour lies before split k, counted one by
+    /// one (the reference for `quiet_split`'s difference array).
+    fn straddling(order: &[u32], earlier: &Earlier, k: usize) -> usize {
+        let pos = |w: u32| order.iter().position(|&x| x == w).unwrap();
+        order[k..]
+            .iter()
+            .filter(|&&v| earlier.of(v as usize).iter().any(|&w| pos(w) < k))
+            .count()
+    }
+
+    #[test]
+    fn the_settles_split_is_where_fewest_vertices_straddle_it() {
+        // Two strips: the split falls between them, where nothing straddles.
+        let mut tris = strip(0, 11);
+        tris.extend(strip(11, 9));
+        let (order, _) = traversal_order(20, &tris);
+        let earlier = Earlier::new(20, &tris, &order);
+        let k = quiet_split(&order, &earlier);
+        assert_eq!(
+            order[k], 11,
+            "the second strip's first vertex begins the second half"
+        );
+        assert_eq!(straddling(&order, &earlier, k), 0);
+        // One grid-like surface: every split is straddled; the one taken is the fewest
+        // within 40–60 % (the first on a tie), by direct count.
+        let (w, h) = (9u32, 7u32);
+        let mut grid = Vec::new();
+        for y in 0..h - 1 {
+            for x in 0..w - 1 {
+                let v = y * w + x;
+                grid.push([v, v + 1, v + w]);
+                grid.push([v + 1, v + w + 1, v + w]);
+            }
+        }
+        let n = (w * h) as usize;
+        let (order, _) = traversal_order(n, &grid);
+        let earlier = Earlier::new(n, &grid, &order);
+        let k = quiet_split(&order, &earlier);
+        let range = 2 * n / 5..=3 * n / 5;
+        let fewest = range
+            .clone()
+            .min_by_key(|&j| (straddling(&order, &earlier, j), j))
+            .unwrap();
+        assert!(range.contains(&k));
+        assert_eq!(k, fewest);
+        assert!(straddling(&order, &earlier, k) > 0);
     }
 
     #[test]
