@@ -23,7 +23,7 @@ use crate::mesh::{Surface, WeldOptions};
 use crate::prepare::prepare;
 use crate::quant::{dequantize, quantize};
 use crate::solve::select::{
-    DEFAULT_FIXED_TOLERANCE, SelectOptions, choose_control_points, fixed_paper, fixed_static,
+    DEFAULT_FIXED_TOLERANCE, Fit, SelectOptions, choose_fitted, fixed_paper, fixed_static,
 };
 use crate::solve::{BasisSolver, Constraints};
 use faer::Mat;
@@ -882,6 +882,14 @@ fn encode_at(
     let mut up = true;
     let mut improved_up = false;
     let mut next = Some(first);
+    // Expressions mode under a budget with an implicit, unweighted basis reads the basis
+    // only through `B̂ P̂`: the selection's grown span gives the fit, the set's solver the
+    // products, and the basis is never formed (ICT-FaceKit at 0.1 %: its 1,024 solves and
+    // Gram matrix, 1.2 s, against the span's last extension).
+    let fit_in_span = mode == Mode::Expressions
+        && opts.basis == BasisKind::Implicit
+        && !opts.area_weighted
+        && opts.max_error.is_some();
     // A count's control points (chosen, or given), their basis, and the fit against it.
     let prepare = |count: usize, report: &mut dyn FnMut(usize, usize)| -> Result<Prepared> {
         let (c, basis) = match &given {
@@ -894,7 +902,7 @@ fn encode_at(
                 (c, basis)
             }
             None => {
-                let sel = choose_control_points(
+                let sel = choose_fitted(
                     &qsurface,
                     &solver,
                     &d,
@@ -904,11 +912,12 @@ fn encode_at(
                         area_weighted: opts.area_weighted,
                         ..Default::default()
                     },
+                    fit_in_span,
                     report,
                 )?;
                 // Ascending, so CTRL can code each vertex's role (§4.4 kind 1; as lists, the
                 // deltas would be small and positive). The column order is in no equation,
-                // and the selection's basis follows it instead of being solved again.
+                // and the selection's basis (or fit) follows it instead of being solved again.
                 let h = &sel.constraints.handles;
                 let mut order: Vec<usize> = (0..h.len()).collect();
                 order.sort_unstable_by_key(|&k| h[k]);
@@ -916,11 +925,20 @@ fn encode_at(
                     handles: order.iter().map(|&k| h[k]).collect(),
                     fixed: sel.constraints.fixed,
                 };
-                (c, sel.basis.into_columns(&order))
+                match sel.fit {
+                    // Expressions mode under a budget reads the basis only through its
+                    // products with P̂, which the set's solver gives a column a solve.
+                    Fit::Parameters(p) => {
+                        let p = Mat::from_fn(p.nrows(), p.ncols(), |k, j| p[(order[k], j)]);
+                        let cs = solver.constrained(&qsurface, &c)?;
+                        return Ok((c, Source::Solver(Box::new(cs)), Fitted { stored: None, p }));
+                    }
+                    Fit::Basis(b) => (c, b.into_columns(&order)),
+                }
             }
         };
         let fitted = ctx.fit(&basis)?;
-        Ok((c, basis, fitted))
+        Ok((c, Source::Basis(basis), fitted))
     };
     // The best file as a decoder opens it, and its error measured on every frame.
     let verify = |bytes: &[u8]| -> Result<(Decoder, ErrorReport)> {
@@ -1140,7 +1158,7 @@ fn encode_at(
             let basis = Basis::from_row_major(n, b.cols(), rows);
             let fitted = ctx.fit(&basis)?;
             if let Some((file, _, step)) =
-                ctx.encode_with(&c, &basis, &fitted, None, pk, &mut |s| {
+                ctx.encode_with(&c, &Source::Basis(basis), &fitted, None, pk, &mut |s| {
                     progress(&format!("m = {m}, the decoder's basis: {s}"))
                 })?
             {
@@ -1198,7 +1216,40 @@ struct Fitted {
 }
 
 /// A count ready for its attempts: constraints, basis, fit.
-type Prepared = (Constraints, Basis, Fitted);
+/// What a count's predictions `B̂ P̂` are computed from: its basis, or, where the selection
+/// fitted the parameters without forming one, the solver of its constraint set (one solve a
+/// column, as the decoder reconstructs targets).
+enum Source {
+    /// The count's basis.
+    Basis(Basis),
+    /// The constraint set's solver (boxed: the factor's arrays are large).
+    Solver(Box<crate::solve::ConstrainedSolver>),
+}
+
+impl Source {
+    /// `B · P` for `cols` parameter columns (m × cols, column-major): welded × cols.
+    fn times(&self, p: &[f64], cols: usize) -> Result<Mat<f64>> {
+        match self {
+            Source::Basis(b) => Ok(b.times(p, cols)),
+            Source::Solver(s) => {
+                let rows = s.apply(p, cols)?;
+                let n = rows.len() / cols.max(1);
+                Ok(Mat::from_fn(n, cols, |i, j| rows[i * cols + j]))
+            }
+        }
+    }
+
+    /// The basis itself, solved for if the source is a solver (the paths that need it
+    /// whole — no budget, frames mode, a stored basis — are given one).
+    fn basis(&self) -> Result<std::borrow::Cow<'_, Basis>> {
+        match self {
+            Source::Basis(b) => Ok(std::borrow::Cow::Borrowed(b)),
+            Source::Solver(s) => s.basis().map(std::borrow::Cow::Owned),
+        }
+    }
+}
+
+type Prepared = (Constraints, Source, Fitted);
 
 /// The stored sizes of the file's `CTRL`, `PARM`, `RESI` and `TRAK` sections (an encoder's own
 /// file, so its table reads; 0 for a section it lacks or a table that does not read).
@@ -1647,7 +1698,7 @@ impl Ctx<'_> {
     fn encode_with(
         &self,
         c: &Constraints,
-        basis: &Basis,
+        source: &Source,
         fitted: &Fitted,
         beat: Option<usize>,
         pk: f64,
@@ -1656,7 +1707,15 @@ impl Ctx<'_> {
         let n = self.n;
         let m = c.handles.len();
         let stored_q = fitted.stored.as_ref().map(|s| &s.0);
-        let bhat = fitted.stored.as_ref().map_or(basis, |s| &s.1);
+        // B̂: a stored basis as the file holds it, else the count's own.
+        let bhat_times = |p: &[f64], cols: usize| match &fitted.stored {
+            Some(s) => Ok(s.1.times(p, cols)),
+            None => source.times(p, cols),
+        };
+        let bhat = || match &fitted.stored {
+            Some(s) => Ok(std::borrow::Cow::Borrowed(&s.1)),
+            None => source.basis(),
+        };
         let p = &fitted.p;
         let cols = self.d.ncols() / 3;
         let budget = self.opts.max_error;
@@ -1728,12 +1787,14 @@ impl Ctx<'_> {
             }
             // B̂ P̂ for every column in one blocked product (column 3·col + a): the residual's
             // prediction, and in expressions mode the measured decoder's targets.
-            let pred = (rstep > 0.0).then(|| {
-                bhat.times(
+            let pred = if rstep > 0.0 {
+                Some(bhat_times(
                     &crate::quant::parameter_columns(&pq, pstep, m, cols),
                     3 * cols,
-                )
-            });
+                )?)
+            } else {
+                None
+            };
             // The first step (the whole budget to one target's rounding) overshoots wherever
             // several targets are active, and in every measured file it was rejected: judge
             // it on every 8th frame (a lower bound of the max, so the next step is no finer
@@ -1883,7 +1944,7 @@ impl Ctx<'_> {
             let params = Quantised { step: pstep, q: pq };
             let file = self.file(c, stored_q, params, residual, cols)?;
             let Some(e) = budget else {
-                let dec = decoder_with_basis(&file, bhat, &output_order)?;
+                let dec = decoder_with_basis(&file, bhat()?.as_ref(), &output_order)?;
                 return Ok(Some((file, self.max_error(&dec, 1)?, 0.0)));
             };
             // The step only shrinks from here and the file only grows with it (in every
@@ -1908,7 +1969,7 @@ impl Ctx<'_> {
                         (Some(pred), Mode::Expressions) => {
                             Decoder::with_known_prediction(&file, |i, c| pred[(old_of_new[i], c)])?
                         }
-                        _ => decoder_with_basis(&file, bhat, &output_order)?,
+                        _ => decoder_with_basis(&file, bhat()?.as_ref(), &output_order)?,
                     };
                     let mut err = f64::INFINITY;
                     for s in [stride, 1] {

@@ -277,8 +277,69 @@ pub fn choose_control_points(
     d: &Mat<f64>,
     fixed: Vec<u32>,
     opts: SelectOptions,
-    mut progress: impl FnMut(usize, usize),
+    progress: impl FnMut(usize, usize),
 ) -> Result<Selection> {
+    let chosen = select(surface, solver, d, fixed, opts, false, progress)?;
+    let basis = match chosen.fit {
+        Fit::Basis(b) => b,
+        Fit::Parameters(_) => solver.basis(surface, &chosen.constraints)?,
+    };
+    Ok(Selection {
+        constraints: chosen.constraints,
+        basis,
+        rounds: chosen.rounds,
+    })
+}
+
+/// What [`choose_fitted`] ends with besides the constraints.
+pub(crate) enum Fit {
+    /// The set's basis (the encoder fits against it).
+    Basis(Basis),
+    /// The least-squares parameters of the data against the set's basis (m × columns, row
+    /// k handle k's), read off the grown span's fit without forming the basis.
+    Parameters(Mat<f64>),
+}
+
+/// The outcome of [`choose_fitted`].
+pub(crate) struct Chosen {
+    /// The chosen handles and the fixed set.
+    pub constraints: Constraints,
+    /// The basis, or the fit itself.
+    pub fit: Fit,
+    /// Number of greedy rounds run.
+    pub rounds: usize,
+}
+
+/// [`choose_control_points`] for a caller that needs the least-squares parameters rather
+/// than the basis (`parameters`): where the last round's points extend the grown span, the fit is read
+/// off it — the set's basis is 1 at its own handle and 0 at the others, so the data's
+/// projection onto the span, `D − R`, holds `P` in the handles' rows (ICT-FaceKit,
+/// m = 1024: one solve a last point instead of the set's 1,024 and its Gram matrix).
+/// Otherwise the basis, as [`choose_control_points`] gives it.
+///
+/// # Errors
+/// As [`choose_control_points`].
+pub(crate) fn choose_fitted(
+    surface: &Surface,
+    solver: &BasisSolver,
+    d: &Mat<f64>,
+    fixed: Vec<u32>,
+    opts: SelectOptions,
+    parameters: bool,
+    progress: impl FnMut(usize, usize),
+) -> Result<Chosen> {
+    select(surface, solver, d, fixed, opts, parameters, progress)
+}
+
+fn select(
+    surface: &Surface,
+    solver: &BasisSolver,
+    d: &Mat<f64>,
+    fixed: Vec<u32>,
+    opts: SelectOptions,
+    parameters: bool,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<Chosen> {
     let n = surface.vertex_count();
     let motion = max_displacement(d);
     let seeds = component_seeds(surface, &motion, &fixed);
@@ -321,9 +382,9 @@ pub fn choose_control_points(
             Some(b) => b,
             None => solver.basis(surface, &c)?,
         };
-        Ok(Selection {
+        Ok(Chosen {
             constraints: c,
-            basis,
+            fit: Fit::Basis(basis),
             rounds,
         })
     };
@@ -332,10 +393,20 @@ pub fn choose_control_points(
         let have = c.handles.len();
         let done = have >= count;
         if done && opts.target_rms_rel.is_none() {
+            if let (true, Some((cs, span))) = (parameters && !added.is_empty(), &mut grown) {
+                if span.extend(cs.green(&added)?) {
+                    let p = span.fit_at(d, &c.handles);
+                    return Ok(Chosen {
+                        constraints: c,
+                        fit: Fit::Parameters(p),
+                        rounds,
+                    });
+                }
+            }
             // The span is not needed for the set's basis: its memory is freed first.
             drop(grown);
-            return Ok(Selection {
-                basis: solver.basis(surface, &c)?,
+            return Ok(Chosen {
+                fit: Fit::Basis(solver.basis(surface, &c)?),
                 constraints: c,
                 rounds,
             });
@@ -454,6 +525,16 @@ impl Span {
             l,
             r,
         }
+    }
+
+    /// The fit's parameters against the basis of the handle set the span spans, `handles`
+    /// in its column order: that basis is the identity in the handles' rows, so its
+    /// least-squares combination of the data, `D − R`, is `P` there (m × the data's columns).
+    fn fit_at(&self, d: &Mat<f64>, handles: &[u32]) -> Mat<f64> {
+        Mat::from_fn(handles.len(), d.ncols(), |k, j| {
+            let h = handles[k] as usize;
+            d[(h, j)] - self.r[(h, j)]
+        })
     }
 
     /// The basis the span began with, if it never grew (then it is the set's basis).
@@ -587,7 +668,7 @@ pub fn unconstrained_components(surface: &Surface, handles: &[u32]) -> Vec<u32> 
 
 #[cfg(test)]
 mod tests {
-    use super::{Span, batch_size};
+    use super::{Fit, SelectOptions, Span, batch_size, choose_fitted};
     use crate::fit::Fitter;
     use crate::mesh::operator::{Energy, MassKind};
     use crate::solve::{BasisSolver, Constraints};
@@ -640,6 +721,59 @@ mod tests {
         let again = cs.green(&[45]).unwrap();
         assert!(!span.extend(again));
         assert!(span.into_basis().is_none());
+    }
+
+    /// The parameters read off the grown span are the least-squares fit against the chosen
+    /// set's own basis (the solver's basis and the Gram fitter as the oracle), and the basis
+    /// is identity in the handles' rows, which the reading relies on.
+    #[test]
+    fn the_fit_read_off_the_grown_span_is_the_fit_against_the_sets_basis() {
+        let s = crate::solve::tests::grid(20);
+        let n = s.vertex_count();
+        let energy = Energy {
+            ks: 0.0,
+            kb: 1.0,
+            mass: MassKind::Voronoi,
+        };
+        let solver = BasisSolver::new(&s, energy).unwrap();
+        let d = Mat::<f64>::from_fn(n, 6, |i, j| {
+            let (x, y) = ((i % 20) as f64, (i / 20) as f64);
+            ((0.3 + 0.1 * j as f64) * x).sin() * (0.2 * y).cos() + 0.01 * (i * j % 7) as f64
+        });
+        let opts = SelectOptions {
+            count: 40,
+            ..Default::default()
+        };
+        let chosen =
+            choose_fitted(&s, &solver, &d, (0..20).collect(), opts, true, |_, _| {}).unwrap();
+        assert!(chosen.rounds >= 2, "the span grew");
+        let Fit::Parameters(p) = chosen.fit else {
+            panic!("the selection formed the basis instead of reading the fit off its span");
+        };
+        let c = &chosen.constraints;
+        let b = solver.basis(&s, c).unwrap();
+        for (k, &h) in c.handles.iter().enumerate() {
+            for j in 0..b.cols() {
+                assert_eq!(b.get(h as usize, j), f64::from(k == j), "row of handle {k}");
+            }
+        }
+        let want = Fitter::new(&b, None).unwrap().fit(&d);
+        let scale = want.norm_max();
+        assert!(scale > 1e-3);
+        assert_eq!((p.nrows(), p.ncols()), (want.nrows(), want.ncols()));
+        for k in 0..p.nrows() {
+            for j in 0..p.ncols() {
+                let (a, w) = (p[(k, j)], want[(k, j)]);
+                assert!((a - w).abs() <= 1e-8 * scale, "{k},{j}: {a} against {w}");
+            }
+        }
+        // Asked for the basis, the same selection forms it.
+        let opts = SelectOptions {
+            count: 40,
+            ..Default::default()
+        };
+        let again = choose_fitted(&s, &solver, &d, (0..20).collect(), opts, false, |_, _| {});
+        assert!(matches!(again.unwrap().fit, Fit::Basis(_)));
     }
 
     /// The rounds a selection runs from `start` points to `count`.
