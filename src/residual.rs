@@ -375,9 +375,16 @@ impl Lattice<'_> {
         let (start, members) = self.members();
         let mem = |v: usize| &members[start[v]..start[v + 1]];
         let vertices: Vec<u32> = (0..n as u32).collect();
-        let part_worst = |part: &[u32]| -> Vec<f64> {
+        let chunks: Vec<&[u32]> = vertices.chunks(CHUNK).collect();
+        // Chunks are taken one at a time by whichever thread is free: the vertices the
+        // rounding left over the bound, which the lowering works on, gather in some regions
+        // (ICT-FaceKit: halves by index kept the second core idle a third of the time).
+        let next = std::sync::atomic::AtomicUsize::new(0);
+        let part_worst = || -> Vec<f64> {
             let mut worst = vec![0.0f64; measured];
-            for chunk in part.chunks(CHUNK) {
+            while let Some(&chunk) =
+                chunks.get(next.fetch_add(1, std::sync::atomic::Ordering::Relaxed))
+            {
                 let local = gather(chunk, q, n, cols);
                 let blended = self.blend_part(chunk, &mem, count, &local);
                 let mut first = 0;
@@ -395,13 +402,9 @@ impl Lattice<'_> {
             }
             worst
         };
-        let threads = threads();
-        let per = n.div_ceil(threads).max(1);
         let worst = std::thread::scope(|sc| {
-            let handles: Vec<_> = vertices
-                .chunks(per)
-                .map(|part| sc.spawn(move || part_worst(part)))
-                .collect();
+            let part_worst = &part_worst;
+            let handles: Vec<_> = (0..threads()).map(|_| sc.spawn(part_worst)).collect();
             handles
                 .into_iter()
                 .fold(vec![0.0f64; measured], |mut all, h| {
