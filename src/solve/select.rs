@@ -393,9 +393,8 @@ fn select(
         let have = c.handles.len();
         let done = have >= count;
         if done && opts.target_rms_rel.is_none() {
-            if let (true, Some((cs, span))) = (parameters && !added.is_empty(), &mut grown) {
-                if span.extend(cs.green(&added)?) {
-                    let p = span.fit_at(d, &c.handles);
+            if let (true, Some((cs, span))) = (parameters && !added.is_empty(), &grown) {
+                if let Some(p) = span.fit_grown(&cs.green(&added)?, d, &c.handles) {
                     return Ok(Chosen {
                         constraints: c,
                         fit: Fit::Parameters(p),
@@ -527,14 +526,82 @@ impl Span {
         }
     }
 
-    /// The fit's parameters against the basis of the handle set the span spans, `handles`
-    /// in its column order: that basis is the identity in the handles' rows, so its
-    /// least-squares combination of the data, `D − R`, is `P` there (m × the data's columns).
-    fn fit_at(&self, d: &Mat<f64>, handles: &[u32]) -> Mat<f64> {
-        Mat::from_fn(handles.len(), d.ncols(), |k, j| {
-            let h = handles[k] as usize;
+    /// The fit's parameters against the basis of the handle set that the span grown by the
+    /// columns `c` spans, `handles` in its column order (m × the data's columns): that basis
+    /// is the identity in the handles' rows, so the data's projection onto the grown span,
+    /// `D − R + C⊥ t`, is `P` there. Only the handles' rows of the projection are formed:
+    /// `C⊥ = C − A Y` is needed in those rows alone, its Gram matrix is `Cᵀ C − Zᵀ Z`, and
+    /// `C⊥ᵀ R = Cᵀ R` since `R` is orthogonal to `A` (ICT-FaceKit, the last 224 of 1,024
+    /// points: the two products over every row that [`Span::extend`] needs are left out).
+    /// `None` where the grown Gram matrix is not safely positive definite, as for
+    /// [`Span::extend`].
+    fn fit_grown(&self, c: &Basis, d: &Mat<f64>, handles: &[u32]) -> Option<Mat<f64>> {
+        use faer::linalg::triangular_solve::{
+            solve_lower_triangular_in_place, solve_upper_triangular_in_place,
+        };
+        use faer::{Accum, MatRef, Par};
+        let l0 = self.l.as_ref()?;
+        let (n, m, k) = (self.n, l0.nrows(), c.cols());
+        let par = faer::get_global_parallelism();
+        let cr = MatRef::from_row_major_slice(c.data(), n, k);
+        let mut z = Mat::<f64>::zeros(m, k);
+        for (am, off, runs) in self.columns() {
+            for &(s, e) in runs {
+                faer::linalg::matmul::matmul(
+                    z.as_mut().subrows_mut(off, am.ncols()),
+                    Accum::Add,
+                    am.subrows(s, e - s).transpose(),
+                    cr.subrows(s, e - s),
+                    1.0,
+                    par,
+                );
+            }
+        }
+        solve_lower_triangular_in_place(l0.as_ref(), z.as_mut(), Par::Seq);
+        let mut y = z.clone();
+        solve_upper_triangular_in_place(l0.transpose(), y.as_mut(), Par::Seq);
+        let cols = self.r.ncols();
+        let mut g = Mat::<f64>::zeros(k, k);
+        let mut t = Mat::<f64>::zeros(k, cols);
+        for (s, e) in c.nonzero_runs() {
+            let cs = cr.subrows(s, e - s);
+            faer::linalg::matmul::matmul(g.as_mut(), Accum::Add, cs.transpose(), cs, 1.0, par);
+            faer::linalg::matmul::matmul(
+                t.as_mut(),
+                Accum::Add,
+                cs.transpose(),
+                self.r.as_ref().subrows(s, e - s),
+                1.0,
+                par,
+            );
+        }
+        faer::linalg::matmul::matmul(g.as_mut(), Accum::Add, z.transpose(), &z, -1.0, par);
+        let l22 = g.llt(faer::Side::Lower).ok()?.L().to_owned();
+        let diag = |l: &Mat<f64>| (0..l.nrows()).map(|i| l[(i, i)].abs()).collect::<Vec<_>>();
+        let max = diag(l0).into_iter().chain(diag(&l22)).fold(0.0, f64::max);
+        let min = diag(&l22).into_iter().fold(f64::INFINITY, f64::min);
+        if !(max.is_finite() && min > crate::fit::GRAM_DIAGONAL_RATIO * max) {
+            return None;
+        }
+        solve_lower_triangular_in_place(l22.as_ref(), t.as_mut(), Par::Seq);
+        solve_upper_triangular_in_place(l22.transpose(), t.as_mut(), Par::Seq);
+        // C⊥ in the handles' rows: C's row less A's row times Y, block by block.
+        let mut cp = Mat::<f64>::from_fn(handles.len(), k, |i, j| cr[(handles[i] as usize, j)]);
+        let mut a_rows = Mat::<f64>::zeros(handles.len(), m);
+        for (am, off, _) in self.columns() {
+            for (i, &h) in handles.iter().enumerate() {
+                for j in 0..am.ncols() {
+                    a_rows[(i, off + j)] = am[(h as usize, j)];
+                }
+            }
+        }
+        faer::linalg::matmul::matmul(cp.as_mut(), Accum::Add, &a_rows, &y, -1.0, par);
+        let mut p = Mat::<f64>::from_fn(handles.len(), d.ncols(), |i, j| {
+            let h = handles[i] as usize;
             d[(h, j)] - self.r[(h, j)]
-        })
+        });
+        faer::linalg::matmul::matmul(p.as_mut(), Accum::Add, &cp, &t, 1.0, par);
+        Some(p)
     }
 
     /// The basis the span began with, if it never grew (then it is the set's basis).
