@@ -575,12 +575,17 @@ impl Span {
                 par,
             );
         }
+        let norms: Vec<f64> = (0..k).map(|j| g[(j, j)].sqrt()).collect();
         faer::linalg::matmul::matmul(g.as_mut(), Accum::Add, z.transpose(), &z, -1.0, par);
         let l22 = g.llt(faer::Side::Lower).ok()?.L().to_owned();
-        let diag = |l: &Mat<f64>| (0..l.nrows()).map(|i| l[(i, i)].abs()).collect::<Vec<_>>();
-        let max = diag(l0).into_iter().chain(diag(&l22)).fold(0.0, f64::max);
-        let min = diag(&l22).into_iter().fold(f64::INFINITY, f64::min);
-        if !(max.is_finite() && min > crate::fit::GRAM_DIAGONAL_RATIO * max) {
+        // Each new column's part outside the span and the columns before it (the factor's
+        // diagonal) against the column's own length: a scale-free test, as the Green's
+        // functions of a coarse grid are far shorter than the basis' columns (ICT-FaceKit at
+        // 1 %: 3.5e-4 against 430, which a test against the largest diagonal refuses).
+        let outside = (0..k)
+            .map(|j| l22[(j, j)].abs() / norms[j])
+            .fold(f64::INFINITY, f64::min);
+        if !(outside.is_finite() && outside > crate::fit::GRAM_DIAGONAL_RATIO) {
             return None;
         }
         solve_lower_triangular_in_place(l22.as_ref(), t.as_mut(), Par::Seq);
@@ -841,6 +846,64 @@ mod tests {
         };
         let again = choose_fitted(&s, &solver, &d, (0..20).collect(), opts, false, |_, _| {});
         assert!(matches!(again.unwrap().fit, Fit::Basis(_)));
+    }
+
+    /// The last round's fit does not depend on the scale of the new columns: the Green's
+    /// functions shrunk a billionfold (as a coarse grid's are short against the basis'
+    /// columns) give the same parameters, those of the Gram fit on the grown set's basis.
+    #[test]
+    fn the_grown_fit_is_the_same_for_new_columns_of_any_length() {
+        let s = crate::solve::tests::grid(20);
+        let n = s.vertex_count();
+        let energy = Energy {
+            ks: 0.0,
+            kb: 1.0,
+            mass: MassKind::Voronoi,
+        };
+        let solver = BasisSolver::new(&s, energy).unwrap();
+        let d = Mat::<f64>::from_fn(n, 6, |i, j| {
+            let (x, y) = ((i % 20) as f64, (i / 20) as f64);
+            ((0.3 + 0.1 * j as f64) * x).sin() * (0.2 * y).cos() + 0.01 * (i * j % 7) as f64
+        });
+        let mut c = Constraints {
+            handles: vec![21, 150, 278, 390],
+            fixed: (0..20).collect(),
+        };
+        let cs = solver.constrained(&s, &c).unwrap();
+        let b0 = cs.basis().unwrap();
+        let fitter = Fitter::new(&b0, None).unwrap();
+        let p0 = fitter.fit(&d);
+        let l = fitter.gram_factor().cloned();
+        let bm = Mat::<f64>::from_fn(n, b0.cols(), |i, k| b0.get(i, k));
+        let r = &d - &bm * &p0;
+        drop(fitter);
+        let span = Span::new(n, b0, l, r);
+        let new = [45u32, 199, 333];
+        let g = cs.green(&new).unwrap();
+        let short = crate::basis::Basis::from_row_major(
+            n,
+            g.cols(),
+            g.data().iter().map(|x| x * 1e-9).collect(),
+        );
+        c.handles.extend(new);
+        let b = solver.basis(&s, &c).unwrap();
+        let want = Fitter::new(&b, None).unwrap().fit(&d);
+        let scale = want.norm_max();
+        for cols in [&g, &short] {
+            let p = span.fit_grown(cols, &d, &c.handles).unwrap();
+            for k in 0..p.nrows() {
+                for j in 0..p.ncols() {
+                    let (a, w) = (p[(k, j)], want[(k, j)]);
+                    assert!((a - w).abs() <= 1e-8 * scale, "{k},{j}: {a} against {w}");
+                }
+            }
+        }
+        // A column repeated is no new direction: refused.
+        let twice = cs.green(&[45, 45]).unwrap();
+        assert!(
+            span.fit_grown(&twice, &d, &[21, 150, 278, 390, 45, 45])
+                .is_none()
+        );
     }
 
     /// The rounds a selection runs from `start` points to `count`.
