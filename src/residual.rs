@@ -214,10 +214,13 @@ impl Prepared {
 /// core busy, few enough that their rows stay small (ICT-FaceKit: 26 kB a vertex).
 const CHUNK: usize = 256;
 
-/// Where to split the traversal `order` in two for [`Lattice::settle`]: the position between
-/// 40 % and 60 % of it that the fewest later vertices' earlier neighbours straddle (each such
-/// vertex steers against a rounded neighbour), the first on a tie.
-fn quiet_split(order: &[u32], earlier: &Earlier) -> usize {
+/// Where to split the traversal `order` in two for [`Lattice::settle`]: a position between a
+/// quarter and three quarters of it that no later vertex's earlier neighbours straddle (a
+/// boundary between components), the one nearest the middle, the first on a tie. `None`
+/// where every position is straddled: a vertex of the second half would steer against its
+/// neighbour's rounded integer instead of its settled one (three.js Horse, one component,
+/// split where the fewest straddled: `RESI` 91 → 171 bytes at 1 %).
+fn quiet_split(order: &[u32], earlier: &Earlier) -> Option<usize> {
     let n = order.len();
     let mut pos = vec![0usize; n];
     for (k, &v) in order.iter().enumerate() {
@@ -239,16 +242,17 @@ fn quiet_split(order: &[u32], earlier: &Earlier) -> usize {
             }
         }
     }
-    let (lo, hi) = (2 * n / 5, 3 * n / 5);
+    let (lo, hi) = (n / 4, 3 * n / 4);
     let mut cut = 0i64;
-    let mut best = (i64::MAX, n / 2);
+    let mut best: Option<usize> = None;
     for (k, d) in diff.iter().enumerate().take(hi + 1) {
         cut += d;
-        if k >= lo && cut < best.0 {
-            best = (cut, k);
+        if k >= lo.max(1) && cut == 0 && best.is_none_or(|b| k.abs_diff(n / 2) < b.abs_diff(n / 2))
+        {
+            best = Some(k);
         }
     }
-    best.1
+    best
 }
 
 /// Threads a search spreads its vertices over: the machine's cores, at most 8.
@@ -305,38 +309,35 @@ impl Lattice<'_> {
         match self.rows {
             Rows::Blend { count, .. } => {
                 let count = *count;
-                // The traversal's two halves are steered side by side, the second on a
-                // copy of the rounded integers: a vertex reads only earlier neighbours, so
-                // the first half's moves are the sequential ones, and the second's differ
-                // only where a vertex's earlier neighbour lies in the first half (it reads
-                // that neighbour's rounded integer, not its settled one). Always two, on one
-                // core too, so the bytes do not depend on the machine (ICT-FaceKit at 0.1 %:
+                // Where a boundary between components splits the traversal near its middle,
+                // the two halves are steered side by side, the second on a copy of the
+                // integers: a vertex reads only earlier neighbours, none of which lies across
+                // the boundary, so the moves are the sequential ones (ICT-FaceKit at 0.1 %:
                 // the steering, one vertex after the other, was 0.63 s of the 0.78 s search).
-                let half = quiet_split(&order, &earlier);
-                let (first, second) = order.split_at(half);
-                let mut copy = q.to_vec();
-                let part_threads = threads().div_ceil(2);
-                let steer_part = |part: &[u32], q: &mut [i64]| {
-                    self.blend_settle_part(part, count, part_threads, &start, &members, &earlier, q)
+                let steer_part = |part: &[u32], threads: usize, q: &mut [i64]| {
+                    self.blend_settle_part(part, count, threads, &start, &members, &earlier, q)
                 };
-                let (a, b) = if threads() > 1 {
-                    std::thread::scope(|sc| {
-                        let h = sc.spawn(|| steer_part(second, &mut copy));
-                        let a = steer_part(first, q);
-                        (a, h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
-                    })
-                } else {
-                    let b = steer_part(second, &mut copy);
-                    (steer_part(first, q), b)
-                };
-                for &v in second {
-                    for c in 0..cols {
-                        let at = (c * n + v as usize) * 3;
-                        q[at..at + 3].copy_from_slice(&copy[at..at + 3]);
+                match quiet_split(&order, &earlier) {
+                    Some(half) => {
+                        let (first, second) = order.split_at(half);
+                        let mut copy = q.to_vec();
+                        let part_threads = threads().div_ceil(2);
+                        let (a, b) = std::thread::scope(|sc| {
+                            let h = sc.spawn(|| steer_part(second, part_threads, &mut copy));
+                            let a = steer_part(first, part_threads, q);
+                            (a, h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
+                        });
+                        for &v in second {
+                            for c in 0..cols {
+                                let at = (c * n + v as usize) * 3;
+                                q[at..at + 3].copy_from_slice(&copy[at..at + 3]);
+                            }
+                        }
+                        stats = a;
+                        stats.merge(b);
                     }
+                    None => stats = steer_part(&order, threads(), q),
                 }
-                stats = a;
-                stats.merge(b);
             }
             Rows::Frames { original } => {
                 let mut e = Vec::new();
@@ -884,20 +885,29 @@ mod tests {
     }
 
     #[test]
-    fn the_settles_split_is_where_fewest_vertices_straddle_it() {
+    fn the_settles_split_is_a_boundary_no_vertex_straddles_or_none() {
         // Two strips: the split falls between them, where nothing straddles.
         let mut tris = strip(0, 11);
         tris.extend(strip(11, 9));
         let (order, _) = traversal_order(20, &tris);
         let earlier = Earlier::new(20, &tris, &order);
-        let k = quiet_split(&order, &earlier);
+        let k = quiet_split(&order, &earlier).expect("a boundary between the strips");
         assert_eq!(
             order[k], 11,
             "the second strip's first vertex begins the second half"
         );
         assert_eq!(straddling(&order, &earlier, k), 0);
-        // One grid-like surface: every split is straddled; the one taken is the fewest
-        // within 40–60 % (the first on a tie), by direct count.
+        // Three strips, the boundaries at 9 and 17 of 30: the one nearer the middle.
+        let mut tris = strip(0, 9);
+        tris.extend(strip(9, 8));
+        tris.extend(strip(17, 13));
+        let (order, _) = traversal_order(30, &tris);
+        let earlier = Earlier::new(30, &tris, &order);
+        let k = quiet_split(&order, &earlier).expect("a boundary within the middle half");
+        assert_eq!(k, 17);
+        assert_eq!(straddling(&order, &earlier, k), 0);
+        // One grid-like surface: every position is straddled (checked by direct count), so
+        // the settle does not split it.
         let (w, h) = (9u32, 7u32);
         let mut grid = Vec::new();
         for y in 0..h - 1 {
@@ -910,15 +920,8 @@ mod tests {
         let n = (w * h) as usize;
         let (order, _) = traversal_order(n, &grid);
         let earlier = Earlier::new(n, &grid, &order);
-        let k = quiet_split(&order, &earlier);
-        let range = 2 * n / 5..=3 * n / 5;
-        let fewest = range
-            .clone()
-            .min_by_key(|&j| (straddling(&order, &earlier, j), j))
-            .unwrap();
-        assert!(range.contains(&k));
-        assert_eq!(k, fewest);
-        assert!(straddling(&order, &earlier, k) > 0);
+        assert!((1..n).all(|j| straddling(&order, &earlier, j) > 0));
+        assert_eq!(quiet_split(&order, &earlier), None);
     }
 
     #[test]
