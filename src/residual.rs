@@ -908,16 +908,8 @@ mod tests {
         assert_eq!(straddling(&order, &earlier, k), 0);
         // One grid-like surface: every position is straddled (checked by direct count), so
         // the settle does not split it.
-        let (w, h) = (9u32, 7u32);
-        let mut grid = Vec::new();
-        for y in 0..h - 1 {
-            for x in 0..w - 1 {
-                let v = y * w + x;
-                grid.push([v, v + 1, v + w]);
-                grid.push([v + 1, v + w + 1, v + w]);
-            }
-        }
-        let n = (w * h) as usize;
+        let grid = crate::mesh::grid_triangles(8);
+        let n = 64;
         let (order, _) = traversal_order(n, &grid);
         let earlier = Earlier::new(n, &grid, &order);
         assert!((1..n).all(|j| straddling(&order, &earlier, j) > 0));

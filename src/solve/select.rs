@@ -279,7 +279,7 @@ pub fn choose_control_points(
     opts: SelectOptions,
     progress: impl FnMut(usize, usize),
 ) -> Result<Selection> {
-    let chosen = select(surface, solver, d, fixed, opts, false, progress)?;
+    let chosen = choose_fitted(surface, solver, d, fixed, opts, false, progress)?;
     let basis = match chosen.fit {
         Fit::Basis(b) => b,
         Fit::Parameters(_) => solver.basis(surface, &chosen.constraints)?,
@@ -311,27 +311,15 @@ pub(crate) struct Chosen {
 }
 
 /// [`choose_control_points`] for a caller that needs the least-squares parameters rather
-/// than the basis (`parameters`): where the last round's points extend the grown span, the fit is read
-/// off it — the set's basis is 1 at its own handle and 0 at the others, so the data's
-/// projection onto the span, `D − R`, holds `P` in the handles' rows (ICT-FaceKit,
-/// m = 1024: one solve a last point instead of the set's 1,024 and its Gram matrix).
-/// Otherwise the basis, as [`choose_control_points`] gives it.
+/// than the basis (`parameters`): where the last round's points extend the grown span, the
+/// fit is read off it — the set's basis is 1 at its own handle and 0 at the others, so the
+/// data's projection onto the span holds `P` in the handles' rows (ICT-FaceKit, m = 1024:
+/// one solve a last point instead of the set's 1,024 and its Gram matrix). Otherwise the
+/// basis, as [`choose_control_points`] gives it.
 ///
 /// # Errors
 /// As [`choose_control_points`].
 pub(crate) fn choose_fitted(
-    surface: &Surface,
-    solver: &BasisSolver,
-    d: &Mat<f64>,
-    fixed: Vec<u32>,
-    opts: SelectOptions,
-    parameters: bool,
-    progress: impl FnMut(usize, usize),
-) -> Result<Chosen> {
-    select(surface, solver, d, fixed, opts, parameters, progress)
-}
-
-fn select(
     surface: &Surface,
     solver: &BasisSolver,
     d: &Mat<f64>,
@@ -526,6 +514,58 @@ impl Span {
         }
     }
 
+    /// For new columns `cr` (n × k) against the span's columns A with `L Lᵀ = Aᵀ A`: `Z =
+    /// L⁻¹ Aᵀ C` (the grown factor's new rows, transposed) and `Y = L⁻ᵀ Z` (C's projection
+    /// onto the span is `A Y`).
+    fn coefficients(&self, l0: &Mat<f64>, cr: faer::MatRef<'_, f64>) -> (Mat<f64>, Mat<f64>) {
+        use faer::linalg::triangular_solve::{
+            solve_lower_triangular_in_place, solve_upper_triangular_in_place,
+        };
+        use faer::{Accum, Par};
+        let par = faer::get_global_parallelism();
+        let mut z = Mat::<f64>::zeros(l0.nrows(), cr.ncols());
+        for (am, off, runs) in self.columns() {
+            for &(s, e) in runs {
+                faer::linalg::matmul::matmul(
+                    z.as_mut().subrows_mut(off, am.ncols()),
+                    Accum::Add,
+                    am.subrows(s, e - s).transpose(),
+                    cr.subrows(s, e - s),
+                    1.0,
+                    par,
+                );
+            }
+        }
+        solve_lower_triangular_in_place(l0.as_ref(), z.as_mut(), Par::Seq);
+        let mut y = z.clone();
+        solve_upper_triangular_in_place(l0.transpose(), y.as_mut(), Par::Seq);
+        (z, y)
+    }
+
+    /// Whether the grown factor is safely positive definite: `l22`'s diagonal (each new
+    /// column's part outside the span and the columns before it) against the new columns'
+    /// own lengths `norms` when given (scale-free: a coarse grid's Green's functions are far
+    /// shorter than the basis' columns), else against the whole factor's largest diagonal.
+    fn independent(l0: &Mat<f64>, l22: &Mat<f64>, norms: Option<&[f64]>) -> bool {
+        let diag = |l: &Mat<f64>| (0..l.nrows()).map(|i| l[(i, i)].abs()).collect::<Vec<_>>();
+        let ratio = crate::fit::GRAM_DIAGONAL_RATIO;
+        match norms {
+            Some(norms) => {
+                let outside = diag(l22)
+                    .iter()
+                    .zip(norms)
+                    .map(|(d, n)| d / n)
+                    .fold(f64::INFINITY, f64::min);
+                outside.is_finite() && outside > ratio
+            }
+            None => {
+                let max = diag(l0).into_iter().chain(diag(l22)).fold(0.0, f64::max);
+                let min = diag(l22).into_iter().fold(f64::INFINITY, f64::min);
+                max.is_finite() && min > ratio * max
+            }
+        }
+    }
+
     /// The fit's parameters against the basis of the handle set that the span grown by the
     /// columns `c` spans, `handles` in its column order (m × the data's columns): that basis
     /// is the identity in the handles' rows, so the data's projection onto the grown span,
@@ -544,22 +584,7 @@ impl Span {
         let (n, m, k) = (self.n, l0.nrows(), c.cols());
         let par = faer::get_global_parallelism();
         let cr = MatRef::from_row_major_slice(c.data(), n, k);
-        let mut z = Mat::<f64>::zeros(m, k);
-        for (am, off, runs) in self.columns() {
-            for &(s, e) in runs {
-                faer::linalg::matmul::matmul(
-                    z.as_mut().subrows_mut(off, am.ncols()),
-                    Accum::Add,
-                    am.subrows(s, e - s).transpose(),
-                    cr.subrows(s, e - s),
-                    1.0,
-                    par,
-                );
-            }
-        }
-        solve_lower_triangular_in_place(l0.as_ref(), z.as_mut(), Par::Seq);
-        let mut y = z.clone();
-        solve_upper_triangular_in_place(l0.transpose(), y.as_mut(), Par::Seq);
+        let (z, y) = self.coefficients(l0, cr);
         let cols = self.r.ncols();
         let mut g = Mat::<f64>::zeros(k, k);
         let mut t = Mat::<f64>::zeros(k, cols);
@@ -578,14 +603,9 @@ impl Span {
         let norms: Vec<f64> = (0..k).map(|j| g[(j, j)].sqrt()).collect();
         faer::linalg::matmul::matmul(g.as_mut(), Accum::Add, z.transpose(), &z, -1.0, par);
         let l22 = g.llt(faer::Side::Lower).ok()?.L().to_owned();
-        // Each new column's part outside the span and the columns before it (the factor's
-        // diagonal) against the column's own length: a scale-free test, as the Green's
-        // functions of a coarse grid are far shorter than the basis' columns (ICT-FaceKit at
-        // 1 %: 3.5e-4 against 430, which a test against the largest diagonal refuses).
-        let outside = (0..k)
-            .map(|j| l22[(j, j)].abs() / norms[j])
-            .fold(f64::INFINITY, f64::min);
-        if !(outside.is_finite() && outside > crate::fit::GRAM_DIAGONAL_RATIO) {
+        // Scale-free (ICT-FaceKit at 1 %: the new columns' diagonal 3.5e-4 against the
+        // basis' 430, which the test against the largest diagonal refused).
+        if !Self::independent(l0, &l22, Some(&norms)) {
             return None;
         }
         solve_lower_triangular_in_place(l22.as_ref(), t.as_mut(), Par::Seq);
@@ -647,22 +667,7 @@ impl Span {
         let cr = MatRef::from_row_major_slice(c.data(), n, k);
         // S = Aᵀ C, then Z = L⁻¹ S (the new rows of the factor, transposed) and Y = L⁻ᵀ Z
         // (C's projection onto the span is A Y).
-        let mut z = Mat::<f64>::zeros(m, k);
-        for (am, off, runs) in self.columns() {
-            for &(s, e) in runs {
-                faer::linalg::matmul::matmul(
-                    z.as_mut().subrows_mut(off, am.ncols()),
-                    Accum::Add,
-                    am.subrows(s, e - s).transpose(),
-                    cr.subrows(s, e - s),
-                    1.0,
-                    par,
-                );
-            }
-        }
-        solve_lower_triangular_in_place(l0.as_ref(), z.as_mut(), Par::Seq);
-        let mut y = z.clone();
-        solve_upper_triangular_in_place(l0.transpose(), y.as_mut(), Par::Seq);
+        let (z, y) = self.coefficients(l0, cr);
         // C⊥ = C − A Y, and the new diagonal block of the factor from C⊥ᵀ C⊥ (= Cᵀ C − Zᵀ Z,
         // without its cancellation).
         let mut cp = cr.to_owned();
@@ -683,10 +688,7 @@ impl Span {
             return false;
         };
         let l22 = llt.L().to_owned();
-        let diag = |l: &Mat<f64>| (0..l.nrows()).map(|i| l[(i, i)].abs()).collect::<Vec<_>>();
-        let max = diag(l0).into_iter().chain(diag(&l22)).fold(0.0, f64::max);
-        let min = diag(&l22).into_iter().fold(f64::INFINITY, f64::min);
-        if !(max.is_finite() && min > crate::fit::GRAM_DIAGONAL_RATIO * max) {
+        if !Self::independent(l0, &l22, None) {
             return false;
         }
         // The residual loses its part along C⊥: R −= C⊥ (C⊥ᵀ C⊥)⁻¹ C⊥ᵀ R.
@@ -746,10 +748,9 @@ mod tests {
     use crate::solve::{BasisSolver, Constraints};
     use faer::Mat;
 
-    /// The residual a grown span keeps is the one a fit against the grown set's own basis
-    /// leaves (the span's algebra checked against the solver and fitter it replaces).
-    #[test]
-    fn a_grown_span_leaves_the_residual_of_the_grown_sets_basis() {
+    /// A 20 × 20 grid under pure bending, its solver, and smooth data of six columns that
+    /// no small handle set spans.
+    fn fixture() -> (crate::mesh::Surface, BasisSolver, Mat<f64>) {
         let s = crate::solve::tests::grid(20);
         let n = s.vertex_count();
         let energy = Energy {
@@ -762,6 +763,15 @@ mod tests {
             let (x, y) = ((i % 20) as f64, (i / 20) as f64);
             ((0.3 + 0.1 * j as f64) * x).sin() * (0.2 * y).cos() + 0.01 * (i * j % 7) as f64
         });
+        (s, solver, d)
+    }
+
+    /// The residual a grown span keeps is the one a fit against the grown set's own basis
+    /// leaves (the span's algebra checked against the solver and fitter it replaces).
+    #[test]
+    fn a_grown_span_leaves_the_residual_of_the_grown_sets_basis() {
+        let (s, solver, d) = fixture();
+        let n = s.vertex_count();
         let residual_of = |c: &Constraints| {
             let b = solver.basis(&s, c).unwrap();
             let p = Fitter::new(&b, None).unwrap().fit(&d);
@@ -800,18 +810,7 @@ mod tests {
     /// is identity in the handles' rows, which the reading relies on.
     #[test]
     fn the_fit_read_off_the_grown_span_is_the_fit_against_the_sets_basis() {
-        let s = crate::solve::tests::grid(20);
-        let n = s.vertex_count();
-        let energy = Energy {
-            ks: 0.0,
-            kb: 1.0,
-            mass: MassKind::Voronoi,
-        };
-        let solver = BasisSolver::new(&s, energy).unwrap();
-        let d = Mat::<f64>::from_fn(n, 6, |i, j| {
-            let (x, y) = ((i % 20) as f64, (i / 20) as f64);
-            ((0.3 + 0.1 * j as f64) * x).sin() * (0.2 * y).cos() + 0.01 * (i * j % 7) as f64
-        });
+        let (s, solver, d) = fixture();
         let opts = SelectOptions {
             count: 40,
             ..Default::default()
@@ -853,18 +852,8 @@ mod tests {
     /// columns) give the same parameters, those of the Gram fit on the grown set's basis.
     #[test]
     fn the_grown_fit_is_the_same_for_new_columns_of_any_length() {
-        let s = crate::solve::tests::grid(20);
+        let (s, solver, d) = fixture();
         let n = s.vertex_count();
-        let energy = Energy {
-            ks: 0.0,
-            kb: 1.0,
-            mass: MassKind::Voronoi,
-        };
-        let solver = BasisSolver::new(&s, energy).unwrap();
-        let d = Mat::<f64>::from_fn(n, 6, |i, j| {
-            let (x, y) = ((i % 20) as f64, (i / 20) as f64);
-            ((0.3 + 0.1 * j as f64) * x).sin() * (0.2 * y).cos() + 0.01 * (i * j % 7) as f64
-        });
         let mut c = Constraints {
             handles: vec![21, 150, 278, 390],
             fixed: (0..20).collect(),
