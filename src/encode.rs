@@ -48,7 +48,7 @@ pub enum FixedChoice {
 
 impl EncodeOptions {
     /// The bound in model units for an animation whose diagonal is `diagonal` (see
-    /// [`crate::Animation::diagonal`]): [`EncodeOptions::max_error`], or
+    /// [`crate::animation::Animation::diagonal`]): [`EncodeOptions::max_error`], or
     /// [`EncodeOptions::max_error_of_diagonal`] times the diagonal, or `None`.
     pub fn budget(&self, diagonal: f64) -> Option<f64> {
         self.max_error
