@@ -1215,7 +1215,6 @@ struct Fitted {
     p: Mat<f64>,
 }
 
-/// A count ready for its attempts: constraints, basis, fit.
 /// What a count's predictions `B̂ P̂` are computed from: its basis, or, where the selection
 /// fitted the parameters without forming one, the solver of its constraint set (one solve a
 /// column, as the decoder reconstructs targets).
@@ -1249,6 +1248,7 @@ impl Source {
     }
 }
 
+/// A count ready for its attempts: constraints, what its predictions come from, fit.
 type Prepared = (Constraints, Source, Fitted);
 
 /// The stored sizes of the file's `CTRL`, `PARM`, `RESI` and `TRAK` sections (an encoder's own
