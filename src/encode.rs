@@ -806,14 +806,15 @@ fn encode_at(
     // default limits with room to spare (dense arrays at most half of
     // `Limits::max_dense_elements`), and below three quarters of the moving vertices.
     let search = given.is_none() && opts.control_points.is_none() && opts.max_error.is_some();
-    let cap = {
+    // The most control points the decoder's limits leave room for, and the search's cap.
+    let room = {
         let lim = Limits::default();
         let cols = (d.ncols() / 3).max(1);
         let dense = (lim.max_dense_elements / 2).saturating_sub((3 * n * cols) as u64);
-        (n.saturating_sub(fixed.len()) * 3 / 4)
-            .min(lim.max_control_points as usize)
+        (lim.max_control_points as usize)
             .min(usize::try_from(dense / n.max(1) as u64).unwrap_or(usize::MAX))
     };
+    let cap = (n.saturating_sub(fixed.len()) * 3 / 4).min(room);
     let first = match (given.as_ref(), opts.control_points, opts.max_error) {
         (Some(h), _, _) => h.len(),
         (None, Some(m), _) => m,
@@ -881,6 +882,10 @@ fn encode_at(
     // Direction of the search: +1 doubling, −1 halving; `improved_up` once a doubling won.
     let mut up = true;
     let mut improved_up = false;
+    // Whether the count of every moving vertex was considered after the search
+    // ([`every_moving_vertex`]), and that count where it was tried (the search ends there).
+    let mut tried_every = false;
+    let mut every = usize::MAX;
     let mut next = Some(first);
     // Expressions mode under a budget with an implicit, unweighted basis reads the basis
     // only through `B̂ P̂`: the selection's grown span gives the fit, the set's solver the
@@ -960,7 +965,28 @@ fn encode_at(
         // length to tell whether it stayed the best (a new best is always shorter).
         let mut verifying: Option<(usize, std::thread::ScopedJoinHandle<'_, _>)> = None;
         let mut ahead: Option<(usize, std::thread::ScopedJoinHandle<'_, Result<Prepared>>)> = None;
-        while let Some(m) = next {
+        loop {
+            // After the search, once: every moving vertex a control point, where that may pay.
+            if next.is_none() && !tried_every {
+                tried_every = true;
+                if let Some(all) =
+                    every_moving_vertex(search, mode, n - fixed.len(), (cap, room), &best, &trials)
+                {
+                    let [ctrl, parm, resi, _] =
+                        best.as_ref().map_or([0; 4], |b| section_bytes(&b.0));
+                    progress(&format!(
+                        "RESI {resi} bytes against CTRL + PARM {}: every moving vertex a control point (m = {all}) too",
+                        ctrl + parm
+                    ));
+                    (next, every) = (Some(all), all);
+                    // Its parameters carry the whole displacement, on the residual's step
+                    // (twice that, the winner's step at Horse's top count, leaves their
+                    // rounding over the budget and the residual full: 15,397 against 14,113
+                    // bytes at 0.01 %).
+                    factors = vec![1.0];
+                }
+            }
+            let Some(m) = next else { break };
             // After the first count the search's next is certain whatever its file (the
             // doubled count where the cap allows, else the first halved): its control points
             // are chosen and fitted on another thread from the start, beside the first
@@ -998,8 +1024,12 @@ fn encode_at(
             let mut tried = 0;
             while let Some(&pk) = factors.get(tried) {
                 tried += 1;
+                // The count of every moving vertex is not cut short by the best file: its
+                // residual is all but empty, so its file shrinks as the step gets finer (the
+                // parameters' rounding then stays within the budget alone; three.js Horse at
+                // 0.01 %: 15,397 bytes at its second step, 14,113 at the finer third).
                 let beat = [
-                    best.as_ref().map(|b| b.0.len()),
+                    best.as_ref().map(|b| b.0.len()).filter(|_| m != every),
                     result.as_ref().map(|r| r.0.0.len()),
                 ]
                 .into_iter()
@@ -1078,6 +1108,9 @@ fn encode_at(
                     max_error: None,
                 });
                 next = step_count(search, &mut up, improved_up, first, m, cap, false);
+                if m == every {
+                    next = None;
+                }
                 continue;
             };
             trials.push(Trial {
@@ -1091,6 +1124,9 @@ fn encode_at(
                 best = Some((bytes, c.handles.len(), step, c, pk));
             }
             next = step_count(search, &mut up, improved_up, first, m, cap, smaller);
+            if m == every {
+                next = None;
+            }
             // Halving roughly halves `CTRL` and `PARM` and grows `RESI`: where the top's
             // `RESI` outweighs the other two, the residual is no longer mostly zero and the
             // halved count's grew by more than they saved in every measurement (ICT-FaceKit,
@@ -1271,6 +1307,39 @@ fn section_bytes(file: &[u8]) -> [u64; 4] {
 fn residual_outweighs_parameters(file: &[u8]) -> Option<(u64, u64)> {
     let [ctrl, parm, resi, _] = section_bytes(file);
     (resi > ctrl + parm).then_some((resi, ctrl + parm))
+}
+
+/// The count tried after the search where every moving vertex can be a control point and
+/// the search could not get there: the basis is then the identity on the moving vertices,
+/// `PARM` carries every target's displacement and `RESI` is all but empty. On small meshes at
+/// fine budgets that is the smaller file, since `PARM`'s parent prediction and contexts code
+/// a displacement more cheaply than a basis' ripples plus a residual (`--reorder
+/// --merge-copies`: three.js Horse at 0.01 %, 494 points, 15,234 → 14,113 bytes;
+/// AnimatedMorphSphere at 0.03 % 2,671 → 2,501 and at 0.01 % 3,487 → 3,023). It is tried in
+/// expressions mode only (frames mode lost: faerie at 0.3 % 38.4 kB against 63.1 kB), where the
+/// best count is the largest tried and its doubling was beyond the cap, and where the best
+/// file's `RESI` is at least half its `CTRL` + `PARM`: it lost wherever the residual was
+/// smaller (Horse at 0.03 %, `RESI` 0.49 of them: 10,767 against 11,079; facecap at 0.01 %,
+/// 0.40: 60,748 against 62,120; the synthetic face at every budget).
+fn every_moving_vertex(
+    search: bool,
+    mode: Mode,
+    moving: usize,
+    (cap, room): (usize, usize),
+    best: &Option<(Vec<u8>, usize, f64, Constraints, f64)>,
+    trials: &[Trial],
+) -> Option<usize> {
+    let (file, m) = best.as_ref().map(|b| (&b.0, b.1))?;
+    let largest = trials.iter().map(|t| t.control_points).max()?;
+    let [ctrl, parm, resi, _] = section_bytes(file);
+    (search
+        && mode == Mode::Expressions
+        && m == largest
+        && 2 * m > cap
+        && moving > cap
+        && moving <= room
+        && 2 * resi >= ctrl + parm)
+        .then_some(moving)
 }
 
 /// The finer step tried after a passing one where the residual is the file's smaller part

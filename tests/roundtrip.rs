@@ -89,6 +89,49 @@ fn a_budget_as_a_fraction_of_the_diagonal_is_that_fraction_of_the_animations_dia
 }
 
 #[test]
+fn a_small_mesh_at_a_fine_budget_tries_every_moving_vertex_as_a_control_point() {
+    // AnimatedMorphSphere at 0.01 %: the search's top count (256 of 460 moving vertices, its
+    // doubling beyond the cap) leaves a residual about as large as its parameters, so every
+    // moving vertex is tried as a control point too. The basis is then the identity on them:
+    // the parameters carry every displacement and the residual is all but empty.
+    let Some(shared) = common::shared() else {
+        return;
+    };
+    let rel = "corpora/khronos/AnimatedMorphSphere/AnimatedMorphSphere.gltf";
+    let a = fxz::io::read(&shared.join(rel), None).unwrap();
+    let opts = EncodeOptions {
+        max_error_of_diagonal: Some(1e-4),
+        ..Default::default()
+    };
+    let (bytes, rep) = encode(&a, &opts, |_| {}).unwrap();
+    let moving = rep.welded - rep.fixed;
+    let every = rep
+        .trials
+        .iter()
+        .find(|t| t.control_points == moving)
+        .unwrap_or_else(|| panic!("no trial of all {moving} moving vertices: {:?}", rep.trials));
+    // The search keeps the smallest file it coded, and here that is this one.
+    let smallest = rep.trials.iter().filter_map(|t| t.bytes).min().unwrap();
+    assert_eq!(every.bytes, Some(smallest));
+    assert_eq!((rep.control_points, bytes.len()), (moving, smallest));
+    let size = |tag: &str| {
+        rep.sections
+            .iter()
+            .find(|s| s.tag == tag)
+            .map_or(0, |s| s.stored_len)
+    };
+    assert!(
+        20 * size("RESI") < size("PARM"),
+        "RESI {} bytes against PARM {}",
+        size("RESI"),
+        size("PARM")
+    );
+    let d = Decoder::new(&bytes).unwrap();
+    let diag = a.diagonal();
+    assert!(common::true_max_error(&a, &d) <= 1e-4 * diag);
+}
+
+#[test]
 fn a_coarse_budget_puts_the_weights_on_the_coarser_grid_and_stays_within_it() {
     // At 0.3 % the synthetic face's weights outweigh its residual, and the coarser grid
     // (half the budget for the weights' worst case, at most 1/16) codes the smaller file.
