@@ -1320,7 +1320,7 @@ fn residual_outweighs_parameters(file: &[u8]) -> Option<(u64, u64)> {
 /// best count is the largest tried and its doubling was beyond the cap, and where the best
 /// file's `RESI` is at least half its `CTRL` + `PARM`: it lost wherever the residual was
 /// smaller (Horse at 0.03 %, `RESI` 0.49 of them: 10,767 against 11,079; facecap at 0.01 %,
-/// 0.40: 60,748 against 62,120; the synthetic face at every budget).
+/// 0.40: 60,748 against 62,120; the synthetic face at 0.1 %, 0.03 % and 0.01 %).
 fn every_moving_vertex(
     search: bool,
     mode: Mode,
