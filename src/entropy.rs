@@ -197,6 +197,18 @@ const STRETCH: [i16; 4096] = {
     t
 };
 
+/// [`squash`] of every d in −2047 … 2047 (index d + 2047): one load instead of two loads and
+/// an interpolation on the mixer's serial path.
+const SQUASHED: [i16; 4095] = {
+    let mut t = [0i16; 4095];
+    let mut i = 0;
+    while i < 4095 {
+        t[i] = squash(i as i32 - 2047) as i16;
+        i += 1;
+    }
+    t
+};
+
 /// The mixed probability ×2¹² that the next bit is 0, and each model's stretched input.
 #[inline(always)]
 fn mix<const N: usize>(ms: &mut [&mut IntModel; N], w: &[i32; N], slot: Slot) -> (i32, [i32; N]) {
@@ -206,7 +218,8 @@ fn mix<const N: usize>(ms: &mut [&mut IntModel; N], w: &[i32; N], slot: Slot) ->
         s[j] = i32::from(STRETCH[(ms[j].slot(slot).p() >> 3) as usize]);
         dot += i64::from(w[j]) * i64::from(s[j]);
     }
-    (squash((dot >> 16).clamp(-2047, 2047) as i32), s)
+    let d = (dot >> 16).clamp(-2047, 2047) as i32;
+    (i32::from(SQUASHED[(d + 2047) as usize]), s)
 }
 
 /// After coding `bit` at mixed probability `p`: the weights move along the gradient of
@@ -870,6 +883,8 @@ mod tests {
             // maps back onto the same probability.
             let back = i32::from(STRETCH[squash(d) as usize]);
             assert!(back <= d && squash(back) == squash(d), "{d}");
+            // The mixer's table is the interpolation, value for value.
+            assert_eq!(i32::from(SQUASHED[(d + 2047) as usize]), squash(d), "{d}");
         }
         assert_eq!((squash(-2047), squash(0), squash(2047)), (1, 2047, 4094));
         assert_eq!((STRETCH[0], STRETCH[4095]), (-2047, 2047));

@@ -422,8 +422,15 @@ impl ResidualCoder {
                 sum[a] += u64::from(x[a]);
             }
         }
+        // `bucket` in u64 (each sum is below 256 · |N(v)|), its division skipped where the
+        // previous column was quiet: u128's division was a tenth of the residual's decoding.
+        let k = all.len() as u64;
         for a in 0..3 {
-            near.e[a] = bucket(u128::from(sum[a]), all.len() as u128);
+            near.e[a] = match (k, sum[a]) {
+                (0, _) => 11,
+                (_, 0) => 0,
+                (k, s) => bitlen(4 * s / k, 10),
+            };
         }
         near
     }
