@@ -906,6 +906,24 @@ fn encode_at(
                 let basis = solver.basis(&qsurface, &c)?;
                 (c, basis)
             }
+            // Every moving vertex a control point ([`every_moving_vertex`]): nothing to
+            // choose, and the basis is the identity on them, so P is the data there.
+            None if count + fixed.len() == n => {
+                let c = Constraints {
+                    handles: (0..n as u32)
+                        .filter(|v| fixed.binary_search(v).is_err())
+                        .collect(),
+                    fixed: fixed.clone(),
+                };
+                if fit_in_span {
+                    let h = &c.handles;
+                    let p = Mat::from_fn(h.len(), d.ncols(), |k, j| d[(h[k] as usize, j)]);
+                    let cs = solver.constrained(&qsurface, &c)?;
+                    return Ok((c, Source::Solver(Box::new(cs)), Fitted { stored: None, p }));
+                }
+                let basis = solver.basis(&qsurface, &c)?;
+                (c, basis)
+            }
             None => {
                 let sel = choose_fitted(
                     &qsurface,
