@@ -305,9 +305,10 @@ struct EncodeArgs {
     /// search from 512 (fewer on small meshes) that doubles the count while the file
     /// shrinks, else halves it down to 32 — from the top when it can double only once, in
     /// expressions mode, halving from there only where the top's residual does not
-    /// outweigh its parameters, and then, in expressions mode where the largest count's
-    /// residual is still at least half its parameters and the search could not double it,
-    /// every moving vertex; without --max-error, 128). Larger counts encode more slowly.
+    /// outweigh its parameters, and then, in expressions mode where the best count is the
+    /// largest tried, could not be doubled and left a residual at least half its
+    /// parameters, every moving vertex; without --max-error, 128). Larger counts encode
+    /// more slowly.
     #[arg(long)]
     control_points: Option<usize>,
     /// Control points given as a JSON file: {"control_points": [vertex, ...]} or a bare
