@@ -882,10 +882,9 @@ fn encode_at(
     // Direction of the search: +1 doubling, −1 halving; `improved_up` once a doubling won.
     let mut up = true;
     let mut improved_up = false;
-    // Whether the count of every moving vertex was considered after the search
-    // ([`every_moving_vertex`]), and that count where it was tried (the search ends there).
-    let mut tried_every = false;
-    let mut every = usize::MAX;
+    // The count of every moving vertex, once the search tried it ([`every_moving_vertex`]);
+    // the search ends there.
+    let mut every: Option<usize> = None;
     let mut next = Some(first);
     // Expressions mode under a budget with an implicit, unweighted basis reads the basis
     // only through `B̂ P̂`: the selection's grown span gives the fit, the set's solver the
@@ -984,19 +983,16 @@ fn encode_at(
         let mut verifying: Option<(usize, std::thread::ScopedJoinHandle<'_, _>)> = None;
         let mut ahead: Option<(usize, std::thread::ScopedJoinHandle<'_, Result<Prepared>>)> = None;
         loop {
-            // After the search, once: every moving vertex a control point, where that may pay.
-            if next.is_none() && !tried_every {
-                tried_every = true;
-                if let Some(all) =
+            // After the search: every moving vertex a control point, where that may pay (once:
+            // after that count `next` stays empty and `every` is set).
+            if next.is_none() && every.is_none() {
+                if let Some((all, resi, rest)) =
                     every_moving_vertex(search, mode, n - fixed.len(), (cap, room), &best, &trials)
                 {
-                    let [ctrl, parm, resi, _] =
-                        best.as_ref().map_or([0; 4], |b| section_bytes(&b.0));
                     progress(&format!(
-                        "RESI {resi} bytes against CTRL + PARM {}: every moving vertex a control point (m = {all}) too",
-                        ctrl + parm
+                        "RESI {resi} bytes against CTRL + PARM {rest}: every moving vertex a control point (m = {all}) too"
                     ));
-                    (next, every) = (Some(all), all);
+                    (next, every) = (Some(all), Some(all));
                     // Its parameters carry the whole displacement, on the residual's step
                     // (twice that, the winner's step at Horse's top count, leaves their
                     // rounding over the budget and the residual full: 15,397 against 14,113
@@ -1047,7 +1043,9 @@ fn encode_at(
                 // parameters' rounding then stays within the budget alone; three.js Horse at
                 // 0.01 %: 15,397 bytes at its second step, 14,113 at the finer third).
                 let beat = [
-                    best.as_ref().map(|b| b.0.len()).filter(|_| m != every),
+                    best.as_ref()
+                        .map(|b| b.0.len())
+                        .filter(|_| every != Some(m)),
                     result.as_ref().map(|r| r.0.0.len()),
                 ]
                 .into_iter()
@@ -1125,10 +1123,9 @@ fn encode_at(
                     bytes: None,
                     max_error: None,
                 });
-                next = step_count(search, &mut up, improved_up, first, m, cap, false);
-                if m == every {
-                    next = None;
-                }
+                next = (every != Some(m))
+                    .then(|| step_count(search, &mut up, improved_up, first, m, cap, false))
+                    .flatten();
                 continue;
             };
             trials.push(Trial {
@@ -1141,10 +1138,9 @@ fn encode_at(
                 improved_up |= up && m > first;
                 best = Some((bytes, c.handles.len(), step, c, pk));
             }
-            next = step_count(search, &mut up, improved_up, first, m, cap, smaller);
-            if m == every {
-                next = None;
-            }
+            next = (every != Some(m))
+                .then(|| step_count(search, &mut up, improved_up, first, m, cap, smaller))
+                .flatten();
             // Halving roughly halves `CTRL` and `PARM` and grows `RESI`: where the top's
             // `RESI` outweighs the other two, the residual is no longer mostly zero and the
             // halved count's grew by more than they saved in every measurement (ICT-FaceKit,
@@ -1327,8 +1323,9 @@ fn residual_outweighs_parameters(file: &[u8]) -> Option<(u64, u64)> {
     (resi > ctrl + parm).then_some((resi, ctrl + parm))
 }
 
-/// The count tried after the search where every moving vertex can be a control point and
-/// the search could not get there: the basis is then the identity on the moving vertices,
+/// The count tried after the search (with the best file's `RESI` and `CTRL` + `PARM` bytes)
+/// where every moving vertex can be a control point and the search could not get there:
+/// the basis is then the identity on the moving vertices,
 /// `PARM` carries every target's displacement and `RESI` is all but empty. On small meshes at
 /// fine budgets that is the smaller file, since `PARM`'s parent prediction and contexts code
 /// a displacement more cheaply than a basis' ripples plus a residual (`--reorder
@@ -1346,7 +1343,7 @@ fn every_moving_vertex(
     (cap, room): (usize, usize),
     best: &Option<(Vec<u8>, usize, f64, Constraints, f64)>,
     trials: &[Trial],
-) -> Option<usize> {
+) -> Option<(usize, u64, u64)> {
     let (file, m) = best.as_ref().map(|b| (&b.0, b.1))?;
     let largest = trials.iter().map(|t| t.control_points).max()?;
     let [ctrl, parm, resi, _] = section_bytes(file);
@@ -1357,7 +1354,7 @@ fn every_moving_vertex(
         && moving > cap
         && moving <= room
         && 2 * resi >= ctrl + parm)
-        .then_some(moving)
+        .then_some((moving, resi, ctrl + parm))
 }
 
 /// The finer step tried after a passing one where the residual is the file's smaller part

@@ -277,6 +277,17 @@ pub(super) fn bucket(sum: u128, k: u128) -> usize {
         .map_or(11, |r| ((128 - r.leading_zeros()) as usize).min(10))
 }
 
+/// [`bucket`] in u64 for a sum whose 4 · sum fits, its division skipped where the sum is 0
+/// (most vertices): u128's division was a tenth of the residual's decoding.
+#[inline]
+fn narrow_bucket(sum: u64, k: u64) -> usize {
+    match (k, sum) {
+        (0, _) => 11,
+        (_, 0) => 0,
+        (k, s) => bitlen(4 * s / k, 10),
+    }
+}
+
 /// Each vertex's distinct neighbours that come before it in traversal order (spec §4.8: the
 /// neighbours decoded before it in every column), or all of them, as CSR.
 pub(crate) struct Earlier {
@@ -403,13 +414,8 @@ impl ResidualCoder {
                         near.pred[a] = (2 * s[a] + k).div_euclid(2 * k);
                     }
                     near.g[a] = activity(u128::from(act[a]), k as u128);
-                    // `bucket` in u64, its division skipped where nothing moved (most
-                    // vertices); 4·act < 2^64 (act < 511 · 2^53).
-                    near.h[a] = if act[a] == 0 {
-                        0
-                    } else {
-                        bitlen(4 * act[a] / k as u64, 10)
-                    };
+                    // 4·act < 2^64 (act < 511 · 2^53).
+                    near.h[a] = narrow_bucket(act[a], k as u64);
                 }
             }
             near
@@ -422,15 +428,9 @@ impl ResidualCoder {
                 sum[a] += u64::from(x[a]);
             }
         }
-        // `bucket` in u64 (each sum is below 256 · |N(v)|), its division skipped where the
-        // previous column was quiet: u128's division was a tenth of the residual's decoding.
-        let k = all.len() as u64;
+        // Each sum is below 256 · |N(v)|.
         for a in 0..3 {
-            near.e[a] = match (k, sum[a]) {
-                (0, _) => 11,
-                (_, 0) => 0,
-                (k, s) => bitlen(4 * s / k, 10),
-            };
+            near.e[a] = narrow_bucket(sum[a], all.len() as u64);
         }
         near
     }
