@@ -885,6 +885,9 @@ fn encode_at(
     // The count of every moving vertex, once the search tried it ([`every_moving_vertex`]);
     // the search ends there.
     let mut every: Option<usize> = None;
+    // Small inputs refine the search between its counts; `between` once they do.
+    let refine = search && n.saturating_mul((d.ncols() / 3).max(1)) <= SMALL_INPUT;
+    let mut between = false;
     let mut next = Some(first);
     // Expressions mode under a budget with an implicit, unweighted basis reads the basis
     // only through `B̂ P̂`: the selection's grown span gives the fit, the set's solver the
@@ -998,6 +1001,19 @@ fn encode_at(
                     // rounding over the budget and the residual full: 15,397 against 14,113
                     // bytes at 0.01 %).
                     factors = vec![1.0];
+                }
+            }
+            // Then, on small inputs, the counts between the best and its tried neighbours
+            // ([`between_count`]); each ends there and the next is chosen again.
+            if next.is_none() && refine && best.as_ref().map(|b| b.1) != every {
+                next = best.as_ref().and_then(|b| between_count(b.1, &trials));
+                if let (Some(m), Some(b)) = (next, &best) {
+                    progress(&format!(
+                        "m = {m}: between the best count ({}) and its tried neighbours",
+                        b.1
+                    ));
+                    between = true;
+                    factors = vec![b.4];
                 }
             }
             let Some(m) = next else { break };
@@ -1123,7 +1139,7 @@ fn encode_at(
                     bytes: None,
                     max_error: None,
                 });
-                next = (every != Some(m))
+                next = (every != Some(m) && !between)
                     .then(|| step_count(search, &mut up, improved_up, first, m, cap, false))
                     .flatten();
                 continue;
@@ -1138,7 +1154,7 @@ fn encode_at(
                 improved_up |= up && m > first;
                 best = Some((bytes, c.handles.len(), step, c, pk));
             }
-            next = (every != Some(m))
+            next = (every != Some(m) && !between)
                 .then(|| step_count(search, &mut up, improved_up, first, m, cap, smaller))
                 .flatten();
             // Halving roughly halves `CTRL` and `PARM` and grows `RESI`: where the top's
@@ -1355,6 +1371,32 @@ fn every_moving_vertex(
         && moving <= room
         && 2 * resi >= ctrl + parm)
         .then_some((moving, resi, ctrl + parm))
+}
+
+/// The next count between the best file's and the nearest counts tried on either side of it
+/// (a search that doubles and halves leaves gaps of a factor of two; the synthetic peer-dev
+/// face at 0.03 %: 512 best of 256, 512 and 1024, then 384 and 448 smaller still), halfway to
+/// the nearer side's first, while the gap is at least an eighth of the best count; `None`
+/// when there is none left. The every-vertex count is a neighbour like any other (where it is
+/// the best, the caller refines nothing: it is no point of a smooth curve).
+fn between_count(m: usize, trials: &[Trial]) -> Option<usize> {
+    let below = trials
+        .iter()
+        .map(|t| t.control_points)
+        .filter(|&c| c < m)
+        .max();
+    let above = trials
+        .iter()
+        .map(|t| t.control_points)
+        .filter(|&c| c > m)
+        .min();
+    let wide = |a: usize, b: usize| (b - a) * 8 >= m;
+    [below.map(|b| (b, m)), above.map(|a| (m, a))]
+        .into_iter()
+        .flatten()
+        .filter(|&(a, b)| wide(a, b))
+        .map(|(a, b)| (a + b) / 2)
+        .find(|c| trials.iter().all(|t| t.control_points != *c))
 }
 
 /// The finer step tried after a passing one where the residual is the file's smaller part
@@ -2430,6 +2472,45 @@ mod tests {
             step_count(false, &mut up, improved, 512, 512, 4096, true),
             None
         );
+    }
+
+    #[test]
+    fn counts_between_the_doublings_close_in_on_the_minimum_of_a_unimodal_size() {
+        // The doubling search, then between_count until it has nothing left, on |m − 416|.
+        let size = |m: usize| m.abs_diff(416) as u64;
+        let (tried, mut best) = search(512, 4096, size);
+        let mut trials: Vec<Trial> = tried
+            .iter()
+            .map(|&m| Trial {
+                control_points: m,
+                bytes: Some(size(m) as usize),
+                max_error: None,
+            })
+            .collect();
+        while let Some(m) = between_count(best, &trials) {
+            assert!(trials.iter().all(|t| t.control_points != m), "{m} twice");
+            trials.push(Trial {
+                control_points: m,
+                bytes: Some(size(m) as usize),
+                max_error: None,
+            });
+            if size(m) < size(best) {
+                best = m;
+            }
+        }
+        let order: Vec<usize> = trials.iter().map(|t| t.control_points).collect();
+        // 384 wins, then 320 and 352 below it lose, 448 above wins, and 416 between.
+        assert_eq!(order, [512, 1024, 256, 384, 320, 352, 448, 416]);
+        assert_eq!(best, 416);
+        // Gaps under an eighth of the best count are left: 416's neighbours are 384 and 448.
+        assert_eq!(between_count(416, &trials), None);
+        // Nothing tried beside the best: nothing between.
+        let alone = [Trial {
+            control_points: 64,
+            bytes: Some(1),
+            max_error: None,
+        }];
+        assert_eq!(between_count(64, &alone), None);
     }
 
     #[test]

@@ -132,6 +132,32 @@ fn a_small_mesh_at_a_fine_budget_tries_every_moving_vertex_as_a_control_point() 
 }
 
 #[test]
+fn a_small_input_tries_counts_between_the_doublings_and_keeps_the_smallest_file() {
+    // The embedded synthetic face (a small input) at 1 %: the doubling and halving search's
+    // counts are powers of two, and the counts between them find a smaller file than any.
+    let a = fxz::synth::face();
+    let opts = EncodeOptions {
+        max_error_of_diagonal: Some(1e-2),
+        ..Default::default()
+    };
+    let (bytes, rep) = encode(&a, &opts, |_| {}).unwrap();
+    let smallest = |between: bool| {
+        rep.trials
+            .iter()
+            .filter(|t| t.control_points.is_power_of_two() != between)
+            .filter_map(|t| t.bytes)
+            .min()
+    };
+    let (doubling, between) = (smallest(false).unwrap(), smallest(true));
+    let between = between.unwrap_or_else(|| panic!("no count between: {:?}", rep.trials));
+    assert!(between < doubling, "{between} against {doubling}: {:?}", rep.trials);
+    assert_eq!(bytes.len(), between);
+    assert!(!rep.control_points.is_power_of_two());
+    let d = Decoder::new(&bytes).unwrap();
+    assert!(common::true_max_error(&a, &d) <= 1e-2 * a.diagonal());
+}
+
+#[test]
 fn a_coarse_budget_puts_the_weights_on_the_coarser_grid_and_stays_within_it() {
     // At 0.3 % the synthetic face's weights outweigh its residual, and the coarser grid
     // (half the budget for the weights' worst case, at most 1/16) codes the smaller file.
