@@ -150,7 +150,11 @@ fn a_small_input_tries_counts_between_the_doublings_and_keeps_the_smallest_file(
     };
     let (doubling, between) = (smallest(false).unwrap(), smallest(true));
     let between = between.unwrap_or_else(|| panic!("no count between: {:?}", rep.trials));
-    assert!(between < doubling, "{between} against {doubling}: {:?}", rep.trials);
+    assert!(
+        between < doubling,
+        "{between} against {doubling}: {:?}",
+        rep.trials
+    );
     assert_eq!(bytes.len(), between);
     assert!(!rep.control_points.is_power_of_two());
     let d = Decoder::new(&bytes).unwrap();
