@@ -682,6 +682,21 @@ fn encode_at(
         Some(e) => (2.0 * rest_share * e / 3f64.sqrt()).max(fine),
         None => fine,
     };
+    // A source saved on a grid coarser than that (three.js Horse: 0.1 units, 0.027 % of its
+    // diagonal) is stored on its own grid: coarser and exact, so the rest takes none of the
+    // budget. Its lowest corner is a grid point, and so the origin.
+    let source_grid = opts
+        .max_error
+        .and_then(|_| {
+            crate::lattice::common_grid(
+                &surface.positions,
+                crate::lattice::LATTICE_TOLERANCE * diag,
+            )
+        })
+        .filter(|&g| g > pos_step);
+    if let Some(g) = source_grid {
+        pos_step = g;
+    }
     let origin = lower_corner(&surface.positions);
     // Bounded: at most ~160 halvings reach 1e-12 of the diagonal from any budget.
     let mut refinements = 0;
@@ -719,9 +734,14 @@ fn encode_at(
             .all(|t| floored_double_area(t.map(|v| deq[v as usize])).0 > 0.0);
         if ok || pos_step < diag * 1e-12 || refinements > 160 {
             progress(&format!(
-                "rest grid step {pos_step:.4e} ({} halvings, {} nudged)",
+                "rest grid step {pos_step:.4e} ({} halvings, {} nudged{})",
                 refinements - 1,
-                if nudged { "some corners" } else { "none" }
+                if nudged { "some corners" } else { "none" },
+                if source_grid.is_some() {
+                    ", the source's own grid"
+                } else {
+                    ""
+                }
             ));
             let mut s = surface.clone();
             s.positions = deq;
@@ -1848,6 +1868,21 @@ impl Ctx<'_> {
         // With a residual, P finer than the residual step is wasted bytes; without one, P
         // carries the whole signal at ~1e-6 of the diagonal.
         let mut rstep = budget.map(|e| 2.0 * e / 3f64.sqrt()).unwrap_or(0.0);
+        // Every moving vertex a control point: P is the displacements themselves, and where
+        // those lie on a grid coarser than the first step (three.js Horse's, 0.1 units, at
+        // 0.01 %) they are coded on it, exactly: coarser and with no rounding error.
+        if rstep > 0.0 && m + c.fixed.len() == n && pk == 1.0 {
+            let tol = crate::lattice::LATTICE_TOLERANCE * self.diag;
+            if let Some(g) =
+                crate::lattice::value_grid(p.col_iter().flat_map(|c| c.iter().copied()), tol)
+                    .filter(|&g| g > rstep)
+            {
+                progress(&format!(
+                    "the displacements lie on a grid of {g:.4e}: the first step is that grid's"
+                ));
+                rstep = g;
+            }
+        }
         let pstep_for = |rs: f64| {
             if rs > 0.0 {
                 rs * pk

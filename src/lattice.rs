@@ -2,7 +2,9 @@
 //! cache lies on a coarse lattice of its own per axis (formats that quantise each frame to its
 //! bounding box, such as Quake II's MD2, make such caches), and turns an encoded file into its
 //! lattice-mode equivalent, which reproduces those positions exactly instead of coding the
-//! quantisation's noise at a fine budget.
+//! quantisation's noise at a fine budget. Also finds the one grid a mesh saved at a fixed
+//! number of decimals lies on ([`common_grid`], [`value_grid`]), which the encoder stores
+//! such a source's rest positions and displacements on when its budget is finer.
 
 use crate::animation::{Animation, Content};
 use crate::format::{FileModel, Lattices, Mode, Quantised};
@@ -58,6 +60,76 @@ fn axis_lattice(x: &[f32], tol: f64) -> Option<(f32, f32, Vec<i64>)> {
             k.push(q as i64);
         }
         Some((lo, s, k))
+    })
+}
+
+/// Most grid steps the rest positions' common grid may span on an axis (20 bits): an
+/// authored mesh saved at a fixed number of decimals (three.js Horse: 0.1 units, 3,753 steps
+/// across) is far below it, and a float mesh's gaps far above.
+const MAX_GRID_SPAN: f64 = (1u64 << 20) as f64;
+
+/// The step of a uniform grid that every coordinate of `points` lies on within `tol` (each
+/// axis from its own lowest coordinate, one step for the three axes), or `None`. Gaps
+/// within `2·tol` are taken for the binary32 noise of one grid point (an exporter's
+/// arithmetic leaves copies of a point a few ulps apart), so they do not set the step.
+pub fn common_grid(points: &[[f64; 3]], tol: f64) -> Option<f64> {
+    let mut g = f64::INFINITY;
+    let mut steps = Vec::with_capacity(3);
+    for a in 0..3 {
+        let s = axis_grid(points.iter().map(|p| p[a]).collect(), tol)?;
+        g = g.min(s);
+        steps.push(s);
+    }
+    // Every axis's step a whole multiple of the finest (or the axis constant): then all three
+    // lie on its grid.
+    let whole = steps.iter().all(|&s| {
+        let r = s / g;
+        s.is_infinite() || (r - r.round()).abs() * g <= tol / 8.0
+    });
+    (g.is_finite() && whole).then_some(g)
+}
+
+/// The step of a uniform grid through 0 that every value lies on within `tol` (the
+/// displacements of a source whose rest and poses are on one grid are whole multiples of its
+/// step), or `None`.
+pub fn value_grid(values: impl Iterator<Item = f64>, tol: f64) -> Option<f64> {
+    let v: Vec<f64> = values.chain(std::iter::once(0.0)).collect();
+    axis_grid(v, tol).filter(|s| s.is_finite())
+}
+
+/// One axis of [`common_grid`]: the grid step from the lowest coordinate, infinite for a
+/// constant axis, `None` off every grid.
+fn axis_grid(mut v: Vec<f64>, tol: f64) -> Option<f64> {
+    if v.iter().any(|x| !x.is_finite()) {
+        return None;
+    }
+    v.sort_unstable_by(f64::total_cmp);
+    let (lo, hi) = (*v.first()?, *v.last()?);
+    let range = hi - lo;
+    if range <= 2.0 * tol {
+        return Some(f64::INFINITY);
+    }
+    let gap = v
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .filter(|&g| g > 2.0 * tol)
+        .fold(f64::INFINITY, f64::min);
+    let on = |s: f64| {
+        v.iter().all(|&x| {
+            let k = ((x - lo) / s).round();
+            (lo + k * s - x).abs() <= tol
+        })
+    };
+    // The smallest gap is itself noisy by up to 2·tol, which over thousands of steps moves
+    // the span it implies by a few (three.js Horse's 361-unit range at 0.1: 3,612 for
+    // 3,611), so the spans next to it are tried too.
+    (1..=MAX_GAP_STEPS).find_map(|j| {
+        let at = (range * j as f64 / gap).round();
+        [0.0, -1.0, 1.0, -2.0, 2.0].into_iter().find_map(|d| {
+            let span = at + d;
+            let s = range / span;
+            ((1.0..=MAX_GRID_SPAN).contains(&span) && s > 2.0 * tol && on(s)).then_some(s)
+        })
     })
 }
 
@@ -165,6 +237,42 @@ pub fn lattice_model(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_mesh_saved_at_fixed_decimals_has_a_common_grid_and_a_float_mesh_has_none() {
+        // Coordinates at 0.1 units with binary32 noise a few ulps wide, as three.js Horse.
+        let tol = 1e-6 * 400.0;
+        let on: Vec<[f64; 3]> = (0..500)
+            .map(|i| {
+                let k = [(i * 37) % 3001, (i * 11) % 1700, (i * 7) % 900];
+                std::array::from_fn(|a| f64::from((k[a] as f64 * 0.1 - 150.0) as f32))
+            })
+            .collect();
+        let g = common_grid(&on, tol).expect("a grid");
+        assert!((g - 0.1).abs() < 1e-6, "step {g}");
+        // One axis at twice the step: still the finer grid; at 1.5 times it: none.
+        let coarse: Vec<[f64; 3]> = on.iter().map(|p| [p[0], 2.0 * p[1], p[2]]).collect();
+        assert!((common_grid(&coarse, tol).unwrap() - 0.1).abs() < 1e-6);
+        let odd: Vec<[f64; 3]> = on.iter().map(|p| [p[0], 1.5 * p[1], p[2]]).collect();
+        assert!(common_grid(&odd, tol).is_none_or(|s| s < 0.06));
+        // Smooth floats.
+        let float: Vec<[f64; 3]> = (0..500)
+            .map(|i| {
+                let t = i as f64 * 0.37;
+                [100.0 * t.sin(), 100.0 * t.cos(), 50.0 * (1.3 * t).sin()]
+            })
+            .collect();
+        assert_eq!(common_grid(&float, tol), None);
+        // Displacements: whole multiples of the step through 0, a range of 3,611 steps whose
+        // smallest gap (noisy by the binary32 rounding of values up to 200) implies 3,612.
+        let moves = (0..3612).map(|k| f64::from((k as f64 * 0.1 - 161.4) as f32));
+        let g = value_grid(moves, tol).expect("a grid");
+        assert!((g - 0.1).abs() < 1e-6, "step {g}");
+        // Off by a third of a step: no grid through 0.
+        let off = (0..100).map(|k| k as f64 * 0.1 + 0.0333);
+        assert!(value_grid(off, tol).is_none_or(|s| s < 0.05));
+        assert_eq!(value_grid(float.iter().map(|p| p[0]), tol), None);
+    }
 
     #[test]
     fn an_axis_on_a_lattice_is_found_and_float_noise_is_not() {

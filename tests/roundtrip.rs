@@ -162,6 +162,41 @@ fn a_small_input_tries_counts_between_the_doublings_and_keeps_the_smallest_file(
 }
 
 #[test]
+fn below_its_own_grid_a_source_saved_on_a_grid_is_coded_on_it_exactly() {
+    // three.js Horse's rest positions and poses are at 0.1 units (0.025 % of its diagonal).
+    // At 0.01 % the rest is stored on that grid, and every moving vertex a control point
+    // carries the displacements on it too: the decoded file reproduces the source up to
+    // binary32 rounding, in fewer bytes than any finer step gave.
+    let Some(shared) = common::shared() else {
+        return;
+    };
+    let a = fxz::io::read(&shared.join("corpora/threejs/Horse.glb"), None).unwrap();
+    let opts = EncodeOptions {
+        max_error_of_diagonal: Some(1e-4),
+        ..Default::default()
+    };
+    let (bytes, rep) = encode(&a, &opts, |_| {}).unwrap();
+    let (model, _) = fxz::decode::parse(&bytes, &Default::default()).unwrap();
+    assert!(
+        (model.positions.step - 0.1).abs() < 1e-6,
+        "rest step {}",
+        model.positions.step
+    );
+    assert!(
+        (model.params.step - 0.1).abs() < 1e-6,
+        "parameter step {}",
+        model.params.step
+    );
+    assert_eq!(rep.control_points + rep.fixed, rep.welded);
+    let d = Decoder::new(&bytes).unwrap();
+    let err = common::true_max_error(&a, &d);
+    assert!(err <= 1e-6 * a.diagonal(), "max error {err}");
+    // Smaller than every other count the search coded (each on a finer step).
+    let smallest = rep.trials.iter().filter_map(|t| t.bytes).min().unwrap();
+    assert_eq!(bytes.len(), smallest);
+}
+
+#[test]
 fn a_coarse_budget_puts_the_weights_on_the_coarser_grid_and_stays_within_it() {
     // At 0.3 % the synthetic face's weights outweigh its residual, and the coarser grid
     // (half the budget for the weights' worst case, at most 1/16) codes the smaller file.
