@@ -682,7 +682,7 @@ fn encode_at(
         Some(e) => (2.0 * rest_share * e / 3f64.sqrt()).max(fine),
         None => fine,
     };
-    // A source saved on a grid coarser than that (three.js Horse: 0.1 units, 0.027 % of its
+    // A source saved on a grid coarser than that (three.js Horse: 0.1 units, 0.025 % of its
     // diagonal) is stored on its own grid: coarser and exact, so the rest takes none of the
     // budget. Its lowest corner is a grid point, and so the origin.
     let source_grid = opts
