@@ -416,10 +416,7 @@ fn encode_with_basis(
         Content::Frames { frames, .. } => frames.len(),
         Content::Targets { deltas, .. } => deltas.len(),
     };
-    if !opts.has_budget()
-        || share >= LARGE_REST_SHARES[0]
-        || first.1.welded.saturating_mul(cols.max(1)) > SMALL_INPUT
-    {
+    if !opts.has_budget() || share >= LARGE_REST_SHARES[0] || !small_input(first.1.welded, cols) {
         return Ok(first);
     }
     let mut best = first;
@@ -474,8 +471,14 @@ pub const REST_SHARE_EXPRESSIONS: f64 = 0.5;
 /// face at 0.01 %: 5,211 → 4,971; 0.98 as well gained 0.3 % more).
 pub const LARGE_REST_SHARES: [f64; 3] = [0.75, 0.9, 0.95];
 
-/// Welded vertices × columns up to which [`encode`] tries both rest shares.
+/// Welded vertices × columns up to which [`encode`] tries both rest shares (and the
+/// control-point search the counts between its doublings).
 pub const SMALL_INPUT: usize = 50_000;
+
+/// Whether `welded` vertices × `cols` columns is a small input ([`SMALL_INPUT`]).
+fn small_input(welded: usize, cols: usize) -> bool {
+    welded.saturating_mul(cols.max(1)) <= SMALL_INPUT
+}
 
 fn encode_at(
     anim: &Animation,
@@ -905,9 +908,11 @@ fn encode_at(
     // The count of every moving vertex, once the search tried it ([`every_moving_vertex`]);
     // the search ends there.
     let mut every: Option<usize> = None;
-    // Small inputs refine the search between its counts; `between` once they do.
-    let refine = search && n.saturating_mul((d.ncols() / 3).max(1)) <= SMALL_INPUT;
-    let mut between = false;
+    // Small inputs refine the search between its counts.
+    let refine = search && small_input(n, d.ncols() / 3);
+    // Once the every-vertex count or the counts between are reached, the doubling and
+    // halving have ended: each count after that ends where it is and the next is chosen anew.
+    let mut search_over = false;
     let mut next = Some(first);
     // Expressions mode under a budget with an implicit, unweighted basis reads the basis
     // only through `B̂ P̂`: the selection's grown span gives the fit, the set's solver the
@@ -1016,6 +1021,7 @@ fn encode_at(
                         "RESI {resi} bytes against CTRL + PARM {rest}: every moving vertex a control point (m = {all}) too"
                     ));
                     (next, every) = (Some(all), Some(all));
+                    search_over = true;
                     // Its parameters carry the whole displacement, on the residual's step
                     // (twice that, the winner's step at Horse's top count, leaves their
                     // rounding over the budget and the residual full: 15,397 against 14,113
@@ -1025,14 +1031,16 @@ fn encode_at(
             }
             // Then, on small inputs, the counts between the best and its tried neighbours
             // ([`between_count`]); each ends there and the next is chosen again.
-            if next.is_none() && refine && best.as_ref().map(|b| b.1) != every {
-                next = best.as_ref().and_then(|b| between_count(b.1, &trials));
-                if let (Some(m), Some(b)) = (next, &best) {
+            if let (None, true, Some(b)) = (next, refine, &best) {
+                next = (Some(b.1) != every)
+                    .then(|| between_count(b.1, &trials))
+                    .flatten();
+                if let Some(m) = next {
                     progress(&format!(
                         "m = {m}: between the best count ({}) and its tried neighbours",
                         b.1
                     ));
-                    between = true;
+                    search_over = true;
                     factors = vec![b.4];
                 }
             }
@@ -1159,7 +1167,7 @@ fn encode_at(
                     bytes: None,
                     max_error: None,
                 });
-                next = (every != Some(m) && !between)
+                next = (!search_over)
                     .then(|| step_count(search, &mut up, improved_up, first, m, cap, false))
                     .flatten();
                 continue;
@@ -1174,7 +1182,7 @@ fn encode_at(
                 improved_up |= up && m > first;
                 best = Some((bytes, c.handles.len(), step, c, pk));
             }
-            next = (every != Some(m) && !between)
+            next = (!search_over)
                 .then(|| step_count(search, &mut up, improved_up, first, m, cap, smaller))
                 .flatten();
             // Halving roughly halves `CTRL` and `PARM` and grows `RESI`: where the top's
