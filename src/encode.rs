@@ -416,7 +416,10 @@ fn encode_with_basis(
         Content::Frames { frames, .. } => frames.len(),
         Content::Targets { deltas, .. } => deltas.len(),
     };
-    if !opts.has_budget() || share >= LARGE_REST_SHARES[0] || !small_input(first.1.welded, cols) {
+    if !opts.has_budget()
+        || share >= LARGE_REST_SHARES[0]
+        || !within(first.1.welded, cols, SMALL_INPUT)
+    {
         return Ok(first);
     }
     let mut best = first;
@@ -471,13 +474,20 @@ pub const REST_SHARE_EXPRESSIONS: f64 = 0.5;
 /// face at 0.01 %: 5,211 → 4,971; 0.98 as well gained 0.3 % more).
 pub const LARGE_REST_SHARES: [f64; 3] = [0.75, 0.9, 0.95];
 
-/// Welded vertices × columns up to which [`encode`] tries both rest shares (and the
-/// control-point search the counts between its doublings).
+/// Welded vertices × columns up to which [`encode`] tries the larger rest shares.
 pub const SMALL_INPUT: usize = 50_000;
 
-/// Whether `welded` vertices × `cols` columns is a small input ([`SMALL_INPUT`]).
-fn small_input(welded: usize, cols: usize) -> bool {
-    welded.saturating_mul(cols.max(1)) <= SMALL_INPUT
+/// Welded vertices × columns up to which the control-point search tries the counts between
+/// its doublings. Above [`SMALL_INPUT`] because the MD2 caches (faerie 366 × 198, sydney
+/// 342 × 198) gain 2–3 % from them (faerie at 0.1 % 71,321 → 69,558 bytes, at 0.3 % 38,365
+/// → 37,470; sydney at 0.3 % 28,009 → 27,253) while the larger rest shares gained them
+/// nothing; below facecap (2,659 × 52), where no count between 768 and 1,435 beat 1,024.
+pub const REFINE_INPUT: usize = 100_000;
+
+/// Whether `welded` vertices × `cols` columns is at most `limit` ([`SMALL_INPUT`],
+/// [`REFINE_INPUT`]).
+fn within(welded: usize, cols: usize, limit: usize) -> bool {
+    welded.saturating_mul(cols.max(1)) <= limit
 }
 
 fn encode_at(
@@ -909,7 +919,7 @@ fn encode_at(
     // the search ends there.
     let mut every: Option<usize> = None;
     // Small inputs refine the search between its counts.
-    let refine = search && small_input(n, d.ncols() / 3);
+    let refine = search && within(n, d.ncols() / 3, REFINE_INPUT);
     // Once the every-vertex count or the counts between are reached, the doubling and
     // halving have ended: each count after that ends where it is and the next is chosen anew.
     let mut search_over = false;

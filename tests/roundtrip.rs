@@ -162,6 +162,45 @@ fn a_small_input_tries_counts_between_the_doublings_and_keeps_the_smallest_file(
 }
 
 #[test]
+fn a_cache_above_the_small_input_size_refines_its_count_search_but_keeps_one_rest_share() {
+    // faerie, an MD2 cache of 366 vertices × 198 frames, is above the rest shares' size and
+    // within the counts-between's: at 1 % a count between the doublings is the smallest
+    // file, and no larger rest share is tried.
+    let Some(shared) = common::shared() else {
+        return;
+    };
+    let a = fxz::io::read(&shared.join("corpora/md2/faerie_frames.pc2"), None).unwrap();
+    let size = a.vertex_count() * a.frame_count();
+    assert!(
+        size > fxz::encode::SMALL_INPUT && size <= fxz::encode::REFINE_INPUT,
+        "{size}"
+    );
+    let opts = EncodeOptions {
+        max_error_of_diagonal: Some(1e-2),
+        ..Default::default()
+    };
+    let mut shares = 0;
+    let (bytes, rep) = encode(&a, &opts, |s| {
+        if s.contains("larger share of the budget for the rest") {
+            shares += 1;
+        }
+    })
+    .unwrap();
+    assert_eq!(shares, 0);
+    let doubling = rep
+        .trials
+        .iter()
+        .filter(|t| t.control_points.is_power_of_two())
+        .filter_map(|t| t.bytes)
+        .min()
+        .unwrap();
+    assert!(bytes.len() < doubling, "{:?}", rep.trials);
+    assert!(!rep.control_points.is_power_of_two());
+    let d = Decoder::new(&bytes).unwrap();
+    assert!(common::true_max_error(&a, &d) <= 1e-2 * a.diagonal());
+}
+
+#[test]
 fn below_its_own_grid_a_source_saved_on_a_grid_is_coded_on_it_exactly() {
     // three.js Horse's rest positions and poses are at 0.1 units (0.025 % of its diagonal).
     // At 0.01 % the rest is stored on that grid, and every moving vertex a control point

@@ -307,7 +307,7 @@ struct EncodeArgs {
     /// expressions mode, halving from there only where the top's residual does not
     /// outweigh its parameters, and then, in expressions mode where the best count is the
     /// largest tried, could not be doubled and left a residual at least half its
-    /// parameters, every moving vertex; on small inputs (at most 50,000 vertices ×
+    /// parameters, every moving vertex; on small inputs (at most 100,000 vertices ×
     /// targets or frames) then the counts halfway between the best and its tried
     /// neighbours while that gap is an eighth of it or more; without --max-error, 128).
     /// Larger counts encode more slowly.
