@@ -900,18 +900,22 @@ fn encode_at(
     // 66.5 → 65.1 kB). Frames mode: 1/2 keeps the residual's frame-to-frame prediction clean
     // on some caches (horse-gallop at 0.1 %: 113.5 kB against 122.6 kB at 1), not on others
     // (sydney 58.5 kB against 56.5 kB, faerie at 0.03 % 132.9 kB against 129.1 kB), so the
-    // search tries both at its first count. The winner is kept for the other counts.
+    // search tries both at its first count. The winner is kept for the other counts. A count
+    // given by the caller is such a first count too: with a budget its factors are tried
+    // alike (faerie at 0.1 %, `--control-points 128`: 75,989 bytes at 1/2 alone, 71,321 as
+    // the search codes that count).
+    let budgeted = opts.max_error.is_some();
     let mut factors: Vec<f64> = match mode {
-        Mode::Frames if search => vec![0.5, 1.0],
+        Mode::Frames if budgeted => vec![0.5, 1.0],
         Mode::Frames | Mode::Lattice => vec![0.5],
         Mode::Expressions => vec![1.0],
     };
-    let mut widen = search && mode == Mode::Expressions;
+    let mut widen = budgeted && mode == Mode::Expressions;
     // Frames mode, after 1/2 and 1 at the first count: 2 as well where the better file's
     // residual outweighs its parameters (fine budgets: faerie at 0.03 % 129.1 → 125.7 kB,
     // sydney at 0.01 % 147.3 → 145.2 kB; at 0.3 % faerie's parameters outweigh its residual,
     // and 2 gave 49.5 kB against 40.8 kB).
-    let mut widen_frames = search && mode == Mode::Frames;
+    let mut widen_frames = budgeted && mode == Mode::Frames;
     // Direction of the search: +1 doubling, −1 halving; `improved_up` once a doubling won.
     let mut up = true;
     let mut improved_up = false;

@@ -201,6 +201,46 @@ fn a_cache_above_the_small_input_size_refines_its_count_search_but_keeps_one_res
 }
 
 #[test]
+fn a_given_count_under_a_budget_is_coded_as_the_search_codes_that_count() {
+    // faerie at 0.1 %: the search's first count is 128, where it tries the parameter step at
+    // 1/2, 1 and 2 of the residual's. A caller who gives 128 gets the same file, not the one
+    // step 1/2 alone would code (a larger file there).
+    let Some(shared) = common::shared() else {
+        return;
+    };
+    let a = fxz::io::read(&shared.join("corpora/md2/faerie_frames.pc2"), None).unwrap();
+    let searched = EncodeOptions {
+        max_error_of_diagonal: Some(1e-3),
+        ..Default::default()
+    };
+    let (_, rep) = encode(&a, &searched, |_| {}).unwrap();
+    let at_128 = rep
+        .trials
+        .iter()
+        .find(|t| t.control_points == 128)
+        .and_then(|t| t.bytes)
+        .unwrap_or_else(|| panic!("the search did not code 128: {:?}", rep.trials));
+    let given = EncodeOptions {
+        control_points: Some(128),
+        ..searched
+    };
+    let mut steps = Vec::new();
+    let (bytes, _) = encode(&a, &given, |s| {
+        if let Some(i) = s.find("parameter step ") {
+            let f = s[i..].split_whitespace().nth(2).unwrap_or("").to_string();
+            if !steps.contains(&f) {
+                steps.push(f);
+            }
+        }
+    })
+    .unwrap();
+    assert!(steps.len() >= 2, "{steps:?}");
+    assert_eq!(bytes.len(), at_128);
+    let d = Decoder::new(&bytes).unwrap();
+    assert!(common::true_max_error(&a, &d) <= 1e-3 * a.diagonal());
+}
+
+#[test]
 fn below_its_own_grid_a_source_saved_on_a_grid_is_coded_on_it_exactly() {
     // three.js Horse's rest positions and poses are at 0.1 units (0.025 % of its diagonal).
     // At 0.01 % the rest is stored on that grid, and every moving vertex a control point
