@@ -838,7 +838,9 @@ fn encode_at(
     // Horse at 0.1 %: 9.2 kB at 128, 9.0 kB at 256). Counts stay within the decoder's
     // default limits with room to spare (dense arrays at most half of
     // `Limits::max_dense_elements`), and below three quarters of the moving vertices.
-    let search = given.is_none() && opts.control_points.is_none() && opts.max_error.is_some();
+    // Under a budget (resolved to model units above).
+    let budgeted = opts.max_error.is_some();
+    let search = given.is_none() && opts.control_points.is_none() && budgeted;
     // The most control points the decoder's limits leave room for, and the search's cap.
     let room = {
         let lim = Limits::default();
@@ -904,7 +906,6 @@ fn encode_at(
     // given by the caller is such a first count too: with a budget its factors are tried
     // alike (faerie at 0.1 %, `--control-points 128`: 75,989 bytes at 1/2 alone, 71,321 as
     // the search codes that count).
-    let budgeted = opts.max_error.is_some();
     let mut factors: Vec<f64> = match mode {
         Mode::Frames if budgeted => vec![0.5, 1.0],
         Mode::Frames | Mode::Lattice => vec![0.5],
@@ -922,7 +923,7 @@ fn encode_at(
     // The count of every moving vertex, once the search tried it ([`every_moving_vertex`]);
     // the search ends there.
     let mut every: Option<usize> = None;
-    // Small inputs refine the search between its counts.
+    // Inputs up to REFINE_INPUT refine the search between its counts.
     let refine = search && within(n, d.ncols() / 3, REFINE_INPUT);
     // Once the every-vertex count or the counts between are reached, the doubling and
     // halving have ended: each count after that ends where it is and the next is chosen anew.
@@ -935,7 +936,7 @@ fn encode_at(
     let fit_in_span = mode == Mode::Expressions
         && opts.basis == BasisKind::Implicit
         && !opts.area_weighted
-        && opts.max_error.is_some();
+        && budgeted;
     // A count's control points (chosen, or given), their basis, and the fit against it.
     let prepare = |count: usize, report: &mut dyn FnMut(usize, usize)| -> Result<Prepared> {
         let (c, basis) = match &given {
