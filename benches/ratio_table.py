@@ -39,7 +39,7 @@ def run(*cmd, **kw):
 
 
 def build():
-    run("cargo", "build", "--release", "--quiet", "--examples", cwd=ROOT)
+    run("cargo", "build", "--release", "--quiet", "--bins", "--examples", cwd=ROOT)
     if not os.path.exists(os.path.join(WORK, "node_modules/.bin/gltfpack")):
         run("npm", "install", "--silent", "--no-audit", "--no-fund", "gltfpack", cwd=WORK)
 

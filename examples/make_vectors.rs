@@ -74,6 +74,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let ctrl = s.iter().find(|x| &x.tag == b"CTRL").expect("CTRL");
             assert_eq!(ctrl.payload[0], 1, "{name}: CTRL's roles (kind 1)");
         }
+        if name == "frames_references" {
+            let s = fxz::format::container::read_all(&bytes, &fxz::Limits::default())?;
+            let parm = s.iter().find(|x| &x.tag == b"PARM").expect("PARM");
+            let resi = s.iter().find(|x| &x.tag == b"RESI").expect("RESI");
+            assert_eq!(parm.payload[8], 3, "{name}: PARM's column references");
+            assert!(resi.payload[8] >= 4, "{name}: RESI's column references");
+        }
         if name == "expr_motion_targets" {
             let (m, _) = fxz::decode::parse(&bytes, &fxz::Limits::default())?;
             let s = fxz::format::container::read_all(&bytes, &fxz::Limits::default())?;
@@ -195,11 +202,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "trailing bytes",
     )?;
     let plain = raw_sections(&base)?;
-    let edit = |f: &dyn Fn(&mut Vec<Raw>)| {
-        let mut r = plain.clone();
-        f(&mut r);
-        raw_file(&r)
-    };
+    let edit = |f: &dyn Fn(&mut Vec<Raw>)| edited(&plain, f);
     put(
         "invalid_reserved_flags",
         edit(&|r| r[1].flags |= 4),
@@ -712,14 +715,34 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "undefined_basis",
         "has no control point or fixed vertex",
     )?;
+    // §4.6 and §4.8: the column references' MUSTs, on the references vector (PARM's list
+    // after its step, predictor and scheme; RESI's after its step and predictor: the count,
+    // then the first column's gap and back distance, each one byte there).
+    let refs = std::fs::read(dir.join("frames_references.fxz"))?;
+    let refs_plain = raw_sections(&refs)?;
+    let refs_edit = |f: &dyn Fn(&mut Vec<Raw>)| edited(&refs_plain, f);
+    put(
+        "invalid_parm_reference_column",
+        refs_edit(&|r| payload(r, b"PARM", &|p| p[11] = 100)),
+        "invalid_value",
+        "a column reference beyond the last",
+    )?;
+    put(
+        "invalid_parm_reference_back",
+        refs_edit(&|r| payload(r, b"PARM", &|p| p[12] = 100)),
+        "invalid_value",
+        "before column 0",
+    )?;
+    put(
+        "invalid_resi_reference_count",
+        refs_edit(&|r| payload(r, b"RESI", &|p| p[9] = 100)),
+        "invalid_value",
+        "column references for",
+    )?;
     // §4.1 and §4.12: lattice mode's MUSTs, on the lattice vector.
     let lat = std::fs::read(dir.join("frames_lattice.fxz"))?;
     let lat_plain = raw_sections(&lat)?;
-    let lat_edit = |f: &dyn Fn(&mut Vec<Raw>)| {
-        let mut r = lat_plain.clone();
-        f(&mut r);
-        raw_file(&r)
-    };
+    let lat_edit = |f: &dyn Fn(&mut Vec<Raw>)| edited(&lat_plain, f);
     put(
         "invalid_latt_step",
         lat_edit(&|r| {
@@ -974,7 +997,24 @@ fn extra_cases() -> Vec<(&'static str, fxz::io::Animation, EncodeOptions)> {
         max_error: Some(0.002),
         ..Default::default()
     };
+    // A motion played twice (the cache's frames, then the same frames again): the second
+    // pass is coded relative to the first (PARM predictor 3, RESI 4 or 5, §4.6 and §4.8).
+    let mut twice = fxz::synth::mini(true);
+    if let Content::Frames { frames, times } = &mut twice.content {
+        let once = frames.clone();
+        frames.extend(once);
+        let dt = times[1] - times[0];
+        *times = (0..frames.len()).map(|f| f as f64 * dt).collect();
+    }
+    let repeated = EncodeOptions {
+        control_points: Some(4),
+        mode: Some(Mode::Frames),
+        basis: BasisKind::Implicit,
+        max_error: Some(0.002),
+        ..Default::default()
+    };
     vec![
+        ("frames_references", twice, repeated),
         ("frames_ctrl_roles", fxz::synth::mini(true), roles),
         ("expr_motion_targets", motion, poses),
         ("frames_lattice", lattice, lossless),
@@ -1078,6 +1118,13 @@ fn raw_sections(bytes: &[u8]) -> fxz::Result<Vec<Raw>> {
 }
 
 /// Header, table and data written field by field from the spec (§2), with correct CRCs.
+/// The file of `plain`'s sections after `f` edits them (a copy; `plain` is kept).
+fn edited(plain: &[Raw], f: &dyn Fn(&mut Vec<Raw>)) -> Vec<u8> {
+    let mut r = plain.to_vec();
+    f(&mut r);
+    raw_file(&r)
+}
+
 fn raw_file(sections: &[Raw]) -> Vec<u8> {
     let mut table = Vec::new();
     for s in sections {

@@ -867,8 +867,14 @@ fn encode_at(
     // keeps the smaller count first: its first count also tries two parameter steps.
     let from_top = search && mode == Mode::Expressions && 2 * first <= cap && 4 * first > cap;
     let first = if from_top { 2 * first } else { first };
+    let references = if mode == Mode::Frames {
+        column_references(&d)
+    } else {
+        Vec::new()
+    };
     let ctx = Ctx {
         anim,
+        references: &references,
         frames: frames.as_deref(),
         surface: &surface,
         qsurface: &qsurface,
@@ -1802,6 +1808,9 @@ fn map_file_vertices(s: &Surface, v: &[u32], what: &str) -> Result<Vec<u32>> {
 #[derive(Clone, Copy)]
 struct Ctx<'a> {
     anim: &'a Animation,
+    /// Frames mode: each column's reference column ([`column_references`]; empty: the
+    /// previous one everywhere).
+    references: &'a [u32],
     /// The original frames' positions, all frames concatenated (when they fit).
     frames: Option<&'a [f64]>,
     surface: &'a Surface,
@@ -1815,6 +1824,66 @@ struct Ctx<'a> {
     weights_q: &'a Option<Quantised>,
     diag: f64,
     n: usize,
+}
+
+/// Frames mode: the column each frame's temporal prediction reads (spec §4.6, §4.8): the
+/// earlier frame nearest to it where that is nearer than the previous frame by half (its
+/// summed squared difference from this frame under half the previous frame's), else the
+/// previous frame; empty where every frame keeps the previous one, or where fewer than 1/32
+/// of the frames have another reference. A motion that repeats is then coded once:
+/// horse-gallop's 48 frames are its first 24 twice, each within 0.0043 % of the diagonal of
+/// the frame 24 before, against 5–22 % between neighbouring frames. The distances are over
+/// at most 512 evenly spaced vertices of `d` (welded × 3·frames).
+fn column_references(d: &Mat<f64>) -> Vec<u32> {
+    // The distances only rank frames: a sample of the vertices ranks them as all do, at a
+    // fraction of the O(frames² · vertices) cost (chickenCrossing: 400 frames).
+    const SAMPLED: usize = 512;
+    // Half, of the thresholds measured at 0.1 % (1, 1.2, 1.5, 2, 3, 4 and 16 times nearer):
+    // faerie 68,387, 67,985, 67,881, 67,616, 67,895, 68,123 and 69,001 bytes; sydney 53,475,
+    // 52,743, 52,688, 52,534, 52,931, 52,931 and 53,099; face-poses 75,276 at 2, 77,547 at 16.
+    const NEARER: f64 = 2.0;
+    let (n, cols) = (d.nrows(), d.ncols() / 3);
+    if cols < 3 || n == 0 {
+        return Vec::new();
+    }
+    let stride = n.div_ceil(SAMPLED);
+    let rows: Vec<usize> = (0..n).step_by(stride).collect();
+    let sample: Vec<Vec<f64>> = (0..cols)
+        .map(|c| {
+            rows.iter()
+                .flat_map(|&i| (0..3).map(move |a| d[(i, 3 * c + a)]))
+                .collect()
+        })
+        .collect();
+    let dist =
+        |x: &[f64], y: &[f64]| -> f64 { x.iter().zip(y).map(|(a, b)| (a - b) * (a - b)).sum() };
+    let mut refs: Vec<u32> = (0..cols).map(|c| c.saturating_sub(1) as u32).collect();
+    for c in 2..cols {
+        let previous = dist(&sample[c], &sample[c - 1]);
+        let nearest = (0..c - 1).map(|r| (dist(&sample[c], &sample[r]), r)).fold(
+            None,
+            |b: Option<(f64, usize)>, x| match b {
+                Some(b) if b.0 <= x.0 => Some(b),
+                _ => Some(x),
+            },
+        );
+        if let Some((_, r)) = nearest.filter(|&(e, _)| NEARER * e < previous) {
+            refs[c] = r as u32;
+        }
+    }
+    // A few frames that come back are not worth a list and the writers' extra streams
+    // (chickenCrossing: 6 of 400 frames, a few bytes, and every attempt's coding longer:
+    // 3.4–3.7 → 5.0–5.2 s at 1 %).
+    let listed = refs
+        .iter()
+        .enumerate()
+        .skip(1)
+        .filter(|&(c, &r)| r as usize + 1 != c)
+        .count();
+    if 32 * listed < cols {
+        return Vec::new();
+    }
+    refs
 }
 
 /// A written candidate: its bytes, measured max error and residual step.
@@ -2007,7 +2076,9 @@ impl Ctx<'_> {
                             // `dead` steps: the budget is a maximum, and a repeated value
                             // costs almost nothing after prediction.
                             let guess = if self.mode == Mode::Frames && col > 0 {
-                                rq[((col - 1) * n + i) * 3 + a]
+                                let from =
+                                    self.references.get(col).map_or(col - 1, |&r| r as usize);
+                                rq[(from * n + i) * 3 + a]
                             } else {
                                 0
                             };
@@ -2037,6 +2108,7 @@ impl Ctx<'_> {
                         rows,
                         bound: e - 2.0 * f64::from(f32::EPSILON) * reach,
                         pairs: attempts > 0,
+                        references: self.references,
                     };
                     // The decoded floats are within half the margin of the search's values,
                     // so beyond the budget plus the margin the measurement fails too.
@@ -2360,6 +2432,7 @@ impl Ctx<'_> {
             },
             residual,
             lattice: None,
+            references: self.references.to_vec(),
             names,
             meta: Some(meta),
             clips: match &self.anim.content {

@@ -71,6 +71,9 @@ pub(crate) struct Lattice<'a> {
     /// 14 of 26,511 after the second step's lowering), not on a first step that leaves
     /// thousands over.
     pub pairs: bool,
+    /// Frames mode: the column each column's base is read from (spec §4.8's predictors 4
+    /// and 5); empty: the previous column.
+    pub references: &'a [u32],
 }
 
 /// The first moves a stuck vertex's pair search tries (those leaving the smallest largest
@@ -420,7 +423,7 @@ impl Lattice<'_> {
     }
 
     /// The coder's prediction of `q[c, v, a]`: its base (the previous column's integer in
-    /// frames mode) plus, with predictor 1, the rounded mean of the neighbours' `y`.
+    /// frames mode, or its reference column's) plus, with predictor 1, the rounded mean of the neighbours' `y`.
     fn predicted(
         &self,
         q: &[i64],
@@ -432,7 +435,17 @@ impl Lattice<'_> {
     ) -> i64 {
         let relative = matches!(self.rows, Rows::Frames { .. }) && c > 0;
         let at = |w: usize| (c * n + w) * 3 + a;
-        let base = |w: usize| if relative { q[at(w) - 3 * n] } else { 0 };
+        let from = self
+            .references
+            .get(c)
+            .map_or(c.wrapping_sub(1), |&r| r as usize);
+        let base = |w: usize| {
+            if relative {
+                q[(from * n + w) * 3 + a]
+            } else {
+                0
+            }
+        };
         let spatial = if self.predictor == 1 {
             neighbour_mean(
                 earlier
@@ -1098,6 +1111,7 @@ mod tests {
             rows: &rows,
             bound: 0.65,
             pairs: false,
+            references: &[],
         };
         let mut q = vec![0i64; 2 * 3 * 3];
         let before = blend_errors(&rows, &rest, &pred, &q, 1.0);
@@ -1161,6 +1175,7 @@ mod tests {
             rows: &rows,
             bound: 0.6,
             pairs: false,
+            references: &[],
         };
         let q = vec![0i64; 3 * 3 * 3];
         let stuck = single.lowered_worst(&q).expect("blend rows");
@@ -1265,6 +1280,7 @@ mod tests {
             rows: &rows,
             bound,
             pairs,
+            references: &[],
         };
         let off_before = off_prediction(n, &tris, &q, cols);
         // The lowering alone: no measured row is worse than rounding left its worst vertex
@@ -1316,22 +1332,19 @@ mod tests {
         );
     }
 
-    /// Frames mode: each frame within the bound, and a vertex that barely moves keeps the
-    /// previous frame's integer (the cheapest value with predictor 0).
-    #[test]
-    fn a_frame_keeps_the_previous_integer_where_the_bound_allows() {
+    /// Frames-mode settles on a 3×3 grid whose every vertex moves by `moves[c]` on x in frame
+    /// c: the integers rounded at step 0.1, then settled within a bound of 0.07 toward the
+    /// previous frame's integers, or each frame's reference's (`references`). Returns the
+    /// vertex count, the settled integers and the settle's report.
+    fn settled_moves(moves: &[f64], references: &[u32]) -> (usize, Vec<i64>, Settled) {
         let (rest, tris) = grid(3);
         let n = rest.len();
-        // Frame 0 moves every vertex by 0.30 on x, frame 1 by 0.34: rounded at step 0.1
-        // they are 3 and 3; 0.30 and 0.36 round to 3 and 4, but 3 in frame 1 is only 0.06
-        // off, within a bound of 0.07.
-        let moves = [0.30, 0.36];
         let original =
             |c: usize, o: usize| -> [f64; 3] { [rest[o][0] + moves[c], rest[o][1], rest[o][2]] };
         let rows = Rows::Frames {
             original: &original,
         };
-        let pred = Mat::<f64>::zeros(n, 6);
+        let pred = Mat::<f64>::zeros(n, 3 * moves.len());
         let map: Vec<u32> = (0..n as u32).collect();
         let l = Lattice {
             step: 0.1,
@@ -1343,15 +1356,27 @@ mod tests {
             rows: &rows,
             bound: 0.07,
             pairs: false,
+            references,
         };
-        let mut q = vec![0i64; 2 * n * 3];
+        let mut q = vec![0i64; moves.len() * n * 3];
         for (c, &m) in moves.iter().enumerate() {
             for v in 0..n {
                 q[(c * n + v) * 3] = (m / 0.1f64).round() as i64;
             }
         }
-        assert_eq!(q[3 * n], 4);
         let st = l.settle(&mut q);
+        (n, q, st)
+    }
+
+    /// Frames mode: each frame within the bound, and a vertex that barely moves keeps the
+    /// previous frame's integer (the cheapest value with predictor 0).
+    #[test]
+    fn a_frame_keeps_the_previous_integer_where_the_bound_allows() {
+        // Frame 0 moves every vertex by 0.30 on x, frame 1 by 0.36: rounded at step 0.1
+        // they are 3 and 4, but 3 in frame 1 is only 0.06 off, within a bound of 0.07.
+        let moves = [0.30, 0.36];
+        assert_eq!((moves[1] / 0.1f64).round(), 4.0);
+        let (n, q, st) = settled_moves(&moves, &[]);
         assert_eq!(st.worst.len(), 2, "{st:?}");
         for c in 0..2 {
             let mut worst = 0.0f64;
@@ -1368,6 +1393,33 @@ mod tests {
             assert_eq!(q[(n + v) * 3], 3, "vertex {v} keeps frame 0's integer");
             let err = (q[(n + v) * 3] as f64 * 0.1 - moves[1]).abs();
             assert!(err <= 0.07, "{err}");
+        }
+    }
+
+    /// Frames mode with a column reference: a frame whose base is an earlier frame than the
+    /// previous one keeps that frame's integer where the bound allows, which it could not
+    /// reach from the previous frame's.
+    #[test]
+    fn a_frame_keeps_its_reference_frames_integer_where_the_bound_allows() {
+        // Frame 2 (0.36) returns to frame 0 (0.30) after frame 1 (0.80): it rounds to 4,
+        // nowhere near frame 1's 8, and frame 0's 3 is 0.06 off, within 0.07.
+        let moves = [0.30, 0.80, 0.36];
+        let (n, previous, st) = settled_moves(&moves, &[]);
+        assert!(st.worst.iter().all(|&w| w <= 0.07 + 1e-12), "{st:?}");
+        let (_, referenced, st) = settled_moves(&moves, &[0, 0, 0]);
+        assert!(st.worst.iter().all(|&w| w <= 0.07 + 1e-12), "{st:?}");
+        for v in 0..n {
+            assert_eq!(previous[(2 * n + v) * 3], 4, "vertex {v} rounds in frame 2");
+            assert_eq!(
+                referenced[(2 * n + v) * 3],
+                3,
+                "vertex {v} keeps frame 0's integer"
+            );
+            assert_eq!(
+                referenced[(n + v) * 3],
+                8,
+                "vertex {v}'s frame 1 is its own"
+            );
         }
     }
 }

@@ -1036,3 +1036,49 @@ fn a_decoder_basis_off_the_encoders_recodes_the_count_not_the_rest_grid() {
         rep.error.max
     );
 }
+
+#[test]
+fn a_motion_played_twice_is_coded_once_and_then_against_itself() {
+    // The synthetic face's motion as a vertex cache, its first 20 frames and then the same
+    // 20 again (as horse-gallop's 48 frames are its first 24 twice): the second pass reads
+    // the first through PARM's and RESI's column references, so the file is far from twice
+    // the first pass's, and each frame of the second pass references the frame 20 before.
+    let face = fxz::synth::face();
+    let once: Vec<Vec<[f32; 3]>> = (0..20)
+        .map(|f| {
+            face.frame_positions(2 * f)
+                .chunks_exact(3)
+                .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32])
+                .collect()
+        })
+        .collect();
+    let cache = |frames: Vec<Vec<[f32; 3]>>| fxz::io::Animation {
+        content: fxz::io::Content::Frames {
+            times: (0..frames.len()).map(|f| f as f64 / 30.0).collect(),
+            frames,
+        },
+        ..face.clone()
+    };
+    let single = cache(once.clone());
+    let twice = cache(once.iter().chain(&once).cloned().collect());
+    let opts = EncodeOptions {
+        max_error_of_diagonal: Some(1e-3),
+        control_points: Some(128),
+        ..Default::default()
+    };
+    let (one, _) = encode(&single, &opts, |_| {}).unwrap();
+    let (two, _) = encode(&twice, &opts, |_| {}).unwrap();
+    assert!(
+        (two.len() as f64) < 1.1 * one.len() as f64,
+        "{} bytes for the motion twice against {} once",
+        two.len(),
+        one.len()
+    );
+    let d = Decoder::new(&two).unwrap();
+    assert!(common::true_max_error(&twice, &d) <= 1e-3 * twice.diagonal());
+    let refs = &d.file_model().references;
+    assert_eq!(refs.len(), 40, "PARM's column references");
+    for c in 21..40 {
+        assert_eq!(refs[c] as usize, c - 20, "frame {c}'s reference");
+    }
+}

@@ -256,6 +256,13 @@ pub(super) fn charge_memory(h: &Head, has_residual: bool, limits: &Limits) -> Re
         // RESI's coder: two sets of neighbour lists, positions and three columns of
         // integers.
         if has_residual { 48 * tri + 48 * nu } else { 0 },
+        // Frames mode: PARM's and RESI's column references, and RESI's every column kept
+        // for the columns that reference it (spec §4.8).
+        if h.mode == Mode::Frames {
+            8 * cu + if has_residual { 24 * cu * nu } else { 0 }
+        } else {
+            0
+        },
         // Lattice mode: LATT's integers are counted above (as a residual's); its coder, the
         // lattices and the decoder's f64 displacements of every frame besides.
         if h.mode == Mode::Lattice {

@@ -159,6 +159,11 @@ pub struct FileModel {
     pub clips: Vec<(String, u32)>,
     /// Lattice mode's frames (`LATT`); `None` in the other modes.
     pub lattice: Option<Lattices>,
+    /// Frames mode: the column each column's temporal prediction may read instead of the
+    /// previous one (`references[c] < c` for c ≥ 1; entry 0 unused), which `PARM` and `RESI`
+    /// each use where that codes smaller (spec §4.6, §4.8). Empty: the previous column
+    /// everywhere. The reader fills it from `PARM`'s list when `PARM` has one.
+    pub references: Vec<u32>,
 }
 
 impl FileModel {
@@ -385,6 +390,7 @@ impl FileModel {
                 },
                 weights: None,
                 residual: None,
+                references: Vec::new(),
                 lattice: Some(l),
                 text: read_tail(&find, fc, tc, &times)?,
                 times,
@@ -410,7 +416,7 @@ impl FileModel {
             }
             (BasisKind::Implicit, None) => None,
         };
-        let params = parm::read(need(b"PARM")?, h.mode, cols, &handles, &q)?;
+        let (params, references) = parm::read(need(b"PARM")?, h.mode, cols, &handles, &q)?;
         let (times, weights) = trak::read(need(b"TRAK")?, h.mode, fc, tc)?;
         let (residual, pending) = match find(b"RESI") {
             Some(rs) if defer => (
@@ -454,6 +460,7 @@ impl FileModel {
             params,
             weights,
             residual,
+            references,
             lattice: None,
             text: read_tail(&find, fc, tc, &times)?,
             times,
@@ -481,6 +488,71 @@ fn closer_to_previous(q: &[i64], per: usize) -> bool {
     delta < plain
 }
 
+/// The column references a section codes against (spec §4.6): `Some` where `references`
+/// names, for `cols` columns, some column other than the previous one.
+fn nontrivial_references(references: &[u32], cols: usize) -> Option<&[u32]> {
+    (references.len() == cols
+        && references
+            .iter()
+            .enumerate()
+            .skip(1)
+            .any(|(c, &r)| r as usize + 1 != c))
+    .then_some(references)
+}
+
+/// Writes a reference list (spec §4.6): the count E of columns whose reference is not the
+/// previous column, then for each, in column order, the varint gap to the one before
+/// (`c_i − c_{i−1} − 1`, with `c_{−1} = 0`) and the varint `c_i − 2 − ref(c_i)`.
+fn write_references(o: &mut Vec<u8>, references: &[u32]) {
+    let jumps: Vec<(usize, usize)> = references
+        .iter()
+        .enumerate()
+        .skip(1)
+        .filter(|&(c, &r)| r as usize + 1 != c)
+        .map(|(c, &r)| (c, r as usize))
+        .collect();
+    crate::quant::put_varint(o, jumps.len() as u64);
+    let mut last = 0;
+    for (c, r) in jumps {
+        debug_assert!(r + 1 < c, "a column's reference is an earlier column");
+        crate::quant::put_varint(o, (c - last - 1) as u64);
+        crate::quant::put_varint(o, (c - 2 - r) as u64);
+        last = c;
+    }
+}
+
+/// Reads a reference list of `cols` columns (spec §4.6) into each column's reference
+/// (entry 0 is 0). The columns listed MUST be increasing and below `cols`, and each one's
+/// reference an earlier column than the previous one.
+fn read_references(r: &mut crate::quant::Reader<'_>, cols: usize) -> Result<Vec<u32>> {
+    let count = r.varint()?;
+    if count >= cols.max(1) as u64 {
+        return Err(r.error(format!("{count} column references for {cols} columns")));
+    }
+    let mut out: Vec<u32> = (0..cols).map(|c| c.saturating_sub(1) as u32).collect();
+    let mut last = 0u64;
+    for _ in 0..count {
+        let c = r
+            .varint()?
+            .checked_add(last + 1)
+            .filter(|&c| c < cols as u64);
+        let Some(c) = c else {
+            return Err(r.error(format!(
+                "a column reference beyond the last of {cols} columns"
+            )));
+        };
+        let back = r.varint()?;
+        if back > c.saturating_sub(2) || c < 2 {
+            return Err(r.error(format!(
+                "column {c}'s reference lies {back} columns before the one two back, before column 0"
+            )));
+        }
+        out[c as usize] = (c - 2 - back) as u32;
+        last = c;
+    }
+    Ok(out)
+}
+
 /// What a mode's sections carry besides `HEAD`, `MESH` and `REST`.
 struct Body {
     handles: Vec<u32>,
@@ -490,6 +562,7 @@ struct Body {
     times: Times,
     weights: Option<Quantised>,
     residual: Option<Quantised>,
+    references: Vec<u32>,
     lattice: Option<Lattices>,
     text: Tail,
 }
@@ -531,6 +604,7 @@ fn assemble(
         meta,
         clips,
         lattice: b.lattice,
+        references: b.references,
     };
     model.renumber_except_residual(new_of_old);
     model

@@ -1,8 +1,12 @@
 //! `PARM` (spec/FORMAT.md §4.6): the control-point parameters of every column, range coded
-//! with a temporal predictor in frames mode and a spatial one (the nearest earlier control
+//! with a temporal predictor in frames mode (the previous frame, its extrapolation, or each
+//! frame's reference from the section's list) and a spatial one (the nearest earlier control
 //! point on the rest grid) in both modes.
 
-use super::{FileModel, Mode, Quantised, bitlen, check_symbols, closer_to_previous, sec};
+use super::{
+    FileModel, Mode, Quantised, bitlen, check_symbols, closer_to_previous, nontrivial_references,
+    read_references, sec, write_references,
+};
 use crate::entropy;
 use crate::error::Result;
 use crate::format::FormatErrorKind as K;
@@ -15,19 +19,30 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
     let per = 3 * model.handles.len();
     let q = &model.params.q;
     let parent = parents(&model.handles, &model.positions.q);
+    let refs = match model.mode {
+        Mode::Frames => nontrivial_references(&model.references, model.columns()),
+        _ => None,
+    };
+    // A stream with its reference list in front where it reads one (so the sizes compared
+    // below include the list).
     let code = |order: u8, context: u8| {
+        let mut out = Vec::new();
+        if order == REFERENCES {
+            write_references(&mut out, refs.unwrap_or(&[]));
+        }
         let mut enc = entropy::Encoder::new();
         let mut mo = Models::default();
         let mut ys = Vec::with_capacity(q.len());
         let mut xs = Vec::with_capacity(q.len());
         for (i, &v) in q.iter().enumerate() {
-            let y = v - temporal(order, q, i, per);
+            let y = v - temporal(order, q, i, per, refs.unwrap_or(&[]));
             let (pred, ctx) = spatial(&parent, &ys, &xs, i, per);
             mo.encode(&mut enc, context, ctx, y - pred);
             ys.push(y);
             xs.push(y - pred);
         }
-        enc.finish()
+        out.extend_from_slice(&enc.finish());
+        out
     };
     // Every predictor and context the mode allows is tried and the smallest stream kept.
     // Frames mode, temporal: samba saves 18 % with linear extrapolation, horse-gallop is 1 %
@@ -37,9 +52,12 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
     // Expressions mode: the temporal predictors too where the targets differ less from the
     // previous target than from zero (frames of one motion as targets: three.js Horse at
     // 0.03 % 7.4 → 5.9 kB), not for a face's blendshapes.
+    // Frames mode with column references (a motion that repeats: horse-gallop's 48 frames
+    // are its first 24 twice, to 0.0043 % of the diagonal) tries them as well.
     let orders: &[u8] = match model.mode {
         Mode::Expressions if closer_to_previous(q, per) => &[0, 1, 2],
         Mode::Expressions => &[0],
+        Mode::Frames if refs.is_some() => &[1, 2, 3],
         Mode::Frames | Mode::Lattice => &[1, 2],
     };
     let mut best: Option<(u8, u8, Vec<u8>)> = None;
@@ -58,15 +76,19 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
     sec(*b"PARM", true, o, Compression::None)
 }
 
+/// PARM's predictor that reads each column's reference column (spec §4.6, frames mode).
+const REFERENCES: u8 = 3;
+
 /// Reads `PARM`: `cols × m × 3` integers, `handles` being the `m` control points and `rest`
-/// the rest grid's integers (welded × 3, the numbering `handles` use).
+/// the rest grid's integers (welded × 3, the numbering `handles` use), and the section's
+/// column references (empty unless its predictor reads them).
 pub(super) fn read(
     ps: &SectionIn,
     mode: Mode,
     cols: usize,
     handles: &[u32],
     rest: &[i64],
-) -> Result<Quantised> {
+) -> Result<(Quantised, Vec<u32>)> {
     let mut r = Reader::new(&ps.payload, ps.offset, "PARM");
     let m = handles.len();
     let count = cols * m * 3;
@@ -76,7 +98,7 @@ pub(super) fn read(
     }
     let predictor = r.u8()?;
     match (mode, predictor) {
-        (Mode::Expressions, 0..=2) | (Mode::Frames, 1 | 2) => {}
+        (Mode::Expressions, 0..=2) | (Mode::Frames, 1..=REFERENCES) => {}
         _ => {
             return Err(r.error(format!(
                 "predictor {predictor} is not valid in {mode:?} mode"
@@ -87,6 +109,11 @@ pub(super) fn read(
     if context >= SCHEMES {
         return Err(r.error(format!("unknown context scheme {context}")));
     }
+    let refs = if predictor == REFERENCES {
+        read_references(&mut r, cols)?
+    } else {
+        Vec::new()
+    };
     check_symbols(&r, count as u64, r.remaining(), "parameter values")?;
     let parent = parents(handles, rest);
     let base = r.offset();
@@ -102,7 +129,7 @@ pub(super) fn read(
         // |x| < 2^52 and every earlier |y| < 2^54, so the sums cannot overflow; the checks
         // keep that true by construction rather than by argument.
         let y = pred.checked_add(x).ok_or_else(range)?;
-        let v = temporal(predictor, &pq, i, 3 * m)
+        let v = temporal(predictor, &pq, i, 3 * m, &refs)
             .checked_add(y)
             .filter(|v: &i64| v.unsigned_abs() < 1 << 52)
             .ok_or_else(range)?;
@@ -111,7 +138,7 @@ pub(super) fn read(
         pq.push(v);
     }
     d.end()?;
-    Ok(Quantised { step, q: pq })
+    Ok((Quantised { step, q: pq }, refs))
 }
 
 /// Context schemes of PARM (spec §4.6): 0 and 1 code each value in one model, 2 mixes
@@ -212,10 +239,12 @@ fn parents(handles: &[u32], rest: &[i64]) -> Vec<u32> {
 
 /// The temporal prediction of value `i` (spec §4.6), with `per = 3m` values a column:
 /// predictor 0 predicts 0; 1 the same control point and axis one column back; 2 the linear
-/// extrapolation `2·q[i − per] − q[i − 2·per]` (predictor 1 in the second column); every
-/// predictor gives 0 in the first column.
-fn temporal(order: u8, q: &[i64], i: usize, per: usize) -> i64 {
+/// extrapolation `2·q[i − per] − q[i − 2·per]` (predictor 1 in the second column); 3 the
+/// same control point and axis in the column's reference `refs[c]`; every predictor gives 0
+/// in the first column.
+fn temporal(order: u8, q: &[i64], i: usize, per: usize, refs: &[u32]) -> i64 {
     match order {
+        REFERENCES if i >= per => q[refs[i / per] as usize * per + i % per],
         2 if i >= 2 * per => 2i64
             .saturating_mul(q[i - per])
             .saturating_sub(q[i - 2 * per]),

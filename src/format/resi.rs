@@ -1,9 +1,11 @@
 //! `RESI` (spec/FORMAT.md §4.8): the residual layer, every column's welded × 3 integers in
 //! traversal order, each predicted from its decoded neighbours (predictor 1) and coded in
-//! contexts of their activity; in frames mode relative to the previous column.
+//! contexts of their activity; in frames mode relative to the previous column or to each
+//! column's reference from the section's list.
 
 use super::{
-    FileModel, Mode, Quantised, bitlen, check_symbols, closer_to_previous, neighbour_lists, sec,
+    FileModel, Mode, Quantised, bitlen, check_symbols, closer_to_previous, neighbour_lists,
+    nontrivial_references, read_references, sec, write_references,
 };
 use crate::entropy;
 use crate::error::Result;
@@ -15,28 +17,47 @@ pub(super) fn write(model: &FileModel, r: &Quantised, order: &[u32]) -> SectionO
     let n = model.welded_count();
     let per = 3 * n;
     let frames = model.mode == Mode::Frames;
+    let refs = if frames {
+        nontrivial_references(&model.references, model.columns())
+    } else {
+        None
+    };
     let stream = |predictor: u8| {
         let temporal = frames || predictor >= 2;
-        code_columns(
+        let from = |c: usize| match refs {
+            Some(refs) if predictor >= REFERENCES => refs[c] as usize,
+            _ => c - 1,
+        };
+        // The reference list in front of the stream that reads it, so the sizes compared
+        // include it.
+        let mut out = Vec::new();
+        if predictor >= REFERENCES {
+            write_references(&mut out, refs.unwrap_or(&[]));
+        }
+        out.extend_from_slice(&code_columns(
             (n, &model.triangles, order),
             predictor & 1,
             model.columns(),
             |c, i| {
                 if temporal && c > 0 {
-                    r.q[(c - 1) * per + i]
+                    r.q[from(c) * per + i]
                 } else {
                     0
                 }
             },
             |c, i| r.q[c * per + i],
-        )
+        ));
+        out
     };
     // Both coded, the smaller kept: a third smaller with spatial prediction on ICT-FaceKit
     // and facecap, 10 % larger on three.js Horse's targets. Targets that are frames of one
     // motion (three.js Horse: 15 gallop poses) differ less from the previous target than
     // from zero; a face's blendshapes do not, and their streams (ICT-FaceKit: 4.4 M values)
     // are only coded relative to the previous column when that test passes.
-    let predictors: &[u8] = if frames || !closer_to_previous(&r.q, per) {
+    // Frames mode with column references: each column also relative to its reference.
+    let predictors: &[u8] = if frames && refs.is_some() {
+        &[0, 1, REFERENCES, REFERENCES + 1]
+    } else if frames || !closer_to_previous(&r.q, per) {
         &[0, 1]
     } else {
         &[0, 1, 2, 3]
@@ -106,6 +127,10 @@ pub(super) fn smallest(predictors: &[u8], stream: impl Fn(u8) -> Vec<u8> + Sync)
         .expect("at least one predictor")
 }
 
+/// RESI's first predictor relative to each column's reference column (spec §4.8, frames
+/// mode: 4 none, 5 the neighbours' mean).
+const REFERENCES: u8 = 4;
+
 /// What RESI is decoded against (spec §4.8): the mode, the column count, and the triangles,
 /// traversal order and renumbering in the file's numbering.
 pub(super) struct Layout<'a> {
@@ -155,26 +180,42 @@ pub(super) fn read_columns(
         return Err(r.error("residual step must be positive"));
     }
     let predictor = r.u8()?;
-    if predictor > if mode == Mode::Frames { 1 } else { 3 } {
+    let valid = match mode {
+        Mode::Frames => matches!(predictor, 0 | 1 | REFERENCES | 5),
+        _ => predictor <= 3,
+    };
+    if !valid {
         return Err(r.error(format!(
             "unknown residual predictor {predictor} in {mode:?} mode"
         )));
     }
+    let refs = if predictor >= REFERENCES {
+        read_references(&mut r, cols)?
+    } else {
+        Vec::new()
+    };
     check_symbols(&r, count as u64, r.remaining(), "residual values")?;
     let base = r.offset();
     let mut d = entropy::Decoder::new(r.bytes(r.remaining())?, base)?;
     let mut rc = ResidualCoder::new(n, triangles, order, predictor & 1);
     // This column and, in frames mode or with a temporal predictor, the one before (each is
     // coded relative to it); `order` is a permutation of the vertices, so every entry of
-    // `col` is written in each column.
+    // `col` is written in each column. With references every column is kept (any later one
+    // may read it; charged to the open's budget, spec §4.8).
     let frames = mode == Mode::Frames || predictor >= 2;
     let (mut col, mut prev) = (
         vec![0i64; 3 * n],
-        vec![0i64; if frames { 3 * n } else { 0 }],
+        vec![0i64; if frames && refs.is_empty() { 3 * n } else { 0 }],
     );
+    let mut kept: Vec<i64> = Vec::new();
     let mut largest = 0u64;
     for c in 0..cols {
         let relative = frames && c > 0;
+        if relative && !refs.is_empty() {
+            let from = refs[c] as usize * 3 * n;
+            prev.clear();
+            prev.extend_from_slice(&kept[from..from + 3 * n]);
+        }
         for &v in order {
             let near = rc.predict(v as usize);
             let out = 3 * new_of_old[v as usize] as usize;
@@ -193,7 +234,12 @@ pub(super) fn read_columns(
         }
         rc.next_column();
         column(c, &col, step);
-        if frames {
+        if !refs.is_empty() {
+            if c == 0 {
+                kept.reserve_exact(cols * 3 * n);
+            }
+            kept.extend_from_slice(&col);
+        } else if frames {
             std::mem::swap(&mut col, &mut prev);
         }
     }
