@@ -833,3 +833,72 @@ pub fn traversal_order(n: usize, triangles: &[[u32; 3]]) -> (Vec<u32>, Vec<u32>)
     }
     (order, parent)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn read_list(bytes: &[u8], cols: usize) -> Result<Vec<u32>> {
+        let mut r = Reader::new(bytes, 0, "PARM");
+        let out = read_references(&mut r, cols)?;
+        assert_eq!(r.remaining(), 0, "the list is read to its end");
+        Ok(out)
+    }
+
+    #[test]
+    fn reference_lists_read_back_what_was_written() {
+        // Every column's reference drawn from a fixed generator: the previous column most
+        // of the time, else any earlier one (spec §4.6), for lists of 0 to 40 columns.
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = |k: u64| {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed % k
+        };
+        let mut listed = 0;
+        for cols in 0..40usize {
+            let refs: Vec<u32> = (0..cols)
+                .map(|c| match c {
+                    0 => 0,
+                    _ if next(3) == 0 => next(c as u64) as u32,
+                    _ => c as u32 - 1,
+                })
+                .collect();
+            let mut bytes = Vec::new();
+            write_references(&mut bytes, &refs);
+            listed += refs
+                .iter()
+                .enumerate()
+                .skip(1)
+                .filter(|&(c, &r)| r as usize + 1 != c)
+                .count();
+            assert_eq!(read_list(&bytes, cols).unwrap(), refs, "{cols} columns");
+        }
+        assert!(
+            listed > 50,
+            "the lists name other columns than the previous: {listed}"
+        );
+    }
+
+    #[test]
+    fn a_reference_list_that_breaks_a_must_is_an_invalid_value() {
+        let invalid = |bytes: &[u8], cols: usize| match read_list(bytes, cols) {
+            Err(Error::Format(e)) => assert_eq!(e.kind, FormatErrorKind::InvalidValue, "{e}"),
+            other => panic!("{bytes:?} over {cols} columns: {other:?}"),
+        };
+        // Column 4 references column 0 (back 2): valid, the others' references previous.
+        assert_eq!(read_list(&[1, 3, 2], 5).unwrap(), [0, 0, 1, 2, 0]);
+        // As many entries as columns; a column beyond the last; a back distance past
+        // column 0; column 1 listed (its only earlier column is the previous one).
+        invalid(&[5, 0, 0], 5);
+        invalid(&[1, 4, 0], 5);
+        invalid(&[1, 3, 3], 5);
+        invalid(&[1, 0, 0], 5);
+        // Listed columns increase: after column 4, a gap of 0 names column 5, beyond 5.
+        invalid(&[2, 3, 0, 0, 0], 5);
+        // No columns: no entry at all.
+        invalid(&[1, 0, 0], 0);
+        assert_eq!(read_list(&[0], 0).unwrap(), Vec::<u32>::new());
+    }
+}
