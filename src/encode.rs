@@ -1860,13 +1860,10 @@ fn column_references(d: &Mat<f64>) -> Vec<u32> {
     let mut refs: Vec<u32> = (0..cols).map(|c| c.saturating_sub(1) as u32).collect();
     for c in 2..cols {
         let previous = dist(&sample[c], &sample[c - 1]);
-        let nearest = (0..c - 1).map(|r| (dist(&sample[c], &sample[r]), r)).fold(
-            None,
-            |b: Option<(f64, usize)>, x| match b {
-                Some(b) if b.0 <= x.0 => Some(b),
-                _ => Some(x),
-            },
-        );
+        // The first of equally near frames (`min_by` keeps the first minimum).
+        let nearest = (0..c - 1)
+            .map(|r| (dist(&sample[c], &sample[r]), r))
+            .min_by(|x, y| x.0.total_cmp(&y.0));
         if let Some((_, r)) = nearest.filter(|&(e, _)| NEARER * e < previous) {
             refs[c] = r as u32;
         }
@@ -1874,13 +1871,7 @@ fn column_references(d: &Mat<f64>) -> Vec<u32> {
     // A few frames that come back are not worth a list and the writers' extra streams
     // (chickenCrossing: 6 of 400 frames, a few bytes, and every attempt's coding longer:
     // 3.4–3.7 → 5.0–5.2 s at 1 %).
-    let listed = refs
-        .iter()
-        .enumerate()
-        .skip(1)
-        .filter(|&(c, &r)| r as usize + 1 != c)
-        .count();
-    if 32 * listed < cols {
+    if 32 * crate::format::listed(&refs).count() < cols {
         return Vec::new();
     }
     refs
@@ -2076,8 +2067,7 @@ impl Ctx<'_> {
                             // `dead` steps: the budget is a maximum, and a repeated value
                             // costs almost nothing after prediction.
                             let guess = if self.mode == Mode::Frames && col > 0 {
-                                let from =
-                                    self.references.get(col).map_or(col - 1, |&r| r as usize);
+                                let from = crate::format::reference_of(self.references, col);
                                 rq[(from * n + i) * 3 + a]
                             } else {
                                 0

@@ -435,10 +435,11 @@ impl Lattice<'_> {
     ) -> i64 {
         let relative = matches!(self.rows, Rows::Frames { .. }) && c > 0;
         let at = |w: usize| (c * n + w) * 3 + a;
-        let from = self
-            .references
-            .get(c)
-            .map_or(c.wrapping_sub(1), |&r| r as usize);
+        let from = if relative {
+            crate::format::reference_of(self.references, c)
+        } else {
+            0
+        };
         let base = |w: usize| {
             if relative {
                 q[(from * n + w) * 3 + a]

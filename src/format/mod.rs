@@ -488,29 +488,34 @@ fn closer_to_previous(q: &[i64], per: usize) -> bool {
     delta < plain
 }
 
+/// Column c's reference (spec §4.6, c ≥ 1): `references[c]`, or the previous column where
+/// `references` is empty.
+pub(crate) fn reference_of(references: &[u32], c: usize) -> usize {
+    references.get(c).map_or(c - 1, |&r| r as usize)
+}
+
+/// The columns of `references` whose reference is not the previous column, with it: what a
+/// reference list (spec §4.6) names.
+pub(crate) fn listed(references: &[u32]) -> impl Iterator<Item = (usize, usize)> + '_ {
+    references
+        .iter()
+        .enumerate()
+        .skip(1)
+        .filter(|&(c, &r)| r as usize + 1 != c)
+        .map(|(c, &r)| (c, r as usize))
+}
+
 /// The column references a section codes against (spec §4.6): `Some` where `references`
 /// names, for `cols` columns, some column other than the previous one.
 fn nontrivial_references(references: &[u32], cols: usize) -> Option<&[u32]> {
-    (references.len() == cols
-        && references
-            .iter()
-            .enumerate()
-            .skip(1)
-            .any(|(c, &r)| r as usize + 1 != c))
-    .then_some(references)
+    (references.len() == cols && listed(references).next().is_some()).then_some(references)
 }
 
 /// Writes a reference list (spec §4.6): the count E of columns whose reference is not the
 /// previous column, then for each, in column order, the varint gap to the one before
 /// (`c_i − c_{i−1} − 1`, with `c_{−1} = 0`) and the varint `c_i − 2 − ref(c_i)`.
 fn write_references(o: &mut Vec<u8>, references: &[u32]) {
-    let jumps: Vec<(usize, usize)> = references
-        .iter()
-        .enumerate()
-        .skip(1)
-        .filter(|&(c, &r)| r as usize + 1 != c)
-        .map(|(c, &r)| (c, r as usize))
-        .collect();
+    let jumps: Vec<(usize, usize)> = listed(references).collect();
     crate::quant::put_varint(o, jumps.len() as u64);
     let mut last = 0;
     for (c, r) in jumps {

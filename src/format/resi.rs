@@ -5,7 +5,7 @@
 
 use super::{
     FileModel, Mode, Quantised, bitlen, check_symbols, closer_to_previous, neighbour_lists,
-    nontrivial_references, read_references, sec, write_references,
+    nontrivial_references, read_references, reference_of, sec, write_references,
 };
 use crate::entropy;
 use crate::error::Result;
@@ -24,9 +24,9 @@ pub(super) fn write(model: &FileModel, r: &Quantised, order: &[u32]) -> SectionO
     };
     let stream = |predictor: u8| {
         let temporal = frames || predictor >= 2;
-        let from = |c: usize| match refs {
-            Some(refs) if predictor >= REFERENCES => refs[c] as usize,
-            _ => c - 1,
+        let read = match refs {
+            Some(refs) if predictor >= REFERENCES => refs,
+            _ => &[],
         };
         // The reference list in front of the stream that reads it, so the sizes compared
         // include it.
@@ -40,7 +40,7 @@ pub(super) fn write(model: &FileModel, r: &Quantised, order: &[u32]) -> SectionO
             model.columns(),
             |c, i| {
                 if temporal && c > 0 {
-                    r.q[from(c) * per + i]
+                    r.q[reference_of(read, c) * per + i]
                 } else {
                     0
                 }
@@ -211,11 +211,16 @@ pub(super) fn read_columns(
     let mut largest = 0u64;
     for c in 0..cols {
         let relative = frames && c > 0;
-        if relative && !refs.is_empty() {
-            let from = refs[c] as usize * 3 * n;
-            prev.clear();
-            prev.extend_from_slice(&kept[from..from + 3 * n]);
-        }
+        // The column this one is relative to: the previous, or its reference among those
+        // kept (read in place).
+        let base: &[i64] = match (relative, refs.is_empty()) {
+            (false, _) => &[],
+            (true, true) => &prev,
+            (true, false) => {
+                let from = refs[c] as usize * 3 * n;
+                &kept[from..from + 3 * n]
+            }
+        };
         for &v in order {
             let near = rc.predict(v as usize);
             let out = 3 * new_of_old[v as usize] as usize;
@@ -224,7 +229,7 @@ pub(super) fn read_columns(
                 let x = rc.decode(&mut d, v as usize, a, &near)?;
                 // |pred| and |x| are below 2^53 and |base| below 2^52: no overflow.
                 let y = near.pred[a] + x;
-                let qv = Some(if relative { prev[out + a] } else { 0 } + y)
+                let qv = Some(if relative { base[out + a] } else { 0 } + y)
                     .filter(|x: &i64| x.unsigned_abs() < 1 << 52)
                     .ok_or_else(|| r.fail(K::IntegerRange, "residual integer out of range"))?;
                 largest = largest.max(qv.unsigned_abs());
