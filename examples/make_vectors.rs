@@ -74,6 +74,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let ctrl = s.iter().find(|x| &x.tag == b"CTRL").expect("CTRL");
             assert_eq!(ctrl.payload[0], 1, "{name}: CTRL's roles (kind 1)");
         }
+        if name == "expr_time_grid" {
+            let s = fxz::format::container::read_all(&bytes, &fxz::Limits::default())?;
+            let trak = s.iter().find(|x| &x.tag == b"TRAK").expect("TRAK");
+            assert_eq!(trak.payload[0], 3, "{name}: grid times with relative gaps");
+        }
         if name == "frames_references" {
             let s = fxz::format::container::read_all(&bytes, &fxz::Limits::default())?;
             let parm = s.iter().find(|x| &x.tag == b"PARM").expect("PARM");
@@ -402,6 +407,24 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         edit(&|r| payload(r, b"TRAK", &|p| p[0] = 9)),
         "invalid_value",
         "unknown time kind 9",
+    )?;
+    // §4.7 kind 3: a gap that its difference from the previous one makes negative. The grid
+    // vector's TRAK keeps its 27 bytes of fields (kind, start, step, weight step, predictor,
+    // scheme) and gets a stream whose first value, the first gap, is −1 (model G is fresh).
+    let grid = raw_sections(&std::fs::read(dir.join("expr_time_grid.fxz"))?)?;
+    put(
+        "invalid_trak_negative_gap",
+        edited(&grid, &|r| {
+            payload(r, b"TRAK", &|p| {
+                assert_eq!(p[0], 3, "the grid vector's gaps are relative");
+                p.truncate(27);
+                let mut enc = fxz::entropy::Encoder::new();
+                enc.int(&mut fxz::entropy::models(1)[0], -1);
+                p.extend_from_slice(&enc.finish());
+            })
+        }),
+        "integer_range",
+        "is negative",
     )?;
     // §4.7: uniform times (kind 0, two f64), the weight step, the predictor, then the
     // weight context scheme at byte 26.
@@ -1013,7 +1036,30 @@ fn extra_cases() -> Vec<(&'static str, fxz::io::Animation, EncodeOptions)> {
         max_error: Some(0.002),
         ..Default::default()
     };
+    // Two clips back to back at 24 and 30 fps (RobotExpressive's rates): the keys lie on a
+    // 1/120 s grid with gaps of 4 and 3, coded relative to the previous gap (§4.7 kind 3).
+    let mut clips = fxz::synth::mini(false);
+    if let Content::Targets { times, weights, .. } = &mut clips.content {
+        *times = (0..10)
+            .map(|f| f as f64 / 24.0)
+            .chain((1..=10).map(|f| 9.0 / 24.0 + f as f64 / 30.0))
+            .collect();
+        *weights = (0..times.len())
+            .map(|f| {
+                let u = f as f32 / 19.0;
+                vec![u, 1.0 - u, if f % 3 == 0 { 0.5 } else { -0.25 }]
+            })
+            .collect();
+    }
+    let grid = EncodeOptions {
+        control_points: Some(4),
+        mode: Some(Mode::Expressions),
+        basis: BasisKind::Implicit,
+        max_error: Some(0.002),
+        ..Default::default()
+    };
     vec![
+        ("expr_time_grid", clips, grid),
         ("frames_references", twice, repeated),
         ("frames_ctrl_roles", fxz::synth::mini(true), roles),
         ("expr_motion_targets", motion, poses),

@@ -25,10 +25,21 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
             }
         }
         Times::Grid { start, step, k } => {
-            o.push(2);
+            // The gaps as they are (kind 2) or relative to the previous gap (kind 3),
+            // whichever codes smaller: the gaps have their own model, so coding them alone
+            // ranks the two as the whole stream would.
+            let kind = GRID_KINDS
+                .into_iter()
+                .min_by_key(|&kind| {
+                    let mut enc = entropy::Encoder::new();
+                    code_gaps(&mut enc, &mut entropy::models(1)[0], k, kind);
+                    enc.finish().len()
+                })
+                .expect("two grid kinds");
+            o.push(kind);
             o.extend_from_slice(&start.to_le_bytes());
             o.extend_from_slice(&step.to_le_bytes());
-            gaps = Some(k);
+            gaps = Some((k, kind));
         }
     }
     if let Some(w) = &model.weights {
@@ -42,10 +53,8 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
         let stream = |pred: u8, scheme: u8| {
             let mut enc = entropy::Encoder::new();
             let mut mo = entropy::models(k + 1);
-            if let Some(g) = &gaps {
-                for f in 1..g.len() {
-                    enc.uint(&mut mo[k], g[f] - g[f - 1] - 1);
-                }
+            if let Some((g, kind)) = gaps {
+                code_gaps(&mut enc, &mut mo[k], g, kind);
             }
             if let Some(w) = &model.weights {
                 let mut wc = WeightCoder::new(k);
@@ -92,6 +101,7 @@ pub(super) fn read(
     tc: usize,
 ) -> Result<(Times, Option<Quantised>)> {
     let mut r = Reader::new(&ts.payload, ts.offset, "TRAK");
+    let mut relative = false;
     let mut times = match r.u8()? {
         0 => {
             let start = r.f64()?;
@@ -115,12 +125,13 @@ pub(super) fn read(
             }
             Times::Explicit(t)
         }
-        2 => {
+        kind @ (GRID | GRID_RELATIVE) => {
             let start = r.f64()?;
             let step = r.f64()?;
             if !(step > 0.0) {
                 return Err(r.error("grid time step must be positive"));
             }
+            relative = kind == GRID_RELATIVE;
             Times::Grid {
                 start,
                 step,
@@ -167,8 +178,22 @@ pub(super) fn read(
         if let Times::Grid { start, step, k } = &mut times {
             k.reserve_exact(fc);
             k.push(0u64);
+            let mut last = 0u64;
             for f in 1..fc {
-                let g = d.uint(&mut mo[tc])?;
+                let g = if relative {
+                    // |x| < 2^52 and the previous gap is below 2^52 (its key is), so the
+                    // sum stays in range.
+                    let x = d.int(&mut mo[tc])?;
+                    last.checked_add_signed(x).ok_or_else(|| {
+                        r.fail(
+                            K::IntegerRange,
+                            format!("the gap before key {f} is negative"),
+                        )
+                    })?
+                } else {
+                    d.uint(&mut mo[tc])?
+                };
+                last = g;
                 let next = k[f - 1]
                     .checked_add(1)
                     .and_then(|x| x.checked_add(g))
@@ -208,6 +233,30 @@ pub(super) fn read(
     }
     r.finish()?;
     Ok((times, weights))
+}
+
+/// Time kind 2: keys on a grid, each gap `g_f = k_f − k_{f−1} − 1` coded as it is.
+const GRID: u8 = 2;
+/// Time kind 3: keys on a grid, each gap coded as its difference from the previous gap.
+const GRID_RELATIVE: u8 = 3;
+const GRID_KINDS: [u8; 2] = [GRID, GRID_RELATIVE];
+
+/// Codes the gaps of grid indices `k` (spec §4.7) in model `m`: kind 2 each gap as an
+/// unsigned integer; kind 3 its difference from the previous gap (0 before the first), so a
+/// clip at a fixed rate costs a fraction of a bit a key where kind 2 pays the gap's
+/// mantissa bits (RobotExpressive: 468 of its 481 gaps are 4, whose second bit is direct).
+fn code_gaps(enc: &mut entropy::Encoder, m: &mut entropy::IntModel, k: &[u64], kind: u8) {
+    let mut last = 0i64;
+    for f in 1..k.len() {
+        // Every k_f < 2^52 (the grid's detection and the reader both hold it).
+        let g = (k[f] - k[f - 1] - 1) as i64;
+        if kind == GRID_RELATIVE {
+            enc.int(m, g - last);
+        } else {
+            enc.uint(m, g as u64);
+        }
+        last = g;
+    }
 }
 
 /// Weight predictors (spec §4.7): 0 the previous key, 1 … 3 polynomial extrapolation of
@@ -282,6 +331,127 @@ impl WeightCoder {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::error::Error;
+
+    /// A frames-mode TRAK (no weights) of grid kind `kind` over the keys `k`, its gaps coded
+    /// by the writer's own coding, read back.
+    fn grid_section(k: &[u64], kind: u8) -> (usize, Result<(Times, Option<Quantised>)>) {
+        let mut payload = vec![kind];
+        payload.extend_from_slice(&0.5f64.to_le_bytes());
+        payload.extend_from_slice(&(1.0f64 / 120.0).to_le_bytes());
+        let mut enc = entropy::Encoder::new();
+        code_gaps(&mut enc, &mut entropy::models(1)[0], k, kind);
+        let stream = enc.finish();
+        let len = stream.len();
+        payload.extend_from_slice(&stream);
+        let s = SectionIn {
+            tag: *b"TRAK",
+            required: true,
+            offset: 100,
+            stored_len: payload.len() as u64,
+            payload,
+        };
+        (len, read(&s, Mode::Frames, k.len(), 0))
+    }
+
+    /// Keys from gaps: k_0 = 0, k_f = k_{f−1} + 1 + g_f.
+    fn keys(gaps: impl IntoIterator<Item = u64>) -> Vec<u64> {
+        let mut k = vec![0];
+        for g in gaps {
+            k.push(k[k.len() - 1] + 1 + g);
+        }
+        k
+    }
+
+    #[test]
+    fn both_grid_kinds_read_back_the_keys_and_clips_at_fixed_rates_are_smaller_as_kind_3() {
+        // Clips at 24 and 30 fps on a 1/120 s grid (gaps 4 and 3), joined by other gaps.
+        let clips = keys(
+            std::iter::repeat_n(4, 80)
+                .chain([3])
+                .chain(std::iter::repeat_n(3, 60))
+                .chain([9])
+                .chain(std::iter::repeat_n(4, 40)),
+        );
+        // Gaps of 0 or 1 at random (the top bit of a xorshift): about a bit each as they
+        // are, where their differences (−1, 0 or 1) take about 1.5.
+        let mut x = 0x9E37_79B9_7F4A_7C15u64;
+        let irregular = keys((0..400).map(|_| {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x >> 63
+        }));
+        let mut sizes = Vec::new();
+        for k in [&clips, &irregular] {
+            for kind in GRID_KINDS {
+                let (len, got) = grid_section(k, kind);
+                match got.expect("a valid grid") {
+                    (
+                        Times::Grid {
+                            start,
+                            step,
+                            k: got,
+                        },
+                        None,
+                    ) => {
+                        assert_eq!((start, step), (0.5, 1.0 / 120.0));
+                        assert_eq!(&got, k, "kind {kind}");
+                    }
+                    other => panic!("kind {kind}: {other:?}"),
+                }
+                sizes.push(len);
+            }
+        }
+        // 181 gaps, runs of one value: a fraction of a bit each, where kind 2 pays every
+        // 4 its direct mantissa bit (34 against 11 bytes, 5 of them the coder's flush).
+        assert!(
+            sizes[1] * 2 < sizes[0],
+            "clips: kind 2 {} B, kind 3 {} B",
+            sizes[0],
+            sizes[1]
+        );
+        assert!(
+            sizes[2] < sizes[3],
+            "irregular: kind 2 {} B, kind 3 {} B",
+            sizes[2],
+            sizes[3]
+        );
+    }
+
+    #[test]
+    fn a_relative_gap_below_zero_is_an_integer_range_error() {
+        // Kind 3 with a first difference of −1: the first gap would be −1.
+        let mut payload = vec![GRID_RELATIVE];
+        payload.extend_from_slice(&0.0f64.to_le_bytes());
+        payload.extend_from_slice(&1.0f64.to_le_bytes());
+        let mut enc = entropy::Encoder::new();
+        let mut g = entropy::models(1);
+        enc.int(&mut g[0], -1);
+        enc.int(&mut g[0], 0);
+        payload.extend_from_slice(&enc.finish());
+        let s = SectionIn {
+            tag: *b"TRAK",
+            required: true,
+            offset: 100,
+            stored_len: payload.len() as u64,
+            payload,
+        };
+        match read(&s, Mode::Frames, 3, 0) {
+            Err(Error::Format(e)) => {
+                assert_eq!(e.kind, K::IntegerRange, "{e}");
+                assert!(e.to_string().contains("key 1"), "{e}");
+            }
+            other => panic!("a negative gap read as {other:?}"),
+        }
+        // The same values as kind 2 (unsigned, so the sign bit is read as magnitude bits)
+        // are some valid grid or a range-coder error, never this one.
+        let mut ok = s.clone();
+        ok.payload[0] = GRID;
+        if let Err(Error::Format(e)) = read(&ok, Mode::Frames, 3, 0) {
+            assert_ne!(e.to_string(), "the gap before key 1 is negative");
+        }
+    }
 
     #[test]
     fn weight_predictors_extrapolate_polynomials_of_their_order_exactly() {
