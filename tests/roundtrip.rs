@@ -785,6 +785,57 @@ fn keys_at_two_rates_are_stored_on_a_grid() {
 }
 
 #[test]
+fn long_clips_at_fixed_rates_code_their_gaps_relative_to_the_previous_gap() {
+    // RobotExpressive's shape of track: 60 keys at 24 fps, then 60 at 30 fps, on a 1/120 s
+    // grid (gaps of 4, then 3), f32 times as glTF stores them. As they are, every 4 would
+    // pay a direct mantissa bit; relative to the previous gap (time kind 3, spec §4.7)
+    // nearly every gap is a zero.
+    let mut a = fxz::synth::mini(false);
+    let fxz::io::Content::Targets { times, weights, .. } = &mut a.content else {
+        unreachable!()
+    };
+    *times = (0..60)
+        .map(|i| i as f64 / 24.0)
+        .chain((0..60).map(|i| 60.0 / 24.0 + i as f64 / 30.0))
+        .map(|t| f64::from(t as f32))
+        .collect();
+    *weights = (0..times.len())
+        .map(|i| {
+            let u = (i as f32 * 0.1).sin();
+            vec![u, 0.5 * u, 0.0]
+        })
+        .collect();
+    let want = times.clone();
+    let opts = fxz::encode::EncodeOptions {
+        control_points: Some(6),
+        max_error: Some(1e-3),
+        ..Default::default()
+    };
+    let (bytes, _) = fxz::encode::encode(&a, &opts, |_| {}).unwrap();
+    let sections = fxz::format::container::read_all(&bytes, &fxz::Limits::default()).unwrap();
+    let trak = sections.iter().find(|s| &s.tag == b"TRAK").unwrap();
+    assert_eq!(trak.payload[0], 3, "time kind 3");
+    let dec = fxz::Decoder::new(&bytes).unwrap();
+    match &dec.file_model().times {
+        fxz::format::Times::Grid { step, k, .. } => {
+            assert!((step - 1.0 / 120.0).abs() < 1e-9, "grid step {step}");
+            let gaps: Vec<u64> = k.windows(2).map(|w| w[1] - w[0] - 1).collect();
+            // The join (59/24 s to 60/24 s) is a 24 fps interval too.
+            assert_eq!(gaps.iter().filter(|&&g| g == 4).count(), 60);
+            assert_eq!(gaps.iter().filter(|&&g| g == 3).count(), 59);
+        }
+        other => panic!("{other:?}"),
+    }
+    for (i, &t) in want.iter().enumerate() {
+        assert!(
+            (dec.time(i) - t).abs() <= 1e-6,
+            "key {i}: {} vs {t}",
+            dec.time(i)
+        );
+    }
+}
+
+#[test]
 fn named_clips_survive_encode_decode_and_the_glb() {
     // Two glTF animations driving one mesh: "talk" and "blink".
     let a = fxz::synth::mini(false);
