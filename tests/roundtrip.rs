@@ -763,25 +763,34 @@ fn keys_at_two_rates_are_stored_on_a_grid() {
         };
         *t = f64::from(x as f32);
     }
-    let want = times.clone();
+    let (_, dec) = encoded_keeping_times(&a);
+    assert!(matches!(
+        dec.file_model().times,
+        fxz::format::Times::Grid { .. }
+    ));
+}
+
+/// `a` encoded (6 control points, budget 10⁻³) and decoded, every key time back to within
+/// 10⁻⁶ s.
+fn encoded_keeping_times(a: &fxz::io::Animation) -> (Vec<u8>, Decoder) {
+    let fxz::io::Content::Targets { times, .. } = &a.content else {
+        unreachable!()
+    };
     let opts = fxz::encode::EncodeOptions {
         control_points: Some(6),
         max_error: Some(1e-3),
         ..Default::default()
     };
-    let (bytes, _) = fxz::encode::encode(&a, &opts, |_| {}).unwrap();
+    let (bytes, _) = fxz::encode::encode(a, &opts, |_| {}).unwrap();
     let dec = fxz::Decoder::new(&bytes).unwrap();
-    assert!(matches!(
-        dec.file_model().times,
-        fxz::format::Times::Grid { .. }
-    ));
-    for (i, &t) in want.iter().enumerate() {
+    for (i, &t) in times.iter().enumerate() {
         assert!(
             (dec.time(i) - t).abs() <= 1e-6,
             "key {i}: {} vs {t}",
             dec.time(i)
         );
     }
+    (bytes, dec)
 }
 
 #[test]
@@ -805,17 +814,10 @@ fn long_clips_at_fixed_rates_code_their_gaps_relative_to_the_previous_gap() {
             vec![u, 0.5 * u, 0.0]
         })
         .collect();
-    let want = times.clone();
-    let opts = fxz::encode::EncodeOptions {
-        control_points: Some(6),
-        max_error: Some(1e-3),
-        ..Default::default()
-    };
-    let (bytes, _) = fxz::encode::encode(&a, &opts, |_| {}).unwrap();
+    let (bytes, dec) = encoded_keeping_times(&a);
     let sections = fxz::format::container::read_all(&bytes, &fxz::Limits::default()).unwrap();
     let trak = sections.iter().find(|s| &s.tag == b"TRAK").unwrap();
     assert_eq!(trak.payload[0], 3, "time kind 3");
-    let dec = fxz::Decoder::new(&bytes).unwrap();
     match &dec.file_model().times {
         fxz::format::Times::Grid { step, k, .. } => {
             assert!((step - 1.0 / 120.0).abs() < 1e-9, "grid step {step}");
@@ -825,13 +827,6 @@ fn long_clips_at_fixed_rates_code_their_gaps_relative_to_the_previous_gap() {
             assert_eq!(gaps.iter().filter(|&&g| g == 3).count(), 59);
         }
         other => panic!("{other:?}"),
-    }
-    for (i, &t) in want.iter().enumerate() {
-        assert!(
-            (dec.time(i) - t).abs() <= 1e-6,
-            "key {i}: {} vs {t}",
-            dec.time(i)
-        );
     }
 }
 

@@ -333,25 +333,30 @@ mod tests {
     use super::*;
     use crate::error::Error;
 
-    /// A frames-mode TRAK (no weights) of grid kind `kind` over the keys `k`, its gaps coded
-    /// by the writer's own coding, read back.
-    fn grid_section(k: &[u64], kind: u8) -> (usize, Result<(Times, Option<Quantised>)>) {
+    /// A frames-mode TRAK (no weights): grid kind `kind` from `start` by `step`, then the
+    /// range-coded `stream`.
+    fn grid_payload(kind: u8, start: f64, step: f64, stream: &[u8]) -> SectionIn {
         let mut payload = vec![kind];
-        payload.extend_from_slice(&0.5f64.to_le_bytes());
-        payload.extend_from_slice(&(1.0f64 / 120.0).to_le_bytes());
-        let mut enc = entropy::Encoder::new();
-        code_gaps(&mut enc, &mut entropy::models(1)[0], k, kind);
-        let stream = enc.finish();
-        let len = stream.len();
-        payload.extend_from_slice(&stream);
-        let s = SectionIn {
+        payload.extend_from_slice(&start.to_le_bytes());
+        payload.extend_from_slice(&step.to_le_bytes());
+        payload.extend_from_slice(stream);
+        SectionIn {
             tag: *b"TRAK",
             required: true,
             offset: 100,
             stored_len: payload.len() as u64,
             payload,
-        };
-        (len, read(&s, Mode::Frames, k.len(), 0))
+        }
+    }
+
+    /// The keys `k` as grid kind `kind`, their gaps coded by the writer's own coding, read
+    /// back, with the stream's length.
+    fn grid_section(k: &[u64], kind: u8) -> (usize, Result<(Times, Option<Quantised>)>) {
+        let mut enc = entropy::Encoder::new();
+        code_gaps(&mut enc, &mut entropy::models(1)[0], k, kind);
+        let stream = enc.finish();
+        let s = grid_payload(kind, 0.5, 1.0 / 120.0, &stream);
+        (stream.len(), read(&s, Mode::Frames, k.len(), 0))
     }
 
     /// Keys from gaps: k_0 = 0, k_f = k_{f−1} + 1 + g_f.
@@ -422,21 +427,11 @@ mod tests {
     #[test]
     fn a_relative_gap_below_zero_is_an_integer_range_error() {
         // Kind 3 with a first difference of −1: the first gap would be −1.
-        let mut payload = vec![GRID_RELATIVE];
-        payload.extend_from_slice(&0.0f64.to_le_bytes());
-        payload.extend_from_slice(&1.0f64.to_le_bytes());
         let mut enc = entropy::Encoder::new();
         let mut g = entropy::models(1);
         enc.int(&mut g[0], -1);
         enc.int(&mut g[0], 0);
-        payload.extend_from_slice(&enc.finish());
-        let s = SectionIn {
-            tag: *b"TRAK",
-            required: true,
-            offset: 100,
-            stored_len: payload.len() as u64,
-            payload,
-        };
+        let s = grid_payload(GRID_RELATIVE, 0.0, 1.0, &enc.finish());
         match read(&s, Mode::Frames, 3, 0) {
             Err(Error::Format(e)) => {
                 assert_eq!(e.kind, K::IntegerRange, "{e}");
