@@ -74,6 +74,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let ctrl = s.iter().find(|x| &x.tag == b"CTRL").expect("CTRL");
             assert_eq!(ctrl.payload[0], 1, "{name}: CTRL's roles (kind 1)");
         }
+        if name == "expr_mirror_targets" {
+            let s = fxz::format::container::read_all(&bytes, &fxz::Limits::default())?;
+            let parm = s.iter().find(|x| &x.tag == b"PARM").expect("PARM");
+            assert_eq!(parm.payload[8], 4, "{name}: PARM's mirror");
+        }
         if name == "expr_time_grid" {
             let s = fxz::format::container::read_all(&bytes, &fxz::Limits::default())?;
             let trak = s.iter().find(|x| &x.tag == b"TRAK").expect("TRAK");
@@ -407,6 +412,55 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         edit(&|r| payload(r, b"TRAK", &|p| p[0] = 9)),
         "invalid_value",
         "unknown time kind 9",
+    )?;
+    // §4.6 predictor 4: the mirror's MUSTs, on the mirror vector (PARM's axis after its
+    // step, predictor and scheme, then the plane's svarint, then the list: the count, the
+    // first column's gap and its back distance, one byte each there).
+    let mirror = raw_sections(&std::fs::read(dir.join("expr_mirror_targets.fxz"))?)?;
+    let mirror_edit = |f: &dyn Fn(&mut Vec<u8>)| {
+        edited(&mirror, &|r| {
+            payload(r, b"PARM", &|p| {
+                assert_eq!(p[8], 4, "the mirror vector's PARM reads its mirror");
+                f(p)
+            })
+        })
+    };
+    let plane_len = |p: &[u8]| {
+        p[11..]
+            .iter()
+            .position(|b| b & 0x80 == 0)
+            .expect("a varint")
+            + 1
+    };
+    put(
+        "invalid_parm_mirror_axis",
+        mirror_edit(&|p| p[10] = 3),
+        "invalid_value",
+        "mirror axis 3",
+    )?;
+    put(
+        "invalid_parm_mirror_plane",
+        mirror_edit(&|p| {
+            let mut plane = Vec::new();
+            fxz::quant::put_svarint(&mut plane, 1 << 53);
+            let end = 11 + plane_len(p);
+            p.splice(11..end, plane);
+        }),
+        "invalid_value",
+        "2^53 or more",
+    )?;
+    put(
+        "invalid_parm_mirror_back",
+        mirror_edit(&|p| {
+            let list = 11 + plane_len(p);
+            assert!(
+                p[list] >= 1 && p[list] < 0x80,
+                "one-byte count of listed columns"
+            );
+            p[list + 2] = 100;
+        }),
+        "invalid_value",
+        "before column 0",
     )?;
     // §4.7 kind 3: a gap that its difference from the previous one makes negative. The grid
     // vector's TRAK keeps its 27 bytes of fields (kind, start, step, weight step, predictor,
@@ -1058,7 +1112,48 @@ fn extra_cases() -> Vec<(&'static str, fxz::io::Animation, EncodeOptions)> {
         max_error: Some(0.002),
         ..Default::default()
     };
+    // A face's left and right targets: a bump at u = +0.3 and its mirror image at u = −0.3
+    // (the grid is symmetric about u = 0), the x displacement negated. PARM predicts the
+    // right one from the left one's reflection (predictor 4, §4.6).
+    let mut mirror = fxz::synth::mini(false);
+    let mirror_rest = mirror.rest.clone();
+    // The synthetic face's bump: 1 at (cu, cv), falling off over radius² `r2`.
+    let bump = |u: f64, v: f64, cu: f64, cv: f64, r2: f64| {
+        (-((u - cu).powi(2) + (v - cv).powi(2)) / r2).exp()
+    };
+    if let Content::Targets {
+        names,
+        deltas,
+        weights,
+        ..
+    } = &mut mirror.content
+    {
+        let side = |s: f64| -> Vec<[f32; 3]> {
+            mirror_rest
+                .iter()
+                .map(|p| {
+                    let b = bump(p[0], p[1], 0.3 * s, -0.1, 0.06);
+                    [(0.06 * s * b) as f32, (0.04 * b) as f32, (0.02 * b) as f32]
+                })
+                .collect()
+        };
+        deltas[1] = side(1.0);
+        deltas.insert(2, side(-1.0));
+        names[1] = "smile_L".into();
+        names.insert(2, "smile_R".into());
+        for (f, w) in weights.iter_mut().enumerate() {
+            w.insert(2, 1.0 - f as f32 / 4.0);
+        }
+    }
+    let mirrored = EncodeOptions {
+        control_points: Some(12),
+        mode: Some(Mode::Expressions),
+        basis: BasisKind::Implicit,
+        max_error: Some(0.002),
+        ..Default::default()
+    };
     vec![
+        ("expr_mirror_targets", mirror, mirrored),
         ("expr_time_grid", clips, grid),
         ("frames_references", twice, repeated),
         ("frames_ctrl_roles", fxz::synth::mini(true), roles),

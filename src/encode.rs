@@ -872,9 +872,15 @@ fn encode_at(
     } else {
         Vec::new()
     };
+    let mirror = if mode == Mode::Expressions {
+        mirror_plane(&pos_q, &d)
+    } else {
+        None
+    };
     let ctx = Ctx {
         anim,
         references: &references,
+        mirror,
         frames: frames.as_deref(),
         surface: &surface,
         qsurface: &qsurface,
@@ -1811,6 +1817,8 @@ struct Ctx<'a> {
     /// Frames mode: each column's reference column ([`column_references`]; empty: the
     /// previous one everywhere).
     references: &'a [u32],
+    /// Expressions mode: the rest grid's mirror ([`mirror_plane`]).
+    mirror: Option<crate::format::MirrorPlane>,
     /// The original frames' positions, all frames concatenated (when they fit).
     frames: Option<&'a [f64]>,
     surface: &'a Surface,
@@ -1824,6 +1832,250 @@ struct Ctx<'a> {
     weights_q: &'a Option<Quantised>,
     diag: f64,
     n: usize,
+}
+
+/// Expressions mode: the rest grid's mirror `(axis, plane)` (spec §4.6's predictor 4,
+/// `r ↦ plane − r` on the axis) under which the targets best predict each other's
+/// reflections (a face's `_L` and `_R`), or `None` where no target's reflection of an
+/// earlier one leaves under half of its energy. Over at most 512 evenly spaced moving
+/// vertices (`rest`'s integers, `d` their displacements, welded × 3·targets), each paired
+/// with the nearest of at most 4,096 evenly spaced vertices to its reflection: for each
+/// axis the plane through the middle of the extent, moved three times to the median of
+/// `r + r'`, and the axis whose pairs lie nearest kept; then the plane, 320 half-steps
+/// either side in steps of 32, 8 and 2, that leaves the targets the least energy, each
+/// target predicted by the best reflection of the 64 before it or by nothing. facecap's
+/// neutral is not symmetric where its targets are: the rest's own plane lies 56 rest
+/// steps from the targets' (x ≈ −0.011), and at 0.01 % its file was 59,603 bytes against
+/// 58,441 there.
+fn mirror_plane(rest: &[i64], d: &Mat<f64>) -> Option<crate::format::MirrorPlane> {
+    const SAMPLED: usize = 512;
+    // A target's reflection lies among the few before it (ARKit's `_L` just before `_R`),
+    // as in PARM's list (spec §8).
+    const WINDOW: usize = 64;
+    let pts: Vec<[f64; 3]> = rest
+        .chunks_exact(3)
+        .map(|p| [p[0] as f64, p[1] as f64, p[2] as f64])
+        .collect();
+    let (n, cols) = (pts.len(), d.ncols() / 3);
+    if n < 2 || cols < 2 || d.nrows() != n {
+        return None;
+    }
+    let moving: Vec<usize> = (0..n)
+        .filter(|&v| (0..3 * cols).any(|j| d[(v, j)] != 0.0))
+        .collect();
+    if moving.is_empty() {
+        return None;
+    }
+    let sample: Vec<usize> = moving
+        .iter()
+        .step_by(moving.len().div_ceil(SAMPLED))
+        .copied()
+        .collect();
+    let near = NearestPoint::new(&pts);
+    let reflect = |v: usize, axis: usize, plane: f64| {
+        let mut x = pts[v];
+        x[axis] = plane - x[axis];
+        near.find(x)
+    };
+    let mut best: Option<(f64, usize, f64)> = None;
+    for axis in 0..3 {
+        let (lo, hi) = pts.iter().fold((f64::MAX, f64::MIN), |(l, h), p| {
+            (l.min(p[axis]), h.max(p[axis]))
+        });
+        let mut plane = lo + hi;
+        let mut spread = 0.0;
+        for _ in 0..3 {
+            spread = 0.0;
+            let mut sums: Vec<f64> = sample
+                .iter()
+                .map(|&v| {
+                    let (j, e) = reflect(v, axis, plane);
+                    spread += e;
+                    pts[v][axis] + pts[j][axis]
+                })
+                .collect();
+            sums.sort_unstable_by(f64::total_cmp);
+            plane = sums[sums.len() / 2];
+        }
+        if best.is_none_or(|b| spread < b.0) {
+            best = Some((spread, axis, plane));
+        }
+    }
+    let (_, axis, start) = best?;
+    // The sampled displacements, sample-major, and each target's energy.
+    let at = |v: usize, c: usize| -> [f64; 3] { std::array::from_fn(|a| d[(v, 3 * c + a)]) };
+    let own: Vec<[f64; 3]> = sample
+        .iter()
+        .flat_map(|&v| (0..cols).map(move |c| at(v, c)))
+        .collect();
+    let sq = |x: [f64; 3], y: [f64; 3]| (0..3).map(|a| (x[a] - y[a]).powi(2)).sum::<f64>();
+    let plain: Vec<f64> = (0..cols)
+        .map(|c| {
+            (0..sample.len())
+                .map(|s| sq(own[s * cols + c], [0.0; 3]))
+                .sum()
+        })
+        .collect();
+    // The energy the targets keep under the plane, each predicted by the best reflection of
+    // an earlier target where that leaves less than its own, with whether one leaves under
+    // half.
+    let left = |plane: f64| -> (f64, bool) {
+        let mirrored: Vec<[f64; 3]> = sample
+            .iter()
+            .flat_map(|&v| {
+                let w = reflect(v, axis, plane).0;
+                (0..cols).map(move |c| {
+                    let mut x = at(w, c);
+                    x[axis] = -x[axis];
+                    x
+                })
+            })
+            .collect();
+        let mut total = 0.0;
+        let mut any = false;
+        for c in 0..cols {
+            let reflected = (c.saturating_sub(WINDOW)..c)
+                .map(|j| {
+                    (0..sample.len())
+                        .map(|s| sq(own[s * cols + c], mirrored[s * cols + j]))
+                        .sum::<f64>()
+                })
+                .fold(f64::INFINITY, f64::min);
+            any |= 2.0 * reflected < plain[c];
+            total += plain[c].min(reflected);
+        }
+        (total, any)
+    };
+    let mut plane = start.round();
+    let mut kept = left(plane);
+    for (reach, step) in [(320.0, 32.0), (24.0, 8.0), (6.0, 2.0)] {
+        let centre = plane;
+        let mut delta = -reach;
+        while delta <= reach {
+            let here = left(centre + delta);
+            if here.0 < kept.0 {
+                (plane, kept) = (centre + delta, here);
+            }
+            delta += step;
+        }
+    }
+    // Rest integers are below 2^52 in magnitude, so a plane within the search's reach of
+    // their sums is far below spec §4.6's bound of 2^53.
+    kept.1.then_some((axis as u8, plane as i64))
+}
+
+/// Nearest-point queries over a fixed set of points (the encoder's mirror search): a
+/// uniform grid of cells holding about four points each, searched in growing shells of
+/// cells around the query until no nearer point can lie beyond.
+struct NearestPoint<'a> {
+    pts: &'a [[f64; 3]],
+    lo: [f64; 3],
+    cell: f64,
+    dims: [i64; 3],
+    /// Points sorted by cell, and each cell's first index into them (one past the end last).
+    order: Vec<u32>,
+    starts: Vec<u32>,
+}
+
+impl<'a> NearestPoint<'a> {
+    fn new(pts: &'a [[f64; 3]]) -> Self {
+        let lo: [f64; 3] =
+            std::array::from_fn(|a| pts.iter().map(|p| p[a]).fold(f64::MAX, f64::min));
+        let hi: [f64; 3] =
+            std::array::from_fn(|a| pts.iter().map(|p| p[a]).fold(f64::MIN, f64::max));
+        let ext: [f64; 3] = std::array::from_fn(|a| (hi[a] - lo[a]).max(1.0));
+        let volume = ext[0] * ext[1] * ext[2];
+        let cell = (4.0 * volume / pts.len() as f64).cbrt().max(1.0);
+        // At most 128 cells a side (2 M cells) for any extent.
+        let dims: [i64; 3] = std::array::from_fn(|a| ((ext[a] / cell) as i64 + 1).min(1 << 7));
+        let cell = (0..3).map(|a| ext[a] / dims[a] as f64).fold(cell, f64::max);
+        let mut g = NearestPoint {
+            pts,
+            lo,
+            cell,
+            dims,
+            order: Vec::new(),
+            starts: Vec::new(),
+        };
+        let cells = (dims[0] * dims[1] * dims[2]) as usize;
+        let key = |p: &[f64; 3]| g.index(g.cell_of(p));
+        let mut counts = vec![0u32; cells + 1];
+        for p in pts {
+            counts[key(p) + 1] += 1;
+        }
+        for i in 0..cells {
+            counts[i + 1] += counts[i];
+        }
+        let mut order = vec![0u32; pts.len()];
+        let mut fill = counts.clone();
+        for (i, p) in pts.iter().enumerate() {
+            let k = key(p);
+            order[fill[k] as usize] = i as u32;
+            fill[k] += 1;
+        }
+        g.order = order;
+        g.starts = counts;
+        g
+    }
+
+    fn cell_of(&self, p: &[f64; 3]) -> [i64; 3] {
+        std::array::from_fn(|a| {
+            (((p[a] - self.lo[a]) / self.cell) as i64).clamp(0, self.dims[a] - 1)
+        })
+    }
+
+    fn index(&self, c: [i64; 3]) -> usize {
+        ((c[2] * self.dims[1] + c[1]) * self.dims[0] + c[0]) as usize
+    }
+
+    /// The point nearest to `x` (the lowest index among equals found first) and its squared
+    /// distance.
+    fn find(&self, x: [f64; 3]) -> (usize, f64) {
+        let c = self.cell_of(&x);
+        // How far x lies outside the grid's box: shells start counting from its edge.
+        let outside: f64 = (0..3)
+            .map(|a| {
+                let lo = self.lo[a];
+                let hi = lo + self.cell * self.dims[a] as f64;
+                (lo - x[a]).max(x[a] - hi).max(0.0).powi(2)
+            })
+            .sum::<f64>()
+            .sqrt();
+        let mut best = (usize::MAX, f64::INFINITY);
+        let reach = *self.dims.iter().max().expect("three axes");
+        for r in 0..=reach {
+            // A point of shell r lies r − 1 whole cells or more from x's cell, and as far
+            // as the box from x (projecting x onto the box brings it no farther from any
+            // point inside).
+            let floor = outside.max((r - 1).max(0) as f64 * self.cell);
+            if best.0 != usize::MAX && floor * floor > best.1 {
+                break;
+            }
+            for dz in -r..=r {
+                for dy in -r..=r {
+                    for dx in -r..=r {
+                        if dx.abs().max(dy.abs()).max(dz.abs()) != r {
+                            continue;
+                        }
+                        let q = [c[0] + dx, c[1] + dy, c[2] + dz];
+                        if (0..3).any(|a| q[a] < 0 || q[a] >= self.dims[a]) {
+                            continue;
+                        }
+                        let k = self.index(q);
+                        for &i in &self.order[self.starts[k] as usize..self.starts[k + 1] as usize]
+                        {
+                            let p = &self.pts[i as usize];
+                            let e: f64 = (0..3).map(|a| (x[a] - p[a]).powi(2)).sum();
+                            if e < best.1 || (e == best.1 && (i as usize) < best.0) {
+                                best = (i as usize, e);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        best
+    }
 }
 
 /// Frames mode: the column each frame's temporal prediction reads (spec §4.6, §4.8): the
@@ -2423,6 +2675,7 @@ impl Ctx<'_> {
             residual,
             lattice: None,
             references: self.references.to_vec(),
+            mirror: self.mirror,
             names,
             meta: Some(meta),
             clips: match &self.anim.content {

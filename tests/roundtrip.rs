@@ -1128,3 +1128,35 @@ fn a_motion_played_twice_is_coded_once_and_then_against_itself() {
         assert_eq!(refs[c] as usize, c - 20, "frame {c}'s reference");
     }
 }
+
+#[test]
+fn a_faces_right_targets_are_predicted_from_the_left_ones_reflection() {
+    // The synthetic face's smile_R and blink_R are smile_L's and blink_L's mirror images
+    // about x = 0, the face's own plane of symmetry: PARM reads them through its mirror
+    // (predictor 4, spec §4.6), which the writer keeps only where it codes smaller.
+    let face = fxz::synth::face();
+    let opts = EncodeOptions {
+        max_error_of_diagonal: Some(1e-4),
+        control_points: Some(256),
+        ..Default::default()
+    };
+    let (bytes, _) = encode(&face, &opts, |_| {}).unwrap();
+    let sections = fxz::format::container::read_all(&bytes, &fxz::Limits::default()).unwrap();
+    let parm = sections.iter().find(|s| &s.tag == b"PARM").unwrap();
+    assert_eq!(parm.payload[8], 4, "PARM's mirror");
+    let d = Decoder::new(&bytes).unwrap();
+    let m = d.file_model();
+    let (axis, plane) = m.mirror.expect("a mirror");
+    assert_eq!(axis, 0, "the face is symmetric in x");
+    // The rest is symmetric about x = 0: the plane is the sum of the extreme x integers.
+    let (lo, hi) = m
+        .positions
+        .q
+        .chunks_exact(3)
+        .fold((i64::MAX, i64::MIN), |(l, h), p| (l.min(p[0]), h.max(p[0])));
+    assert!(
+        (plane - (lo + hi)).abs() <= 2,
+        "plane {plane}, extent {lo}..{hi}"
+    );
+    assert!(common::true_max_error(&face, &d) <= 1e-4 * face.diagonal());
+}

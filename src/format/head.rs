@@ -263,6 +263,13 @@ pub(super) fn charge_memory(h: &Head, has_residual: bool, limits: &Limits) -> Re
         } else {
             0
         },
+        // Expressions mode: PARM's mirror, a column's mirrored reference and a control
+        // point's partner (spec §4.6).
+        if h.mode == Mode::Expressions {
+            4 * (cu + mu)
+        } else {
+            0
+        },
         // Lattice mode: LATT's integers are counted above (as a residual's); its coder, the
         // lattices and the decoder's f64 displacements of every frame besides.
         if h.mode == Mode::Lattice {

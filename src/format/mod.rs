@@ -164,6 +164,11 @@ pub struct FileModel {
     /// each use where that codes smaller (spec §4.6, §4.8). Empty: the previous column
     /// everywhere. The reader fills it from `PARM`'s list when `PARM` has one.
     pub references: Vec<u32>,
+    /// Expressions mode: the rest grid's mirror `(axis, plane)`, each rest integer `r` on the
+    /// axis reflected to `plane − r`, which `PARM`'s predictor 4 reads where that codes
+    /// smaller (spec §4.6); `None`: no mirror tried. The reader fills it from `PARM` when
+    /// `PARM` reads one.
+    pub mirror: Option<MirrorPlane>,
 }
 
 impl FileModel {
@@ -391,6 +396,7 @@ impl FileModel {
                 weights: None,
                 residual: None,
                 references: Vec::new(),
+                mirror: None,
                 lattice: Some(l),
                 text: read_tail(&find, fc, tc, &times)?,
                 times,
@@ -416,7 +422,7 @@ impl FileModel {
             }
             (BasisKind::Implicit, None) => None,
         };
-        let (params, references) = parm::read(need(b"PARM")?, h.mode, cols, &handles, &q)?;
+        let (params, references, mirror) = parm::read(need(b"PARM")?, h.mode, cols, &handles, &q)?;
         let (times, weights) = trak::read(need(b"TRAK")?, h.mode, fc, tc)?;
         let (residual, pending) = match find(b"RESI") {
             Some(rs) if defer => (
@@ -461,6 +467,7 @@ impl FileModel {
             weights,
             residual,
             references,
+            mirror,
             lattice: None,
             text: read_tail(&find, fc, tc, &times)?,
             times,
@@ -516,12 +523,21 @@ fn nontrivial_references(references: &[u32], cols: usize) -> Option<&[u32]> {
 /// (`c_i − c_{i−1} − 1`, with `c_{−1} = 0`) and the varint `c_i − 2 − ref(c_i)`.
 fn write_references(o: &mut Vec<u8>, references: &[u32]) {
     let jumps: Vec<(usize, usize)> = listed(references).collect();
-    crate::quant::put_varint(o, jumps.len() as u64);
+    write_list(o, &jumps, 2);
+}
+
+/// Writes the entries `(c, ref)` of a list in the form of spec §4.6 (increasing columns,
+/// each reference at least `skip` columns back), the back distance `c − skip − ref`.
+fn write_list(o: &mut Vec<u8>, entries: &[(usize, usize)], skip: usize) {
+    crate::quant::put_varint(o, entries.len() as u64);
     let mut last = 0;
-    for (c, r) in jumps {
-        debug_assert!(r + 1 < c, "a column's reference is an earlier column");
+    for &(c, r) in entries {
+        debug_assert!(
+            r + skip <= c && c > last,
+            "a list's columns increase, references back"
+        );
         crate::quant::put_varint(o, (c - last - 1) as u64);
-        crate::quant::put_varint(o, (c - 2 - r) as u64);
+        crate::quant::put_varint(o, (c - skip - r) as u64);
         last = c;
     }
 }
@@ -530,11 +546,27 @@ fn write_references(o: &mut Vec<u8>, references: &[u32]) {
 /// (entry 0 is 0). The columns listed MUST be increasing and below `cols`, and each one's
 /// reference an earlier column than the previous one.
 fn read_references(r: &mut crate::quant::Reader<'_>, cols: usize) -> Result<Vec<u32>> {
+    let mut out: Vec<u32> = (0..cols).map(|c| c.saturating_sub(1) as u32).collect();
+    for (c, to) in read_list(r, cols, 2)? {
+        out[c] = to as u32;
+    }
+    Ok(out)
+}
+
+/// Reads the entries `(c, ref)` of a list of `cols` columns in the form of spec §4.6, each
+/// reference `skip` or more columns before its column: fewer entries than `max(cols, 1)`,
+/// columns increasing and below `cols`, and no reference before column 0.
+fn read_list(
+    r: &mut crate::quant::Reader<'_>,
+    cols: usize,
+    skip: u64,
+) -> Result<Vec<(usize, usize)>> {
     let count = r.varint()?;
     if count >= cols.max(1) as u64 {
         return Err(r.error(format!("{count} column references for {cols} columns")));
     }
-    let mut out: Vec<u32> = (0..cols).map(|c| c.saturating_sub(1) as u32).collect();
+    // count < cols, which the caller has already allocated for.
+    let mut out = Vec::with_capacity(count as usize);
     let mut last = 0u64;
     for _ in 0..count {
         let c = r
@@ -547,12 +579,12 @@ fn read_references(r: &mut crate::quant::Reader<'_>, cols: usize) -> Result<Vec<
             )));
         };
         let back = r.varint()?;
-        if back > c.saturating_sub(2) || c < 2 {
+        if c < skip || back > c - skip {
             return Err(r.error(format!(
-                "column {c}'s reference lies {back} columns before the one two back, before column 0"
+                "column {c}'s reference lies {back} columns before the one {skip} back, before column 0"
             )));
         }
-        out[c as usize] = (c - 2 - back) as u32;
+        out.push((c as usize, (c - skip - back) as usize));
         last = c;
     }
     Ok(out)
@@ -568,9 +600,14 @@ struct Body {
     weights: Option<Quantised>,
     residual: Option<Quantised>,
     references: Vec<u32>,
+    mirror: Option<MirrorPlane>,
     lattice: Option<Lattices>,
     text: Tail,
 }
+
+/// A reflection of the rest grid (spec §4.6's mirror): the axis (0, 1 or 2) and the plane,
+/// each rest integer `r` on the axis mapped to `plane − r`.
+pub type MirrorPlane = (u8, i64);
 
 /// The model of a parsed file, renumbered as [`FileModel::from_sections`] says (`q` the rest
 /// integers in the file's numbering).
@@ -610,6 +647,7 @@ fn assemble(
         clips,
         lattice: b.lattice,
         references: b.references,
+        mirror: b.mirror,
     };
     model.renumber_except_residual(new_of_old);
     model

@@ -4,8 +4,8 @@
 //! point on the rest grid) in both modes.
 
 use super::{
-    FileModel, Mode, Quantised, bitlen, check_symbols, closer_to_previous, nontrivial_references,
-    read_references, sec, write_references,
+    FileModel, MirrorPlane, Mode, Quantised, bitlen, check_symbols, closer_to_previous,
+    nontrivial_references, read_list, read_references, sec, write_list, write_references,
 };
 use crate::entropy;
 use crate::error::Result;
@@ -23,19 +23,32 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
         Mode::Frames => nontrivial_references(&model.references, model.columns()),
         _ => None,
     };
-    // A stream with its reference list in front where it reads one (so the sizes compared
-    // below include the list).
+    let mirror = match (model.mode, model.mirror) {
+        (Mode::Expressions, Some(plane)) => {
+            mirrored_columns(&model.handles, &model.positions.q, q, plane)
+        }
+        _ => None,
+    };
+    // A stream with its reference list or mirror in front where it reads one (so the sizes
+    // compared below include them).
     let code = |order: u8, context: u8| {
         let mut out = Vec::new();
         if order == REFERENCES {
             write_references(&mut out, refs.unwrap_or(&[]));
+        }
+        if let (MIRROR, Some(mi)) = (order, &mirror) {
+            mi.write(&mut out);
         }
         let mut enc = entropy::Encoder::new();
         let mut mo = Models::default();
         let mut ys = Vec::with_capacity(q.len());
         let mut xs = Vec::with_capacity(q.len());
         for (i, &v) in q.iter().enumerate() {
-            let y = v - temporal(order, q, i, per, refs.unwrap_or(&[]));
+            let t = match (order, &mirror) {
+                (MIRROR, Some(mi)) => mi.prediction(q, i, per),
+                _ => temporal(order, q, i, per, refs.unwrap_or(&[])),
+            };
+            let y = v - t;
             let (pred, ctx) = spatial(&parent, &ys, &xs, i, per);
             mo.encode(&mut enc, context, ctx, y - pred);
             ys.push(y);
@@ -54,8 +67,11 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
     // 0.03 % 7.4 → 5.9 kB), not for a face's blendshapes.
     // Frames mode with column references (a motion that repeats: horse-gallop's 48 frames
     // are its first 24 twice, to 0.0043 % of the diagonal) tries them as well.
+    // Expressions mode with a mirror (a face's left and right targets) tries it as well.
     let orders: &[u8] = match model.mode {
+        Mode::Expressions if closer_to_previous(q, per) && mirror.is_some() => &[0, 1, 2, MIRROR],
         Mode::Expressions if closer_to_previous(q, per) => &[0, 1, 2],
+        Mode::Expressions if mirror.is_some() => &[0, MIRROR],
         Mode::Expressions => &[0],
         Mode::Frames if refs.is_some() => &[1, 2, 3],
         Mode::Frames | Mode::Lattice => &[1, 2],
@@ -79,6 +95,185 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
 /// PARM's predictor that reads each column's reference column (spec §4.6, frames mode).
 const REFERENCES: u8 = 3;
 
+/// PARM's predictor that reads a mirrored earlier column (spec §4.6, expressions mode).
+const MIRROR: u8 = 4;
+
+/// A column without a mirrored reference (no temporal prediction).
+const UNLISTED: u32 = u32::MAX;
+
+/// The bound on a mirror's plane (spec §4.6): |t| below 2^53, so `t − r` of any rest
+/// integer (|r| < 2^52) stays below 2^54 and its square in an i128.
+const PLANE_LIMIT: i64 = 1 << 53;
+
+/// A mirror (spec §4.6, predictor 4): the rest grid's reflection `r_axis ↦ plane − r_axis`,
+/// the earlier column each listed column mirrors, and each control point's partner, the
+/// control point nearest to its reflection. A face's left and right targets (ARKit's `_L`
+/// and `_R`) are each other's reflection, so one predicts the other.
+struct Mirror {
+    axis: usize,
+    plane: i64,
+    /// Each column's mirrored reference, [`UNLISTED`] for none.
+    refs: Vec<u32>,
+    partner: Vec<u32>,
+}
+
+impl Mirror {
+    /// The temporal prediction of value `i` (`per = 3m` values a column): the partner's
+    /// value in the column's reference, negated on the mirror's axis; 0 in an unlisted
+    /// column.
+    fn prediction(&self, q: &[i64], i: usize, per: usize) -> i64 {
+        match self.refs.get(i / per) {
+            Some(&r) if r != UNLISTED => {
+                let (k, a) = ((i % per) / 3, i % 3);
+                let v = q[r as usize * per + 3 * self.partner[k] as usize + a];
+                // Every stored |q| < 2^52: the negation cannot overflow.
+                if a == self.axis { -v } else { v }
+            }
+            _ => 0,
+        }
+    }
+
+    /// The axis byte, the plane (svarint) and the list (spec §4.6).
+    fn write(&self, o: &mut Vec<u8>) {
+        o.push(self.axis as u8);
+        crate::quant::put_svarint(o, self.plane);
+        let entries: Vec<(usize, usize)> = self
+            .refs
+            .iter()
+            .enumerate()
+            .filter(|&(_, &r)| r != UNLISTED)
+            .map(|(c, &r)| (c, r as usize))
+            .collect();
+        write_list(o, &entries, 1);
+    }
+
+    /// Reads the mirror block of `cols` columns: the axis MUST be 0, 1 or 2, |plane| below
+    /// 2^53, and the list as §4.6's with each reference any earlier column.
+    fn read(r: &mut Reader<'_>, cols: usize, handles: &[u32], rest: &[i64]) -> Result<Mirror> {
+        let axis = r.u8()?;
+        if axis > 2 {
+            return Err(r.error(format!("mirror axis {axis} is not 0, 1 or 2")));
+        }
+        let plane = r.svarint()?;
+        if plane.unsigned_abs() >= PLANE_LIMIT as u64 {
+            return Err(r.error(format!("mirror plane {plane} is 2^53 or more from 0")));
+        }
+        let mut refs = vec![UNLISTED; cols];
+        for (c, to) in read_list(r, cols, 1)? {
+            refs[c] = to as u32;
+        }
+        let axis = usize::from(axis);
+        let partner = partners(&points(handles, rest), axis, plane);
+        Ok(Mirror {
+            axis,
+            plane,
+            refs,
+            partner,
+        })
+    }
+}
+
+/// The control points' rest integers.
+fn points(handles: &[u32], rest: &[i64]) -> Vec<[i64; 3]> {
+    handles
+        .iter()
+        .map(|&h| std::array::from_fn(|a| rest[3 * h as usize + a]))
+        .collect()
+}
+
+/// Each point's partner (spec §4.6): the point (itself included) nearest to its reflection
+/// `plane − r` on `axis`, the smallest summed squared difference in exact integers, ties to
+/// the smallest index. O(m²), as the parents are.
+fn partners(points: &[[i64; 3]], axis: usize, plane: i64) -> Vec<u32> {
+    points
+        .iter()
+        .map(|p| nearest(points, reflect(p, axis, plane)).0 as u32)
+        .collect()
+}
+
+/// `p` reflected by the plane: `plane − p[axis]` on the axis (exact: |plane| < 2^53 and
+/// |p| < 2^52).
+fn reflect(p: &[i64; 3], axis: usize, plane: i64) -> [i128; 3] {
+    std::array::from_fn(|a| {
+        if a == axis {
+            i128::from(plane) - i128::from(p[a])
+        } else {
+            i128::from(p[a])
+        }
+    })
+}
+
+/// The index of the point of `points` nearest to `x` (the first on a tie) and its squared
+/// distance.
+fn nearest(points: &[[i64; 3]], x: [i128; 3]) -> (usize, i128) {
+    let mut best = (0, i128::MAX);
+    for (j, o) in points.iter().enumerate() {
+        let d: i128 = (0..3).map(|a| (x[a] - i128::from(o[a])).pow(2)).sum();
+        if d < best.1 {
+            best = (j, d);
+        }
+    }
+    best
+}
+
+/// The reference encoder's list (spec §8): with the mirror `(axis, plane)`, for each column
+/// the earlier column (of the 64 before it) whose reflection predicts it best, listed where
+/// that leaves under half of the column's energy. `None` where no column is listed.
+fn mirrored_columns(
+    handles: &[u32],
+    rest: &[i64],
+    q: &[i64],
+    (axis, plane): MirrorPlane,
+) -> Option<Mirror> {
+    let m = handles.len();
+    let per = 3 * m;
+    let cols = q.len().checked_div(per)?;
+    if cols < 2 || axis > 2 || plane.unsigned_abs() >= PLANE_LIMIT as u64 {
+        return None;
+    }
+    let axis = usize::from(axis);
+    let pts = points(handles, rest);
+    let partner = partners(&pts, axis, plane);
+    let mut mirror = Mirror {
+        axis,
+        plane,
+        refs: vec![UNLISTED; cols],
+        partner,
+    };
+    let energy = |c: usize, reference: Option<usize>| -> f64 {
+        (0..per)
+            .map(|i| {
+                let p = reference.map_or(0, |r| {
+                    let (k, a) = (i / 3, i % 3);
+                    let v = q[r * per + 3 * mirror.partner[k] as usize + a];
+                    if a == axis { -v } else { v }
+                });
+                ((q[c * per + i] - p) as f64).powi(2)
+            })
+            .sum()
+    };
+    // Half, as frames mode's references (§8).
+    const NEARER: f64 = 2.0;
+    // A target's mirror image lies among the few before it (ARKit's and ICT-FaceKit's `_L`
+    // just before its `_R`): the window bounds the search at 64 · columns · 3m.
+    const WINDOW: usize = 64;
+    let mut refs = vec![UNLISTED; cols];
+    for (c, r) in refs.iter_mut().enumerate().skip(1) {
+        let plain = energy(c, None);
+        let (j, e) = (c.saturating_sub(WINDOW)..c)
+            .map(|j| (j, energy(c, Some(j))))
+            .min_by(|a, b| a.1.total_cmp(&b.1))?;
+        if NEARER * e < plain {
+            *r = j as u32;
+        }
+    }
+    if refs.iter().all(|&r| r == UNLISTED) {
+        return None;
+    }
+    mirror.refs = refs;
+    Some(mirror)
+}
+
 /// Reads `PARM`: `cols × m × 3` integers, `handles` being the `m` control points and `rest`
 /// the rest grid's integers (welded × 3, the numbering `handles` use), and the section's
 /// column references (empty unless its predictor reads them).
@@ -88,7 +283,7 @@ pub(super) fn read(
     cols: usize,
     handles: &[u32],
     rest: &[i64],
-) -> Result<(Quantised, Vec<u32>)> {
+) -> Result<(Quantised, Vec<u32>, Option<MirrorPlane>)> {
     let mut r = Reader::new(&ps.payload, ps.offset, "PARM");
     let m = handles.len();
     let count = cols * m * 3;
@@ -98,7 +293,7 @@ pub(super) fn read(
     }
     let predictor = r.u8()?;
     match (mode, predictor) {
-        (Mode::Expressions, 0..=2) | (Mode::Frames, 1..=REFERENCES) => {}
+        (Mode::Expressions, 0..=2 | MIRROR) | (Mode::Frames, 1..=REFERENCES) => {}
         _ => {
             return Err(r.error(format!(
                 "predictor {predictor} is not valid in {mode:?} mode"
@@ -113,6 +308,11 @@ pub(super) fn read(
         read_references(&mut r, cols)?
     } else {
         Vec::new()
+    };
+    let mirror = if predictor == MIRROR {
+        Some(Mirror::read(&mut r, cols, handles, rest)?)
+    } else {
+        None
     };
     check_symbols(&r, count as u64, r.remaining(), "parameter values")?;
     let parent = parents(handles, rest);
@@ -129,7 +329,11 @@ pub(super) fn read(
         // |x| < 2^52 and every earlier |y| < 2^54, so the sums cannot overflow; the checks
         // keep that true by construction rather than by argument.
         let y = pred.checked_add(x).ok_or_else(range)?;
-        let v = temporal(predictor, &pq, i, 3 * m, &refs)
+        let t = match &mirror {
+            Some(mi) => mi.prediction(&pq, i, 3 * m),
+            None => temporal(predictor, &pq, i, 3 * m, &refs),
+        };
+        let v = t
             .checked_add(y)
             .filter(|v: &i64| v.unsigned_abs() < 1 << 52)
             .ok_or_else(range)?;
@@ -138,7 +342,8 @@ pub(super) fn read(
         pq.push(v);
     }
     d.end()?;
-    Ok((Quantised { step, q: pq }, refs))
+    let plane = mirror.map(|mi| (mi.axis as u8, mi.plane));
+    Ok((Quantised { step, q: pq }, refs, plane))
 }
 
 /// Context schemes of PARM (spec §4.6): 0 and 1 code each value in one model, 2 mixes
@@ -292,6 +497,51 @@ fn spatial(parent: &[u32], ys: &[i64], xs: &[i64], i: usize, per: usize) -> (i64
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn partners_are_the_nearest_to_each_reflection_ties_to_the_smallest() {
+        // Reflection about x = 5 (plane 10): 2 ↔ 8, and points on the plane partner
+        // themselves. [4,1,0] reflects to [6,1,0], as near to [5,1,0] as to [7,1,0]: the
+        // smaller index (5) wins. [7,0,0] reflects to [3,0,0], 1 from [2,0,0] and 2 from
+        // [4,1,0].
+        let pts = [
+            [2, 0, 0],
+            [8, 0, 0],
+            [5, 0, 0],
+            [7, 0, 0],
+            [4, 1, 0],
+            [5, 1, 0],
+            [7, 1, 0],
+        ];
+        assert_eq!(partners(&pts, 0, 10), [1, 0, 2, 0, 5, 5, 4]);
+        assert_eq!(nearest(&pts, reflect(&pts[3], 0, 10)), (0, 1));
+        // The other axes are kept: reflect about y = 0 (plane 0) maps y = 1 to −1.
+        assert_eq!(reflect(&[4, 1, 0], 1, 0), [4, -1, 0]);
+    }
+
+    #[test]
+    fn a_mirrors_prediction_reflects_its_partners_value_in_listed_columns_only() {
+        // Two control points, partners of each other; column 1 mirrors column 0, column 2
+        // is unlisted. Values (x, y, z) per point, per column.
+        let mi = Mirror {
+            axis: 0,
+            plane: 0,
+            refs: vec![UNLISTED, 0, UNLISTED],
+            partner: vec![1, 0],
+        };
+        let q = [3, 4, 5, -6, 7, 8, 0, 0, 0, 0, 0, 0, 9, 9, 9, 9, 9, 9];
+        let per = 6;
+        let got: Vec<i64> = (0..q.len()).map(|i| mi.prediction(&q, i, per)).collect();
+        assert_eq!(got, [0, 0, 0, 0, 0, 0, 6, 7, 8, -3, 4, 5, 0, 0, 0, 0, 0, 0]);
+        // Written and read back: the same axis, plane and list.
+        let mut o = Vec::new();
+        mi.write(&mut o);
+        let mut r = Reader::new(&o, 0, "PARM");
+        let rest = [0, 0, 0, 0, 0, 0];
+        let back = Mirror::read(&mut r, 3, &[0, 1], &rest).unwrap();
+        assert_eq!(r.remaining(), 0);
+        assert_eq!((back.axis, back.plane, back.refs), (0, 0, mi.refs.clone()));
+    }
 
     #[test]
     fn parents_are_the_nearest_earlier_control_points_ties_to_the_earliest() {
