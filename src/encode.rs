@@ -1219,8 +1219,14 @@ fn encode_at(
             // and 0.01 %; it wins only at 1 %, +11 %, where `CTRL` + `PARM` are 3,316 bytes
             // against `RESI`'s 2,646; three.js Horse, m = 128 against 256, never has `RESI`
             // the larger). `PARM` alone against `RESI` would have skipped ICT-FaceKit's 1 %.
+            // Only a clear margin counts: with `PARM`'s mirror (spec §4.6) ICT-FaceKit's 1 %
+            // top came to `RESI` 3,171 against 3,115, and its halved count still won (34,221
+            // → 33,337 bytes); at 0.1 % the margin is 16,906 against 14,632.
+            const CLEARLY: f64 = 1.1;
             if let (true, Some((b, ..))) = (from_top && m == first, &best) {
-                if let Some((resi, rest)) = residual_outweighs_parameters(b) {
+                if let Some((resi, rest)) = residual_outweighs_parameters(b)
+                    .filter(|&(resi, rest)| resi as f64 > CLEARLY * rest as f64)
+                {
                     progress(&format!(
                         "m = {m}: RESI {resi} bytes outweighs CTRL + PARM {rest}: no smaller count is tried"
                     ));
