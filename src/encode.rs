@@ -1845,11 +1845,12 @@ struct Ctx<'a> {
 /// reflections (a face's `_L` and `_R`), or `None` where no target's reflection of an
 /// earlier one leaves under half of its energy. Over at most 512 evenly spaced moving
 /// vertices (`rest`'s integers, `d` their displacements, welded × 3·targets), each paired
-/// with the nearest of at most 4,096 evenly spaced vertices to its reflection: for each
-/// axis the plane through the middle of the extent, moved three times to the median of
-/// `r + r'`, and the axis whose pairs lie nearest kept; then the plane, 320 half-steps
-/// either side in steps of 32, 8 and 2, that leaves the targets the least energy, each
-/// target predicted by the best reflection of the 64 before it or by nothing. facecap's
+/// with the vertex nearest to its reflection ([`NearestPoint`]): for each axis the plane
+/// through the middle of the extent, moved three times to the median of `r + r'`, and the
+/// axis whose pairs lie nearest kept; then the plane that leaves the targets the least
+/// energy, each target predicted by the best reflection of the 64 before it or by nothing,
+/// searched in steps of 32 half-steps over 320 either side, then of 8 over 24 and of 2
+/// over 6 either side of the best so far. facecap's
 /// neutral is not symmetric where its targets are: the rest's own plane lies 56 rest
 /// steps from the targets' (x ≈ −0.011), and at 0.01 % its file was 59,603 bytes against
 /// 58,441 there.
