@@ -123,14 +123,18 @@ impl Mirror {
     /// column.
     fn prediction(&self, q: &[i64], i: usize, per: usize) -> i64 {
         match self.refs.get(i / per) {
-            Some(&r) if r != UNLISTED => {
-                let (k, a) = ((i % per) / 3, i % 3);
-                let v = q[r as usize * per + 3 * self.partner[k] as usize + a];
-                // Every stored |q| < 2^52: the negation cannot overflow.
-                if a == self.axis { -v } else { v }
-            }
+            Some(&r) if r != UNLISTED => self.reflected(q, r as usize * per, i % per),
             _ => 0,
         }
+    }
+
+    /// Value `j` (`3k + a`) of the column starting at `q[from]`, reflected: the partner's
+    /// value there, negated on the mirror's axis.
+    fn reflected(&self, q: &[i64], from: usize, j: usize) -> i64 {
+        let (k, a) = (j / 3, j % 3);
+        let v = q[from + 3 * self.partner[k] as usize + a];
+        // Every stored |q| < 2^52: the negation cannot overflow.
+        if a == self.axis { -v } else { v }
     }
 
     /// The axis byte, the plane (svarint) and the list (spec §4.6).
@@ -232,22 +236,20 @@ fn mirrored_columns(
         return None;
     }
     let axis = usize::from(axis);
-    let pts = points(handles, rest);
-    let partner = partners(&pts, axis, plane);
     let mut mirror = Mirror {
         axis,
         plane,
-        refs: vec![UNLISTED; cols],
-        partner,
+        refs: Vec::new(),
+        partner: partners(&points(handles, rest), axis, plane),
     };
+    // Every column reflected once, where each is compared with up to 64 later ones.
+    let reflected: Vec<i64> = (0..cols * per)
+        .map(|i| mirror.reflected(q, i / per * per, i % per))
+        .collect();
     let energy = |c: usize, reference: Option<usize>| -> f64 {
         (0..per)
             .map(|i| {
-                let p = reference.map_or(0, |r| {
-                    let (k, a) = (i / 3, i % 3);
-                    let v = q[r * per + 3 * mirror.partner[k] as usize + a];
-                    if a == axis { -v } else { v }
-                });
+                let p = reference.map_or(0, |r| reflected[r * per + i]);
                 ((q[c * per + i] - p) as f64).powi(2)
             })
             .sum()
