@@ -79,6 +79,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let parm = s.iter().find(|x| &x.tag == b"PARM").expect("PARM");
             assert_eq!(parm.payload[8], 4, "{name}: PARM's mirror");
         }
+        if name == "expr_weight_partners" {
+            let s = fxz::format::container::read_all(&bytes, &fxz::Limits::default())?;
+            let trak = s.iter().find(|x| &x.tag == b"TRAK").expect("TRAK");
+            assert_eq!(
+                (trak.payload[0], trak.payload[26], trak.payload[27]),
+                (0, 2, 1),
+                "{name}: uniform times, weight context scheme 2 with one partner"
+            );
+        }
         if name == "expr_time_grid" {
             let s = fxz::format::container::read_all(&bytes, &fxz::Limits::default())?;
             let trak = s.iter().find(|x| &x.tag == b"TRAK").expect("TRAK");
@@ -487,11 +496,45 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         edit(&|r| {
             payload(r, b"TRAK", &|p| {
                 assert_eq!(p[0], 0, "the base's key times are uniform");
-                p[26] = 2;
+                p[26] = 3;
             })
         }),
         "invalid_value",
-        "unknown weight context scheme 2",
+        "unknown weight context scheme 3",
+    )?;
+    // §4.7 scheme 2: the partner list's MUSTs, on the partners vector (uniform times, so
+    // the list starts at byte 27: the count, the first target's gap and its back distance,
+    // one byte each there).
+    let partners = raw_sections(&std::fs::read(dir.join("expr_weight_partners.fxz"))?)?;
+    let partner_edit = |f: &dyn Fn(&mut Vec<u8>)| {
+        edited(&partners, &|r| {
+            payload(r, b"TRAK", &|p| {
+                assert_eq!(
+                    (p[26], p[27]),
+                    (2, 1),
+                    "the partners vector lists one target"
+                );
+                f(p)
+            })
+        })
+    };
+    put(
+        "invalid_trak_partner_count",
+        partner_edit(&|p| p[27] = 3),
+        "invalid_value",
+        "3 column references for 3 columns",
+    )?;
+    put(
+        "invalid_trak_partner_target",
+        partner_edit(&|p| p[28] = 5),
+        "invalid_value",
+        "beyond the last of 3 columns",
+    )?;
+    put(
+        "invalid_trak_partner_back",
+        partner_edit(&|p| p[29] = 100),
+        "invalid_value",
+        "before column 0",
     )?;
     // The weight predictor at byte 25: 0 … 3 are defined.
     put(
@@ -1152,7 +1195,36 @@ fn extra_cases() -> Vec<(&'static str, fxz::io::Animation, EncodeOptions)> {
         max_error: Some(0.002),
         ..Default::default()
     };
+    // A face's left and right targets moving together, as a capture's blinks do: target
+    // 2's track is target 1's within a few weight steps, so TRAK codes it relative to its
+    // partner (scheme 2, §4.7). Tracks are irregular, as captured ones are: a fixed
+    // generator's steps, not a curve the extrapolating predictors would follow.
+    let mut partners = fxz::synth::mini(false);
+    if let Content::Targets { times, weights, .. } = &mut partners.content {
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed % 1000) as f32 / 1000.0
+        };
+        *times = (0..40).map(|f| f as f64 / 30.0).collect();
+        *weights = (0..40)
+            .map(|_| {
+                let (a, b, jitter) = (next(), next(), next());
+                vec![a, b, b + 0.004 * (jitter - 0.5)]
+            })
+            .collect();
+    }
+    let paired = EncodeOptions {
+        control_points: Some(4),
+        mode: Some(Mode::Expressions),
+        basis: BasisKind::Implicit,
+        max_error: Some(0.002),
+        ..Default::default()
+    };
     vec![
+        ("expr_weight_partners", partners, paired),
         ("expr_mirror_targets", mirror, mirrored),
         ("expr_time_grid", clips, grid),
         ("frames_references", twice, repeated),

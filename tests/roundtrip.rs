@@ -289,6 +289,61 @@ fn a_coarse_budget_puts_the_weights_on_the_coarser_grid_and_stays_within_it() {
 }
 
 #[test]
+fn targets_that_move_together_code_their_weights_relative_to_each_other() {
+    // Captured tracks are irregular (no predictor follows them), but a face's left and
+    // right targets move together: target 2 follows target 1 within a few hundredths. TRAK
+    // lists target 2 with target 1 as its partner (scheme 2, spec §4.7) and decodes every
+    // weight to the grid point nearest the source's.
+    let mut anim = fxz::synth::mini(false);
+    let mut seed = 0x2545_f491_4f6c_dd1du64;
+    let mut next = || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        (seed % 1000) as f32 / 1000.0
+    };
+    if let fxz::io::Content::Targets { times, weights, .. } = &mut anim.content {
+        *times = (0..60).map(|f| f as f64 / 30.0).collect();
+        *weights = (0..60)
+            .map(|_| {
+                let (a, b, jitter) = (next(), next(), next());
+                vec![a, b, b + 0.04 * (jitter - 0.5)]
+            })
+            .collect();
+    }
+    let opts = EncodeOptions {
+        control_points: Some(4),
+        max_error: Some(0.002),
+        ..Default::default()
+    };
+    let (bytes, _) = encode(&anim, &opts, |_| {}).unwrap();
+    let s = fxz::format::container::read_all(&bytes, &Default::default()).unwrap();
+    let trak = &s.iter().find(|x| &x.tag == b"TRAK").unwrap().payload;
+    assert_eq!(trak[0], 0, "uniform key times: the scheme is byte 26");
+    // Scheme 2, one entry: target 0 + 1 + gap 1 = 2, its partner 2 − 1 − back 0 = 1.
+    assert_eq!(
+        &trak[26..30],
+        &[2, 1, 1, 0],
+        "scheme 2 listing target 2 with 1"
+    );
+    let d = Decoder::new(&bytes).unwrap();
+    let step = d.file_model().weights.as_ref().unwrap().step;
+    let fxz::io::Content::Targets { weights, .. } = &anim.content else {
+        unreachable!("a morph animation")
+    };
+    for (f, w) in weights.iter().enumerate() {
+        let got = d.weights(f).unwrap();
+        for (j, (&src, dec)) in w.iter().zip(got).enumerate() {
+            assert!(
+                (f64::from(src) - dec).abs() <= 0.5 * step * (1.0 + 1e-9),
+                "key {f} target {j}: {src} decoded {dec}, step {step}"
+            );
+        }
+    }
+    assert!(common::true_max_error(&anim, &d) <= 0.002 * (1.0 + 1e-9));
+}
+
+#[test]
 fn smooth_authored_weights_take_a_higher_order_predictor_and_decode_within_the_budget() {
     // The synthetic face's weights are sinusoids: at a fine budget (a fine weight grid) the
     // encoder's smallest TRAK stream extrapolates them at order 2 or 3 (spec §4.7).

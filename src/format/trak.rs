@@ -2,7 +2,7 @@
 //! in expressions mode, the weight tracks.
 
 use super::resi::bucket;
-use super::{FileModel, Mode, Quantised, Times, bitlen, check_symbols, sec};
+use super::{FileModel, Mode, Quantised, Times, bitlen, check_symbols, read_list, sec, write_list};
 use crate::entropy;
 use crate::error::Result;
 use crate::format::FormatErrorKind as K;
@@ -49,18 +49,38 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
         let k = model.target_count as usize;
         // Every weight predictor (the previous key for captured tracks; extrapolation of
         // order 1 to 3 for authored curves, which baked splines make piecewise cubic) and
-        // both context schemes, the smallest stream kept.
+        // every context scheme, the smallest stream kept (a partner list in front of its
+        // stream, so that its bytes count in the comparison).
         let stream = |pred: u8, scheme: u8| {
+            let mut out = Vec::new();
             let mut enc = entropy::Encoder::new();
             let mut mo = entropy::models(k + 1);
             if let Some((g, kind)) = gaps {
                 code_gaps(&mut enc, &mut mo[k], g, kind);
             }
             if let Some(w) = &model.weights {
+                let d: Vec<i64> = (0..w.q.len())
+                    .map(|i| w.q[i] - weight_prediction(&w.q, i, k, pred))
+                    .collect();
+                let partner = if scheme == PARTNERS {
+                    let partner = weight_partners(&d, k);
+                    let entries: Vec<(usize, usize)> = partner
+                        .iter()
+                        .enumerate()
+                        .filter_map(|(j, p)| p.map(|p| (j, p)))
+                        .collect();
+                    if entries.is_empty() {
+                        return None;
+                    }
+                    write_list(&mut out, &entries, 1);
+                    partner
+                } else {
+                    vec![None; k]
+                };
                 let mut wc = WeightCoder::new(k);
-                for (i, &q) in w.q.iter().enumerate() {
-                    let x = q - weight_prediction(&w.q, i, k, pred);
+                for (i, &di) in d.iter().enumerate() {
                     let j = i % k;
+                    let x = di - partner[j].map_or(0, |p| d[i - j + p]);
                     if scheme == 0 {
                         enc.int(&mut mo[j], x);
                     } else {
@@ -70,24 +90,27 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
                     wc.coded(j, x);
                 }
             }
-            enc.finish()
+            out.extend_from_slice(&enc.finish());
+            Some(out)
         };
         if model.weights.is_some() {
             let mut best: Option<(u8, u8, Vec<u8>)> = None;
-            for scheme in 0..2 {
+            for scheme in 0..WEIGHT_SCHEMES {
                 for pred in 0..WEIGHT_PREDICTORS {
-                    let s = stream(pred, scheme);
+                    let Some(s) = stream(pred, scheme) else {
+                        continue;
+                    };
                     if best.as_ref().is_none_or(|b| s.len() < b.2.len()) {
                         best = Some((pred, scheme, s));
                     }
                 }
             }
-            let (pred, scheme, best) = best.expect("eight streams");
+            let (pred, scheme, best) = best.expect("schemes 0 and 1 always code");
             o.push(pred);
             o.push(scheme);
             o.extend_from_slice(&best);
         } else {
-            o.extend_from_slice(&stream(0, 0));
+            o.extend_from_slice(&stream(0, 0).expect("scheme 0 always codes"));
         }
     }
     sec(*b"TRAK", true, o, Compression::None)
@@ -155,12 +178,20 @@ pub(super) fn read(
             p => return Err(r.error(format!("unknown weight predictor {p}"))),
         };
         match r.u8()? {
-            c @ (0 | 1) => (p, c),
+            c if c < WEIGHT_SCHEMES => (p, c),
             c => return Err(r.error(format!("unknown weight context scheme {c}"))),
         }
     } else {
         (0, 0)
     };
+    // Scheme 2's partner list; tc entries, which the weights' models already take.
+    let mut partner: Vec<Option<usize>> = Vec::new();
+    if scheme == PARTNERS {
+        partner = vec![None; tc];
+        for (j, p) in read_list(&mut r, tc, 1)? {
+            partner[j] = Some(p);
+        }
+    }
     let mut weights = None;
     let grid = matches!(times, Times::Grid { .. });
     if grid || wstep.is_some() {
@@ -210,6 +241,8 @@ pub(super) fn read(
         if let Some(step) = wstep {
             let mut q = Vec::with_capacity(count);
             let mut wc = WeightCoder::new(tc);
+            // This key's values less their prediction, d (what a partner reads).
+            let mut dk = vec![0i64; if partner.is_empty() { 0 } else { tc }];
             for i in 0..count {
                 let j = i % tc;
                 let x = if scheme == 0 {
@@ -219,12 +252,20 @@ pub(super) fn read(
                     d.int_mixed(&mut ms, mix)?
                 };
                 wc.coded(j, x);
-                // Every stored |q| < 2^52, so the prediction cannot overflow.
+                // Every stored |q| < 2^52, so the prediction cannot overflow, |d| < 2^56
+                // and |x| < 2^52, so neither can their sums.
                 let prev = weight_prediction(&q, i, tc, wpred);
+                let dj = match partner.get(j).copied().flatten() {
+                    Some(p) => x + dk[p],
+                    None => x,
+                };
                 let v = prev
-                    .checked_add(x)
+                    .checked_add(dj)
                     .filter(|x: &i64| x.unsigned_abs() < 1 << 52)
                     .ok_or_else(|| r.fail(K::IntegerRange, "weight integer out of range"))?;
+                if let Some(slot) = dk.get_mut(j) {
+                    *slot = v - prev;
+                }
                 q.push(v);
             }
             weights = Some(Quantised { step, q });
@@ -262,6 +303,48 @@ fn code_gaps(enc: &mut entropy::Encoder, m: &mut entropy::IntModel, k: &[u64], k
 /// Weight predictors (spec §4.7): 0 the previous key, 1 … 3 polynomial extrapolation of
 /// that order.
 const WEIGHT_PREDICTORS: u8 = 4;
+
+/// Weight context schemes (spec §4.7): 0 each target's own model; 1 mixed with the models
+/// of the previous key and of this key's earlier targets; 2 as 1, each listed target coded
+/// relative to its partner's value.
+const WEIGHT_SCHEMES: u8 = 3;
+
+/// The weight context scheme with a partner list (spec §4.7).
+const PARTNERS: u8 = 2;
+
+/// How much of a target's summed |d| its partner must leave at most for the target to be
+/// listed. Measured on facecap at 0.01 % and ICT-FaceKit at 0.1 % (`TRAK` 4,122 and 4,235
+/// bytes without partners): 1/2 listed 11 and 13 targets, 3,840 and 3,825 bytes; 0.7 16
+/// and 19, 3,816 and 3,797; 0.85 24 and 25, 3,898 and 3,848; 1, 32 and 31, 3,991 and 3,923.
+const PARTNER_GAIN: f64 = 0.7;
+
+/// Each target's partner (spec §4.7, scheme 2): the earlier target whose values `d` (the
+/// integers less their prediction, `k` targets a key) differ least from its own, summed
+/// over the keys, where that sum is under [`PARTNER_GAIN`] of the target's own summed
+/// |d|; ties to the nearest earlier target. A face's left and right targets move together
+/// (ARKit's `eyeBlink_L` and `eyeBlink_R`), so one predicts the other.
+fn weight_partners(d: &[i64], k: usize) -> Vec<Option<usize>> {
+    let keys = d.len().checked_div(k).unwrap_or(0);
+    let col = |j: usize| (0..keys).map(move |f| d[f * k + j]);
+    (0..k)
+        .map(|j| {
+            // u128: |d| < 2^56 (§4.7) over up to 2^20 keys.
+            let own: u128 = col(j).map(|x| u128::from(x.unsigned_abs())).sum();
+            (0..j)
+                .rev()
+                .map(|p| {
+                    let apart: u128 = col(j)
+                        .zip(col(p))
+                        .map(|(a, b)| u128::from(a.abs_diff(b)))
+                        .sum();
+                    (apart, p)
+                })
+                .min_by_key(|&(apart, _)| apart)
+                .filter(|&(apart, _)| (apart as f64) < PARTNER_GAIN * own as f64)
+                .map(|(_, p)| p)
+        })
+        .collect()
+}
 
 /// The prediction of weight integer `i` (key `f = i / k`, target `i % k`) from the keys
 /// before it (spec §4.7): 0 for the first key; else the extrapolation of order
@@ -445,6 +528,75 @@ mod tests {
         ok.payload[0] = GRID;
         if let Err(Error::Format(e)) = read(&ok, Mode::Frames, 3, 0) {
             assert_ne!(e.to_string(), "the gap before key 1 is negative");
+        }
+    }
+
+    #[test]
+    fn partners_are_the_earlier_target_that_moves_most_alike_ties_to_the_nearest() {
+        // Four targets a key over 50 keys: 0 an irregular track, 1 the same within ±1,
+        // 2 another track, 3 exactly track 0 (so targets 0 and 1 are both near it: 0 exact,
+        // 1 within ±1), 4 all zero, 5 a copy of 2 and 3 summed (near neither).
+        let mut x = 0x9E37_79B9_7F4A_7C15u64;
+        let mut next = |m: u64| {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x % m) as i64
+        };
+        let k = 6;
+        let mut d = Vec::new();
+        for _ in 0..50 {
+            let (a, b) = (next(41) - 20, next(41) - 20);
+            d.extend([a, a + next(3) - 1, b, a, 0, a + b]);
+        }
+        let p = weight_partners(&d, k);
+        assert_eq!(p[0], None, "the first target has no earlier one");
+        assert_eq!(p[1], Some(0));
+        assert_eq!(p[2], None, "an independent track");
+        assert_eq!(p[3], Some(0), "the exact copy, not the near one");
+        assert_eq!(p[4], None, "a target that never moves gains nothing");
+        assert_eq!(
+            p[5], None,
+            "the sum is as far from either part as from zero"
+        );
+        // Ties go to the nearest earlier target: two exact copies of one track.
+        let tie: Vec<i64> = (0..40).flat_map(|f| [f % 7 - 3; 3]).collect();
+        assert_eq!(weight_partners(&tie, 3), [None, Some(0), Some(1)]);
+    }
+
+    #[test]
+    fn a_partner_list_beyond_its_targets_is_an_invalid_value() {
+        // Uniform times, one weight step, predictor 0, scheme 2, then each list.
+        let section = |list: &[u8]| {
+            let mut payload = vec![0];
+            for v in [0.0f64, 1.0, 0.25] {
+                payload.extend_from_slice(&v.to_le_bytes());
+            }
+            payload.extend([0, PARTNERS]);
+            payload.extend_from_slice(list);
+            payload.extend([0, 0, 0, 0, 0, 0]);
+            SectionIn {
+                tag: *b"TRAK",
+                required: true,
+                offset: 0,
+                stored_len: payload.len() as u64,
+                payload,
+            }
+        };
+        // Three targets: two entries is the most (target 0 has no earlier one).
+        for (list, why) in [
+            (&[3u8, 0, 0, 0, 0, 0, 0][..], "three entries"),
+            (&[1, 2, 0][..], "target 3"),
+            (&[1, 1, 2][..], "target 2's partner three back"),
+            (
+                &[2, 0, 0, 0, 2][..],
+                "the second entry's partner before target 0",
+            ),
+        ] {
+            match read(&section(list), Mode::Expressions, 2, 3) {
+                Err(Error::Format(e)) => assert_eq!(e.kind, K::InvalidValue, "{why}: {e}"),
+                other => panic!("{why}: read as {other:?}"),
+            }
         }
     }
 
