@@ -318,11 +318,18 @@ const PARTNERS: u8 = 2;
 /// and 19, 3,816 and 3,797; 0.85 24 and 25, 3,898 and 3,848; 1, 32 and 31, 3,991 and 3,923.
 const PARTNER_GAIN: f64 = 0.7;
 
-/// Each target's partner (spec §4.7, scheme 2): the earlier target whose values `d` (the
-/// integers less their prediction, `k` targets a key) differ least from its own, summed
-/// over the keys, where that sum is under [`PARTNER_GAIN`] of the target's own summed
-/// |d|; ties to the nearest earlier target. A face's left and right targets move together
-/// (ARKit's `eyeBlink_L` and `eyeBlink_R`), so one predicts the other.
+/// How many targets before each one [`weight_partners`] compares it with: a face's left
+/// and right targets are neighbours in every naming scheme in the corpus (ARKit's, and
+/// ICT-FaceKit's), and the search stays linear in the track's size (a file may have 4,096
+/// targets).
+const PARTNER_WINDOW: usize = 64;
+
+/// Each target's partner (spec §4.7, scheme 2): of the [`PARTNER_WINDOW`] targets before
+/// it, the one whose values `d` (the integers less their prediction, `k` targets a key)
+/// differ least from its own, summed over the keys, where that sum is under
+/// [`PARTNER_GAIN`] of the target's own summed |d|; ties to the nearest earlier target. A
+/// face's left and right targets move together (ARKit's `eyeBlink_L` and `eyeBlink_R`), so
+/// one predicts the other.
 fn weight_partners(d: &[i64], k: usize) -> Vec<Option<usize>> {
     let keys = d.len().checked_div(k).unwrap_or(0);
     let col = |j: usize| (0..keys).map(move |f| d[f * k + j]);
@@ -330,7 +337,7 @@ fn weight_partners(d: &[i64], k: usize) -> Vec<Option<usize>> {
         .map(|j| {
             // u128: |d| < 2^56 (§4.7) over up to 2^20 keys.
             let own: u128 = col(j).map(|x| u128::from(x.unsigned_abs())).sum();
-            (0..j)
+            (j.saturating_sub(PARTNER_WINDOW)..j)
                 .rev()
                 .map(|p| {
                     let apart: u128 = col(j)
@@ -562,6 +569,16 @@ mod tests {
         // Ties go to the nearest earlier target: two exact copies of one track.
         let tie: Vec<i64> = (0..40).flat_map(|f| [f % 7 - 3; 3]).collect();
         assert_eq!(weight_partners(&tie, 3), [None, Some(0), Some(1)]);
+        // The search looks 64 targets back: a copy 64 back is found, one 65 back is not.
+        for (k, found) in [(65, Some(0)), (66, None)] {
+            let d: Vec<i64> = (0..40)
+                .flat_map(|f| {
+                    let a = f % 7 - 3;
+                    (0..k).map(move |j| if j == 0 || j == k - 1 { a } else { 0 })
+                })
+                .collect();
+            assert_eq!(weight_partners(&d, k)[k - 1], found, "{k} targets");
+        }
     }
 
     #[test]
