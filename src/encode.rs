@@ -1410,9 +1410,12 @@ fn residual_outweighs_parameters(file: &[u8]) -> Option<(u64, u64)> {
 /// AnimatedMorphSphere at 0.03 % 2,671 → 2,501 and at 0.01 % 3,487 → 3,023). It is tried in
 /// expressions mode only (frames mode lost: faerie at 0.3 % 38.4 kB against 63.1 kB), where the
 /// best count is the largest tried and its doubling was beyond the cap, and where the best
-/// file's `RESI` is at least half its `CTRL` + `PARM`: it lost wherever the residual was
-/// smaller (Horse at 0.03 %, `RESI` 0.49 of them: 10,767 against 11,079; facecap at 0.01 %,
-/// 0.40: 60,748 against 62,120; the synthetic face at 0.1 %, 0.03 % and 0.01 %).
+/// file's `RESI` is at least a third of its `CTRL` + `PARM`. Half, until `PARM`'s mirror:
+/// the count lost wherever the residual was smaller then (Horse at 0.03 %, `RESI` 0.49 of
+/// them: 10,767 against 11,079; facecap at 0.01 %, 0.40: 60,748 against 62,120; the
+/// synthetic face at 0.1 %, 0.03 % and 0.01 %), but with the mirror a face's every-vertex
+/// count reads each right target from its left one's mirror-image vertices, and facecap at
+/// 0.01 % (`RESI` 0.43 of them) is 58,313 → 57,264 bytes with it.
 fn every_moving_vertex(
     search: bool,
     mode: Mode,
@@ -1430,7 +1433,7 @@ fn every_moving_vertex(
         && 2 * m > cap
         && moving > cap
         && moving <= room
-        && 2 * resi >= ctrl + parm)
+        && 3 * resi >= ctrl + parm)
         .then_some((moving, resi, ctrl + parm))
 }
 

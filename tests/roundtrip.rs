@@ -132,6 +132,46 @@ fn a_small_mesh_at_a_fine_budget_tries_every_moving_vertex_as_a_control_point() 
 }
 
 #[test]
+fn a_faces_every_moving_vertex_count_is_tried_where_its_residual_is_a_third_of_its_parameters() {
+    // facecap at 0.01 %, numbered as gltfpack numbers it: the search's top count (1,024 of
+    // 1,914 moving vertices) leaves a residual under half but over a third of its
+    // parameters. With PARM's mirror every right target reads its left one's mirror-image
+    // vertices, and every moving vertex as a control point is the smaller file.
+    let Some(shared) = common::shared() else {
+        return;
+    };
+    let a = fxz::io::read(&shared.join("corpora/facecap/facecap_plain.glb"), None).unwrap();
+    let opts = EncodeOptions {
+        max_error_of_diagonal: Some(1e-4),
+        reorder: true,
+        merge_copies: true,
+        ..Default::default()
+    };
+    let (bytes, rep) = encode(&a, &opts, |_| {}).unwrap();
+    let moving = rep.welded - rep.fixed;
+    let smallest = rep.trials.iter().filter_map(|t| t.bytes).min().unwrap();
+    let top = rep
+        .trials
+        .iter()
+        .filter(|t| t.control_points < moving)
+        .max_by_key(|t| t.control_points)
+        .unwrap();
+    assert!(
+        top.bytes.is_some_and(|b| b > smallest),
+        "the top count {} coded {:?}, the smallest file {smallest}",
+        top.control_points,
+        top.bytes
+    );
+    assert_eq!((rep.control_points, bytes.len()), (moving, smallest));
+    let s = fxz::format::container::read_all(&bytes, &Default::default()).unwrap();
+    let parm = s.iter().find(|x| &x.tag == b"PARM").unwrap();
+    assert_eq!(parm.payload[8], 4, "PARM's mirror");
+    let d = Decoder::new(&bytes).unwrap();
+    let of = rep.decoded_vertex.as_deref().unwrap();
+    assert!(common::true_max_error_through(&a, &d, of) <= 1e-4 * a.diagonal());
+}
+
+#[test]
 fn a_small_input_tries_counts_between_the_doublings_and_keeps_the_smallest_file() {
     // The embedded synthetic face (a small input) at 1 %: the doubling and halving search's
     // counts are powers of two, and the counts between them find a smaller file than any.

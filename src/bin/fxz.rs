@@ -306,7 +306,7 @@ struct EncodeArgs {
     /// shrinks, else halves it down to 32 — from the top when it can double only once, in
     /// expressions mode, halving from there only where the top's residual does not
     /// outweigh its parameters, and then, in expressions mode where the best count is the
-    /// largest tried, could not be doubled and left a residual at least half its
+    /// largest tried, could not be doubled and left a residual at least a third of its
     /// parameters, every moving vertex; on small inputs (at most 100,000 vertices ×
     /// targets or frames) then the counts halfway between the best and its tried
     /// neighbours while that gap is an eighth of it or more; without --max-error, 128).
