@@ -79,6 +79,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let parm = s.iter().find(|x| &x.tag == b"PARM").expect("PARM");
             assert_eq!(parm.payload[8], 4, "{name}: PARM's mirror");
         }
+        if name == "expr_mesh_parameters" {
+            let s = fxz::format::container::read_all(&bytes, &fxz::Limits::default())?;
+            let parm = s.iter().find(|x| &x.tag == b"PARM").expect("PARM");
+            assert_eq!(parm.payload[9], 3, "{name}: PARM's context scheme 3");
+        }
         if name == "expr_weight_partners" {
             let s = fxz::format::container::read_all(&bytes, &fxz::Limits::default())?;
             let trak = s.iter().find(|x| &x.tag == b"TRAK").expect("TRAK");
@@ -578,9 +583,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     )?;
     put(
         "invalid_parm_context",
-        edit(&|r| payload(r, b"PARM", &|p| p[9] = 3)),
+        edit(&|r| payload(r, b"PARM", &|p| p[9] = 4)),
         "invalid_value",
-        "unknown context scheme 3",
+        "unknown context scheme 4",
     )?;
     put(
         "invalid_name_count",
@@ -1223,7 +1228,59 @@ fn extra_cases() -> Vec<(&'static str, fxz::io::Animation, EncodeOptions)> {
         max_error: Some(0.002),
         ..Default::default()
     };
+    // Every vertex a control point, at a fine budget: PARM carries each displacement, and
+    // scheme 3 predicts it from the parallelograms of the vertices decoded around it as
+    // well as from the nearest (§4.6).
+    let (w, h) = (16usize, 12usize);
+    let mut sheet = fxz::synth::mini(false);
+    sheet.rest = (0..h)
+        .flat_map(|j| {
+            (0..w).map(move |i| {
+                let (u, v) = (
+                    i as f64 / (w - 1) as f64 - 0.5,
+                    j as f64 / (h - 1) as f64 - 0.5,
+                );
+                [u, v, 0.3 - 0.4 * (u * u + v * v)]
+            })
+        })
+        .collect();
+    sheet.triangles = (0..h - 1)
+        .flat_map(|j| {
+            (0..w - 1).flat_map(move |i| {
+                let a = (j * w + i) as u32;
+                let w = w as u32;
+                [[a, a + 1, a + 1 + w], [a, a + 1 + w, a + w]]
+            })
+        })
+        .collect();
+    let rest = sheet.rest.clone();
+    if let Content::Targets { deltas, .. } = &mut sheet.content {
+        *deltas = (0..3)
+            .map(|k| {
+                rest.iter()
+                    .map(|p| {
+                        let (u, v) = (p[0], p[1]);
+                        let b = bump(u, v, 0.3 * (k as f64 - 1.0), 0.1, 0.08);
+                        [
+                            (0.05 * b * v) as f32,
+                            (0.08 * b) as f32,
+                            (0.03 * b * u) as f32,
+                        ]
+                    })
+                    .collect()
+            })
+            .collect();
+    }
+    let dense = EncodeOptions {
+        control_points: Some(w * h),
+        fixed: fxz::encode::FixedChoice::None,
+        mode: Some(Mode::Expressions),
+        basis: BasisKind::Implicit,
+        max_error: Some(0.0005),
+        ..Default::default()
+    };
     vec![
+        ("expr_mesh_parameters", sheet, dense),
         ("expr_weight_partners", partners, paired),
         ("expr_mirror_targets", mirror, mirrored),
         ("expr_time_grid", clips, grid),

@@ -166,6 +166,9 @@ fn a_faces_every_moving_vertex_count_is_tried_where_its_residual_is_a_third_of_i
     let s = fxz::format::container::read_all(&bytes, &Default::default()).unwrap();
     let parm = s.iter().find(|x| &x.tag == b"PARM").unwrap();
     assert_eq!(parm.payload[8], 4, "PARM's mirror");
+    // Every moving vertex a control point: the parallelograms of the vertices decoded
+    // around each one predict it too (context scheme 3).
+    assert_eq!(parm.payload[9], 3, "PARM's context scheme 3");
     let d = Decoder::new(&bytes).unwrap();
     let of = rep.decoded_vertex.as_deref().unwrap();
     assert!(common::true_max_error_through(&a, &d, of) <= 1e-4 * a.diagonal());

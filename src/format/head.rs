@@ -271,6 +271,13 @@ pub(super) fn charge_memory(h: &Head, has_residual: bool, limits: &Limits) -> Re
         } else {
             0
         },
+        // PARM's scheme 3 (spec §4.6): the triangles around each vertex, a vertex's control
+        // point, which are decoded and their values in the current column.
+        if h.mode == Mode::Lattice {
+            0
+        } else {
+            12 * tri + 8 * nu + 40 * nu
+        },
         // Lattice mode: LATT's integers are counted above (as a residual's); its coder, the
         // lattices and the decoder's f64 displacements of every frame besides.
         if h.mode == Mode::Lattice {

@@ -422,7 +422,8 @@ impl FileModel {
             }
             (BasisKind::Implicit, None) => None,
         };
-        let (params, references, mirror) = parm::read(need(b"PARM")?, h.mode, cols, &handles, &q)?;
+        let (params, references, mirror) =
+            parm::read(need(b"PARM")?, h.mode, cols, &handles, &q, &mesh.triangles)?;
         let (times, weights) = trak::read(need(b"TRAK")?, h.mode, fc, tc)?;
         let (residual, pending) = match find(b"RESI") {
             Some(rs) if defer => (

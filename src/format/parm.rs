@@ -1,8 +1,10 @@
 //! `PARM` (spec/FORMAT.md §4.6): the control-point parameters of every column, range coded
 //! with a temporal predictor in frames mode (the previous frame, its extrapolation, or each
 //! frame's reference from the section's list) and a spatial one (the nearest earlier control
-//! point on the rest grid) in both modes.
+//! point on the rest grid, and in context scheme 3 the parallelograms of the control points
+//! decoded around it on the mesh) in both modes.
 
+use super::rest::{Guess, Parallelogram};
 use super::{
     FileModel, MirrorPlane, Mode, Quantised, bitlen, check_symbols, closer_to_previous,
     nontrivial_references, read_list, read_references, sec, write_list, write_references,
@@ -43,19 +45,36 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
         let mut mo = Models::default();
         let mut ys = Vec::with_capacity(q.len());
         let mut xs = Vec::with_capacity(q.len());
+        let mut mesh = (context == MESH)
+            .then(|| MeshSpatial::new(model.welded_count(), &model.triangles, &model.handles));
         for (i, &v) in q.iter().enumerate() {
             let t = match (order, &mirror) {
                 (MIRROR, Some(mi)) => mi.prediction(q, i, per),
                 _ => temporal(order, q, i, per, refs.unwrap_or(&[])),
             };
             let y = v - t;
-            let (pred, ctx) = spatial(&parent, &ys, &xs, i, per);
+            let (pred, ctx) = match &mut mesh {
+                Some(mesh) => mesh.spatial(&parent, &ys, &xs, i, per),
+                None => spatial(&parent, &ys, &xs, i, per),
+            };
             mo.encode(&mut enc, context, ctx, y - pred);
+            if let Some(mesh) = &mut mesh {
+                mesh.decoded(i, per, y);
+            }
             ys.push(y);
             xs.push(y - pred);
         }
         out.extend_from_slice(&enc.finish());
         out
+    };
+    // Scheme 3 reads the mesh around each control point, which pays only where the control
+    // points are most of the moving vertices (a small mesh or a fine budget: every moving
+    // vertex a control point); elsewhere it is not coded.
+    let schemes = if MeshSpatial::new(model.welded_count(), &model.triangles, &model.handles).pays()
+    {
+        SCHEMES
+    } else {
+        MESH
     };
     // Every predictor and context the mode allows is tried and the smallest stream kept.
     // Frames mode, temporal: samba saves 18 % with linear extrapolation, horse-gallop is 1 %
@@ -78,7 +97,7 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
     };
     let mut best: Option<(u8, u8, Vec<u8>)> = None;
     for &order in orders {
-        for context in 0..SCHEMES {
+        for context in 0..schemes {
             let s = code(order, context);
             if best.as_ref().is_none_or(|b| s.len() < b.2.len()) {
                 best = Some((order, context, s));
@@ -285,6 +304,7 @@ pub(super) fn read(
     cols: usize,
     handles: &[u32],
     rest: &[i64],
+    triangles: &[[u32; 3]],
 ) -> Result<(Quantised, Vec<u32>, Option<MirrorPlane>)> {
     let mut r = Reader::new(&ps.payload, ps.offset, "PARM");
     let m = handles.len();
@@ -324,8 +344,12 @@ pub(super) fn read(
     let mut pq = Vec::with_capacity(count);
     let mut ys = Vec::with_capacity(count);
     let mut xs = Vec::with_capacity(count);
+    let mut mesh = (context == MESH).then(|| MeshSpatial::new(rest.len() / 3, triangles, handles));
     for i in 0..count {
-        let (pred, ctx) = spatial(&parent, &ys, &xs, i, 3 * m);
+        let (pred, ctx) = match &mut mesh {
+            Some(mesh) => mesh.spatial(&parent, &ys, &xs, i, 3 * m),
+            None => spatial(&parent, &ys, &xs, i, 3 * m),
+        };
         let x = mo.decode(&mut d, context, ctx)?;
         let range = || r.fail(K::IntegerRange, "parameter integer out of range");
         // |x| < 2^52 and every earlier |y| < 2^54, so the sums cannot overflow; the checks
@@ -339,6 +363,9 @@ pub(super) fn read(
             .checked_add(y)
             .filter(|v: &i64| v.unsigned_abs() < 1 << 52)
             .ok_or_else(range)?;
+        if let Some(mesh) = &mut mesh {
+            mesh.decoded(i, 3 * m, y);
+        }
         xs.push(x);
         ys.push(y);
         pq.push(v);
@@ -349,8 +376,12 @@ pub(super) fn read(
 }
 
 /// Context schemes of PARM (spec §4.6): 0 and 1 code each value in one model, 2 mixes
-/// the two with a third by the control point's earlier axes.
-const SCHEMES: u8 = 3;
+/// the two with a third by the control point's earlier axes, 3 predicts and models each
+/// value from the mesh around its control point as well.
+const SCHEMES: u8 = 4;
+
+/// The context scheme that reads the mesh (spec §4.6).
+const MESH: u8 = 3;
 
 /// PARM's models (spec §4.6): scheme 0's `3·a + t` (t < 3), scheme 1's `3·g + a`
 /// (g ≤ 7), and scheme 2's `9·a + f` (f ≤ 8) and third set, by the control point's axes
@@ -361,6 +392,10 @@ struct Models {
     parent: Vec<entropy::IntModel>,
     axes: Vec<entropy::IntModel>,
     weights: entropy::Weights<3>,
+    /// Scheme 3's `M` (the parent's octave by the parallelograms' disagreement with it)
+    /// and `N` (the mesh neighbours' activity).
+    spread: Vec<entropy::IntModel>,
+    around: Vec<entropy::IntModel>,
 }
 
 impl Default for Models {
@@ -371,6 +406,8 @@ impl Default for Models {
             parent: entropy::models(24),
             axes: entropy::models(15),
             weights: entropy::Weights::default(),
+            spread: entropy::models(192),
+            around: entropy::models(36),
         }
     }
 }
@@ -380,6 +417,15 @@ impl Models {
         match scheme {
             0 => enc.int(&mut self.temporal[c.t], x),
             1 => enc.int(&mut self.parent[c.g], x),
+            MESH => enc.int_mixed(
+                &mut [
+                    &mut self.spread[c.s],
+                    &mut self.around[c.n],
+                    &mut self.axes[c.j],
+                ],
+                &mut self.weights,
+                x,
+            ),
             _ => enc.int_mixed(
                 &mut [
                     &mut self.parent[c.g],
@@ -396,6 +442,14 @@ impl Models {
         match scheme {
             0 => d.int(&mut self.temporal[c.t]),
             1 => d.int(&mut self.parent[c.g]),
+            MESH => d.int_mixed(
+                &mut [
+                    &mut self.spread[c.s],
+                    &mut self.around[c.n],
+                    &mut self.axes[c.j],
+                ],
+                &mut self.weights,
+            ),
             _ => d.int_mixed(
                 &mut [
                     &mut self.parent[c.g],
@@ -409,13 +463,15 @@ impl Models {
 }
 
 /// The model indices of one value (spec §4.6): `t` in scheme 0's set, `g` in scheme 1's,
-/// `f` and `j` in scheme 2's others.
+/// `f` and `j` in scheme 2's others, `s` and `n` in scheme 3's (0 in the other schemes).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct Contexts {
     t: usize,
     g: usize,
     j: usize,
     f: usize,
+    s: usize,
+    n: usize,
 }
 
 /// "No parent": control point 0.
@@ -492,8 +548,127 @@ fn spatial(parent: &[u32], ys: &[i64], xs: &[i64], i: usize, per: usize) -> (i64
             g: 3 * g + a,
             j,
             f: 9 * a + f,
+            s: 0,
+            n: 0,
         },
     )
+}
+
+/// Scheme 3's view of the mesh (spec §4.6): each control point's vertex, its triangles and
+/// neighbour list (§4.3), and the values of the current column's control points decoded so
+/// far, at their vertices. A face's targets and a cache's frames vary smoothly over the
+/// surface, so where the control points are the mesh's vertices, the parallelograms of the
+/// points decoded around one predict it beside its parent.
+struct MeshSpatial<'a> {
+    triangles: &'a [[u32; 3]],
+    handles: &'a [u32],
+    around: Parallelogram,
+    /// Each vertex's control point, [`ROOT`] for none.
+    point: Vec<u32>,
+    /// The control points of the current column decoded so far, by vertex.
+    done: Vec<bool>,
+    /// Their `y`, three a vertex.
+    values: Vec<i64>,
+    /// The current control point's parallelograms (computed at its first axis).
+    guess: Option<Guess>,
+}
+
+impl<'a> MeshSpatial<'a> {
+    fn new(n: usize, triangles: &'a [[u32; 3]], handles: &'a [u32]) -> Self {
+        let mut point = vec![ROOT; n];
+        for (k, &h) in handles.iter().enumerate() {
+            point[h as usize] = k as u32;
+        }
+        MeshSpatial {
+            triangles,
+            handles,
+            around: Parallelogram::new(n, triangles),
+            point,
+            done: vec![false; n],
+            values: vec![0; 3 * n],
+            guess: None,
+        }
+    }
+
+    /// Whether at least a quarter of the control points have a parallelogram of earlier
+    /// ones: the encoder codes scheme 3 only then.
+    fn pays(mut self) -> bool {
+        let mut with = 0usize;
+        for &h in self.handles {
+            with += usize::from(
+                self.around
+                    .parallelograms(self.triangles, &self.done, &self.values, h)
+                    .is_some(),
+            );
+            self.done[h as usize] = true;
+        }
+        4 * with >= self.handles.len().max(1)
+    }
+
+    /// Value `i`'s prediction and models (spec §4.6, scheme 3), `per = 3m` values a
+    /// column: the parent's `y` and scheme 2's models as [`spatial`], then, where the
+    /// control point has parallelograms, `⌊(3·y_parent + 5·mean)/8⌋` of the parent's and
+    /// their mean; `s` by the parallelograms' disagreement with the parent (7 without), `n`
+    /// by the neighbours' |x|.
+    fn spatial(
+        &mut self,
+        parent: &[u32],
+        ys: &[i64],
+        xs: &[i64],
+        i: usize,
+        per: usize,
+    ) -> (i64, Contexts) {
+        let (a, k) = (i % 3, (i % per) / 3);
+        if i.is_multiple_of(per) {
+            // A new column: none of its control points is decoded yet.
+            for &h in self.handles {
+                self.done[h as usize] = false;
+            }
+        }
+        let v = self.handles[k];
+        if a == 0 {
+            self.guess = self
+                .around
+                .parallelograms(self.triangles, &self.done, &self.values, v);
+        }
+        let (py, mut c) = spatial(parent, ys, xs, i, per);
+        let g = c.g / 3;
+        let (pred, s) = match &self.guess {
+            // Every |y| < 2^54, so the mean of parallelograms is below 3·2^54 and the
+            // weighted sum below 2^59.
+            Some(guess) => {
+                let pg = guess.pred[a];
+                // Five eighths of the parallelograms' mean (facecap's every moving vertex
+                // at 0.01 %: 53,645 bytes against 53,721 with half, 54,120 with three
+                // eighths, 53,653 with six).
+                ((3 * py + 5 * pg).div_euclid(8), bitlen(py.abs_diff(pg), 6))
+            }
+            None => (py, 7),
+        };
+        let column = i - i % per;
+        let (mut sum, mut count) = (0u128, 0u128);
+        for w in self.around.neighbours(self.triangles, v) {
+            if self.done[w as usize] {
+                let j = self.point[w as usize] as usize;
+                sum += u128::from(xs[column + 3 * j + a].unsigned_abs());
+                count += 1;
+            }
+        }
+        c.s = 3 * (8 * s + g) + a;
+        c.n = 12 * a + super::resi::bucket(sum, count);
+        (pred, c)
+    }
+
+    /// Records value `i`'s `y` (`per = 3m` values a column); its control point counts as
+    /// decoded once its last axis is.
+    fn decoded(&mut self, i: usize, per: usize, y: i64) {
+        let (a, k) = (i % 3, (i % per) / 3);
+        let v = self.handles[k] as usize;
+        self.values[3 * v + a] = y;
+        if a == 2 {
+            self.done[v] = true;
+        }
+    }
 }
 
 #[cfg(test)]
@@ -586,5 +761,67 @@ mod tests {
         // The root predicts 0, model 3·7 + a.
         assert_eq!(spatial(&parent, &ys, &xs, 7, 6).0, 0);
         assert_eq!(spatial(&parent, &ys, &xs, 7, 6).1.g, 21 + 1);
+    }
+
+    #[test]
+    fn scheme_3_weighs_the_parallelograms_of_decoded_neighbours_against_the_parent() {
+        // A quad of two triangles, every vertex a control point in vertex order; the rest
+        // grid puts 3 nearest to 2, so 2 is its parent. Control point 3's parallelogram
+        // (its triangle (0, 2, 3), across edge (0, 2) from 1) is y0 + y2 − y1.
+        let triangles = [[0, 1, 2], [0, 2, 3]];
+        let handles = [0, 1, 2, 3];
+        let rest = [0, 0, 0, 10, 0, 0, 10, 10, 0, 2, 9, 0];
+        let parent = parents(&handles, &rest);
+        assert_eq!(parent, [ROOT, 0, 1, 2]);
+        let mut mesh = MeshSpatial::new(4, &triangles, &handles);
+        let per = 12;
+        // y of points 0, 1 and 2 on the three axes, point 3's left to decode; x as coded.
+        let ys = [100, -8, 3, 40, -8, 9, 70, 4, 3];
+        let mut xs = Vec::new();
+        for i in 0..9 {
+            let (pred, c) = mesh.spatial(&parent, &ys, &xs, i, per);
+            let k = i / 3;
+            if k == 0 {
+                assert_eq!((pred, c.s / 3 / 8), (0, 7), "the root: 0, no parallelogram");
+            } else {
+                // No parallelogram of earlier points: the parent's y, s = 7.
+                let py = ys[i - 3 * (k - parent[k] as usize)];
+                assert_eq!(pred, py, "value {i}");
+                assert_eq!(c.s / 3 / 8, 7);
+            }
+            xs.push(ys[i] - pred);
+            mesh.decoded(i, per, ys[i]);
+        }
+        for a in 0..3 {
+            let (pred, c) = mesh.spatial(&parent, &ys, &xs, 9 + a, per);
+            let pg = ys[a] + ys[6 + a] - ys[3 + a];
+            let py = ys[6 + a];
+            assert_eq!(pred, (3 * py + 5 * pg).div_euclid(8), "axis {a}");
+            let s = bitlen(py.abs_diff(pg), 6);
+            let g = bitlen(py.unsigned_abs(), 6);
+            assert_eq!(c.s, 3 * (8 * s + g) + a, "axis {a}");
+            // Its neighbour list holds 0 twice, 1 and 2 once each (duplicates counted).
+            let sum = 2 * xs[a].unsigned_abs() + xs[6 + a].unsigned_abs();
+            assert_eq!(
+                c.n,
+                12 * a + super::super::resi::bucket(u128::from(sum), 3),
+                "axis {a}"
+            );
+            xs.push(-pred);
+            mesh.decoded(9 + a, per, 0);
+        }
+        // A new column starts with nothing decoded: with only point 0 decoded in column 1,
+        // point 3 has no parallelogram there (in column 0 it had).
+        let mut ys2: Vec<i64> = ys.iter().chain(&[0, 0, 0]).copied().collect();
+        for i in 12..15 {
+            let (pred, _) = mesh.spatial(&parent, &ys2, &xs, i, per);
+            xs.push(5 - pred);
+            ys2.push(5);
+            mesh.decoded(i, per, 5);
+        }
+        xs.extend([0; 6]);
+        ys2.extend([0; 6]);
+        let (pred, c) = mesh.spatial(&parent, &ys2, &xs, 21, per);
+        assert_eq!((pred, c.s / 3 / 8), (0, 7), "point 3 of column 1");
     }
 }

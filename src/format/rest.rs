@@ -248,13 +248,14 @@ pub(super) fn prediction_order(n: usize, triangles: &[[u32; 3]]) -> (Vec<u32>, V
 /// edge with c decoded and c ≠ v, gives the parallelogram `a + b − c`; the prediction is
 /// their mean, rounded to nearest with halves toward +∞ (`floor((2·sum + k) / (2k))`). With
 /// no parallelogram it is the traversal parent's position, and 0 for a root.
-struct Parallelogram {
+pub(super) struct Parallelogram {
     start: Vec<usize>,
     tris: Vec<u32>,
 }
 
 impl Parallelogram {
-    fn new(n: usize, triangles: &[[u32; 3]]) -> Self {
+    /// The triangles around each of `n` vertices.
+    pub(super) fn new(n: usize, triangles: &[[u32; 3]]) -> Self {
         let mut start = vec![0usize; n + 1];
         for t in triangles {
             for &v in t {
@@ -277,7 +278,7 @@ impl Parallelogram {
 
     /// Vertex `v`'s neighbour-list entries (spec §4.3): the other two vertices of each
     /// triangle containing it, duplicates included.
-    fn neighbours<'a>(
+    pub(super) fn neighbours<'a>(
         &'a self,
         triangles: &'a [[u32; 3]],
         v: u32,
@@ -295,6 +296,23 @@ impl Parallelogram {
         q: &[i64],
         v: u32,
     ) -> Guess {
+        self.parallelograms(triangles, decoded, q, v)
+            .unwrap_or_else(|| Guess {
+                pred: [0, 1, 2].map(|x| parent_value(parent, v, |u| q[3 * u + x])),
+                k: 0,
+                spread: [0; 3],
+            })
+    }
+
+    /// The mean of v's parallelograms over the values `q` (three a vertex) of the vertices
+    /// `decoded` marks, with their count and spread; `None` where v has none.
+    pub(super) fn parallelograms(
+        &self,
+        triangles: &[[u32; 3]],
+        decoded: &[bool],
+        q: &[i64],
+        v: u32,
+    ) -> Option<Guess> {
         let mut sum = [0i128; 3];
         let (mut lo, mut hi) = ([i128::MAX; 3], [i128::MIN; 3]);
         let mut k = 0i128;
@@ -329,28 +347,25 @@ impl Parallelogram {
                 k += 1;
             }
         }
-        if k == 0 {
-            return Guess {
-                pred: [0, 1, 2].map(|x| parent_value(parent, v, |u| q[3 * u + x])),
-                k: 0,
-                spread: [0; 3],
-            };
-        }
-        Guess {
+        (k > 0).then(|| Guess {
             pred: sum.map(|s| (2 * s + k).div_euclid(2 * k) as i64),
             k: k as usize,
-            // Parallelograms of positions below 2^52 lie within 2^54 of 0.
+            // Parallelograms of values below 2^54 (rest positions below 2^52, PARM's y)
+            // lie within 3·2^54 of 0.
             spread: [0, 1, 2].map(|x| (hi[x] - lo[x]) as u64),
-        }
+        })
     }
 }
 
-/// A vertex's predicted position, from how many parallelograms, and how far they disagree
+/// A vertex's predicted value, from how many parallelograms, and how far they disagree
 /// on each axis (spec §4.3).
-struct Guess {
-    pred: [i64; 3],
-    k: usize,
-    spread: [u64; 3],
+pub(super) struct Guess {
+    /// The prediction on each axis.
+    pub(super) pred: [i64; 3],
+    /// How many parallelograms it is the mean of (0: the parent's value).
+    pub(super) k: usize,
+    /// The largest minus the smallest parallelogram on each axis.
+    pub(super) spread: [u64; 3],
 }
 
 #[cfg(test)]
