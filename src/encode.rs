@@ -937,6 +937,10 @@ fn encode_at(
     let mut every: Option<usize> = None;
     // Inputs up to REFINE_INPUT refine the search between its counts.
     let refine = search && within(n, d.ncols() / 3, REFINE_INPUT);
+    // On those inputs the halving takes one step past the first count that does not pay:
+    // the file's size is not smooth in the count (RobotExpressive at 1 %, `--reorder
+    // --merge-copies`: 106 control points 1,443 bytes, 64 no smaller, 32 1,424).
+    let mut spare_halving = refine;
     // Once the every-vertex count or the counts between are reached, the doubling and
     // halving have ended: each count after that ends where it is and the next is chosen anew.
     let mut search_over = false;
@@ -1197,6 +1201,10 @@ fn encode_at(
                 next = (!search_over)
                     .then(|| step_count(search, &mut up, improved_up, first, m, cap, false))
                     .flatten();
+                if next.is_none() && !search_over && !up && m < first && m > 32 && spare_halving {
+                    spare_halving = false;
+                    next = Some(m / 2);
+                }
                 continue;
             };
             trials.push(Trial {
@@ -1212,6 +1220,10 @@ fn encode_at(
             next = (!search_over)
                 .then(|| step_count(search, &mut up, improved_up, first, m, cap, smaller))
                 .flatten();
+            if next.is_none() && !search_over && !up && m < first && m > 32 && spare_halving {
+                spare_halving = false;
+                next = Some(m / 2);
+            }
             // Halving roughly halves `CTRL` and `PARM` and grows `RESI`: where the top's
             // `RESI` outweighs the other two, the residual is no longer mostly zero and the
             // halved count's grew by more than they saved in every measurement (ICT-FaceKit,

@@ -308,8 +308,9 @@ struct EncodeArgs {
     /// outweigh its parameters, and then, in expressions mode where the best count is the
     /// largest tried, could not be doubled and left a residual at least a third of its
     /// parameters, every moving vertex; on small inputs (at most 100,000 vertices ×
-    /// targets or frames) then the counts halfway between the best and its tried
-    /// neighbours while that gap is an eighth of it or more; without --max-error, 128).
+    /// targets or frames) the halving goes one step past the first count that does not
+    /// pay, then the counts halfway between the best and its tried neighbours are tried
+    /// while that gap is an eighth of it or more; without --max-error, 128).
     /// Larger counts encode more slowly.
     #[arg(long)]
     control_points: Option<usize>,
