@@ -1204,23 +1204,7 @@ fn extra_cases() -> Vec<(&'static str, fxz::io::Animation, EncodeOptions)> {
     // 2's track is target 1's within a few weight steps, so TRAK codes it relative to its
     // partner (scheme 2, §4.7). Tracks are irregular, as captured ones are: a fixed
     // generator's steps, not a curve the extrapolating predictors would follow.
-    let mut partners = fxz::synth::mini(false);
-    if let Content::Targets { times, weights, .. } = &mut partners.content {
-        let mut seed = 0x2545_f491_4f6c_dd1du64;
-        let mut next = || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed % 1000) as f32 / 1000.0
-        };
-        *times = (0..40).map(|f| f as f64 / 30.0).collect();
-        *weights = (0..40)
-            .map(|_| {
-                let (a, b, jitter) = (next(), next(), next());
-                vec![a, b, b + 0.004 * (jitter - 0.5)]
-            })
-            .collect();
-    }
+    let partners = fxz::synth::mini_partnered(40, 0.004);
     let paired = EncodeOptions {
         control_points: Some(4),
         mode: Some(Mode::Expressions),

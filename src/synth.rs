@@ -296,6 +296,31 @@ pub fn mini(frames: bool) -> Animation {
     }
 }
 
+/// [`mini`] with `keys` keys at 30 fps whose weight tracks are irregular, as captured ones
+/// are (a fixed generator's values in [0, 1), not a curve an extrapolating predictor would
+/// follow), and whose third target moves with the second: its weight is the second's within
+/// `spread / 2`, as a face's left and right targets move together.
+pub fn mini_partnered(keys: usize, spread: f32) -> Animation {
+    let mut anim = mini(false);
+    let mut seed = 0x2545_f491_4f6c_dd1du64;
+    let mut next = || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        (seed % 1000) as f32 / 1000.0
+    };
+    if let Content::Targets { times, weights, .. } = &mut anim.content {
+        *times = (0..keys).map(|f| f as f64 / 30.0).collect();
+        *weights = (0..keys)
+            .map(|_| {
+                let (a, b, jitter) = (next(), next(), next());
+                vec![a, b, b + spread * (jitter - 0.5)]
+            })
+            .collect();
+    }
+    anim
+}
+
 /// A vertex cache with every frame quantised as MD2 stores it: each axis on `levels` steps
 /// over that frame's own bounding box (`byte · scale + translate` in binary32), the kind of
 /// source lattice mode (spec §4.12) reproduces exactly. Other content is returned unchanged.

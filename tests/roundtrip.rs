@@ -337,23 +337,7 @@ fn targets_that_move_together_code_their_weights_relative_to_each_other() {
     // right targets move together: target 2 follows target 1 within a few hundredths. TRAK
     // lists target 2 with target 1 as its partner (scheme 2, spec §4.7) and decodes every
     // weight to the grid point nearest the source's.
-    let mut anim = fxz::synth::mini(false);
-    let mut seed = 0x2545_f491_4f6c_dd1du64;
-    let mut next = || {
-        seed ^= seed << 13;
-        seed ^= seed >> 7;
-        seed ^= seed << 17;
-        (seed % 1000) as f32 / 1000.0
-    };
-    if let fxz::io::Content::Targets { times, weights, .. } = &mut anim.content {
-        *times = (0..60).map(|f| f as f64 / 30.0).collect();
-        *weights = (0..60)
-            .map(|_| {
-                let (a, b, jitter) = (next(), next(), next());
-                vec![a, b, b + 0.04 * (jitter - 0.5)]
-            })
-            .collect();
-    }
+    let anim = fxz::synth::mini_partnered(60, 0.04);
     let opts = EncodeOptions {
         control_points: Some(4),
         max_error: Some(0.002),
