@@ -1088,8 +1088,9 @@ fn encode_at(
             // selection and attempts it took half the machine (ICT-FaceKit at 0.1 %,
             // where it never wins: 9.5–10.5 s against 6.3 s with the top count alone).
             if given.is_none() && m == first && !from_top {
-                let mut up = up;
-                if let Some(count) = step_count(search, &mut up, improved_up, first, m, cap, true) {
+                let (mut up, mut spare) = (up, spare_halving);
+                let state = (&mut up, &mut spare);
+                if let Some(count) = step_count(search, state, improved_up, first, m, cap, true) {
                     ahead = Some((count, sc.spawn(move || prepare(count, &mut |_, _| {}))));
                 }
             }
@@ -1199,12 +1200,11 @@ fn encode_at(
                     max_error: None,
                 });
                 next = (!search_over)
-                    .then(|| step_count(search, &mut up, improved_up, first, m, cap, false))
+                    .then(|| {
+                        let state = (&mut up, &mut spare_halving);
+                        step_count(search, state, improved_up, first, m, cap, false)
+                    })
                     .flatten();
-                if next.is_none() && !search_over && !up && m < first && m > 32 && spare_halving {
-                    spare_halving = false;
-                    next = Some(m / 2);
-                }
                 continue;
             };
             trials.push(Trial {
@@ -1218,12 +1218,11 @@ fn encode_at(
                 best = Some((bytes, c.handles.len(), step, c, pk));
             }
             next = (!search_over)
-                .then(|| step_count(search, &mut up, improved_up, first, m, cap, smaller))
+                .then(|| {
+                    let state = (&mut up, &mut spare_halving);
+                    step_count(search, state, improved_up, first, m, cap, smaller)
+                })
                 .flatten();
-            if next.is_none() && !search_over && !up && m < first && m > 32 && spare_halving {
-                spare_halving = false;
-                next = Some(m / 2);
-            }
             // Halving roughly halves `CTRL` and `PARM` and grows `RESI`: where the top's
             // `RESI` outweighs the other two, the residual is no longer mostly zero and the
             // halved count's grew by more than they saved in every measurement (ICT-FaceKit,
@@ -1501,10 +1500,12 @@ fn shrink(attempts: usize, e: f64, err: f64) -> f64 {
 /// The next control-point count of the encoder's search after count `m` of a search that
 /// began at `first` (`smaller`: m's file is the smallest so far): doubling while that pays
 /// and `cap` allows, then, if no doubling paid, halving from `first` down to 32 while it
-/// pays. `None` ends the search (or when it is off).
+/// pays, and one step further the first time it does not where `spare` is still set.
+/// `None` ends the search (or when it is off). The state is the direction (`up`) and the
+/// spare step.
 fn step_count(
     search: bool,
-    up: &mut bool,
+    (up, spare): (&mut bool, &mut bool),
     improved_up: bool,
     first: usize,
     m: usize,
@@ -1525,7 +1526,12 @@ fn step_count(
         }
         return down(first);
     }
-    if smaller { down(m) } else { None }
+    // `||` takes the spare step only where the count did not pay.
+    if smaller || std::mem::take(spare) {
+        down(m)
+    } else {
+        None
+    }
 }
 
 /// Every frame's original positions, frame after frame (n × 3 each), computed on every core
@@ -2842,7 +2848,15 @@ mod tests {
                 improved_up |= up && m > first;
                 best = (size(m), m);
             }
-            next = step_count(true, &mut up, improved_up, first, m, cap, smaller);
+            next = step_count(
+                true,
+                (&mut up, &mut false),
+                improved_up,
+                first,
+                m,
+                cap,
+                smaller,
+            );
         }
         (tried, best.1)
     }
@@ -2865,7 +2879,7 @@ mod tests {
         // Without the search only the first count is tried.
         let (mut up, improved) = (true, false);
         assert_eq!(
-            step_count(false, &mut up, improved, 512, 512, 4096, true),
+            step_count(false, (&mut up, &mut false), improved, 512, 512, 4096, true),
             None
         );
     }

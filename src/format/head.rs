@@ -271,12 +271,13 @@ pub(super) fn charge_memory(h: &Head, has_residual: bool, limits: &Limits) -> Re
         } else {
             0
         },
-        // PARM's scheme 3 (spec §4.6): the triangles around each vertex, a vertex's control
-        // point, which are decoded and their values in the current column.
+        // PARM's scheme 3 (spec §4.6): the triangles around each vertex and their starts
+        // (12 a triangle, 8 a vertex), a vertex's control point, whether it is decoded and
+        // its values in the current column (4 + 1 + 24 a vertex; 37 in all, rounded up).
         if h.mode == Mode::Lattice {
             0
         } else {
-            12 * tri + 8 * nu + 40 * nu
+            12 * tri + 40 * nu
         },
         // Lattice mode: LATT's integers are counted above (as a residual's); its coder, the
         // lattices and the decoder's f64 displacements of every frame besides.
@@ -286,9 +287,10 @@ pub(super) fn charge_memory(h: &Head, has_residual: bool, limits: &Limits) -> Re
             0
         },
         // The range coders' integer models: TRAK's one a target and the other sections'
-        // fixed sets (MESH 191, REST 132, PARM 48, RESI 156, TRAK 25, CTRL's 48 bits; fewer than 600 in all; the
-        // mixers' weights are a few hundred bytes).
-        (tc + 600) * std::mem::size_of::<crate::entropy::IntModel>() as u64,
+        // fixed sets (MESH 191, REST 132, PARM at most 243 (scheme 3's), RESI 156, TRAK 25,
+        // CTRL's 48 bits; fewer than 800 in all; the mixers' weights are a few hundred
+        // bytes).
+        (tc + 800) * std::mem::size_of::<crate::entropy::IntModel>() as u64,
     ]
     .iter()
     .fold(0u64, |a, &b| a.saturating_add(b));

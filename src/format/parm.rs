@@ -33,6 +33,7 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
     };
     // A stream with its reference list or mirror in front where it reads one (so the sizes
     // compared below include them).
+    let mesh = Mesh::new(model.welded_count(), &model.triangles, &model.handles);
     let code = |order: u8, context: u8| {
         let mut out = Vec::new();
         if order == REFERENCES {
@@ -42,11 +43,10 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
             mi.write(&mut out);
         }
         let mut enc = entropy::Encoder::new();
-        let mut mo = Models::default();
+        let mut mo = Models::new(context);
         let mut ys = Vec::with_capacity(q.len());
         let mut xs = Vec::with_capacity(q.len());
-        let mut mesh = (context == MESH)
-            .then(|| MeshSpatial::new(model.welded_count(), &model.triangles, &model.handles));
+        let mut mesh = (context == MESH).then(|| mesh.stream());
         for (i, &v) in q.iter().enumerate() {
             let t = match (order, &mirror) {
                 (MIRROR, Some(mi)) => mi.prediction(q, i, per),
@@ -70,12 +70,7 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
     // Scheme 3 reads the mesh around each control point, which pays only where the control
     // points are most of the moving vertices (a small mesh or a fine budget: every moving
     // vertex a control point); elsewhere it is not coded.
-    let schemes = if MeshSpatial::new(model.welded_count(), &model.triangles, &model.handles).pays()
-    {
-        SCHEMES
-    } else {
-        MESH
-    };
+    let schemes = if mesh.pays() { SCHEMES } else { MESH };
     // Every predictor and context the mode allows is tried and the smallest stream kept.
     // Frames mode, temporal: samba saves 18 % with linear extrapolation, horse-gallop is 1 %
     // better with the previous frame. Context: faces' targets are local (a control point's
@@ -340,11 +335,12 @@ pub(super) fn read(
     let parent = parents(handles, rest);
     let base = r.offset();
     let mut d = entropy::Decoder::new(r.bytes(r.remaining())?, base)?;
-    let mut mo = Models::default();
+    let mut mo = Models::new(context);
     let mut pq = Vec::with_capacity(count);
     let mut ys = Vec::with_capacity(count);
     let mut xs = Vec::with_capacity(count);
-    let mut mesh = (context == MESH).then(|| MeshSpatial::new(rest.len() / 3, triangles, handles));
+    let mesh = (context == MESH).then(|| Mesh::new(rest.len() / 3, triangles, handles));
+    let mut mesh = mesh.as_ref().map(Mesh::stream);
     for i in 0..count {
         let (pred, ctx) = match &mut mesh {
             Some(mesh) => mesh.spatial(&parent, &ys, &xs, i, 3 * m),
@@ -398,21 +394,28 @@ struct Models {
     around: Vec<entropy::IntModel>,
 }
 
-impl Default for Models {
-    fn default() -> Self {
+impl Models {
+    /// The models scheme `scheme` reads, fresh; the others' sets are left empty (a stream
+    /// has one scheme, and the writer starts up to sixteen streams).
+    fn new(scheme: u8) -> Self {
+        let set = |used: bool, count: usize| {
+            if used {
+                entropy::models(count)
+            } else {
+                Vec::new()
+            }
+        };
         Models {
-            temporal: entropy::models(9),
-            fine: entropy::models(27),
-            parent: entropy::models(24),
-            axes: entropy::models(15),
+            temporal: set(scheme == 0, 9),
+            fine: set(scheme == 2, 27),
+            parent: set(scheme == 1 || scheme == 2, 24),
+            axes: set(scheme >= 2, 15),
             weights: entropy::Weights::default(),
-            spread: entropy::models(192),
-            around: entropy::models(36),
+            spread: set(scheme == MESH, 192),
+            around: set(scheme == MESH, 36),
         }
     }
-}
 
-impl Models {
     fn encode(&mut self, enc: &mut entropy::Encoder, scheme: u8, c: Contexts, x: i64) {
         match scheme {
             0 => enc.int(&mut self.temporal[c.t], x),
@@ -554,36 +557,38 @@ fn spatial(parent: &[u32], ys: &[i64], xs: &[i64], i: usize, per: usize) -> (i64
     )
 }
 
-/// Scheme 3's view of the mesh (spec §4.6): each control point's vertex, its triangles and
-/// neighbour list (§4.3), and the values of the current column's control points decoded so
-/// far, at their vertices. A face's targets and a cache's frames vary smoothly over the
+/// The mesh as scheme 3 reads it (spec §4.6): each control point's vertex, its triangles
+/// and neighbour list (§4.3). A face's targets and a cache's frames vary smoothly over the
 /// surface, so where the control points are the mesh's vertices, the parallelograms of the
-/// points decoded around one predict it beside its parent.
-struct MeshSpatial<'a> {
+/// points decoded around one predict it beside its parent. Built once a section; each
+/// stream reads it through its own [`MeshSpatial`].
+struct Mesh<'a> {
     triangles: &'a [[u32; 3]],
     handles: &'a [u32],
     around: Parallelogram,
     /// Each vertex's control point, [`ROOT`] for none.
     point: Vec<u32>,
-    /// The control points of the current column decoded so far, by vertex.
-    done: Vec<bool>,
-    /// Their `y`, three a vertex.
-    values: Vec<i64>,
-    /// The current control point's parallelograms (computed at its first axis).
-    guess: Option<Guess>,
 }
 
-impl<'a> MeshSpatial<'a> {
+impl<'a> Mesh<'a> {
     fn new(n: usize, triangles: &'a [[u32; 3]], handles: &'a [u32]) -> Self {
         let mut point = vec![ROOT; n];
         for (k, &h) in handles.iter().enumerate() {
             point[h as usize] = k as u32;
         }
-        MeshSpatial {
+        Mesh {
             triangles,
             handles,
             around: Parallelogram::new(n, triangles),
             point,
+        }
+    }
+
+    /// A stream's state over this mesh: nothing decoded yet.
+    fn stream(&self) -> MeshSpatial<'_> {
+        let n = self.point.len();
+        MeshSpatial {
+            mesh: self,
             done: vec![false; n],
             values: vec![0; 3 * n],
             guess: None,
@@ -592,19 +597,34 @@ impl<'a> MeshSpatial<'a> {
 
     /// Whether at least a quarter of the control points have a parallelogram of earlier
     /// ones: the encoder codes scheme 3 only then.
-    fn pays(mut self) -> bool {
+    fn pays(&self) -> bool {
+        let mut state = self.stream();
         let mut with = 0usize;
         for &h in self.handles {
             with += usize::from(
                 self.around
-                    .parallelograms(self.triangles, &self.done, &self.values, h)
+                    .parallelograms(self.triangles, &state.done, &state.values, h)
                     .is_some(),
             );
-            self.done[h as usize] = true;
+            state.done[h as usize] = true;
         }
         4 * with >= self.handles.len().max(1)
     }
+}
 
+/// One scheme-3 stream's view of its [`Mesh`]: the values of the current column's control
+/// points decoded so far, at their vertices.
+struct MeshSpatial<'a> {
+    mesh: &'a Mesh<'a>,
+    /// The control points of the current column decoded so far, by vertex.
+    done: Vec<bool>,
+    /// Their `y`, three a vertex.
+    values: Vec<i64>,
+    /// The current control point's parallelograms (computed at its first axis).
+    guess: Option<Guess>,
+}
+
+impl MeshSpatial<'_> {
     /// Value `i`'s prediction and models (spec §4.6, scheme 3), `per = 3m` values a
     /// column: the parent's `y` and scheme 2's models as [`spatial`], then, where the
     /// control point has parallelograms, `⌊(3·y_parent + 5·mean)/8⌋` of the parent's and
@@ -618,18 +638,19 @@ impl<'a> MeshSpatial<'a> {
         i: usize,
         per: usize,
     ) -> (i64, Contexts) {
+        let mesh = self.mesh;
         let (a, k) = (i % 3, (i % per) / 3);
         if i.is_multiple_of(per) {
             // A new column: none of its control points is decoded yet.
-            for &h in self.handles {
+            for &h in mesh.handles {
                 self.done[h as usize] = false;
             }
         }
-        let v = self.handles[k];
+        let v = mesh.handles[k];
         if a == 0 {
-            self.guess = self
+            self.guess = mesh
                 .around
-                .parallelograms(self.triangles, &self.done, &self.values, v);
+                .parallelograms(mesh.triangles, &self.done, &self.values, v);
         }
         let (py, mut c) = spatial(parent, ys, xs, i, per);
         let g = c.g / 3;
@@ -647,9 +668,9 @@ impl<'a> MeshSpatial<'a> {
         };
         let column = i - i % per;
         let (mut sum, mut count) = (0u128, 0u128);
-        for w in self.around.neighbours(self.triangles, v) {
+        for w in mesh.around.neighbours(mesh.triangles, v) {
             if self.done[w as usize] {
-                let j = self.point[w as usize] as usize;
+                let j = mesh.point[w as usize] as usize;
                 sum += u128::from(xs[column + 3 * j + a].unsigned_abs());
                 count += 1;
             }
@@ -663,7 +684,7 @@ impl<'a> MeshSpatial<'a> {
     /// decoded once its last axis is.
     fn decoded(&mut self, i: usize, per: usize, y: i64) {
         let (a, k) = (i % 3, (i % per) / 3);
-        let v = self.handles[k] as usize;
+        let v = self.mesh.handles[k] as usize;
         self.values[3 * v + a] = y;
         if a == 2 {
             self.done[v] = true;
@@ -773,7 +794,8 @@ mod tests {
         let rest = [0, 0, 0, 10, 0, 0, 10, 10, 0, 2, 9, 0];
         let parent = parents(&handles, &rest);
         assert_eq!(parent, [ROOT, 0, 1, 2]);
-        let mut mesh = MeshSpatial::new(4, &triangles, &handles);
+        let mesh = Mesh::new(4, &triangles, &handles);
+        let mut mesh = mesh.stream();
         let per = 12;
         // y of points 0, 1 and 2 on the three axes, point 3's left to decode; x as coded.
         let ys = [100, -8, 3, 40, -8, 9, 70, 4, 3];

@@ -51,6 +51,17 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
         // order 1 to 3 for authored curves, which baked splines make piecewise cubic) and
         // every context scheme, the smallest stream kept (a partner list in front of its
         // stream, so that its bytes count in the comparison).
+        // Each predictor's values less their prediction, d, which every scheme codes.
+        let ds: Vec<Vec<i64>> = match &model.weights {
+            Some(w) => (0..WEIGHT_PREDICTORS)
+                .map(|pred| {
+                    (0..w.q.len())
+                        .map(|i| w.q[i] - weight_prediction(&w.q, i, k, pred))
+                        .collect()
+                })
+                .collect(),
+            None => Vec::new(),
+        };
         let stream = |pred: u8, scheme: u8| {
             let mut out = Vec::new();
             let mut enc = entropy::Encoder::new();
@@ -58,12 +69,9 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
             if let Some((g, kind)) = gaps {
                 code_gaps(&mut enc, &mut mo[k], g, kind);
             }
-            if let Some(w) = &model.weights {
-                let d: Vec<i64> = (0..w.q.len())
-                    .map(|i| w.q[i] - weight_prediction(&w.q, i, k, pred))
-                    .collect();
+            if let Some(d) = ds.get(usize::from(pred)) {
                 let partner = if scheme == PARTNERS {
-                    let partner = weight_partners(&d, k);
+                    let partner = weight_partners(d, k);
                     let entries: Vec<(usize, usize)> = partner
                         .iter()
                         .enumerate()
@@ -423,13 +431,8 @@ mod tests {
     use super::*;
     use crate::error::Error;
 
-    /// A frames-mode TRAK (no weights): grid kind `kind` from `start` by `step`, then the
-    /// range-coded `stream`.
-    fn grid_payload(kind: u8, start: f64, step: f64, stream: &[u8]) -> SectionIn {
-        let mut payload = vec![kind];
-        payload.extend_from_slice(&start.to_le_bytes());
-        payload.extend_from_slice(&step.to_le_bytes());
-        payload.extend_from_slice(stream);
+    /// A TRAK section holding `payload`.
+    fn section(payload: Vec<u8>) -> SectionIn {
         SectionIn {
             tag: *b"TRAK",
             required: true,
@@ -437,6 +440,16 @@ mod tests {
             stored_len: payload.len() as u64,
             payload,
         }
+    }
+
+    /// A frames-mode TRAK (no weights): grid kind `kind` from `start` by `step`, then the
+    /// range-coded `stream`.
+    fn grid_payload(kind: u8, start: f64, step: f64, stream: &[u8]) -> SectionIn {
+        let mut payload = vec![kind];
+        payload.extend_from_slice(&start.to_le_bytes());
+        payload.extend_from_slice(&step.to_le_bytes());
+        payload.extend_from_slice(stream);
+        section(payload)
     }
 
     /// The keys `k` as grid kind `kind`, their gaps coded by the writer's own coding, read
@@ -584,7 +597,7 @@ mod tests {
     #[test]
     fn a_partner_list_beyond_its_targets_is_an_invalid_value() {
         // Uniform times, one weight step, predictor 0, scheme 2, then each list.
-        let section = |list: &[u8]| {
+        let listing = |list: &[u8]| {
             let mut payload = vec![0];
             for v in [0.0f64, 1.0, 0.25] {
                 payload.extend_from_slice(&v.to_le_bytes());
@@ -592,13 +605,7 @@ mod tests {
             payload.extend([0, PARTNERS]);
             payload.extend_from_slice(list);
             payload.extend([0, 0, 0, 0, 0, 0]);
-            SectionIn {
-                tag: *b"TRAK",
-                required: true,
-                offset: 0,
-                stored_len: payload.len() as u64,
-                payload,
-            }
+            section(payload)
         };
         // Three targets: two entries is the most (target 0 has no earlier one).
         for (list, why) in [
@@ -610,7 +617,7 @@ mod tests {
                 "the second entry's partner before target 0",
             ),
         ] {
-            match read(&section(list), Mode::Expressions, 2, 3) {
+            match read(&listing(list), Mode::Expressions, 2, 3) {
                 Err(Error::Format(e)) => assert_eq!(e.kind, K::InvalidValue, "{why}: {e}"),
                 other => panic!("{why}: read as {other:?}"),
             }
