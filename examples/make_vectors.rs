@@ -79,6 +79,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let parm = s.iter().find(|x| &x.tag == b"PARM").expect("PARM");
             assert_eq!(parm.payload[8], 4, "{name}: PARM's mirror");
         }
+        if name == "expr_symmetric_parameters" {
+            let s = fxz::format::container::read_all(&bytes, &fxz::Limits::default())?;
+            let parm = s.iter().find(|x| &x.tag == b"PARM").expect("PARM");
+            assert_eq!(
+                (parm.payload[8], parm.payload[9]),
+                (4, 4),
+                "{name}: PARM's mirror with context scheme 4"
+            );
+        }
         if name == "expr_mesh_parameters" {
             let s = fxz::format::container::read_all(&bytes, &fxz::Limits::default())?;
             let parm = s.iter().find(|x| &x.tag == b"PARM").expect("PARM");
@@ -446,6 +455,46 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .expect("a varint")
             + 1
     };
+    // §4.6 scheme 4: the symmetric list's MUSTs, on its vector (the list after the mirror:
+    // its axis, plane and list, then the count and each column's gap).
+    let symmetric = raw_sections(&std::fs::read(dir.join("expr_symmetric_parameters.fxz"))?)?;
+    let symmetric_edit = |f: &dyn Fn(&mut Vec<u8>, usize)| {
+        edited(&symmetric, &|r| {
+            payload(r, b"PARM", &|p| {
+                assert_eq!((p[8], p[9]), (4, 4), "the vector's PARM reads scheme 4");
+                let mut at = fxz::quant::Reader::new(&p[11..], 0, "PARM");
+                at.svarint().expect("the plane");
+                let listed = at.varint().expect("the mirror list's count");
+                for _ in 0..2 * listed {
+                    at.varint().expect("a mirror list entry");
+                }
+                let list = 11 + at.offset() as usize;
+                assert!(
+                    (1..0x80).contains(&p[list]) && p[list + 1] < 0x80,
+                    "one-byte count and first gap of the symmetric list"
+                );
+                f(p, list)
+            })
+        })
+    };
+    put(
+        "invalid_parm_symmetric_predictor",
+        symmetric_edit(&|p, _| p[8] = 0),
+        "invalid_value",
+        "context scheme 4 reads the mirror's partners",
+    )?;
+    put(
+        "invalid_parm_symmetric_count",
+        symmetric_edit(&|p, list| p[list] = 4),
+        "invalid_value",
+        "4 symmetric columns for 3 columns",
+    )?;
+    put(
+        "invalid_parm_symmetric_column",
+        symmetric_edit(&|p, list| p[list + 1] = 3),
+        "invalid_value",
+        "a symmetric column beyond the last of 3 columns",
+    )?;
     put(
         "invalid_parm_mirror_axis",
         mirror_edit(&|p| p[10] = 3),
@@ -583,9 +632,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     )?;
     put(
         "invalid_parm_context",
-        edit(&|r| payload(r, b"PARM", &|p| p[9] = 4)),
+        edit(&|r| payload(r, b"PARM", &|p| p[9] = 5)),
         "invalid_value",
-        "unknown context scheme 4",
+        "unknown context scheme 5",
     )?;
     put(
         "invalid_name_count",
@@ -1263,7 +1312,36 @@ fn extra_cases() -> Vec<(&'static str, fxz::io::Animation, EncodeOptions)> {
         max_error: Some(0.0005),
         ..Default::default()
     };
+    // The sheet's targets made mirror-symmetric about u = 0 (its grid is): a left bump, its
+    // mirror image on the right (so the encoder finds the mirror, §8), and a bump in the
+    // middle that is its own mirror image, its x displacement odd in u. Scheme 4 predicts
+    // the middle one's right half from its left half's reflection (§4.6).
+    let mut symmetric = sheet.clone();
+    if let Content::Targets { deltas, .. } = &mut symmetric.content {
+        let field = |cu: f64, s: f64| -> Vec<[f32; 3]> {
+            rest.iter()
+                .map(|p| {
+                    let (u, v) = (p[0], p[1]);
+                    let b = bump(u, v, cu, 0.1, 0.08);
+                    [
+                        (0.05 * b * (u - cu) * s) as f32,
+                        (0.08 * b) as f32,
+                        (0.03 * b * v) as f32,
+                    ]
+                })
+                .collect()
+        };
+        *deltas = vec![field(-0.3, 1.0), field(0.3, 1.0), field(0.0, 1.0)];
+    }
     vec![
+        (
+            "expr_symmetric_parameters",
+            symmetric,
+            EncodeOptions {
+                max_error: Some(0.0001),
+                ..dense.clone()
+            },
+        ),
         ("expr_mesh_parameters", sheet, dense),
         ("expr_weight_partners", partners, paired),
         ("expr_mirror_targets", mirror, mirrored),

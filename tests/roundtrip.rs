@@ -167,9 +167,33 @@ fn a_faces_every_moving_vertex_count_is_tried_where_its_residual_is_a_third_of_i
     let parm = s.iter().find(|x| &x.tag == b"PARM").unwrap();
     assert_eq!(parm.payload[8], 4, "PARM's mirror");
     // Every moving vertex a control point: the parallelograms of the vertices decoded
-    // around each one predict it too (context scheme 3).
-    assert_eq!(parm.payload[9], 3, "PARM's context scheme 3");
+    // around each one predict it too (context scheme 3), and in the targets that are their
+    // own mirror image, the partner's value as well (scheme 4's list).
+    assert_eq!(parm.payload[9], 4, "PARM's context scheme 4");
+    let mut r = fxz::quant::Reader::new(&parm.payload[11..], 0, "PARM");
+    r.svarint().unwrap();
+    let mirrored = r.varint().unwrap();
+    for _ in 0..2 * mirrored {
+        r.varint().unwrap();
+    }
     let d = Decoder::new(&bytes).unwrap();
+    let names = d.target_names();
+    let mut column = 0;
+    let symmetric: Vec<&str> = (0..r.varint().unwrap())
+        .map(|_| {
+            column += r.varint().unwrap() as usize;
+            column += 1;
+            names[column - 1].as_str()
+        })
+        .collect();
+    // ARKit's symmetric targets: none is one side's (`_L`, `_R`, `Left`, `Right`).
+    assert!(symmetric.contains(&"jawOpen"), "{symmetric:?}");
+    assert!(
+        symmetric
+            .iter()
+            .all(|n| !["_L", "_R", "Left", "Right"].iter().any(|s| n.ends_with(s))),
+        "{symmetric:?}"
+    );
     let of = rep.decoded_vertex.as_deref().unwrap();
     assert!(common::true_max_error_through(&a, &d, of) <= 1e-4 * a.diagonal());
 }

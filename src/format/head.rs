@@ -263,11 +263,11 @@ pub(super) fn charge_memory(h: &Head, has_residual: bool, limits: &Limits) -> Re
         } else {
             0
         },
-        // Expressions mode: PARM's mirror, a column's mirrored reference and a control
-        // point's partner (spec §4.6); TRAK's scheme 2, a target's partner and its value
-        // in the current key (§4.7).
+        // Expressions mode: PARM's mirror, a column's mirrored reference, whether it is
+        // symmetric (scheme 4) and a control point's partner (spec §4.6); TRAK's scheme 2,
+        // a target's partner and its value in the current key (§4.7).
         if h.mode == Mode::Expressions {
-            4 * (cu + mu) + 24 * tc
+            5 * cu + 4 * mu + 24 * tc
         } else {
             0
         },

@@ -31,9 +31,21 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
         }
         _ => None,
     };
+    let mirrors = mirror
+        .as_ref()
+        .is_some_and(|mi| mi.refs.iter().any(|&r| r != UNLISTED));
     // A stream with its reference list or mirror in front where it reads one (so the sizes
     // compared below include them).
     let mesh = Mesh::new(model.welded_count(), &model.triangles, &model.handles);
+    // Scheme 3 reads the mesh around each control point, which pays only where the control
+    // points are most of the moving vertices (a small mesh or a fine budget: every moving
+    // vertex a control point); elsewhere it is not coded. Scheme 4 reads the mirror's
+    // partners too, in the columns that are their own mirror image.
+    let pays = mesh.pays();
+    let symmetric = match &mirror {
+        Some(mi) if pays => symmetric_columns(&mesh, mi, &parent, q, per),
+        _ => Vec::new(),
+    };
     let code = |order: u8, context: u8| {
         let mut out = Vec::new();
         if order == REFERENCES {
@@ -42,35 +54,32 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
         if let (MIRROR, Some(mi)) = (order, &mirror) {
             mi.write(&mut out);
         }
+        if context == SYMMETRIC {
+            write_symmetric(&mut out, &symmetric);
+        }
         let mut enc = entropy::Encoder::new();
         let mut mo = Models::new(context);
-        let mut ys = Vec::with_capacity(q.len());
         let mut xs = Vec::with_capacity(q.len());
-        let mut mesh = (context == MESH).then(|| mesh.stream());
-        for (i, &v) in q.iter().enumerate() {
-            let t = match (order, &mirror) {
-                (MIRROR, Some(mi)) => mi.prediction(q, i, per),
-                _ => temporal(order, q, i, per, refs.unwrap_or(&[])),
-            };
-            let y = v - t;
-            let (pred, ctx) = match &mut mesh {
-                Some(mesh) => mesh.spatial(&parent, &ys, &xs, i, per),
+        let mut state = (context >= MESH).then(|| {
+            let partners = mirror.as_ref().filter(|_| context == SYMMETRIC);
+            mesh.stream(partners.map(|mi| Symmetric::new(mi, &symmetric)))
+        });
+        let ys = predicted(order, q, per, refs.unwrap_or(&[]), mirror.as_ref());
+        for (i, &y) in ys.iter().enumerate() {
+            let (pred, ctx) = match &mut state {
+                Some(state) => state.spatial(&parent, &ys, &xs, i, per),
                 None => spatial(&parent, &ys, &xs, i, per),
             };
             mo.encode(&mut enc, context, ctx, y - pred);
-            if let Some(mesh) = &mut mesh {
-                mesh.decoded(i, per, y);
+            if let Some(state) = &mut state {
+                state.decoded(i, per, y);
             }
-            ys.push(y);
             xs.push(y - pred);
         }
         out.extend_from_slice(&enc.finish());
         out
     };
-    // Scheme 3 reads the mesh around each control point, which pays only where the control
-    // points are most of the moving vertices (a small mesh or a fine budget: every moving
-    // vertex a control point); elsewhere it is not coded.
-    let schemes = if mesh.pays() { SCHEMES } else { MESH };
+    let schemes = if pays { MESH + 1 } else { MESH };
     // Every predictor and context the mode allows is tried and the smallest stream kept.
     // Frames mode, temporal: samba saves 18 % with linear extrapolation, horse-gallop is 1 %
     // better with the previous frame. Context: faces' targets are local (a control point's
@@ -90,13 +99,19 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
         Mode::Frames if refs.is_some() => &[1, 2, 3],
         Mode::Frames | Mode::Lattice => &[1, 2],
     };
+    let mut tries: Vec<(u8, u8)> = orders
+        .iter()
+        .filter(|&&order| order != MIRROR || mirrors)
+        .flat_map(|&order| (0..schemes).map(move |context| (order, context)))
+        .collect();
+    if !symmetric.is_empty() {
+        tries.push((MIRROR, SYMMETRIC));
+    }
     let mut best: Option<(u8, u8, Vec<u8>)> = None;
-    for &order in orders {
-        for context in 0..schemes {
-            let s = code(order, context);
-            if best.as_ref().is_none_or(|b| s.len() < b.2.len()) {
-                best = Some((order, context, s));
-            }
+    for (order, context) in tries {
+        let s = code(order, context);
+        if best.as_ref().is_none_or(|b| s.len() < b.2.len()) {
+            best = Some((order, context, s));
         }
     }
     let (predictor, context, stream) = best.expect("every mode has a predictor");
@@ -236,7 +251,8 @@ fn nearest(points: &[[i64; 3]], x: [i128; 3]) -> (usize, i128) {
 
 /// The reference encoder's list (spec §8): with the mirror `(axis, plane)`, for each column
 /// the earlier column (of the 64 before it) whose reflection predicts it best, listed where
-/// that leaves under half of the column's energy. `None` where no column is listed.
+/// that leaves under half of the column's energy (possibly none: scheme 4 reads the
+/// partners alone). `None` where the mirror cannot be coded.
 fn mirrored_columns(
     handles: &[u32],
     rest: &[i64],
@@ -283,9 +299,6 @@ fn mirrored_columns(
             *r = j as u32;
         }
     }
-    if refs.iter().all(|&r| r == UNLISTED) {
-        return None;
-    }
     mirror.refs = refs;
     Some(mirror)
 }
@@ -321,6 +334,11 @@ pub(super) fn read(
     if context >= SCHEMES {
         return Err(r.error(format!("unknown context scheme {context}")));
     }
+    if context == SYMMETRIC && predictor != MIRROR {
+        return Err(r.error(format!(
+            "context scheme 4 reads the mirror's partners: predictor {predictor} has none"
+        )));
+    }
     let refs = if predictor == REFERENCES {
         read_references(&mut r, cols)?
     } else {
@@ -331,6 +349,11 @@ pub(super) fn read(
     } else {
         None
     };
+    let symmetric = if context == SYMMETRIC {
+        read_symmetric(&mut r, cols)?
+    } else {
+        Vec::new()
+    };
     check_symbols(&r, count as u64, r.remaining(), "parameter values")?;
     let parent = parents(handles, rest);
     let base = r.offset();
@@ -339,8 +362,11 @@ pub(super) fn read(
     let mut pq = Vec::with_capacity(count);
     let mut ys = Vec::with_capacity(count);
     let mut xs = Vec::with_capacity(count);
-    let mesh = (context == MESH).then(|| Mesh::new(rest.len() / 3, triangles, handles));
-    let mut mesh = mesh.as_ref().map(Mesh::stream);
+    let mesh = (context >= MESH).then(|| Mesh::new(rest.len() / 3, triangles, handles));
+    let partners = mirror.as_ref().filter(|_| context == SYMMETRIC);
+    let mut mesh = mesh
+        .as_ref()
+        .map(|mesh| mesh.stream(partners.map(|mi| Symmetric::new(mi, &symmetric))));
     for i in 0..count {
         let (pred, ctx) = match &mut mesh {
             Some(mesh) => mesh.spatial(&parent, &ys, &xs, i, 3 * m),
@@ -373,11 +399,16 @@ pub(super) fn read(
 
 /// Context schemes of PARM (spec §4.6): 0 and 1 code each value in one model, 2 mixes
 /// the two with a third by the control point's earlier axes, 3 predicts and models each
-/// value from the mesh around its control point as well.
-const SCHEMES: u8 = 4;
+/// value from the mesh around its control point as well, 4 from the mirror image of that
+/// mesh too in the columns it lists.
+const SCHEMES: u8 = 5;
 
 /// The context scheme that reads the mesh (spec §4.6).
 const MESH: u8 = 3;
+
+/// Scheme 3 with the mirror's partners (spec §4.6): a listed column is its own mirror
+/// image.
+const SYMMETRIC: u8 = 4;
 
 /// PARM's models (spec §4.6): scheme 0's `3·a + t` (t < 3), scheme 1's `3·g + a`
 /// (g ≤ 7), and scheme 2's `9·a + f` (f ≤ 8) and third set, by the control point's axes
@@ -411,8 +442,8 @@ impl Models {
             parent: set(scheme == 1 || scheme == 2, 24),
             axes: set(scheme >= 2, 15),
             weights: entropy::Weights::default(),
-            spread: set(scheme == MESH, 192),
-            around: set(scheme == MESH, 36),
+            spread: set(scheme >= MESH, 192),
+            around: set(scheme >= MESH, 36),
         }
     }
 
@@ -420,7 +451,7 @@ impl Models {
         match scheme {
             0 => enc.int(&mut self.temporal[c.t], x),
             1 => enc.int(&mut self.parent[c.g], x),
-            MESH => enc.int_mixed(
+            MESH | SYMMETRIC => enc.int_mixed(
                 &mut [
                     &mut self.spread[c.s],
                     &mut self.around[c.n],
@@ -445,7 +476,7 @@ impl Models {
         match scheme {
             0 => d.int(&mut self.temporal[c.t]),
             1 => d.int(&mut self.parent[c.g]),
-            MESH => d.int_mixed(
+            MESH | SYMMETRIC => d.int_mixed(
                 &mut [
                     &mut self.spread[c.s],
                     &mut self.around[c.n],
@@ -557,6 +588,110 @@ fn spatial(parent: &[u32], ys: &[i64], xs: &[i64], i: usize, per: usize) -> (i64
     )
 }
 
+/// Scheme 4's view of the mirror (spec §4.6): each control point's partner, the mirror's
+/// axis, and the columns that are their own mirror image.
+struct Symmetric<'a> {
+    partner: &'a [u32],
+    axis: usize,
+    listed: &'a [bool],
+}
+
+impl<'a> Symmetric<'a> {
+    fn new(mirror: &'a Mirror, listed: &'a [bool]) -> Self {
+        Symmetric {
+            partner: &mirror.partner,
+            axis: mirror.axis,
+            listed,
+        }
+    }
+}
+
+/// Each value's temporal difference `y = q − tpred` under predictor `order` (spec §4.6).
+fn predicted(order: u8, q: &[i64], per: usize, refs: &[u32], mirror: Option<&Mirror>) -> Vec<i64> {
+    (0..q.len())
+        .map(|i| {
+            let t = match (order, mirror) {
+                (MIRROR, Some(mi)) => mi.prediction(q, i, per),
+                _ => temporal(order, q, i, per, refs),
+            };
+            q[i] - t
+        })
+        .collect()
+}
+
+/// The reference encoder's symmetric columns (spec §8): under the mirror's predictor, the
+/// columns whose values scheme 4's prediction leaves at most `SYMMETRIC_GAIN` of scheme
+/// 3's summed `log₂(1 + |x|)` (a face's jawOpen, cheekPuff, mouthFunnel: targets that are
+/// their own mirror image). Empty where there is none.
+fn symmetric_columns(
+    mesh: &Mesh<'_>,
+    mirror: &Mirror,
+    parent: &[u32],
+    q: &[i64],
+    per: usize,
+) -> Vec<bool> {
+    let cols = q.len().checked_div(per).unwrap_or(0);
+    let ys = predicted(MIRROR, q, per, &[], Some(mirror));
+    let cost = |listed: &[bool]| {
+        let mut state = mesh.stream(Some(Symmetric::new(mirror, listed)));
+        let mut xs = Vec::with_capacity(q.len());
+        let mut sum = vec![0.0f64; cols];
+        for (i, &y) in ys.iter().enumerate() {
+            let x = y - state.spatial(parent, &ys, &xs, i, per).0;
+            state.decoded(i, per, y);
+            sum[i / per] += (1.0 + x.unsigned_abs() as f64).log2();
+            xs.push(x);
+        }
+        sum
+    };
+    let (plain, mirrored) = (cost(&vec![false; cols]), cost(&vec![true; cols]));
+    let listed: Vec<bool> = (0..cols)
+        .map(|c| mirrored[c] < SYMMETRIC_GAIN * plain[c])
+        .collect();
+    if listed.iter().any(|&l| l) {
+        listed
+    } else {
+        Vec::new()
+    }
+}
+
+/// A column is listed where scheme 4 leaves under this share of its `log₂(1 + |x|)`.
+const SYMMETRIC_GAIN: f64 = 0.95;
+
+/// Writes scheme 4's list (spec §4.6): the count E of listed columns, then for each, in
+/// column order, the varint gap to the one before (`c_i − c_{i−1} − 1`, `c_{−1} = −1`).
+fn write_symmetric(o: &mut Vec<u8>, listed: &[bool]) {
+    let columns: Vec<usize> = (0..listed.len()).filter(|&c| listed[c]).collect();
+    crate::quant::put_varint(o, columns.len() as u64);
+    let mut next = 0;
+    for c in columns {
+        crate::quant::put_varint(o, (c - next) as u64);
+        next = c + 1;
+    }
+}
+
+/// Reads scheme 4's list of `cols` columns (spec §4.6): at most `cols` entries, each
+/// column below `cols`.
+fn read_symmetric(r: &mut Reader<'_>, cols: usize) -> Result<Vec<bool>> {
+    let count = r.varint()?;
+    if count > cols as u64 {
+        return Err(r.error(format!("{count} symmetric columns for {cols} columns")));
+    }
+    let mut listed = vec![false; cols];
+    let mut next = 0u64;
+    for _ in 0..count {
+        let c = r.varint()?.checked_add(next).filter(|&c| c < cols as u64);
+        let Some(c) = c else {
+            return Err(r.error(format!(
+                "a symmetric column beyond the last of {cols} columns"
+            )));
+        };
+        listed[c as usize] = true;
+        next = c + 1;
+    }
+    Ok(listed)
+}
+
 /// The mesh as scheme 3 reads it (spec §4.6): each control point's vertex, its triangles
 /// and neighbour list (§4.3). A face's targets and a cache's frames vary smoothly over the
 /// surface, so where the control points are the mesh's vertices, the parallelograms of the
@@ -584,11 +719,12 @@ impl<'a> Mesh<'a> {
         }
     }
 
-    /// A stream's state over this mesh: nothing decoded yet.
-    fn stream(&self) -> MeshSpatial<'_> {
+    /// A stream's state over this mesh: nothing decoded yet; with `symmetric`, scheme 4's.
+    fn stream<'b>(&'b self, symmetric: Option<Symmetric<'b>>) -> MeshSpatial<'b> {
         let n = self.point.len();
         MeshSpatial {
             mesh: self,
+            symmetric,
             done: vec![false; n],
             values: vec![0; 3 * n],
             guess: None,
@@ -598,7 +734,7 @@ impl<'a> Mesh<'a> {
     /// Whether at least a quarter of the control points have a parallelogram of earlier
     /// ones: the encoder codes scheme 3 only then.
     fn pays(&self) -> bool {
-        let mut state = self.stream();
+        let mut state = self.stream(None);
         let mut with = 0usize;
         for &h in self.handles {
             with += usize::from(
@@ -616,6 +752,8 @@ impl<'a> Mesh<'a> {
 /// points decoded so far, at their vertices.
 struct MeshSpatial<'a> {
     mesh: &'a Mesh<'a>,
+    /// Scheme 4's partners and listed columns.
+    symmetric: Option<Symmetric<'a>>,
     /// The control points of the current column decoded so far, by vertex.
     done: Vec<bool>,
     /// Their `y`, three a vertex.
@@ -666,6 +804,13 @@ impl MeshSpatial<'_> {
             }
             None => (py, 7),
         };
+        // Scheme 4, a listed column whose control point's partner is decoded: the
+        // partner's value less the prediction its mirror-image stencil gives it, reflected,
+        // corrects this point's prediction (exact where the column is its own mirror image).
+        let (pred, s) = match self.mirrored(parent, i, per) {
+            Some((sign, d)) => (pred + sign * d, bitlen(d.unsigned_abs(), 6)),
+            None => (pred, s),
+        };
         let column = i - i % per;
         let (mut sum, mut count) = (0u128, 0u128);
         for w in mesh.around.neighbours(mesh.triangles, v) {
@@ -678,6 +823,38 @@ impl MeshSpatial<'_> {
         c.s = 3 * (8 * s + g) + a;
         c.n = 12 * a + super::resi::bucket(sum, count);
         (pred, c)
+    }
+
+    /// Scheme 4 (spec §4.6): in a listed column, where control point k's partner j and the
+    /// images of its parent and of every vertex of its parallelograms are decoded, the sign
+    /// of the mirror's axis (−1 on it) and `y[j] − P'` on value `i`'s axis, `P'` being
+    /// scheme 3's prediction from those images; `None` elsewhere.
+    fn mirrored(&self, parent: &[u32], i: usize, per: usize) -> Option<(i64, i64)> {
+        let sym = self.symmetric.as_ref()?;
+        let (a, k) = (i % 3, (i % per) / 3);
+        if !*sym.listed.get(i / per)? {
+            return None;
+        }
+        let mesh = self.mesh;
+        let image = |k: usize| mesh.handles[sym.partner[k] as usize] as usize;
+        let (hj, p) = (image(k), parent[k]);
+        if !self.done[hj] || p == ROOT || !self.done[image(p as usize)] {
+            return None;
+        }
+        let u = self.values[3 * image(p as usize) + a];
+        let at = |w: u32| image(mesh.point[w as usize] as usize) as u32;
+        let v = mesh.handles[k];
+        let pm =
+            match mesh
+                .around
+                .parallelograms_at(mesh.triangles, &self.done, &self.values, v, at)
+            {
+                None => u,
+                Some(Some(mean)) => (3 * u + 5 * mean[a]).div_euclid(8),
+                Some(None) => return None,
+            };
+        let sign = if a == sym.axis { -1 } else { 1 };
+        Some((sign, self.values[3 * hj + a] - pm))
     }
 
     /// Records value `i`'s `y` (`per = 3m` values a column); its control point counts as
@@ -785,6 +962,79 @@ mod tests {
     }
 
     #[test]
+    fn scheme_4_corrects_a_listed_columns_prediction_by_the_partners_mirror_image_stencil() {
+        // A 3 × 2 strip, x = 0, 1, 2 and y = 0, 1, mirrored about x = 1 (plane 2): vertices
+        // A0 B0 A1 B1 A2 B2 (0 … 5, the control points in that order), A0 ↔ A2, B0 ↔ B2,
+        // and A1, B1 their own partners.
+        let triangles = [[0, 2, 1], [2, 3, 1], [2, 4, 3], [4, 5, 3]];
+        let handles = [0, 1, 2, 3, 4, 5];
+        let rest = [0, 0, 0, 0, 1, 0, 1, 0, 0, 1, 1, 0, 2, 0, 0, 2, 1, 0];
+        let parent = parents(&handles, &rest);
+        // Ties go to the earlier point: B1's parent is B0 (not A1), B2's is B1 (not A2).
+        assert_eq!(parent, [ROOT, 0, 0, 1, 2, 3]);
+        let partner = partners(&points(&handles, &rest), 0, 2);
+        assert_eq!(partner, [4, 5, 2, 3, 0, 1]);
+        let mesh = Mesh::new(6, &triangles, &handles);
+        let per = 18;
+        // y of A0, B0, A1, B1, A2 on the three axes; B2 is left to predict.
+        let ys = [3, 10, 0, -4, 20, 0, 1, 7, 0, 2, 5, 0, -6, 12, 0, 0, 0, 0];
+        let predict = |listed: bool, upto: usize| {
+            let listed = [listed];
+            let sym = Symmetric {
+                partner: &partner,
+                axis: 0,
+                listed: &listed,
+            };
+            let mut state = mesh.stream(Some(sym));
+            let mut xs = Vec::new();
+            let mut out = Vec::new();
+            for i in 0..upto {
+                let (pred, c) = state.spatial(&parent, &ys, &xs, i, per);
+                out.push((pred, c.s));
+                xs.push(ys[i] - pred);
+                state.decoded(i, per, ys[i]);
+            }
+            out
+        };
+        let (listed, plain) = (predict(true, 17), predict(false, 17));
+        // B2 (values 15 and 16): its parallelogram B1 + A2 − A1 and parent B1 give scheme
+        // 3's P; their images B1 + A0 − A1 and B1 give P', and d = y[B0] − P'.
+        // Axis 0 (the mirror's, σ = −1): P = ⌊(3·2 + 5·(2 − 6 − 1))/8⌋ = −3,
+        // P' = ⌊(3·2 + 5·(2 + 3 − 1))/8⌋ = 3, d = −4 − 3 = −7: 4, s = bitlen(7) = 3.
+        // Axis 1 (σ = 1): P = ⌊(15 + 5·10)/8⌋ = 8, P' = ⌊(15 + 5·8)/8⌋ = 6, d = 14: 22, s = 4.
+        let g = |y: i64| bitlen(y.unsigned_abs(), 6);
+        assert_eq!(listed[15], (4, 3 * (8 * 3 + g(2))));
+        assert_eq!(listed[16], (22, 3 * (8 * 4 + g(5)) + 1));
+        // Unlisted, scheme 3's: P, s from the parallelogram's disagreement with the parent.
+        assert_eq!(plain[15], (-3, 3 * (8 * bitlen(7, 6) + g(2))));
+        assert_eq!(plain[16].0, 8);
+        // A2 (12 …): partner A0 and parent A1's image are decoded, but its parallelogram
+        // B1 + A1 − B0 has the image B2, not yet decoded: scheme 3's prediction. So has
+        // every point before its partner (A0, B0) and a point that is its own (A1, B1).
+        for i in 0..15 {
+            assert_eq!(listed[i], plain[i], "value {i}");
+        }
+    }
+
+    #[test]
+    fn a_symmetric_list_beyond_its_columns_is_an_invalid_value() {
+        let mut o = Vec::new();
+        write_symmetric(&mut o, &[true, false, true]);
+        assert_eq!(o, [2, 0, 1]);
+        let read = |b: &[u8], cols: usize| read_symmetric(&mut Reader::new(b, 0, "PARM"), cols);
+        assert_eq!(read(&o, 3).unwrap(), [true, false, true]);
+        // Every column may be listed; one more is an error, as is a column past the last.
+        assert_eq!(read(&[3, 0, 0, 0], 3).unwrap(), [true; 3]);
+        for bad in [&[4u8, 0, 0, 0, 0][..], &[1, 3], &[2, 1, 1]] {
+            let e = read(bad, 3).unwrap_err();
+            assert!(
+                matches!(&e, crate::Error::Format(f) if f.kind == K::InvalidValue),
+                "{bad:?}: {e}"
+            );
+        }
+    }
+
+    #[test]
     fn scheme_3_weighs_the_parallelograms_of_decoded_neighbours_against_the_parent() {
         // A quad of two triangles, every vertex a control point in vertex order; the rest
         // grid puts 3 nearest to 2, so 2 is its parent. Control point 3's parallelogram
@@ -795,7 +1045,7 @@ mod tests {
         let parent = parents(&handles, &rest);
         assert_eq!(parent, [ROOT, 0, 1, 2]);
         let mesh = Mesh::new(4, &triangles, &handles);
-        let mut mesh = mesh.stream();
+        let mut mesh = mesh.stream(None);
         let per = 12;
         // y of points 0, 1 and 2 on the three axes, point 3's left to decode; x as coded.
         let ys = [100, -8, 3, 40, -8, 9, 70, 4, 3];

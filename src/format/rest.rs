@@ -316,6 +316,61 @@ impl Parallelogram {
         let mut sum = [0i128; 3];
         let (mut lo, mut hi) = ([i128::MAX; 3], [i128::MIN; 3]);
         let mut k = 0i128;
+        self.each_parallelogram(triangles, decoded, v, |a, b, c| {
+            for x in 0..3 {
+                let p = i128::from(q[3 * a as usize + x]) + i128::from(q[3 * b as usize + x])
+                    - i128::from(q[3 * c as usize + x]);
+                sum[x] += p;
+                lo[x] = lo[x].min(p);
+                hi[x] = hi[x].max(p);
+            }
+            k += 1;
+        });
+        (k > 0).then(|| Guess {
+            pred: sum.map(|s| (2 * s + k).div_euclid(2 * k) as i64),
+            k: k as usize,
+            // Parallelograms of values below 2^54 (rest positions below 2^52, PARM's y)
+            // lie within 3·2^54 of 0.
+            spread: [0, 1, 2].map(|x| (hi[x] - lo[x]) as u64),
+        })
+    }
+
+    /// v's parallelograms as [`Parallelogram::parallelograms`] finds them over `decoded`,
+    /// each evaluated at the vertices `image` maps its three to (`PARM`'s scheme 4, spec
+    /// §4.6: their mirror images): the mean on each axis; `None` where v has no
+    /// parallelogram, `Some(None)` where an image is not decoded.
+    pub(super) fn parallelograms_at(
+        &self,
+        triangles: &[[u32; 3]],
+        decoded: &[bool],
+        q: &[i64],
+        v: u32,
+        image: impl Fn(u32) -> u32,
+    ) -> Option<Option<[i64; 3]>> {
+        let mut sum = [0i128; 3];
+        let mut k = 0i128;
+        let mut all = true;
+        self.each_parallelogram(triangles, decoded, v, |a, b, c| {
+            let [a, b, c] = [a, b, c].map(|w| image(w) as usize);
+            all &= decoded[a] && decoded[b] && decoded[c];
+            for x in 0..3 {
+                sum[x] +=
+                    i128::from(q[3 * a + x]) + i128::from(q[3 * b + x]) - i128::from(q[3 * c + x]);
+            }
+            k += 1;
+        });
+        (k > 0).then(|| all.then(|| sum.map(|s| (2 * s + k).div_euclid(2 * k) as i64)))
+    }
+
+    /// Calls `f(a, b, c)` for each of v's parallelograms `a + b − c` over the vertices
+    /// `decoded` marks (spec §4.3), in the order of v's triangles and then of a's.
+    fn each_parallelogram(
+        &self,
+        triangles: &[[u32; 3]],
+        decoded: &[bool],
+        v: u32,
+        mut f: impl FnMut(u32, u32, u32),
+    ) {
         let vi = v as usize;
         for &t in &self.tris[self.start[vi]..self.start[vi + 1]] {
             let tri = triangles[t as usize];
@@ -337,23 +392,9 @@ impl Parallelogram {
                 if c == v || !decoded[c as usize] {
                     continue;
                 }
-                for x in 0..3 {
-                    let p = i128::from(q[3 * ai + x]) + i128::from(q[3 * b as usize + x])
-                        - i128::from(q[3 * c as usize + x]);
-                    sum[x] += p;
-                    lo[x] = lo[x].min(p);
-                    hi[x] = hi[x].max(p);
-                }
-                k += 1;
+                f(a, b, c);
             }
         }
-        (k > 0).then(|| Guess {
-            pred: sum.map(|s| (2 * s + k).div_euclid(2 * k) as i64),
-            k: k as usize,
-            // Parallelograms of values below 2^54 (rest positions below 2^52, PARM's y)
-            // lie within 3·2^54 of 0.
-            spread: [0, 1, 2].map(|x| (hi[x] - lo[x]) as u64),
-        })
     }
 }
 
