@@ -1863,8 +1863,9 @@ struct Ctx<'a> {
 
 /// Expressions mode: the rest grid's mirror `(axis, plane)` (spec §4.6's predictor 4,
 /// `r ↦ plane − r` on the axis) under which the targets best predict each other's
-/// reflections (a face's `_L` and `_R`), or `None` where no target's reflection of an
-/// earlier one leaves under half of its energy. Over at most 512 evenly spaced moving
+/// reflections (a face's `_L` and `_R`), or else under which they best predict their own,
+/// or `None` where no target's reflection of an earlier one or of itself leaves under half
+/// of its energy. Over at most 512 evenly spaced moving
 /// vertices (`rest`'s integers, `d` their displacements, welded × 3·targets), each paired
 /// with the vertex nearest to its reflection ([`NearestPoint`]): for each axis the plane
 /// through the middle of the extent, moved three times to the median of `r + r'`, and the
@@ -1885,7 +1886,7 @@ fn mirror_plane(rest: &[i64], d: &Mat<f64>) -> Option<crate::format::MirrorPlane
         .map(|p| [p[0] as f64, p[1] as f64, p[2] as f64])
         .collect();
     let (n, cols) = (pts.len(), d.ncols() / 3);
-    if n < 2 || cols < 2 || d.nrows() != n {
+    if n < 2 || cols == 0 || d.nrows() != n {
         return None;
     }
     let moving: Vec<usize> = (0..n)
@@ -1905,8 +1906,9 @@ fn mirror_plane(rest: &[i64], d: &Mat<f64>) -> Option<crate::format::MirrorPlane
         x[axis] = plane - x[axis];
         near.find(x)
     };
-    let mut best: Option<(f64, usize, f64)> = None;
-    for axis in 0..3 {
+    // Each axis' plane and how near its pairs lie.
+    let mut planes = [(0.0f64, 0.0f64); 3];
+    for (axis, best) in planes.iter_mut().enumerate() {
         let (lo, hi) = pts.iter().fold((f64::MAX, f64::MIN), |(l, h), p| {
             (l.min(p[axis]), h.max(p[axis]))
         });
@@ -1925,11 +1927,11 @@ fn mirror_plane(rest: &[i64], d: &Mat<f64>) -> Option<crate::format::MirrorPlane
             sums.sort_unstable_by(f64::total_cmp);
             plane = sums[sums.len() / 2];
         }
-        if best.is_none_or(|b| spread < b.0) {
-            best = Some((spread, axis, plane));
-        }
+        *best = (spread, plane);
     }
-    let (_, axis, start) = best?;
+    let nearest = (0..3)
+        .min_by(|&a, &b| planes[a].0.total_cmp(&planes[b].0))
+        .unwrap_or(0);
     // The sampled displacements, sample-major, and each target's energy.
     let at = |v: usize, c: usize| -> [f64; 3] { std::array::from_fn(|a| d[(v, 3 * c + a)]) };
     let own: Vec<[f64; 3]> = sample
@@ -1945,9 +1947,9 @@ fn mirror_plane(rest: &[i64], d: &Mat<f64>) -> Option<crate::format::MirrorPlane
         })
         .collect();
     // The energy the targets keep under the plane, each predicted by the best reflection of
-    // an earlier target where that leaves less than its own, with whether one leaves under
-    // half.
-    let left = |plane: f64| -> (f64, bool) {
+    // an earlier target (or, with `itself`, of itself too) where that leaves less than its
+    // own, with whether one leaves under half.
+    let left = |axis: usize, plane: f64, itself: bool| -> (f64, bool) {
         let mirrored: Vec<[f64; 3]> = sample
             .iter()
             .flat_map(|&v| {
@@ -1962,7 +1964,7 @@ fn mirror_plane(rest: &[i64], d: &Mat<f64>) -> Option<crate::format::MirrorPlane
         let mut total = 0.0;
         let mut any = false;
         for c in 0..cols {
-            let reflected = (c.saturating_sub(WINDOW)..c)
+            let reflected = (c.saturating_sub(WINDOW)..c + usize::from(itself))
                 .map(|j| {
                     (0..sample.len())
                         .map(|s| sq(own[s * cols + c], mirrored[s * cols + j]))
@@ -1974,22 +1976,39 @@ fn mirror_plane(rest: &[i64], d: &Mat<f64>) -> Option<crate::format::MirrorPlane
         }
         (total, any)
     };
-    let mut plane = start.round();
-    let mut kept = left(plane);
-    for (reach, step) in [(320.0, 32.0), (24.0, 8.0), (6.0, 2.0)] {
-        let centre = plane;
-        let mut delta = -reach;
-        while delta <= reach {
-            let here = left(centre + delta);
-            if here.0 < kept.0 {
-                (plane, kept) = (centre + delta, here);
+    // The plane on `axis` that leaves the least energy, with that energy, where one target
+    // leaves under half.
+    let search = |axis: usize, itself: bool| {
+        let mut plane = planes[axis].1.round();
+        let mut kept = left(axis, plane, itself);
+        for (reach, step) in [(320.0, 32.0), (24.0, 8.0), (6.0, 2.0)] {
+            let centre = plane;
+            let mut delta = -reach;
+            while delta <= reach {
+                let here = left(axis, centre + delta, itself);
+                if here.0 < kept.0 {
+                    (plane, kept) = (centre + delta, here);
+                }
+                delta += step;
             }
-            delta += step;
         }
-    }
-    // Rest integers are below 2^52 in magnitude, so a plane within the search's reach of
-    // their sums is far below spec §4.6's bound of 2^53.
-    kept.1.then_some((axis as u8, plane as i64))
+        // Rest integers are below 2^52 in magnitude, so a plane within the search's reach
+        // of their sums is far below spec §4.6's bound of 2^53.
+        kept.1.then_some((kept.0, (axis as u8, plane as i64)))
+    };
+    // Targets that are each other's reflection place the plane, on the axis whose pairs lie
+    // nearest (predictor 4 reads them, and scheme 4 its partners). Without such a pair,
+    // targets that are their own reflection, on whichever axis leaves them the least energy
+    // (AnimatedMorphSphere's two, on a sphere that is symmetric about every axis: scheme 4
+    // alone). Counted in the search from the start, they moved facecap's plane off its
+    // pairs' (0.01 %: 52,212 → 53,284 bytes).
+    search(nearest, false)
+        .or_else(|| {
+            (0..3)
+                .filter_map(|axis| search(axis, true))
+                .min_by(|a, b| a.0.total_cmp(&b.0))
+        })
+        .map(|(_, mirror)| mirror)
 }
 
 /// Nearest-point queries over a fixed set of points (the encoder's mirror search): a

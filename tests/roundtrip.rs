@@ -126,9 +126,38 @@ fn a_small_mesh_at_a_fine_budget_tries_every_moving_vertex_as_a_control_point() 
         size("RESI"),
         size("PARM")
     );
+    // Its two targets are each their own mirror image (no pair predicts the other): the
+    // mirror lists no target and scheme 4 lists both.
+    assert_eq!(symmetric_lists(&bytes), (0, vec![0, 1]));
     let d = Decoder::new(&bytes).unwrap();
     let diag = a.diagonal();
     assert!(common::true_max_error(&a, &d) <= 1e-4 * diag);
+}
+
+/// `PARM`'s mirror and scheme 4 (spec §4.6): the number of targets the mirror list names
+/// and the columns the symmetric list names. Panics unless the section has both.
+fn symmetric_lists(bytes: &[u8]) -> (u64, Vec<usize>) {
+    let s = fxz::format::container::read_all(bytes, &Default::default()).unwrap();
+    let parm = &s.iter().find(|x| &x.tag == b"PARM").unwrap().payload;
+    assert_eq!(
+        (parm[8], parm[9]),
+        (4, 4),
+        "PARM's mirror and context scheme 4"
+    );
+    let mut r = fxz::quant::Reader::new(&parm[11..], 0, "PARM");
+    r.svarint().unwrap();
+    let mirrored = r.varint().unwrap();
+    for _ in 0..2 * mirrored {
+        r.varint().unwrap();
+    }
+    let mut next = 0;
+    let columns = (0..r.varint().unwrap())
+        .map(|_| {
+            next += r.varint().unwrap() as usize + 1;
+            next - 1
+        })
+        .collect();
+    (mirrored, columns)
 }
 
 #[test]
@@ -163,29 +192,14 @@ fn a_faces_every_moving_vertex_count_is_tried_where_its_residual_is_a_third_of_i
         top.bytes
     );
     assert_eq!((rep.control_points, bytes.len()), (moving, smallest));
-    let s = fxz::format::container::read_all(&bytes, &Default::default()).unwrap();
-    let parm = s.iter().find(|x| &x.tag == b"PARM").unwrap();
-    assert_eq!(parm.payload[8], 4, "PARM's mirror");
-    // Every moving vertex a control point: the parallelograms of the vertices decoded
-    // around each one predict it too (context scheme 3), and in the targets that are their
-    // own mirror image, the partner's value as well (scheme 4's list).
-    assert_eq!(parm.payload[9], 4, "PARM's context scheme 4");
-    let mut r = fxz::quant::Reader::new(&parm.payload[11..], 0, "PARM");
-    r.svarint().unwrap();
-    let mirrored = r.varint().unwrap();
-    for _ in 0..2 * mirrored {
-        r.varint().unwrap();
-    }
+    // PARM's mirror, and every moving vertex a control point: the parallelograms of the
+    // vertices decoded around each one predict it too (context scheme 3), and in the
+    // targets that are their own mirror image, the partner's value as well (scheme 4).
+    let (mirrored, columns) = symmetric_lists(&bytes);
+    assert!(mirrored >= 20, "{mirrored} targets mirrored");
     let d = Decoder::new(&bytes).unwrap();
     let names = d.target_names();
-    let mut column = 0;
-    let symmetric: Vec<&str> = (0..r.varint().unwrap())
-        .map(|_| {
-            column += r.varint().unwrap() as usize;
-            column += 1;
-            names[column - 1].as_str()
-        })
-        .collect();
+    let symmetric: Vec<&str> = columns.iter().map(|&c| names[c].as_str()).collect();
     // ARKit's symmetric targets: none is one side's (`_L`, `_R`, `Left`, `Right`).
     assert!(symmetric.contains(&"jawOpen"), "{symmetric:?}");
     assert!(

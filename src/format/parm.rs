@@ -262,7 +262,7 @@ fn mirrored_columns(
     let m = handles.len();
     let per = 3 * m;
     let cols = q.len().checked_div(per)?;
-    if cols < 2 || axis > 2 || plane.unsigned_abs() >= PLANE_LIMIT as u64 {
+    if cols == 0 || axis > 2 || plane.unsigned_abs() >= PLANE_LIMIT as u64 {
         return None;
     }
     let axis = usize::from(axis);
@@ -807,10 +807,9 @@ impl MeshSpatial<'_> {
         // Scheme 4, a listed column whose control point's partner is decoded: the
         // partner's value less the prediction its mirror-image stencil gives it, reflected,
         // corrects this point's prediction (exact where the column is its own mirror image).
-        let (pred, s) = match self.mirrored(parent, i, per) {
-            Some((sign, d)) => (pred + sign * d, bitlen(d.unsigned_abs(), 6)),
-            None => (pred, s),
-        };
+        let (pred, s) = self
+            .mirrored(parent, i, per, (pred, py))
+            .unwrap_or((pred, s));
         let column = i - i % per;
         let (mut sum, mut count) = (0u128, 0u128);
         for w in mesh.around.neighbours(mesh.triangles, v) {
@@ -825,11 +824,19 @@ impl MeshSpatial<'_> {
         (pred, c)
     }
 
-    /// Scheme 4 (spec §4.6): in a listed column, where control point k's partner j and the
-    /// images of its parent and of every vertex of its parallelograms are decoded, the sign
-    /// of the mirror's axis (−1 on it) and `y[j] − P'` on value `i`'s axis, `P'` being
-    /// scheme 3's prediction from those images; `None` elsewhere.
-    fn mirrored(&self, parent: &[u32], i: usize, per: usize) -> Option<(i64, i64)> {
+    /// Scheme 4's prediction and `s` of value `i` (spec §4.6) from scheme 3's prediction
+    /// and the parent's `y` (`own`): in a listed column, where control point k's partner
+    /// j and the image of its parent are decoded, `P + σ·(y[j] − P')` with σ −1 on the
+    /// mirror's axis, `P'` the prediction at the images of k's stencil (its parent and
+    /// parallelograms) and `P` scheme 3's, or both from the parents alone where an image of
+    /// a parallelogram's vertex is not decoded; `None` elsewhere.
+    fn mirrored(
+        &self,
+        parent: &[u32],
+        i: usize,
+        per: usize,
+        (pred, py): (i64, i64),
+    ) -> Option<(i64, usize)> {
         let sym = self.symmetric.as_ref()?;
         let (a, k) = (i % 3, (i % per) / 3);
         if !*sym.listed.get(i / per)? {
@@ -844,17 +851,21 @@ impl MeshSpatial<'_> {
         let u = self.values[3 * image(p as usize) + a];
         let at = |w: u32| image(mesh.point[w as usize] as usize) as u32;
         let v = mesh.handles[k];
-        let pm =
+        // Both stencils alike, so that a symmetric column is predicted exactly: k's
+        // parallelograms and their images, or (no parallelogram, or an image not decoded:
+        // facecap at 0.01 %, 52,212 → 52,013 bytes against scheme 3's prediction there)
+        // the parents alone.
+        let (own, image) =
             match mesh
                 .around
                 .parallelograms_at(mesh.triangles, &self.done, &self.values, v, at)
             {
-                None => u,
-                Some(Some(mean)) => (3 * u + 5 * mean[a]).div_euclid(8),
-                Some(None) => return None,
+                Some(Some(mean)) => (pred, (3 * u + 5 * mean[a]).div_euclid(8)),
+                _ => (py, u),
             };
+        let d = self.values[3 * hj + a] - image;
         let sign = if a == sym.axis { -1 } else { 1 };
-        Some((sign, self.values[3 * hj + a] - pm))
+        Some((own + sign * d, bitlen(d.unsigned_abs(), 6)))
     }
 
     /// Records value `i`'s `y` (`per = 3m` values a column); its control point counts as
@@ -1002,16 +1013,23 @@ mod tests {
         // Axis 0 (the mirror's, σ = −1): P = ⌊(3·2 + 5·(2 − 6 − 1))/8⌋ = −3,
         // P' = ⌊(3·2 + 5·(2 + 3 − 1))/8⌋ = 3, d = −4 − 3 = −7: 4, s = bitlen(7) = 3.
         // Axis 1 (σ = 1): P = ⌊(15 + 5·10)/8⌋ = 8, P' = ⌊(15 + 5·8)/8⌋ = 6, d = 14: 22, s = 4.
-        let g = |y: i64| bitlen(y.unsigned_abs(), 6);
-        assert_eq!(listed[15], (4, 3 * (8 * 3 + g(2))));
-        assert_eq!(listed[16], (22, 3 * (8 * 4 + g(5)) + 1));
+        // M's index from s, the parent's y and the axis.
+        let m = |s: usize, y: i64, a: usize| 3 * (8 * s + bitlen(y.unsigned_abs(), 6)) + a;
+        assert_eq!(listed[15], (4, m(3, 2, 0)));
+        assert_eq!(listed[16], (22, m(4, 5, 1)));
         // Unlisted, scheme 3's: P, s from the parallelogram's disagreement with the parent.
-        assert_eq!(plain[15], (-3, 3 * (8 * bitlen(7, 6) + g(2))));
+        assert_eq!(plain[15], (-3, m(bitlen(7, 6), 2, 0)));
         assert_eq!(plain[16].0, 8);
-        // A2 (12 …): partner A0 and parent A1's image are decoded, but its parallelogram
-        // B1 + A1 − B0 has the image B2, not yet decoded: scheme 3's prediction. So has
-        // every point before its partner (A0, B0) and a point that is its own (A1, B1).
-        for i in 0..15 {
+        // A2 (12 …): partner A0 and parent A1's image (A1) are decoded, but its
+        // parallelogram B1 + A1 − B0 has the image B2, not yet decoded: both stencils are
+        // the parents alone, y[A1] + σ·(y[A0] − y[A1]): d = 2, 3 and 0 on the three axes.
+        assert_eq!(listed[12], (1 - 2, m(2, 1, 0)));
+        assert_eq!(listed[13], (7 + 3, m(2, 7, 1)));
+        assert_eq!(listed[14], (0, m(0, 0, 2)));
+        assert_ne!(plain[12].0, listed[12].0);
+        // Every point before its partner (A0, B0) and every point that is its own (A1, B1)
+        // is predicted as in scheme 3.
+        for i in 0..12 {
             assert_eq!(listed[i], plain[i], "value {i}");
         }
     }
