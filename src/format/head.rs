@@ -287,10 +287,10 @@ pub(super) fn charge_memory(h: &Head, has_residual: bool, limits: &Limits) -> Re
             0
         },
         // The range coders' integer models: TRAK's one a target and the other sections'
-        // fixed sets (MESH 191, REST 132, PARM at most 243 (scheme 3's), RESI 156, TRAK 25,
-        // CTRL's 48 bits; fewer than 800 in all; the mixers' weights are a few hundred
+        // fixed sets (MESH 191, REST 132, PARM at most 411 (scheme 4's), RESI 156, TRAK 25,
+        // CTRL's 48 bits; fewer than 1,000 in all; the mixers' weights are a few hundred
         // bytes).
-        (tc + 800) * std::mem::size_of::<crate::entropy::IntModel>() as u64,
+        (tc + 1000) * std::mem::size_of::<crate::entropy::IntModel>() as u64,
     ]
     .iter()
     .fold(0u64, |a, &b| a.saturating_add(b));

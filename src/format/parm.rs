@@ -419,8 +419,9 @@ struct Models {
     parent: Vec<entropy::IntModel>,
     axes: Vec<entropy::IntModel>,
     weights: entropy::Weights<3>,
-    /// Scheme 3's `M` (the parent's octave by the parallelograms' disagreement with it)
-    /// and `N` (the mesh neighbours' activity).
+    /// Scheme 3's `M` (the parent's octave by the parallelograms' disagreement with it;
+    /// in scheme 4, 168 more for the values their mirror image predicts) and `N` (the mesh
+    /// neighbours' activity).
     spread: Vec<entropy::IntModel>,
     around: Vec<entropy::IntModel>,
 }
@@ -442,7 +443,11 @@ impl Models {
             parent: set(scheme == 1 || scheme == 2, 24),
             axes: set(scheme >= 2, 15),
             weights: entropy::Weights::default(),
-            spread: set(scheme >= MESH, 192),
+            spread: match scheme {
+                MESH => entropy::models(192),
+                SYMMETRIC => entropy::models(MIRRORED_MODELS + 168),
+                _ => Vec::new(),
+            },
             around: set(scheme >= MESH, 36),
         }
     }
@@ -655,6 +660,10 @@ fn symmetric_columns(
     }
 }
 
+/// Scheme 4's models of the values its mirror image predicts (spec §4.6) start after
+/// scheme 3's 192 (s ≤ 6 there: 168 more).
+const MIRRORED_MODELS: usize = 192;
+
 /// A column is listed where scheme 4 leaves under this share of its `log₂(1 + |x|)`.
 const SYMMETRIC_GAIN: f64 = 0.95;
 
@@ -807,9 +816,12 @@ impl MeshSpatial<'_> {
         // Scheme 4, a listed column whose control point's partner is decoded: the
         // partner's value less the prediction its mirror-image stencil gives it, reflected,
         // corrects this point's prediction (exact where the column is its own mirror image).
-        let (pred, s) = self
-            .mirrored(parent, i, per, (pred, py))
-            .unwrap_or((pred, s));
+        // Its own models, 192 on (AnimatedMorphSphere at 0.01 %: 2,524 → 2,459 bytes,
+        // facecap 52,013 → 51,835).
+        let (pred, s, mirrored) = match self.mirrored(parent, i, per, (pred, py)) {
+            Some((pred, s)) => (pred, s, MIRRORED_MODELS),
+            None => (pred, s, 0),
+        };
         let column = i - i % per;
         let (mut sum, mut count) = (0u128, 0u128);
         for w in mesh.around.neighbours(mesh.triangles, v) {
@@ -819,7 +831,7 @@ impl MeshSpatial<'_> {
                 count += 1;
             }
         }
-        c.s = 3 * (8 * s + g) + a;
+        c.s = mirrored + 3 * (8 * s + g) + a;
         c.n = 12 * a + super::resi::bucket(sum, count);
         (pred, c)
     }
@@ -1013,19 +1025,21 @@ mod tests {
         // Axis 0 (the mirror's, σ = −1): P = ⌊(3·2 + 5·(2 − 6 − 1))/8⌋ = −3,
         // P' = ⌊(3·2 + 5·(2 + 3 − 1))/8⌋ = 3, d = −4 − 3 = −7: 4, s = bitlen(7) = 3.
         // Axis 1 (σ = 1): P = ⌊(15 + 5·10)/8⌋ = 8, P' = ⌊(15 + 5·8)/8⌋ = 6, d = 14: 22, s = 4.
-        // M's index from s, the parent's y and the axis.
+        // M's index from s, the parent's y and the axis; the values the mirror image
+        // predicts have their own, 192 on.
         let m = |s: usize, y: i64, a: usize| 3 * (8 * s + bitlen(y.unsigned_abs(), 6)) + a;
-        assert_eq!(listed[15], (4, m(3, 2, 0)));
-        assert_eq!(listed[16], (22, m(4, 5, 1)));
+        let mm = |s: usize, y: i64, a: usize| 192 + m(s, y, a);
+        assert_eq!(listed[15], (4, mm(3, 2, 0)));
+        assert_eq!(listed[16], (22, mm(4, 5, 1)));
         // Unlisted, scheme 3's: P, s from the parallelogram's disagreement with the parent.
         assert_eq!(plain[15], (-3, m(bitlen(7, 6), 2, 0)));
         assert_eq!(plain[16].0, 8);
         // A2 (12 …): partner A0 and parent A1's image (A1) are decoded, but its
         // parallelogram B1 + A1 − B0 has the image B2, not yet decoded: both stencils are
         // the parents alone, y[A1] + σ·(y[A0] − y[A1]): d = 2, 3 and 0 on the three axes.
-        assert_eq!(listed[12], (1 - 2, m(2, 1, 0)));
-        assert_eq!(listed[13], (7 + 3, m(2, 7, 1)));
-        assert_eq!(listed[14], (0, m(0, 0, 2)));
+        assert_eq!(listed[12], (1 - 2, mm(2, 1, 0)));
+        assert_eq!(listed[13], (7 + 3, mm(2, 7, 1)));
+        assert_eq!(listed[14], (0, mm(0, 0, 2)));
         assert_ne!(plain[12].0, listed[12].0);
         // Every point before its partner (A0, B0) and every point that is its own (A1, B1)
         // is predicted as in scheme 3.
