@@ -42,11 +42,16 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
     // vertex a control point); elsewhere it is not coded. Scheme 4 reads the mirror's
     // partners too, in the columns that are their own mirror image.
     let pays = mesh.pays();
-    let symmetric = match &mirror {
-        Some(mi) if pays => symmetric_columns(&mesh, mi, &parent, q, per),
+    // Each predictor's `y` is the same for every scheme: computed once a predictor, the
+    // mirror's before the symmetric list that reads it.
+    let mirror_ys = mirror
+        .as_ref()
+        .map(|mi| predicted(MIRROR, q, per, &[], Some(mi)));
+    let symmetric = match (&mirror, &mirror_ys) {
+        (Some(mi), Some(ys)) if pays => symmetric_columns(&mesh, mi, &parent, ys, per),
         _ => Vec::new(),
     };
-    let code = |order: u8, context: u8| {
+    let code = |order: u8, context: u8, ys: &[i64]| {
         let mut out = Vec::new();
         if order == REFERENCES {
             write_references(&mut out, refs.unwrap_or(&[]));
@@ -64,11 +69,10 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
             let partners = mirror.as_ref().filter(|_| context == SYMMETRIC);
             mesh.stream(partners.map(|mi| Symmetric::new(mi, &symmetric)))
         });
-        let ys = predicted(order, q, per, refs.unwrap_or(&[]), mirror.as_ref());
         for (i, &y) in ys.iter().enumerate() {
             let (pred, ctx) = match &mut state {
-                Some(state) => state.spatial(&parent, &ys, &xs, i, per),
-                None => spatial(&parent, &ys, &xs, i, per),
+                Some(state) => state.spatial(&parent, ys, &xs, i, per),
+                None => spatial(&parent, ys, &xs, i, per),
             };
             mo.encode(&mut enc, context, ctx, y - pred);
             if let Some(state) = &mut state {
@@ -90,28 +94,39 @@ pub(super) fn write(model: &FileModel) -> SectionOut {
     // 0.03 % 7.4 → 5.9 kB), not for a face's blendshapes.
     // Frames mode with column references (a motion that repeats: horse-gallop's 48 frames
     // are its first 24 twice, to 0.0043 % of the diagonal) tries them as well.
-    // Expressions mode with a mirror (a face's left and right targets) tries it as well.
+    // Expressions mode with a mirror (a face's left and right targets) tries it as well,
+    // in every scheme where it lists a target, and in scheme 4 where that lists one.
+    let mirrored = mirrors || !symmetric.is_empty();
     let orders: &[u8] = match model.mode {
-        Mode::Expressions if closer_to_previous(q, per) && mirror.is_some() => &[0, 1, 2, MIRROR],
+        Mode::Expressions if closer_to_previous(q, per) && mirrored => &[0, 1, 2, MIRROR],
         Mode::Expressions if closer_to_previous(q, per) => &[0, 1, 2],
-        Mode::Expressions if mirror.is_some() => &[0, MIRROR],
+        Mode::Expressions if mirrored => &[0, MIRROR],
         Mode::Expressions => &[0],
         Mode::Frames if refs.is_some() => &[1, 2, 3],
         Mode::Frames | Mode::Lattice => &[1, 2],
     };
-    let mut tries: Vec<(u8, u8)> = orders
-        .iter()
-        .filter(|&&order| order != MIRROR || mirrors)
-        .flat_map(|&order| (0..schemes).map(move |context| (order, context)))
-        .collect();
-    if !symmetric.is_empty() {
-        tries.push((MIRROR, SYMMETRIC));
-    }
     let mut best: Option<(u8, u8, Vec<u8>)> = None;
-    for (order, context) in tries {
-        let s = code(order, context);
-        if best.as_ref().is_none_or(|b| s.len() < b.2.len()) {
-            best = Some((order, context, s));
+    for &order in orders {
+        let own;
+        let ys = match (order, &mirror_ys) {
+            (MIRROR, Some(ys)) => ys,
+            _ => {
+                own = predicted(order, q, per, refs.unwrap_or(&[]), None);
+                &own
+            }
+        };
+        let contexts: Vec<u8> = match order {
+            MIRROR => (0..schemes)
+                .filter(|_| mirrors)
+                .chain((!symmetric.is_empty()).then_some(SYMMETRIC))
+                .collect(),
+            _ => (0..schemes).collect(),
+        };
+        for context in contexts {
+            let s = code(order, context, ys);
+            if best.as_ref().is_none_or(|b| s.len() < b.2.len()) {
+                best = Some((order, context, s));
+            }
         }
     }
     let (predictor, context, stream) = best.expect("every mode has a predictor");
@@ -624,25 +639,24 @@ fn predicted(order: u8, q: &[i64], per: usize, refs: &[u32], mirror: Option<&Mir
         .collect()
 }
 
-/// The reference encoder's symmetric columns (spec §8): under the mirror's predictor, the
-/// columns whose values scheme 4's prediction leaves at most `SYMMETRIC_GAIN` of scheme
+/// The reference encoder's symmetric columns (spec §8): of the values `ys` under the
+/// mirror's predictor, the columns whose values scheme 4's prediction leaves at most `SYMMETRIC_GAIN` of scheme
 /// 3's summed `log₂(1 + |x|)` (a face's jawOpen, cheekPuff, mouthFunnel: targets that are
 /// their own mirror image). Empty where there is none.
 fn symmetric_columns(
     mesh: &Mesh<'_>,
     mirror: &Mirror,
     parent: &[u32],
-    q: &[i64],
+    ys: &[i64],
     per: usize,
 ) -> Vec<bool> {
-    let cols = q.len().checked_div(per).unwrap_or(0);
-    let ys = predicted(MIRROR, q, per, &[], Some(mirror));
+    let cols = ys.len().checked_div(per).unwrap_or(0);
     let cost = |listed: &[bool]| {
         let mut state = mesh.stream(Some(Symmetric::new(mirror, listed)));
-        let mut xs = Vec::with_capacity(q.len());
+        let mut xs = Vec::with_capacity(ys.len());
         let mut sum = vec![0.0f64; cols];
         for (i, &y) in ys.iter().enumerate() {
-            let x = y - state.spatial(parent, &ys, &xs, i, per).0;
+            let x = y - state.spatial(parent, ys, &xs, i, per).0;
             state.decoded(i, per, y);
             sum[i / per] += (1.0 + x.unsigned_abs() as f64).log2();
             xs.push(x);
@@ -737,6 +751,7 @@ impl<'a> Mesh<'a> {
             done: vec![false; n],
             values: vec![0; 3 * n],
             guess: None,
+            image: None,
         }
     }
 
@@ -769,6 +784,9 @@ struct MeshSpatial<'a> {
     values: Vec<i64>,
     /// The current control point's parallelograms (computed at its first axis).
     guess: Option<Guess>,
+    /// Scheme 4: the mean of their images, as [`Parallelogram::parallelograms_at`] gives it
+    /// (computed at the first axis of a point the mirror image predicts).
+    image: Option<Option<[i64; 3]>>,
 }
 
 impl MeshSpatial<'_> {
@@ -843,7 +861,7 @@ impl MeshSpatial<'_> {
     /// parallelograms) and `P` scheme 3's, or both from the parents alone where an image of
     /// a parallelogram's vertex is not decoded; `None` elsewhere.
     fn mirrored(
-        &self,
+        &mut self,
         parent: &[u32],
         i: usize,
         per: usize,
@@ -867,14 +885,17 @@ impl MeshSpatial<'_> {
         // parallelograms and their images, or (no parallelogram, or an image not decoded:
         // facecap at 0.01 %, 52,212 → 52,013 bytes against scheme 3's prediction there)
         // the parents alone.
-        let (own, image) =
-            match mesh
-                .around
-                .parallelograms_at(mesh.triangles, &self.done, &self.values, v, at)
-            {
-                Some(Some(mean)) => (pred, (3 * u + 5 * mean[a]).div_euclid(8)),
-                _ => (py, u),
-            };
+        // Whether a point is predicted so does not depend on the axis: the images are
+        // found at its first one, and their values do not change before its last.
+        if a == 0 {
+            self.image =
+                mesh.around
+                    .parallelograms_at(mesh.triangles, &self.done, &self.values, v, at);
+        }
+        let (own, image) = match self.image {
+            Some(Some(mean)) => (pred, (3 * u + 5 * mean[a]).div_euclid(8)),
+            _ => (py, u),
+        };
         let d = self.values[3 * hj + a] - image;
         let sign = if a == sym.axis { -1 } else { 1 };
         Some((own + sign * d, bitlen(d.unsigned_abs(), 6)))
