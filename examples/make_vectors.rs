@@ -88,6 +88,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 "{name}: PARM's mirror with context scheme 4"
             );
         }
+        if name == "expr_symmetric_parameters" {
+            let s = fxz::format::container::read_all(&bytes, &fxz::Limits::default())?;
+            let rest = s.iter().find(|x| &x.tag == b"REST").expect("REST");
+            assert!(
+                rest.payload[0] >= 2,
+                "{name}: REST's mirror (order kind 2 or 3)"
+            );
+        }
         if name == "expr_mesh_parameters" {
             let s = fxz::format::container::read_all(&bytes, &fxz::Limits::default())?;
             let parm = s.iter().find(|x| &x.tag == b"PARM").expect("PARM");
@@ -495,6 +503,76 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "invalid_value",
         "a symmetric column beyond the last of 3 columns",
     )?;
+    // §4.3's mirror: its MUSTs on the symmetric sheet's REST (order kind 2 or 3, the
+    // plane's four svarints, then the range-coded stream).
+    let rest_mirror = |f: &dyn Fn(&mut [i64; 4]), stream: Option<Vec<u8>>| -> Vec<u8> {
+        let mut r = symmetric
+            .iter()
+            .map(|x| Raw {
+                tag: x.tag,
+                flags: x.flags,
+                stored: x.stored.clone(),
+                raw_len: x.raw_len,
+            })
+            .collect::<Vec<Raw>>();
+        let x = r.iter_mut().find(|x| &x.tag == b"REST").expect("REST");
+        let p = x.stored.clone();
+        assert!(p[0] >= 2, "the vector's REST reads a mirror");
+        let mut at = fxz::quant::Reader::new(&p[1..], 0, "REST");
+        let mut plane = [0i64; 4];
+        for c in &mut plane {
+            *c = at.svarint().expect("the mirror plane");
+        }
+        let coded = p[1 + at.offset() as usize..].to_vec();
+        f(&mut plane);
+        let mut out = vec![p[0]];
+        for c in plane {
+            fxz::quant::put_svarint(&mut out, c);
+        }
+        out.extend(stream.unwrap_or(coded));
+        x.stored = out;
+        x.raw_len = x.stored.len() as u64;
+        raw_file(&r)
+    };
+    // The first vertex's mirror kind: model K_0 (no candidates, no parent), fresh.
+    let first_kind = |k: u64, explicit: Option<u64>| -> Vec<u8> {
+        let mut e = Encoder::new();
+        e.uint(&mut models(1)[0], k);
+        if let Some(s) = explicit {
+            e.uint(&mut models(1)[0], s);
+        }
+        e.finish()
+    };
+    put(
+        "invalid_rest_mirror_normal",
+        rest_mirror(&|p| p[0] = 1 << 20, None),
+        "invalid_value",
+        "a component is 2^20 or more from 0",
+    )?;
+    put(
+        "invalid_rest_mirror_zero",
+        rest_mirror(&|p| p[..3].fill(0), None),
+        "invalid_value",
+        "mirror normal is zero",
+    )?;
+    put(
+        "invalid_rest_mirror_offset",
+        rest_mirror(&|p| p[3] = 1 << 62, None),
+        "invalid_value",
+        "is 2^62 or more from 0",
+    )?;
+    put(
+        "invalid_rest_mirror_explicit",
+        rest_mirror(&|_| {}, Some(first_kind(2, Some(0)))),
+        "invalid_value",
+        "lies before the first vertex",
+    )?;
+    put(
+        "invalid_rest_mirror_kind",
+        rest_mirror(&|_| {}, Some(first_kind(3, None))),
+        "invalid_value",
+        "it has 0 candidates",
+    )?;
     put(
         "invalid_parm_mirror_axis",
         mirror_edit(&|p| p[10] = 3),
@@ -626,9 +704,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     )?;
     put(
         "invalid_rest_order",
-        edit(&|r| payload(r, b"REST", &|p| p[0] = 2)),
+        edit(&|r| payload(r, b"REST", &|p| p[0] = 4)),
         "invalid_value",
-        "unknown order kind 2",
+        "unknown order kind 4",
     )?;
     put(
         "invalid_parm_context",

@@ -20,6 +20,7 @@ use crate::format::{FileModel, Interpolation, Quantised, Times};
 use crate::limits::Limits;
 use crate::mesh::operator::{Energy, MassKind, floored_double_area, mass_diagonal};
 use crate::mesh::{Surface, WeldOptions};
+use crate::nearest::NearestPoint;
 use crate::prepare::prepare;
 use crate::quant::{dequantize, quantize};
 use crate::solve::select::{
@@ -877,10 +878,15 @@ fn encode_at(
     } else {
         None
     };
+    // The rest's mirror is searched once for the many files written from this rest.
+    let rest_symmetry = crate::format::rest::symmetry(&pos_q);
+    let rest_section = std::sync::OnceLock::new();
     let ctx = Ctx {
         anim,
         references: &references,
         mirror,
+        rest_symmetry: &rest_symmetry,
+        rest_section: &rest_section,
         frames: frames.as_deref(),
         surface: &surface,
         qsurface: &qsurface,
@@ -1846,6 +1852,11 @@ struct Ctx<'a> {
     references: &'a [u32],
     /// Expressions mode: the rest grid's mirror ([`mirror_plane`]).
     mirror: Option<crate::format::MirrorPlane>,
+    /// The rest's own mirror (`REST`, spec §4.3).
+    rest_symmetry: &'a crate::format::rest::RestSymmetry,
+    /// `REST` as the first file from this rest wrote it: every attempt's is the same (it
+    /// reads only the rest, the triangles and the mirror), and it codes four variants.
+    rest_section: &'a std::sync::OnceLock<container::SectionOut>,
     /// The original frames' positions, all frames concatenated (when they fit).
     frames: Option<&'a [f64]>,
     surface: &'a Surface,
@@ -2009,120 +2020,6 @@ fn mirror_plane(rest: &[i64], d: &Mat<f64>) -> Option<crate::format::MirrorPlane
                 .min_by(|a, b| a.0.total_cmp(&b.0))
         })
         .map(|(_, mirror)| mirror)
-}
-
-/// Nearest-point queries over a fixed set of points (the encoder's mirror search): a
-/// uniform grid of cells holding about four points each, searched in growing shells of
-/// cells around the query until no nearer point can lie beyond.
-struct NearestPoint<'a> {
-    pts: &'a [[f64; 3]],
-    lo: [f64; 3],
-    cell: f64,
-    dims: [i64; 3],
-    /// Points sorted by cell, and each cell's first index into them (one past the end last).
-    order: Vec<u32>,
-    starts: Vec<u32>,
-}
-
-impl<'a> NearestPoint<'a> {
-    fn new(pts: &'a [[f64; 3]]) -> Self {
-        let lo: [f64; 3] =
-            std::array::from_fn(|a| pts.iter().map(|p| p[a]).fold(f64::MAX, f64::min));
-        let hi: [f64; 3] =
-            std::array::from_fn(|a| pts.iter().map(|p| p[a]).fold(f64::MIN, f64::max));
-        let ext: [f64; 3] = std::array::from_fn(|a| (hi[a] - lo[a]).max(1.0));
-        let volume = ext[0] * ext[1] * ext[2];
-        let cell = (4.0 * volume / pts.len() as f64).cbrt().max(1.0);
-        // At most 128 cells a side (2 M cells) for any extent.
-        let dims: [i64; 3] = std::array::from_fn(|a| ((ext[a] / cell) as i64 + 1).min(1 << 7));
-        let cell = (0..3).map(|a| ext[a] / dims[a] as f64).fold(cell, f64::max);
-        let mut g = NearestPoint {
-            pts,
-            lo,
-            cell,
-            dims,
-            order: Vec::new(),
-            starts: Vec::new(),
-        };
-        let cells = (dims[0] * dims[1] * dims[2]) as usize;
-        let key = |p: &[f64; 3]| g.index(g.cell_of(p));
-        let mut counts = vec![0u32; cells + 1];
-        for p in pts {
-            counts[key(p) + 1] += 1;
-        }
-        for i in 0..cells {
-            counts[i + 1] += counts[i];
-        }
-        let mut order = vec![0u32; pts.len()];
-        let mut fill = counts.clone();
-        for (i, p) in pts.iter().enumerate() {
-            let k = key(p);
-            order[fill[k] as usize] = i as u32;
-            fill[k] += 1;
-        }
-        g.order = order;
-        g.starts = counts;
-        g
-    }
-
-    fn cell_of(&self, p: &[f64; 3]) -> [i64; 3] {
-        std::array::from_fn(|a| {
-            (((p[a] - self.lo[a]) / self.cell) as i64).clamp(0, self.dims[a] - 1)
-        })
-    }
-
-    fn index(&self, c: [i64; 3]) -> usize {
-        ((c[2] * self.dims[1] + c[1]) * self.dims[0] + c[0]) as usize
-    }
-
-    /// The point nearest to `x` (the lowest index among equals found first) and its squared
-    /// distance.
-    fn find(&self, x: [f64; 3]) -> (usize, f64) {
-        let c = self.cell_of(&x);
-        // How far x lies outside the grid's box: shells start counting from its edge.
-        let outside: f64 = (0..3)
-            .map(|a| {
-                let lo = self.lo[a];
-                let hi = lo + self.cell * self.dims[a] as f64;
-                (lo - x[a]).max(x[a] - hi).max(0.0).powi(2)
-            })
-            .sum::<f64>()
-            .sqrt();
-        let mut best = (usize::MAX, f64::INFINITY);
-        let reach = *self.dims.iter().max().expect("three axes");
-        for r in 0..=reach {
-            // A point of shell r lies r − 1 whole cells or more from x's cell, and as far
-            // as the box from x (projecting x onto the box brings it no farther from any
-            // point inside).
-            let floor = outside.max((r - 1).max(0) as f64 * self.cell);
-            if best.0 != usize::MAX && floor * floor > best.1 {
-                break;
-            }
-            for dz in -r..=r {
-                for dy in -r..=r {
-                    for dx in -r..=r {
-                        if dx.abs().max(dy.abs()).max(dz.abs()) != r {
-                            continue;
-                        }
-                        let q = [c[0] + dx, c[1] + dy, c[2] + dz];
-                        if (0..3).any(|a| q[a] < 0 || q[a] >= self.dims[a]) {
-                            continue;
-                        }
-                        let k = self.index(q);
-                        for &i in &self.order[self.starts[k] as usize..self.starts[k + 1] as usize]
-                        {
-                            let p = &self.pts[i as usize];
-                            let e: f64 = (0..3).map(|a| (x[a] - p[a]).powi(2)).sum();
-                            if e < best.1 || (e == best.1 && (i as usize) < best.0) {
-                                best = (i as usize, e);
-                            }
-                        }
-                    }
-                }
-            }
-        }
-        best
-    }
 }
 
 /// Frames mode: the column each frame's temporal prediction reads (spec §4.6, §4.8): the
@@ -2626,7 +2523,8 @@ impl Ctx<'_> {
         cols: usize,
     ) -> Result<Vec<u8>> {
         let model = self.model(c, stored.cloned(), params, residual, cols);
-        container::write(&model.to_sections())
+        let rest = self.rest_section.get_or_init(|| model.rest_section());
+        container::write(&model.to_sections_with_rest(Some(rest.clone())))
     }
 
     fn model(
@@ -2723,6 +2621,7 @@ impl Ctx<'_> {
             lattice: None,
             references: self.references.to_vec(),
             mirror: self.mirror,
+            rest_symmetry: Some(self.rest_symmetry.clone()),
             names,
             meta: Some(meta),
             clips: match &self.anim.content {

@@ -57,10 +57,13 @@ pub mod landmarks;
 #[cfg(feature = "encoder")]
 pub mod lattice;
 pub mod limits;
+// Nearest-point queries: the encoder's and the `REST` writer's mirror searches, which a
+// decoder-only build writes too (`FileModel::to_sections`).
 #[cfg(feature = "solver")]
 pub mod mesh;
 #[cfg(feature = "encoder")]
 pub mod muscle;
+pub(crate) mod nearest;
 #[cfg(feature = "io")]
 pub mod pack;
 #[cfg(feature = "encoder")]

@@ -251,6 +251,9 @@ pub(super) fn charge_memory(h: &Head, has_residual: bool, limits: &Limits) -> Re
         // parents, the order, and its heap (one 8-byte entry per list entry and per root);
         // its coder's |x| of every value (24 bytes a vertex).
         24 * tri + 48 * tri + 48 * nu,
+        // REST's mirror (order kinds 2 and 3): sorted neighbour lists and their starts, a
+        // partner and a candidate stamp a vertex.
+        24 * tri + 16 * nu,
         // CTRL's roles (kind 1): neighbour lists and a role a vertex.
         24 * tri + 9 * nu,
         // RESI's coder: two sets of neighbour lists, positions and three columns of

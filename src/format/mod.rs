@@ -15,7 +15,7 @@ mod latt;
 pub mod mesh;
 mod parm;
 mod resi;
-mod rest;
+pub mod rest;
 mod text;
 mod trak;
 
@@ -169,6 +169,10 @@ pub struct FileModel {
     /// smaller (spec §4.6); `None`: no mirror tried. The reader fills it from `PARM` when
     /// `PARM` reads one.
     pub mirror: Option<MirrorPlane>,
+    /// The rest's mirror plane and partners (spec §4.3), which `REST` codes with where that
+    /// is smaller; `None`: not searched yet, so the writer searches ([`rest::symmetry`]).
+    /// The encoder searches once for the many files it writes; the reader leaves it `None`.
+    pub rest_symmetry: Option<rest::RestSymmetry>,
 }
 
 impl FileModel {
@@ -220,13 +224,27 @@ impl FileModel {
 
     /// Serialises into sections, in the order the spec prescribes.
     pub fn to_sections(&self) -> Vec<SectionOut> {
+        self.to_sections_with_rest(None)
+    }
+
+    /// The `REST` section [`FileModel::to_sections`] writes: it depends on the rest integers,
+    /// the triangles and [`FileModel::rest_symmetry`] alone, so an encoder writing many files
+    /// from one rest codes it once.
+    pub fn rest_section(&self) -> SectionOut {
+        let (order, parent) = traversal_order(self.welded_count(), &self.triangles);
+        rest::write(self, &order, &parent)
+    }
+
+    /// [`FileModel::to_sections`] with `rest` (this model's [`FileModel::rest_section`]) in
+    /// place of coding `REST` again; `None` codes it.
+    pub fn to_sections_with_rest(&self, rest: Option<SectionOut>) -> Vec<SectionOut> {
         let (order, parent) = traversal_order(self.welded_count(), &self.triangles);
         let (order, parent) = (&order, &parent);
         // The range-coded sections are independent of each other: with the `threads` feature
         // the large ones are coded side by side (each codes its variants and keeps the
         // smallest), the same bytes as one after another.
         let mesh = || mesh::write(self);
-        let rest = || rest::write(self, order, parent);
+        let rest = || rest.unwrap_or_else(|| rest::write(self, order, parent));
         let body = || -> Vec<SectionOut> {
             if let Some(l) = &self.lattice {
                 let rest = self.rest_dequantised();
@@ -649,6 +667,7 @@ fn assemble(
         lattice: b.lattice,
         references: b.references,
         mirror: b.mirror,
+        rest_symmetry: None,
     };
     model.renumber_except_residual(new_of_old);
     model

@@ -7,6 +7,7 @@ use crate::entropy;
 use crate::error::Result;
 use crate::format::FormatErrorKind as K;
 use crate::format::container::{Compression, SectionIn, SectionOut};
+use crate::nearest::NearestPoint;
 use crate::quant::Reader;
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
@@ -39,6 +40,14 @@ struct RestCoder {
     spread: Vec<entropy::IntModel>,
     around: Vec<entropy::IntModel>,
     weights: entropy::Weights<3>,
+    /// The mirror's models (spec §4.3): the kind by context (4), the explicit partner, and
+    /// the three sets and the mixer of the values a reflection predicts.
+    kinds: Vec<entropy::IntModel>,
+    explicit: entropy::IntModel,
+    mirrored: Vec<entropy::IntModel>,
+    agreement: Vec<entropy::IntModel>,
+    mirrored_around: Vec<entropy::IntModel>,
+    mirrored_weights: entropy::Weights<3>,
     /// |x| of every value coded so far (0 for the rest).
     coded: Vec<u64>,
 }
@@ -50,6 +59,12 @@ impl RestCoder {
             spread: entropy::models(90),
             around: entropy::models(36),
             weights: entropy::Weights::default(),
+            kinds: entropy::models(12),
+            explicit: entropy::IntModel::default(),
+            mirrored: entropy::models(6),
+            agreement: entropy::models(90),
+            mirrored_around: entropy::models(36),
+            mirrored_weights: entropy::Weights::default(),
             coded: vec![0; 3 * n],
         }
     }
@@ -84,75 +99,464 @@ impl RestCoder {
         })
     }
 
-    /// The three models `c` names, in the order they are mixed, and the mixer.
-    fn models(&mut self, c: [usize; 3]) -> ([&mut entropy::IntModel; 3], &mut entropy::Weights<3>) {
-        (
-            [
-                &mut self.roots[c[0]],
-                &mut self.spread[c[1]],
-                &mut self.around[c[2]],
-            ],
-            &mut self.weights,
-        )
+    /// The three models `c` names, in the order they are mixed, and the mixer: §4.3's
+    /// `R`, `S`, `N` and `X` for a value the parallelograms predict, the mirror's `R'`,
+    /// `A'`, `N'` and `X'` for one a reflection predicts.
+    fn models(
+        &mut self,
+        c: [usize; 3],
+        mirrored: bool,
+    ) -> ([&mut entropy::IntModel; 3], &mut entropy::Weights<3>) {
+        if mirrored {
+            (
+                [
+                    &mut self.mirrored[c[0]],
+                    &mut self.agreement[c[1]],
+                    &mut self.mirrored_around[c[2]],
+                ],
+                &mut self.mirrored_weights,
+            )
+        } else {
+            (
+                [
+                    &mut self.roots[c[0]],
+                    &mut self.spread[c[1]],
+                    &mut self.around[c[2]],
+                ],
+                &mut self.weights,
+            )
+        }
     }
 
-    fn encode(&mut self, enc: &mut entropy::Encoder, c: [usize; 3], i: usize, x: i64) {
-        let (mut ms, w) = self.models(c);
+    fn encode(&mut self, enc: &mut entropy::Encoder, (c, m): ([usize; 3], bool), i: usize, x: i64) {
+        let (mut ms, w) = self.models(c, m);
         enc.int_mixed(&mut ms, w, x);
         self.coded[i] = x.unsigned_abs();
     }
 
-    fn decode(&mut self, d: &mut entropy::Decoder, c: [usize; 3], i: usize) -> Result<i64> {
-        let (mut ms, w) = self.models(c);
+    fn decode(
+        &mut self,
+        d: &mut entropy::Decoder,
+        (c, m): ([usize; 3], bool),
+        i: usize,
+    ) -> Result<i64> {
+        let (mut ms, w) = self.models(c, m);
         let x = d.int_mixed(&mut ms, w)?;
         self.coded[i] = x.unsigned_abs();
         Ok(x)
     }
 }
 
+/// A rest mirror (spec §4.3): the plane `n·x = d/2` in grid units, with integer normal `n`
+/// (each |n_a| < 2^20, not all 0) and offset `d` (|d| < 2^62). A face, a character or a
+/// robot is modelled symmetric: a vertex whose mirror partner is decoded is predicted by
+/// its partner's reflection (ICT-FaceKit's rest is symmetric to the bit).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RestMirror {
+    /// The plane's normal, in grid units.
+    pub normal: [i64; 3],
+    /// Twice the plane's offset along the normal, in grid units times |n|².
+    pub d: i64,
+}
+
+/// |n_a| MUST be below this (spec §4.3).
+const NORMAL_LIMIT: i64 = 1 << 20;
+/// |d| MUST be below this (spec §4.3).
+const OFFSET_LIMIT: i64 = 1 << 62;
+/// Reflections and projections are clamped to ±2^60 (spec §4.3): predictions only, and far
+/// beyond any decoded |q| < 2^52.
+const IMAGE_LIMIT: i128 = 1 << 60;
+/// At most this many neighbour-list entries of partners are read for a vertex's
+/// candidates (spec §4.3), so a vertex of huge valence costs bounded work.
+const CANDIDATE_REACH: usize = 256;
+
+/// `a / b` rounded to nearest, halves toward +∞ (b > 0): `⌊(2a + b) / (2b)⌋`.
+fn round_div(a: i128, b: i128) -> i128 {
+    (2 * a + b).div_euclid(2 * b)
+}
+
+impl RestMirror {
+    /// `2·n·x − d`, exact: |x| < 2^61 keeps it within 2^84.
+    fn side(&self, x: &[i64; 3]) -> i128 {
+        2 * (0..3)
+            .map(|a| i128::from(self.normal[a]) * i128::from(x[a]))
+            .sum::<i128>()
+            - i128::from(self.d)
+    }
+
+    fn norm2(&self) -> i128 {
+        self.normal
+            .iter()
+            .map(|&c| i128::from(c) * i128::from(c))
+            .sum()
+    }
+
+    /// `x`'s image across the plane: `x_a − round((2·n·x − d)·n_a / |n|²)` on each axis,
+    /// clamped to ±2^60.
+    pub fn reflect(&self, x: [i64; 3]) -> [i64; 3] {
+        self.toward(x, 1)
+    }
+
+    /// `x` moved onto the plane: `x_a − round((2·n·x − d)·n_a / (2·|n|²))`, clamped.
+    fn project(&self, x: [i64; 3]) -> [i64; 3] {
+        self.toward(x, 2)
+    }
+
+    fn toward(&self, x: [i64; 3], div: i128) -> [i64; 3] {
+        // |x| < 2^61 (parallelogram means of |q| < 2^52 are within 3·2^52; images are
+        // clamped to 2^60): the side is within 2^84, times n_a within 2^104.
+        let x = x.map(|c| c.clamp(-(1 << 60), 1 << 60));
+        let (t, nn) = (self.side(&x), div * self.norm2());
+        std::array::from_fn(|a| {
+            (i128::from(x[a]) - round_div(t * i128::from(self.normal[a]), nn))
+                .clamp(-IMAGE_LIMIT, IMAGE_LIMIT) as i64
+        })
+    }
+
+    /// The block after the order kind: `svarint n_0, n_1, n_2, d`.
+    fn write(&self, o: &mut Vec<u8>) {
+        for &c in &self.normal {
+            crate::quant::put_svarint(o, c);
+        }
+        crate::quant::put_svarint(o, self.d);
+    }
+
+    fn read(r: &mut Reader<'_>) -> Result<RestMirror> {
+        let normal = [r.svarint()?, r.svarint()?, r.svarint()?];
+        if normal
+            .iter()
+            .any(|c| c.unsigned_abs() >= NORMAL_LIMIT as u64)
+        {
+            return Err(r.error(format!(
+                "mirror normal {normal:?}: a component is 2^20 or more from 0"
+            )));
+        }
+        if normal == [0; 3] {
+            return Err(r.error("mirror normal is zero"));
+        }
+        let d = r.svarint()?;
+        if d.unsigned_abs() >= OFFSET_LIMIT as u64 {
+            return Err(r.error(format!("mirror offset {d} is 2^62 or more from 0")));
+        }
+        Ok(RestMirror { normal, d })
+    }
+}
+
+/// The mirror kinds of a vertex (spec §4.3): predicted by the parallelograms; by its own
+/// projection onto the plane (a vertex on it); by an explicit earlier vertex's reflection;
+/// or by candidate `k − 3`'s.
+const KIND_NONE: u64 = 0;
+const KIND_SELF: u64 = 1;
+const KIND_EXPLICIT: u64 = 2;
+const KIND_CANDIDATE: u64 = 3;
+
+/// The decoder's (and writer's) state of a mirrored `REST` (spec §4.3): each vertex's
+/// partner once known, the sorted neighbour lists candidates are read from, and a stamp
+/// that dedupes a vertex's candidates.
+struct MirrorState {
+    mirror: RestMirror,
+    partner: Vec<u32>,
+    start: Vec<usize>,
+    list: Vec<u32>,
+    stamp: Vec<u32>,
+    /// Where a candidate stamped for the current vertex sits in its list.
+    slot: Vec<u32>,
+}
+
+/// A candidate partner (spec §4.3): how many paired neighbours reach it (sorted most
+/// first), its reflection's squared distance from the prediction, its index.
+type Candidate = (Reverse<u32>, i128, u32);
+
+impl MirrorState {
+    fn new(mirror: RestMirror, n: usize, triangles: &[[u32; 3]]) -> Self {
+        let (start, list) = neighbour_lists(n, triangles);
+        MirrorState {
+            mirror,
+            partner: vec![u32::MAX; n],
+            start,
+            list,
+            stamp: vec![u32::MAX; n],
+            slot: vec![0; n],
+        }
+    }
+
+    /// v's candidates (spec §4.3): for each distinct entry w of v's neighbour list that is
+    /// decoded and has a partner p, each distinct decoded entry c ≠ v of p's list (at most
+    /// [`CANDIDATE_REACH`] entries read in all); sorted by the squared distance of c's
+    /// reflection from `pred` divided by 4 for each such w beyond the first that reaches c
+    /// (v's partner neighbours the partner of each of v's paired neighbours), then by how
+    /// many reach it (most first), then by index.
+    fn candidates(
+        &mut self,
+        v: u32,
+        decoded: &[bool],
+        q: &[i64],
+        pred: [i64; 3],
+        out: &mut Vec<Candidate>,
+    ) {
+        out.clear();
+        let vi = v as usize;
+        let mut read = 0;
+        let mut last = u32::MAX;
+        'outer: for &w in &self.list[self.start[vi]..self.start[vi + 1]] {
+            if w == last {
+                continue;
+            }
+            last = w;
+            let p = self.partner[w as usize];
+            if !decoded[w as usize] || p == u32::MAX {
+                continue;
+            }
+            let p = p as usize;
+            let mut previous = u32::MAX;
+            for &c in &self.list[self.start[p]..self.start[p + 1]] {
+                if read == CANDIDATE_REACH {
+                    break 'outer;
+                }
+                read += 1;
+                if c == previous || c == v || !decoded[c as usize] {
+                    continue;
+                }
+                previous = c;
+                let ci = c as usize;
+                if self.stamp[ci] == v {
+                    out[self.slot[ci] as usize].0.0 += 1;
+                } else {
+                    self.stamp[ci] = v;
+                    self.slot[ci] = out.len() as u32;
+                    let image = self.mirror.reflect(at(q, c));
+                    out.push((Reverse(1), distance2(image, pred), c));
+                }
+            }
+        }
+        // Each further paired neighbour that reaches c counts as a quarter of its distance:
+        // on an exactly symmetric rest the partner's reflection lies at 0, on a roughly
+        // symmetric one it is the candidate most neighbours agree on.
+        out.sort_unstable_by_key(|&(r, d, c)| (d >> (2 * (r.0 - 1)).min(126), r, c));
+    }
+
+    /// The kind's model (spec §4.3): whether v's parent has a partner, and without
+    /// candidates 0, else 1 + how far the first candidate's reflection lies from the
+    /// parallelograms' prediction (its squared distance 0, under 4, 16, 256, or more).
+    fn kind_context(&self, parent: u32, cands: &[Candidate]) -> usize {
+        let near = cands.first().map_or(0, |&(_, d, _)| match d {
+            0 => 1,
+            1..4 => 2,
+            4..16 => 3,
+            16..256 => 4,
+            _ => 5,
+        });
+        2 * near + usize::from(parent != u32::MAX && self.partner[parent as usize] != u32::MAX)
+    }
+
+    /// Records v's partner j and, where j has none yet, v as j's.
+    fn pair(&mut self, v: u32, j: u32) {
+        self.partner[v as usize] = j;
+        if self.partner[j as usize] == u32::MAX {
+            self.partner[j as usize] = v;
+        }
+    }
+}
+
+fn at(q: &[i64], v: u32) -> [i64; 3] {
+    let i = 3 * v as usize;
+    [q[i], q[i + 1], q[i + 2]]
+}
+
+/// The squared distance between two points within 2^61 of 0 (exact: under 2^125).
+fn distance2(a: [i64; 3], b: [i64; 3]) -> i128 {
+    (0..3)
+        .map(|k| (i128::from(a[k]) - i128::from(b[k])).pow(2))
+        .sum()
+}
+
+/// The models of a value the mirror predicts (spec §4.3): `R'` by axis and whether the
+/// vertex is its own partner, `A'` by axis and the half-octave of the parallelograms'
+/// disagreement with the reflection, `N'` as §4.3's `N`.
+fn mirrored_contexts(
+    plain: [[usize; 3]; 3],
+    pred: [i64; 3],
+    image: [i64; 3],
+    itself: bool,
+) -> [[usize; 3]; 3] {
+    std::array::from_fn(|a| {
+        let u = (i128::from(pred[a]) - i128::from(image[a]))
+            .unsigned_abs()
+            .min(u128::from(u64::MAX)) as u64;
+        [
+            a + if itself { 3 } else { 0 },
+            30 * a + spread_bucket(2, u),
+            plain[a][2],
+        ]
+    })
+}
+
 /// Writes `REST`; `order` and `parent` are the traversal (spec §4.3), which the caller
 /// holds for BASS and RESI too.
 pub(super) fn write(model: &FileModel, order: &[u32], parent: &[u32]) -> SectionOut {
     let n = model.welded_count();
-    // Both orders are coded and the smaller kept: the prediction order wins on most meshes
-    // (ICT-FaceKit at 0.1 %: 29.3 kB against 31.0 kB), the traversal on some
-    // (RobotExpressive: 990 bytes against 1,010).
+    // Both orders are coded, each with and without the mirror, and the smallest kept: the
+    // prediction order wins on most meshes (ICT-FaceKit at 0.1 %: 29.3 kB against 31.0 kB),
+    // the traversal on some (RobotExpressive: 990 bytes against 1,010).
     let pg = Parallelogram::new(n, &model.triangles);
-    let tris = &model.triangles;
-    let code = |kind: u8, order: &[u32], parent: &[u32]| {
-        let mut enc = entropy::Encoder::new();
-        let mut rc = RestCoder::new(n);
-        let mut decoded = vec![false; n];
-        for &v in order {
-            let root = parent[v as usize] == u32::MAX;
-            let guess = pg.predict(tris, parent, &decoded, &model.positions.q, v);
-            let cs = rc.contexts(&pg, tris, &decoded, (v, root), &guess);
-            for (a, c) in cs.into_iter().enumerate() {
-                let i = 3 * v as usize + a;
-                rc.encode(&mut enc, c, i, model.positions.q[i] - guess.pred[a]);
-            }
-            decoded[v as usize] = true;
+    let searched;
+    let symmetry = match &model.rest_symmetry {
+        Some(s) => s,
+        None => {
+            searched = symmetry(&model.positions.q);
+            &searched
         }
-        let mut out = vec![kind];
-        out.extend_from_slice(&enc.finish());
-        out
     };
     let (po, pp) = prediction_order(n, &model.triangles);
-    let (a, b) = (
-        code(ORDER_TRAVERSAL, order, parent),
-        code(ORDER_PREDICTION, &po, &pp),
-    );
-    sec(
-        *b"REST",
-        true,
-        if b.len() < a.len() { b } else { a },
-        Compression::None,
-    )
+    let mut best: Option<Vec<u8>> = None;
+    for (kind, order, parent) in [
+        (ORDER_TRAVERSAL, order, parent),
+        (ORDER_PREDICTION, &po[..], &pp[..]),
+    ] {
+        let mirrors = std::iter::once(None).chain(symmetry.mirror.map(Some));
+        for mirror in mirrors {
+            let bytes = code(
+                (&model.triangles, &model.positions.q),
+                &pg,
+                (kind, order, parent),
+                mirror.map(|m| (m, &symmetry.partner[..])),
+            );
+            if best.as_ref().is_none_or(|b| bytes.len() < b.len()) {
+                best = Some(bytes);
+            }
+        }
+    }
+    sec(*b"REST", true, best.unwrap_or_default(), Compression::None)
 }
 
-/// REST's order kinds (spec §4.3): the traversal order, or the prediction order.
+/// One `REST` payload: order kind `kind` (plus [`ORDER_MIRRORED`] with a mirror) over
+/// `order` with its `parent`s; with a mirror, each vertex takes the cheapest of its kinds by
+/// an estimate of the values' bits, `hint` naming the partner an explicit kind may code.
+fn code(
+    (tris, q): (&[[u32; 3]], &[i64]),
+    pg: &Parallelogram,
+    (kind, order, parent): (u8, &[u32], &[u32]),
+    mirror: Option<(RestMirror, &[u32])>,
+) -> Vec<u8> {
+    let n = q.len() / 3;
+    let mut out = vec![kind + if mirror.is_some() { ORDER_MIRRORED } else { 0 }];
+    let mut state = mirror.map(|(m, _)| {
+        m.write(&mut out);
+        MirrorState::new(m, n, tris)
+    });
+    let hint = mirror.map_or(&[][..], |(_, h)| h);
+    let mut pos = vec![0usize; n];
+    for (i, &v) in order.iter().enumerate() {
+        pos[v as usize] = i;
+    }
+    let mut enc = entropy::Encoder::new();
+    let mut rc = RestCoder::new(n);
+    let mut decoded = vec![false; n];
+    let mut cands = Vec::new();
+    for (at_pos, &v) in order.iter().enumerate() {
+        let root = parent[v as usize] == u32::MAX;
+        let guess = pg.predict(tris, parent, &decoded, q, v);
+        let cs = rc.contexts(pg, tris, &decoded, (v, root), &guess);
+        let qv = at(q, v);
+        let mut choice = (estimate(qv, guess.pred), KIND_NONE, guess.pred, v);
+        if let Some(st) = state.as_mut() {
+            st.candidates(v, &decoded, q, guess.pred, &mut cands);
+            // Where a candidate exists, the first is taken unless the parallelograms are
+            // cheaper by a bit: the kinds' models then learn one kind a context.
+            if !cands.is_empty() {
+                choice.0 += 1.0;
+            }
+            let mut consider = |cost: f64, kind: u64, image: [i64; 3], j: u32| {
+                if cost < choice.0 {
+                    choice = (cost, kind, image, j);
+                }
+            };
+            let own = st.mirror.project(guess.pred);
+            consider(estimate(qv, own) + 2.0, KIND_SELF, own, v);
+            for (i, &(_, _, c)) in cands.iter().enumerate() {
+                let image = st.mirror.reflect(at(q, c));
+                consider(
+                    estimate(qv, image) + 2.0 * (1.0 + i as f64).log2(),
+                    KIND_CANDIDATE + i as u64,
+                    image,
+                    c,
+                );
+            }
+            if let Some(&j) = hint.get(v as usize) {
+                if j != v
+                    && j != u32::MAX
+                    && decoded[j as usize]
+                    && !cands.iter().any(|&(_, _, c)| c == j)
+                {
+                    let s = (at_pos - 1 - pos[j as usize]) as f64;
+                    let image = st.mirror.reflect(at(q, j));
+                    let cost = estimate(qv, image);
+                    // A vertex without candidates whose partner's reflection lies within a
+                    // step on every axis seeds the pairs that its neighbours' candidates
+                    // then follow: its explicit index is not counted against it.
+                    let seed = cands.is_empty() && cost <= SEED_BITS;
+                    let index = if seed {
+                        0.0
+                    } else {
+                        4.0 + 2.0 * (1.0 + s).log2()
+                    };
+                    consider(cost + index, KIND_EXPLICIT, image, j);
+                }
+            }
+            let ctx = st.kind_context(parent[v as usize], &cands);
+            enc.uint(&mut rc.kinds[ctx], choice.1);
+            match choice.1 {
+                KIND_NONE => {}
+                KIND_SELF => st.pair(v, v),
+                k => {
+                    if k == KIND_EXPLICIT {
+                        let s = at_pos - 1 - pos[choice.3 as usize];
+                        enc.uint(&mut rc.explicit, s as u64);
+                    }
+                    st.pair(v, choice.3);
+                }
+            }
+        }
+        let (_, kind, image, _) = choice;
+        let contexts = if kind == KIND_NONE {
+            cs
+        } else {
+            mirrored_contexts(cs, guess.pred, image, kind == KIND_SELF)
+        };
+        for (a, c) in contexts.into_iter().enumerate() {
+            let i = 3 * v as usize + a;
+            rc.encode(&mut enc, (c, kind != KIND_NONE), i, q[i] - image[a]);
+        }
+        decoded[v as usize] = true;
+    }
+    out.extend_from_slice(&enc.finish());
+    out
+}
+
+/// The estimate under which a partner's reflection seeds pairs: every axis within a step
+/// ([`estimate`] of 3 for each).
+const SEED_BITS: f64 = 9.0;
+
+/// The writer's estimate of the bits of `q − pred`: 1 for a 0, else `2·⌊log₂|x|⌋ + 3`, summed
+/// over the axes (an Elias-gamma length with a sign: the kind choice only needs a rank).
+fn estimate(q: [i64; 3], pred: [i64; 3]) -> f64 {
+    (0..3)
+        .map(|a| {
+            let x = (i128::from(q[a]) - i128::from(pred[a])).unsigned_abs();
+            if x == 0 {
+                1.0
+            } else {
+                2.0 * (127 - x.leading_zeros()) as f64 + 3.0
+            }
+        })
+        .sum()
+}
+
+/// REST's order kinds (spec §4.3): the traversal order, or the prediction order; plus 2
+/// with a mirror.
 const ORDER_TRAVERSAL: u8 = 0;
 const ORDER_PREDICTION: u8 = 1;
+const ORDER_MIRRORED: u8 = 2;
 
 /// Reads `REST`: `3n` grid integers in the file's numbering; `order` and `parent` are the
 /// traversal (spec §4.3), which the caller holds for BASS and RESI too.
@@ -165,12 +569,17 @@ pub(super) fn read(
 ) -> Result<Vec<i64>> {
     let mut r = Reader::new(&rs.payload, rs.offset, "REST");
     let kind = r.u8()?;
-    if kind > ORDER_PREDICTION {
+    if kind > ORDER_PREDICTION + ORDER_MIRRORED {
         return Err(r.error(format!("unknown order kind {kind}")));
     }
+    let mut state = if kind >= ORDER_MIRRORED {
+        Some(MirrorState::new(RestMirror::read(&mut r)?, n, triangles))
+    } else {
+        None
+    };
     check_symbols(&r, 3 * n as u64, r.remaining(), "position values")?;
     let prediction;
-    let (order, parent) = if kind == ORDER_PREDICTION {
+    let (order, parent) = if kind % ORDER_MIRRORED == ORDER_PREDICTION {
         prediction = prediction_order(n, triangles);
         (&prediction.0[..], &prediction.1[..])
     } else {
@@ -182,15 +591,69 @@ pub(super) fn read(
     let mut q = vec![0i64; 3 * n];
     let pg = Parallelogram::new(n, triangles);
     let mut decoded = vec![false; n];
-    for &v in order {
+    let mut cands = Vec::new();
+    let bad = |d: &entropy::Decoder, msg: String| {
+        Err(crate::error::Error::format(
+            d.position(),
+            K::InvalidValue,
+            format!("REST: {msg}"),
+        ))
+    };
+    for (at_pos, &v) in order.iter().enumerate() {
         let root = parent[v as usize] == u32::MAX;
         // Decoded positions are below 2^52, so a parallelogram's mean is below 2^54.
         let guess = pg.predict(triangles, parent, &decoded, &q, v);
         let cs = rc.contexts(&pg, triangles, &decoded, (v, root), &guess);
-        for (a, c) in cs.into_iter().enumerate() {
+        let (mut kind, mut image) = (KIND_NONE, guess.pred);
+        if let Some(st) = state.as_mut() {
+            st.candidates(v, &decoded, &q, guess.pred, &mut cands);
+            let ctx = st.kind_context(parent[v as usize], &cands);
+            kind = d.uint(&mut rc.kinds[ctx])?;
+            match kind {
+                KIND_NONE => {}
+                KIND_SELF => {
+                    image = st.mirror.project(guess.pred);
+                    st.pair(v, v);
+                }
+                KIND_EXPLICIT => {
+                    let s = d.uint(&mut rc.explicit)?;
+                    if s >= at_pos as u64 {
+                        return bad(
+                            &d,
+                            format!(
+                                "vertex {v}'s explicit partner {s} lies before the first vertex"
+                            ),
+                        );
+                    }
+                    let j = order[at_pos - 1 - s as usize];
+                    image = st.mirror.reflect(at(&q, j));
+                    st.pair(v, j);
+                }
+                k => {
+                    let slot = usize::try_from(k - KIND_CANDIDATE).ok();
+                    let Some(&(_, _, j)) = slot.and_then(|i| cands.get(i)) else {
+                        return bad(
+                            &d,
+                            format!(
+                                "vertex {v}'s mirror kind {k}: it has {} candidates",
+                                cands.len()
+                            ),
+                        );
+                    };
+                    image = st.mirror.reflect(at(&q, j));
+                    st.pair(v, j);
+                }
+            }
+        }
+        let contexts = if kind == KIND_NONE {
+            cs
+        } else {
+            mirrored_contexts(cs, guess.pred, image, kind == KIND_SELF)
+        };
+        for (a, c) in contexts.into_iter().enumerate() {
             let i = 3 * v as usize + a;
-            let x = rc.decode(&mut d, c, i)?;
-            q[i] = guess.pred[a]
+            let x = rc.decode(&mut d, (c, kind != KIND_NONE), i)?;
+            q[i] = image[a]
                 .checked_add(x)
                 .filter(|x| x.unsigned_abs() < 1 << 52)
                 .ok_or_else(|| r.fail(K::IntegerRange, "position integer out of range"))?;
@@ -199,6 +662,196 @@ pub(super) fn read(
     }
     d.end()?;
     Ok(q)
+}
+
+/// The writer's mirror for a rest (spec §8): the plane, and for every vertex the vertex
+/// nearest to its reflection, which an explicit kind may name; `mirror` is `None` where the
+/// rest is too small to search. Whether the mirror pays is the writer's measure: it codes
+/// the section both ways.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RestSymmetry {
+    /// The plane found, if any.
+    pub mirror: Option<RestMirror>,
+    /// Each vertex's nearest vertex to its reflection (empty without a plane).
+    pub partner: Vec<u32>,
+}
+
+/// Searches the rest integers `q` for a mirror plane (spec §8): over at most 256 evenly
+/// spaced vertices, the three axes and 240 directions spread over a hemisphere, each
+/// through the median of the vertices' offsets along it, scored by the median distance of
+/// a vertex's reflection from its nearest vertex; the best four refined eight times over at
+/// most 1,024 vertices (the normal from the pairs' differences, the offset from the median
+/// of their midpoints, pairs beyond twice the median distance left out), and the best
+/// rounded onto an integer normal of 2^19 on its largest axis. RobotExpressive's rest is
+/// symmetric about a tilted plane (normal about (−0.98, −0.05, −0.20)) to a median
+/// 0.9 grid steps at 0.01 %.
+pub fn symmetry(q: &[i64]) -> RestSymmetry {
+    let n = q.len() / 3;
+    let none = RestSymmetry {
+        mirror: None,
+        partner: Vec::new(),
+    };
+    if n < 8 {
+        return none;
+    }
+    let pts: Vec<[f64; 3]> = q
+        .chunks_exact(3)
+        .map(|p| [p[0] as f64, p[1] as f64, p[2] as f64])
+        .collect();
+    let near = NearestPoint::new(&pts);
+    // Distances are scored up to this (the distance a reflection may lie from its partner
+    // and still be a prediction, a few mean vertex spacings), which bounds every query.
+    let reach = near.cell() * 2.0;
+    let dot = |p: &[f64; 3], u: &[f64; 3]| p[0] * u[0] + p[1] * u[1] + p[2] * u[2];
+    let reflect = |p: &[f64; 3], u: &[f64; 3], h: f64| -> [f64; 3] {
+        let t = 2.0 * (dot(p, u) - h);
+        std::array::from_fn(|a| p[a] - t * u[a])
+    };
+    let median = |mut x: Vec<f64>| -> f64 {
+        x.sort_unstable_by(f64::total_cmp);
+        x.get(x.len() / 2).copied().unwrap_or(f64::INFINITY)
+    };
+    let every = |k: usize| -> Vec<usize> { (0..n).step_by(n.div_ceil(k)).collect() };
+    let (first, coarse, fine) = (every(64), every(256), every(512));
+    let score = |u: &[f64; 3], h: f64, over: &[usize]| {
+        median(
+            over.iter()
+                .map(|&v| {
+                    near.find_near(reflect(&pts[v], u, h), v, reach)
+                        .1
+                        .sqrt()
+                        .min(reach)
+                })
+                .collect(),
+        )
+    };
+    // The middle of the extent along u, over every vertex: a symmetric shape's extremes
+    // are each other's reflections, where a sample's median is off by its own asymmetry.
+    let offset = |u: &[f64; 3]| {
+        let (lo, hi) = pts.iter().fold((f64::MAX, f64::MIN), |(l, h), p| {
+            let x = dot(p, u);
+            (l.min(x), h.max(x))
+        });
+        0.5 * (lo + hi)
+    };
+    // A golden-angle spiral over the hemisphere z ≥ 0 (a normal and its negation are the
+    // same plane).
+    const DIRECTIONS: usize = 240;
+    let mut normals: Vec<[f64; 3]> = vec![[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    normals.extend((0..DIRECTIONS).map(|i| {
+        let z = (i as f64 + 0.5) / DIRECTIONS as f64;
+        let r = (1.0 - z * z).sqrt();
+        let phi = i as f64 * std::f64::consts::PI * (3.0 - 5f64.sqrt());
+        [r * phi.cos(), r * phi.sin(), z]
+    }));
+    // Every direction over 64 vertices, the best 16 again over 256.
+    let mut scored: Vec<(f64, [f64; 3], f64)> = normals
+        .into_iter()
+        .map(|u| {
+            let h = offset(&u);
+            (score(&u, h, &first), u, h)
+        })
+        .collect();
+    scored.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+    scored.truncate(16);
+    for s in &mut scored {
+        s.0 = score(&s.1, s.2, &coarse);
+    }
+    scored.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+    // The median of the pairs' midpoints along u, its pairs found from the extent's middle.
+    let refine_offset = |u: &[f64; 3]| -> f64 {
+        let h = offset(u);
+        let mids: Vec<f64> = fine
+            .iter()
+            .filter_map(|&v| {
+                let (j, _) = near.find_near(reflect(&pts[v], u, h), usize::MAX, reach);
+                (j != usize::MAX).then(|| 0.5 * (dot(&pts[v], u) + dot(&pts[j], u)))
+            })
+            .collect();
+        if mids.is_empty() { h } else { median(mids) }
+    };
+    let refine = |(_, mut u, mut h): (f64, [f64; 3], f64)| -> (f64, [f64; 3], f64) {
+        for _ in 0..6 {
+            let pairs: Vec<(usize, usize, f64)> = fine
+                .iter()
+                .map(|&v| {
+                    let (j, e) = near.find_near(reflect(&pts[v], &u, h), usize::MAX, reach);
+                    (v, j, e.sqrt())
+                })
+                .filter(|p| p.1 != usize::MAX)
+                .collect();
+            if pairs.is_empty() {
+                break;
+            }
+            let cut = 2.0 * median(pairs.iter().map(|p| p.2).collect()) + 1.0;
+            let kept: Vec<&(usize, usize, f64)> = pairs.iter().filter(|p| p.2 <= cut).collect();
+            let mut sum = [0.0f64; 3];
+            for &&(v, j, _) in &kept {
+                let diff: [f64; 3] = std::array::from_fn(|a| pts[v][a] - pts[j][a]);
+                let s = dot(&diff, &u).signum();
+                if dot(&diff, &diff) > 1.0 {
+                    (0..3).for_each(|a| sum[a] += s * diff[a]);
+                }
+            }
+            let len = dot(&sum, &sum).sqrt();
+            if len > 0.0 {
+                u = sum.map(|c| c / len);
+            }
+            let mids = kept.iter().map(|&&(v, j, _)| {
+                let m: [f64; 3] = std::array::from_fn(|a| 0.5 * (pts[v][a] + pts[j][a]));
+                dot(&m, &u)
+            });
+            h = median(mids.collect());
+        }
+        (score(&u, h, &fine), u, h)
+    };
+    let Some((best, u, h)) = scored
+        .into_iter()
+        .take(3)
+        .map(refine)
+        .min_by(|a, b| a.0.total_cmp(&b.0))
+    else {
+        return none;
+    };
+    // A plane within a milliradian of an axis plane is usually that plane, the difference
+    // the pairs' rounding: the axis is kept where it scores as well.
+    let (u, h) = match (0..3).find(|&a| u[a].abs() > 1.0 - 5e-7) {
+        Some(a) => {
+            let axis: [f64; 3] = std::array::from_fn(|k| if k == a { u[a].signum() } else { 0.0 });
+            let snapped = refine_offset(&axis);
+            if score(&axis, snapped, &fine) <= best {
+                (axis, snapped)
+            } else {
+                (u, h)
+            }
+        }
+        None => (u, h),
+    };
+    // The integer plane n·x = d/2 with n ≈ s·u: s puts 2^19 on the largest axis, less where
+    // the offset would reach 2^61.
+    let big = u.iter().fold(0.0f64, |m, c| m.max(c.abs()));
+    let s = ((NORMAL_LIMIT / 2) as f64 / big).min((1u64 << 60) as f64 / (h.abs() + 1.0));
+    let normal = u.map(|c| (c * s).round() as i64);
+    if !s.is_finite() || s < 1.0 || normal == [0; 3] {
+        return none;
+    }
+    let mirror = RestMirror {
+        normal,
+        d: (2.0 * s * h).round() as i64,
+    };
+    let partner: Vec<u32> = (0..n)
+        .map(|v| {
+            let image = mirror.reflect(at(q, v as u32)).map(|c| c as f64);
+            match near.find_near(image, usize::MAX, reach) {
+                (usize::MAX, _) => u32::MAX,
+                (j, _) => j as u32,
+            }
+        })
+        .collect();
+    RestSymmetry {
+        mirror: Some(mirror),
+        partner,
+    }
 }
 
 /// REST's prediction order (spec §4.3) and each vertex's parent in it (`u32::MAX` for a
@@ -431,6 +1084,243 @@ mod tests {
         }
         assert_eq!(spread_bucket(2, 1 << 14), 27);
         assert_eq!(spread_bucket(2, u64::MAX), 27);
+    }
+
+    #[test]
+    fn a_mirror_reflects_and_projects_by_the_planes_integer_formula() {
+        // x = 5 (n = (1, 0, 0), d = 10): t = 2·x − 10, N = 1.
+        let m = RestMirror {
+            normal: [1, 0, 0],
+            d: 10,
+        };
+        assert_eq!(m.reflect([7, 3, 2]), [3, 3, 2]);
+        assert_eq!(m.reflect([3, 3, 2]), [7, 3, 2]);
+        assert_eq!(m.project([7, 3, 2]), [5, 3, 2]);
+        // x = 5.5: an axis plane between grid points reflects exactly; projection rounds the
+        // half toward +∞ (7 − rdiv(3, 2) = 7 − 2).
+        let half = RestMirror {
+            normal: [2, 0, 0],
+            d: 22,
+        };
+        assert_eq!(half.reflect([7, 0, 0]), [4, 0, 0]);
+        assert_eq!(half.project([7, 0, 0]), [5, 0, 0]);
+        // x + y = 0: (2, 0, 0) ↦ (0, −2, 0), its projection (1, −1, 0).
+        let tilted = RestMirror {
+            normal: [1, 1, 0],
+            d: 0,
+        };
+        assert_eq!(tilted.reflect([2, 0, 0]), [0, -2, 0]);
+        assert_eq!(tilted.project([2, 0, 0]), [1, -1, 0]);
+        // Against the exact rational image, on a plane of no special direction: within half
+        // a step on every axis.
+        let odd = RestMirror {
+            normal: [524_288, 24_442, 106_259],
+            d: 36_914_550,
+        };
+        let nn: f64 = odd.normal.iter().map(|&c| (c as f64).powi(2)).sum();
+        for x in [
+            [0, 0, 0],
+            [91, -40, 17],
+            [-3, 60, 44],
+            [1 << 40, 5, -(1 << 33)],
+        ] {
+            let t = 2.0
+                * (0..3)
+                    .map(|a| odd.normal[a] as f64 * x[a] as f64)
+                    .sum::<f64>()
+                - odd.d as f64;
+            let got = odd.reflect(x);
+            for a in 0..3 {
+                let exact = x[a] as f64 - t * odd.normal[a] as f64 / nn;
+                assert!(
+                    (got[a] as f64 - exact).abs() <= 0.5 + 1e-9 * exact.abs(),
+                    "{x:?} axis {a}"
+                );
+            }
+        }
+        // Far beyond any position: clamped, not overflowed.
+        let far = RestMirror {
+            normal: [1, 0, 0],
+            d: (1 << 62) - 1,
+        };
+        assert_eq!(far.reflect([-(1 << 60), 0, 0])[0], 1 << 60);
+    }
+
+    /// A sheet of `w × h` vertices on the rest grid, split into triangles, its heights
+    /// even in x about the middle column (plus `tilt·x` where the sheet should not be
+    /// symmetric), vertex `y·w + x` at `(4x, 4y, z)`.
+    fn sheet(w: usize, h: usize, tilt: i64) -> (Vec<i64>, Vec<[u32; 3]>) {
+        let mut q = Vec::new();
+        for y in 0..h as i64 {
+            for x in 0..w as i64 {
+                let c = 2 * x - (w as i64 - 1);
+                // Rough, so that the parallelograms predict it poorly and its reflection
+                // exactly.
+                let hash = ((c.abs() * 31 + y) as u32).wrapping_mul(2_654_435_761) >> 16;
+                let z = i64::from(hash % 61) + tilt * x;
+                q.extend([4 * x, 4 * y, z]);
+            }
+        }
+        let mut t = Vec::new();
+        for y in 0..h - 1 {
+            for x in 0..w - 1 {
+                let v = (y * w + x) as u32;
+                let (r, d) = (v + 1, v + w as u32);
+                t.push([v, r, d + 1]);
+                t.push([v, d + 1, d]);
+            }
+        }
+        (q, t)
+    }
+
+    fn read_back(payload: Vec<u8>, n: usize, tris: &[[u32; 3]]) -> Result<Vec<i64>> {
+        let (order, parent) = super::super::traversal_order(n, tris);
+        let s = SectionIn {
+            tag: *b"REST",
+            required: true,
+            offset: 0,
+            stored_len: payload.len() as u64,
+            payload,
+        };
+        read(&s, n, tris, &order, &parent)
+    }
+
+    #[test]
+    fn a_symmetric_rest_is_found_coded_with_its_mirror_and_read_back_exactly() {
+        let (w, h) = (40, 30);
+        let (q, tris) = sheet(w, h, 0);
+        let n = w * h;
+        // The search finds x = 2·(w − 1) (between the middle columns), every vertex's
+        // partner its column's reflection.
+        let s = symmetry(&q);
+        let m = s.mirror.expect("a plane");
+        assert_eq!((m.normal[1], m.normal[2]), (0, 0), "{m:?}");
+        assert_eq!(m.d, 4 * (w as i64 - 1) * m.normal[0], "{m:?}");
+        for v in 0..n {
+            let (y, x) = (v / w, v % w);
+            assert_eq!(s.partner[v] as usize, y * w + (w - 1 - x), "vertex {v}");
+        }
+        let pg = Parallelogram::new(n, &tris);
+        let (po, pp) = prediction_order(n, &tris);
+        let with = code(
+            (&tris, &q),
+            &pg,
+            (ORDER_PREDICTION, &po, &pp),
+            Some((m, &s.partner)),
+        );
+        let without = code((&tris, &q), &pg, (ORDER_PREDICTION, &po, &pp), None);
+        assert_eq!(with[0], ORDER_PREDICTION + ORDER_MIRRORED);
+        assert!(
+            with.len() < without.len(),
+            "{} against {}",
+            with.len(),
+            without.len()
+        );
+        assert_eq!(read_back(with, n, &tris).expect("decodes"), q);
+        assert_eq!(read_back(without, n, &tris).expect("decodes"), q);
+    }
+
+    #[test]
+    fn every_mirror_kind_reads_back_whatever_the_plane() {
+        // An asymmetric sheet under a symmetric sheet's plane, and the symmetric one under a
+        // tilted plane: the writer's kinds (none, self, explicit, candidates) differ, the
+        // values read back the same.
+        let (w, h) = (10, 7);
+        let n = w * h;
+        for (tilt, plane) in [
+            (
+                3,
+                RestMirror {
+                    normal: [1, 0, 0],
+                    d: 36,
+                },
+            ),
+            (
+                0,
+                RestMirror {
+                    normal: [5, 1, 0],
+                    d: 170,
+                },
+            ),
+            (
+                0,
+                RestMirror {
+                    normal: [1, 0, 0],
+                    d: 36,
+                },
+            ),
+        ] {
+            let (q, tris) = sheet(w, h, tilt);
+            let pg = Parallelogram::new(n, &tris);
+            let hints: Vec<u32> = (0..n as u32).rev().collect();
+            for (kind, (order, parent)) in [
+                (ORDER_TRAVERSAL, super::super::traversal_order(n, &tris)),
+                (ORDER_PREDICTION, prediction_order(n, &tris)),
+            ] {
+                let bytes = code(
+                    (&tris, &q),
+                    &pg,
+                    (kind, &order, &parent),
+                    Some((plane, &hints)),
+                );
+                assert_eq!(bytes[0], kind + ORDER_MIRRORED);
+                assert_eq!(
+                    read_back(bytes, n, &tris).expect("decodes"),
+                    q,
+                    "tilt {tilt}, {plane:?}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn a_vertex_takes_its_candidates_from_its_paired_neighbours_partners_lists_nearest_first() {
+        // A strip 0-1-2 over 3-4-5 (triangles 0-1-4, 0-4-3, 1-2-5, 1-5-4), mirrored about
+        // x = 1 (n = (1, 0, 0), d = 2): 0 ↔ 2, 3 ↔ 5, 1 and 4 on the plane.
+        let tris = [[0, 1, 4], [0, 4, 3], [1, 2, 5], [1, 5, 4]];
+        let q = [0, 0, 0, 1, 0, 0, 2, 0, 0, 0, 1, 0, 1, 1, 0, 2, 1, 0];
+        let mut st = MirrorState::new(
+            RestMirror {
+                normal: [1, 0, 0],
+                d: 2,
+            },
+            6,
+            &tris,
+        );
+        let mut decoded = [true, true, false, true, true, false];
+        let mut cands = Vec::new();
+        // No neighbour paired yet: no candidates.
+        st.candidates(2, &decoded, &q, [2, 0, 0], &mut cands);
+        assert!(cands.is_empty());
+        // 1 on the plane (its own partner): 2's candidates are the decoded entries of 1's
+        // list (0, 2, 4, 4, 5, 5) but 2, each reached once, by the squared distance of their
+        // reflections from (2, 0, 0): 0 ↦ (2, 0, 0) at 0, 4 ↦ (1, 1, 0) at 2.
+        st.partner[1] = 1;
+        st.candidates(2, &decoded, &q, [2, 0, 0], &mut cands);
+        assert_eq!(cands, vec![(Reverse(1), 0, 0), (Reverse(1), 2, 4)]);
+        // Pairing 2 with 0 names 2 as 0's partner too; then 5 (list 1, 1, 2, 4; 4 has no
+        // partner) reads 1's list (0, 2, 4) and 2's partner 0's (1, 3, 4, 4). From
+        // (2, 1, 0): 4 ↦ (1, 1, 0) at 1, reached twice, ranks at ⌊1/4⌋ = 0 and before 3
+        // (↦ (2, 1, 0), at 0, reached once); then 0 at 1, 1 at 2, 2 at 5.
+        st.pair(2, 0);
+        assert_eq!((st.partner[2], st.partner[0]), (0, 2));
+        decoded[2] = true;
+        st.candidates(5, &decoded, &q, [2, 1, 0], &mut cands);
+        let once = |d: i128, c: u32| (Reverse(1), d, c);
+        assert_eq!(
+            cands,
+            vec![
+                (Reverse(2), 1, 4),
+                once(0, 3),
+                once(1, 0),
+                once(2, 1),
+                once(5, 2)
+            ]
+        );
+        // The kind's context: the first candidate at squared distance 1 (under 4), the
+        // parent (1) paired.
+        assert_eq!(st.kind_context(1, &cands), 2 * 2 + 1);
+        assert_eq!(st.kind_context(u32::MAX, &[]), 0);
     }
 
     #[test]
