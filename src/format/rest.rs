@@ -40,7 +40,7 @@ struct RestCoder {
     spread: Vec<entropy::IntModel>,
     around: Vec<entropy::IntModel>,
     weights: entropy::Weights<3>,
-    /// The mirror's models (spec §4.3): the kind by context (4), the explicit partner, and
+    /// The mirror's models (spec §4.3): the kind by context (12), the explicit partner, and
     /// the three sets and the mixer of the values a reflection predicts.
     kinds: Vec<entropy::IntModel>,
     explicit: entropy::IntModel,
@@ -101,7 +101,7 @@ impl RestCoder {
 
     /// The three models `c` names, in the order they are mixed, and the mixer: §4.3's
     /// `R`, `S`, `N` and `X` for a value the parallelograms predict, the mirror's `R'`,
-    /// `A'`, `N'` and `X'` for one a reflection predicts.
+    /// `A`, `N'` and `X'` for one a reflection or a projection predicts.
     fn models(
         &mut self,
         c: [usize; 3],
@@ -155,7 +155,7 @@ impl RestCoder {
 pub struct RestMirror {
     /// The plane's normal, in grid units.
     pub normal: [i64; 3],
-    /// Twice the plane's offset along the normal, in grid units times |n|².
+    /// Twice `n·x` at any point x of the plane (the plane is `n·x = d/2`).
     pub d: i64,
 }
 
@@ -371,7 +371,7 @@ fn distance2(a: [i64; 3], b: [i64; 3]) -> i128 {
 }
 
 /// The models of a value the mirror predicts (spec §4.3): `R'` by axis and whether the
-/// vertex is its own partner, `A'` by axis and the half-octave of the parallelograms'
+/// vertex is its own partner, `A` by axis and the half-octave of the parallelograms'
 /// disagreement with the reflection, `N'` as §4.3's `N`.
 fn mirrored_contexts(
     plain: [[usize; 3]; 3],
@@ -676,13 +676,15 @@ pub struct RestSymmetry {
     pub partner: Vec<u32>,
 }
 
-/// Searches the rest integers `q` for a mirror plane (spec §8): over at most 256 evenly
-/// spaced vertices, the three axes and 240 directions spread over a hemisphere, each
-/// through the median of the vertices' offsets along it, scored by the median distance of
-/// a vertex's reflection from its nearest vertex; the best four refined eight times over at
-/// most 1,024 vertices (the normal from the pairs' differences, the offset from the median
-/// of their midpoints, pairs beyond twice the median distance left out), and the best
-/// rounded onto an integer normal of 2^19 on its largest axis. RobotExpressive's rest is
+/// Searches the rest integers `q` for a mirror plane (spec §8): the three axis planes and
+/// 240 directions spread over a hemisphere, each through the middle of the rest's extent
+/// along it, scored by the median distance from a vertex's reflection to the nearest other
+/// vertex (capped at two grid cells) over at most 128 evenly spaced vertices, the best 16
+/// again over 256; the best 3 refined six times over 512 (the normal from the pairs'
+/// differences, the offset from the median of their midpoints, pairs beyond twice the
+/// median distance plus one left out), the best kept, snapped to an axis where it lies
+/// within a milliradian of one and the axis scores as well, and rounded onto an integer
+/// normal of 2^19 on its largest axis. RobotExpressive's rest is
 /// symmetric about a tilted plane (normal about (−0.98, −0.05, −0.20)) to a median
 /// 0.9 grid steps at 0.01 %.
 pub fn symmetry(q: &[i64]) -> RestSymmetry {
@@ -712,7 +714,9 @@ pub fn symmetry(q: &[i64]) -> RestSymmetry {
         x.get(x.len() / 2).copied().unwrap_or(f64::INFINITY)
     };
     let every = |k: usize| -> Vec<usize> { (0..n).step_by(n.div_ceil(k)).collect() };
-    let (first, coarse, fine) = (every(64), every(256), every(512));
+    // 128 vertices first, not 64: a sphere is symmetric about many planes, and 64 chose
+    // a worse one for AnimatedMorphSphere's rest (0.01 %: 2,162 bytes against 2,069).
+    let (first, coarse, fine) = (every(128), every(256), every(512));
     let score = |u: &[f64; 3], h: f64, over: &[usize]| {
         median(
             over.iter()
@@ -744,7 +748,7 @@ pub fn symmetry(q: &[i64]) -> RestSymmetry {
         let phi = i as f64 * std::f64::consts::PI * (3.0 - 5f64.sqrt());
         [r * phi.cos(), r * phi.sin(), z]
     }));
-    // Every direction over 64 vertices, the best 16 again over 256.
+    // Every direction over 128 vertices, the best 16 again over 256.
     let mut scored: Vec<(f64, [f64; 3], f64)> = normals
         .into_iter()
         .map(|u| {
