@@ -59,6 +59,50 @@ fn synthetic_face_within(rel: f64) -> Vec<u8> {
     bytes
 }
 
+/// The synthetic face is modelled symmetric, as faces are: its `REST` is coded with a mirror
+/// plane (order kind 2 or 3, spec §4.3) on an axis, and the same rest coded without one is
+/// larger.
+#[test]
+fn a_symmetric_faces_rest_is_coded_with_its_mirror_plane_where_that_is_smaller() {
+    use fxz::format::rest::RestSymmetry;
+    use fxz::format::{FileModel, container};
+    for rel in [0.01, 0.0001] {
+        let bytes = synthetic_face_within(rel);
+        let limits = fxz::Limits::default();
+        let sections = container::read_all(&bytes, &limits).unwrap();
+        let rest = &sections.iter().find(|s| &s.tag == b"REST").unwrap().payload;
+        assert!(rest[0] >= 2, "at {rel}: REST's order kind {}", rest[0]);
+        let mut r = fxz::quant::Reader::new(&rest[1..], 0, "REST");
+        let normal = [
+            r.svarint().unwrap(),
+            r.svarint().unwrap(),
+            r.svarint().unwrap(),
+        ];
+        assert_eq!(
+            normal.iter().filter(|&&c| c != 0).count(),
+            1,
+            "at {rel}: an axis plane, not {normal:?}"
+        );
+        // Re-coded from the parsed model (in the reader's numbering), with the writer's own
+        // search and without a mirror.
+        let mut model = FileModel::from_sections(&sections, &limits).unwrap();
+        model.rest_symmetry = None;
+        let mirrored = model.rest_section().payload;
+        model.rest_symmetry = Some(RestSymmetry {
+            mirror: None,
+            partner: Vec::new(),
+        });
+        let plain = model.rest_section().payload;
+        assert!(mirrored[0] >= 2 && plain[0] < 2);
+        assert!(
+            (mirrored.len() as f64) < 0.9 * plain.len() as f64,
+            "at {rel}: {} bytes with the mirror against {} without",
+            mirrored.len(),
+            plain.len()
+        );
+    }
+}
+
 #[test]
 fn a_budget_as_a_fraction_of_the_diagonal_is_that_fraction_of_the_animations_diagonal() {
     let a = fxz::synth::face();
