@@ -253,23 +253,27 @@ const KIND_CANDIDATE: u64 = 3;
 /// The decoder's (and writer's) state of a mirrored `REST` (spec §4.3): each vertex's
 /// partner once known, the sorted neighbour lists candidates are read from, and a stamp
 /// that dedupes a vertex's candidates.
-struct MirrorState {
+struct MirrorState<'a> {
     mirror: RestMirror,
     partner: Vec<u32>,
-    start: Vec<usize>,
-    list: Vec<u32>,
+    start: &'a [usize],
+    list: &'a [u32],
     stamp: Vec<u32>,
     /// Where a candidate stamped for the current vertex sits in its list.
     slot: Vec<u32>,
 }
 
+/// Every vertex's sorted neighbour list as CSR ([`neighbour_lists`]): starts, entries.
+type NeighbourLists = (Vec<usize>, Vec<u32>);
+
 /// A candidate partner (spec §4.3): how many paired neighbours reach it (sorted most
 /// first), its reflection's squared distance from the prediction, its index.
 type Candidate = (Reverse<u32>, i128, u32);
 
-impl MirrorState {
-    fn new(mirror: RestMirror, n: usize, triangles: &[[u32; 3]]) -> Self {
-        let (start, list) = neighbour_lists(n, triangles);
+impl<'a> MirrorState<'a> {
+    /// The state over `lists`, the traversal's sorted neighbour lists ([`neighbour_lists`]),
+    /// which the prediction order reads too.
+    fn new(mirror: RestMirror, n: usize, (start, list): &'a NeighbourLists) -> Self {
         MirrorState {
             mirror,
             partner: vec![u32::MAX; n],
@@ -407,7 +411,9 @@ pub(super) fn write(model: &FileModel, order: &[u32], parent: &[u32]) -> Section
             &searched
         }
     };
-    let (po, pp) = prediction_order(n, &model.triangles);
+    // The sorted neighbour lists, once: the prediction order and the mirror read them.
+    let lists = neighbour_lists(n, &model.triangles);
+    let (po, pp) = prediction_order(n, &lists);
     let mut best: Option<Vec<u8>> = None;
     for (kind, order, parent) in [
         (ORDER_TRAVERSAL, order, parent),
@@ -417,7 +423,7 @@ pub(super) fn write(model: &FileModel, order: &[u32], parent: &[u32]) -> Section
         for mirror in mirrors {
             let bytes = code(
                 (&model.triangles, &model.positions.q),
-                &pg,
+                (&pg, &lists),
                 (kind, order, parent),
                 mirror.map(|m| (m, &symmetry.partner[..])),
             );
@@ -434,7 +440,7 @@ pub(super) fn write(model: &FileModel, order: &[u32], parent: &[u32]) -> Section
 /// an estimate of the values' bits, `hint` naming the partner an explicit kind may code.
 fn code(
     (tris, q): (&[[u32; 3]], &[i64]),
-    pg: &Parallelogram,
+    (pg, lists): (&Parallelogram, &NeighbourLists),
     (kind, order, parent): (u8, &[u32], &[u32]),
     mirror: Option<(RestMirror, &[u32])>,
 ) -> Vec<u8> {
@@ -442,7 +448,7 @@ fn code(
     let mut out = vec![kind + if mirror.is_some() { ORDER_MIRRORED } else { 0 }];
     let mut state = mirror.map(|(m, _)| {
         m.write(&mut out);
-        MirrorState::new(m, n, tris)
+        MirrorState::new(m, n, lists)
     });
     let hint = mirror.map_or(&[][..], |(_, h)| h);
     let mut pos = vec![0usize; n];
@@ -572,15 +578,22 @@ pub(super) fn read(
     if kind > ORDER_PREDICTION + ORDER_MIRRORED {
         return Err(r.error(format!("unknown order kind {kind}")));
     }
-    let mut state = if kind >= ORDER_MIRRORED {
-        Some(MirrorState::new(RestMirror::read(&mut r)?, n, triangles))
+    let mirror = if kind >= ORDER_MIRRORED {
+        Some(RestMirror::read(&mut r)?)
     } else {
         None
     };
     check_symbols(&r, 3 * n as u64, r.remaining(), "position values")?;
+    // The sorted neighbour lists, once, where the prediction order or the mirror reads them.
+    let lists = if kind == ORDER_TRAVERSAL {
+        (Vec::new(), Vec::new())
+    } else {
+        neighbour_lists(n, triangles)
+    };
+    let mut state = mirror.map(|m| MirrorState::new(m, n, &lists));
     let prediction;
     let (order, parent) = if kind % ORDER_MIRRORED == ORDER_PREDICTION {
-        prediction = prediction_order(n, triangles);
+        prediction = prediction_order(n, &lists);
         (&prediction.0[..], &prediction.1[..])
     } else {
         (order, parent)
@@ -865,8 +878,7 @@ pub fn symmetry(q: &[i64]) -> RestSymmetry {
 /// order, 29.3 kB in this one; the synthetic face 3.9 → 3.0 kB). A vertex's parent is the
 /// first decoded vertex among its neighbours. O(T log T) with a lazy heap: at most one entry
 /// per neighbour-list entry and one per root.
-pub(super) fn prediction_order(n: usize, triangles: &[[u32; 3]]) -> (Vec<u32>, Vec<u32>) {
-    let (start, list) = neighbour_lists(n, triangles);
+pub(super) fn prediction_order(n: usize, (start, list): &NeighbourLists) -> (Vec<u32>, Vec<u32>) {
     let mut count = vec![0u32; n];
     let mut done = vec![false; n];
     let mut parent = vec![u32::MAX; n];
@@ -984,7 +996,7 @@ impl Parallelogram {
             k += 1;
         });
         (k > 0).then(|| Guess {
-            pred: sum.map(|s| (2 * s + k).div_euclid(2 * k) as i64),
+            pred: sum.map(|s| round_div(s, k) as i64),
             k: k as usize,
             // Parallelograms of values below 2^54 (rest positions below 2^52, PARM's y)
             // lie within 3·2^54 of 0.
@@ -1016,7 +1028,7 @@ impl Parallelogram {
             }
             k += 1;
         });
-        (k > 0).then(|| all.then(|| sum.map(|s| (2 * s + k).div_euclid(2 * k) as i64)))
+        (k > 0).then(|| all.then(|| sum.map(|s| round_div(s, k) as i64)))
     }
 
     /// Calls `f(a, b, c)` for each of v's parallelograms `a + b − c` over the vertices
@@ -1204,15 +1216,20 @@ mod tests {
             let (y, x) = (v / w, v % w);
             assert_eq!(s.partner[v] as usize, y * w + (w - 1 - x), "vertex {v}");
         }
-        let pg = Parallelogram::new(n, &tris);
-        let (po, pp) = prediction_order(n, &tris);
+        let (pg, lists) = (Parallelogram::new(n, &tris), neighbour_lists(n, &tris));
+        let (po, pp) = prediction_order(n, &lists);
         let with = code(
             (&tris, &q),
-            &pg,
+            (&pg, &lists),
             (ORDER_PREDICTION, &po, &pp),
             Some((m, &s.partner)),
         );
-        let without = code((&tris, &q), &pg, (ORDER_PREDICTION, &po, &pp), None);
+        let without = code(
+            (&tris, &q),
+            (&pg, &lists),
+            (ORDER_PREDICTION, &po, &pp),
+            None,
+        );
         assert_eq!(with[0], ORDER_PREDICTION + ORDER_MIRRORED);
         assert!(
             with.len() < without.len(),
@@ -1255,15 +1272,15 @@ mod tests {
             ),
         ] {
             let (q, tris) = sheet(w, h, tilt);
-            let pg = Parallelogram::new(n, &tris);
+            let (pg, lists) = (Parallelogram::new(n, &tris), neighbour_lists(n, &tris));
             let hints: Vec<u32> = (0..n as u32).rev().collect();
             for (kind, (order, parent)) in [
                 (ORDER_TRAVERSAL, super::super::traversal_order(n, &tris)),
-                (ORDER_PREDICTION, prediction_order(n, &tris)),
+                (ORDER_PREDICTION, prediction_order(n, &lists)),
             ] {
                 let bytes = code(
                     (&tris, &q),
-                    &pg,
+                    (&pg, &lists),
                     (kind, &order, &parent),
                     Some((plane, &hints)),
                 );
@@ -1283,13 +1300,14 @@ mod tests {
         // x = 1 (n = (1, 0, 0), d = 2): 0 ↔ 2, 3 ↔ 5, 1 and 4 on the plane.
         let tris = [[0, 1, 4], [0, 4, 3], [1, 2, 5], [1, 5, 4]];
         let q = [0, 0, 0, 1, 0, 0, 2, 0, 0, 0, 1, 0, 1, 1, 0, 2, 1, 0];
+        let lists = neighbour_lists(6, &tris);
         let mut st = MirrorState::new(
             RestMirror {
                 normal: [1, 0, 0],
                 d: 2,
             },
             6,
-            &tris,
+            &lists,
         );
         let mut decoded = [true, true, false, true, true, false];
         let mut cands = Vec::new();
@@ -1334,14 +1352,14 @@ mod tests {
         // 2 and 3 have two, 1 and 4 one; 2 (lowest of the two) goes first, then 3 (now three
         // entries: two from 0, one from 2), then 1 and 4; 5 starts the second component.
         let tris = [[0, 1, 2], [0, 2, 3], [0, 3, 4], [5, 6, 7]];
-        let (order, parent) = prediction_order(8, &tris);
+        let (order, parent) = prediction_order(8, &neighbour_lists(8, &tris));
         assert_eq!(order, vec![0, 2, 3, 1, 4, 5, 6, 7]);
         assert_eq!(parent[0], u32::MAX);
         assert_eq!(parent[5], u32::MAX);
         assert_eq!(&parent[1..5], &[0, 0, 0, 0]);
         assert_eq!((parent[6], parent[7]), (5, 5));
         // Every vertex once, vertices in no triangle included.
-        let (order, _) = prediction_order(10, &tris);
+        let (order, _) = prediction_order(10, &neighbour_lists(10, &tris));
         let mut sorted = order.clone();
         sorted.sort_unstable();
         assert_eq!(sorted, (0..10).collect::<Vec<u32>>());
