@@ -2559,7 +2559,20 @@ impl Ctx<'_> {
                         ..
                     },
                     Mode::Frames | Mode::Lattice,
-                ) => (Vec::new(), 0, cols as u32, times_of(times), *interpolation),
+                ) => {
+                    // Targets without a weight track are the frames themselves, one a second
+                    // (as `fxz compare` times them): `times` is empty, and the file needs a
+                    // time for every frame.
+                    let times = if times.is_empty() {
+                        Times::Uniform {
+                            start: 0.0,
+                            step: 1.0,
+                        }
+                    } else {
+                        times_of(times)
+                    };
+                    (Vec::new(), 0, cols as u32, times, *interpolation)
+                }
                 (Content::Frames { times, .. }, _) => (
                     Vec::new(),
                     0,

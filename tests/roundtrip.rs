@@ -1326,3 +1326,33 @@ fn a_faces_right_targets_are_predicted_from_the_left_ones_reflection() {
     );
     assert!(common::true_max_error(&face, &d) <= 1e-4 * face.diagonal());
 }
+
+#[test]
+fn targets_without_a_track_encode_in_frames_mode_one_frame_a_target() {
+    // A glTF whose morph targets no animation drives (Khronos MorphPrimitivesTest): in frames
+    // mode the targets are the frames. The file once stored no key times for them, and the
+    // encoder's own reading of it failed ("TRAK: too short for 3 key times").
+    let mut a = fxz::synth::mini(false);
+    if let fxz::io::Content::Targets { times, weights, .. } = &mut a.content {
+        times.clear();
+        weights.clear();
+    }
+    let budget = 1e-3 * a.diagonal();
+    let opts = EncodeOptions {
+        mode: Some(Mode::Frames),
+        max_error: Some(budget),
+        ..Default::default()
+    };
+    let (bytes, _) = encode(&a, &opts, |_| {}).expect("encodes");
+    let d = Decoder::new(&bytes).expect("decodes");
+    assert_eq!(d.info().mode, Mode::Frames);
+    assert_eq!(d.frame_count(), 3);
+    for f in 0..3 {
+        assert_eq!(d.time(f), f as f64, "frame {f}'s time");
+    }
+    let t = common::true_max_error(&a, &d);
+    assert!(
+        t <= budget,
+        "true max error {t} exceeds the budget {budget}"
+    );
+}
