@@ -201,7 +201,7 @@ pub fn templated_glb(
         return Err(Error::input(
             name,
             format!(
-                "the template mesh has {} vertices, the .fxz {n}: not the encoded asset (or another mesh of it)",
+                "the template mesh has {} vertices, the .fxz {n}: not the encoded asset (or another mesh of it), or encoded with --merge-copies, which keeps one vertex per position",
                 orig.vertex_count()
             ),
         ));

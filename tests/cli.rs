@@ -167,6 +167,10 @@ fn bad_max_error_argument() {
     let p = tmp("ok.glb");
     std::fs::write(&p, synth_glb(false, true)).unwrap();
     expect_exit(&p, &["--max-error", "lots"], "--max-error", 2);
+    // A number that is no bound is named as such, not as something that is not a number.
+    for zero in ["--max-error=0", "--max-error=0%", "--max-error=-1"] {
+        expect_exit(&p, &[zero], "must be positive", 2);
+    }
 }
 
 #[test]

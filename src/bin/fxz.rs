@@ -641,7 +641,11 @@ fn parse_error(s: &str, diag: f64) -> Result<f64, Error> {
         s.trim().parse::<f64>().map_err(|_| bad())?
     };
     if !(v > 0.0 && v.is_finite()) {
-        return Err(bad());
+        // A number that parsed is not a positive bound (0 asks for more than f32 positions
+        // can keep): say so, rather than that it is not a number.
+        return Err(Error::InvalidArgument(format!(
+            "--max-error '{s}': the bound must be positive and finite (`none` for the basis alone, no bound)"
+        )));
     }
     Ok(v)
 }
