@@ -36,7 +36,11 @@ impl Default for AnalyzeOptions {
             energy: Energy::default(),
             fixed_tolerance: DEFAULT_FIXED_TOLERANCE,
             area_weighted: false,
-            weld: WeldOptions::default(),
+            // Zero-area triangles are kept: the basis floors them (spec §5 rule 1).
+            weld: WeldOptions {
+                keep_degenerate: true,
+                ..WeldOptions::default()
+            },
         }
     }
 }

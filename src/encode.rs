@@ -124,7 +124,11 @@ impl Default for EncodeOptions {
             max_error_of_diagonal: None,
             mode: None,
             basis: BasisKind::Implicit,
-            weld: WeldOptions::default(),
+            // Zero-area triangles are kept: the basis floors them (spec §5 rule 1).
+            weld: WeldOptions {
+                keep_degenerate: true,
+                ..WeldOptions::default()
+            },
             area_weighted: false,
             metres_per_unit: 0.0,
             reorder: false,
@@ -708,6 +712,8 @@ fn encode_at(
             )
         })
         .filter(|&g| g > pos_step);
+    let budget_step = pos_step;
+    let mut source_grid = source_grid;
     if let Some(g) = source_grid {
         pos_step = g;
     }
@@ -721,8 +727,10 @@ fn encode_at(
             .iter()
             .flat_map(|p| (0..3).map(move |a| quantize(p[a] - origin[a], pos_step)))
             .collect();
+        // Without a budget the grid is refined instead, down to its floor, where only corners
+        // that share one position are left: those are nudged there.
         let nudged = nudge
-            && opts.max_error.is_some()
+            && (opts.max_error.is_some() || pos_step < diag * 2e-12)
             && nudge_collapsed(
                 &mut q,
                 &surface.positions,
@@ -730,6 +738,15 @@ fn encode_at(
                 pos_step,
                 &surface.triangles,
             );
+        // The source's own grid is kept because it is exact: a corner nudged a step of it
+        // (a triangle whose corners share one position) is not, and that step may be far
+        // beyond the budget, so such a rest goes onto the budget's grid instead.
+        if nudged && source_grid.is_some() {
+            source_grid = None;
+            pos_step = budget_step;
+            refinements = 0;
+            continue;
+        }
         let deq: Vec<[f64; 3]> = q
             .chunks_exact(3)
             .map(|c| {

@@ -1356,3 +1356,106 @@ fn targets_without_a_track_encode_in_frames_mode_one_frame_a_target() {
         "true max error {t} exceeds the budget {budget}"
     );
 }
+
+#[test]
+fn zero_area_triangles_are_kept_and_encode_within_the_budget() {
+    // Exporters leave zero-area triangles in real assets. The basis floors a thin triangle's
+    // area (spec §5 rule 1), so the encoder keeps them: a collinear one (a vertex at the
+    // midpoint of an edge) and one whose three corners share a rest position but move apart
+    // (nudged apart on the rest grid). Both were once refused ("has zero area").
+    let mut a = fxz::synth::mini(false);
+    let n = a.rest.len() as u32;
+    let (p0, p1, p7) = (a.rest[0], a.rest[1], a.rest[7]);
+    a.rest
+        .push(std::array::from_fn(|k| 0.5 * p0[k] + 0.5 * p1[k]));
+    a.rest.extend([p7; 3]);
+    a.triangles.push([0, n, 1]);
+    a.triangles.push([n + 1, n + 2, n + 3]);
+    if let fxz::io::Content::Targets { deltas, .. } = &mut a.content {
+        for (t, d) in deltas.iter_mut().enumerate() {
+            let s = 0.01 * (t + 1) as f32;
+            d.extend([[0.0, s, 0.0], [s, 0.0, 0.0], [0.0, 0.0, s], [-s, s, 0.0]]);
+        }
+    }
+    let tris = a.triangles.len();
+    let diag = a.diagonal();
+    for mode in [Mode::Expressions, Mode::Frames] {
+        for budget in [Some(1e-2 * diag), Some(1e-4 * diag), None] {
+            let opts = EncodeOptions {
+                mode: Some(mode),
+                max_error: budget,
+                control_points: budget.is_none().then_some(8),
+                ..Default::default()
+            };
+            let what = format!("{mode:?} {budget:?}");
+            let (bytes, _) = encode(&a, &opts, |_| {}).unwrap_or_else(|e| panic!("{what}: {e}"));
+            let d = Decoder::new(&bytes).unwrap();
+            assert_eq!(
+                d.output_triangles().len(),
+                tris,
+                "{what}: every triangle kept"
+            );
+            if let Some(b) = budget {
+                let t = common::true_max_error(&a, &d);
+                assert!(t <= b, "{what}: true max error {t} exceeds the budget {b}");
+            }
+        }
+    }
+}
+
+#[test]
+fn corners_sharing_a_position_on_the_sources_own_grid_leave_it_for_the_budgets() {
+    // A rest saved on a grid coarser than the budget's is coded on it exactly, but a triangle
+    // whose three corners share one position must have a corner nudged apart: a step of the
+    // source's grid (here 0.1, over 10 % of the diagonal) would break the budget, which the
+    // encoder once reported as unreachable.
+    let mut rest: Vec<[f64; 3]> = (0..25)
+        .map(|k| [0.1 * (k % 5) as f64, 0.1 * (k / 5) as f64, 0.0])
+        .collect();
+    let mut triangles = Vec::new();
+    for y in 0..4u32 {
+        for x in 0..4u32 {
+            let a = 5 * y + x;
+            triangles.extend([[a, a + 1, a + 6], [a, a + 6, a + 5]]);
+        }
+    }
+    rest.extend([[0.2, 0.2, 0.0]; 3]);
+    triangles.push([25, 26, 27]);
+    let frames: Vec<Vec<[f32; 3]>> = (0..4)
+        .map(|f| {
+            rest.iter()
+                .enumerate()
+                .map(|(k, p)| {
+                    let s = 0.01 * f as f64;
+                    let dx = if k >= 25 { s * (k - 24) as f64 } else { 0.0 };
+                    [
+                        (p[0] + dx) as f32,
+                        p[1] as f32,
+                        (p[2] + s * (k as f64).sin()) as f32,
+                    ]
+                })
+                .collect()
+        })
+        .collect();
+    let a = fxz::io::Animation {
+        source: "coincident".into(),
+        rest,
+        triangles,
+        content: fxz::io::Content::Frames {
+            times: (0..4).map(f64::from).collect(),
+            frames,
+        },
+    };
+    let budget = 1e-2 * a.diagonal();
+    let opts = EncodeOptions {
+        max_error: Some(budget),
+        ..Default::default()
+    };
+    let (bytes, _) = encode(&a, &opts, |_| {}).expect("encodes");
+    let d = Decoder::new(&bytes).unwrap();
+    let t = common::true_max_error(&a, &d);
+    assert!(
+        t <= budget,
+        "true max error {t} exceeds the budget {budget}"
+    );
+}

@@ -80,6 +80,12 @@ pub struct WeldOptions {
     pub tolerance: f64,
     /// Drop zero-area triangles with a warning instead of failing.
     pub drop_degenerate: bool,
+    /// Keep zero-area triangles (their corners distinct welded vertices) as they are: the
+    /// basis floors a thin triangle's area (spec §5 rule 1), so its cotangents are defined.
+    /// The encoder and `analyze` keep them, which exporters leave in real assets; a triangle
+    /// whose corners coincide on the rest grid is separated there. Takes precedence over
+    /// `drop_degenerate`.
+    pub keep_degenerate: bool,
     /// Do not merge anything (the welded surface is the file's).
     pub disabled: bool,
 }
@@ -89,6 +95,7 @@ impl Default for WeldOptions {
         WeldOptions {
             tolerance: 0.0,
             drop_degenerate: false,
+            keep_degenerate: false,
             disabled: false,
         }
     }
@@ -173,7 +180,8 @@ impl Surface {
     /// # Errors
     /// [`Error::NonFiniteVertex`] for a NaN or infinite coordinate (rest or motion),
     /// [`Error::IndexOutOfRange`] for a bad triangle index, [`Error::ZeroAreaTriangle`] for a
-    /// zero-area triangle (unless `drop_degenerate`), [`Error::ShapeMismatch`] when a motion
+    /// zero-area triangle (unless `drop_degenerate` or `keep_degenerate`),
+    /// [`Error::ShapeMismatch`] when a motion
     /// array has the wrong length, [`Error::EmptyMesh`] without vertices or triangles.
     pub fn weld(
         rest: &[[f64; 3]],
@@ -267,7 +275,7 @@ impl Surface {
             ));
             // A triangle whose area is below f64 round-off of its edge lengths has no
             // meaningful angles; 1e-12 relative keeps slivers that are merely thin.
-            if !(a2 > 1e-12 * scale * scale) {
+            if !(a2 > 1e-12 * scale * scale) && !options.keep_degenerate {
                 if options.drop_degenerate {
                     warnings.push(Warning::ZeroArea { face });
                     continue;
