@@ -703,7 +703,7 @@ fn encode_at(
     // A source saved on a grid coarser than that (three.js Horse: 0.1 units, 0.025 % of its
     // diagonal) is stored on its own grid: coarser and exact, so the rest takes none of the
     // budget. Its lowest corner is a grid point, and so the origin.
-    let source_grid = opts
+    let mut source_grid = opts
         .max_error
         .and_then(|_| {
             crate::lattice::common_grid(
@@ -713,7 +713,6 @@ fn encode_at(
         })
         .filter(|&g| g > pos_step);
     let budget_step = pos_step;
-    let mut source_grid = source_grid;
     if let Some(g) = source_grid {
         pos_step = g;
     }
@@ -2540,7 +2539,9 @@ impl Ctx<'_> {
         cols: usize,
     ) -> Result<Vec<u8>> {
         let model = self.model(c, stored.cloned(), params, residual, cols);
-        let rest = self.rest_section.get_or_init(|| model.rest_section());
+        let rest = self
+            .rest_section
+            .get_or_init(|| model.rest_section(Some(self.rest_symmetry)));
         container::write(&model.to_sections_with_rest(Some(rest.clone())))
     }
 
@@ -2651,7 +2652,6 @@ impl Ctx<'_> {
             lattice: None,
             references: self.references.to_vec(),
             mirror: self.mirror,
-            rest_symmetry: Some(self.rest_symmetry.clone()),
             names,
             meta: Some(meta),
             clips: match &self.anim.content {

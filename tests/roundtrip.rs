@@ -85,14 +85,14 @@ fn a_symmetric_faces_rest_is_coded_with_its_mirror_plane_where_that_is_smaller()
         );
         // Re-coded from the parsed model (in the reader's numbering), with the writer's own
         // search and without a mirror.
-        let mut model = FileModel::from_sections(&sections, &limits).unwrap();
-        model.rest_symmetry = None;
-        let mirrored = model.rest_section().payload;
-        model.rest_symmetry = Some(RestSymmetry {
-            mirror: None,
-            partner: Vec::new(),
-        });
-        let plain = model.rest_section().payload;
+        let model = FileModel::from_sections(&sections, &limits).unwrap();
+        let mirrored = model.rest_section(None).payload;
+        let plain = model
+            .rest_section(Some(&RestSymmetry {
+                mirror: None,
+                partner: Vec::new(),
+            }))
+            .payload;
         assert!(mirrored[0] >= 2 && plain[0] < 2);
         assert!(
             (mirrored.len() as f64) < 0.9 * plain.len() as f64,

@@ -169,10 +169,6 @@ pub struct FileModel {
     /// smaller (spec §4.6); `None`: no mirror tried. The reader fills it from `PARM` when
     /// `PARM` reads one.
     pub mirror: Option<MirrorPlane>,
-    /// The rest's mirror plane and partners (spec §4.3), which `REST` codes with where that
-    /// is smaller; `None`: not searched yet, so the writer searches ([`rest::symmetry`]).
-    /// The encoder searches once for the many files it writes; the reader leaves it `None`.
-    pub rest_symmetry: Option<rest::RestSymmetry>,
 }
 
 impl FileModel {
@@ -227,12 +223,13 @@ impl FileModel {
         self.to_sections_with_rest(None)
     }
 
-    /// The `REST` section [`FileModel::to_sections`] writes: it depends on the rest integers,
-    /// the triangles and [`FileModel::rest_symmetry`] alone, so an encoder writing many files
-    /// from one rest codes it once.
-    pub fn rest_section(&self) -> SectionOut {
+    /// The `REST` section [`FileModel::to_sections`] writes, with `symmetry` the rest's
+    /// mirror ([`rest::symmetry`] of its integers; `None`: the writer searches, as
+    /// `to_sections` does). It depends on the rest integers, the triangles and the mirror
+    /// alone, so an encoder writing many files from one rest searches and codes it once.
+    pub fn rest_section(&self, symmetry: Option<&rest::RestSymmetry>) -> SectionOut {
         let (order, parent) = traversal_order(self.welded_count(), &self.triangles);
-        rest::write(self, &order, &parent)
+        rest::write(self, &order, &parent, symmetry)
     }
 
     /// [`FileModel::to_sections`] with `rest` (this model's [`FileModel::rest_section`]) in
@@ -244,7 +241,7 @@ impl FileModel {
         // the large ones are coded side by side (each codes its variants and keeps the
         // smallest), the same bytes as one after another.
         let mesh = || mesh::write(self);
-        let rest = || rest.unwrap_or_else(|| rest::write(self, order, parent));
+        let rest = || rest.unwrap_or_else(|| rest::write(self, order, parent, None));
         let body = || -> Vec<SectionOut> {
             if let Some(l) = &self.lattice {
                 let rest = self.rest_dequantised();
@@ -667,7 +664,6 @@ fn assemble(
         lattice: b.lattice,
         references: b.references,
         mirror: b.mirror,
-        rest_symmetry: None,
     };
     model.renumber_except_residual(new_of_old);
     model

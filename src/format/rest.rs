@@ -396,15 +396,20 @@ fn mirrored_contexts(
 }
 
 /// Writes `REST`; `order` and `parent` are the traversal (spec §4.3), which the caller
-/// holds for BASS and RESI too.
-pub(super) fn write(model: &FileModel, order: &[u32], parent: &[u32]) -> SectionOut {
+/// holds for BASS and RESI too; `given` the rest's mirror, searched here where `None`.
+pub(super) fn write(
+    model: &FileModel,
+    order: &[u32],
+    parent: &[u32],
+    given: Option<&RestSymmetry>,
+) -> SectionOut {
     let n = model.welded_count();
     // Both orders are coded, each with and without the mirror, and the smallest kept: the
     // prediction order wins on most meshes (ICT-FaceKit at 0.1 %: 29.3 kB against 31.0 kB),
     // the traversal on some (RobotExpressive: 990 bytes against 1,010).
     let pg = Parallelogram::new(n, &model.triangles);
     let searched;
-    let symmetry = match &model.rest_symmetry {
+    let symmetry = match given {
         Some(s) => s,
         None => {
             searched = symmetry(&model.positions.q);
