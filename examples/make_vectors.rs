@@ -170,6 +170,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 "vertices": info.vertex_count, "welded": info.welded_count, "triangles": info.triangle_count,
                 "control_points": info.control_points, "fixed": info.fixed_count, "targets": info.target_count,
                 "frames": info.frame_count, "residual": info.has_residual, "names": info.names,
+                "default_weights": info.default_weights,
                 "sections": info.sections.iter().map(|s| json!([s.tag, s.stored_len, s.raw_len])).collect::<Vec<_>>(),
             },
             "frame_crc32": crcs,
@@ -1068,6 +1069,56 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "missing_section",
         "a basis file with a 'LATT' section",
     )?;
+    // §4.13: POSE's MUSTs, on the pose vector (a varint count of 3, then three f32).
+    let pose = raw_sections(&std::fs::read(dir.join("expr_pose.fxz"))?)?;
+    let pose_edit = |f: &dyn Fn(&mut Vec<u8>)| {
+        edited(&pose, &|r| {
+            let x = r.iter_mut().find(|x| &x.tag == b"POSE").expect("POSE");
+            assert_eq!(
+                x.stored.len(),
+                13,
+                "the pose vector's POSE: a count and 3 weights"
+            );
+            f(&mut x.stored);
+            x.raw_len = x.stored.len() as u64;
+        })
+    };
+    put(
+        "invalid_pose_count",
+        pose_edit(&|p| p[0] = 2),
+        "invalid_value",
+        "2 default weights for 3 targets",
+    )?;
+    put(
+        "invalid_pose_not_finite",
+        pose_edit(&|p| p[5..9].copy_from_slice(&f32::NAN.to_le_bytes())),
+        "not_finite",
+        "not finite",
+    )?;
+    put(
+        "invalid_pose_truncated",
+        pose_edit(&|p| p.truncate(11)),
+        "truncated",
+        "3 default weights need 12 bytes",
+    )?;
+    put(
+        "invalid_pose_unconsumed",
+        pose_edit(&|p| p.push(0)),
+        "unconsumed_bytes",
+        "trailing bytes",
+    )?;
+    let pose_section = pose
+        .iter()
+        .find(|x| &x.tag == b"POSE")
+        .cloned()
+        .expect("POSE");
+    let frames_plain = raw_sections(&std::fs::read(dir.join("frames_implicit.fxz"))?)?;
+    put(
+        "invalid_pose_in_frames_file",
+        edited(&frames_plain, &|r| r.push(pose_section.clone())),
+        "invalid_value",
+        "3 default weights for 0 targets",
+    )?;
     std::fs::write(
         dir.join("invalid.json"),
         serde_json::to_string_pretty(&invalid)?,
@@ -1225,6 +1276,7 @@ fn extra_cases() -> Vec<(&'static str, fxz::io::Animation, EncodeOptions)> {
                         .collect(),
                     interpolation: Interpolation::Linear,
                     clips: Vec::new(),
+                    default_weights: Vec::new(),
                 },
                 ..cache.clone()
             }
@@ -1382,6 +1434,20 @@ fn extra_cases() -> Vec<(&'static str, fxz::io::Animation, EncodeOptions)> {
             })
             .collect();
     }
+    // Default weights (POSE, §4.13): the pose the mesh shows without its animation.
+    let mut posed = fxz::synth::mini(false);
+    if let Content::Targets {
+        default_weights, ..
+    } = &mut posed.content
+    {
+        *default_weights = vec![0.25, 0.0, -0.5];
+    }
+    let pose = EncodeOptions {
+        control_points: Some(4),
+        mode: Some(Mode::Expressions),
+        max_error: Some(0.002),
+        ..Default::default()
+    };
     let dense = EncodeOptions {
         control_points: Some(w * h),
         fixed: fxz::encode::FixedChoice::None,
@@ -1432,6 +1498,7 @@ fn extra_cases() -> Vec<(&'static str, fxz::io::Animation, EncodeOptions)> {
         ("expr_seams_step_explicit", a, seams),
         ("frames_barycentric_ks_isolated", b, energy),
         ("expr_no_track", c, no_track),
+        ("expr_pose", posed, pose),
     ]
 }
 
@@ -1549,7 +1616,9 @@ fn raw_file(sections: &[Raw]) -> Vec<u8> {
     let mut out = Vec::new();
     out.extend_from_slice(&fxz::format::container::MAGIC);
     out.extend_from_slice(&2u16.to_le_bytes());
-    out.extend_from_slice(&0u16.to_le_bytes());
+    // Minor version 1 where the file has POSE (spec Appendix A), as the writer does.
+    let minor = u16::from(sections.iter().any(|s| &s.tag == b"POSE"));
+    out.extend_from_slice(&minor.to_le_bytes());
     out.extend_from_slice(&(table.len() as u32).to_le_bytes());
     out.extend_from_slice(&crc32fast::hash(&table).to_le_bytes());
     let hc = crc32fast::hash(&out[..20]);

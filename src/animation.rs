@@ -63,6 +63,9 @@ pub enum Content {
         /// Named clips (a glTF file's animations) back to back in the track, in key order;
         /// empty: one unnamed clip.
         clips: Vec<Clip>,
+        /// Each target's default weight, the pose shown when no animation plays (glTF's
+        /// mesh or node `weights`); empty: every weight 0.
+        default_weights: Vec<f32>,
     },
 }
 
@@ -430,9 +433,26 @@ impl Animation {
                 deltas,
                 times,
                 weights,
+                default_weights,
                 ..
             } => {
                 check_times(times)?;
+                if !default_weights.is_empty() && default_weights.len() != deltas.len() {
+                    return bad(format!(
+                        "{} default weights for {} targets",
+                        default_weights.len(),
+                        deltas.len()
+                    ));
+                }
+                if let Some(j) = default_weights
+                    .iter()
+                    .position(|x| !(x.abs() <= MAX_WEIGHT))
+                {
+                    return bad(format!(
+                        "target {j}: default weight {} is not a finite number within ±{MAX_WEIGHT}",
+                        default_weights[j]
+                    ));
+                }
                 for (j, d) in deltas.iter().enumerate() {
                     if let Some(v) = d.iter().position(|p| !p.iter().all(|x| x.is_finite())) {
                         let name = names.get(j).map(String::as_str).unwrap_or("");

@@ -173,6 +173,9 @@ pub fn blend_model(
         residual,
         names: vec![name.to_string()],
         clips: Vec::new(),
+        // The blend is the one target, at weight 1 in its one key; the source's default
+        // pose weighed its own targets.
+        default_weights: None,
         ..model.clone()
     })
 }

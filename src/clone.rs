@@ -205,6 +205,10 @@ pub fn clone_expressions(
                     first_key: c.first_key,
                 })
                 .collect(),
+            default_weights: dec
+                .default_weights()
+                .map(<[f32]>::to_vec)
+                .unwrap_or_default(),
         },
     })
 }

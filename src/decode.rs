@@ -68,6 +68,8 @@ pub struct Info {
     pub duration: f64,
     /// Target names.
     pub names: Vec<String>,
+    /// Each target's default weight (`POSE`, spec §4.13; empty: every weight 0).
+    pub default_weights: Vec<f32>,
     /// Metadata JSON, if any.
     pub meta: Option<String>,
     /// Sections with their sizes, in file order.
@@ -135,6 +137,7 @@ fn parse_deferring(
         diagonal: model.diagonal,
         duration,
         names: model.names.clone(),
+        default_weights: model.default_weights.clone().unwrap_or_default(),
         meta: model.meta.clone(),
         sections: infos,
         file_bytes: bytes.len() as u64,
@@ -1006,6 +1009,13 @@ impl Decoder {
         } else {
             (0..k).map(|j| format!("target_{j}")).collect()
         }
+    }
+
+    /// Each target's default weight (`POSE`, spec §4.13): the pose a player shows when no
+    /// animation plays, as glTF's mesh `weights`. `None`: every weight 0 (also in frames and
+    /// lattice mode).
+    pub fn default_weights(&self) -> Option<&[f32]> {
+        self.model.default_weights.as_deref()
     }
 
     /// The whole weight track (expressions mode): key times and, per key, one f32 weight

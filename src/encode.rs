@@ -2654,6 +2654,15 @@ impl Ctx<'_> {
             mirror: self.mirror,
             names,
             meta: Some(meta),
+            default_weights: match (&self.anim.content, self.mode) {
+                (
+                    Content::Targets {
+                        default_weights, ..
+                    },
+                    Mode::Expressions,
+                ) if default_weights.iter().any(|&w| w != 0.0) => Some(default_weights.clone()),
+                _ => None,
+            },
             clips: match &self.anim.content {
                 Content::Targets { clips, times, .. } if !times.is_empty() => clips
                     .iter()

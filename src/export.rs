@@ -173,6 +173,7 @@ pub fn decoded_glb(dec: &Decoder) -> Result<Vec<u8>> {
         interpolation: interp,
         normals: true,
         normal_of: &normal_of,
+        default_weights: dec.default_weights().unwrap_or_default(),
     })
 }
 

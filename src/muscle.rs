@@ -717,6 +717,7 @@ impl MuscleFace {
             interpolation: "LINEAR",
             normals: true,
             normal_of: &[],
+            default_weights: &[],
         })
     }
 }

@@ -321,6 +321,8 @@ pub struct InfoJson {
     pub file_bytes: u64,
     /// Target names.
     pub names: Vec<String>,
+    /// Each target's default weight, the pose shown when no animation plays (empty: all 0).
+    pub default_weights: Vec<f32>,
     /// Sections.
     pub sections: Vec<SectionJson>,
     /// The META section's JSON, if any and valid.
@@ -354,6 +356,7 @@ impl From<&Info> for InfoJson {
             diagonal: i.diagonal,
             file_bytes: i.file_bytes,
             names: i.names.clone(),
+            default_weights: i.default_weights.clone(),
             sections: sections(&i.sections, true),
             meta: i.meta.as_deref().and_then(|m| serde_json::from_str(m).ok()),
             clips: i

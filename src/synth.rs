@@ -153,6 +153,7 @@ pub fn face() -> Animation {
             weights,
             interpolation: crate::format::Interpolation::Linear,
             clips: Vec::new(),
+            default_weights: Vec::new(),
         },
     }
 }
@@ -277,6 +278,7 @@ pub fn mini(frames: bool) -> Animation {
             weights,
             interpolation: crate::format::Interpolation::Linear,
             clips: Vec::new(),
+            default_weights: Vec::new(),
         },
     };
     if !frames {

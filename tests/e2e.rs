@@ -57,6 +57,17 @@ fn end_to_end(shared: &Path, rel: &str, dir: &Path) {
         }
         let a = fxz::io::read(out, None).unwrap();
         assert!(a.frame_count() > 0, "{rel}: decoded glb has no frames");
+        if !is_cache {
+            // The pose shown without the animation (the mesh's default weights) survives.
+            let pose = |a: &fxz::io::Animation| match &a.content {
+                fxz::io::Content::Targets {
+                    default_weights, ..
+                } => default_weights.clone(),
+                fxz::io::Content::Frames { .. } => Vec::new(),
+            };
+            let original = fxz::io::read(&input, None).unwrap();
+            assert_eq!(pose(&a), pose(&original), "{rel}: default weights");
+        }
         let decoded = out;
         let j: serde_json::Value = serde_json::from_str(&run(bin()
             .arg("compare")
@@ -157,3 +168,60 @@ e2e!(
     "sequences/chickenCrossing.pc2",
     "sequences/samba.pc2"
 );
+
+/// The JSON chunk of a glb, or the whole of a `.gltf`.
+fn gltf_json(p: &Path) -> serde_json::Value {
+    let b = std::fs::read(p).unwrap();
+    let text = if b.starts_with(b"glTF") {
+        let len = u32::from_le_bytes(b[12..16].try_into().unwrap()) as usize;
+        b[20..20 + len].to_vec()
+    } else {
+        b
+    };
+    serde_json::from_slice(&text).unwrap()
+}
+
+#[test]
+fn a_posed_mesh_without_animation_decodes_to_its_pose() {
+    // Khronos MorphPrimitivesTest has no animation: its mesh shows target 0 at weight 0.5.
+    // The decoded glb once showed the rest pose (weights 0).
+    let Some(shared) = common::shared() else {
+        return;
+    };
+    let input = shared.join("corpora/khronos/MorphPrimitivesTest/MorphPrimitivesTest.gltf");
+    let want = gltf_json(&input)["meshes"][0]["weights"].clone();
+    assert_eq!(
+        want,
+        serde_json::json!([0.5]),
+        "the corpus file's own weights"
+    );
+    let d = dir();
+    let (f, glb) = (d.join("posed.fxz"), d.join("posed.glb"));
+    run(bin()
+        .arg("encode")
+        .arg(&input)
+        .arg(&f)
+        .args(["--max-error", "0.1%"]));
+    let info: serde_json::Value =
+        serde_json::from_str(&run(bin().arg("info").arg(&f).arg("--json"))).unwrap();
+    assert_eq!(
+        info["version"], "2.1",
+        "a file with POSE is minor version 1"
+    );
+    assert_eq!(info["default_weights"], want);
+    run(bin().arg("decode").arg(&f).arg(&glb));
+    let got = gltf_json(&glb);
+    assert_eq!(got["meshes"][0]["weights"], want);
+    assert!(got.get("animations").is_none(), "no animation is made up");
+    // Without default weights the file stays 2.0 (AnimatedMorphCube's are all 0).
+    let cube = shared.join("corpora/khronos/AnimatedMorphCube/AnimatedMorphCube.gltf");
+    run(bin()
+        .arg("encode")
+        .arg(&cube)
+        .arg(&f)
+        .args(["--max-error", "0.1%"]));
+    let info: serde_json::Value =
+        serde_json::from_str(&run(bin().arg("info").arg(&f).arg("--json"))).unwrap();
+    assert_eq!(info["version"], "2.0");
+    assert_eq!(info["default_weights"], serde_json::json!([]));
+}

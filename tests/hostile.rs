@@ -404,6 +404,7 @@ fn resampling_bounds_keys_times_weights() {
             weights: vec![vec![0.0; k]; 2],
             interpolation: fxz::io::Interpolation::Linear,
             clips: Vec::new(),
+            default_weights: Vec::new(),
         },
     };
     let mut b = a.clone();

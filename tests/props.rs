@@ -272,6 +272,7 @@ proptest! {
                 weights: vec![vec![0.0, 0.5, 1.0], vec![1.0, 0.2, 0.0], vec![0.3, 0.3, 0.3]],
                 interpolation: fxz::io::Interpolation::Linear,
                 clips: Vec::new(),
+                default_weights: Vec::new(),
             }
         };
         let a = Animation { source: "prop".into(), rest: v.clone(), triangles: t, content };

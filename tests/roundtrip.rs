@@ -1196,6 +1196,7 @@ fn targets_that_are_frames_of_one_motion_use_the_temporal_predictors() {
                 .collect(),
             interpolation: fxz::io::Interpolation::Linear,
             clips: Vec::new(),
+            default_weights: Vec::new(),
         },
         ..cache
     };
@@ -1458,4 +1459,116 @@ fn corners_sharing_a_position_on_the_sources_own_grid_leave_it_for_the_budgets()
         t <= budget,
         "true max error {t} exceeds the budget {budget}"
     );
+}
+
+/// `glb` with its JSON chunk edited by `f` (the binary chunk kept).
+fn glb_with_json(glb: &[u8], f: impl FnOnce(&mut serde_json::Value)) -> Vec<u8> {
+    let len = u32::from_le_bytes(glb[12..16].try_into().unwrap()) as usize;
+    let mut json: serde_json::Value = serde_json::from_slice(&glb[20..20 + len]).unwrap();
+    f(&mut json);
+    let mut text = serde_json::to_vec(&json).unwrap();
+    while !text.len().is_multiple_of(4) {
+        text.push(b' ');
+    }
+    let bin = &glb[20 + len..];
+    let mut out = Vec::new();
+    out.extend_from_slice(b"glTF");
+    out.extend_from_slice(&2u32.to_le_bytes());
+    out.extend_from_slice(&((12 + 8 + text.len() + bin.len()) as u32).to_le_bytes());
+    out.extend_from_slice(&(text.len() as u32).to_le_bytes());
+    out.extend_from_slice(b"JSON");
+    out.extend_from_slice(&text);
+    out.extend_from_slice(bin);
+    out
+}
+
+#[test]
+fn default_weights_go_from_the_gltf_through_the_file_to_the_decoded_glb() {
+    let a = fxz::synth::mini(false);
+    let glb = fxz::io::glb::from_animation(&a).unwrap();
+    let dir = std::env::temp_dir().join(format!("fxz-pose-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let read = |name: &str, bytes: &[u8]| {
+        let p = dir.join(name);
+        std::fs::write(&p, bytes).unwrap();
+        fxz::io::read(&p, None)
+    };
+    let pose = |a: &fxz::io::Animation| match &a.content {
+        fxz::io::Content::Targets {
+            default_weights, ..
+        } => default_weights.clone(),
+        fxz::io::Content::Frames { .. } => panic!("targets"),
+    };
+    // The mesh's weights, and a node's, which glTF says take precedence.
+    let mesh_posed = glb_with_json(&glb, |j| {
+        j["meshes"][0]["weights"] = serde_json::json!([0.25, 0.0, -0.5])
+    });
+    let src = read("mesh.glb", &mesh_posed).unwrap();
+    assert_eq!(pose(&src), vec![0.25, 0.0, -0.5]);
+    let node_posed = glb_with_json(&mesh_posed, |j| {
+        j["nodes"][0]["weights"] = serde_json::json!([0.0, 1.0, 0.0])
+    });
+    assert_eq!(
+        pose(&read("node.glb", &node_posed).unwrap()),
+        vec![0.0, 1.0, 0.0]
+    );
+    // All zero: no pose to keep.
+    let zeros = glb_with_json(&glb, |j| {
+        j["meshes"][0]["weights"] = serde_json::json!([0.0, 0.0, 0.0])
+    });
+    assert!(pose(&read("zeros.glb", &zeros).unwrap()).is_empty());
+    // Zeros left at a stale length (targets added, weights not) lose nothing: accepted.
+    let stale = glb_with_json(&glb, |j| {
+        j["meshes"][0]["weights"] = serde_json::json!([0.0])
+    });
+    assert!(pose(&read("stale.glb", &stale).unwrap()).is_empty());
+    // A count that is not the targets' is refused, naming the mesh.
+    let short = glb_with_json(&glb, |j| {
+        j["meshes"][0]["weights"] = serde_json::json!([0.5])
+    });
+    let e = read("short.glb", &short).unwrap_err().to_string();
+    assert!(
+        e.contains("mesh 0 has 1 default weights for 3 morph targets"),
+        "{e}"
+    );
+    let text = glb_with_json(&glb, |j| {
+        j["meshes"][0]["weights"] = serde_json::json!([0.5, "x", 0.0])
+    });
+    let e = read("text.glb", &text).unwrap_err().to_string();
+    assert!(e.contains("default weight 1"), "{e}");
+
+    // Encoded, the pose is the file's (minor version 1), and the decoded glb shows it.
+    let opts = EncodeOptions {
+        max_error: Some(1e-3 * src.diagonal()),
+        ..Default::default()
+    };
+    let (bytes, _) = encode(&src, &opts, |_| {}).expect("encodes");
+    let d = Decoder::new(&bytes).unwrap();
+    assert_eq!(d.default_weights(), Some(&[0.25f32, 0.0, -0.5][..]));
+    assert_eq!(d.info().version.minor, 1);
+    let out = fxz::export::decoded_glb(&d).unwrap();
+    assert_eq!(
+        pose(&read("decoded.glb", &out).unwrap()),
+        vec![0.25, 0.0, -0.5]
+    );
+    // An animation built in code with a pose that does not fit its targets is refused.
+    let mut bad = src.clone();
+    if let fxz::io::Content::Targets {
+        default_weights, ..
+    } = &mut bad.content
+    {
+        default_weights.pop();
+    }
+    let e = encode(&bad, &opts, |_| {}).unwrap_err().to_string();
+    assert!(e.contains("2 default weights for 3 targets"), "{e}");
+    // In frames mode there are no targets to weigh: the pose is not stored.
+    let frames = EncodeOptions {
+        mode: Some(Mode::Frames),
+        ..opts
+    };
+    let (bytes, _) = encode(&src, &frames, |_| {}).expect("encodes");
+    let d = Decoder::new(&bytes).unwrap();
+    assert_eq!(d.default_weights(), None);
+    assert_eq!(d.info().version.minor, 0);
+    std::fs::remove_dir_all(&dir).ok();
 }

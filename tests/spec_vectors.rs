@@ -68,6 +68,16 @@ fn valid_vectors_decode_as_recorded() {
             want["residual"].as_bool().unwrap(),
             "{file}"
         );
+        let pose: Vec<f32> = want["default_weights"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|w| w.as_f64().unwrap() as f32)
+            .collect();
+        assert_eq!(info.default_weights, pose, "{file}: default weights");
+        // The minor version is the lowest that defines every section (spec Appendix A).
+        let minor = u16::from(info.sections.iter().any(|s| s.tag == "POSE"));
+        assert_eq!(info.version.minor, minor, "{file}: minor version");
         let stored = want["basis"] == "stored";
         let dec = match Decoder::new(&bytes) {
             Ok(d) => d,
@@ -131,6 +141,9 @@ fn valid_vectors_decode_as_recorded() {
     ));
     assert!(has(&|v| v["interpolation"] == "step"));
     assert!(has(&|v| v["info"]["frames"] == 0));
+    assert!(has(&|v| v["info"]["default_weights"]
+        .as_array()
+        .is_some_and(|w| !w.is_empty())));
 }
 
 #[test]

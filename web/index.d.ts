@@ -36,6 +36,8 @@ export class FxzDecoder {
   targetShape(j: number, out?: Float32Array): Float32Array;
   /** Expressions mode: the weights of frame i, one per target. */
   weights(i: number, out?: Float32Array): Float32Array;
+  /** Expressions mode: the default weights (the pose without animation), one per target. */
+  defaultWeights(out?: Float32Array): Float32Array;
   /** Releases the decoder; idempotent. */
   free(): void;
 }

@@ -178,6 +178,16 @@ export class FxzDecoder {
     );
   }
 
+  /**
+   * Expressions mode: the default weights, one per target: the pose the mesh shows when no
+   * animation plays (glTF's mesh `weights`; all 0 when the file stores none).
+   */
+  defaultWeights(out) {
+    return this.#into(this.targetCount, out, Float32Array, (x, p, n) =>
+      x.fxz_default_weights(this.#dec, p, n),
+    );
+  }
+
   /** Releases the decoder's memory; the object is unusable afterwards. Idempotent. */
   free() {
     if (!this.#dec) return;

@@ -41,6 +41,8 @@ export function fxzToThree(THREE, dec, { name = "fxz" } = {}) {
   }
   geometry.computeVertexNormals();
   geometry.userData.targetNames = names;
+  // The pose without animation, for the mesh's morphTargetInfluences (they live on the Mesh).
+  geometry.userData.defaultWeights = frames ? [] : Array.from(dec.defaultWeights());
   let clip = null;
   if (dec.frameCount > 0 && count > 0) {
     const times = new Float32Array(dec.frameCount);

@@ -91,6 +91,10 @@ int32_t fxz_target_shape(const FxzDecoder *dec, uint32_t target, float *out, siz
 /** The fxz_target_count(dec) weights of key `frame` (expressions mode). */
 int32_t fxz_weights(const FxzDecoder *dec, uint32_t frame, float *out, size_t out_len);
 
+/** The fxz_target_count(dec) default weights (expressions mode): the pose the mesh shows
+ *  when no animation plays (all 0 when the file stores none). */
+int32_t fxz_default_weights(const FxzDecoder *dec, float *out, size_t out_len);
+
 /** Name of target `target`: UTF-8, NUL-terminated, owned by the decoder and valid until
  *  fxz_close; NULL when out of range or for NULL. */
 const char *fxz_target_name(const FxzDecoder *dec, uint32_t target);

@@ -374,6 +374,32 @@ pub unsafe extern "C" fn fxz_weights(
     })
 }
 
+/// The K default weights (expressions mode): the pose the mesh shows when no animation
+/// plays (spec §4.13's `POSE`; all 0 in a file without it).
+///
+/// # Safety
+/// `dec` is NULL or an open decoder; `out` points to `out_len` writable floats.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn fxz_default_weights(
+    dec: *const FxzDecoder,
+    out: *mut f32,
+    out_len: usize,
+) -> i32 {
+    guard(|| {
+        let d = decoder(dec)?;
+        let k = d.dec.target_count();
+        if k == 0 {
+            return Err((FXZ_ERR_ARGUMENT, "a frames-mode file has no weights".into()));
+        }
+        let o = buffer(out, out_len, k, "weight")?;
+        match d.dec.default_weights() {
+            Some(w) => o[..k].copy_from_slice(w),
+            None => o[..k].fill(0.0),
+        }
+        Ok(FXZ_OK)
+    })
+}
+
 /// Name of morph target `target` (UTF-8, NUL-terminated, owned by the decoder and valid
 /// until [`fxz_close`]); NULL when out of range.
 ///

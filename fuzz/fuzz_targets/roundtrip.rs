@@ -47,11 +47,13 @@ fuzz_target!(|data: &[u8]| {
         })
         .collect();
     let (times, weights) = if untracked { (Vec::new(), Vec::new()) } else { (vec![0.0, 1.0], vec![vec![1.0, 0.0], vec![0.3, 0.7]]) };
+    // A default pose (POSE) from the data, or none.
+    let pose = if data[0] & 1 == 1 { vec![byte(1) as f32, 0.0] } else { Vec::new() };
     let anim = Animation {
         source: "fuzz".into(),
         rest,
         triangles: tris,
-        content: Content::Targets { names: vec!["a".into(), "b".into()], deltas, times, weights, interpolation: Interpolation::Linear, clips: Vec::new() },
+        content: Content::Targets { names: vec!["a".into(), "b".into()], deltas, times, weights, interpolation: Interpolation::Linear, clips: Vec::new(), default_weights: pose.clone() },
     };
     let budget = budget_rel * anim.diagonal();
     let opts = fxz::encode::EncodeOptions {
@@ -64,5 +66,7 @@ fuzz_target!(|data: &[u8]| {
         let d = fxz::Decoder::new(&bytes).expect("the encoder's own output must decode");
         let e = fxz::encode::measure_decoded(&anim, &d, anim.diagonal()).expect("same vertex count");
         assert!(e.max <= budget, "max error {} over budget {budget}", e.max);
+        let kept = pose.iter().any(|&w| w != 0.0) && !frames;
+        assert_eq!(d.default_weights(), kept.then_some(&pose[..]), "the default weights");
     }
 });

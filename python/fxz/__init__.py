@@ -40,6 +40,10 @@ class Decoder:
     interpolation = property(lambda self: self._d.interpolation, doc='"linear" or "step".')
     target_names = property(lambda self: self._d.target_names, doc="Target names.")
     clips = property(lambda self: self._d.clips, doc="Named clips: (name, start, end).")
+    default_weights = property(
+        lambda self: np.array(self._d.default_weights, dtype=np.float32),
+        doc="Default weights, one per target: the pose without animation (all 0 if none).",
+    )
 
     def __len__(self):
         return self._d.frame_count

@@ -153,6 +153,16 @@ impl Decoder {
         self.inner.target_names()
     }
 
+    /// Default weights, one per target: the pose without animation (glTF's mesh weights;
+    /// all 0 when the file stores none, empty in frames mode).
+    #[getter]
+    fn default_weights(&self) -> Vec<f32> {
+        match self.inner.default_weights() {
+            Some(w) => w.to_vec(),
+            None => vec![0.0; self.inner.target_count()],
+        }
+    }
+
     /// Named clips as (name, start seconds, end seconds).
     #[getter]
     fn clips(&self) -> Vec<(String, f64, f64)> {

@@ -42,6 +42,8 @@ def test_valid_vectors_decode_to_their_crcs(v):
     assert len(d) == info["frames"]
     if info["names"]:
         assert d.target_names == info["names"]
+    pose = info["default_weights"] or [0.0] * info["targets"]
+    assert np.array_equal(d.default_weights, np.array(pose, dtype=np.float32)), v["file"]
     for f, want in enumerate(v["frame_crc32"]):
         x = d.frame(f)
         assert x.shape == (d.vertex_count, 3) and x.dtype == np.float32

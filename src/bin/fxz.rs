@@ -1477,6 +1477,17 @@ fn info_command(a: InfoArgs) -> Result<ExitCode, Error> {
         let shown: Vec<String> = info.names.iter().map(|n| printable(n)).collect();
         say!("targets: {}", shown.join(", "));
     }
+    if !info.default_weights.is_empty() {
+        let shown: Vec<String> = info
+            .default_weights
+            .iter()
+            .map(|w| format!("{w}"))
+            .collect();
+        say!(
+            "default weights (the pose without animation): {}",
+            shown.join(", ")
+        );
+    }
     Ok(ExitCode::SUCCESS)
 }
 

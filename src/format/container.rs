@@ -11,8 +11,15 @@ use crate::quant::{Reader, put_varint};
 pub const MAGIC: [u8; 8] = [0x89, b'F', b'X', b'Z', b'\r', b'\n', 0x1a, b'\n'];
 /// Major version written and read by this library.
 pub const MAJOR: u16 = 2;
-/// Minor version written by this library.
-pub const MINOR: u16 = 0;
+/// Highest minor version this library writes (and every section it knows): 1 added `POSE`.
+pub const MINOR: u16 = 1;
+
+/// The minor version that first defined section `tag` (spec Appendix A): a file is written
+/// with the lowest minor version that defines all its sections, so a file without `POSE`
+/// stays a 2.0 file, byte for byte.
+fn minor_of(tag: &[u8; 4]) -> u16 {
+    if tag == b"POSE" { 1 } else { 0 }
+}
 /// Header size in bytes.
 pub const HEADER_LEN: usize = 24;
 /// Smallest section table entry: tag, flags, a one-byte stored length and the CRC.
@@ -119,7 +126,8 @@ pub fn write(sections: &[SectionOut]) -> Result<Vec<u8>> {
     let mut out = Vec::with_capacity(total);
     out.extend_from_slice(&MAGIC);
     out.extend_from_slice(&MAJOR.to_le_bytes());
-    out.extend_from_slice(&MINOR.to_le_bytes());
+    let minor = sections.iter().map(|s| minor_of(&s.tag)).max().unwrap_or(0);
+    out.extend_from_slice(&minor.to_le_bytes());
     out.extend_from_slice(&(table.len() as u32).to_le_bytes());
     out.extend_from_slice(&crc(&table).to_le_bytes());
     let hc = crc(&out[..20]);

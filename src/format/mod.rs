@@ -14,6 +14,7 @@ mod head;
 mod latt;
 pub mod mesh;
 mod parm;
+mod pose;
 mod resi;
 pub mod rest;
 mod text;
@@ -154,6 +155,9 @@ pub struct FileModel {
     pub names: Vec<String>,
     /// Free-form JSON metadata.
     pub meta: Option<String>,
+    /// Expressions mode: the targets' default weights (`POSE`, optional; glTF's mesh
+    /// `weights`), the pose shown when no animation plays. `None`: every weight 0.
+    pub default_weights: Option<Vec<f32>>,
     /// Named clips of the track (`CLIP`, optional): name and first key, keys increasing
     /// from 0. Empty: one unnamed clip.
     pub clips: Vec<(String, u32)>,
@@ -272,6 +276,7 @@ impl FileModel {
         let (mesh, rest, body) = (mesh(), rest(), body());
         let mut s = vec![head::write(self), mesh, rest];
         s.extend(body);
+        s.extend(pose::write(self));
         s.extend(text::write(self));
         s
     }
@@ -634,7 +639,7 @@ fn assemble(
     b: Body,
     new_of_old: &[u32],
 ) -> FileModel {
-    let (names, clips, meta) = b.text;
+    let (names, clips, meta, default_weights) = b.text;
     let mut model = FileModel {
         mode: h.mode,
         basis_kind: h.basis_kind,
@@ -660,6 +665,7 @@ fn assemble(
         residual: b.residual,
         names,
         meta,
+        default_weights,
         clips,
         lattice: b.lattice,
         references: b.references,
@@ -669,9 +675,14 @@ fn assemble(
     model
 }
 
-/// What every mode's reader ends with: the optional text sections (names, clips, metadata)
-/// and the key times' bound.
-type Tail = (Vec<String>, Vec<(String, u32)>, Option<String>);
+/// What every mode's reader ends with: the optional text sections (names, clips, metadata),
+/// the default weights and the key times' bound.
+type Tail = (
+    Vec<String>,
+    Vec<(String, u32)>,
+    Option<String>,
+    Option<Vec<f32>>,
+);
 
 fn read_tail<'s>(
     find: &dyn Fn(&[u8; 4]) -> Option<&'s SectionIn>,
@@ -699,7 +710,11 @@ fn read_tail<'s>(
         Some(s) => Some(text::read_meta(s)?),
         None => None,
     };
-    Ok((names, clips, meta))
+    let default_weights = match find(&pose::TAG) {
+        Some(s) => Some(pose::read(s, tc)?),
+        None => None,
+    };
+    Ok((names, clips, meta, default_weights))
 }
 
 /// A file's residual, checked by the container but not yet decoded
@@ -772,9 +787,20 @@ fn bounded_by(what: &str, largest: u64, step: f64, offset: f64) -> Result<()> {
 }
 
 /// The section tags this reader knows (spec §4).
-const KNOWN: [&[u8; 4]; 12] = [
-    b"HEAD", b"MESH", b"REST", b"CTRL", b"BASS", b"PARM", b"TRAK", b"RESI", b"LATT", b"NAME",
-    b"CLIP", b"META",
+const KNOWN: [&[u8; 4]; 13] = [
+    b"HEAD",
+    b"MESH",
+    b"REST",
+    b"CTRL",
+    b"BASS",
+    b"PARM",
+    b"TRAK",
+    b"RESI",
+    b"LATT",
+    b"NAME",
+    b"CLIP",
+    b"META",
+    &pose::TAG,
 ];
 
 fn sec(tag: [u8; 4], required: bool, payload: Vec<u8>, compression: Compression) -> SectionOut {

@@ -28,6 +28,9 @@ pub struct GlbAnimation<'a> {
     pub clips: &'a [(String, usize)],
     /// `"LINEAR"` or `"STEP"`.
     pub interpolation: &'a str,
+    /// Each target's default weight (the mesh's `weights`, the pose shown when no animation
+    /// plays); empty: every weight 0.
+    pub default_weights: &'a [f32],
     /// Write vertex normals of the rest pose and normal deltas for every target.
     pub normals: bool,
     /// For each vertex, the vertex whose normal it takes (empty: its own). Duplicates that
@@ -271,7 +274,11 @@ pub fn write(a: &GlbAnimation<'_>) -> Result<Vec<u8>> {
     }
     let mut mesh = json!({"name": "fxz", "primitives": [prim]});
     if !a.targets.is_empty() {
-        mesh["weights"] = json!(vec![0.0; a.targets.len()]);
+        mesh["weights"] = if a.default_weights.len() == a.targets.len() {
+            json!(a.default_weights)
+        } else {
+            json!(vec![0.0; a.targets.len()])
+        };
         mesh["extras"] = json!({"targetNames": a.names});
     }
     let mut doc = json!({
@@ -426,6 +433,12 @@ pub fn from_animation(a: &Animation) -> Result<Vec<u8>> {
         },
         normals: false,
         normal_of: &[],
+        default_weights: match &a.content {
+            Content::Targets {
+                default_weights, ..
+            } => default_weights,
+            Content::Frames { .. } => &[],
+        },
     })
 }
 
@@ -446,5 +459,6 @@ pub fn static_mesh(positions: &[[f32; 3]], triangles: &[[u32; 3]]) -> Result<Vec
         interpolation: "LINEAR",
         normals: false,
         normal_of: &[],
+        default_weights: &[],
     })
 }

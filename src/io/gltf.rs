@@ -796,6 +796,7 @@ impl Doc<'_> {
                     .unwrap_or_else(|| format!("target_{k}"))
             })
             .collect();
+        let default_weights = self.default_weights(mesh, node, chosen, target_count)?;
         let (times, weights, interpolation, clips) = match node {
             Some(n) => self.weight_tracks(n, target_count, opts)?,
             None => (Vec::new(), Vec::new(), Interpolation::Linear, Vec::new()),
@@ -811,8 +812,58 @@ impl Doc<'_> {
                 weights,
                 interpolation,
                 clips,
+                default_weights,
             },
         })
+    }
+
+    /// The pose mesh `chosen` shows when no animation plays: its node's `weights`, which
+    /// glTF says take precedence, else the mesh's; empty when neither has them or they are
+    /// all 0. A list that is not one number per target is refused unless it is all zeros.
+    fn default_weights(
+        &self,
+        mesh: &Value,
+        node: Option<usize>,
+        chosen: usize,
+        k: usize,
+    ) -> Result<Vec<f32>> {
+        let (w, whose) = match node.map(|n| &self.json["nodes"][n]["weights"]) {
+            Some(w) if !w.is_null() => (w, format!("node {}", node.unwrap_or(0))),
+            _ => (&mesh["weights"], format!("mesh {chosen}")),
+        };
+        if w.is_null() {
+            return Ok(Vec::new());
+        }
+        let list = w
+            .as_array()
+            .ok_or_else(|| self.e(format!("{whose}: weights is not an array")))?;
+        // Zeros are the default anyway: a list of them left at a stale length loses nothing.
+        if list.iter().all(|x| x.as_f64() == Some(0.0)) {
+            return Ok(Vec::new());
+        }
+        if list.len() != k {
+            return Err(self.e(format!(
+                "{whose} has {} default weights for {k} morph targets",
+                list.len()
+            )));
+        }
+        let mut out = Vec::with_capacity(k);
+        for (j, x) in list.iter().enumerate() {
+            let v = x
+                .as_f64()
+                .map(|v| v as f32)
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| {
+                    self.e(format!(
+                        "{whose}: default weight {j} ({x}) is not a finite number"
+                    ))
+                })?;
+            out.push(v);
+        }
+        if out.iter().all(|&v| v == 0.0) {
+            out.clear();
+        }
+        Ok(out)
     }
 
     /// Weight channels of `node`, animations back to back: LINEAR and STEP tracks at their

@@ -41,6 +41,14 @@ for (const v of valid) {
   const tri = dec.triangles();
   check(tri.length === 3 * dec.triangleCount && tri.every((i) => i < dec.vertexCount), `${v.file}: triangles`);
   check(dec.targetNames.length === dec.targetCount, `${v.file}: names`);
+  if (dec.targetCount > 0) {
+    const pose = dec.defaultWeights();
+    const want = v.info.default_weights.length ? v.info.default_weights : new Array(dec.targetCount).fill(0);
+    check(
+      pose.length === want.length && pose.every((w, j) => w === Math.fround(want[j])),
+      `${v.file}: default weights ${Array.from(pose)}, want ${want}`,
+    );
+  } else await throws(() => dec.defaultWeights(), `${v.file}: default weights of a frames file`);
   for (let j = 0; j < dec.targetCount; j++) dec.targetShape(j);
   for (const { t, crc32: want } of v.sample_crc32 ?? []) {
     const got = crc32(le(dec.sample(t, pos))).toString(16).padStart(8, "0");

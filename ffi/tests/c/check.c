@@ -4,6 +4,8 @@
  *                                 (spec/vectors/valid.json "frame_crc32")
  *   check pc2 FILE.fxz REF.pc2    every frame equals, bit for bit, the frames `fxz decode`
  *                                 wrote to REF.pc2
+ *   check pose FILE.fxz W...      the default weights are these (valid.json "default_weights";
+ *                                 none given: every weight 0)
  *   check errors FILE.fxz         NULL, short buffers, out-of-range indices, junk and every
  *                                 truncation of FILE give their documented codes and messages
  * Exit 0 when every check holds; prints what failed otherwise.
@@ -152,10 +154,15 @@ static int cmd_errors(const char *path) {
     CHECK(fxz_target_shape(d, fxz_target_count(d), buf, 3 * (size_t)v) == FXZ_ERR_RANGE,
           "target out of range");
     CHECK(fxz_target_name(d, fxz_target_count(d)) == NULL, "name out of range");
-    if (fxz_target_count(d) == 0)
+    if (fxz_target_count(d) == 0) {
         CHECK(fxz_weights(d, 0, buf, 3 * (size_t)v) == FXZ_ERR_ARGUMENT, "weights of frames");
-    else
+        CHECK(fxz_default_weights(d, buf, 3 * (size_t)v) == FXZ_ERR_ARGUMENT,
+              "default weights of frames");
+    } else {
         CHECK(fxz_weights(d, 0, buf, fxz_target_count(d) - 1) == FXZ_ERR_BUFFER, "weights");
+        CHECK(fxz_default_weights(d, buf, fxz_target_count(d) - 1) == FXZ_ERR_BUFFER,
+              "default weights");
+    }
     CHECK(fxz_vertex_count(NULL) == 0 && fxz_decode_frame(NULL, 0, buf, 3) == FXZ_ERR_NULL,
           "NULL decoder");
     fxz_close(NULL);
@@ -165,12 +172,28 @@ static int cmd_errors(const char *path) {
     return 0;
 }
 
+static int cmd_pose(const char *path, int n, char **want) {
+    FxzDecoder *d = open_or_die(path);
+    uint32_t k = fxz_target_count(d);
+    float *w = malloc(sizeof(float) * (k ? k : 1));
+    CHECK(fxz_default_weights(d, w, k) == FXZ_OK, "%s: default weights", path);
+    CHECK(n == 0 || (uint32_t)n == k, "%s: %d weights given for %u targets", path, n, k);
+    for (uint32_t j = 0; j < k; j++) {
+        float x = n ? strtof(want[j], NULL) : 0.0f;
+        CHECK(w[j] == x, "%s: default weight %u is %g, not %g", path, j, w[j], x);
+    }
+    free(w);
+    fxz_close(d);
+    return 0;
+}
+
 int main(int argc, char **argv) {
     if (argc >= 3 && strcmp(argv[1], "crc") == 0) cmd_crc(argv[2], argc - 3, argv + 3);
     else if (argc == 4 && strcmp(argv[1], "pc2") == 0) cmd_pc2(argv[2], argv[3]);
+    else if (argc >= 3 && strcmp(argv[1], "pose") == 0) cmd_pose(argv[2], argc - 3, argv + 3);
     else if (argc == 3 && strcmp(argv[1], "errors") == 0) cmd_errors(argv[2]);
     else {
-        fprintf(stderr, "usage: check crc FILE CRC... | pc2 FILE REF.pc2 | errors FILE\n");
+        fprintf(stderr, "usage: check crc FILE CRC... | pc2 FILE REF.pc2 | pose FILE W... | errors FILE\n");
         return 2;
     }
     if (failures) fprintf(stderr, "%d check(s) failed\n", failures);

@@ -34,9 +34,15 @@ for bin in "$out/check_static" "$out/check_shared"; do
     "$bin" crc "spec/vectors/$file" $crcs
     n=$((n + 1))
   done < <(jq -r '.[] | "\(.file) \(.frame_crc32 | join(" "))"' spec/vectors/valid.json)
+  p=0
+  while read -r file weights; do
+    # shellcheck disable=SC2086
+    "$bin" pose "spec/vectors/$file" $weights
+    p=$((p + 1))
+  done < <(jq -r '.[] | select(.info.targets > 0) | "\(.file) \(.info.default_weights | map(tostring) | join(" "))"' spec/vectors/valid.json)
   "$bin" errors spec/vectors/expr_implicit_residual.fxz
   "$bin" errors spec/vectors/frames_stored_residual.fxz
-  echo "$(basename "$bin"): $n spec vectors match their frame CRCs; error paths hold"
+  echo "$(basename "$bin"): $n spec vectors match their frame CRCs, $p their default weights; error paths hold"
 done
 src=${1:-../shared/corpora/facecap/facecap_plain.glb}
 "$lib/fxz" encode "$src" "$out/corpus.fxz" --max-error 0.1% --control-points 64 >/dev/null
