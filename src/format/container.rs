@@ -18,7 +18,7 @@ pub const MINOR: u16 = 1;
 /// with the lowest minor version that defines all its sections, so a file without `POSE`
 /// stays a 2.0 file, byte for byte.
 fn minor_of(tag: &[u8; 4]) -> u16 {
-    if tag == b"POSE" { 1 } else { 0 }
+    if *tag == super::pose::TAG { 1 } else { 0 }
 }
 /// Header size in bytes.
 pub const HEADER_LEN: usize = 24;

@@ -827,8 +827,10 @@ impl Doc<'_> {
         chosen: usize,
         k: usize,
     ) -> Result<Vec<f32>> {
-        let (w, whose) = match node.map(|n| &self.json["nodes"][n]["weights"]) {
-            Some(w) if !w.is_null() => (w, format!("node {}", node.unwrap_or(0))),
+        let (w, whose) = match node {
+            Some(n) if !self.json["nodes"][n]["weights"].is_null() => {
+                (&self.json["nodes"][n]["weights"], format!("node {n}"))
+            }
             _ => (&mesh["weights"], format!("mesh {chosen}")),
         };
         if w.is_null() {
