@@ -96,6 +96,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 "{name}: REST's mirror (order kind 2 or 3)"
             );
         }
+        if name == "expr_rest_copies" {
+            let s = fxz::format::container::read_all(&bytes, &fxz::Limits::default())?;
+            let rest = s.iter().find(|x| &x.tag == b"REST").expect("REST");
+            assert!(
+                rest.payload[0] >= 4,
+                "{name}: REST's copies (order kinds 4–7)"
+            );
+            assert_eq!(
+                u16::from_le_bytes([bytes[10], bytes[11]]),
+                2,
+                "{name}: minor 2"
+            );
+        }
         if name == "expr_mesh_parameters" {
             let s = fxz::format::container::read_all(&bytes, &fxz::Limits::default())?;
             let parm = s.iter().find(|x| &x.tag == b"PARM").expect("PARM");
@@ -574,6 +587,47 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "invalid_value",
         "it has 0 candidates",
     )?;
+    // §4.3's copies: their MUSTs on the rivets' REST (order kind 4–7; with a mirror, its
+    // plane first), the first vertex's copy kind coded with model T_0 (no candidates, no
+    // parent), fresh.
+    let copies = raw_sections(&std::fs::read(dir.join("expr_rest_copies.fxz"))?)?;
+    let rest_copies = |stream: Vec<u8>| -> Vec<u8> {
+        let mut r = copies
+            .iter()
+            .map(|x| Raw {
+                tag: x.tag,
+                flags: x.flags,
+                stored: x.stored.clone(),
+                raw_len: x.raw_len,
+            })
+            .collect::<Vec<Raw>>();
+        let x = r.iter_mut().find(|x| &x.tag == b"REST").expect("REST");
+        let p = x.stored.clone();
+        assert!(p[0] >= 4, "the vector's REST has copies");
+        let mut at = fxz::quant::Reader::new(&p[1..], 0, "REST");
+        if p[0] % 4 >= 2 {
+            for _ in 0..4 {
+                at.svarint().expect("the mirror plane");
+            }
+        }
+        let mut out = p[..1 + at.offset() as usize].to_vec();
+        out.extend(stream);
+        x.stored = out;
+        x.raw_len = x.stored.len() as u64;
+        raw_file(&r)
+    };
+    put(
+        "invalid_rest_copy_explicit",
+        rest_copies(first_kind(1, Some(0))),
+        "invalid_value",
+        "explicit copy 0 lies before the first vertex",
+    )?;
+    put(
+        "invalid_rest_copy_kind",
+        rest_copies(first_kind(2, None)),
+        "invalid_value",
+        "copy kind 2: it has 0 candidates",
+    )?;
     put(
         "invalid_parm_mirror_axis",
         mirror_edit(&|p| p[10] = 3),
@@ -705,9 +759,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     )?;
     put(
         "invalid_rest_order",
-        edit(&|r| payload(r, b"REST", &|p| p[0] = 4)),
+        edit(&|r| payload(r, b"REST", &|p| p[0] = 8)),
         "invalid_value",
-        "unknown order kind 4",
+        "unknown order kind 8",
     )?;
     put(
         "invalid_parm_context",
@@ -1477,7 +1531,61 @@ fn extra_cases() -> Vec<(&'static str, fxz::io::Animation, EncodeOptions)> {
         };
         *deltas = vec![field(-0.3, 1.0), field(0.3, 1.0), field(0.0, 1.0)];
     }
+    // Rivets: a rough 3 × 3 patch beside the face and four copies of it, moved by offsets
+    // that are not multiples of any grid step, never moving (REST's copies, §4.3).
+    let mut rivets = fxz::synth::mini(false);
+    let rivet: Vec<[f64; 3]> = (0..9)
+        .map(|i| {
+            let (x, y) = ((i % 3) as f64, (i / 3) as f64);
+            [
+                0.6 + 0.031 * x,
+                0.2 + 0.027 * y,
+                ((i * 7) % 5) as f64 * 0.009,
+            ]
+        })
+        .collect();
+    for (k, at) in [
+        [0.0, 0.0, 0.0],
+        [0.1137, -0.0213, 0.0071],
+        [0.0529, -0.3317, 0.0123],
+        [-1.3711, 0.0419, -0.0057],
+        [-1.2573, -0.3021, 0.0191],
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let first = rivets.vertex_count() as u32;
+        for p in &rivet {
+            rivets.rest.push([p[0] + at[0], p[1] + at[1], p[2] + at[2]]);
+        }
+        for y in 0..2u32 {
+            for x in 0..2u32 {
+                let v = first + 3 * y + x;
+                // The third copy triangulated the other way, as exporters leave them.
+                if k == 2 {
+                    rivets.triangles.push([v, v + 1, v + 3]);
+                    rivets.triangles.push([v + 1, v + 4, v + 3]);
+                } else {
+                    rivets.triangles.push([v, v + 1, v + 4]);
+                    rivets.triangles.push([v, v + 4, v + 3]);
+                }
+            }
+        }
+    }
+    if let Content::Targets { deltas, .. } = &mut rivets.content {
+        for d in deltas.iter_mut() {
+            d.resize(rivets.rest.len(), [0.0; 3]);
+        }
+    }
+    let riveted = EncodeOptions {
+        control_points: Some(4),
+        mode: Some(Mode::Expressions),
+        basis: BasisKind::Implicit,
+        max_error: Some(0.0005),
+        ..Default::default()
+    };
     vec![
+        ("expr_rest_copies", rivets, riveted),
         (
             "expr_symmetric_parameters",
             symmetric,
@@ -1616,8 +1724,16 @@ fn raw_file(sections: &[Raw]) -> Vec<u8> {
     let mut out = Vec::new();
     out.extend_from_slice(&fxz::format::container::MAGIC);
     out.extend_from_slice(&2u16.to_le_bytes());
-    // Minor version 1 where the file has POSE (spec Appendix A), as the writer does.
-    let minor = u16::from(sections.iter().any(|s| &s.tag == b"POSE"));
+    // Minor version 2 where REST has copies, else 1 where the file has POSE (spec Appendix
+    // A), as the writer does.
+    let copies = sections
+        .iter()
+        .any(|s| &s.tag == b"REST" && s.stored.first().is_some_and(|&k| (4..8).contains(&k)));
+    let minor = if copies {
+        2
+    } else {
+        u16::from(sections.iter().any(|s| &s.tag == b"POSE"))
+    };
     out.extend_from_slice(&minor.to_le_bytes());
     out.extend_from_slice(&(table.len() as u32).to_le_bytes());
     out.extend_from_slice(&crc32fast::hash(&table).to_le_bytes());

@@ -726,6 +726,15 @@ fn encode_at(
             .iter()
             .flat_map(|p| (0..3).map(move |a| quantize(p[a] - origin[a], pos_step)))
             .collect();
+        if source_grid.is_none() {
+            snap_copies(
+                &mut q,
+                &surface.positions,
+                origin,
+                pos_step,
+                &surface.triangles,
+            );
+        }
         // Without a budget the grid is refined instead, down to its floor, where only corners
         // that share one position are left: those are nudged there.
         let nudged = nudge
@@ -2751,6 +2760,68 @@ fn decoder_with_basis(bytes: &[u8], basis: &Basis, new_of_old: &[u32]) -> Result
     Decoder::with_known_basis(bytes, Basis::from_row_major(n, m, data))
 }
 
+/// Puts a component that repeats an earlier one moved (the source's copies: rivets, bolts,
+/// teeth) onto the earlier one's integers moved by one offset wherever that keeps the
+/// vertex within the rounding's own bound (√3/2 of the step), so that `REST` codes its
+/// copies as zeros (spec §4.3's copy kinds, §8). Rounding each copy on its own leaves
+/// differences of a step here and there wherever the offset is not a multiple of the step.
+fn snap_copies(
+    q: &mut [i64],
+    positions: &[[f64; 3]],
+    origin: [f64; 3],
+    step: f64,
+    triangles: &[[u32; 3]],
+) {
+    let source = crate::format::rest::translation_copies(q, triangles, 1);
+    let bound2 = 0.75 * step * step * (1.0 + 1e-9);
+    // The offsets of each copy's vertices, by the copy's lowest vertex (its component).
+    let mut by_copy: std::collections::BTreeMap<u32, Vec<u32>> = Default::default();
+    let comps = crate::format::rest::component_roots(q.len() / 3, triangles);
+    for (v, &u) in source.iter().enumerate() {
+        if u != u32::MAX {
+            by_copy.entry(comps[v]).or_default().push(v as u32);
+        }
+    }
+    let err2 = |qv: [i64; 3], p: [f64; 3]| -> f64 {
+        (0..3)
+            .map(|a| (origin[a] + dequantize(qv[a], step) - p[a]).powi(2))
+            .sum()
+    };
+    for members in by_copy.values() {
+        // The offset that puts the most of the copy within the bound.
+        let mut offsets: Vec<[i64; 3]> = members
+            .iter()
+            .map(|&v| {
+                let (v, u) = (v as usize, source[v as usize] as usize);
+                std::array::from_fn(|a| q[3 * v + a] - q[3 * u + a])
+            })
+            .collect();
+        offsets.sort_unstable();
+        offsets.dedup();
+        let fits = |d: [i64; 3], v: usize| {
+            let u = source[v] as usize;
+            let qv = std::array::from_fn(|a| q[3 * u + a] + d[a]);
+            (err2(qv, positions[v]) <= bound2).then_some(qv)
+        };
+        let Some(best) = offsets.into_iter().max_by_key(|&d| {
+            members
+                .iter()
+                .filter(|&&v| fits(d, v as usize).is_some())
+                .count()
+        }) else {
+            continue;
+        };
+        // Components are snapped in order, so a copy of a copy reads its source snapped.
+        let snapped: Vec<(usize, [i64; 3])> = members
+            .iter()
+            .filter_map(|&v| fits(best, v as usize).map(|qv| (v as usize, qv)))
+            .collect();
+        for (v, qv) in snapped {
+            q[3 * v..3 * v + 3].copy_from_slice(&qv);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -2995,5 +3066,90 @@ mod tests {
         let mut off = t.clone();
         off[100] += 1e-3 / 30.0;
         assert!(matches!(times_of(&off), Times::Explicit(_)));
+    }
+
+    #[test]
+    fn snapped_copies_repeat_their_source_and_stay_within_the_roundings_bound() {
+        // A rough 4 × 3 patch and three copies moved by offsets that are not multiples of
+        // the step, and one moved a little and scaled (not a copy within a step).
+        let step = 0.1;
+        let patch = |at: [f64; 3], scale: f64| -> Vec<[f64; 3]> {
+            (0..12)
+                .map(|i| {
+                    let (x, y) = ((i % 4) as f64, (i / 4) as f64);
+                    let z = ((i * 7919) % 13) as f64 * 0.037;
+                    [
+                        at[0] + scale * 0.91 * x,
+                        at[1] + scale * 1.07 * y,
+                        at[2] + scale * z,
+                    ]
+                })
+                .collect()
+        };
+        let mut positions = Vec::new();
+        let mut triangles = Vec::new();
+        for (k, (at, scale)) in [
+            ([0.0, 0.0, 0.0], 1.0),
+            ([5.013, -0.377, 0.0611], 1.0),
+            ([-2.5071, 3.3333, 1.2345], 1.0),
+            ([9.04, 9.04, 9.04], 1.0),
+            ([-7.0, 1.0, 2.0], 1.2),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            positions.extend(patch(at, scale));
+            let b = 12 * k as u32;
+            for y in 0..2u32 {
+                for x in 0..3u32 {
+                    let v = b + 4 * y + x;
+                    triangles.push([v, v + 1, v + 5]);
+                    triangles.push([v, v + 5, v + 4]);
+                }
+            }
+        }
+        let origin = [-10.0, -10.0, -10.0];
+        let mut q: Vec<i64> = positions
+            .iter()
+            .flat_map(|p| (0..3).map(move |a| quantize(p[a] - origin[a], step)))
+            .collect();
+        let rounded = q.clone();
+        snap_copies(&mut q, &positions, origin, step, &triangles);
+        let bound = 3f64.sqrt() / 2.0 * step * (1.0 + 1e-9);
+        for (v, p) in positions.iter().enumerate() {
+            let e: f64 = (0..3)
+                .map(|a| (origin[a] + dequantize(q[3 * v + a], step) - p[a]).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            assert!(e <= bound, "vertex {v}: {e} over {bound}");
+        }
+        // Each copy's integers are, but where that would take a vertex beyond the bound,
+        // an earlier patch's moved by one offset: most of them, and more than the rounding
+        // alone left so.
+        let off = |q: &[i64], k: usize, j: usize, i: usize| -> [i64; 3] {
+            std::array::from_fn(|a| q[3 * (12 * k + i) + a] - q[3 * (12 * j + i) + a])
+        };
+        let repeated = |q: &[i64], k: usize| {
+            (0..k)
+                .map(|j| {
+                    let mut d: Vec<[i64; 3]> = (0..12).map(|i| off(q, k, j, i)).collect();
+                    d.sort_unstable();
+                    d.chunk_by(|a, b| a == b).map(<[_]>::len).max().unwrap_or(0)
+                })
+                .max()
+                .unwrap_or(0)
+        };
+        let (mut now, mut before) = (0, 0);
+        for k in 1..4 {
+            let (n, b) = (repeated(&q, k), repeated(&rounded, k));
+            assert!(n >= 9 && n >= b, "copy {k}: {n} of 12, {b} rounded");
+            (now, before) = (now + n, before + b);
+        }
+        assert!(now > before, "{now} against {before}");
+        assert!(
+            rounded[36..144] != q[36..144],
+            "the rounding already repeated the patch"
+        );
+        assert_eq!(rounded[144..], q[144..]);
     }
 }

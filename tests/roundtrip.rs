@@ -624,6 +624,35 @@ fn corpus_facecap_sparse_reads_like_plain() {
 }
 
 #[test]
+fn corpus_robot_rivets_are_coded_as_copies_within_the_budget() {
+    // RobotExpressive's head carries 24 rivets, 18 of them translated copies of 6 (spec
+    // §4.3's copies): its REST has an order kind of 4–7 and the file minor version 2.
+    let Some(shared) = common::shared() else {
+        return;
+    };
+    let rel = "corpora/threejs/RobotExpressive.glb";
+    let a = fxz::io::read(&shared.join(rel), None).unwrap();
+    let diag = a.diagonal();
+    let opts = EncodeOptions {
+        control_points: Some(16),
+        max_error: Some(1e-3 * diag),
+        ..Default::default()
+    };
+    let (bytes, _) = encode(&a, &opts, |_| {}).unwrap();
+    let sections = fxz::format::container::read_all(&bytes, &fxz::Limits::default()).unwrap();
+    let rest = sections.iter().find(|s| &s.tag == b"REST").unwrap();
+    assert!(
+        rest.payload[0] >= 4,
+        "REST's order kind {}",
+        rest.payload[0]
+    );
+    assert_eq!(u16::from_le_bytes([bytes[10], bytes[11]]), 2);
+    let d = Decoder::new(&bytes).unwrap();
+    let t = common::true_max_error(&a, &d);
+    assert!(t <= 1e-3 * diag, "{t} over budget");
+}
+
+#[test]
 fn corpus_md2_caches() {
     corpus_roundtrip("corpora/md2/sydney_frames.pc2", 32, 1e-3);
     corpus_roundtrip("corpora/md2/faerie_frames.pc2", 32, 1e-3);

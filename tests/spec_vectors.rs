@@ -75,8 +75,17 @@ fn valid_vectors_decode_as_recorded() {
             .map(|w| w.as_f64().unwrap() as f32)
             .collect();
         assert_eq!(info.default_weights, pose, "{file}: default weights");
-        // The minor version is the lowest that defines every section (spec Appendix A).
-        let minor = u16::from(info.sections.iter().any(|s| s.tag == "POSE"));
+        // The minor version is the lowest that defines everything the file holds (spec
+        // Appendix A): 2 for REST's copies (order kinds 4–7), 1 for POSE.
+        let sections = fxz::format::container::read_all(&bytes, &fxz::Limits::default()).unwrap();
+        let copies = sections
+            .iter()
+            .any(|s| &s.tag == b"REST" && s.payload.first().is_some_and(|&k| k >= 4));
+        let minor = if copies {
+            2
+        } else {
+            u16::from(info.sections.iter().any(|s| s.tag == "POSE"))
+        };
         assert_eq!(info.version.minor, minor, "{file}: minor version");
         let stored = want["basis"] == "stored";
         let dec = match Decoder::new(&bytes) {

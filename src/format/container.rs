@@ -11,14 +11,21 @@ use crate::quant::{Reader, put_varint};
 pub const MAGIC: [u8; 8] = [0x89, b'F', b'X', b'Z', b'\r', b'\n', 0x1a, b'\n'];
 /// Major version written and read by this library.
 pub const MAJOR: u16 = 2;
-/// Highest minor version this library writes (and every section it knows): 1 added `POSE`.
-pub const MINOR: u16 = 1;
+/// Highest minor version this library writes (and every section it knows): 1 added `POSE`,
+/// 2 `REST`'s copies.
+pub const MINOR: u16 = 2;
 
-/// The minor version that first defined section `tag` (spec Appendix A): a file is written
-/// with the lowest minor version that defines all its sections, so a file without `POSE`
-/// stays a 2.0 file, byte for byte.
-fn minor_of(tag: &[u8; 4]) -> u16 {
-    if *tag == super::pose::TAG { 1 } else { 0 }
+/// The minor version that first defined what section `s` holds (spec Appendix A): a file is
+/// written with the lowest minor version that defines all of it, so a file without `POSE`
+/// or `REST`'s copies stays a 2.0 file, byte for byte.
+fn minor_of(s: &SectionOut) -> u16 {
+    if s.tag == super::pose::TAG {
+        1
+    } else if s.tag == super::rest::TAG {
+        super::rest::minor(&s.payload)
+    } else {
+        0
+    }
 }
 /// Header size in bytes.
 pub const HEADER_LEN: usize = 24;
@@ -126,7 +133,7 @@ pub fn write(sections: &[SectionOut]) -> Result<Vec<u8>> {
     let mut out = Vec::with_capacity(total);
     out.extend_from_slice(&MAGIC);
     out.extend_from_slice(&MAJOR.to_le_bytes());
-    let minor = sections.iter().map(|s| minor_of(&s.tag)).max().unwrap_or(0);
+    let minor = sections.iter().map(minor_of).max().unwrap_or(0);
     out.extend_from_slice(&minor.to_le_bytes());
     out.extend_from_slice(&(table.len() as u32).to_le_bytes());
     out.extend_from_slice(&crc(&table).to_le_bytes());

@@ -254,6 +254,10 @@ pub(super) fn charge_memory(h: &Head, has_residual: bool, limits: &Limits) -> Re
         // REST's mirror (order kinds 2 and 3): sorted neighbour lists and their starts, a
         // partner and a candidate stamp a vertex.
         24 * tri + 16 * nu,
+        // REST's copies (order kinds 4–7): a vertex's component, the components' members
+        // and starts, the copy it is a partner of and whether it has a partner, and the
+        // components' union-find while they are found.
+        32 * nu,
         // CTRL's roles (kind 1): neighbour lists and a role a vertex.
         24 * tri + 9 * nu,
         // RESI's coder: two sets of neighbour lists, positions and three columns of
@@ -290,7 +294,7 @@ pub(super) fn charge_memory(h: &Head, has_residual: bool, limits: &Limits) -> Re
             0
         },
         // The range coders' integer models: TRAK's one a target and the other sections'
-        // fixed sets (MESH 191, REST 132, PARM at most 411 (scheme 4's), RESI 156, TRAK 25,
+        // fixed sets (MESH 191, REST 151, PARM at most 411 (scheme 4's), RESI 156, TRAK 25,
         // CTRL's 48 bits; fewer than 1,000 in all; the mixers' weights are a few hundred
         // bytes).
         (tc + 1000) * std::mem::size_of::<crate::entropy::IntModel>() as u64,

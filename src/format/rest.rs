@@ -48,6 +48,11 @@ struct RestCoder {
     agreement: Vec<entropy::IntModel>,
     mirrored_around: Vec<entropy::IntModel>,
     mirrored_weights: entropy::Weights<3>,
+    /// The copies' models (spec §4.3): the kind by context (12), the explicit partner, and
+    /// the values a copy predicts, by axis and whether the partner was explicit (6).
+    copy_kinds: Vec<entropy::IntModel>,
+    copy_explicit: entropy::IntModel,
+    copied: Vec<entropy::IntModel>,
     /// |x| of every value coded so far (0 for the rest).
     coded: Vec<u64>,
 }
@@ -65,6 +70,9 @@ impl RestCoder {
             agreement: entropy::models(90),
             mirrored_around: entropy::models(36),
             mirrored_weights: entropy::Weights::default(),
+            copy_kinds: entropy::models(12),
+            copy_explicit: entropy::IntModel::default(),
+            copied: entropy::models(6),
             coded: vec![0; 3 * n],
         }
     }
@@ -343,13 +351,7 @@ impl<'a> MirrorState<'a> {
     /// candidates 0, else 1 + how far the first candidate's reflection lies from the
     /// parallelograms' prediction (its squared distance 0, under 4, 16, 256, or more).
     fn kind_context(&self, parent: u32, cands: &[Candidate]) -> usize {
-        let near = cands.first().map_or(0, |&(_, d, _)| match d {
-            0 => 1,
-            1..4 => 2,
-            4..16 => 3,
-            16..256 => 4,
-            _ => 5,
-        });
+        let near = cands.first().map_or(0, |&(_, d, _)| near_bucket(d));
         2 * near + usize::from(parent != u32::MAX && self.partner[parent as usize] != u32::MAX)
     }
 
@@ -361,6 +363,238 @@ impl<'a> MirrorState<'a> {
         }
     }
 }
+
+/// REST's copy kinds (spec §4.3, order kinds 4–7): none, an explicit partner, a candidate.
+const COPY_NONE: u64 = 0;
+const COPY_EXPLICIT: u64 = 1;
+const COPY_CANDIDATE: u64 = 2;
+
+/// A copy candidate (spec §4.3): the squared distance of its image from the prediction, its
+/// index, and its image (its value moved by the last pair's offset).
+type CopyCandidate = (i128, u32, [i64; 3]);
+
+/// The decoder's (and writer's) state of a `REST` with copies (spec §4.3): every vertex's
+/// component and the components' vertices, the last pair (the vertex, its partner, the
+/// offset between them), and which copy each vertex is already the partner of.
+struct CopyState {
+    component: Vec<u32>,
+    start: Vec<usize>,
+    members: Vec<u32>,
+    /// The last vertex paired, its partner, and the partner's offset to it.
+    last: Option<(u32, u32, [i64; 3])>,
+    /// The component of the vertex each vertex was last the partner of (`u32::MAX`: none).
+    used: Vec<u32>,
+    /// Whether each vertex has a partner.
+    paired: Vec<bool>,
+}
+
+impl CopyState {
+    fn new(n: usize, triangles: &[[u32; 3]]) -> Self {
+        let component = component_roots(n, triangles);
+        let mut start = vec![0usize; n + 1];
+        for &c in &component {
+            start[c as usize + 1] += 1;
+        }
+        for i in 0..n {
+            start[i + 1] += start[i];
+        }
+        let mut fill = start.clone();
+        let mut members = vec![0u32; n];
+        for (v, &c) in component.iter().enumerate() {
+            members[fill[c as usize]] = v as u32;
+            fill[c as usize] += 1;
+        }
+        CopyState {
+            component,
+            start,
+            members,
+            last: None,
+            used: vec![u32::MAX; n],
+            paired: vec![false; n],
+        }
+    }
+
+    /// v's copy candidates (spec §4.3): where the last vertex paired lies in v's component,
+    /// the vertices of its partner's component, in index order (at most [`CANDIDATE_REACH`]),
+    /// that are decoded, are not v and are not yet the partner of a vertex of v's component;
+    /// each moved by the last pair's offset, sorted by its squared distance from `pred`,
+    /// then by index.
+    fn candidates(
+        &self,
+        v: u32,
+        decoded: &[bool],
+        q: &[i64],
+        pred: [i64; 3],
+        out: &mut Vec<CopyCandidate>,
+    ) {
+        out.clear();
+        let own = self.component[v as usize];
+        let Some((u, j, shift)) = self.last else {
+            return;
+        };
+        if self.component[u as usize] != own {
+            return;
+        }
+        let s = self.component[j as usize] as usize;
+        for &c in self.members[self.start[s]..self.start[s + 1]]
+            .iter()
+            .take(CANDIDATE_REACH)
+        {
+            if c != v && decoded[c as usize] && self.used[c as usize] != own {
+                let image = moved(at(q, c), shift);
+                out.push((distance2(image, pred), c, image));
+            }
+        }
+        out.sort_unstable_by_key(|&(d, c, _)| (d, c));
+    }
+
+    /// The copy kind's model (spec §4.3): whether v has candidates and how far the first
+    /// one's image lies from the prediction (as the mirror kind's `near`), and whether v's
+    /// parent has a partner.
+    fn kind_context(&self, parent: u32, cands: &[CopyCandidate]) -> usize {
+        let near = cands.first().map_or(0, |&(d, _, _)| near_bucket(d));
+        2 * near + usize::from(parent != u32::MAX && self.paired[parent as usize])
+    }
+
+    /// The value an explicit partner j predicts: j's moved by the last pair's offset (none
+    /// before the first pair).
+    fn explicit_image(&self, q: &[i64], j: u32) -> [i64; 3] {
+        moved(at(q, j), self.last.map_or([0; 3], |l| l.2))
+    }
+
+    /// Records v's partner j once v's value `qv` is decoded.
+    fn pair(&mut self, v: u32, j: u32, qv: [i64; 3], qj: [i64; 3]) {
+        self.paired[v as usize] = true;
+        self.used[j as usize] = self.component[v as usize];
+        self.last = Some((v, j, std::array::from_fn(|a| qv[a] - qj[a])));
+    }
+}
+
+/// `x + d` on each axis: decoded values lie below 2^52 and offsets between them below 2^53,
+/// so the sum cannot overflow.
+fn moved(x: [i64; 3], d: [i64; 3]) -> [i64; 3] {
+    std::array::from_fn(|a| x[a] + d[a])
+}
+
+/// The bucket of a candidate's squared distance (spec §4.3's `near`): 1 for 0, 2 under 4,
+/// 3 under 16, 4 under 256, else 5.
+fn near_bucket(d: i128) -> usize {
+    match d {
+        0 => 1,
+        1..4 => 2,
+        4..16 => 3,
+        16..256 => 4,
+        _ => 5,
+    }
+}
+
+/// The writer's copies (spec §8): for every vertex of a connected component whose integers
+/// are, within `tol` on every axis, an earlier component's moved by one offset, the vertex
+/// of that component it matches (`u32::MAX` elsewhere). Components of 3 to
+/// [`COPY_LIMIT`] vertices are compared with the last [`COPY_SOURCES`] earlier components of
+/// their size, the nearest match kept. A hint only: what the decoder reads is the kinds the writer codes.
+pub(crate) fn translation_copies(q: &[i64], triangles: &[[u32; 3]], tol: i64) -> Vec<u32> {
+    let n = q.len() / 3;
+    let mut source = vec![u32::MAX; n];
+    let root = component_roots(n, triangles);
+    let mut members: std::collections::BTreeMap<u32, Vec<u32>> = Default::default();
+    for v in 0..n as u32 {
+        members.entry(root[v as usize]).or_default().push(v);
+    }
+    // Earlier components by size; a copy may repeat a copy.
+    let mut last = [0i64; 3];
+    let mut earlier: std::collections::HashMap<usize, Vec<Vec<u32>>> = Default::default();
+    for comp in members.into_values() {
+        let k = comp.len();
+        if !(3..=COPY_LIMIT).contains(&k) {
+            continue;
+        }
+        let sum = |c: &[u32]| -> [i128; 3] {
+            std::array::from_fn(|a| c.iter().map(|&v| i128::from(q[3 * v as usize + a])).sum())
+        };
+        let sc = sum(&comp);
+        let list = earlier.entry(k).or_default();
+        // (estimated bits, (copy vertex, source vertex) pairs, offset)
+        let mut best: Option<Match> = None;
+        for s in list.iter().rev().take(COPY_SOURCES) {
+            let ss = sum(s);
+            let t: [i64; 3] = std::array::from_fn(|a| round_div(sc[a] - ss[a], k as i128) as i64);
+            // The source's points moved by t, sorted on x, each matched at most once.
+            let mut pts: Vec<(i64, u32)> =
+                s.iter().map(|&u| (q[3 * u as usize] + t[0], u)).collect();
+            pts.sort_unstable();
+            let mut used = vec![false; k];
+            let mut pairs = Vec::with_capacity(k);
+            let mut total = 0.0;
+            for &v in &comp {
+                let p = at(q, v);
+                let lo = pts.partition_point(|&(x, _)| x < p[0] - tol);
+                let hit = pts[lo..]
+                    .iter()
+                    .enumerate()
+                    .take_while(|(_, (x, _))| *x <= p[0] + tol)
+                    .filter(|(i, _)| !used[lo + i])
+                    .map(|(i, &(_, u))| {
+                        let m = moved(at(q, u), t);
+                        (distance2(m, p), lo + i, u, m)
+                    })
+                    .filter(|(_, _, _, m)| (0..3).all(|a| (m[a] - p[a]).abs() <= tol))
+                    .min_by_key(|&(d, _, u, _)| (d, u));
+                let Some((_, i, u, m)) = hit else { break };
+                used[i] = true;
+                pairs.push((v, u));
+                total += estimate(p, m);
+            }
+            // The source whose copy is estimated cheapest: its vertices' differences, and
+            // its offset from the last copy's, which an explicit partner codes.
+            if pairs.len() == k {
+                let key = total + estimate(t, last);
+                if best.as_ref().is_none_or(|b| key < b.0) {
+                    best = Some((key, pairs, t));
+                }
+            }
+        }
+        if let Some((_, pairs, t)) = best {
+            for (v, u) in pairs {
+                source[v as usize] = u;
+            }
+            last = t;
+        }
+        list.push(comp);
+    }
+    source
+}
+
+/// Each of `n` vertices' component, named by its lowest vertex (a vertex in no triangle is
+/// its own).
+pub(crate) fn component_roots(n: usize, triangles: &[[u32; 3]]) -> Vec<u32> {
+    let mut root: Vec<u32> = (0..n as u32).collect();
+    fn find(p: &mut [u32], mut x: u32) -> u32 {
+        while p[x as usize] != x {
+            p[x as usize] = p[p[x as usize] as usize];
+            x = p[x as usize];
+        }
+        x
+    }
+    for t in triangles {
+        for &v in &t[1..] {
+            let (a, b) = (find(&mut root, t[0]), find(&mut root, v));
+            if a != b {
+                root[a.max(b) as usize] = a.min(b);
+            }
+        }
+    }
+    (0..n as u32).map(|v| find(&mut root, v)).collect()
+}
+
+/// A source [`translation_copies`] matched: its estimated bits, the (copy, source) vertex
+/// pairs and the offset.
+type Match = (f64, Vec<(u32, u32)>, [i64; 3]);
+
+/// The largest component [`translation_copies`] compares.
+const COPY_LIMIT: usize = 4096;
+/// How many earlier components of a component's size [`translation_copies`] tries.
+const COPY_SOURCES: usize = 8;
 
 fn at(q: &[i64], v: u32) -> [i64; 3] {
     let i = 3 * v as usize;
@@ -419,6 +653,10 @@ pub(super) fn write(
     // The sorted neighbour lists, once: the prediction order and the mirror read them.
     let lists = neighbour_lists(n, &model.triangles);
     let (po, pp) = prediction_order(n, &lists);
+    // Copies are coded only where the writer finds a component that repeats an earlier one
+    // moved (RobotExpressive's 24 rivets: 18 copies of 6).
+    let hint = translation_copies(&model.positions.q, &model.triangles, COPY_TOLERANCE);
+    let copies = hint.iter().any(|&u| u != u32::MAX).then_some(&hint[..]);
     let mut best: Option<Vec<u8>> = None;
     for (kind, order, parent) in [
         (ORDER_TRAVERSAL, order, parent),
@@ -426,18 +664,21 @@ pub(super) fn write(
     ] {
         let mirrors = std::iter::once(None).chain(symmetry.mirror.map(Some));
         for mirror in mirrors {
-            let bytes = code(
-                (&model.triangles, &model.positions.q),
-                (&pg, &lists),
-                (kind, order, parent),
-                mirror.map(|m| (m, &symmetry.partner[..])),
-            );
-            if best.as_ref().is_none_or(|b| bytes.len() < b.len()) {
-                best = Some(bytes);
+            for copies in std::iter::once(None).chain(copies.map(Some)) {
+                let bytes = code(
+                    (&model.triangles, &model.positions.q),
+                    (&pg, &lists),
+                    (kind, order, parent),
+                    mirror.map(|m| (m, &symmetry.partner[..])),
+                    copies,
+                );
+                if best.as_ref().is_none_or(|b| bytes.len() < b.len()) {
+                    best = Some(bytes);
+                }
             }
         }
     }
-    sec(*b"REST", true, best.unwrap_or_default(), Compression::None)
+    sec(TAG, true, best.unwrap_or_default(), Compression::None)
 }
 
 /// One `REST` payload: order kind `kind` (plus [`ORDER_MIRRORED`] with a mirror) over
@@ -448,13 +689,20 @@ fn code(
     (pg, lists): (&Parallelogram, &NeighbourLists),
     (kind, order, parent): (u8, &[u32], &[u32]),
     mirror: Option<(RestMirror, &[u32])>,
+    copies: Option<&[u32]>,
 ) -> Vec<u8> {
     let n = q.len() / 3;
-    let mut out = vec![kind + if mirror.is_some() { ORDER_MIRRORED } else { 0 }];
+    let mut out = vec![
+        kind + if mirror.is_some() { ORDER_MIRRORED } else { 0 }
+            + if copies.is_some() { ORDER_COPIES } else { 0 },
+    ];
     let mut state = mirror.map(|(m, _)| {
         m.write(&mut out);
         MirrorState::new(m, n, lists)
     });
+    let mut copy = copies.map(|_| CopyState::new(n, tris));
+    let copy_hint = copies.unwrap_or(&[]);
+    let mut copy_cands = Vec::new();
     let hint = mirror.map_or(&[][..], |(_, h)| h);
     let mut pos = vec![0usize; n];
     for (i, &v) in order.iter().enumerate() {
@@ -469,9 +717,74 @@ fn code(
         let guess = pg.predict(tris, parent, &decoded, q, v);
         let cs = rc.contexts(pg, tris, &decoded, (v, root), &guess);
         let qv = at(q, v);
-        let mut choice = (estimate(qv, guess.pred), KIND_NONE, guess.pred, v);
         if let Some(st) = state.as_mut() {
             st.candidates(v, &decoded, q, guess.pred, &mut cands);
+        }
+        if let Some(cs_state) = copy.as_mut() {
+            // A copy is taken where it is estimated cheaper than the plain prediction (and
+            // the mirror's nearest candidate, counted as the mirror counts it).
+            cs_state.candidates(v, &decoded, q, guess.pred, &mut copy_cands);
+            let mut plain = estimate(qv, guess.pred);
+            if let Some(st) = state.as_ref() {
+                for (i, &(_, _, c)) in cands.iter().enumerate() {
+                    let image = st.mirror.reflect(at(q, c));
+                    plain = plain.min(estimate(qv, image) + 2.0 * (1.0 + i as f64).log2());
+                }
+            }
+            let mut best: Option<(f64, u64, [i64; 3], u32)> = None;
+            let mut consider = |cost: f64, kind: u64, image: [i64; 3], j: u32| {
+                if cost < best.map_or(plain, |b| b.0) {
+                    best = Some((cost, kind, image, j));
+                }
+            };
+            for (i, &(_, c, image)) in copy_cands.iter().enumerate() {
+                consider(
+                    estimate(qv, image) + 2.0 * (1.0 + i as f64).log2(),
+                    COPY_CANDIDATE + i as u64,
+                    image,
+                    c,
+                );
+            }
+            if let Some(&j) = copy_hint.get(v as usize) {
+                if j != u32::MAX
+                    && decoded[j as usize]
+                    && !copy_cands.iter().any(|&(_, c, _)| c == j)
+                {
+                    let s = (at_pos - 1 - pos[j as usize]) as f64;
+                    let image = cs_state.explicit_image(q, j);
+                    let cost = estimate(qv, image);
+                    // A component's root seeds the pairs its other vertices' candidates
+                    // then follow (the writer codes the section without copies too).
+                    let seed = root || (copy_cands.is_empty() && cost <= SEED_BITS);
+                    let cost = if seed {
+                        f64::NEG_INFINITY
+                    } else {
+                        cost + 4.0 + 2.0 * (1.0 + s).log2()
+                    };
+                    consider(cost, COPY_EXPLICIT, image, j);
+                }
+            }
+            let ctx = cs_state.kind_context(parent[v as usize], &copy_cands);
+            let kind = best.map_or(COPY_NONE, |b| b.1);
+            enc.uint(&mut rc.copy_kinds[ctx], kind);
+            if let Some((_, kind, image, j)) = best {
+                if kind == COPY_EXPLICIT {
+                    let s = at_pos - 1 - pos[j as usize];
+                    enc.uint(&mut rc.copy_explicit, s as u64);
+                }
+                let e = usize::from(kind == COPY_EXPLICIT);
+                for a in 0..3 {
+                    let x = qv[a] - image[a];
+                    enc.int(&mut rc.copied[a + 3 * e], x);
+                    rc.coded[3 * v as usize + a] = x.unsigned_abs();
+                }
+                cs_state.pair(v, j, qv, at(q, j));
+                decoded[v as usize] = true;
+                continue;
+            }
+        }
+        let mut choice = (estimate(qv, guess.pred), KIND_NONE, guess.pred, v);
+        if let Some(st) = state.as_mut() {
             // Where a candidate exists, the first is taken unless the parallelograms are
             // cheaper by a bit: the kinds' models then learn one kind a context.
             if !cands.is_empty() {
@@ -563,11 +876,28 @@ fn estimate(q: [i64; 3], pred: [i64; 3]) -> f64 {
         .sum()
 }
 
+/// The section's tag.
+pub(super) const TAG: [u8; 4] = *b"REST";
+
+/// The minor version a `REST` payload needs (spec Appendix A): 2 for the copies' order kinds
+/// (4–7), else 0.
+pub(super) fn minor(payload: &[u8]) -> u16 {
+    if payload.first().is_some_and(|&k| k >= ORDER_COPIES) {
+        2
+    } else {
+        0
+    }
+}
+
 /// REST's order kinds (spec §4.3): the traversal order, or the prediction order; plus 2
-/// with a mirror.
+/// with a mirror, plus 4 with copies.
 const ORDER_TRAVERSAL: u8 = 0;
 const ORDER_PREDICTION: u8 = 1;
 const ORDER_MIRRORED: u8 = 2;
+/// Added to the order kind where the section codes copies (spec §4.3).
+const ORDER_COPIES: u8 = 4;
+/// How far, on any axis, a writer's copy may lie from its source moved (grid steps).
+const COPY_TOLERANCE: i64 = 8;
 
 /// Reads `REST`: `3n` grid integers in the file's numbering; `order` and `parent` are the
 /// traversal (spec §4.3), which the caller holds for BASS and RESI too.
@@ -580,9 +910,11 @@ pub(super) fn read(
 ) -> Result<Vec<i64>> {
     let mut r = Reader::new(&rs.payload, rs.offset, "REST");
     let kind = r.u8()?;
-    if kind > ORDER_PREDICTION + ORDER_MIRRORED {
+    if kind > ORDER_PREDICTION + ORDER_MIRRORED + ORDER_COPIES {
         return Err(r.error(format!("unknown order kind {kind}")));
     }
+    let copies = kind >= ORDER_COPIES;
+    let kind = kind % ORDER_COPIES;
     let mirror = if kind >= ORDER_MIRRORED {
         Some(RestMirror::read(&mut r)?)
     } else {
@@ -596,6 +928,8 @@ pub(super) fn read(
         neighbour_lists(n, triangles)
     };
     let mut state = mirror.map(|m| MirrorState::new(m, n, &lists));
+    let mut copy = copies.then(|| CopyState::new(n, triangles));
+    let mut copy_cands = Vec::new();
     let prediction;
     let (order, parent) = if kind % ORDER_MIRRORED == ORDER_PREDICTION {
         prediction = prediction_order(n, &lists);
@@ -622,6 +956,49 @@ pub(super) fn read(
         // Decoded positions are below 2^52, so a parallelogram's mean is below 2^54.
         let guess = pg.predict(triangles, parent, &decoded, &q, v);
         let cs = rc.contexts(&pg, triangles, &decoded, (v, root), &guess);
+        if let Some(cst) = copy.as_mut() {
+            cst.candidates(v, &decoded, &q, guess.pred, &mut copy_cands);
+            let ctx = cst.kind_context(parent[v as usize], &copy_cands);
+            let ck = d.uint(&mut rc.copy_kinds[ctx])?;
+            if ck != COPY_NONE {
+                let (j, image) = if ck == COPY_EXPLICIT {
+                    let s = d.uint(&mut rc.copy_explicit)?;
+                    if s >= at_pos as u64 {
+                        return bad(
+                            &d,
+                            format!("vertex {v}'s explicit copy {s} lies before the first vertex"),
+                        );
+                    }
+                    let j = order[at_pos - 1 - s as usize];
+                    (j, cst.explicit_image(&q, j))
+                } else {
+                    let slot = usize::try_from(ck - COPY_CANDIDATE).ok();
+                    let Some(&(_, j, image)) = slot.and_then(|i| copy_cands.get(i)) else {
+                        return bad(
+                            &d,
+                            format!(
+                                "vertex {v}'s copy kind {ck}: it has {} candidates",
+                                copy_cands.len()
+                            ),
+                        );
+                    };
+                    (j, image)
+                };
+                let e = usize::from(ck == COPY_EXPLICIT);
+                for a in 0..3 {
+                    let i = 3 * v as usize + a;
+                    let x = d.int(&mut rc.copied[a + 3 * e])?;
+                    rc.coded[i] = x.unsigned_abs();
+                    q[i] = image[a]
+                        .checked_add(x)
+                        .filter(|x| x.unsigned_abs() < 1 << 52)
+                        .ok_or_else(|| r.fail(K::IntegerRange, "position integer out of range"))?;
+                }
+                cst.pair(v, j, at(&q, v), at(&q, j));
+                decoded[v as usize] = true;
+                continue;
+            }
+        }
         let (mut kind, mut image) = (KIND_NONE, guess.pred);
         if let Some(st) = state.as_mut() {
             st.candidates(v, &decoded, &q, guess.pred, &mut cands);
@@ -1228,11 +1605,13 @@ mod tests {
             (&pg, &lists),
             (ORDER_PREDICTION, &po, &pp),
             Some((m, &s.partner)),
+            None,
         );
         let without = code(
             (&tris, &q),
             (&pg, &lists),
             (ORDER_PREDICTION, &po, &pp),
+            None,
             None,
         );
         assert_eq!(with[0], ORDER_PREDICTION + ORDER_MIRRORED);
@@ -1288,6 +1667,7 @@ mod tests {
                     (&pg, &lists),
                     (kind, &order, &parent),
                     Some((plane, &hints)),
+                    None,
                 );
                 assert_eq!(bytes[0], kind + ORDER_MIRRORED);
                 assert_eq!(
@@ -1368,5 +1748,169 @@ mod tests {
         let mut sorted = order.clone();
         sorted.sort_unstable();
         assert_eq!(sorted, (0..10).collect::<Vec<u32>>());
+    }
+
+    /// A rough 4 × 3 patch of integers at `at`, its triangles' diagonals one way or the
+    /// other, numbered from `first`.
+    fn patch(at: [i64; 3], first: u32, flip: bool) -> (Vec<i64>, Vec<[u32; 3]>) {
+        let mut q = Vec::new();
+        for y in 0..3i64 {
+            for x in 0..4i64 {
+                let z = ((x * 7 + y * 13) * 2_654_435_761 % 97).abs();
+                q.extend([at[0] + 9 * x, at[1] + 11 * y, at[2] + z]);
+            }
+        }
+        let mut t = Vec::new();
+        for y in 0..2u32 {
+            for x in 0..3u32 {
+                let v = first + y * 4 + x;
+                let (r, d) = (v + 1, v + 4);
+                if flip {
+                    t.push([v, r, d]);
+                    t.push([r, d + 1, d]);
+                } else {
+                    t.push([v, r, d + 1]);
+                    t.push([v, d + 1, d]);
+                }
+            }
+        }
+        (q, t)
+    }
+
+    /// An original patch and four translated copies: one triangulated the other way, one
+    /// with a vertex a step off, one listed in another vertex order.
+    fn copied_patches() -> (Vec<i64>, Vec<[u32; 3]>) {
+        let (mut q, mut tris) = (Vec::new(), Vec::new());
+        for (k, (at, flip)) in [
+            ([0, 0, 0], false),
+            ([517, -33, 9], false),
+            ([-260, 401, -77], true),
+            ([1000, 1000, 1000], false),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let (pq, pt) = patch(at, 12 * k as u32, flip);
+            q.extend(pq);
+            tris.extend(pt);
+        }
+        // The third copy a step off at one vertex.
+        q[3 * (36 + 5) + 2] += 1;
+        // A fourth copy whose vertices are numbered backwards.
+        let (pq, pt) = patch([-900, 50, 300], 0, false);
+        let base = 48u32;
+        let mut back = vec![0i64; 36];
+        for v in 0..12 {
+            back[3 * (11 - v)..3 * (11 - v) + 3].copy_from_slice(&pq[3 * v..3 * v + 3]);
+        }
+        q.extend(back);
+        tris.extend(pt.iter().map(|t| t.map(|v| base + 11 - v)));
+        (q, tris)
+    }
+
+    #[test]
+    fn translated_copies_are_found_coded_as_copies_and_read_back_exactly() {
+        let (q, tris) = copied_patches();
+        let n = q.len() / 3;
+        let hint = translation_copies(&q, &tris, 1);
+        // Every copy's vertex names the vertex it repeats in an earlier patch: the same
+        // position in its patch (the backward copy's numbering reversed).
+        let place = |v: usize| if v < 48 { v % 12 } else { 11 - (v - 48) };
+        assert!(hint[..12].iter().all(|&u| u == u32::MAX), "{hint:?}");
+        for v in 12..n {
+            let u = hint[v] as usize;
+            assert!(u / 12 < v / 12 && place(u) == place(v), "vertex {v}: {u}");
+        }
+        let (pg, lists) = (Parallelogram::new(n, &tris), neighbour_lists(n, &tris));
+        for (kind, (order, parent)) in [
+            (ORDER_TRAVERSAL, super::super::traversal_order(n, &tris)),
+            (ORDER_PREDICTION, prediction_order(n, &lists)),
+        ] {
+            let code_with = |copies| {
+                code(
+                    (&tris, &q),
+                    (&pg, &lists),
+                    (kind, &order, &parent),
+                    None,
+                    copies,
+                )
+            };
+            let (with, without) = (code_with(Some(&hint[..])), code_with(None));
+            assert_eq!(with[0], kind + ORDER_COPIES);
+            assert!(
+                with.len() < without.len(),
+                "{} against {}",
+                with.len(),
+                without.len()
+            );
+            assert_eq!(read_back(with, n, &tris).expect("decodes"), q);
+            assert_eq!(read_back(without, n, &tris).expect("decodes"), q);
+        }
+        assert_eq!(minor(&[ORDER_PREDICTION + ORDER_COPIES]), 2);
+        assert_eq!(minor(&[ORDER_PREDICTION + ORDER_MIRRORED]), 0);
+    }
+
+    #[test]
+    fn every_copy_kind_reads_back_whatever_the_hint_and_the_mirror() {
+        // Hints that name the wrong vertex, one a step away, none, and the right ones, with
+        // and without a mirror: the writer's kinds differ, the values read back the same.
+        let (q, tris) = copied_patches();
+        let n = q.len() / 3;
+        let right = translation_copies(&q, &tris, 1);
+        let hints: [Vec<u32>; 3] = [
+            right.clone(),
+            (0..n as u32).map(|v| v.saturating_sub(13)).collect(),
+            (0..n as u32)
+                .map(|v| if v % 3 == 0 { u32::MAX } else { v / 2 })
+                .collect(),
+        ];
+        let plane = RestMirror {
+            normal: [1, 0, 0],
+            d: 517,
+        };
+        let partners: Vec<u32> = (0..n as u32).rev().collect();
+        let (pg, lists) = (Parallelogram::new(n, &tris), neighbour_lists(n, &tris));
+        for hint in &hints {
+            for mirror in [None, Some((plane, &partners[..]))] {
+                for (kind, (order, parent)) in [
+                    (ORDER_TRAVERSAL, super::super::traversal_order(n, &tris)),
+                    (ORDER_PREDICTION, prediction_order(n, &lists)),
+                ] {
+                    let bytes = code(
+                        (&tris, &q),
+                        (&pg, &lists),
+                        (kind, &order, &parent),
+                        mirror,
+                        Some(hint),
+                    );
+                    let m = if mirror.is_some() { ORDER_MIRRORED } else { 0 };
+                    assert_eq!(bytes[0], kind + m + ORDER_COPIES);
+                    assert_eq!(
+                        read_back(bytes, n, &tris).expect("decodes"),
+                        q,
+                        "{mirror:?}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_copys_candidates_are_its_partners_component_nearest_first_less_the_partners_taken() {
+        // Two triangles' components, 0-1-2 and a copy 3-4-5 moved by (10, 0, 0); 3 paired
+        // with 0: vertex 4's candidates are 1 and 2 (0 is taken by 3), the nearest to the
+        // prediction first.
+        let tris = [[0, 1, 2], [3, 4, 5]];
+        let q = [0, 0, 0, 4, 0, 0, 0, 4, 0, 10, 0, 0, 14, 0, 0, 10, 4, 0];
+        let mut st = CopyState::new(6, &tris);
+        let mut decoded = [true, true, true, true, false, false];
+        st.pair(3, 0, [10, 0, 0], [0, 0, 0]);
+        let mut out = Vec::new();
+        st.candidates(4, &decoded, &q, [13, 1, 0], &mut out);
+        assert_eq!(out, vec![(2, 1, [14, 0, 0]), (18, 2, [10, 4, 0])]);
+        // No candidates where the last pair lies in another component.
+        decoded[4] = true;
+        st.candidates(1, &decoded, &q, [0, 0, 0], &mut out);
+        assert!(out.is_empty());
     }
 }
