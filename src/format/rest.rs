@@ -594,7 +594,7 @@ type Match = (f64, Vec<(u32, u32)>, [i64; 3]);
 /// The largest component [`translation_copies`] compares.
 const COPY_LIMIT: usize = 4096;
 /// How many earlier components of a component's size [`translation_copies`] tries.
-const COPY_SOURCES: usize = 8;
+const COPY_SOURCES: usize = 32;
 
 fn at(q: &[i64], v: u32) -> [i64; 3] {
     let i = 3 * v as usize;
