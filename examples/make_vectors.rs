@@ -520,15 +520,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // §4.3's mirror: its MUSTs on the symmetric sheet's REST (order kind 2 or 3, the
     // plane's four svarints, then the range-coded stream).
     let rest_mirror = |f: &dyn Fn(&mut [i64; 4]), stream: Option<Vec<u8>>| -> Vec<u8> {
-        let mut r = symmetric
-            .iter()
-            .map(|x| Raw {
-                tag: x.tag,
-                flags: x.flags,
-                stored: x.stored.clone(),
-                raw_len: x.raw_len,
-            })
-            .collect::<Vec<Raw>>();
+        let mut r = symmetric.to_vec();
         let x = r.iter_mut().find(|x| &x.tag == b"REST").expect("REST");
         let p = x.stored.clone();
         assert!(p[0] >= 2, "the vector's REST reads a mirror");
@@ -592,29 +584,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // parent), fresh.
     let copies = raw_sections(&std::fs::read(dir.join("expr_rest_copies.fxz"))?)?;
     let rest_copies = |stream: Vec<u8>| -> Vec<u8> {
-        let mut r = copies
-            .iter()
-            .map(|x| Raw {
-                tag: x.tag,
-                flags: x.flags,
-                stored: x.stored.clone(),
-                raw_len: x.raw_len,
-            })
-            .collect::<Vec<Raw>>();
-        let x = r.iter_mut().find(|x| &x.tag == b"REST").expect("REST");
-        let p = x.stored.clone();
-        assert!(p[0] >= 4, "the vector's REST has copies");
-        let mut at = fxz::quant::Reader::new(&p[1..], 0, "REST");
-        if p[0] % 4 >= 2 {
-            for _ in 0..4 {
-                at.svarint().expect("the mirror plane");
+        edited(&copies, &|r| {
+            let x = r.iter_mut().find(|x| &x.tag == b"REST").expect("REST");
+            let p = x.stored.clone();
+            assert!(p[0] >= 4, "the vector's REST has copies");
+            let mut at = fxz::quant::Reader::new(&p[1..], 0, "REST");
+            if p[0] % 4 >= 2 {
+                for _ in 0..4 {
+                    at.svarint().expect("the mirror plane");
+                }
             }
-        }
-        let mut out = p[..1 + at.offset() as usize].to_vec();
-        out.extend(stream);
-        x.stored = out;
-        x.raw_len = x.stored.len() as u64;
-        raw_file(&r)
+            let mut out = p[..1 + at.offset() as usize].to_vec();
+            out.extend(&stream);
+            x.stored = out;
+            x.raw_len = x.stored.len() as u64;
+        })
     };
     put(
         "invalid_rest_copy_explicit",

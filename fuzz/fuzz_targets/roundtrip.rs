@@ -2,7 +2,9 @@
 //! the encoder either refuses with an error or writes a file that decodes within the budget.
 //! Byte 3 picks the case: frames or expressions mode, targets with or without a weight track,
 //! a mirror-symmetric rest (so `REST`'s mirror is coded), a row of vertices no target moves,
-//! the budget (3 %, 1 %, 0.1 %, 0.01 %) and a given count or the encoder's search.
+//! the budget (3 %, 1 %, 0.1 %, 0.01 %) and a given count or the encoder's search; byte 4's
+//! bit 0 a default pose, its bit 1 two still copies of the grid (so `REST`'s copies are
+//! coded).
 #![no_main]
 use fxz::io::{Animation, Content, Interpolation};
 use libfuzzer_sys::fuzz_target;
@@ -38,11 +40,21 @@ fuzz_target!(|data: &[u8]| {
             tris.push([a, a + 1 + w as u32, a + w as u32]);
         }
     }
+    let moving = rest.len();
+    // Two still copies of the grid moved off its grid steps (so `REST`'s copies are coded).
+    if data[0] & 2 == 2 {
+        let (grid, cells) = (rest.clone(), tris.clone());
+        for at in [[w as f64 + 1.37, 0.29, 0.11], [-(w as f64) - 0.71, 0.5 * byte(9), -0.3]] {
+            let first = rest.len() as u32;
+            rest.extend(grid.iter().map(|p| [p[0] + at[0], p[1] + at[1], p[2] + at[2]]));
+            tris.extend(cells.iter().map(|t| t.map(|v| v + first)));
+        }
+    }
     let n = rest.len();
     let deltas: Vec<Vec<[f32; 3]>> = (0..2)
         .map(|t| {
             (0..n)
-                .map(|v| if still && v < w { [0.0; 3] } else { [byte(7 * v + t) as f32 * 0.2, byte(5 * v + t + 1) as f32 * 0.2, 0.0] })
+                .map(|v| if (still && v < w) || v >= moving { [0.0; 3] } else { [byte(7 * v + t) as f32 * 0.2, byte(5 * v + t + 1) as f32 * 0.2, 0.0] })
                 .collect()
         })
         .collect();

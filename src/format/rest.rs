@@ -492,7 +492,8 @@ fn near_bucket(d: i128) -> usize {
 /// are, within `tol` on every axis, an earlier component's moved by one offset, the vertex
 /// of that component it matches (`u32::MAX` elsewhere). Components of 3 to
 /// [`COPY_LIMIT`] vertices are compared with the last [`COPY_SOURCES`] earlier components of
-/// their size, the nearest match kept. A hint only: what the decoder reads is the kinds the writer codes.
+/// their size, and the match estimated cheapest to code is kept (its differences, and its
+/// offset from the last copy's). A hint only: the decoder reads the kinds the writer codes.
 pub(crate) fn translation_copies(q: &[i64], triangles: &[[u32; 3]], tol: i64) -> Vec<u32> {
     let n = q.len() / 3;
     let mut source = vec![u32::MAX; n];
@@ -1615,14 +1616,20 @@ mod tests {
             None,
         );
         assert_eq!(with[0], ORDER_PREDICTION + ORDER_MIRRORED);
+        smaller_and_exact(with, without, &tris, &q);
+    }
+
+    /// `with` is smaller than `without`, and both read back as `q`.
+    fn smaller_and_exact(with: Vec<u8>, without: Vec<u8>, tris: &[[u32; 3]], q: &[i64]) {
+        let n = q.len() / 3;
         assert!(
             with.len() < without.len(),
             "{} against {}",
             with.len(),
             without.len()
         );
-        assert_eq!(read_back(with, n, &tris).expect("decodes"), q);
-        assert_eq!(read_back(without, n, &tris).expect("decodes"), q);
+        assert_eq!(read_back(with, n, tris).expect("decodes"), q);
+        assert_eq!(read_back(without, n, tris).expect("decodes"), q);
     }
 
     #[test]
@@ -1837,14 +1844,7 @@ mod tests {
             };
             let (with, without) = (code_with(Some(&hint[..])), code_with(None));
             assert_eq!(with[0], kind + ORDER_COPIES);
-            assert!(
-                with.len() < without.len(),
-                "{} against {}",
-                with.len(),
-                without.len()
-            );
-            assert_eq!(read_back(with, n, &tris).expect("decodes"), q);
-            assert_eq!(read_back(without, n, &tris).expect("decodes"), q);
+            smaller_and_exact(with, without, &tris, &q);
         }
         assert_eq!(minor(&[ORDER_PREDICTION + ORDER_COPIES]), 2);
         assert_eq!(minor(&[ORDER_PREDICTION + ORDER_MIRRORED]), 0);
