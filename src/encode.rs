@@ -2772,14 +2772,14 @@ fn snap_copies(
     step: f64,
     triangles: &[[u32; 3]],
 ) {
-    let source = crate::format::rest::translation_copies(q, triangles, 1);
+    let comps = crate::format::rest::Components::new(q.len() / 3, triangles);
+    let source = crate::format::rest::translation_copies(q, &comps, 1);
     let bound2 = 0.75 * step * step * (1.0 + 1e-9);
     // The offsets of each copy's vertices, by the copy's lowest vertex (its component).
     let mut by_copy: std::collections::BTreeMap<u32, Vec<u32>> = Default::default();
-    let comps = crate::format::rest::component_roots(q.len() / 3, triangles);
     for (v, &u) in source.iter().enumerate() {
         if u != u32::MAX {
-            by_copy.entry(comps[v]).or_default().push(v as u32);
+            by_copy.entry(comps.root[v]).or_default().push(v as u32);
         }
     }
     let err2 = |qv: [i64; 3], p: [f64; 3]| -> f64 {

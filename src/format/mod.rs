@@ -888,6 +888,28 @@ pub(crate) fn neighbour_lists(n: usize, triangles: &[[u32; 3]]) -> (Vec<usize>, 
     (start, nb)
 }
 
+/// Each of `n` vertices' connected component through `triangles`, named by its lowest vertex
+/// (a vertex in no triangle is its own): spec §4.3's `comp`, and the solver's components.
+pub(crate) fn component_roots(n: usize, triangles: &[[u32; 3]]) -> Vec<u32> {
+    let mut root: Vec<u32> = (0..n as u32).collect();
+    fn find(p: &mut [u32], mut x: u32) -> u32 {
+        while p[x as usize] != x {
+            p[x as usize] = p[p[x as usize] as usize];
+            x = p[x as usize];
+        }
+        x
+    }
+    for t in triangles {
+        for &v in &t[1..] {
+            let (a, b) = (find(&mut root, t[0]), find(&mut root, v));
+            if a != b {
+                root[a.max(b) as usize] = a.min(b);
+            }
+        }
+    }
+    (0..n as u32).map(|v| find(&mut root, v)).collect()
+}
+
 /// The traversal order of BASS and RESI (spec §4.3) and each vertex's parent in it:
 /// breadth-first over the triangle adjacency, starting from the lowest unvisited vertex,
 /// visiting neighbours in increasing index; the parent of a vertex is the vertex whose visit

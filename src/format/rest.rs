@@ -376,10 +376,8 @@ type CopyCandidate = (i128, u32, [i64; 3]);
 /// The decoder's (and writer's) state of a `REST` with copies (spec §4.3): every vertex's
 /// component and the components' vertices, the last pair (the vertex, its partner, the
 /// offset between them), and which copy each vertex is already the partner of.
-struct CopyState {
-    component: Vec<u32>,
-    start: Vec<usize>,
-    members: Vec<u32>,
+struct CopyState<'a> {
+    components: &'a Components,
     /// The last vertex paired, its partner, and the partner's offset to it.
     last: Option<(u32, u32, [i64; 3])>,
     /// The component of the vertex each vertex was last the partner of (`u32::MAX`: none).
@@ -388,26 +386,11 @@ struct CopyState {
     paired: Vec<bool>,
 }
 
-impl CopyState {
-    fn new(n: usize, triangles: &[[u32; 3]]) -> Self {
-        let component = component_roots(n, triangles);
-        let mut start = vec![0usize; n + 1];
-        for &c in &component {
-            start[c as usize + 1] += 1;
-        }
-        for i in 0..n {
-            start[i + 1] += start[i];
-        }
-        let mut fill = start.clone();
-        let mut members = vec![0u32; n];
-        for (v, &c) in component.iter().enumerate() {
-            members[fill[c as usize]] = v as u32;
-            fill[c as usize] += 1;
-        }
+impl<'a> CopyState<'a> {
+    fn new(components: &'a Components) -> Self {
+        let n = components.root.len();
         CopyState {
-            component,
-            start,
-            members,
+            components,
             last: None,
             used: vec![u32::MAX; n],
             paired: vec![false; n],
@@ -428,15 +411,17 @@ impl CopyState {
         out: &mut Vec<CopyCandidate>,
     ) {
         out.clear();
-        let own = self.component[v as usize];
+        let root = &self.components.root;
+        let own = root[v as usize];
         let Some((u, j, shift)) = self.last else {
             return;
         };
-        if self.component[u as usize] != own {
+        if root[u as usize] != own {
             return;
         }
-        let s = self.component[j as usize] as usize;
-        for &c in self.members[self.start[s]..self.start[s + 1]]
+        for &c in self
+            .components
+            .members(root[j as usize])
             .iter()
             .take(CANDIDATE_REACH)
         {
@@ -465,7 +450,7 @@ impl CopyState {
     /// Records v's partner j once v's value `qv` is decoded.
     fn pair(&mut self, v: u32, j: u32, qv: [i64; 3], qj: [i64; 3]) {
         self.paired[v as usize] = true;
-        self.used[j as usize] = self.component[v as usize];
+        self.used[j as usize] = self.components.root[v as usize];
         self.last = Some((v, j, std::array::from_fn(|a| qv[a] - qj[a])));
     }
 }
@@ -494,18 +479,13 @@ fn near_bucket(d: i128) -> usize {
 /// [`COPY_LIMIT`] vertices are compared with the last [`COPY_SOURCES`] earlier components of
 /// their size, and the match estimated cheapest to code is kept (its differences, and its
 /// offset from the last copy's). A hint only: the decoder reads the kinds the writer codes.
-pub(crate) fn translation_copies(q: &[i64], triangles: &[[u32; 3]], tol: i64) -> Vec<u32> {
+pub(crate) fn translation_copies(q: &[i64], components: &Components, tol: i64) -> Vec<u32> {
     let n = q.len() / 3;
     let mut source = vec![u32::MAX; n];
-    let root = component_roots(n, triangles);
-    let mut members: std::collections::BTreeMap<u32, Vec<u32>> = Default::default();
-    for v in 0..n as u32 {
-        members.entry(root[v as usize]).or_default().push(v);
-    }
     // Earlier components by size; a copy may repeat a copy.
     let mut last = [0i64; 3];
-    let mut earlier: std::collections::HashMap<usize, Vec<Vec<u32>>> = Default::default();
-    for comp in members.into_values() {
+    let mut earlier: std::collections::HashMap<usize, Vec<&[u32]>> = Default::default();
+    for comp in components.each() {
         let k = comp.len();
         if !(3..=COPY_LIMIT).contains(&k) {
             continue;
@@ -513,7 +493,7 @@ pub(crate) fn translation_copies(q: &[i64], triangles: &[[u32; 3]], tol: i64) ->
         let sum = |c: &[u32]| -> [i128; 3] {
             std::array::from_fn(|a| c.iter().map(|&v| i128::from(q[3 * v as usize + a])).sum())
         };
-        let sc = sum(&comp);
+        let sc = sum(comp);
         let list = earlier.entry(k).or_default();
         // (estimated bits, (copy vertex, source vertex) pairs, offset)
         let mut best: Option<Match> = None;
@@ -527,7 +507,7 @@ pub(crate) fn translation_copies(q: &[i64], triangles: &[[u32; 3]], tol: i64) ->
             let mut used = vec![false; k];
             let mut pairs = Vec::with_capacity(k);
             let mut total = 0.0;
-            for &v in &comp {
+            for &v in comp {
                 let p = at(q, v);
                 let lo = pts.partition_point(|&(x, _)| x < p[0] - tol);
                 let hit = pts[lo..]
@@ -566,26 +546,50 @@ pub(crate) fn translation_copies(q: &[i64], triangles: &[[u32; 3]], tol: i64) ->
     source
 }
 
-/// Each of `n` vertices' component, named by its lowest vertex (a vertex in no triangle is
-/// its own).
-pub(crate) fn component_roots(n: usize, triangles: &[[u32; 3]]) -> Vec<u32> {
-    let mut root: Vec<u32> = (0..n as u32).collect();
-    fn find(p: &mut [u32], mut x: u32) -> u32 {
-        while p[x as usize] != x {
-            p[x as usize] = p[p[x as usize] as usize];
-            x = p[x as usize];
+/// The connected components of a welded mesh (spec §4.3's `comp`): each vertex's component,
+/// named by its lowest vertex, and every component's vertices in increasing index.
+pub(crate) struct Components {
+    /// Each vertex's component: its lowest vertex.
+    pub(crate) root: Vec<u32>,
+    start: Vec<usize>,
+    members: Vec<u32>,
+}
+
+impl Components {
+    /// The components of `n` vertices joined by `triangles`.
+    pub(crate) fn new(n: usize, triangles: &[[u32; 3]]) -> Self {
+        let root = super::component_roots(n, triangles);
+        let mut start = vec![0usize; n + 1];
+        for &c in &root {
+            start[c as usize + 1] += 1;
         }
-        x
-    }
-    for t in triangles {
-        for &v in &t[1..] {
-            let (a, b) = (find(&mut root, t[0]), find(&mut root, v));
-            if a != b {
-                root[a.max(b) as usize] = a.min(b);
-            }
+        for i in 0..n {
+            start[i + 1] += start[i];
+        }
+        let mut fill = start.clone();
+        let mut members = vec![0u32; n];
+        for (v, &c) in root.iter().enumerate() {
+            members[fill[c as usize]] = v as u32;
+            fill[c as usize] += 1;
+        }
+        Components {
+            root,
+            start,
+            members,
         }
     }
-    (0..n as u32).map(|v| find(&mut root, v)).collect()
+
+    /// The vertices of the component named `root`, in increasing index.
+    fn members(&self, root: u32) -> &[u32] {
+        &self.members[self.start[root as usize]..self.start[root as usize + 1]]
+    }
+
+    /// Every component's vertices, components in the order of their lowest vertex.
+    fn each(&self) -> impl Iterator<Item = &[u32]> + '_ {
+        (0..self.root.len() as u32)
+            .filter(|&v| self.root[v as usize] == v)
+            .map(|v| self.members(v))
+    }
 }
 
 /// A source [`translation_copies`] matched: its estimated bits, the (copy, source) vertex
@@ -656,7 +660,8 @@ pub(super) fn write(
     let (po, pp) = prediction_order(n, &lists);
     // Copies are coded only where the writer finds a component that repeats an earlier one
     // moved (RobotExpressive's 24 rivets: 18 copies of 6).
-    let hint = translation_copies(&model.positions.q, &model.triangles, COPY_TOLERANCE);
+    let components = Components::new(n, &model.triangles);
+    let hint = translation_copies(&model.positions.q, &components, COPY_TOLERANCE);
     let copies = hint.iter().any(|&u| u != u32::MAX).then_some(&hint[..]);
     let mut best: Option<Vec<u8>> = None;
     for (kind, order, parent) in [
@@ -671,7 +676,7 @@ pub(super) fn write(
                     (&pg, &lists),
                     (kind, order, parent),
                     mirror.map(|m| (m, &symmetry.partner[..])),
-                    copies,
+                    copies.map(|h| (h, &components)),
                 );
                 if best.as_ref().is_none_or(|b| bytes.len() < b.len()) {
                     best = Some(bytes);
@@ -690,7 +695,7 @@ fn code(
     (pg, lists): (&Parallelogram, &NeighbourLists),
     (kind, order, parent): (u8, &[u32], &[u32]),
     mirror: Option<(RestMirror, &[u32])>,
-    copies: Option<&[u32]>,
+    copies: Option<(&[u32], &Components)>,
 ) -> Vec<u8> {
     let n = q.len() / 3;
     let mut out = vec![
@@ -701,8 +706,8 @@ fn code(
         m.write(&mut out);
         MirrorState::new(m, n, lists)
     });
-    let mut copy = copies.map(|_| CopyState::new(n, tris));
-    let copy_hint = copies.unwrap_or(&[]);
+    let mut copy = copies.map(|(_, c)| CopyState::new(c));
+    let copy_hint = copies.map_or(&[][..], |(h, _)| h);
     let mut copy_cands = Vec::new();
     let hint = mirror.map_or(&[][..], |(_, h)| h);
     let mut pos = vec![0usize; n];
@@ -929,7 +934,8 @@ pub(super) fn read(
         neighbour_lists(n, triangles)
     };
     let mut state = mirror.map(|m| MirrorState::new(m, n, &lists));
-    let mut copy = copies.then(|| CopyState::new(n, triangles));
+    let components = copies.then(|| Components::new(n, triangles));
+    let mut copy = components.as_ref().map(CopyState::new);
     let mut copy_cands = Vec::new();
     let prediction;
     let (order, parent) = if kind % ORDER_MIRRORED == ORDER_PREDICTION {
@@ -1619,6 +1625,18 @@ mod tests {
         smaller_and_exact(with, without, &tris, &q);
     }
 
+    /// An order and each vertex's parent in it.
+    type Order = (Vec<u32>, Vec<u32>);
+
+    /// The two orders of §4.3 over `tris` (`lists` its neighbour lists), each with its kind.
+    fn both_orders(tris: &[[u32; 3]], lists: &NeighbourLists) -> [(u8, Order); 2] {
+        let n = lists.0.len() - 1;
+        [
+            (ORDER_TRAVERSAL, super::super::traversal_order(n, tris)),
+            (ORDER_PREDICTION, prediction_order(n, lists)),
+        ]
+    }
+
     /// `with` is smaller than `without`, and both read back as `q`.
     fn smaller_and_exact(with: Vec<u8>, without: Vec<u8>, tris: &[[u32; 3]], q: &[i64]) {
         let n = q.len() / 3;
@@ -1665,10 +1683,7 @@ mod tests {
             let (q, tris) = sheet(w, h, tilt);
             let (pg, lists) = (Parallelogram::new(n, &tris), neighbour_lists(n, &tris));
             let hints: Vec<u32> = (0..n as u32).rev().collect();
-            for (kind, (order, parent)) in [
-                (ORDER_TRAVERSAL, super::super::traversal_order(n, &tris)),
-                (ORDER_PREDICTION, prediction_order(n, &lists)),
-            ] {
+            for (kind, (order, parent)) in both_orders(&tris, &lists) {
                 let bytes = code(
                     (&tris, &q),
                     (&pg, &lists),
@@ -1819,7 +1834,8 @@ mod tests {
     fn translated_copies_are_found_coded_as_copies_and_read_back_exactly() {
         let (q, tris) = copied_patches();
         let n = q.len() / 3;
-        let hint = translation_copies(&q, &tris, 1);
+        let components = Components::new(n, &tris);
+        let hint = translation_copies(&q, &components, 1);
         // Every copy's vertex names the vertex it repeats in an earlier patch: the same
         // position in its patch (the backward copy's numbering reversed).
         let place = |v: usize| if v < 48 { v % 12 } else { 11 - (v - 48) };
@@ -1829,10 +1845,7 @@ mod tests {
             assert!(u / 12 < v / 12 && place(u) == place(v), "vertex {v}: {u}");
         }
         let (pg, lists) = (Parallelogram::new(n, &tris), neighbour_lists(n, &tris));
-        for (kind, (order, parent)) in [
-            (ORDER_TRAVERSAL, super::super::traversal_order(n, &tris)),
-            (ORDER_PREDICTION, prediction_order(n, &lists)),
-        ] {
+        for (kind, (order, parent)) in both_orders(&tris, &lists) {
             let code_with = |copies| {
                 code(
                     (&tris, &q),
@@ -1842,7 +1855,7 @@ mod tests {
                     copies,
                 )
             };
-            let (with, without) = (code_with(Some(&hint[..])), code_with(None));
+            let (with, without) = (code_with(Some((&hint[..], &components))), code_with(None));
             assert_eq!(with[0], kind + ORDER_COPIES);
             smaller_and_exact(with, without, &tris, &q);
         }
@@ -1856,7 +1869,8 @@ mod tests {
         // and without a mirror: the writer's kinds differ, the values read back the same.
         let (q, tris) = copied_patches();
         let n = q.len() / 3;
-        let right = translation_copies(&q, &tris, 1);
+        let components = Components::new(n, &tris);
+        let right = translation_copies(&q, &components, 1);
         let hints: [Vec<u32>; 3] = [
             right.clone(),
             (0..n as u32).map(|v| v.saturating_sub(13)).collect(),
@@ -1872,16 +1886,13 @@ mod tests {
         let (pg, lists) = (Parallelogram::new(n, &tris), neighbour_lists(n, &tris));
         for hint in &hints {
             for mirror in [None, Some((plane, &partners[..]))] {
-                for (kind, (order, parent)) in [
-                    (ORDER_TRAVERSAL, super::super::traversal_order(n, &tris)),
-                    (ORDER_PREDICTION, prediction_order(n, &lists)),
-                ] {
+                for (kind, (order, parent)) in both_orders(&tris, &lists) {
                     let bytes = code(
                         (&tris, &q),
                         (&pg, &lists),
                         (kind, &order, &parent),
                         mirror,
-                        Some(hint),
+                        Some((&hint[..], &components)),
                     );
                     let m = if mirror.is_some() { ORDER_MIRRORED } else { 0 };
                     assert_eq!(bytes[0], kind + m + ORDER_COPIES);
@@ -1902,7 +1913,8 @@ mod tests {
         // prediction first.
         let tris = [[0, 1, 2], [3, 4, 5]];
         let q = [0, 0, 0, 4, 0, 0, 0, 4, 0, 10, 0, 0, 14, 0, 0, 10, 4, 0];
-        let mut st = CopyState::new(6, &tris);
+        let components = Components::new(6, &tris);
+        let mut st = CopyState::new(&components);
         let mut decoded = [true, true, true, true, false, false];
         st.pair(3, 0, [10, 0, 0], [0, 0, 0]);
         let mut out = Vec::new();

@@ -416,35 +416,21 @@ impl Surface {
     /// lowest vertex in each), and the number of components. An unreferenced vertex is a
     /// component of its own.
     pub fn components(&self) -> (Vec<u32>, usize) {
-        let n = self.vertex_count();
-        let mut parent: Vec<u32> = (0..n as u32).collect();
-        fn find(p: &mut [u32], mut x: u32) -> u32 {
-            while p[x as usize] != x {
-                p[x as usize] = p[p[x as usize] as usize];
-                x = p[x as usize];
-            }
-            x
-        }
-        for t in &self.triangles {
-            for &v in &t[1..] {
-                let a = find(&mut parent, t[0]);
-                let b = find(&mut parent, v);
-                if a != b {
-                    parent[a.max(b) as usize] = a.min(b);
-                }
-            }
-        }
-        let mut id = vec![u32::MAX; n];
-        let mut label = vec![u32::MAX; n];
+        let root = crate::format::component_roots(self.vertex_count(), &self.triangles);
+        // Roots are the lowest vertex of each component, so labelling them as the scan meets
+        // them numbers the components in order of their lowest vertex.
+        let mut label = vec![u32::MAX; root.len()];
         let mut count = 0u32;
-        for v in 0..n {
-            let r = find(&mut parent, v as u32) as usize;
-            if label[r] == u32::MAX {
-                label[r] = count;
-                count += 1;
-            }
-            id[v] = label[r];
-        }
+        let id = root
+            .iter()
+            .map(|&r| {
+                if label[r as usize] == u32::MAX {
+                    label[r as usize] = count;
+                    count += 1;
+                }
+                label[r as usize]
+            })
+            .collect();
         (id, count as usize)
     }
 
